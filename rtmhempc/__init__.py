@@ -1,0 +1,15 @@
+"""rtmhempc: real-time simultaneous moving-horizon estimation and MPC.
+
+One condensed LTV QP per step (OSQP), the independent MHE + MPC baseline, the
+full NLP reference (CasADi + IPOPT) and a generator of static C code.
+"""
+from . import examples
+from .model import Model
+from .problem import Bounds, Problem
+from .controllers import IndependentController, SimultaneousController, StepInfo
+from .nlp import NLPController
+from .sim import ClosedLoop, closed_loop
+
+__all__ = ["Model", "Problem", "Bounds", "SimultaneousController", "IndependentController",
+           "NLPController", "StepInfo", "ClosedLoop", "closed_loop", "examples"]
+__version__ = "0.1.0"

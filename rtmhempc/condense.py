@@ -1,0 +1,375 @@
+"""Condensing: the LTV approximation of one window as a dense QP in ``z``.
+
+``z = [x_{k-ne}; w_{k-ne..k-1} (padded to Ne); u_{k..k+Nc-1}]``. States are
+eliminated, ``x_n = M_n z + m_n``, linearised along a nominal trajectory
+that satisfies the dynamics, so ``m_n = xbar_n - M_n zbar``. The QP is
+
+    min 1/2 z'Hz + g'z   s.t.  l <= A z <= u
+
+with a constraint pattern that is fixed for the problem: rows of absent
+bound components are never created, rows of window nodes that do not exist
+yet (k < Ne) keep their place with zero coefficients and infinite bounds.
+That keeps one OSQP workspace valid for the whole run.
+
+Row order (each block only for the components with a finite bound):
+X on estimation nodes 0..Ne, X on control nodes 1..Nc, terminal box on node
+Nc, V on estimation nodes 0..Ne, W on w_0..w_{Ne-1}, U on u_0..u_{Nc-1},
+dU on u_0..u_{Nc-1} (u_{-1} is the last applied input), and, for the MPC of
+the independent scheme, nx rows pinning x_k to the given estimate.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .problem import psd_sqrt
+
+__all__ = ["Condenser", "CondensedQP", "INF"]
+
+INF = 1e30  # OSQP_INFTY: what "no bound" becomes in the QP
+
+
+@dataclass
+class CondensedQP:
+    """One step's QP plus what is needed to read the solution back."""
+
+    H: np.ndarray
+    g: np.ndarray
+    A: np.ndarray
+    l: np.ndarray
+    u: np.ndarray
+    M: np.ndarray      # (nodes, nx, nz) state sensitivities
+    m: np.ndarray      # (nodes, nx) state offsets
+    JE: np.ndarray     # estimation residual rows, Psi_E = |JE z - rE|^2
+    rE: np.ndarray
+    JC: np.ndarray     # control residual rows, Psi_C = |JC z - rC|^2
+    rC: np.ndarray
+    ne: int
+    zbar: np.ndarray
+
+    def states(self, z):
+        """Predicted states ``x_n = M_n z + m_n`` of all window nodes (nodes x nx)."""
+        return np.einsum("nxz,z->nx", self.M, z) + self.m
+
+    def costs(self, z):
+        """``(Psi_E, Psi_C)`` of the LTV model at ``z``."""
+        eE = self.JE @ z - self.rE
+        eC = self.JC @ z - self.rC
+        return float(eE @ eE), float(eC @ eC)
+
+
+def _box_rows(bounds):
+    """Indices and sides of the finite components of a Bounds (or none)."""
+    if bounds is None:
+        return np.zeros(0, int), np.zeros(0), np.zeros(0)
+    idx = np.flatnonzero(bounds.finite)
+    lo = np.where(np.isfinite(bounds.lower[idx]), bounds.lower[idx], -INF)
+    up = np.where(np.isfinite(bounds.upper[idx]), bounds.upper[idx], INF)
+    return idx, lo, up
+
+
+class Condenser:
+    """Builds the condensed QP of a problem in one of three roles.
+
+    Parameters
+    ----------
+    problem : Problem
+    role : {"simultaneous", "estimation", "control"}
+        ``"estimation"`` is the MHE of the independent scheme (Nc = 0,
+        phi = 1), ``"control"`` its MPC (Ne = 0, phi = 0, x_k pinned).
+    """
+
+    def __init__(self, problem, role="simultaneous"):
+        if role not in ("simultaneous", "estimation", "control"):
+            raise ValueError(f"role must be simultaneous, estimation or control, got {role!r}")
+        self.problem, self.role = problem, role
+        mdl = problem.model
+        nx, nu, ny = mdl.nx, mdl.nu, mdl.ny
+        self.nx, self.nu, self.ny = nx, nu, ny
+        self.Ne = 0 if role == "control" else problem.Ne
+        self.Nc = 0 if role == "estimation" else problem.Nc
+        self.phi = {"simultaneous": problem.phi, "estimation": 1.0, "control": 0.0}[role]
+        self.pin = role == "control"
+        Ne, Nc = self.Ne, self.Nc
+        self.nz = nx + Ne * nx + Nc * nu
+        self.iw0 = nx
+        self.iu0 = nx + Ne * nx
+
+        self.LQe, self.LRe = psd_sqrt(problem.Qe), psd_sqrt(problem.Re)
+        self.LQc, self.LRc, self.LS = psd_sqrt(problem.Qc), psd_sqrt(problem.Rc), psd_sqrt(problem.S)
+
+        self.xi, self.xlo, self.xup = _box_rows(problem.x_bounds)
+        self.ti, self.tlo, self.tup = _box_rows(problem.terminal_bounds if Nc else None)
+        self.vi, self.vlo, self.vup = _box_rows(problem.v_bounds if role != "control" else None)
+        self.wi, self.wlo, self.wup = _box_rows(problem.w_bounds if Ne else None)
+        self.ui, self.ulo, self.uup = _box_rows(problem.u_bounds if Nc else None)
+        self.di, self.dlo, self.dup = _box_rows(problem.du_bounds if Nc else None)
+        nb = lambda idx, n: len(idx) * n  # noqa: E731
+        sizes = [("x_est", nb(self.xi, Ne + 1)), ("x_ctl", nb(self.xi, Nc)), ("x_term", len(self.ti)),
+                 ("v", nb(self.vi, Ne + 1)), ("w", nb(self.wi, Ne)), ("u", nb(self.ui, Nc)),
+                 ("du", nb(self.di, Nc)), ("pin", nx if self.pin else 0)]
+        self.blocks, off = {}, 0
+        for name, n in sizes:
+            self.blocks[name] = slice(off, off + n)
+            off += n
+        self.m_rows = off
+        self._static_rows()
+        self._pattern()
+        self._keys_cache = {}
+
+    # -- fixed structure -------------------------------------------------------
+    def _static_rows(self):
+        """Rows of A that never change (W, U, dU, pin) and their constant bounds."""
+        nx, nu, Ne, Nc, nz = self.nx, self.nu, self.Ne, self.Nc, self.nz
+        rows, lo, up = [], [], []
+        for j in range(Ne):
+            for c, lw, uw in zip(self.wi, self.wlo, self.wup):
+                r = np.zeros(nz); r[self.iw0 + j * nx + c] = 1.0
+                rows.append(r); lo.append(lw); up.append(uw)
+        for i in range(Nc):
+            for c, lu, uu in zip(self.ui, self.ulo, self.uup):
+                r = np.zeros(nz); r[self.iu0 + i * nu + c] = 1.0
+                rows.append(r); lo.append(lu); up.append(uu)
+        for i in range(Nc):
+            for c, ld, ud in zip(self.di, self.dlo, self.dup):
+                r = np.zeros(nz); r[self.iu0 + i * nu + c] = 1.0
+                if i > 0:
+                    r[self.iu0 + (i - 1) * nu + c] = -1.0
+                rows.append(r); lo.append(ld); up.append(ud)
+        if self.pin:
+            for c in range(nx):
+                r = np.zeros(nz); r[c] = 1.0
+                rows.append(r); lo.append(0.0); up.append(0.0)
+        self.A_static = np.array(rows).reshape(-1, nz)
+        self.l_static, self.u_static = np.array(lo, float), np.array(up, float)
+        self.static_start = self.blocks["w"].start
+
+    def _pattern(self):
+        """Structural nonzeros of A (explicit zeros kept) and of triu(H), CSC order."""
+        nx, Ne, Nc, nz = self.nx, self.Ne, self.Nc, self.nz
+        S = np.zeros((self.m_rows, nz), bool)
+
+        def dep_est(j):  # est node j depends on x0 and w_0..w_{j-1}
+            d = np.zeros(nz, bool); d[:nx + j * nx] = True
+            return d
+
+        def dep_ctl(i):  # control node i on x0, every w and u_0..u_{i-1}
+            d = np.zeros(nz, bool); d[:self.iu0 + i * self.nu] = True
+            return d
+
+        r = 0
+        for j in range(Ne + 1):
+            S[r:r + len(self.xi)] = dep_est(j); r += len(self.xi)
+        for i in range(1, Nc + 1):
+            S[r:r + len(self.xi)] = dep_ctl(i); r += len(self.xi)
+        if len(self.ti):
+            S[r:r + len(self.ti)] = dep_ctl(Nc); r += len(self.ti)
+        for j in range(Ne + 1):
+            S[r:r + len(self.vi)] = dep_est(j); r += len(self.vi)
+        S[r:] = self.A_static != 0
+        cols, rows = np.nonzero(S.T)          # column-major = CSC order
+        self.A_rows, self.A_cols = rows, cols
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=nz))])
+        self.A_indptr = indptr
+        tc, tr = np.nonzero(np.triu(np.ones((nz, nz), bool)).T)
+        self.P_rows, self.P_cols = tr, tc
+        self.P_indptr = np.concatenate([[0], np.cumsum(np.bincount(tc, minlength=nz))])
+
+    def csc(self, qp):
+        """``(P, A)`` as scipy CSC matrices with the fixed pattern (for setup)."""
+        P = sp.csc_matrix((qp.H[self.P_rows, self.P_cols], self.P_rows, self.P_indptr),
+                          shape=(self.nz, self.nz))
+        A = sp.csc_matrix((qp.A[self.A_rows, self.A_cols], self.A_rows, self.A_indptr),
+                          shape=(self.m_rows, self.nz))
+        return P, A
+
+    def values(self, qp):
+        """``(Px, Ax)``: the pattern's values for ``OSQP.update``."""
+        return qp.H[self.P_rows, self.P_cols], qp.A[self.A_rows, self.A_cols]
+
+    # -- per step --------------------------------------------------------------
+    def build(self, ne, x0bar, wbar, ubar, Y, U_applied, prior, P_inv, u_prev, x_pin=None,
+              Y_mask=None):
+        """Linearise along the nominal trajectory and condense.
+
+        Parameters
+        ----------
+        ne : int
+            Current backward-window length (``min(k, Ne)``).
+        x0bar : (nx,) nominal first node; wbar : (ne, nx); ubar : (Nc, nu)
+            Nominal decision variables (the shifted previous solution).
+        Y : (ne+1, ny) measurements; U_applied : (ne, nu) applied inputs.
+        prior : (nx,) arrival prior; P_inv : (nx, nx) arrival weight.
+        u_prev : (nu,) last applied input (for dU); x_pin : (nx,) for role "control".
+        Y_mask : (ne+1, ny) bool, optional
+            False where a measurement is missing: its residual and V rows are off.
+        """
+        nx, nu, ny, Ne, Nc, nz = self.nx, self.nu, self.ny, self.Ne, self.Nc, self.nz
+        mdl = self.problem.model
+        N = ne + Nc
+        Uall = np.vstack([U_applied.reshape(ne, nu), ubar.reshape(Nc, nu)])
+        Wall = np.vstack([wbar.reshape(ne, nx), np.zeros((Nc, nx))])
+        X, Aj, Bj = mdl.trajectory(N)(x0bar, Uall.T, Wall.T)
+        X = np.asarray(X).T                                     # (N+1, nx)
+        Aj = np.asarray(Aj).reshape(nx, N, nx).transpose(1, 0, 2)
+        Bj = np.asarray(Bj).reshape(nx, N, nu).transpose(1, 0, 2)
+
+        zbar = np.zeros(nz)
+        zbar[:nx] = x0bar
+        zbar[self.iw0:self.iw0 + ne * nx] = wbar.reshape(-1)
+        zbar[self.iu0:] = ubar.reshape(-1)
+
+        # sensitivities x_n = M_n z + m_n
+        M = np.zeros((N + 1, nx, nz))
+        M[0, :, :nx] = np.eye(nx)
+        for n in range(N):
+            M[n + 1] = Aj[n] @ M[n]
+            if n < ne:
+                c = self.iw0 + n * nx
+                M[n + 1, :, c:c + nx] += np.eye(nx)
+            else:
+                c = self.iu0 + (n - ne) * nu
+                M[n + 1, :, c:c + nu] += Bj[n]
+        m = X - np.einsum("nxz,z->nx", M, zbar)
+
+        H = np.zeros((nz, nz))
+        g = np.zeros(nz)
+        JE = np.zeros((0, nz)); rE = np.zeros(0)
+        JC = np.zeros((0, nz)); rC = np.zeros(0)
+        rho = np.zeros((ne + 1, ny)); CM = np.zeros((ne + 1, ny, nz))
+        if self.role != "control":
+            hX, C = mdl.outputs(ne + 1)(X[:ne + 1].T)
+            hX = np.asarray(hX).T
+            C = np.asarray(C).reshape(ny, ne + 1, nx).transpose(1, 0, 2)
+            CM = np.einsum("nyx,nxz->nyz", C, M[:ne + 1])
+            rho = np.where(np.isfinite(Y), Y, 0.0) - hX + np.einsum("nyz,z->ny", CM, zbar)
+            if Y_mask is not None and not Y_mask.all():
+                CM = CM * Y_mask[:, :, None]
+                rho = rho * Y_mask
+            LP = psd_sqrt(P_inv)
+            Ja = np.zeros((nx, nz)); Ja[:, :nx] = LP
+            Jw = np.zeros((ne * nx, nz))
+            for j in range(ne):
+                Jw[j * nx:(j + 1) * nx, self.iw0 + j * nx:self.iw0 + (j + 1) * nx] = self.LQe
+            Jv = np.einsum("ab,nbz->naz", self.LRe, CM).reshape(-1, nz)
+            JE = np.vstack([Ja, Jw, Jv])
+            rE = np.concatenate([LP @ prior, np.zeros(ne * nx), (rho @ self.LRe.T).reshape(-1)])
+        if self.role != "estimation":
+            Mc, mc = M[ne:], m[ne:]                           # control nodes 0..Nc
+            Jx = np.einsum("ab,nbz->naz", self.LQc, Mc[:Nc]).reshape(-1, nz)
+            rx = ((self.problem.x_ref - mc[:Nc]) @ self.LQc.T).reshape(-1)
+            JS = self.LS @ Mc[Nc]
+            rS = self.LS @ (self.problem.x_ref - mc[Nc])
+            Ju = np.zeros((Nc * nu, nz))
+            for i in range(Nc):
+                Ju[i * nu:(i + 1) * nu, self.iu0 + i * nu:self.iu0 + (i + 1) * nu] = self.LRc
+            ru = np.tile(self.LRc @ self.problem.u_ref, Nc)
+            JC = np.vstack([Jx, JS, Ju])
+            rC = np.concatenate([rx, rS, ru])
+        if self.phi > 0:
+            H += 2 * self.phi * JE.T @ JE
+            g -= 2 * self.phi * JE.T @ rE
+        if self.phi < 1:
+            H += 2 * (1 - self.phi) * JC.T @ JC
+            g -= 2 * (1 - self.phi) * JC.T @ rC
+        for j in range(ne, Ne):                                # padded w: decoupled, at zero
+            c = self.iw0 + j * nx
+            H[c:c + nx, c:c + nx] += np.eye(nx)
+
+        A, lo, up = self._constraints(ne, M, m, CM, rho, u_prev, x_pin, Y_mask)
+        return CondensedQP(H, g, A, lo, up, M, m, JE, rE, JC, rC, ne, zbar)
+
+    def _constraints(self, ne, M, m, CM, rho, u_prev, x_pin, Y_mask=None):
+        Ne, Nc, nz = self.Ne, self.Nc, self.nz
+        A = np.zeros((self.m_rows, nz))
+        lo = np.full(self.m_rows, -INF)
+        up = np.full(self.m_rows, INF)
+        xi = self.xi
+        if len(xi):
+            b = self.blocks["x_est"]
+            rows = M[:ne + 1][:, xi, :].reshape(-1, nz)
+            off = m[:ne + 1][:, xi]
+            n = rows.shape[0]
+            A[b.start:b.start + n] = rows
+            lo[b.start:b.start + n] = (self.xlo - off).reshape(-1)
+            up[b.start:b.start + n] = (self.xup - off).reshape(-1)
+            b = self.blocks["x_ctl"]
+            A[b] = M[ne + 1:][:, xi, :].reshape(-1, nz)
+            off = m[ne + 1:][:, xi]
+            lo[b] = (self.xlo - off).reshape(-1)
+            up[b] = (self.xup - off).reshape(-1)
+        if len(self.ti):
+            b = self.blocks["x_term"]
+            A[b] = M[ne + Nc][self.ti]
+            lo[b] = self.tlo - m[ne + Nc][self.ti]
+            up[b] = self.tup - m[ne + Nc][self.ti]
+        if len(self.vi):
+            # v = rho - CM z  in [vlo, vup]  <=>  CM z in [rho - vup, rho - vlo]
+            b = self.blocks["v"]
+            n = (ne + 1) * len(self.vi)
+            A[b.start:b.start + n] = CM[:, self.vi, :].reshape(-1, nz)
+            lo[b.start:b.start + n] = (rho[:, self.vi] - self.vup).reshape(-1)
+            up[b.start:b.start + n] = (rho[:, self.vi] - self.vlo).reshape(-1)
+            if Y_mask is not None and not Y_mask.all():
+                off = ~Y_mask[:, self.vi].reshape(-1)
+                lo[b.start:b.start + n][off] = -INF
+                up[b.start:b.start + n][off] = INF
+        s = self.static_start
+        A[s:] = self.A_static
+        lo[s:] = self.l_static
+        up[s:] = self.u_static
+        if len(self.wi) and ne < Ne:                             # padded w rows are free
+            b = self.blocks["w"]
+            k = ne * len(self.wi)
+            lo[b.start + k:b.stop] = -INF
+            up[b.start + k:b.stop] = INF
+        if len(self.di):
+            b = self.blocks["du"]
+            n = len(self.di)
+            lo[b.start:b.start + n] += u_prev[self.di]
+            up[b.start:b.start + n] += u_prev[self.di]
+        if self.pin:
+            b = self.blocks["pin"]
+            lo[b] = x_pin
+            up[b] = x_pin
+        return A, lo, up
+
+    # -- warm start of the dual ------------------------------------------------
+    def _row_keys(self, ne):
+        """(kind, time relative to k, component) of every row; None for padding."""
+        keys = []
+        for j in range(self.Ne + 1):
+            keys += [("x", j - ne, c) if j <= ne else None for c in self.xi]
+        for i in range(1, self.Nc + 1):
+            keys += [("x", i, c) for c in self.xi]
+        keys += [("xf", self.Nc, c) for c in self.ti]
+        for j in range(self.Ne + 1):
+            keys += [("v", j - ne, c) if j <= ne else None for c in self.vi]
+        for j in range(self.Ne):
+            keys += [("w", j - ne, c) if j < ne else None for c in self.wi]
+        for i in range(self.Nc):
+            keys += [("u", i, c) for c in self.ui]
+        for i in range(self.Nc):
+            keys += [("du", i, c) for c in self.di]
+        keys += [("pin", 1, c) for c in range(self.nx if self.pin else 0)]
+        return keys
+
+    def dual_shift(self, ne_prev, ne):
+        """Index map: row r now takes the dual of row ``map[r]`` of the previous step (-1: zero)."""
+        key = (ne_prev, ne)
+        if key not in self._keys_cache:
+            prev = {k: r for r, k in enumerate(self._row_keys(ne_prev)) if k is not None}
+            idx = []
+            for k in self._row_keys(ne):
+                if k is None:
+                    idx.append(-1)
+                    continue
+                kind, t, c = k
+                if kind == "pin":
+                    idx.append(prev.get(k, -1))
+                    continue
+                idx.append(prev.get((kind, t + 1, c), prev.get(k, -1) if kind in ("u", "du", "xf") else -1))
+            self._keys_cache[key] = np.array(idx, int)
+        return self._keys_cache[key]

@@ -1,0 +1,382 @@
+"""Output-feedback controllers on the condensed LTV QP.
+
+``SimultaneousController`` solves estimation and control as one QP per step;
+``IndependentController`` is the classic baseline, an MHE (phi = 1) and then
+an MPC (phi = 0) started at the MHE's estimate, through the same machinery.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .condense import Condenser
+from .qp import make_backend
+
+__all__ = ["StepInfo", "SimultaneousController", "IndependentController", "check_measurement"]
+
+
+@dataclass
+class StepInfo:
+    """What one ``step()`` did; shared by the Python controllers and the C binding.
+
+    Attributes
+    ----------
+    k : int
+        Sample index of this step.
+    u : ndarray (nu,)
+        Applied input ``u_k``.
+    x_hat : ndarray (nx,)
+        Estimate ``x_{k|k}``.
+    status : str
+        ``"ok"``, or ``"fallback"`` when the QP failed and the shifted
+        previous plan was applied.
+    qp_status : str
+        Status of the (last) QP solve.
+    iterations : int
+        QP solver iterations summed over the step's QPs.
+    sqp_iterations : int
+        QPs solved in this step.
+    solve_time, step_time : float
+        Seconds in the QP solver(s) and in the whole step.
+    cost_estimation, cost_control : float
+        Psi_E and Psi_C of the LTV model at the solution.
+    faults : tuple of str
+        Faults handled this step (e.g. ``"measurement_nonfinite"``).
+    """
+
+    k: int
+    u: np.ndarray
+    x_hat: np.ndarray
+    status: str
+    qp_status: str
+    iterations: int
+    sqp_iterations: int
+    solve_time: float
+    step_time: float
+    cost_estimation: float
+    cost_control: float
+    faults: tuple = field(default_factory=tuple)
+
+    @property
+    def cost(self):
+        """Psi_E + Psi_C (unweighted sum; the QP minimises the phi-weighted one)."""
+        return self.cost_estimation + self.cost_control
+
+
+def _vector_arg(name, value, n):
+    try:
+        v = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be numeric with {n} entries") from None
+    if v.shape[0] != n:
+        raise ValueError(f"{name} has {v.shape[0]} entries, expected {n}")
+    return v
+
+
+def check_measurement(y, ny):
+    """Validate a measurement: shape errors raise; non-finite entries are returned masked."""
+    try:
+        arr = np.asarray(y, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"y must be a numeric array of {ny} entries, got {type(y).__name__}") from None
+    if arr.ndim > 1 and arr.size == ny:
+        arr = arr.reshape(-1)
+    if arr.ndim == 0 and ny == 1:
+        arr = arr.reshape(1)
+    if arr.shape != (ny,):
+        raise ValueError(f"y has shape {arr.shape}, expected ({ny},)")
+    return arr, np.isfinite(arr)
+
+
+class _Window:
+    """Measurements and applied inputs of the backward window, plus the prior."""
+
+    def __init__(self, problem, x_prior, u_prev):
+        self.problem = problem
+        self.Ne = problem.Ne
+        m = problem.model
+        self.nx, self.nu, self.ny = m.nx, m.nu, m.ny
+        self.reset(x_prior, u_prev)
+
+    def reset(self, x_prior, u_prev):
+        x_prior = _vector_arg("x_prior", x_prior, self.nx)
+        if not np.all(np.isfinite(x_prior)):
+            raise ValueError("x_prior must be finite")
+        u_prev = np.zeros(self.nu) if u_prev is None else _vector_arg("u_prev", u_prev, self.nu)
+        if not np.all(np.isfinite(u_prev)):
+            raise ValueError("u_prev must be finite")
+        self.k = 0
+        self.Y, self.mask, self.U = [], [], []
+        self.prior = x_prior.copy()
+        self.P_inv = self.problem.P0_inv.copy()
+        self.u_last = u_prev.copy()
+
+    def push(self, y, mask, u_applied):
+        if self.k > 0:
+            self.U.append(self.u_last if u_applied is None else u_applied)
+        self.Y.append(y)
+        self.mask.append(mask)
+        ne = min(self.k, self.Ne)
+        self.Y, self.mask = self.Y[-(ne + 1):], self.mask[-(ne + 1):]
+        self.U = self.U[-ne:] if ne else []
+        return ne
+
+    def data(self):
+        ne = len(self.Y) - 1
+        return (np.array(self.Y), np.array(self.mask),
+                np.array(self.U).reshape(ne, self.nu))
+
+    @property
+    def shift(self):
+        """1 when the window start moves at the next step."""
+        return 1 if self.k >= self.Ne else 0
+
+
+class _LTVSolver:
+    """One condenser + one QP workspace + the nominal (shifted) solution."""
+
+    def __init__(self, problem, role, solver, options, sqp_iterations, sqp_tol):
+        self.cond = Condenser(problem, role)
+        self.backend = make_backend(self.cond, solver, options)
+        self.sqp_iterations, self.sqp_tol = sqp_iterations, sqp_tol
+        c = self.cond
+        self.nx, self.nu = c.nx, c.nu
+
+    def reset(self, x0bar, ubar):
+        self.x0bar = x0bar.copy()
+        self.wbar = np.zeros((0, self.nx))
+        self.ubar = np.tile(ubar, (self.cond.Nc, 1))
+        self.y_prev, self.ne_prev = None, None
+
+    def split(self, z, ne):
+        c = self.cond
+        return (z[:c.nx], z[c.iw0:c.iw0 + ne * c.nx].reshape(ne, c.nx),
+                z[c.iu0:].reshape(c.Nc, c.nu))
+
+    def solve(self, ne, Y, mask, U, prior, P_inv, u_prev, x_pin=None):
+        """SQP loop (one QP by default). Returns (z, qp, result, n_qp, iterations)."""
+        c = self.cond
+        if x_pin is not None:
+            self.x0bar = x_pin.copy()
+        y0 = None
+        if self.y_prev is not None:
+            idx = c.dual_shift(self.ne_prev, ne)
+            y0 = np.where(idx >= 0, self.y_prev[np.maximum(idx, 0)], 0.0)
+        iters, solve_time = 0, 0.0
+        x0bar, wbar, ubar = self.x0bar, self.wbar, self.ubar
+        for it in range(self.sqp_iterations):
+            qp = c.build(ne, x0bar, wbar, ubar, Y, U, prior, P_inv, u_prev, x_pin, mask)
+            res = self.backend.solve(qp, qp.zbar, y0)
+            iters += res.iterations
+            solve_time += res.solve_time
+            if not res.ok:
+                return None, qp, res, it + 1, iters, solve_time
+            y0 = res.y
+            x0bar, wbar, ubar = self.split(res.x, ne)
+            if it + 1 < self.sqp_iterations and np.max(np.abs(res.x - qp.zbar)) <= self.sqp_tol:
+                break
+        return res.x, qp, res, it + 1, iters, solve_time
+
+    def advance(self, z, qp, res, ne, shift, ne_next):
+        """Shift the solution into the next step's nominal (and remember the dual)."""
+        X = qp.states(z)
+        x0, w, u = self.split(z, ne)
+        self.x0bar = X[shift].copy()
+        self.wbar = np.vstack([w[shift:], np.zeros((1, self.nx))])[:ne_next]
+        if self.cond.Nc:
+            self.ubar = np.vstack([u[1:], u[-1:]])
+        self.y_prev, self.ne_prev = (res.y.copy() if res is not None else None), ne
+        return X
+
+
+class _Base:
+    """Common API: ``step(y)``, ``x_hat``, ``plan``, ``last``, ``reset()``."""
+
+    def _init_common(self, problem, x_prior, u_prev, sqp_iterations, sqp_tol):
+        from .problem import Problem
+
+        if not isinstance(problem, Problem):
+            raise TypeError(f"problem must be an rtmhempc.Problem, got {type(problem).__name__}")
+        if isinstance(sqp_iterations, bool) or not isinstance(sqp_iterations, (int, np.integer)) \
+                or sqp_iterations < 1:
+            raise ValueError(f"sqp_iterations must be an integer >= 1, got {sqp_iterations!r}")
+        if not np.isfinite(sqp_tol) or sqp_tol < 0:
+            raise ValueError(f"sqp_tol must be >= 0, got {sqp_tol!r}")
+        self.problem = problem
+        self.model = problem.model
+        self.window = _Window(problem, x_prior, u_prev)
+        self.last = None
+
+    @property
+    def x_hat(self):
+        """Current estimate ``x_{k|k}`` (the prior before the first step)."""
+        return self._x_hat.copy()
+
+    @property
+    def plan(self):
+        """Planned inputs ``u_{k..k+Nc-1|k}`` (Nc x nu) of the last step."""
+        return self._plan.copy()
+
+    def _clip_input(self, u, u_prev):
+        """Project an input onto U and the dU box around ``u_prev``."""
+        p = self.problem
+        if p.du_bounds is not None:
+            u = np.clip(u, u_prev + p.du_bounds.lower, u_prev + p.du_bounds.upper)
+        if p.u_bounds is not None:
+            u = np.clip(u, p.u_bounds.lower, p.u_bounds.upper)
+        return u
+
+    def _begin(self, y, u_applied):
+        t0 = time.perf_counter()
+        y, mask = check_measurement(y, self.model.ny)
+        faults = []
+        if not mask.all():
+            faults.append("measurement_nonfinite")
+        if u_applied is not None:
+            u_applied = _vector_arg("u_applied", u_applied, self.model.nu)
+            if not np.all(np.isfinite(u_applied)):
+                raise ValueError("u_applied must be finite")
+        ne = self.window.push(y, mask, u_applied)
+        return t0, ne, faults
+
+    def _finish(self, t0, u, x_hat, status, qp_status, iters, nqp, solve_time, costs, faults):
+        w = self.window
+        w.u_last = u.copy()
+        self._x_hat, self._u = x_hat, u
+        self.last = StepInfo(w.k, u.copy(), x_hat.copy(), status, qp_status, iters, nqp,
+                             solve_time, time.perf_counter() - t0, costs[0], costs[1], tuple(faults))
+        w.k += 1
+        return u.copy()
+
+
+class SimultaneousController(_Base):
+    """Simultaneous MHE-MPC: one condensed LTV QP per step, solved by OSQP.
+
+    Parameters
+    ----------
+    problem : Problem
+    x_prior : array_like (nx,)
+        Prior of the initial state ``x_0``.
+    sqp_iterations : int, optional
+        QPs per step; 1 is the real-time mode, more re-linearise around the
+        new solution (converging to the NLP's solution).
+    sqp_tol : float, optional
+        Stop the SQP loop early when ``max|z - zbar|`` falls below it.
+    solver : str, optional
+        ``"osqp"`` (persistent, warm-started workspace) or any qpsolvers name.
+    solver_options : dict, optional
+        Settings passed to the solver (OSQP defaults: ``qp.OSQP_DEFAULTS``).
+    u_prev : array_like (nu,), optional
+        ``u_{-1}`` for the rate limits (default zero).
+
+    Examples
+    --------
+    >>> import rtmhempc as rm
+    >>> p = rm.examples.van_der_pol_problem(Ne=5, Nc=5)
+    >>> ctrl = rm.SimultaneousController(p, x_prior=[0.0, 0.0])
+    >>> u = ctrl.step([0.1])
+    >>> ctrl.last.status
+    'ok'
+    """
+
+    def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="osqp",
+                 solver_options=None, u_prev=None):
+        self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
+        self.solver = _LTVSolver(problem, "simultaneous", solver, solver_options, sqp_iterations, sqp_tol)
+        self.reset()
+
+    def reset(self, x_prior=None, u_prev=None):
+        """Start again from sample 0 with a new prior (default: the same one)."""
+        w = self.window
+        w.reset(w.prior if x_prior is None else x_prior, w.u_last if u_prev is None else u_prev)
+        self.solver.reset(w.prior, self._clip_input(w.u_last, w.u_last))
+        self._x_hat = w.prior.copy()
+        self._plan = self.solver.ubar.copy()
+        self.last = None
+
+    def step(self, y, u_applied=None):
+        """Push ``y_k`` and return ``u_k`` (nu,).
+
+        ``u_applied``, when given, is the input really applied at k-1 (if it
+        differed from the one this controller returned).
+        """
+        t0, ne, faults = self._begin(y, u_applied)
+        w, s = self.window, self.solver
+        Y, mask, U = w.data()
+        z, qp, res, nqp, iters, st = s.solve(ne, Y, mask, U, w.prior, w.P_inv, w.u_last)
+        ne_next = min(w.k + 1, w.Ne)
+        if z is None:   # QP failed: apply the shifted previous plan, keep the loop alive
+            faults.append(f"qp_{res.status}")
+            z = qp.zbar
+            u = self._clip_input(s.ubar[0], w.u_last)
+            status, costs = "fallback", (np.nan, np.nan)
+            res = None
+        else:
+            u = z[s.cond.iu0:s.cond.iu0 + s.nu].copy()
+            status, costs = "ok", qp.costs(z)
+        X = s.advance(z, qp, res, ne, w.shift, ne_next)
+        if w.shift:
+            w.prior = X[1].copy()
+        self._plan = z[s.cond.iu0:].reshape(-1, s.nu).copy()
+        return self._finish(t0, u, X[ne].copy(), status, "solved" if res is None and status == "ok"
+                            else (res.status if res is not None else "failed"),
+                            iters, nqp, st, costs, faults)
+
+
+class IndependentController(_Base):
+    """Independent MHE + MPC: an MHE (phi = 1) then an MPC (phi = 0) from its estimate.
+
+    Same parameters and API as :class:`SimultaneousController`; both QPs use
+    the same condensing and solver. ``last.iterations`` and
+    ``last.solve_time`` add up both solves.
+    """
+
+    def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="osqp",
+                 solver_options=None, u_prev=None):
+        self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
+        self.mhe = _LTVSolver(problem, "estimation", solver, solver_options, sqp_iterations, sqp_tol)
+        self.mpc = _LTVSolver(problem, "control", solver, solver_options, sqp_iterations, sqp_tol)
+        self.reset()
+
+    def reset(self, x_prior=None, u_prev=None):
+        """Start again from sample 0 with a new prior (default: the same one)."""
+        w = self.window
+        w.reset(w.prior if x_prior is None else x_prior, w.u_last if u_prev is None else u_prev)
+        u0 = self._clip_input(w.u_last, w.u_last)
+        self.mhe.reset(w.prior, u0)
+        self.mpc.reset(w.prior, u0)
+        self._x_hat = w.prior.copy()
+        self._plan = self.mpc.ubar.copy()
+        self.last = None
+
+    def step(self, y, u_applied=None):
+        """Push ``y_k`` and return ``u_k`` (nu,); see :meth:`SimultaneousController.step`."""
+        t0, ne, faults = self._begin(y, u_applied)
+        w = self.window
+        Y, mask, U = w.data()
+        ne_next = min(w.k + 1, w.Ne)
+        ze, qe, re, n1, it1, st1 = self.mhe.solve(ne, Y, mask, U, w.prior, w.P_inv, w.u_last)
+        status, qp_status = "ok", "solved"
+        if ze is None:
+            faults.append(f"mhe_{re.status}")
+            ze, re, status, qp_status = qe.zbar, None, "fallback", "failed"
+        Xe = self.mhe.advance(ze, qe, re, ne, w.shift, ne_next)
+        x_hat = Xe[ne].copy()
+        if w.shift:
+            w.prior = Xe[1].copy()
+        zc, qc, rc, n2, it2, st2 = self.mpc.solve(0, Y[:0], mask[:0], U[:0], x_hat, w.P_inv,
+                                                  w.u_last, x_pin=x_hat)
+        mpc = self.mpc
+        if zc is None:
+            faults.append(f"mpc_{rc.status}")
+            zc, rc, status, qp_status = qc.zbar, None, "fallback", "failed"
+            u = self._clip_input(mpc.ubar[0], w.u_last)
+        else:
+            u = zc[mpc.cond.iu0:mpc.cond.iu0 + mpc.nu].copy()
+        costs = (qe.costs(ze)[0], qc.costs(zc)[1]) if status == "ok" else (np.nan, np.nan)
+        self._plan = zc[mpc.cond.iu0:].reshape(-1, mpc.nu).copy()
+        mpc.advance(zc, qc, rc, 0, 1, 0)
+        return self._finish(t0, u, x_hat, status, qp_status, it1 + it2, n1 + n2, st1 + st2,
+                            costs, faults)

@@ -1,0 +1,174 @@
+"""Nonlinear models: a continuous or discrete ``f`` and an output map ``h``.
+
+The model is written once with CasADi operations; from it we build the
+discrete map ``F`` (RK4 for continuous models), its Jacobians and ``h``, and
+cached, compiled trajectory functions that roll out and linearise a whole
+window in one call (the per-step path must not call CasADi once per stage
+from Python).
+"""
+from __future__ import annotations
+
+import numbers
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["Model"]
+
+
+def _positive_int(name, value, minimum=1):
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be an integer, got {type(value).__name__}")
+    if value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+    return int(value)
+
+
+class Model:
+    """Discrete-time model ``x+ = F(x, u) + w``, ``y = h(x) + v``.
+
+    Parameters
+    ----------
+    f : callable
+        ``f(x, u)`` returning ``dx/dt`` (``continuous=True``) or ``x+``
+        (``continuous=False``), written with CasADi operations on the
+        symbolic column vectors ``x`` (nx) and ``u`` (nu).
+    h : callable
+        ``h(x)`` returning the output (ny).
+    nx, nu, ny : int
+        Declared dimensions; checked against what ``f`` and ``h`` return.
+    Ts : float
+        Sample time in seconds (> 0).
+    continuous : bool, optional
+        Discretise ``f`` with ``substeps`` RK4 steps per sample.
+    substeps : int, optional
+        RK4 sub-steps per sample (default 1).
+    name : str, optional
+        Used for generated code and reports; a C identifier.
+
+    Examples
+    --------
+    >>> import rtmhempc as rm
+    >>> m = rm.Model(lambda x, u: -x + u, lambda x: x, 1, 1, 1, Ts=0.1)
+    >>> float(m.F([1.0], [0.0])[0])  # doctest: +ELLIPSIS
+    0.9048...
+    """
+
+    def __init__(self, f, h, nx, nu, ny, Ts, continuous=True, substeps=1, name="model"):
+        if not callable(f):
+            raise TypeError("f must be callable f(x, u)")
+        if not callable(h):
+            raise TypeError("h must be callable h(x)")
+        self.nx = _positive_int("nx", nx)
+        self.nu = _positive_int("nu", nu)
+        self.ny = _positive_int("ny", ny)
+        if isinstance(Ts, bool) or not isinstance(Ts, numbers.Real) or not np.isfinite(Ts) or Ts <= 0:
+            raise ValueError(f"Ts must be a finite positive number, got {Ts!r}")
+        self.Ts = float(Ts)
+        if not isinstance(continuous, bool):
+            raise TypeError("continuous must be True or False")
+        self.continuous = continuous
+        self.substeps = _positive_int("substeps", substeps)
+        if not isinstance(name, str) or not name.isidentifier():
+            raise ValueError(f"name must be a C identifier, got {name!r}")
+        self.name = name
+
+        x = ca.SX.sym("x", self.nx)
+        u = ca.SX.sym("u", self.nu)
+        fx = self._call_user("f", f, x, u)
+        hx = self._call_user("h", h, x)
+        if fx.shape != (self.nx, 1):
+            raise ValueError(f"f returns shape {fx.shape}, expected ({self.nx}, 1) for nx={self.nx}")
+        if hx.shape != (self.ny, 1):
+            raise ValueError(f"h returns shape {hx.shape}, expected ({self.ny}, 1) for ny={self.ny}")
+        if ca.depends_on(hx, u):
+            raise ValueError("h must depend on x only")
+        self.f_expr = fx
+        self._f = ca.Function("f", [x, u], [fx])
+        if continuous:
+            xn = self._rk4(x, u)
+        else:
+            xn = fx
+        self.x_sym, self.u_sym = x, u
+        self.F_expr, self.h_expr = xn, hx
+        self.F = ca.Function("F", [x, u], [xn], ["x", "u"], ["xn"])
+        self.h = ca.Function("h", [x], [hx], ["x"], ["y"])
+        self.F_x = ca.Function("F_x", [x, u], [ca.jacobian(xn, x)], ["x", "u"], ["A"])
+        self.F_u = ca.Function("F_u", [x, u], [ca.jacobian(xn, u)], ["x", "u"], ["B"])
+        self.h_x = ca.Function("h_x", [x], [ca.jacobian(hx, x)], ["x"], ["C"])
+        self._traj_cache = {}
+
+    def _call_user(self, name, fn, *args):
+        try:
+            out = fn(*args)
+        except Exception as exc:  # the user's function failed on symbols
+            raise ValueError(f"{name} could not be evaluated on CasADi symbols: {exc}") from exc
+        if isinstance(out, (list, tuple)):
+            out = ca.vertcat(*out)
+        try:
+            out = ca.SX(out)
+        except Exception as exc:
+            raise TypeError(f"{name} must return a CasADi expression or a list of them") from exc
+        if out.shape[0] == 1 and out.shape[1] > 1:
+            out = out.T
+        return out
+
+    def _rk4(self, x, u):
+        h = self.Ts / self.substeps
+        xk = x
+        for _ in range(self.substeps):
+            k1 = self._f(xk, u)
+            k2 = self._f(xk + h / 2 * k1, u)
+            k3 = self._f(xk + h / 2 * k2, u)
+            k4 = self._f(xk + h * k3, u)
+            xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return xk
+
+    # -- window functions used by the LTV path ---------------------------------
+    def trajectory(self, N):
+        """Compiled window function for ``N`` stages (cached).
+
+        ``(x0, U, W) -> (X, A, B)`` with ``U`` (nu x N), ``W`` (nx x N): the
+        rollout ``x_{j+1} = F(x_j, u_j) + w_j`` at ``X`` (nx x N+1) and the
+        Jacobians ``A_j = dF/dx``, ``B_j = dF/du`` at each stage, horizontally
+        stacked (nx x nx*N, nx x nu*N).
+        """
+        key = ("traj", N)
+        if key not in self._traj_cache:
+            x0 = ca.SX.sym("x0", self.nx)
+            U = ca.SX.sym("U", self.nu, N)
+            W = ca.SX.sym("W", self.nx, N)
+            fab = ca.Function("fab", [self.x_sym, self.u_sym],
+                              [self.F_expr, ca.jacobian(self.F_expr, self.x_sym),
+                               ca.jacobian(self.F_expr, self.u_sym)])
+            xs, As, Bs = [x0], [], []
+            for j in range(N):
+                xn, Aj, Bj = fab(xs[-1], U[:, j])
+                xs.append(xn + W[:, j])
+                As.append(Aj)
+                Bs.append(Bj)
+            X = ca.horzcat(*xs)
+            A = ca.horzcat(*As) if N else ca.SX(self.nx, 0)
+            B = ca.horzcat(*Bs) if N else ca.SX(self.nx, 0)
+            self._traj_cache[key] = ca.Function(f"traj{N}", [x0, U, W], [X, A, B])
+        return self._traj_cache[key]
+
+    def outputs(self, N):
+        """Compiled ``X (nx x N) -> (Y (ny x N), C (ny x nx*N))`` (cached)."""
+        key = ("out", N)
+        if key not in self._traj_cache:
+            hc = ca.Function("hc", [self.x_sym], [self.h_expr, ca.jacobian(self.h_expr, self.x_sym)])
+            self._traj_cache[key] = hc.map(N)
+        return self._traj_cache[key]
+
+    def simulate(self, x0, U, W=None):
+        """Roll out the discrete model from ``x0`` over the inputs ``U`` (N x nu)."""
+        U = np.atleast_2d(np.asarray(U, float))
+        N = U.shape[0]
+        W = np.zeros((N, self.nx)) if W is None else np.atleast_2d(np.asarray(W, float))
+        X = self.trajectory(N)(np.asarray(x0, float), U.T, W.T)[0]
+        return np.asarray(X).T
+
+    def __repr__(self):
+        kind = "continuous, RK4" if self.continuous else "discrete"
+        return f"Model({self.name!r}, nx={self.nx}, nu={self.nu}, ny={self.ny}, Ts={self.Ts}, {kind})"

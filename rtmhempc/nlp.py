@@ -1,0 +1,195 @@
+"""The full nonlinear problem (DESIGN §2) with CasADi + IPOPT.
+
+The reference for the LTV-QP and what a user would otherwise pick. One NLP
+is built per backward-window length (``min(k, Ne)`` grows only during the
+first Ne samples) the first time it is needed; every step only sets its
+parameters (data) and warm-starts from the shifted previous solution.
+States are decision variables (multiple shooting), which IPOPT prefers.
+"""
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from .controllers import _Base
+
+__all__ = ["NLPController", "IPOPT_DEFAULTS"]
+
+IPOPT_DEFAULTS = {"print_level": 0, "sb": "yes", "tol": 1e-10, "acceptable_tol": 1e-8,
+                  "max_iter": 500}
+
+
+class _WindowNLP:
+    """The NLP for one backward-window length ``ne``."""
+
+    def __init__(self, problem, ne, ipopt_options):
+        p, mdl = problem, problem.model
+        nx, nu, ny, Nc = mdl.nx, mdl.nu, mdl.ny, p.Nc
+        self.ne, self.nx, self.nu, N = ne, nx, nu, ne + Nc
+        X = ca.SX.sym("X", nx, N + 1)
+        W = ca.SX.sym("W", nx, ne)
+        U = ca.SX.sym("U", nu, Nc)
+        prior = ca.SX.sym("prior", nx)
+        Pinv = ca.SX.sym("Pinv", nx, nx)
+        Y = ca.SX.sym("Y", ny, ne + 1)
+        mask = ca.SX.sym("mask", ny, ne + 1)
+        Ua = ca.SX.sym("Ua", nu, ne)
+        up = ca.SX.sym("up", nu)
+        e0 = X[:, 0] - prior
+        psiE = ca.dot(e0, ca.mtimes(Pinv, e0))
+        g, lbg, ubg = [], [], []
+        for j in range(ne):
+            psiE += ca.dot(W[:, j], ca.mtimes(p.Qe, W[:, j]))
+            g.append(X[:, j + 1] - mdl.F(X[:, j], Ua[:, j]) - W[:, j])
+        V = []
+        for j in range(ne + 1):
+            r = mask[:, j] * (Y[:, j] - mdl.h(X[:, j]))
+            psiE += ca.dot(r, ca.mtimes(p.Re, r))
+            V.append(r)
+        psiC = 0
+        for i in range(Nc):
+            ex, eu = X[:, ne + i] - p.x_ref, U[:, i] - p.u_ref
+            psiC += ca.dot(ex, ca.mtimes(p.Qc, ex)) + ca.dot(eu, ca.mtimes(p.Rc, eu))
+            g.append(X[:, ne + i + 1] - mdl.F(X[:, ne + i], U[:, i]))
+        eN = X[:, N] - p.x_ref
+        psiC += ca.dot(eN, ca.mtimes(p.S, eN))
+        n_dyn = N * nx
+        lbg, ubg = [np.zeros(n_dyn)], [np.zeros(n_dyn)]
+        self.v_rows = None
+        if p.v_bounds is not None:
+            self.v_rows = (sum(x.shape[0] for x in g), ne + 1)
+            g += V
+            lbg.append(np.tile(p.v_bounds.lower, ne + 1))
+            ubg.append(np.tile(p.v_bounds.upper, ne + 1))
+        if p.du_bounds is not None:
+            g.append(U[:, 0] - up)
+            for i in range(1, Nc):
+                g.append(U[:, i] - U[:, i - 1])
+            lbg.append(np.tile(p.du_bounds.lower, Nc))
+            ubg.append(np.tile(p.du_bounds.upper, Nc))
+        self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
+        dec = ca.vertcat(ca.vec(X), ca.vec(W), ca.vec(U))
+        par = ca.vertcat(prior, ca.vec(Pinv), ca.vec(Y), ca.vec(mask), ca.vec(Ua), up)
+        f = p.phi * psiE + (1 - p.phi) * psiC
+        opts = {"ipopt": dict(ipopt_options), "print_time": False, "error_on_fail": False}
+        self.solver = ca.nlpsol(f"mhempc_nlp{ne}", "ipopt",
+                                {"x": dec, "p": par, "f": f, "g": ca.vertcat(*g)}, opts)
+        self.costs = ca.Function("costs", [dec, par], [psiE, psiC])
+        # variable bounds
+        inf = np.inf
+        lx = np.full((N + 1, nx), -inf); ux = np.full((N + 1, nx), inf)
+        if p.x_bounds is not None:
+            lx[:], ux[:] = p.x_bounds.lower, p.x_bounds.upper
+        if p.terminal_bounds is not None:
+            lx[N] = np.maximum(lx[N], p.terminal_bounds.lower)
+            ux[N] = np.minimum(ux[N], p.terminal_bounds.upper)
+        lw = np.full((ne, nx), -inf); uw = np.full((ne, nx), inf)
+        if p.w_bounds is not None:
+            lw[:], uw[:] = p.w_bounds.lower, p.w_bounds.upper
+        lu = np.full((Nc, nu), -inf); uu = np.full((Nc, nu), inf)
+        if p.u_bounds is not None:
+            lu[:], uu[:] = p.u_bounds.lower, p.u_bounds.upper
+        self.lbx = np.concatenate([lx.ravel(), lw.ravel(), lu.ravel()])
+        self.ubx = np.concatenate([ux.ravel(), uw.ravel(), uu.ravel()])
+        self.N = N
+
+    def split(self, sol):
+        nx, nu, N, ne = self.nx, self.nu, self.N, self.ne
+        X = sol[:nx * (N + 1)].reshape(N + 1, nx)
+        W = sol[nx * (N + 1):nx * (N + 1 + ne)].reshape(ne, nx)
+        U = sol[nx * (N + 1 + ne):].reshape(-1, nu)
+        return X, W, U
+
+
+class NLPController(_Base):
+    """Simultaneous MHE-MPC as a full NLP solved by IPOPT (the reference).
+
+    Parameters
+    ----------
+    problem : Problem
+    x_prior : array_like (nx,)
+    ipopt_options : dict, optional
+        Merged into ``IPOPT_DEFAULTS``.
+    u_prev : array_like (nu,), optional
+    """
+
+    def __init__(self, problem, x_prior, ipopt_options=None, u_prev=None):
+        self._init_common(problem, x_prior, u_prev, 1, 0.0)
+        if problem.disturbance != "none":
+            raise ValueError("NLPController supports disturbance='none' only in this version")
+        self.ipopt_options = dict(IPOPT_DEFAULTS)
+        self.ipopt_options.update(ipopt_options or {})
+        self._nlps = {}
+        self.reset()
+
+    def _nlp(self, ne):
+        if ne not in self._nlps:
+            self._nlps[ne] = _WindowNLP(self.problem, ne, self.ipopt_options)
+        return self._nlps[ne]
+
+    def reset(self, x_prior=None, u_prev=None):
+        """Start again from sample 0 with a new prior (default: the same one)."""
+        w = self.window
+        w.reset(w.prior if x_prior is None else x_prior, w.u_last if u_prev is None else u_prev)
+        Nc, nu = self.problem.Nc, self.model.nu
+        self._guess = None
+        self._x_hat = w.prior.copy()
+        self._plan = np.tile(self._clip_input(w.u_last, w.u_last), (Nc, 1))
+        self.last = None
+
+    def _initial_guess(self, nlp, ne):
+        """Shifted previous solution (or a rollout of the prior at k = 0)."""
+        w = self.window
+        if self._guess is None:
+            Ua = np.zeros((0, self.model.nu))
+            X = self.model.simulate(w.prior, np.vstack([Ua, self._plan]))
+            return np.concatenate([X.ravel(), np.zeros(0), self._plan.ravel()])
+        X, W, U = self._guess
+        s = 1 if ne == len(W) else 0          # window start moved
+        Xn = X[s:]
+        Xn = np.vstack([Xn, np.asarray(self.model.F(Xn[-1], U[-1])).reshape(1, -1)])[:nlp.N + 1]
+        Wn = np.vstack([W[s:], np.zeros((1, self.model.nx))])[:ne]
+        Un = np.vstack([U[1:], U[-1:]])
+        return np.concatenate([Xn.ravel(), Wn.ravel(), Un.ravel()])
+
+    def step(self, y, u_applied=None):
+        """Push ``y_k`` and return ``u_k`` (nu,)."""
+        t0, ne, faults = self._begin(y, u_applied)
+        w = self.window
+        nlp = self._nlp(ne)
+        Y, mask, Ua = w.data()
+        par = np.concatenate([w.prior, w.P_inv.ravel(order="F"),
+                              np.where(mask, Y, 0.0).T.ravel(order="F"),
+                              mask.astype(float).T.ravel(order="F"), Ua.T.ravel(order="F"), w.u_last])
+        lbg, ubg = nlp.lbg.copy(), nlp.ubg.copy()
+        if nlp.v_rows is not None and not mask.all():
+            s = nlp.v_rows[0]
+            off = ~mask.reshape(-1)
+            lbg[s:s + off.size][off], ubg[s:s + off.size][off] = -np.inf, np.inf
+        x0 = self._initial_guess(nlp, ne)
+        ts = time.perf_counter()
+        sol = nlp.solver(x0=x0, p=par, lbx=nlp.lbx, ubx=nlp.ubx, lbg=lbg, ubg=ubg)
+        st = time.perf_counter() - ts
+        stats = nlp.solver.stats()
+        zsol = np.asarray(sol["x"]).reshape(-1)
+        ok = bool(stats.get("success")) and np.all(np.isfinite(zsol))
+        X, W, U = nlp.split(zsol)
+        if ok:
+            u = U[0].copy()
+            costs = tuple(float(c) for c in nlp.costs(zsol, par))
+            status = "ok"
+            self._guess = (X, W, U)
+        else:
+            faults.append("nlp_" + str(stats.get("return_status")))
+            g = self._initial_guess(nlp, ne)
+            X, W, U = nlp.split(g)
+            u = self._clip_input(U[0], w.u_last)
+            costs, status = (np.nan, np.nan), "fallback"
+            self._guess = (X, W, U)
+        if w.shift:
+            w.prior = X[1].copy()
+        self._plan = U.copy()
+        return self._finish(t0, u, X[ne].copy(), status, str(stats.get("return_status")),
+                            int(stats.get("iter_count", 0)), 1, st, costs, faults)

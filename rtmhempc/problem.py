@@ -1,0 +1,256 @@
+"""The simultaneous MHE-MPC problem: horizons, weights, bounds (DESIGN §2).
+
+Everything is validated here, once; the controllers and the code generator
+trust a ``Problem``.
+"""
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+
+from .model import Model, _positive_int
+
+__all__ = ["Problem", "Bounds"]
+
+DISTURBANCE_MODES = ("none", "worst_case")
+ARRIVAL_MODES = ("fixed", "ekf", "adaptive")
+
+
+class Bounds:
+    """A box ``lower <= z <= upper``; infinite entries mean "no bound"."""
+
+    def __init__(self, lower, upper):
+        self.lower = lower
+        self.upper = upper
+
+    @property
+    def finite(self):
+        """Mask of the components with at least one finite side."""
+        return np.isfinite(self.lower) | np.isfinite(self.upper)
+
+    def contains(self, z, tol=0.0):
+        z = np.asarray(z, float)
+        return bool(np.all(z >= self.lower - tol) and np.all(z <= self.upper + tol))
+
+    def violation(self, z):
+        z = np.asarray(z, float)
+        return float(np.max(np.concatenate([[0.0], self.lower - z, z - self.upper])))
+
+    def __repr__(self):
+        return f"Bounds({self.lower.tolist()}, {self.upper.tolist()})"
+
+
+def _weight(name, value, n, definite=False):
+    """A scalar (times I), a vector (diagonal) or an n x n matrix, symmetric PSD/PD."""
+    try:
+        M = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a number or an array of numbers") from None
+    if M.ndim == 0:
+        M = float(M) * np.eye(n)
+    elif M.ndim == 1:
+        if M.shape[0] != n:
+            raise ValueError(f"{name} has {M.shape[0]} diagonal entries, expected {n}")
+        M = np.diag(M)
+    elif M.shape != (n, n):
+        raise ValueError(f"{name} has shape {M.shape}, expected ({n}, {n})")
+    if not np.all(np.isfinite(M)):
+        raise ValueError(f"{name} must be finite")
+    if not np.allclose(M, M.T, rtol=1e-10, atol=1e-12 * max(1.0, np.abs(M).max())):
+        raise ValueError(f"{name} must be symmetric")
+    M = 0.5 * (M + M.T)
+    eig = np.linalg.eigvalsh(M)
+    scale = max(1.0, np.abs(eig).max())
+    if definite and eig.min() <= 1e-12 * scale:
+        raise ValueError(f"{name} must be positive definite (smallest eigenvalue {eig.min():.3g})")
+    if eig.min() < -1e-10 * scale:
+        raise ValueError(f"{name} must be positive semidefinite (smallest eigenvalue {eig.min():.3g})")
+    return M
+
+
+def _vector(name, value, n, default=0.0):
+    if value is None:
+        return np.full(n, float(default))
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a number or an array of numbers") from None
+    if v.ndim == 0:
+        v = np.full(n, float(v))
+    v = v.reshape(-1)
+    if v.shape[0] != n:
+        raise ValueError(f"{name} has {v.shape[0]} entries, expected {n}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} must be finite")
+    return v
+
+
+def _bounds(name, value, n):
+    if value is None:
+        return None
+    if isinstance(value, Bounds):
+        value = (value.lower, value.upper)
+    if not isinstance(value, (tuple, list)) or len(value) != 2:
+        raise TypeError(f"{name} must be a (lower, upper) pair, got {type(value).__name__}")
+    sides = []
+    for side, v, fill in (("lower", value[0], -np.inf), ("upper", value[1], np.inf)):
+        if v is None:
+            v = fill
+        try:
+            a = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError(f"{name} {side} bound must be numeric") from None
+        if a.ndim == 0:
+            a = np.full(n, float(a))
+        a = a.reshape(-1)
+        if a.shape[0] != n:
+            raise ValueError(f"{name} {side} bound has {a.shape[0]} entries, expected {n}")
+        if np.any(np.isnan(a)):
+            raise ValueError(f"{name} {side} bound contains NaN")
+        sides.append(a)
+    lo, up = sides
+    if np.any(lo == np.inf) or np.any(up == -np.inf):
+        raise ValueError(f"{name}: a lower bound of +inf or an upper bound of -inf is infeasible")
+    if np.any(lo > up):
+        i = int(np.argmax(lo > up))
+        raise ValueError(f"{name}: lower bound {lo[i]} > upper bound {up[i]} at index {i}")
+    if not np.any(np.isfinite(lo) | np.isfinite(up)):
+        return None
+    return Bounds(lo, up)
+
+
+def psd_sqrt(M):
+    """Symmetric square root ``L`` with ``L.T @ L = M`` (PSD ``M``)."""
+    w, V = np.linalg.eigh(M)
+    return (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T
+
+
+class Problem:
+    """Simultaneous MHE-MPC problem at every sample (DESIGN §2).
+
+    ``Psi = phi * Psi_E + (1 - phi) * Psi_C`` with the arrival cost
+    ``||x_{k-Ne} - xbar||^2_{P^-1}``, process noise ``||w||^2_Qe`` and output
+    residuals ``||y - h(x)||^2_Re`` over the backward window, and
+    ``||x - x_ref||^2_Qc + ||u - u_ref||^2_Rc`` plus ``||x_N - x_ref||^2_S``
+    over the forward window. ``||a||^2_M = a' M a`` (no factor 1/2).
+
+    Parameters
+    ----------
+    model : Model
+    Ne : int
+        Estimation (backward) window, >= 0 samples.
+    Nc : int
+        Control (forward) window, >= 1 samples.
+    phi : float
+        Estimation/control trade-off in [0, 1].
+    P0 : float or array_like
+        Initial arrival covariance (its inverse weights the arrival cost), PD.
+    Qe, Re : float or array_like
+        Weights of the estimated process noise (nx) and output residual (ny).
+    Qc, Rc : float or array_like
+        Control stage weights on the state (nx) and input (nu).
+    S : float, array_like or "dare"
+        Terminal weight; ``"dare"`` solves the discrete Riccati equation of
+        the model linearised at ``(x_ref, u_ref)`` with ``Qc, Rc``.
+    x_bounds, u_bounds, du_bounds, w_bounds, v_bounds, terminal_bounds : (lower, upper), optional
+        Boxes on the states (both windows), inputs, input increments, estimated
+        process noise, estimated output noise and the terminal state.
+    x_ref, u_ref : array_like, optional
+        Set point (default zero).
+    disturbance : {"none", "worst_case"}
+        Treatment of the future disturbances (DESIGN §4).
+    Qwc : float or array_like, optional
+        Weight of the maximised future disturbances (``"worst_case"`` only).
+    arrival : {"fixed", "ekf", "adaptive"}
+        Arrival-cost update (DESIGN §5).
+    """
+
+    def __init__(self, model, Ne, Nc, phi, P0, Qe, Re, Qc, Rc, S,
+                 x_bounds=None, u_bounds=None, du_bounds=None, w_bounds=None, v_bounds=None,
+                 x_ref=None, u_ref=None, disturbance="none", Qwc=None, arrival="fixed",
+                 terminal_bounds=None, arrival_options=None):
+        if not isinstance(model, Model):
+            raise TypeError(f"model must be an rtmhempc.Model, got {type(model).__name__}")
+        self.model = model
+        nx, nu, ny = model.nx, model.nu, model.ny
+        self.Ne = _positive_int("Ne", Ne, minimum=0)
+        self.Nc = _positive_int("Nc", Nc, minimum=1)
+        if isinstance(phi, bool) or not isinstance(phi, numbers.Real) or not np.isfinite(phi):
+            raise TypeError(f"phi must be a real number in [0, 1], got {phi!r}")
+        if not 0.0 <= phi <= 1.0:
+            raise ValueError(f"phi must be in [0, 1], got {phi}")
+        self.phi = float(phi)
+        self.P0 = _weight("P0", P0, nx, definite=True)
+        self.Qe = _weight("Qe", Qe, nx)
+        self.Re = _weight("Re", Re, ny)
+        self.Qc = _weight("Qc", Qc, nx)
+        self.Rc = _weight("Rc", Rc, nu)
+        self.x_ref = _vector("x_ref", x_ref, nx)
+        self.u_ref = _vector("u_ref", u_ref, nu)
+        self.x_bounds = _bounds("x_bounds", x_bounds, nx)
+        self.u_bounds = _bounds("u_bounds", u_bounds, nu)
+        self.du_bounds = _bounds("du_bounds", du_bounds, nu)
+        self.w_bounds = _bounds("w_bounds", w_bounds, nx)
+        self.v_bounds = _bounds("v_bounds", v_bounds, ny)
+        self.terminal_bounds = _bounds("terminal_bounds", terminal_bounds, nx)
+        for nm, b in (("x_ref", self.x_bounds), ("u_ref", self.u_bounds)):
+            ref = self.x_ref if nm == "x_ref" else self.u_ref
+            if b is not None and not b.contains(ref):
+                raise ValueError(f"{nm} lies outside its bounds {b}")
+        if isinstance(S, str):
+            if S != "dare":
+                raise ValueError(f"S must be a weight or 'dare', got {S!r}")
+            self.S = self._dare()
+            self.S_source = "dare"
+        else:
+            self.S = _weight("S", S, nx)
+            self.S_source = "given"
+        if disturbance not in DISTURBANCE_MODES:
+            raise ValueError(f"disturbance must be one of {DISTURBANCE_MODES}, got {disturbance!r}")
+        if disturbance != "none":
+            raise ValueError("disturbance='worst_case' is not available yet in this version; "
+                             "use disturbance='none'")
+        self.disturbance = disturbance
+        if Qwc is not None:
+            raise ValueError("Qwc is only used with disturbance='worst_case'")
+        self.Qwc = None
+        if arrival not in ARRIVAL_MODES:
+            raise ValueError(f"arrival must be one of {ARRIVAL_MODES}, got {arrival!r}")
+        if arrival != "fixed":
+            raise ValueError(f"arrival={arrival!r} is not available yet in this version; use 'fixed'")
+        self.arrival = arrival
+        if arrival_options is not None:
+            raise ValueError("arrival_options is only used with arrival='ekf' or 'adaptive'")
+        self.arrival_options = {}
+        self.P0_inv = np.linalg.inv(self.P0)
+
+    def _dare(self):
+        import control
+
+        m = self.model
+        A = np.asarray(m.F_x(self.x_ref, self.u_ref))
+        B = np.asarray(m.F_u(self.x_ref, self.u_ref))
+        try:
+            S, _, _ = control.dare(A, B, self.Qc, self.Rc)
+        except Exception as exc:
+            raise ValueError(f"S='dare': the Riccati equation at (x_ref, u_ref) has no stabilising "
+                             f"solution ({exc})") from exc
+        return 0.5 * (np.asarray(S) + np.asarray(S).T)
+
+    def replace(self, **changes):
+        """A copy of the problem with some arguments changed (validated again)."""
+        args = dict(model=self.model, Ne=self.Ne, Nc=self.Nc, phi=self.phi, P0=self.P0,
+                    Qe=self.Qe, Re=self.Re, Qc=self.Qc, Rc=self.Rc, S=self.S,
+                    x_bounds=self.x_bounds, u_bounds=self.u_bounds, du_bounds=self.du_bounds,
+                    w_bounds=self.w_bounds, v_bounds=self.v_bounds, x_ref=self.x_ref,
+                    u_ref=self.u_ref, disturbance=self.disturbance, Qwc=self.Qwc,
+                    arrival=self.arrival, terminal_bounds=self.terminal_bounds,
+                    arrival_options=self.arrival_options or None)
+        args.update(changes)
+        return Problem(**args)
+
+    def __repr__(self):
+        m = self.model
+        return (f"Problem({m.name}, Ne={self.Ne}, Nc={self.Nc}, phi={self.phi}, "
+                f"disturbance={self.disturbance!r}, arrival={self.arrival!r})")

@@ -1,0 +1,135 @@
+"""QP back ends for the condensed problem.
+
+``OSQPBackend`` keeps one OSQP workspace for the whole run: it is set up
+once with the fixed pattern and then only ``update()``d and warm-started.
+``QpsolversBackend`` sends the same QP to any solver qpsolvers knows, for
+comparisons (it has no persistent workspace).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .condense import INF
+
+__all__ = ["QPResult", "OSQPBackend", "QpsolversBackend", "make_backend", "OSQP_DEFAULTS"]
+
+OSQP_DEFAULTS = dict(eps_abs=1e-6, eps_rel=1e-6, max_iter=4000, polishing=False,
+                     warm_starting=True, verbose=False, check_termination=10)
+
+
+@dataclass
+class QPResult:
+    x: np.ndarray
+    y: np.ndarray
+    status: str          # "solved", "solved_inaccurate", "max_iter_reached", "infeasible", "failed"
+    iterations: int
+    solve_time: float    # seconds, wall clock of the solver call
+
+    @property
+    def ok(self):
+        return self.status in ("solved", "solved_inaccurate")
+
+
+_OSQP_STATUS = {"solved": "solved", "solved inaccurate": "solved_inaccurate",
+                "maximum iterations reached": "max_iter_reached",
+                "primal infeasible": "infeasible", "dual infeasible": "infeasible",
+                "primal infeasible inaccurate": "infeasible",
+                "dual infeasible inaccurate": "infeasible", "run time limit reached": "max_iter_reached"}
+
+
+class OSQPBackend:
+    """Persistent OSQP workspace with the condenser's fixed pattern."""
+
+    name = "osqp"
+
+    def __init__(self, condenser, options=None):
+        import osqp
+
+        self._osqp = osqp
+        self.condenser = condenser
+        self.options = dict(OSQP_DEFAULTS)
+        self.options.update(options or {})
+        self.solver = None
+
+    def solve(self, qp, x0=None, y0=None):
+        Px, Ax = self.condenser.values(qp)
+        if self.solver is None:
+            P, A = self.condenser.csc(qp)
+            self.solver = self._osqp.OSQP()
+            try:
+                self.solver.setup(P, qp.g, A, qp.l, qp.u, **self.options)
+            except TypeError as exc:
+                raise ValueError(f"solver_options: {exc}") from exc
+        else:
+            self.solver.update(q=qp.g, l=qp.l, u=qp.u, Px=Px, Ax=Ax)
+        if x0 is not None:
+            self.solver.warm_start(x=x0, y=y0 if y0 is not None else np.zeros(len(qp.l)))
+        t0 = time.perf_counter()
+        res = self.solver.solve()
+        dt = time.perf_counter() - t0
+        status = _OSQP_STATUS.get(res.info.status, "failed")
+        x = np.asarray(res.x, float)
+        y = np.asarray(res.y, float)
+        if status in ("solved", "solved_inaccurate") and not np.all(np.isfinite(x)):
+            status = "failed"
+        return QPResult(x, y, status, int(res.info.iter), dt)
+
+
+class QpsolversBackend:
+    """Any qpsolvers back end on the same condensed QP (no warm workspace)."""
+
+    def __init__(self, condenser, solver, options=None):
+        import qpsolvers
+
+        if solver not in qpsolvers.available_solvers:
+            raise ValueError(f"solver {solver!r} is not installed; qpsolvers has "
+                             f"{sorted(qpsolvers.available_solvers)}")
+        self._qps = qpsolvers
+        self.name = solver
+        self.condenser = condenser
+        self.options = dict(options or {})
+
+    def solve(self, qp, x0=None, y0=None):
+        import scipy.sparse as sp
+
+        lo, up = qp.l, qp.u
+        eq = (lo == up)
+        hi_rows = ~eq & (up < INF)
+        lo_rows = ~eq & (lo > -INF)
+        A = qp.A
+        G = np.vstack([A[hi_rows], -A[lo_rows]])
+        h = np.concatenate([up[hi_rows], -lo[lo_rows]])
+        problem = self._qps.Problem(sp.csc_matrix(qp.H), qp.g,
+                                    sp.csc_matrix(G) if len(h) else None, h if len(h) else None,
+                                    sp.csc_matrix(A[eq]) if eq.any() else None,
+                                    lo[eq] if eq.any() else None)
+        t0 = time.perf_counter()
+        try:
+            sol = self._qps.solve_problem(problem, solver=self.name, initvals=x0, **self.options)
+            ok = sol.found and sol.x is not None and np.all(np.isfinite(sol.x))
+        except Exception:  # a back end that raises is a failed solve, not a crash
+            sol, ok = None, False
+        dt = time.perf_counter() - t0
+        if not ok:
+            return QPResult(np.full(len(qp.g), np.nan), np.zeros(len(lo)), "failed", 0, dt)
+        # duals back to l <= Az <= u convention (y = y_upper - y_lower)
+        y = np.zeros(len(lo))
+        if sol.z is not None and len(h):
+            nh = int(hi_rows.sum())
+            y[hi_rows] += sol.z[:nh]
+            y[lo_rows] -= sol.z[nh:]
+        if sol.y is not None and eq.any():
+            y[eq] = sol.y
+        iters = int(getattr(sol, "extras", {}).get("iter", 0) or 0) if isinstance(getattr(sol, "extras", None), dict) else 0
+        return QPResult(np.asarray(sol.x, float), y, "solved", iters, dt)
+
+
+def make_backend(condenser, solver="osqp", options=None):
+    if not isinstance(solver, str):
+        raise TypeError(f"solver must be a string, got {type(solver).__name__}")
+    if solver == "osqp":
+        return OSQPBackend(condenser, options)
+    return QpsolversBackend(condenser, solver, options)

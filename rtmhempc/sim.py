@@ -1,0 +1,84 @@
+"""Closed-loop simulation of a controller against a plant model.
+
+The plant is the controller's discrete model unless another is given; the
+process disturbance enters additively after each sample, scaled by ``Ts``
+for continuous models (``x+ = F(x, u) + Ts w``: the paper's ``w`` is a rate
+inside ``dx/dt``, held over the sample), and the output noise is added to
+``h(x)``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["ClosedLoop", "closed_loop", "uniform_noise"]
+
+
+@dataclass
+class ClosedLoop:
+    """Trajectories of one closed-loop run (arrays indexed by sample)."""
+
+    t: np.ndarray
+    x: np.ndarray        # (steps+1, nx) true states
+    y: np.ndarray        # (steps, ny) measurements
+    u: np.ndarray        # (steps, nu) applied inputs
+    x_hat: np.ndarray    # (steps, nx) estimates x_{k|k}
+    info: list = field(default_factory=list)
+
+    @property
+    def mse(self):
+        """Mean over samples and states of ``|x|^2`` (regulation to zero)."""
+        return float(np.mean(self.x[1:] ** 2))
+
+    @property
+    def estimation_mse(self):
+        return float(np.mean((self.x[:-1] - self.x_hat) ** 2))
+
+    @property
+    def step_times(self):
+        return np.array([i.step_time for i in self.info])
+
+
+def uniform_noise(low, high):
+    """A noise generator ``rng, shape -> U(low, high)``."""
+    return lambda rng, n: rng.uniform(low, high, n)
+
+
+def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progress=False):
+    """Run ``steps`` samples of ``controller`` on ``plant`` from the true state ``x0``.
+
+    Parameters
+    ----------
+    controller : object with ``step(y)``, ``x_hat`` and ``last``
+    x0 : array_like (nx,)
+    steps : int
+    w, v : callable ``(rng, n) -> ndarray``, optional
+        Process (rate) and output noise generators; none by default.
+    seed : int
+        Seed of the noise generator.
+    plant : Model, optional
+        Plant model (default: the controller's model).
+    progress : bool
+        Show a progress bar.
+    """
+    model = plant if plant is not None else controller.model
+    rng = np.random.default_rng(seed)
+    nx, ny, nu = model.nx, model.ny, model.nu
+    scale = model.Ts if model.continuous else 1.0
+    X = np.zeros((steps + 1, nx)); X[0] = np.asarray(x0, float)
+    Y = np.zeros((steps, ny)); U = np.zeros((steps, nu)); XH = np.zeros((steps, nx))
+    info = []
+    it = range(steps)
+    if progress:
+        from tqdm import tqdm
+        it = tqdm(it, desc="closed loop", leave=False)
+    for k in it:
+        vk = v(rng, ny) if v is not None else np.zeros(ny)
+        Y[k] = np.asarray(model.h(X[k])).reshape(-1) + vk
+        U[k] = controller.step(Y[k])
+        XH[k] = controller.x_hat
+        info.append(controller.last)
+        wk = w(rng, nx) if w is not None else np.zeros(nx)
+        X[k + 1] = np.asarray(model.F(X[k], U[k])).reshape(-1) + scale * wk
+    return ClosedLoop(np.arange(steps + 1) * model.Ts, X, Y, U, XH, info)
