@@ -307,6 +307,7 @@ class SimultaneousController(_Base):
         Y, mask, U = w.data()
         z, qp, res, nqp, iters, st = s.solve(ne, Y, mask, U, w.prior, w.P_inv, w.u_last)
         ne_next = min(w.k + 1, w.Ne)
+        qp_status = res.status
         if z is None:   # QP failed: apply the shifted previous plan, keep the loop alive
             faults.append(f"qp_{res.status}")
             z = qp.zbar
@@ -316,13 +317,12 @@ class SimultaneousController(_Base):
         else:
             u = z[s.cond.iu0:s.cond.iu0 + s.nu].copy()
             status, costs = "ok", qp.costs(z)
+        self.solution = (ne, *s.split(z, ne))   # (ne, x_{k-ne}, w, plan) for validation
         X = s.advance(z, qp, res, ne, w.shift, ne_next)
         if w.shift:
             w.prior = X[1].copy()
         self._plan = z[s.cond.iu0:].reshape(-1, s.nu).copy()
-        return self._finish(t0, u, X[ne].copy(), status, "solved" if res is None and status == "ok"
-                            else (res.status if res is not None else "failed"),
-                            iters, nqp, st, costs, faults)
+        return self._finish(t0, u, X[ne].copy(), status, qp_status, iters, nqp, st, costs, faults)
 
 
 class IndependentController(_Base):

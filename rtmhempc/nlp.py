@@ -28,6 +28,7 @@ class _WindowNLP:
         p, mdl = problem, problem.model
         nx, nu, ny, Nc = mdl.nx, mdl.nu, mdl.ny, p.Nc
         self.ne, self.nx, self.nu, N = ne, nx, nu, ne + Nc
+        self.phi = p.phi
         X = ca.SX.sym("X", nx, N + 1)
         W = ca.SX.sym("W", nx, ne)
         U = ca.SX.sym("U", nu, Nc)
@@ -94,6 +95,12 @@ class _WindowNLP:
         self.lbx = np.concatenate([lx.ravel(), lw.ravel(), lu.ravel()])
         self.ubx = np.concatenate([ux.ravel(), uw.ravel(), uu.ravel()])
         self.N = N
+
+    def objective(self, X, W, U, par):
+        """``phi Psi_E + (1 - phi) Psi_C`` and its parts at a given trajectory."""
+        dec = np.concatenate([np.asarray(X).ravel(), np.asarray(W).ravel(), np.asarray(U).ravel()])
+        pe, pc = (float(c) for c in self.costs(dec, par))
+        return self.phi * pe + (1 - self.phi) * pc, pe, pc
 
     def split(self, sol):
         nx, nu, N, ne = self.nx, self.nu, self.N, self.ne
@@ -169,6 +176,7 @@ class NLPController(_Base):
             off = ~mask.reshape(-1)
             lbg[s:s + off.size][off], ubg[s:s + off.size][off] = -np.inf, np.inf
         x0 = self._initial_guess(nlp, ne)
+        self._last_data = (nlp, par)
         ts = time.perf_counter()
         sol = nlp.solver(x0=x0, p=par, lbx=nlp.lbx, ubx=nlp.ubx, lbg=lbg, ubg=ubg)
         st = time.perf_counter() - ts
