@@ -1,8 +1,9 @@
 """Condensing: the LTV approximation of one window as a dense QP in ``z``.
 
 ``z = [x_{k-ne}; w_{k-ne..k-1} (padded to Ne); u_{k..k+Nc-1}]``. States are
-eliminated, ``x_n = M_n z + m_n``, linearised along a nominal trajectory
-that satisfies the dynamics, so ``m_n = xbar_n - M_n zbar``. The QP is
+eliminated, ``x_n = M_n z + m_n``, linearised at the nodes of a nominal
+rollout (held inside the state box, so it may have defects where an
+unstable nominal would leave it; ``m`` carries them). The QP is
 
     min 1/2 z'Hz + g'z   s.t.  l <= A z <= u
 
@@ -26,7 +27,7 @@ import scipy.sparse as sp
 
 from .problem import psd_sqrt
 
-__all__ = ["Condenser", "CondensedQP", "INF"]
+__all__ = ["Condenser", "CondensedQP", "INF", "make_condenser"]
 
 INF = 1e30  # OSQP_INFTY: what "no bound" becomes in the QP
 
@@ -48,6 +49,7 @@ class CondensedQP:
     rC: np.ndarray
     ne: int
     zbar: np.ndarray
+    Aj: np.ndarray = None  # (nodes-1, nx, nx) stage Jacobians dF/dx of the nominal (for extensions)
 
     def states(self, z):
         """Predicted states ``x_n = M_n z + m_n`` of all window nodes (nodes x nx)."""
@@ -70,6 +72,14 @@ def _box_rows(bounds):
     return idx, lo, up
 
 
+def make_condenser(problem, role="simultaneous"):
+    """The condenser for a problem and role (the worst-case one when the problem asks for it)."""
+    if problem.disturbance == "worst_case" and role != "estimation":
+        from .worstcase import WorstCaseCondenser
+        return WorstCaseCondenser(problem, role)
+    return Condenser(problem, role)
+
+
 class Condenser:
     """Builds the condensed QP of a problem in one of three roles.
 
@@ -80,6 +90,9 @@ class Condenser:
         ``"estimation"`` is the MHE of the independent scheme (Nc = 0,
         phi = 1), ``"control"`` its MPC (Ne = 0, phi = 0, x_k pinned).
     """
+
+    #: faults of the last ``build`` (extensions report e.g. a lost concavity here)
+    step_faults = ()
 
     def __init__(self, problem, role="simultaneous"):
         if role not in ("simultaneous", "estimation", "control"):
@@ -115,6 +128,10 @@ class Condenser:
             self.blocks[name] = slice(off, off + n)
             off += n
         self.m_rows = off
+        # box of the nominal rollout: the state bounds, else a large one against overflow
+        xb = problem.x_bounds
+        self.box_lo = np.full(nx, -1e6) if xb is None else np.maximum(xb.lower, -1e6)
+        self.box_hi = np.full(nx, 1e6) if xb is None else np.minimum(xb.upper, 1e6)
         self._static_rows()
         self._pattern()
         self._keys_cache = {}
@@ -209,10 +226,12 @@ class Condenser:
         nx, nu, ny, Ne, Nc, nz = self.nx, self.nu, self.ny, self.Ne, self.Nc, self.nz
         mdl = self.problem.model
         N = ne + Nc
+        x0bar = np.clip(x0bar, self.box_lo, self.box_hi)
         Uall = np.vstack([U_applied.reshape(ne, nu), ubar.reshape(Nc, nu)])
         Wall = np.vstack([wbar.reshape(ne, nx), np.zeros((Nc, nx))])
-        X, Aj, Bj = mdl.trajectory(N)(x0bar, Uall.T, Wall.T)
+        X, Fv, Aj, Bj = mdl.trajectory(N)(x0bar, Uall.T, Wall.T, self.box_lo, self.box_hi)
         X = np.asarray(X).T                                     # (N+1, nx)
+        Fv = np.asarray(Fv).T                                   # (N, nx)
         Aj = np.asarray(Aj).reshape(nx, N, nx).transpose(1, 0, 2)
         Bj = np.asarray(Bj).reshape(nx, N, nu).transpose(1, 0, 2)
 
@@ -221,18 +240,20 @@ class Condenser:
         zbar[self.iw0:self.iw0 + ne * nx] = wbar.reshape(-1)
         zbar[self.iu0:] = ubar.reshape(-1)
 
-        # sensitivities x_n = M_n z + m_n
+        # x_{n+1} = Fv_n + A_n (x_n - X_n) [+ B_n (u_i - ubar_i) | + w_n]  =>  x_n = M_n z + m_n
         M = np.zeros((N + 1, nx, nz))
+        m = np.zeros((N + 1, nx))
         M[0, :, :nx] = np.eye(nx)
         for n in range(N):
             M[n + 1] = Aj[n] @ M[n]
+            m[n + 1] = Aj[n] @ (m[n] - X[n]) + Fv[n]
             if n < ne:
                 c = self.iw0 + n * nx
                 M[n + 1, :, c:c + nx] += np.eye(nx)
             else:
                 c = self.iu0 + (n - ne) * nu
                 M[n + 1, :, c:c + nu] += Bj[n]
-        m = X - np.einsum("nxz,z->nx", M, zbar)
+                m[n + 1] -= Bj[n] @ ubar[n - ne]
 
         H = np.zeros((nz, nz))
         g = np.zeros(nz)
@@ -244,7 +265,8 @@ class Condenser:
             hX = np.asarray(hX).T
             C = np.asarray(C).reshape(ny, ne + 1, nx).transpose(1, 0, 2)
             CM = np.einsum("nyx,nxz->nyz", C, M[:ne + 1])
-            rho = np.where(np.isfinite(Y), Y, 0.0) - hX + np.einsum("nyz,z->ny", CM, zbar)
+            rho = (np.where(np.isfinite(Y), Y, 0.0) - hX
+                   - np.einsum("nyx,nx->ny", C, m[:ne + 1] - X[:ne + 1]))
             if Y_mask is not None and not Y_mask.all():
                 CM = CM * Y_mask[:, :, None]
                 rho = rho * Y_mask
@@ -279,7 +301,7 @@ class Condenser:
             H[c:c + nx, c:c + nx] += np.eye(nx)
 
         A, lo, up = self._constraints(ne, M, m, CM, rho, u_prev, x_pin, Y_mask)
-        return CondensedQP(H, g, A, lo, up, M, m, JE, rE, JC, rC, ne, zbar)
+        return CondensedQP(H, g, A, lo, up, M, m, JE, rE, JC, rC, ne, zbar, Aj)
 
     def _constraints(self, ne, M, m, CM, rho, u_prev, x_pin, Y_mask=None):
         Ne, Nc, nz = self.Ne, self.Nc, self.nz
@@ -335,6 +357,14 @@ class Condenser:
             lo[b] = x_pin
             up[b] = x_pin
         return A, lo, up
+
+    def warm_primal(self, qp):
+        """Primal warm start of the solver for this QP (the nominal ``z``)."""
+        return qp.zbar
+
+    def primal(self, x, qp):
+        """The ``z`` part of a solver solution (identity here; extensions add variables)."""
+        return x
 
     # -- warm start of the dual ------------------------------------------------
     def _row_keys(self, ne):

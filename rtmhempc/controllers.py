@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .condense import Condenser
+from .condense import make_condenser
 from .qp import make_backend
 
 __all__ = ["StepInfo", "SimultaneousController", "IndependentController", "check_measurement"]
@@ -138,7 +138,7 @@ class _LTVSolver:
     """One condenser + one QP workspace + the nominal (shifted) solution."""
 
     def __init__(self, problem, role, solver, options, sqp_iterations, sqp_tol):
-        self.cond = Condenser(problem, role)
+        self.cond = make_condenser(problem, role)
         self.backend = make_backend(self.cond, solver, options)
         self.sqp_iterations, self.sqp_tol = sqp_iterations, sqp_tol
         c = self.cond
@@ -168,16 +168,17 @@ class _LTVSolver:
         x0bar, wbar, ubar = self.x0bar, self.wbar, self.ubar
         for it in range(self.sqp_iterations):
             qp = c.build(ne, x0bar, wbar, ubar, Y, U, prior, P_inv, u_prev, x_pin, mask)
-            res = self.backend.solve(qp, qp.zbar, y0)
+            res = self.backend.solve(qp, c.warm_primal(qp), y0)
             iters += res.iterations
             solve_time += res.solve_time
             if not res.ok:
                 return None, qp, res, it + 1, iters, solve_time
             y0 = res.y
-            x0bar, wbar, ubar = self.split(res.x, ne)
-            if it + 1 < self.sqp_iterations and np.max(np.abs(res.x - qp.zbar)) <= self.sqp_tol:
+            z = c.primal(res.x, qp)
+            x0bar, wbar, ubar = self.split(z, ne)
+            if it + 1 < self.sqp_iterations and np.max(np.abs(z - qp.zbar)) <= self.sqp_tol:
                 break
-        return res.x, qp, res, it + 1, iters, solve_time
+        return z, qp, res, it + 1, iters, solve_time
 
     def advance(self, z, qp, res, ne, shift, ne_next):
         """Shift the solution into the next step's nominal (and remember the dual)."""
@@ -315,7 +316,8 @@ class SimultaneousController(_Base):
             status, costs = "fallback", (np.nan, np.nan)
             res = None
         else:
-            u = z[s.cond.iu0:s.cond.iu0 + s.nu].copy()
+            # project onto U and dU: the QP meets them only to its tolerance
+            u = self._clip_input(z[s.cond.iu0:s.cond.iu0 + s.nu], w.u_last)
             status, costs = "ok", qp.costs(z)
         self.solution = (ne, *s.split(z, ne))   # (ne, x_{k-ne}, w, plan) for validation
         X = s.advance(z, qp, res, ne, w.shift, ne_next)
@@ -374,7 +376,7 @@ class IndependentController(_Base):
             zc, rc, status, qp_status = qc.zbar, None, "fallback", "failed"
             u = self._clip_input(mpc.ubar[0], w.u_last)
         else:
-            u = zc[mpc.cond.iu0:mpc.cond.iu0 + mpc.nu].copy()
+            u = self._clip_input(zc[mpc.cond.iu0:mpc.cond.iu0 + mpc.nu], w.u_last)
         costs = (qe.costs(ze)[0], qc.costs(zc)[1]) if status == "ok" else (np.nan, np.nan)
         self._plan = zc[mpc.cond.iu0:].reshape(-1, mpc.nu).copy()
         mpc.advance(zc, qc, rc, 0, 1, 0)

@@ -128,29 +128,36 @@ class Model:
     def trajectory(self, N):
         """Compiled window function for ``N`` stages (cached).
 
-        ``(x0, U, W) -> (X, A, B)`` with ``U`` (nu x N), ``W`` (nx x N): the
-        rollout ``x_{j+1} = F(x_j, u_j) + w_j`` at ``X`` (nx x N+1) and the
-        Jacobians ``A_j = dF/dx``, ``B_j = dF/du`` at each stage, horizontally
-        stacked (nx x nx*N, nx x nu*N).
+        ``(x0, U, W, lo, hi) -> (X, Fv, A, B)`` with ``U`` (nu x N), ``W``
+        (nx x N): the rollout ``x_{j+1} = clip(F(x_j, u_j) + w_j, lo, hi)``
+        at ``X`` (nx x N+1), ``Fv_j = F(x_j, u_j)`` and the Jacobians
+        ``A_j = dF/dx``, ``B_j = dF/du`` at each node, horizontally stacked.
+        The clip keeps the nominal of an unstable model finite (a node that
+        leaves the state box is held on it); inside the box it is a no-op.
         """
         key = ("traj", N)
         if key not in self._traj_cache:
             x0 = ca.SX.sym("x0", self.nx)
             U = ca.SX.sym("U", self.nu, N)
             W = ca.SX.sym("W", self.nx, N)
+            lo = ca.SX.sym("lo", self.nx)
+            hi = ca.SX.sym("hi", self.nx)
             fab = ca.Function("fab", [self.x_sym, self.u_sym],
                               [self.F_expr, ca.jacobian(self.F_expr, self.x_sym),
                                ca.jacobian(self.F_expr, self.u_sym)])
-            xs, As, Bs = [x0], [], []
+            xs, Fs, As, Bs = [x0], [], [], []
             for j in range(N):
                 xn, Aj, Bj = fab(xs[-1], U[:, j])
-                xs.append(xn + W[:, j])
+                xs.append(ca.fmin(ca.fmax(xn + W[:, j], lo), hi))
+                Fs.append(xn)
                 As.append(Aj)
                 Bs.append(Bj)
             X = ca.horzcat(*xs)
-            A = ca.horzcat(*As) if N else ca.SX(self.nx, 0)
-            B = ca.horzcat(*Bs) if N else ca.SX(self.nx, 0)
-            self._traj_cache[key] = ca.Function(f"traj{N}", [x0, U, W], [X, A, B])
+            empty = lambda n: ca.SX(self.nx, 0)  # noqa: E731
+            Fv = ca.horzcat(*Fs) if N else empty(0)
+            A = ca.horzcat(*As) if N else empty(0)
+            B = ca.horzcat(*Bs) if N else empty(0)
+            self._traj_cache[key] = ca.Function(f"traj{N}", [x0, U, W, lo, hi], [X, Fv, A, B])
         return self._traj_cache[key]
 
     def outputs(self, N):
@@ -166,7 +173,8 @@ class Model:
         U = np.atleast_2d(np.asarray(U, float))
         N = U.shape[0]
         W = np.zeros((N, self.nx)) if W is None else np.atleast_2d(np.asarray(W, float))
-        X = self.trajectory(N)(np.asarray(x0, float), U.T, W.T)[0]
+        big = np.full(self.nx, np.inf)
+        X = self.trajectory(N)(np.asarray(x0, float), U.T, W.T, -big, big)[0]
         return np.asarray(X).T
 
     def __repr__(self):

@@ -185,7 +185,7 @@ class NLPController(_Base):
         ok = bool(stats.get("success")) and np.all(np.isfinite(zsol))
         X, W, U = nlp.split(zsol)
         if ok:
-            u = U[0].copy()
+            u = self._clip_input(U[0], w.u_last)
             costs = tuple(float(c) for c in nlp.costs(zsol, par))
             status = "ok"
             self._guess = (X, W, U)

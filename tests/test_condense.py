@@ -1,0 +1,111 @@
+"""The condensed QP equals an independent sparse formulation (states as variables) in CVXPY."""
+import cvxpy as cp
+import numpy as np
+import pytest
+
+import rtmhempc as rm
+from rtmhempc.condense import Condenser
+from rtmhempc.qp import OSQPBackend
+
+from conftest import TIGHT_OSQP
+
+
+def _problem():
+    return rm.examples.van_der_pol_problem(
+        eps=1.0, Ne=4, Nc=5, phi=0.7,
+        x_bounds=([-5, -0.6], [5, 5]), u_bounds=(-1.0, 1.0), du_bounds=(-0.5, 0.5),
+        w_bounds=(-0.3, 0.3), v_bounds=(-0.2, 0.2), terminal_bounds=(-0.5, 0.5),
+        x_ref=[0.1, 0.0])
+
+
+def _sparse_solution(p, ne, x0bar, wbar, ubar, Y, Ua, prior, Pinv, u_prev, mask):
+    """The same LTV QP with the states as variables, linearised independently."""
+    m, Nc = p.model, p.Nc
+    nx, nu = m.nx, m.nu
+    N = ne + Nc
+    Uall = np.vstack([Ua, ubar])
+    Wall = np.vstack([wbar, np.zeros((Nc, nx))])
+    xb = [x0bar]
+    for n in range(N):
+        xb.append(np.asarray(m.F(xb[n], Uall[n])).ravel() + Wall[n])
+    x = cp.Variable((N + 1, nx)); w = cp.Variable((ne, nx)) if ne else None; u = cp.Variable((Nc, nu))
+    cons, psiE, psiC = [], 0, 0
+    for n in range(N):
+        A = np.asarray(m.F_x(xb[n], Uall[n])); B = np.asarray(m.F_u(xb[n], Uall[n]))
+        Fb = np.asarray(m.F(xb[n], Uall[n])).ravel()
+        if n < ne:
+            cons.append(x[n + 1] == Fb + A @ (x[n] - xb[n]) + w[n])
+        else:
+            i = n - ne
+            cons.append(x[n + 1] == Fb + A @ (x[n] - xb[n]) + B @ (u[i] - ubar[i]))
+    psiE += cp.quad_form(x[0] - prior, Pinv)
+    for j in range(ne):
+        psiE += cp.quad_form(w[j], p.Qe)
+        cons += [w[j] >= p.w_bounds.lower, w[j] <= p.w_bounds.upper]
+    for j in range(ne + 1):
+        C = np.asarray(m.h_x(xb[j])); hb = np.asarray(m.h(xb[j])).ravel()
+        v = cp.multiply(mask[j].astype(float), np.where(mask[j], Y[j], 0.0) - hb - C @ (x[j] - xb[j]))
+        psiE += cp.quad_form(v, p.Re)
+        if mask[j].all():
+            cons += [v >= p.v_bounds.lower, v <= p.v_bounds.upper]
+    for i in range(Nc):
+        psiC += cp.quad_form(x[ne + i] - p.x_ref, p.Qc) + cp.quad_form(u[i] - p.u_ref, p.Rc)
+        cons += [u[i] >= p.u_bounds.lower, u[i] <= p.u_bounds.upper]
+        du = u[i] - (u[i - 1] if i else u_prev)
+        cons += [du >= p.du_bounds.lower, du <= p.du_bounds.upper]
+    psiC += cp.quad_form(x[N] - p.x_ref, p.S)
+    cons += [x >= np.tile(p.x_bounds.lower, (N + 1, 1)), x <= np.tile(p.x_bounds.upper, (N + 1, 1))]
+    cons += [x[N] >= p.terminal_bounds.lower, x[N] <= p.terminal_bounds.upper]
+    prob = cp.Problem(cp.Minimize(p.phi * psiE + (1 - p.phi) * psiC), cons)
+    prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
+    assert prob.status == "optimal"
+    return x.value[0], (w.value if ne else np.zeros((0, nx))), u.value, x.value
+
+
+@pytest.mark.parametrize("ne,missing", [(4, False), (2, False), (0, False), (4, True)])
+def test_condensed_equals_sparse(ne, missing):
+    p = _problem()
+    rng = np.random.default_rng(ne + 10 * missing)
+    nx, nu, ny, Nc = 2, 1, 1, p.Nc
+    x0bar = np.array([0.4, -0.2]) + 0.05 * rng.standard_normal(2)
+    wbar = 0.02 * rng.standard_normal((ne, nx))
+    ubar = 0.1 * rng.standard_normal((Nc, nu))
+    Ua = 0.3 * rng.standard_normal((ne, nu))
+    Xtrue = p.model.simulate(x0bar + 0.05, np.vstack([Ua, ubar]))
+    Y = np.array([np.asarray(p.model.h(Xtrue[j])).ravel() for j in range(ne + 1)]) \
+        + 0.01 * rng.standard_normal((ne + 1, ny))
+    mask = np.ones((ne + 1, ny), bool)
+    if missing:
+        mask[1] = False
+        Y[1] = np.nan
+    prior = x0bar + 0.1
+    Pinv = np.diag([2.0, 3.0])
+    u_prev = np.array([0.05])
+
+    cond = Condenser(p)
+    qp = cond.build(ne, x0bar, wbar, ubar, Y, Ua, prior, Pinv, u_prev, Y_mask=mask)
+    res = OSQPBackend(cond, TIGHT_OSQP).solve(qp)
+    assert res.status == "solved"
+    x0s, ws, us, Xs = _sparse_solution(p, ne, x0bar, wbar, ubar, Y, Ua, prior, Pinv, u_prev, mask)
+    z = res.x
+    np.testing.assert_allclose(z[:nx], x0s, atol=1e-6)
+    np.testing.assert_allclose(z[nx:nx + ne * nx].reshape(ne, nx), ws, atol=1e-6)
+    np.testing.assert_allclose(z[cond.iu0:].reshape(Nc, nu), us, atol=1e-6)
+    np.testing.assert_allclose(qp.states(z), Xs, atol=1e-6)
+    # padded w of a short window stay at zero
+    np.testing.assert_allclose(z[nx + ne * nx:cond.iu0], 0.0, atol=1e-9)
+
+
+def test_pattern_is_fixed_across_window_lengths():
+    p = _problem()
+    cond = Condenser(p)
+    sizes = set()
+    for ne in range(p.Ne + 1):
+        qp = cond.build(ne, np.zeros(2), np.zeros((ne, 2)), np.zeros((p.Nc, 1)), np.zeros((ne + 1, 1)),
+                        np.zeros((ne, 1)), np.zeros(2), np.eye(2), np.zeros(1))
+        assert qp.A.shape == (cond.m_rows, cond.nz)
+        # every nonzero lies inside the fixed pattern
+        S = np.zeros_like(qp.A, bool); S[cond.A_rows, cond.A_cols] = True
+        assert not np.any((qp.A != 0) & ~S)
+        sizes.add(len(cond.values(qp)[1]))
+    assert len(sizes) == 1
