@@ -1,0 +1,88 @@
+"""One closed-loop run with failure bookkeeping (shared by both examples).
+
+Same plant convention as :func:`rtmhempc.sim.closed_loop`: ``y_k = h(x_k) + v_k``,
+``u_k = ctrl.step(y_k)``, ``x_{k+1} = F(x_k, u_k) + Ts w_k`` (``w`` is a rate
+held over the sample), noise drawn in the order v_k, w_k from one generator.
+Two additions the Monte Carlo needs:
+
+* the run stops when the true state leaves ``|x|_inf <= diverge_at`` or
+  becomes non-finite (the cubic plant of example 1 escapes in finite time);
+  the remaining samples are NaN and the run is marked ``diverged``;
+* once the controller returns a non-finite estimate it cannot recover (its
+  nominal trajectory is NaN); from then on the plant runs open loop
+  (``u = 0``) and the run is marked ``dead_at = k``. That keeps the cost of
+  the failure in the MSE without spending 4000 OSQP iterations per step.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+import rtmhempc as rm
+
+__all__ = ["METHODS", "make_controller", "run_loop"]
+
+METHODS = ("simultaneous", "independent", "nlp")
+
+
+def make_controller(method, problem, x_prior):
+    if method == "simultaneous":
+        return rm.SimultaneousController(problem, x_prior)
+    if method == "independent":
+        return rm.IndependentController(problem, x_prior)
+    if method == "nlp":
+        return rm.NLPController(problem, x_prior)
+    raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+
+
+def run_loop(ctrl, x0, steps, w, v, rng, diverge_at=np.inf, plan_states=False):
+    """Run ``steps`` samples; returns a dict of arrays and failure counters.
+
+    ``w(rng, nx)`` and ``v(rng, ny)`` draw the noises. With ``plan_states`` the
+    predicted terminal state ``x_{k+Nc|k}`` of each step is kept as well.
+    """
+    model = ctrl.model
+    nx, ny, nu = model.nx, model.ny, model.nu
+    scale = model.Ts if model.continuous else 1.0
+    X = np.full((steps + 1, nx), np.nan); X[0] = np.asarray(x0, float)
+    Y = np.full((steps, ny), np.nan); U = np.full((steps, nu), np.nan)
+    XH = np.full((steps, nx), np.nan); T = np.full(steps, np.nan)
+    XN = np.full((steps, nx), np.nan) if plan_states else None
+    fallback, dead_at, diverged, iters = 0, None, False, 0
+    for k in range(steps):
+        vk = v(rng, ny)
+        Y[k] = np.asarray(model.h(X[k]), float).reshape(-1) + vk
+        if dead_at is None:
+            t0 = time.perf_counter()
+            U[k] = ctrl.step(Y[k])
+            T[k] = time.perf_counter() - t0
+            XH[k] = ctrl.x_hat
+            info = ctrl.last
+            iters += int(info.iterations)
+            if info.status != "ok":
+                fallback += 1
+            if not np.all(np.isfinite(XH[k])) or not np.all(np.isfinite(U[k])):
+                dead_at = k
+                U[k] = 0.0
+            elif plan_states:
+                XN[k] = model.simulate(XH[k], ctrl.plan)[-1]
+        else:
+            U[k] = 0.0
+        wk = w(rng, nx)
+        X[k + 1] = np.asarray(model.F(X[k], U[k]), float).reshape(-1) + scale * wk
+        if not np.all(np.isfinite(X[k + 1])) or np.max(np.abs(X[k + 1])) > diverge_at:
+            diverged = True
+            if not np.all(np.isfinite(X[k + 1])):
+                X[k + 1] = np.nan
+            break
+    return dict(x=X, y=Y, u=U, x_hat=XH, step_time=T, x_terminal=XN, fallback=fallback,
+                dead_at=dead_at, diverged=diverged, iterations=iters, steps_run=k + 1)
+
+
+def timing_summary(step_time):
+    st = step_time[np.isfinite(step_time)]
+    if st.size == 0:
+        return dict(mean_step_s=None, median_step_s=None, max_step_s=None, total_s=0.0)
+    return dict(mean_step_s=float(st.mean()), median_step_s=float(np.median(st)),
+                max_step_s=float(st.max()), total_s=float(st.sum()))
