@@ -107,6 +107,7 @@ class _Window:
         u_prev = np.zeros(self.nu) if u_prev is None else _vector_arg("u_prev", u_prev, self.nu)
         if not np.all(np.isfinite(u_prev)):
             raise ValueError("u_prev must be finite")
+        self.x_prior0, self.u_prev0 = x_prior.copy(), u_prev.copy()   # what reset() returns to
         self.k = 0
         self.Y, self.mask, self.U = [], [], []
         self.prior = x_prior.copy()
@@ -149,6 +150,7 @@ class _LTVSolver:
         self.wbar = np.zeros((0, self.nx))
         self.ubar = np.tile(ubar, (self.cond.Nc, 1))
         self.y_prev, self.ne_prev = None, None
+        self.backend.reset()
 
     def split(self, z, ne):
         c = self.cond
@@ -289,9 +291,9 @@ class SimultaneousController(_Base):
         self.reset()
 
     def reset(self, x_prior=None, u_prev=None):
-        """Start again from sample 0 with a new prior (default: the same one)."""
+        """Start again from sample 0, with a new prior and ``u_{-1}`` (default: the initial ones)."""
         w = self.window
-        w.reset(w.prior if x_prior is None else x_prior, w.u_last if u_prev is None else u_prev)
+        w.reset(w.x_prior0 if x_prior is None else x_prior, w.u_prev0 if u_prev is None else u_prev)
         self.solver.reset(w.prior, self._clip_input(w.u_last, w.u_last))
         self._x_hat = w.prior.copy()
         self._plan = self.solver.ubar.copy()
@@ -343,9 +345,9 @@ class IndependentController(_Base):
         self.reset()
 
     def reset(self, x_prior=None, u_prev=None):
-        """Start again from sample 0 with a new prior (default: the same one)."""
+        """Start again from sample 0, with a new prior and ``u_{-1}`` (default: the initial ones)."""
         w = self.window
-        w.reset(w.prior if x_prior is None else x_prior, w.u_last if u_prev is None else u_prev)
+        w.reset(w.x_prior0 if x_prior is None else x_prior, w.u_prev0 if u_prev is None else u_prev)
         u0 = self._clip_input(w.u_last, w.u_last)
         self.mhe.reset(w.prior, u0)
         self.mpc.reset(w.prior, u0)

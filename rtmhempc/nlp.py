@@ -137,9 +137,9 @@ class NLPController(_Base):
         return self._nlps[ne]
 
     def reset(self, x_prior=None, u_prev=None):
-        """Start again from sample 0 with a new prior (default: the same one)."""
+        """Start again from sample 0, with a new prior and ``u_{-1}`` (default: the initial ones)."""
         w = self.window
-        w.reset(w.prior if x_prior is None else x_prior, w.u_last if u_prev is None else u_prev)
+        w.reset(w.x_prior0 if x_prior is None else x_prior, w.u_prev0 if u_prev is None else u_prev)
         Nc, nu = self.problem.Nc, self.model.nu
         self._guess = None
         self._x_hat = w.prior.copy()

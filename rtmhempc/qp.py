@@ -54,6 +54,11 @@ class OSQPBackend:
         self.options.update(options or {})
         self.solver = None
 
+    def reset(self):
+        """Back to the initial step size so a restarted run repeats the first one."""
+        if self.solver is not None:
+            self.solver._solver.update_rho(self.options.get("rho", 0.1))
+
     def solve(self, qp, x0=None, y0=None):
         Px, Ax = self.condenser.values(qp)
         if self.solver is None:
@@ -68,7 +73,7 @@ class OSQPBackend:
         if x0 is not None:
             self.solver.warm_start(x=x0, y=y0 if y0 is not None else np.zeros(len(qp.l)))
         t0 = time.perf_counter()
-        res = self.solver.solve()
+        res = self.solver.solve(raise_error=False)
         dt = time.perf_counter() - t0
         status = _OSQP_STATUS.get(res.info.status, "failed")
         x = np.asarray(res.x, float)
@@ -91,6 +96,9 @@ class QpsolversBackend:
         self.name = solver
         self.condenser = condenser
         self.options = dict(options or {})
+
+    def reset(self):
+        pass
 
     def solve(self, qp, x0=None, y0=None):
         import scipy.sparse as sp

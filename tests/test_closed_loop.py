@@ -77,7 +77,8 @@ def test_reset_restarts_identically(vdp_problem):
 def test_qpsolvers_backend_matches_osqp(vdp_problem):
     w, v = vdp_noise()
     tight = rm.SimultaneousController(vdp_problem, [0, 0], solver_options=TIGHT_OSQP)
-    other = rm.SimultaneousController(vdp_problem, [0, 0], solver="clarabel")
+    other = rm.SimultaneousController(vdp_problem, [0, 0], solver="clarabel",
+                                     solver_options=dict(tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10))
     r1 = rm.closed_loop(tight, [1.5, -1.0], 30, w=w, v=v, seed=2)
     r2 = rm.closed_loop(other, [1.5, -1.0], 30, w=w, v=v, seed=2)
     np.testing.assert_allclose(r1.u, r2.u, atol=1e-5)
