@@ -97,6 +97,8 @@ def _bounds(name, value, n):
     for side, v, fill in (("lower", value[0], -np.inf), ("upper", value[1], np.inf)):
         if v is None:
             v = fill
+        elif isinstance(v, (list, tuple)):
+            v = [fill if e is None else e for e in v]   # None per entry: no bound there
         try:
             a = np.asarray(v, dtype=float)
         except (TypeError, ValueError):
@@ -208,21 +210,28 @@ class Problem:
             self.S_source = "given"
         if disturbance not in DISTURBANCE_MODES:
             raise ValueError(f"disturbance must be one of {DISTURBANCE_MODES}, got {disturbance!r}")
-        if disturbance != "none":
-            raise ValueError("disturbance='worst_case' is not available yet in this version; "
-                             "use disturbance='none'")
         self.disturbance = disturbance
-        if Qwc is not None:
-            raise ValueError("Qwc is only used with disturbance='worst_case'")
-        self.Qwc = None
+        if disturbance == "none":
+            if Qwc is not None:
+                raise ValueError("Qwc is only used with disturbance='worst_case'")
+            self.Qwc = None
+        else:
+            if Qwc is None:
+                raise ValueError("disturbance='worst_case' needs Qwc, the weight of the "
+                                 "maximised future disturbances")
+            self.Qwc = _weight("Qwc", Qwc, nx, definite=True)
+            from .worstcase import check_qwc
+            check_qwc(self)
         if arrival not in ARRIVAL_MODES:
             raise ValueError(f"arrival must be one of {ARRIVAL_MODES}, got {arrival!r}")
-        if arrival != "fixed":
-            raise ValueError(f"arrival={arrival!r} is not available yet in this version; use 'fixed'")
         self.arrival = arrival
-        if arrival_options is not None:
-            raise ValueError("arrival_options is only used with arrival='ekf' or 'adaptive'")
-        self.arrival_options = {}
+        if arrival == "fixed":
+            if arrival_options:
+                raise ValueError("arrival_options is only used with arrival='ekf' or 'adaptive'")
+            self.arrival_options = {}
+        else:
+            from .arrival import arrival_options as _arrival_options
+            self.arrival_options = _arrival_options(self, arrival, arrival_options)
         self.P0_inv = np.linalg.inv(self.P0)
 
     def _dare(self):
