@@ -212,6 +212,27 @@ class _Base:
         self.window = _Window(problem, x_prior, u_prev)
         self.last = None
 
+    def _arrival_step(self, x_first, u_first):
+        """Next arrival weight (DESIGN §5); nothing for ``arrival="fixed"``."""
+        if self.problem.arrival == "fixed":
+            return
+        from .arrival import update
+
+        w = self.window
+        Y, mask, _ = w.data()
+        w.P_inv, self.arrival_info = update(self.problem, w.P_inv, x_first, w.prior, Y[0],
+                                            mask[0], u_first)
+
+    @property
+    def worst_case_w(self):
+        """Maximising future disturbances ``w_{k..k+Nc-1|k}`` (Nc x nx) of the last step.
+
+        Zero unless ``disturbance="worst_case"`` (and zero for a step that
+        lost concavity, see ``last.faults``).
+        """
+        wc = getattr(self, "_worst_case_w", None)
+        return np.zeros((self.problem.Nc, self.model.nx)) if wc is None else wc.copy()
+
     @property
     def x_hat(self):
         """Current estimate ``x_{k|k}`` (the prior before the first step)."""
@@ -322,8 +343,12 @@ class SimultaneousController(_Base):
             u = self._clip_input(z[s.cond.iu0:s.cond.iu0 + s.nu], w.u_last)
             status, costs = "ok", qp.costs(z)
         self.solution = (ne, *s.split(z, ne))   # (ne, x_{k-ne}, w, plan) for validation
+        faults.extend(s.cond.step_faults)
+        if self.problem.disturbance == "worst_case":
+            self._worst_case_w = getattr(qp, "wc_w", None) if status == "ok" else None
         X = s.advance(z, qp, res, ne, w.shift, ne_next)
         if w.shift:
+            self._arrival_step(X[0], U[0] if ne else u)
             w.prior = X[1].copy()
         self._plan = z[s.cond.iu0:].reshape(-1, s.nu).copy()
         return self._finish(t0, u, X[ne].copy(), status, qp_status, iters, nqp, st, costs, faults)
@@ -369,6 +394,7 @@ class IndependentController(_Base):
         Xe = self.mhe.advance(ze, qe, re, ne, w.shift, ne_next)
         x_hat = Xe[ne].copy()
         if w.shift:
+            self._arrival_step(Xe[0], U[0] if ne else w.u_last)
             w.prior = Xe[1].copy()
         zc, qc, rc, n2, it2, st2 = self.mpc.solve(0, Y[:0], mask[:0], U[:0], x_hat, w.P_inv,
                                                   w.u_last, x_pin=x_hat)
@@ -379,6 +405,9 @@ class IndependentController(_Base):
             u = self._clip_input(mpc.ubar[0], w.u_last)
         else:
             u = self._clip_input(zc[mpc.cond.iu0:mpc.cond.iu0 + mpc.nu], w.u_last)
+        faults.extend(mpc.cond.step_faults)
+        if self.problem.disturbance == "worst_case":
+            self._worst_case_w = getattr(qc, "wc_w", None) if rc is not None else None
         costs = (qe.costs(ze)[0], qc.costs(zc)[1]) if status == "ok" else (np.nan, np.nan)
         self._plan = zc[mpc.cond.iu0:].reshape(-1, mpc.nu).copy()
         mpc.advance(zc, qc, rc, 0, 1, 0)

@@ -1,0 +1,381 @@
+"""The max over future disturbances (DESIGN §4): ``disturbance="worst_case"``.
+
+On the control window the paper maximises ``Psi_C`` over the future
+disturbances ``w_0..w_{Nc-1}`` with the penalty ``-||w||^2_Qwc``. In the LTV
+approximation the control states are affine in them,
+``x = M z + Gamma_w w + m`` (``x_{i+1} = A_i x_i + B_i u_i + w_i``), so with
+``e = JC z - rC`` (the control residual at ``w = 0``) and ``G`` the rows of
+``Gamma_w`` weighted like ``JC``,
+
+    Psi_C(z, w) = |e + G w|^2 - w' Qwc_blk w = e'e + 2 e'G w - w' H_w w,
+    H_w = Qwc_blk - Gamma_w' Qbar Gamma_w     (Qbar = blkdiag(Qc, ..., Qc, S)).
+
+``(1 - phi)`` multiplies both terms, so concavity does not depend on phi:
+the inner max is strictly concave iff ``H_w > 0``.
+
+* No W bound: ``w*(z) = H_w^-1 G' e`` and ``max_w Psi_C = e' (I + G H_w^-1 G') e``;
+  the condensed QP in ``z`` keeps its size and pattern, only ``H`` and ``g``
+  change (Schur complement).
+* A W box ``wl <= w <= wu``: Lagrange (Wolfe) duality of the concave box QP.
+  With multipliers ``lam+ >= 0`` (upper sides) and ``lam- >= 0`` (lower
+  sides), ``max_w = min_{w, lam} e'e + w'H_w w + lam+'wu - lam-'wl`` subject to
+  the stationarity ``H_w w = G'e - lam+/2 + lam-/2``; the min over ``z`` of
+  that is one convex QP in ``(z, w, lam+, lam-)`` (the redundant box rows on
+  ``w`` are kept for the solver's sake). At its solution ``w`` is the true
+  maximiser for the returned ``z`` (strong duality, unique maximiser).
+
+State and terminal boxes on the control window are imposed on the nominal
+(``w = 0``) prediction, as in the default mode: the maximiser shapes the
+cost, it does not tighten the constraints (no tubes). The linearisation is
+the default one (nominal rollout with ``w = 0`` on the control window).
+
+Concavity is checked when the ``Problem`` is built, at the model linearised at
+``(x_ref, u_ref)`` (:func:`concavity`), and again at every step at that
+step's linearisation; a step that loses it is solved without the maximiser
+(``w = 0``) and reports ``"worst_case_nonconcave"`` in ``ctrl.last.faults``.
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sp
+
+from .condense import INF, Condenser, CondensedQP
+from .problem import psd_sqrt
+
+__all__ = ["WorstCaseCondenser", "WorstCaseQP", "concavity", "gamma_w", "check_qwc",
+           "inner_max", "nlp_worst_case"]
+
+#: relative margin below which H_w counts as not positive definite
+CONCAVITY_TOL = 1e-9
+
+
+def gamma_w(A_list, nx):
+    """``Gamma_w``: ``(Nc+1, nx, Nc*nx)``, ``d x_i / d w`` on the control window.
+
+    ``A_list`` holds the stage Jacobians ``A_0..A_{Nc-1}`` of the control window.
+    """
+    Nc = len(A_list)
+    Gam = np.zeros((Nc + 1, nx, Nc * nx))
+    for i in range(1, Nc + 1):
+        Gam[i] = A_list[i - 1] @ Gam[i - 1]
+        Gam[i][:, (i - 1) * nx:i * nx] += np.eye(nx)
+    return Gam
+
+
+def _weighted_rows(Gam, LQc, LS, nu):
+    """``G``: the w-columns of the control residual rows ``[Jx; JS; Ju]``."""
+    Nc = Gam.shape[0] - 1
+    nw = Gam.shape[2]
+    Gx = np.einsum("ab,nbw->naw", LQc, Gam[:Nc]).reshape(-1, nw)
+    return np.vstack([Gx, LS @ Gam[Nc], np.zeros((Nc * nu, nw))])
+
+
+def concavity(problem, A_list=None):
+    """``(H_w, G, Qwc_blk)`` for the problem, at ``A_list`` or at ``(x_ref, u_ref)``."""
+    m = problem.model
+    nx, Nc = m.nx, problem.Nc
+    if A_list is None:
+        A = np.asarray(m.F_x(problem.x_ref, problem.u_ref))
+        A_list = [A] * Nc
+    Gam = gamma_w(A_list, nx)
+    G = _weighted_rows(Gam, psd_sqrt(problem.Qc), psd_sqrt(problem.S), m.nu)
+    Qblk = np.kron(np.eye(Nc), problem.Qwc)
+    return Qblk - G.T @ G, G, Qblk
+
+
+def check_qwc(problem):
+    """Raise ``ValueError`` when ``Qwc`` does not make the inner max concave at the reference.
+
+    The message gives the smallest factor ``c`` such that ``c * Qwc`` works.
+    """
+    Hw, G, Qblk = concavity(problem)
+    emin = float(np.linalg.eigvalsh(Hw).min())
+    scale = max(1.0, float(np.abs(np.linalg.eigvalsh(Qblk)).max()))
+    if emin > CONCAVITY_TOL * scale:
+        return emin
+    Li = np.linalg.inv(np.linalg.cholesky(Qblk))
+    T = Li @ (G.T @ G) @ Li.T
+    cmin = float(np.linalg.eigvalsh(0.5 * (T + T.T)).max())
+    sug = problem.Qwc * cmin * 1.01
+    sug_s = f"{sug[0, 0]:.4g}" if np.allclose(sug, sug[0, 0] * np.eye(len(sug))) else "that matrix"
+    raise ValueError(
+        f"Qwc is too small for disturbance='worst_case': H_w = Qwc_blk - Gamma_w' Qbar Gamma_w has "
+        f"smallest eigenvalue {emin:.4g} at the reference linearisation (x_ref, u_ref), so the "
+        f"maximisation over the future disturbances is not concave. Qwc must exceed {cmin:.6g} "
+        f"times the given Qwc (e.g. Qwc = {sug_s}).")
+
+
+def inner_max(Hw, Gte, bounds=None, tol=1e-12, max_iter=10000):
+    """Maximiser of ``2 Gte'w - w'H_w w`` over a box (or unbounded): a reference solver.
+
+    ``bounds`` is ``(lo, up)`` in the stacked w space (infinite entries allowed).
+    Solved as the convex box QP ``min w'H_w w - 2 Gte'w`` by projected Newton /
+    active-set iterations (exact for small dense problems).
+    """
+    if bounds is None:
+        return np.linalg.solve(Hw, Gte)
+    lo, up = bounds
+    n = len(Gte)
+    w = np.clip(np.linalg.solve(Hw, Gte), lo, up)
+    free = np.ones(n, bool)
+    for _ in range(max_iter):
+        grad = 2 * (Hw @ w - Gte)          # gradient of the minimised function
+        at_lo = (w <= lo + tol) & (grad > 0)
+        at_up = (w >= up - tol) & (grad < 0)
+        new_free = ~(at_lo | at_up)
+        wn = w.copy()
+        if new_free.any():
+            f = new_free
+            rhs = Gte[f] - Hw[np.ix_(f, ~f)] @ w[~f]
+            wn[f] = np.linalg.solve(Hw[np.ix_(f, f)], rhs)
+        wn = np.clip(wn, lo, up)
+        if np.array_equal(new_free, free) and np.max(np.abs(wn - w)) <= 1e-14 * (1 + np.abs(w).max()):
+            return wn
+        w, free = wn, new_free
+    return w
+
+
+class WorstCaseQP(CondensedQP):
+    """A condensed QP whose control cost includes the maximised disturbances."""
+
+    def costs(self, z):
+        """``(Psi_E, Psi_C)`` at ``z`` and its worst-case ``w`` (from the solve)."""
+        eE = self.JE @ z - self.rE
+        pe = float(eE @ eE)
+        if self.JC.shape[0] == 0:
+            return pe, 0.0
+        w = self.wc_w.reshape(-1)
+        eC = self.JC @ z - self.rC + self.wc_G @ w
+        return pe, float(eC @ eC - w @ self.wc_Qblk @ w)
+
+
+def _as_wcqp(qp, **extra):
+    d = {f: getattr(qp, f) for f in qp.__dataclass_fields__}
+    d.update(extra)
+    out = WorstCaseQP(**{k: v for k, v in d.items() if k in qp.__dataclass_fields__})
+    for k, v in extra.items():
+        if k not in qp.__dataclass_fields__:
+            setattr(out, k, v)
+    return out
+
+
+class WorstCaseCondenser:
+    """Condenser for ``disturbance="worst_case"`` (roles "simultaneous" and "control").
+
+    Wraps the default :class:`~rtmhempc.condense.Condenser` (same ``z``, same
+    rows) and adds the maximiser: in closed form without a W bound, by
+    duality with one. Exposes the same interface to the controllers and the
+    QP back ends (``build``, ``csc``, ``values``, ``warm_primal``, ``primal``,
+    ``dual_shift``); ``worst_case_w`` is the maximiser ``(Nc, nx)`` of the
+    last solve, ``step_faults`` the faults of the last build.
+    """
+
+    def __init__(self, problem, role="simultaneous"):
+        if role == "estimation":
+            raise ValueError("the estimation role has no control window to maximise over")
+        self.base = base = Condenser(problem, role)
+        self.problem, self.role = problem, role
+        for a in ("nx", "nu", "ny", "Ne", "Nc", "phi", "pin", "iw0", "iu0", "LQc", "LS"):
+            setattr(self, a, getattr(base, a))
+        nx, Nc = self.nx, self.Nc
+        self.nw = Nc * nx
+        self.Qblk = np.kron(np.eye(Nc), problem.Qwc)
+        self.scale = max(1.0, float(np.abs(np.linalg.eigvalsh(problem.Qwc)).max()))
+        self.nzb, self.mb = base.nz, base.m_rows
+        self.box = problem.w_bounds is not None
+        self.worst_case_w = np.zeros((Nc, nx))
+        self.step_faults = ()
+        self._x_last = None
+        if not self.box:
+            self.nz, self.m_rows = base.nz, base.m_rows
+            for a in ("A_rows", "A_cols", "A_indptr", "P_rows", "P_cols", "P_indptr"):
+                setattr(self, a, getattr(base, a))
+            return
+        wb = problem.w_bounds
+        lo = np.tile(wb.lower, Nc)
+        up = np.tile(wb.upper, Nc)
+        self.wlo_full, self.wup_full = lo, up
+        self.ip = np.flatnonzero(np.isfinite(up))       # w components with an upper side
+        self.im = np.flatnonzero(np.isfinite(lo))       # ... with a lower side
+        self.ib = np.flatnonzero(np.isfinite(lo) | np.isfinite(up))
+        npl, nmi, nb = len(self.ip), len(self.im), len(self.ib)
+        self.iw = self.nzb
+        self.ilp = self.iw + self.nw
+        self.ilm = self.ilp + npl
+        self.nz = self.ilm + nmi
+        self.r_eq = self.mb
+        self.r_lam = self.r_eq + self.nw
+        self.r_box = self.r_lam + npl + nmi
+        self.m_rows = self.r_box + nb
+        # fixed pattern
+        S = np.zeros((self.m_rows, self.nz), bool)
+        S[base.A_rows, base.A_cols] = True
+        S[self.r_eq:self.r_lam, :self.ilp] = True                   # dense in z and w
+        S[self.r_eq + self.ip, self.ilp + np.arange(npl)] = True
+        S[self.r_eq + self.im, self.ilm + np.arange(nmi)] = True
+        S[self.r_lam + np.arange(npl + nmi), self.ilp + np.arange(npl + nmi)] = True
+        S[self.r_box + np.arange(nb), self.iw + self.ib] = True
+        cols, rows = np.nonzero(S.T)
+        self.A_rows, self.A_cols = rows, cols
+        self.A_indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=self.nz))])
+        T = np.zeros((self.nz, self.nz), bool)
+        T[:self.ilp, :self.ilp] = np.triu(np.ones((self.ilp, self.ilp), bool))
+        tc, tr = np.nonzero(T.T)
+        self.P_rows, self.P_cols = tr, tc
+        self.P_indptr = np.concatenate([[0], np.cumsum(np.bincount(tc, minlength=self.nz))])
+        self.blo = np.where(np.isfinite(lo[self.ib]), lo[self.ib], -INF)
+        self.bup = np.where(np.isfinite(up[self.ib]), up[self.ib], INF)
+
+    # -- the pattern interface used by the back ends ------------------------------
+    def csc(self, qp):
+        P = sp.csc_matrix((qp.H[self.P_rows, self.P_cols], self.P_rows, self.P_indptr),
+                          shape=(self.nz, self.nz))
+        A = sp.csc_matrix((qp.A[self.A_rows, self.A_cols], self.A_rows, self.A_indptr),
+                          shape=(self.m_rows, self.nz))
+        return P, A
+
+    def values(self, qp):
+        return qp.H[self.P_rows, self.P_cols], qp.A[self.A_rows, self.A_cols]
+
+    def dual_shift(self, ne_prev, ne):
+        idx = self.base.dual_shift(ne_prev, ne)
+        return np.concatenate([idx, np.full(self.m_rows - self.mb, -1, int)])
+
+    # -- per step -------------------------------------------------------------------
+    def linearised(self, qp):
+        """``(H_w, G, concave)`` at the QP's own linearisation."""
+        ne, Nc = qp.ne, self.Nc
+        Gam = gamma_w(list(qp.Aj[ne:ne + Nc]), self.nx)
+        G = _weighted_rows(Gam, self.LQc, self.LS, self.nu)
+        Hw = self.Qblk - G.T @ G
+        Hw = 0.5 * (Hw + Hw.T)
+        concave = float(np.linalg.eigvalsh(Hw).min()) > CONCAVITY_TOL * self.scale
+        return Hw, G, concave
+
+    def build(self, ne, *args, **kwargs):
+        qp = self.base.build(ne, *args, **kwargs)
+        Hw, G, concave = self.linearised(qp)
+        c = 1.0 - self.phi
+        active = concave and c > 0
+        self.step_faults = () if concave else ("worst_case_nonconcave",)
+        JC, rC = qp.JC, qp.rC
+        nx, Nc = self.nx, self.Nc
+        if not self.box:
+            if active:
+                Kw = np.linalg.solve(Hw, G.T)            # w* = Kw (JC z - rC)
+                Wm = G @ Kw
+                Wm = 0.5 * (Wm + Wm.T)
+                H = qp.H + 2 * c * JC.T @ Wm @ JC
+                g = qp.g - 2 * c * JC.T @ (Wm @ rC)
+                wmap = (Kw @ JC, Kw @ rC)
+            else:
+                H, g = qp.H, qp.g
+                wmap = (np.zeros((self.nw, self.nzb)), np.zeros(self.nw))
+            out = _as_wcqp(qp, H=H, g=g, wc_G=G, wc_Qblk=self.Qblk, wc_w=np.zeros((Nc, nx)),
+                           wc_map=wmap, wc_active=active)
+            return out
+        nzb, nz, iw, ilp, ilm = self.nzb, self.nz, self.iw, self.ilp, self.ilm
+        npl, nmi = len(self.ip), len(self.im)
+        H = np.zeros((nz, nz))
+        H[:nzb, :nzb] = qp.H
+        g = np.zeros(nz)
+        g[:nzb] = qp.g
+        A = np.zeros((self.m_rows, nz))
+        lo = np.full(self.m_rows, -INF)
+        up = np.full(self.m_rows, INF)
+        A[:self.mb, :nzb], lo[:self.mb], up[:self.mb] = qp.A, qp.l, qp.u
+        eq = slice(self.r_eq, self.r_lam)
+        lam = slice(self.r_lam, self.r_box)
+        if active:
+            H[iw:ilp, iw:ilp] = 2 * c * Hw
+            g[ilp:ilm] = c * self.wup_full[self.ip]
+            g[ilm:nz] = -c * self.wlo_full[self.im]
+            # H_w w - G'JC z + lam+/2 - lam-/2 = -G'rC
+            A[eq, :nzb] = -G.T @ JC
+            A[eq, iw:ilp] = Hw
+            A[self.r_eq + self.ip, ilp + np.arange(npl)] = 0.5
+            A[self.r_eq + self.im, ilm + np.arange(nmi)] = -0.5
+            lo[eq] = up[eq] = -G.T @ rC
+            lo[lam], up[lam] = 0.0, INF
+        else:                                            # w = 0, lam = 0: no maximiser
+            H[iw:ilp, iw:ilp] = np.eye(self.nw)
+            A[eq, iw:ilp] = np.eye(self.nw)
+            lo[eq] = up[eq] = 0.0
+            lo[lam] = up[lam] = 0.0
+        A[self.r_lam + np.arange(npl + nmi), ilp + np.arange(npl + nmi)] = 1.0
+        A[self.r_box + np.arange(len(self.ib)), iw + self.ib] = 1.0
+        lo[self.r_box:], up[self.r_box:] = self.blo, self.bup
+        return _as_wcqp(qp, H=H, g=g, A=A, l=lo, u=up, wc_G=G, wc_Qblk=self.Qblk,
+                        wc_w=np.zeros((Nc, nx)), wc_active=active)
+
+    def warm_primal(self, qp):
+        if not self.box:
+            return qp.zbar
+        x = np.zeros(self.nz)
+        x[:self.nzb] = qp.zbar
+        if self._x_last is not None:
+            w = self._x_last[self.iw:self.ilp].reshape(self.Nc, self.nx)
+            x[self.iw:self.ilp] = np.vstack([w[1:], np.zeros((1, self.nx))]).reshape(-1)
+        return x
+
+    def primal(self, x, qp):
+        z = np.asarray(x[:self.nzb])
+        if not qp.wc_active:
+            w = np.zeros(self.nw)
+        elif self.box:
+            w = np.clip(x[self.iw:self.ilp], self.wlo_full, self.wup_full)
+            self._x_last = np.asarray(x).copy()
+        else:
+            Kz, kr = qp.wc_map
+            w = Kz @ z - kr
+        qp.wc_w = w.reshape(self.Nc, self.nx)
+        self.worst_case_w = qp.wc_w.copy()
+        return z
+
+
+# -- the NLP (CasADi) -----------------------------------------------------------------------
+def nlp_worst_case(problem, xk, U, tau=1e-10):
+    """Worst-case terms of the full NLP on the control window.
+
+    The inner max is replaced by its first-order (KKT) conditions, exact when
+    it is strictly concave: variables ``Wc`` (nx x Nc) and, with a W box,
+    multipliers ``lam+ >= 0``, ``lam- >= 0`` with relaxed complementarity
+    ``lam * slack <= tau``. The worst-case states are a single-shooting
+    rollout from ``xk`` (the nominal multiple-shooting states keep the
+    constraints). Returns a dict with ``psiC``, ``vars``, ``g``, ``lbg``,
+    ``ubg``, ``lbx``, ``ubx``.
+    """
+    p, mdl = problem, problem.model
+    nx, Nc = mdl.nx, p.Nc
+    Wc = ca.SX.sym("Wc", nx, Nc)
+    xw, psi = xk, 0
+    for i in range(Nc):
+        ex, eu = xw - p.x_ref, U[:, i] - p.u_ref
+        psi += ca.dot(ex, ca.mtimes(p.Qc, ex)) + ca.dot(eu, ca.mtimes(p.Rc, eu)) \
+            - ca.dot(Wc[:, i], ca.mtimes(p.Qwc, Wc[:, i]))
+        xw = mdl.F(xw, U[:, i]) + Wc[:, i]
+    eN = xw - p.x_ref
+    psi += ca.dot(eN, ca.mtimes(p.S, eN))
+    w = ca.vec(Wc)
+    grad = ca.gradient(psi, w)
+    nw = nx * Nc
+    if p.w_bounds is None:
+        return dict(psiC=psi, vars=w, g=[grad], lbg=np.zeros(nw), ubg=np.zeros(nw),
+                    lbx=np.full(nw, -np.inf), ubx=np.full(nw, np.inf), n_lam=0)
+    lo = np.tile(p.w_bounds.lower, Nc)
+    up = np.tile(p.w_bounds.upper, Nc)
+    ip, im = np.flatnonzero(np.isfinite(up)), np.flatnonzero(np.isfinite(lo))
+    Lp = ca.SX.sym("lam_p", len(ip))
+    Lm = ca.SX.sym("lam_m", len(im))
+    stat = grad
+    Ep = np.zeros((nw, len(ip))); Ep[ip, np.arange(len(ip))] = 1.0
+    Em = np.zeros((nw, len(im))); Em[im, np.arange(len(im))] = 1.0
+    stat = grad - ca.mtimes(ca.DM(Ep), Lp) + ca.mtimes(ca.DM(Em), Lm)
+    comp = ca.vertcat(Lp * (ca.DM(up[ip]) - w[ip.tolist()]), Lm * (w[im.tolist()] - ca.DM(lo[im])))
+    nc = len(ip) + len(im)
+    return dict(psiC=psi, vars=ca.vertcat(w, Lp, Lm), g=[stat, comp],
+                lbg=np.concatenate([np.zeros(nw), np.full(nc, -np.inf)]),
+                ubg=np.concatenate([np.zeros(nw), np.full(nc, tau)]),
+                lbx=np.concatenate([lo, np.zeros(nc)]), ubx=np.concatenate([up, np.full(nc, np.inf)]),
+                n_lam=nc)
