@@ -70,8 +70,17 @@ class _WindowNLP:
                 g.append(U[:, i] - U[:, i - 1])
             lbg.append(np.tile(p.du_bounds.lower, Nc))
             ubg.append(np.tile(p.du_bounds.upper, Nc))
+        extra, self.n_extra, self.n_wc = ca.SX(0, 1), 0, 0
+        if p.disturbance == "worst_case":         # inner max by its KKT conditions (worstcase.py)
+            from .worstcase import nlp_worst_case
+            wc = nlp_worst_case(p, X[:, ne], U)
+            psiC, extra = wc["psiC"], wc["vars"]
+            self.n_extra, self.n_wc = extra.numel(), nx * Nc
+            g += wc["g"]
+            lbg.append(wc["lbg"])
+            ubg.append(wc["ubg"])
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
-        dec = ca.vertcat(ca.vec(X), ca.vec(W), ca.vec(U))
+        dec = ca.vertcat(ca.vec(X), ca.vec(W), ca.vec(U), extra)
         par = ca.vertcat(prior, ca.vec(Pinv), ca.vec(Y), ca.vec(mask), ca.vec(Ua), up)
         f = p.phi * psiE + (1 - p.phi) * psiC
         opts = {"ipopt": dict(ipopt_options), "print_time": False, "error_on_fail": False}
@@ -92,13 +101,23 @@ class _WindowNLP:
         lu = np.full((Nc, nu), -inf); uu = np.full((Nc, nu), inf)
         if p.u_bounds is not None:
             lu[:], uu[:] = p.u_bounds.lower, p.u_bounds.upper
-        self.lbx = np.concatenate([lx.ravel(), lw.ravel(), lu.ravel()])
-        self.ubx = np.concatenate([ux.ravel(), uw.ravel(), uu.ravel()])
+        self.lbx = np.concatenate([lx.ravel(), lw.ravel(), lu.ravel()]
+                                  + ([wc["lbx"]] if self.n_extra else []))
+        self.ubx = np.concatenate([ux.ravel(), uw.ravel(), uu.ravel()]
+                                  + ([wc["ubx"]] if self.n_extra else []))
         self.N = N
 
-    def objective(self, X, W, U, par):
-        """``phi Psi_E + (1 - phi) Psi_C`` and its parts at a given trajectory."""
-        dec = np.concatenate([np.asarray(X).ravel(), np.asarray(W).ravel(), np.asarray(U).ravel()])
+    def objective(self, X, W, U, par, extra=None):
+        """``phi Psi_E + (1 - phi) Psi_C`` and its parts at a given trajectory.
+
+        ``extra``: the worst-case variables (``disturbance="worst_case"``; zero by default).
+        """
+        if extra is None:
+            extra = np.zeros(self.n_extra)
+        extra = np.concatenate([np.asarray(extra, float).ravel(),
+                                np.zeros(self.n_extra - np.size(extra))])
+        dec = np.concatenate([np.asarray(X).ravel(), np.asarray(W).ravel(), np.asarray(U).ravel(),
+                              extra])
         pe, pc = (float(c) for c in self.costs(dec, par))
         return self.phi * pe + (1 - self.phi) * pc, pe, pc
 
@@ -106,8 +125,13 @@ class _WindowNLP:
         nx, nu, N, ne = self.nx, self.nu, self.N, self.ne
         X = sol[:nx * (N + 1)].reshape(N + 1, nx)
         W = sol[nx * (N + 1):nx * (N + 1 + ne)].reshape(ne, nx)
-        U = sol[nx * (N + 1 + ne):].reshape(-1, nu)
+        a = nx * (N + 1 + ne)
+        U = sol[a:a + nu * (N - ne)].reshape(-1, nu)
         return X, W, U
+
+    def extra(self, sol):
+        """The worst-case variables ``[vec(Wc); lam+; lam-]`` of a solution vector."""
+        return sol[len(sol) - self.n_extra:] if self.n_extra else sol[:0]
 
 
 class NLPController(_Base):
@@ -124,8 +148,6 @@ class NLPController(_Base):
 
     def __init__(self, problem, x_prior, ipopt_options=None, u_prev=None):
         self._init_common(problem, x_prior, u_prev, 1, 0.0)
-        if problem.disturbance != "none":
-            raise ValueError("NLPController supports disturbance='none' only in this version")
         self.ipopt_options = dict(IPOPT_DEFAULTS)
         self.ipopt_options.update(ipopt_options or {})
         self._nlps = {}
@@ -142,6 +164,7 @@ class NLPController(_Base):
         w.reset(w.x_prior0 if x_prior is None else x_prior, w.u_prev0 if u_prev is None else u_prev)
         Nc, nu = self.problem.Nc, self.model.nu
         self._guess = None
+        self._extra = None
         self._x_hat = w.prior.copy()
         self._plan = np.tile(self._clip_input(w.u_last, w.u_last), (Nc, 1))
         self.last = None
@@ -152,14 +175,19 @@ class NLPController(_Base):
         if self._guess is None:
             Ua = np.zeros((0, self.model.nu))
             X = self.model.simulate(w.prior, np.vstack([Ua, self._plan]))
-            return np.concatenate([X.ravel(), np.zeros(0), self._plan.ravel()])
+            return np.concatenate([X.ravel(), np.zeros(0), self._plan.ravel(), np.zeros(nlp.n_extra)])
         X, W, U = self._guess
         s = 1 if ne == len(W) else 0          # window start moved
         Xn = X[s:]
         Xn = np.vstack([Xn, np.asarray(self.model.F(Xn[-1], U[-1])).reshape(1, -1)])[:nlp.N + 1]
         Wn = np.vstack([W[s:], np.zeros((1, self.model.nx))])[:ne]
         Un = np.vstack([U[1:], U[-1:]])
-        return np.concatenate([Xn.ravel(), Wn.ravel(), Un.ravel()])
+        En = np.zeros(nlp.n_extra)
+        if self._extra is not None and len(self._extra) == nlp.n_extra:
+            nx = self.model.nx
+            wc = self._extra[:nlp.n_wc].reshape(-1, nx)
+            En[:nlp.n_wc] = np.vstack([wc[1:], np.zeros((1, nx))]).ravel()
+        return np.concatenate([Xn.ravel(), Wn.ravel(), Un.ravel(), En])
 
     def step(self, y, u_applied=None):
         """Push ``y_k`` and return ``u_k`` (nu,)."""
@@ -189,6 +217,9 @@ class NLPController(_Base):
             costs = tuple(float(c) for c in nlp.costs(zsol, par))
             status = "ok"
             self._guess = (X, W, U)
+            self._extra = nlp.extra(zsol).copy()
+            if nlp.n_wc:
+                self._worst_case_w = self._extra[:nlp.n_wc].reshape(-1, self.model.nx).copy()
         else:
             faults.append("nlp_" + str(stats.get("return_status")))
             g = self._initial_guess(nlp, ne)
@@ -196,7 +227,9 @@ class NLPController(_Base):
             u = self._clip_input(U[0], w.u_last)
             costs, status = (np.nan, np.nan), "fallback"
             self._guess = (X, W, U)
+            self._worst_case_w = None
         if w.shift:
+            self._arrival_step(X[0], Ua[0] if ne else u)
             w.prior = X[1].copy()
         self._plan = U.copy()
         return self._finish(t0, u, X[ne].copy(), status, str(stats.get("return_status")),
