@@ -4,6 +4,7 @@ One condensed LTV QP per step (OSQP), the independent MHE + MPC baseline, the
 full NLP reference (CasADi + IPOPT) and a generator of static C code.
 """
 from . import examples
+from . import codegen
 from .model import Model
 from .problem import Bounds, Problem
 from .controllers import IndependentController, SimultaneousController, StepInfo

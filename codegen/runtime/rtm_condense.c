@@ -1,0 +1,350 @@
+/*
+ * rtm_condense.c -- the condensed LTV QP of one step, in the fixed pattern.
+ *
+ * Mirrors rtmhempc/condense.py (Condenser.build, role "simultaneous"):
+ * roll out and linearise the nominal trajectory stage by stage (one CasADi
+ * call per stage), eliminate the states (x_n = M_n z + m_n), accumulate
+ * H = 2 sum wt J'J and g = -2 sum wt J'r over the residual blocks, and fill
+ * the values of A and the bounds l, u in the fixed CSC pattern.
+ * No allocation, no recursion; all sizes come from rtm_config.h.
+ */
+#include <math.h>
+#include "rtm_internal.h"
+
+#define NX RTM_NX
+#define NU RTM_NU
+#define NY RTM_NY
+#define NE RTM_NE
+#define NC RTM_NC
+#define NZ RTM_NZ
+#define IW0 RTM_IW0
+#define IU0 RTM_IU0
+
+/* last nonzero column + 1 of M_n (node n of a window with ne estimation stages) */
+static int col_end(int n, int ne)
+{
+    return n <= ne ? NX + n * NX : IU0 + (n - ne) * NU;
+}
+
+/* H[a][b] += wt * sum_i J[i][a] J[i][b] (a <= b < ncol), g[a] -= wt * sum_i J[i][a] r[i] */
+static void add_rows(real *H, real *g, const real *J, const real *r, int nrows, int ncol, real wt)
+{
+    for (int a = 0; a < ncol; ++a) {
+        real ga = 0;
+        for (int i = 0; i < nrows; ++i) ga += J[i * NZ + a] * r[i];
+        g[a] -= wt * ga;
+        for (int b = a; b < ncol; ++b) {
+            real s = 0;
+            for (int i = 0; i < nrows; ++i) s += J[i * NZ + a] * J[i * NZ + b];
+            H[a * NZ + b] += wt * s;
+        }
+    }
+}
+
+/* block residual L z[off..off+n) - r: H[off+a][off+b] += wt (L'L)_ab, g[off+a] -= wt (L'r)_a */
+static void add_block(real *H, real *g, int off, const real *L, const real *r, int n, real wt)
+{
+    for (int a = 0; a < n; ++a) {
+        real ga = 0;
+        for (int i = 0; i < n; ++i) ga += L[i * n + a] * r[i];
+        g[off + a] -= wt * ga;
+        for (int b = a; b < n; ++b) {
+            real s = 0;
+            for (int i = 0; i < n; ++i) s += L[i * n + a] * L[i * n + b];
+            H[(off + a) * NZ + off + b] += wt * s;
+        }
+    }
+}
+
+/* out (n x NZ, row-major) = L (n x n) * Min (n x NZ), columns < ncol */
+static void mat_rows(real *out, const real *L, const real *Min, int n, int ncol)
+{
+    for (int i = 0; i < n; ++i)
+        for (int c = 0; c < NZ; ++c) {
+            real s = 0;
+            if (c < ncol)
+                for (int k = 0; k < n; ++k) s += L[i * n + k] * Min[k * NZ + c];
+            out[i * NZ + c] = s;
+        }
+}
+
+static void mat_vec(real *out, const real *L, const real *v, int n)
+{
+    for (int i = 0; i < n; ++i) {
+        real s = 0;
+        for (int k = 0; k < n; ++k) s += L[i * n + k] * v[k];
+        out[i] = s;
+    }
+}
+
+static real clampinf(real v)
+{
+    if (v > (real)OSQP_INFTY) return (real)OSQP_INFTY;
+    if (v < -(real)OSQP_INFTY) return -(real)OSQP_INFTY;
+    return v;
+}
+
+static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, const real *ubar,
+                    const real *U)
+{
+    static const casadi_real *arg[RTM_STAGE_SZ_ARG];
+    static casadi_real *res[RTM_STAGE_SZ_RES];
+    static casadi_int iw[RTM_STAGE_SZ_IW > 0 ? RTM_STAGE_SZ_IW : 1];
+    static casadi_real w[RTM_STAGE_SZ_W > 0 ? RTM_STAGE_SZ_W : 1];
+    real xn[NX], Aj[NX * NX], Bj[NX * NU];   /* column-major Jacobians */
+    real d[NX];
+    const int N = ne + NC;
+
+    /* nominal rollout held inside the state box: x_{n+1} = clip(F(x_n, u_n) + w_n);
+     * x_{n+1} = F_n + A_n (x_n - X_n) [+ w_n | + B_n (u - ubar)]  =>  x_n = M_n z + m_n */
+    for (int i = 0; i < NX * NZ; ++i) qp->M[i] = 0;
+    for (int i = 0; i < NX; ++i) {
+        qp->X[i] = x0bar[i];
+        qp->M[i * NZ + i] = 1;
+        qp->m[i] = 0;
+    }
+    for (int n = 0; n < N; ++n) {
+        const real *un = n < ne ? &U[n * NU] : &ubar[(n - ne) * NU];
+        arg[0] = &qp->X[n * NX];
+        arg[1] = un;
+        res[0] = xn;
+        res[1] = Aj;
+        res[2] = Bj;
+        RTM_STAGE(arg, res, iw, w, 0);
+        const real *Mn = &qp->M[n * NX * NZ];
+        real *Mn1 = &qp->M[(n + 1) * NX * NZ];
+        const int ce = col_end(n, ne);
+        for (int i = 0; i < NX; ++i) d[i] = qp->m[n * NX + i] - qp->X[n * NX + i];
+        for (int i = 0; i < NX; ++i) {
+            real v = xn[i] + (n < ne ? wbar[n * NX + i] : 0);
+            v = v < RTM(d_box_lo)[i] ? RTM(d_box_lo)[i] : v;
+            v = v > RTM(d_box_hi)[i] ? RTM(d_box_hi)[i] : v;
+            qp->X[(n + 1) * NX + i] = v;
+            real mi = xn[i];
+            for (int k = 0; k < NX; ++k) mi += Aj[i + k * NX] * d[k];
+            for (int c = 0; c < NZ; ++c) {
+                real s = 0;
+                if (c < ce)
+                    for (int k = 0; k < NX; ++k) s += Aj[i + k * NX] * Mn[k * NZ + c];
+                Mn1[i * NZ + c] = s;
+            }
+            if (n < ne) {
+                Mn1[i * NZ + IW0 + n * NX + i] += 1;
+            } else {
+                for (int k = 0; k < NU; ++k) {
+                    Mn1[i * NZ + IU0 + (n - ne) * NU + k] += Bj[i + k * NX];
+                    mi -= Bj[i + k * NX] * un[k];
+                }
+            }
+            qp->m[(n + 1) * NX + i] = mi;
+        }
+    }
+}
+
+static void outputs(RTM(qp_t) *qp, int ne, const real *Y, const unsigned char *mask)
+{
+    static const casadi_real *arg[RTM_OUTPUT_SZ_ARG];
+    static casadi_real *res[RTM_OUTPUT_SZ_RES];
+    static casadi_int iw[RTM_OUTPUT_SZ_IW > 0 ? RTM_OUTPUT_SZ_IW : 1];
+    static casadi_real w[RTM_OUTPUT_SZ_W > 0 ? RTM_OUTPUT_SZ_W : 1];
+    real hx[NY], C[NY * NX];   /* column-major */
+
+    for (int j = 0; j <= ne; ++j) {
+        arg[0] = &qp->X[j * NX];
+        res[0] = hx;
+        res[1] = C;
+        RTM_OUTPUT(arg, res, iw, w, 0);
+        const real *Mj = &qp->M[j * NX * NZ];
+        const int ce = col_end(j, ne);
+        for (int i = 0; i < NY; ++i) {
+            real *row = &qp->CM[(j * NY + i) * NZ];
+            const int on = mask[j * NY + i] != 0;
+            real cd = 0;
+            for (int k = 0; k < NX; ++k) cd += C[i + k * NY] * (qp->m[j * NX + k] - qp->X[j * NX + k]);
+            for (int c = 0; c < NZ; ++c) {
+                real s = 0;
+                if (c < ce)
+                    for (int k = 0; k < NX; ++k) s += C[i + k * NY] * Mj[k * NZ + c];
+                row[c] = on ? s : 0;
+            }
+            qp->rho[j * NY + i] = on ? Y[j * NY + i] - hx[i] - cd : 0;
+            qp->mask[j * NY + i] = (unsigned char)on;
+        }
+    }
+}
+
+static void cost(RTM(qp_t) *qp, int ne, const real *prior)
+{
+    real J[NX * NZ + NY * NZ];
+    real r[NX + NY], t[NX];
+    real *H = qp->H, *g = qp->g;
+    const real phi = (real)RTM_PHI;
+
+    for (int i = 0; i < NZ * NZ; ++i) H[i] = 0;
+    for (int i = 0; i < NZ; ++i) g[i] = 0;
+    if (RTM_PHI > 0) {
+        const real wt = 2 * phi;
+        mat_vec(r, RTM(d_LP), prior, NX);
+        add_block(H, g, 0, RTM(d_LP), r, NX, wt);
+        for (int i = 0; i < NX; ++i) r[i] = 0;
+        for (int j = 0; j < ne; ++j) add_block(H, g, IW0 + j * NX, RTM(d_LQe), r, NX, wt);
+        for (int j = 0; j <= ne; ++j) {
+            mat_rows(J, RTM(d_LRe), &qp->CM[j * NY * NZ], NY, col_end(j, ne));
+            mat_vec(r, RTM(d_LRe), &qp->rho[j * NY], NY);
+            add_rows(H, g, J, r, NY, col_end(j, ne), wt);
+        }
+    }
+    if (RTM_PHI < 1) {
+        const real wt = 2 * (1 - phi);
+        for (int i = 0; i <= NC; ++i) {
+            const int n = ne + i;
+            const real *L = i < NC ? RTM(d_LQc) : RTM(d_LS);
+            for (int c = 0; c < NX; ++c) t[c] = RTM(d_x_ref)[c] - qp->m[n * NX + c];
+            mat_rows(J, L, &qp->M[n * NX * NZ], NX, col_end(n, ne));
+            mat_vec(r, L, t, NX);
+            add_rows(H, g, J, r, NX, col_end(n, ne), wt);
+        }
+        mat_vec(r, RTM(d_LRc), RTM(d_u_ref), NU);
+        for (int i = 0; i < NC; ++i) add_block(H, g, IU0 + i * NU, RTM(d_LRc), r, NU, wt);
+    }
+    for (int j = ne; j < NE; ++j)          /* padded w: decoupled, at zero */
+        for (int i = 0; i < NX; ++i) H[(IW0 + j * NX + i) * (NZ + 1)] += 1;
+    for (int c = 0, p = 0; c < NZ; ++c)    /* triu(H) in CSC order */
+        for (int a = 0; a <= c; ++a) qp->Px[p++] = H[a * NZ + c];
+}
+
+static void constraints(RTM(qp_t) *qp, int ne, const real *u_prev)
+{
+    const real inf = (real)RTM_INF;
+    for (int r = 0; r < RTM_M; ++r) {
+        const int node = RTM(d_row_node)[r], c = RTM(d_row_comp)[r];
+        const real lo = RTM(d_row_lo)[r], up = RTM(d_row_up)[r];
+        real l = -inf, u = inf;
+        int n;
+        switch (RTM(d_row_kind)[r]) {
+        case RTM_ROW_XE:
+            if (node <= ne) { l = lo - qp->m[node * NX + c]; u = up - qp->m[node * NX + c]; }
+            break;
+        case RTM_ROW_XC:
+        case RTM_ROW_XT:
+            n = ne + node;
+            l = lo - qp->m[n * NX + c];
+            u = up - qp->m[n * NX + c];
+            break;
+        case RTM_ROW_V:
+            if (node <= ne && qp->mask[node * NY + c]) {
+                l = qp->rho[node * NY + c] - up;
+                u = qp->rho[node * NY + c] - lo;
+            }
+            break;
+        case RTM_ROW_W:
+            if (node < ne) { l = lo; u = up; }
+            break;
+        case RTM_ROW_DU:
+            l = lo + (node == 0 ? u_prev[c] : 0);
+            u = up + (node == 0 ? u_prev[c] : 0);
+            break;
+        default:
+            l = lo;
+            u = up;
+            break;
+        }
+        qp->l[r] = clampinf(l);
+        qp->u[r] = clampinf(u);
+    }
+    for (int col = 0; col < NZ; ++col)
+        for (int p = RTM(d_A_p)[col]; p < RTM(d_A_p)[col + 1]; ++p) {
+            const int r = RTM(d_A_i)[p];
+            const int node = RTM(d_row_node)[r], c = RTM(d_row_comp)[r];
+            real v = 0;
+            switch (RTM(d_row_kind)[r]) {
+            case RTM_ROW_XE:
+                if (node <= ne) v = qp->M[(node * NX + c) * NZ + col];
+                break;
+            case RTM_ROW_XC:
+            case RTM_ROW_XT:
+                v = qp->M[((ne + node) * NX + c) * NZ + col];
+                break;
+            case RTM_ROW_V:
+                if (node <= ne) v = qp->CM[(node * NY + c) * NZ + col];
+                break;
+            default:
+                v = col == RTM(d_row_col)[r] ? 1 : -1;
+                break;
+            }
+            qp->Ax[p] = v;
+        }
+}
+
+void RTM(condense)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, const real *ubar,
+                   const real *Y, const unsigned char *mask, const real *U,
+                   const real *prior, const real *u_prev)
+{
+    real x0c[NX];
+    qp->ne = ne;
+    for (int i = 0; i < NX; ++i) {          /* nominal first node clipped to the box */
+        real v = x0bar[i];
+        v = v < RTM(d_box_lo)[i] ? RTM(d_box_lo)[i] : v;
+        x0c[i] = v > RTM(d_box_hi)[i] ? RTM(d_box_hi)[i] : v;
+    }
+    for (int i = 0; i < NZ; ++i) qp->zbar[i] = 0;
+    for (int i = 0; i < NX; ++i) qp->zbar[i] = x0c[i];
+    for (int i = 0; i < ne * NX; ++i) qp->zbar[IW0 + i] = wbar[i];
+    for (int i = 0; i < NC * NU; ++i) qp->zbar[IU0 + i] = ubar[i];
+    rollout(qp, ne, x0c, wbar, ubar, U);
+    outputs(qp, ne, Y, mask);
+    cost(qp, ne, prior);
+    constraints(qp, ne, u_prev);
+}
+
+void RTM(states)(const RTM(qp_t) *qp, const real *z, real *X)
+{
+    const int N = qp->ne + NC;
+    for (int n = 0; n <= N; ++n)
+        for (int i = 0; i < NX; ++i) {
+            const real *row = &qp->M[(n * NX + i) * NZ];
+            real s = qp->m[n * NX + i];
+            for (int c = 0; c < NZ; ++c) s += row[c] * z[c];
+            X[n * NX + i] = s;
+        }
+}
+
+static real sqnorm_L(const real *L, const real *e, int n)
+{
+    real s = 0;
+    for (int i = 0; i < n; ++i) {
+        real t = 0;
+        for (int k = 0; k < n; ++k) t += L[i * n + k] * e[k];
+        s += t * t;
+    }
+    return s;
+}
+
+void RTM(costs)(const RTM(qp_t) *qp, const real *z, const real *X, const real *prior, real *psi)
+{
+    const int ne = qp->ne;
+    real e[NX > NY ? (NX > NU ? NX : NU) : (NY > NU ? NY : NU)];
+    real pe = 0, pc = 0;
+    for (int i = 0; i < NX; ++i) e[i] = z[i] - prior[i];
+    pe += sqnorm_L(RTM(d_LP), e, NX);
+    for (int j = 0; j < ne; ++j) pe += sqnorm_L(RTM(d_LQe), &z[IW0 + j * NX], NX);
+    for (int j = 0; j <= ne; ++j) {
+        for (int i = 0; i < NY; ++i) {
+            const real *row = &qp->CM[(j * NY + i) * NZ];
+            real s = 0;
+            for (int c = 0; c < NZ; ++c) s += row[c] * z[c];
+            e[i] = s - qp->rho[j * NY + i];
+        }
+        pe += sqnorm_L(RTM(d_LRe), e, NY);
+    }
+    for (int i = 0; i <= NC; ++i) {
+        for (int c = 0; c < NX; ++c) e[c] = X[(ne + i) * NX + c] - RTM(d_x_ref)[c];
+        pc += sqnorm_L(i < NC ? RTM(d_LQc) : RTM(d_LS), e, NX);
+    }
+    for (int i = 0; i < NC; ++i) {
+        for (int c = 0; c < NU; ++c) e[c] = z[IU0 + i * NU + c] - RTM(d_u_ref)[c];
+        pc += sqnorm_L(RTM(d_LRc), e, NU);
+    }
+    psi[0] = pe;
+    psi[1] = pc;
+}

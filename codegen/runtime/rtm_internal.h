@@ -1,0 +1,73 @@
+/*
+ * rtm_internal.h -- internal declarations of the rtmhempc C runtime.
+ *
+ * The runtime (this directory) is hand-written and identical for every
+ * generated controller; everything problem-specific comes from the generated
+ * "rtm_config.h" (which includes <prefix>config.h: dimensions, the `real`
+ * typedef, RTM_PREFIX) and the constant arrays of <prefix>data.c.
+ * Every exported symbol goes through RTM(name) = <prefix>name.
+ */
+#ifndef RTM_INTERNAL_H
+#define RTM_INTERNAL_H
+
+#include <stdint.h>
+#include "rtm_config.h"
+#include "osqp.h"
+
+#define RTM_CAT_(a, b) a##b
+#define RTM_CAT(a, b) RTM_CAT_(a, b)
+#define RTM(name) RTM_CAT(RTM_PREFIX, name)
+
+/* row kinds of the fixed constraint pattern (condense.py block order) */
+enum { RTM_ROW_XE = 0, RTM_ROW_XC, RTM_ROW_XT, RTM_ROW_V, RTM_ROW_W, RTM_ROW_U, RTM_ROW_DU };
+
+#define RTM_NNODE (RTM_NE + RTM_NC + 1)
+
+/* ---- constant data (<prefix>data.c) ---- */
+extern const real RTM(d_LP)[RTM_NX * RTM_NX];     /* sqrt(P0^-1) */
+extern const real RTM(d_LQe)[RTM_NX * RTM_NX];
+extern const real RTM(d_LRe)[RTM_NY * RTM_NY];
+extern const real RTM(d_LQc)[RTM_NX * RTM_NX];
+extern const real RTM(d_LRc)[RTM_NU * RTM_NU];
+extern const real RTM(d_LS)[RTM_NX * RTM_NX];
+extern const real RTM(d_x_ref)[RTM_NX];
+extern const real RTM(d_u_ref)[RTM_NU];
+extern const real RTM(d_box_lo)[RTM_NX], RTM(d_box_hi)[RTM_NX];   /* nominal rollout box */
+extern const real RTM(d_u_lo)[RTM_NU], RTM(d_u_up)[RTM_NU];     /* +-RTM_INF when absent */
+extern const real RTM(d_du_lo)[RTM_NU], RTM(d_du_up)[RTM_NU];
+extern const real RTM(d_row_lo)[RTM_MBUF], RTM(d_row_up)[RTM_MBUF];
+extern const int32_t RTM(d_row_kind)[RTM_MBUF], RTM(d_row_node)[RTM_MBUF];
+extern const int32_t RTM(d_row_comp)[RTM_MBUF], RTM(d_row_col)[RTM_MBUF];
+extern const int32_t RTM(d_A_p)[RTM_NZ + 1], RTM(d_A_i)[RTM_NNZA_BUF];
+extern const int32_t RTM(d_dual_map)[(RTM_NE + 1) * RTM_MBUF];
+
+/* ---- OSQP workspace (osqp/<prefix>qp_workspace.c) ---- */
+extern OSQPSolver RTM(qp_solver);
+
+/* ---- condensed QP of one step (rtm_condense.c) ---- */
+typedef struct {
+    int ne;
+    real X[RTM_NNODE * RTM_NX];              /* nominal rollout */
+    real M[RTM_NNODE * RTM_NX * RTM_NZ];     /* x_n = M_n z + m_n, M_n row-major nx x nz */
+    real m[RTM_NNODE * RTM_NX];
+    real CM[(RTM_NE + 1) * RTM_NY * RTM_NZ]; /* C_j M_j (masked) */
+    real rho[(RTM_NE + 1) * RTM_NY];
+    unsigned char mask[(RTM_NE + 1) * RTM_NY];
+    real zbar[RTM_NZ];
+    real H[RTM_NZ * RTM_NZ];                 /* upper triangle used */
+    real g[RTM_NZ];
+    real Px[RTM_NNZP];
+    real Ax[RTM_NNZA_BUF];
+    real l[RTM_MBUF], u[RTM_MBUF];
+} RTM(qp_t);
+
+/* Linearise along the nominal (x0bar, wbar, ubar) and condense (Condenser.build). */
+void RTM(condense)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, const real *ubar,
+                   const real *Y, const unsigned char *mask, const real *U,
+                   const real *prior, const real *u_prev);
+/* States of all ne+Nc+1 nodes at z. */
+void RTM(states)(const RTM(qp_t) *qp, const real *z, real *X);
+/* (Psi_E, Psi_C) of the LTV model at z, given the states X at z. */
+void RTM(costs)(const RTM(qp_t) *qp, const real *z, const real *X, const real *prior, real *psi);
+
+#endif

@@ -1,0 +1,565 @@
+"""Generate a self-contained C99 controller for a Problem (DESIGN §7).
+
+``generate(problem, out_dir)`` writes a C tree that performs the whole
+:class:`~rtmhempc.SimultaneousController` step (``sqp_iterations=1``,
+``disturbance="none"``, ``arrival="fixed"``):
+
+* the model's stage function (RK4 rollout + Jacobians) and output map with
+  Jacobian, from CasADi's C code generator (``<prefix>model.c``);
+* the OSQP workspace from ``osqp.OSQP.codegen(..., parameters="matrices")``
+  set up once with the fixed pattern of a representative first QP (``osqp/``);
+* constant data: weights' square roots, bounds, the CSC index arrays of the
+  fixed pattern, the dual warm-start row maps (``<prefix>data.c``);
+* dimensions and the ``real`` typedef (``<prefix>config.h``) and the public
+  header ``<prefix>controller.h``;
+* a copy of the project's hand-written runtime (``codegen/runtime``:
+  condensing and the step), which is not generated per problem;
+* ``Makefile``, ``CMakeLists.txt`` and an example ``main.c``.
+
+``GeneratedCode.build()`` compiles a shared library and loads it with ctypes
+(:mod:`rtmhempc.codegen_binding`); the Cortex-M4F/QEMU flow is in
+:mod:`rtmhempc.codegen_target`.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from .condense import INF, Condenser
+from .problem import Problem, psd_sqrt
+from .qp import OSQP_DEFAULTS
+
+__all__ = ["generate", "GeneratedCode", "CODEGEN_DIR", "RUNTIME_DIR", "codegen_defaults",
+           "PROJECT_CFLAGS", "OSQP_CFLAGS", "CASADI_CFLAGS"]
+
+CODEGEN_DIR = Path(__file__).resolve().parents[1] / "codegen"
+RUNTIME_DIR = CODEGEN_DIR / "runtime"
+
+#: Flags for the project's own C (runtime, data, main): warnings are errors.
+PROJECT_CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror"]
+#: Vendored OSQP sources: known harmless warnings off (codegen/NOTES-embedded.md).
+OSQP_CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wno-unused-function",
+               "-Wno-unused-parameter", "-Wno-empty-body", "-Wno-parentheses",
+               "-Wno-missing-field-initializers"]
+#: CasADi output: unused iw/w/mem arguments.
+CASADI_CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter"]
+
+ROW_KINDS = {"x_est": 0, "x_ctl": 1, "x_term": 2, "v": 3, "w": 4, "u": 5, "du": 6}
+RUNTIME_FILES = ("rtm_internal.h", "rtm_condense.c", "rtm_step.c", "float_math.h")
+
+
+def codegen_defaults(precision):
+    """OSQP settings used by ``generate`` unless ``solver_options`` overrides them.
+
+    ``qp.OSQP_DEFAULTS`` with a bounded ``max_iter`` (500); float builds use
+    ``eps_abs = eps_rel = 1e-4`` (1e-6 is below what single precision reaches).
+    """
+    opts = dict(OSQP_DEFAULTS)
+    opts["max_iter"] = 500
+    if precision == "float":
+        opts.update(eps_abs=1e-4, eps_rel=1e-4)
+    return opts
+
+
+def _fmt(precision):
+    if precision == "double":
+        return lambda v: repr_float(v, 17)
+    return lambda v: repr_float(v, 9) + "f"
+
+
+def repr_float(v, digits):
+    """Deterministic C literal (``%.17g`` / ``%.9g``) with a decimal point or exponent."""
+    s = "%.*g" % (digits, float(v))
+    if "inf" in s or "nan" in s:
+        raise ValueError(f"non-finite constant {v!r} in generated data")
+    if not any(ch in s for ch in ".e"):
+        s += ".0"
+    return s
+
+
+def _carray(ctype, name, values, fmt, per_line=8):
+    vals = list(values)
+    n = len(vals)
+    if n == 0:                 # C99 has no empty arrays: one padding entry
+        vals = [0]
+    body = []
+    for i in range(0, len(vals), per_line):
+        body.append("    " + ", ".join(fmt(v) for v in vals[i:i + per_line]) + ",")
+    return f"const {ctype} {name}[{max(n, 1)}] = {{\n" + "\n".join(body) + "\n};\n"
+
+
+class GeneratedCode:
+    """A generated C tree; ``build()`` turns it into a controller object.
+
+    Attributes
+    ----------
+    out_dir : Path
+    problem : Problem
+    precision : {"double", "float"}
+    prefix : str
+    solver_options : dict
+        The OSQP settings baked into the workspace (pass the same ones to a
+        Python ``SimultaneousController`` to compare).
+    dims : dict
+        nx, nu, ny, Ne, Nc, nz, m, nnz_A, nnz_P.
+    x_prior : ndarray
+        Prior used for the representative QP (and the default of ``init``).
+    """
+
+    def __init__(self, out_dir, problem, precision, prefix, solver_options, dims, x_prior):
+        self.out_dir = Path(out_dir)
+        self.problem, self.precision, self.prefix = problem, precision, prefix
+        self.solver_options, self.dims, self.x_prior = solver_options, dims, x_prior
+
+    # -- sources -------------------------------------------------------------
+    @property
+    def project_sources(self):
+        """The project's own C (compiled with warnings as errors)."""
+        o = self.out_dir
+        return [o / "runtime" / "rtm_condense.c", o / "runtime" / "rtm_step.c",
+                o / f"{self.prefix}data.c"]
+
+    @property
+    def model_sources(self):
+        return [self.out_dir / f"{self.prefix}model.c"]
+
+    @property
+    def workspace_sources(self):
+        return [self.out_dir / "osqp" / f"{self.prefix}qp_workspace.c"]
+
+    @property
+    def osqp_library_sources(self):
+        """OSQP's (unprefixed) library: compile once per precision per binary."""
+        return sorted((self.out_dir / "osqp" / "src").glob("*.c"))
+
+    @property
+    def include_dirs(self):
+        o = self.out_dir
+        return [o, o / "runtime", o / "osqp", o / "osqp" / "inc" / "public",
+                o / "osqp" / "inc" / "private"]
+
+    def flags_for(self, src):
+        """Warning flags for one source file (strict for the project's C)."""
+        src = Path(src)
+        if src in self.osqp_library_sources or src in self.workspace_sources:
+            return list(OSQP_CFLAGS)
+        if src in self.model_sources:
+            extra = ["-include", str(self.out_dir / "runtime" / "float_math.h")] \
+                if self.precision == "float" else []
+            return list(CASADI_CFLAGS) + extra
+        return list(PROJECT_CFLAGS)
+
+    def build(self, build_dir=None, cc="gcc", opt="-O2", jobs=2):
+        """Compile a shared library with ``cc`` and load it (see ``codegen_binding``)."""
+        from .codegen_binding import build_shared, CController
+
+        lib = build_shared(self, build_dir, cc=cc, opt=opt, jobs=jobs)
+        return CController(self, lib)
+
+    def __repr__(self):
+        return f"GeneratedCode({str(self.out_dir)!r}, prefix={self.prefix!r}, {self.precision})"
+
+
+def _check(problem, precision, prefix, sqp_iterations, disturbance, arrival):
+    if not isinstance(problem, Problem):
+        raise TypeError(f"problem must be an rtmhempc.Problem, got {type(problem).__name__}")
+    if precision not in ("double", "float"):
+        raise ValueError(f"precision must be 'double' or 'float', got {precision!r}")
+    if sqp_iterations != 1:
+        raise ValueError(f"sqp_iterations={sqp_iterations!r}: generated code does one QP per "
+                         "step (sqp_iterations=1)")
+    d = problem.disturbance if disturbance is None else disturbance
+    if d != "none":
+        raise ValueError(f"disturbance={d!r}: generated code supports disturbance='none' only")
+    a = problem.arrival if arrival is None else arrival
+    if a != "fixed":
+        raise ValueError(f"arrival={a!r}: generated code supports arrival='fixed' only")
+    if not isinstance(prefix, str) or not prefix.isidentifier() or not prefix.endswith("_"):
+        raise ValueError(f"prefix must be a C identifier ending in '_', got {prefix!r}")
+    if prefix.lower() != prefix:
+        raise ValueError(f"prefix must be lower case (enum constants use its upper case), "
+                         f"got {prefix!r}")
+
+
+def generate(problem, out_dir, precision="double", prefix=None, solver_options=None,
+             x_prior=None, sqp_iterations=1, disturbance=None, arrival=None):
+    """Write the C controller of ``problem`` into ``out_dir``.
+
+    Parameters
+    ----------
+    problem : Problem
+    out_dir : str or Path
+        Created if missing; generated files are overwritten.
+    precision : {"double", "float"}
+    prefix : str, optional
+        Lower-case C identifier ending in ``_`` put on every exported symbol
+        (default ``"<model.name>_"``); enum constants use its upper case.
+    solver_options : dict, optional
+        OSQP settings overriding :func:`codegen_defaults` (e.g. tighter eps).
+    x_prior : array_like (nx,), optional
+        Prior for the representative first QP (default zeros).
+    sqp_iterations : int
+        Must be 1 (one QP per step); other values are refused.
+    disturbance, arrival : str, optional
+        Must be ``"none"`` / ``"fixed"`` (default: the problem's, checked).
+
+    Returns
+    -------
+    GeneratedCode
+    """
+    prefix = f"{problem.model.name}_" if prefix is None and isinstance(problem, Problem) \
+        else prefix
+    _check(problem, precision, prefix, sqp_iterations, disturbance, arrival)
+    opts = codegen_defaults(precision)
+    if solver_options:
+        if not isinstance(solver_options, dict):
+            raise TypeError("solver_options must be a dict of OSQP settings")
+        opts.update(solver_options)
+    mdl = problem.model
+    nx, nu, ny = mdl.nx, mdl.nu, mdl.ny
+    x_prior = np.zeros(nx) if x_prior is None else np.asarray(x_prior, float).reshape(nx)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+
+    cond = Condenser(problem, "simultaneous")
+    qp0 = _representative_qp(cond, problem, x_prior)
+    _write_osqp(cond, qp0, opts, out / "osqp", prefix, precision)
+    _write_model(mdl, out, prefix, precision)
+    (out / "runtime").mkdir(exist_ok=True)
+    for f in RUNTIME_FILES:
+        shutil.copyfile(RUNTIME_DIR / f, out / "runtime" / f)
+    dims = dict(nx=nx, nu=nu, ny=ny, Ne=cond.Ne, Nc=cond.Nc, nz=cond.nz, m=cond.m_rows,
+                nnz_A=int(len(cond.A_rows)), nnz_P=int(len(cond.P_rows)))
+    _write_config(out, problem, cond, prefix, precision, dims, opts)
+    _write_public_header(out, prefix, precision, dims)
+    _write_data(out, problem, cond, prefix, precision)
+    _write_build_files(out, prefix, precision)
+    meta = dict(prefix=prefix, precision=precision, dims=dims,
+                solver_options={k: opts[k] for k in sorted(opts)}, model=mdl.name,
+                problem=repr(problem))
+    (out / "rtmhempc_codegen.json").write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
+    return GeneratedCode(out, problem, precision, prefix, opts, dims, x_prior)
+
+
+def _representative_qp(cond, problem, x_prior):
+    """The QP of step 0 from ``x_prior`` (what SimultaneousController sets up first)."""
+    mdl = problem.model
+    y0 = np.asarray(mdl.h(x_prior), float).reshape(1, mdl.ny)
+    u_prev = np.zeros(mdl.nu)
+    ubar = np.zeros((cond.Nc, mdl.nu))
+    return cond.build(0, x_prior, np.zeros((0, mdl.nx)), ubar, y0, np.zeros((0, mdl.nu)),
+                      x_prior, problem.P0_inv, u_prev, None, np.ones((1, mdl.ny), bool))
+
+
+def _write_osqp(cond, qp0, opts, dest, prefix, precision):
+    import osqp
+
+    P, A = cond.csc(qp0)
+    solver = osqp.OSQP()
+    settings = {k: v for k, v in opts.items()}
+    settings["verbose"] = False
+    try:
+        solver.setup(P, qp0.g, A, np.maximum(qp0.l, -INF), np.minimum(qp0.u, INF), **settings)
+    except TypeError as exc:
+        raise ValueError(f"solver_options: {exc}") from exc
+    if dest.exists():
+        shutil.rmtree(dest)
+    solver.codegen(str(dest), prefix=f"{prefix}qp_", parameters="matrices",
+                   use_float=(precision == "float"), force_rewrite=True)
+    for extra in ("emosqp.c", "setup.py", "bindings.cpp", "Makefile", "CMakeLists.txt"):
+        p = dest / extra
+        if p.exists():
+            p.unlink()
+
+
+def _write_model(mdl, out, prefix, precision):
+    x, u = mdl.x_sym, mdl.u_sym
+    F = mdl.F_expr
+    stage = ca.Function(f"{prefix}stage", [x, u],
+                        [ca.densify(F), ca.densify(ca.jacobian(F, x)), ca.densify(ca.jacobian(F, u))])
+    hx = mdl.h_expr
+    output = ca.Function(f"{prefix}output", [x], [ca.densify(hx), ca.densify(ca.jacobian(hx, x))])
+    cg = ca.CodeGenerator(f"{prefix}model.c", {
+        "with_header": True, "casadi_real": precision, "casadi_int": "int",
+        "with_mem": False, "verbose": False, "prefix": f"{prefix}cg_"})
+    cg.add(stage)
+    cg.add(output)
+    cg.generate(str(out) + "/")
+    return stage, output
+
+
+def _write_config(out, problem, cond, prefix, precision, dims, opts):
+    P = prefix.upper()
+    guard = f"{P}CONFIG_H"
+    has = lambda b: 1 if b is not None else 0  # noqa: E731
+    lines = [
+        "/* Generated by rtmhempc.codegen: dimensions and types of this controller. */",
+        f"#ifndef {guard}", f"#define {guard}", "",
+        f'#include "{prefix}controller.h"', f'#include "{prefix}model.h"', "",
+        f"#define RTM_PREFIX {prefix}",
+        f"typedef {prefix}real real;",
+        f"#define RTM_USE_FLOAT {1 if precision == 'float' else 0}",
+        f"#define RTM_NX {dims['nx']}", f"#define RTM_NU {dims['nu']}", f"#define RTM_NY {dims['ny']}",
+        f"#define RTM_NE {dims['Ne']}", f"#define RTM_NC {dims['Nc']}", f"#define RTM_NZ {dims['nz']}",
+        f"#define RTM_IW0 {cond.iw0}", f"#define RTM_IU0 {cond.iu0}",
+        f"#define RTM_M {dims['m']}", f"#define RTM_MBUF {max(dims['m'], 1)}",
+        f"#define RTM_NNZA {dims['nnz_A']}", f"#define RTM_NNZA_BUF {max(dims['nnz_A'], 1)}",
+        f"#define RTM_NNZP {dims['nnz_P']}",
+        f"#define RTM_UBUF {max(dims['Ne'] * dims['nu'], 1)}",
+        f"#define RTM_WBUF {max(dims['Ne'] * dims['nx'], 1)}",
+        f"#define RTM_PHI {repr_float(problem.phi, 17)}",
+        f"#define RTM_INF {repr_float(INF, 17)}",
+        f"#define RTM_RHO0 {repr_float(opts.get('rho', 0.1), 17)}",
+        f"#define RTM_HAS_U {has(problem.u_bounds)}", f"#define RTM_HAS_DU {has(problem.du_bounds)}",
+        f"#define RTM_STAGE {prefix}stage",
+        f"#define RTM_STAGE_SZ_ARG {prefix}stage_SZ_ARG", f"#define RTM_STAGE_SZ_RES {prefix}stage_SZ_RES",
+        f"#define RTM_STAGE_SZ_IW {prefix}stage_SZ_IW", f"#define RTM_STAGE_SZ_W {prefix}stage_SZ_W",
+        f"#define RTM_OUTPUT {prefix}output",
+        f"#define RTM_OUTPUT_SZ_ARG {prefix}output_SZ_ARG",
+        f"#define RTM_OUTPUT_SZ_RES {prefix}output_SZ_RES",
+        f"#define RTM_OUTPUT_SZ_IW {prefix}output_SZ_IW", f"#define RTM_OUTPUT_SZ_W {prefix}output_SZ_W",
+        f"#define RTM_OK {P}OK", f"#define RTM_FALLBACK {P}FALLBACK",
+        f"#define RTM_BAD_ARGUMENT {P}BAD_ARGUMENT",
+        f"#define RTM_QP_SOLVED {P}QP_SOLVED", f"#define RTM_QP_SOLVED_INACCURATE {P}QP_SOLVED_INACCURATE",
+        f"#define RTM_QP_MAX_ITER {P}QP_MAX_ITER", f"#define RTM_QP_INFEASIBLE {P}QP_INFEASIBLE",
+        f"#define RTM_QP_FAILED {P}QP_FAILED", f"#define RTM_QP_NONE {P}QP_NONE",
+        f"#define RTM_FAULT_MEASUREMENT_NONFINITE {P}FAULT_MEASUREMENT_NONFINITE",
+        "", f"#endif /* {guard} */", ""]
+    (out / f"{prefix}config.h").write_text("\n".join(lines))
+    (out / "rtm_config.h").write_text(
+        "/* Generated: the runtime includes this; it selects this controller's config. */\n"
+        f'#include "{prefix}config.h"\n')
+
+
+def _write_public_header(out, prefix, precision, dims):
+    p, P = prefix, prefix.upper()
+    ctype = "double" if precision == "double" else "float"
+    text = f"""/*
+ * {p}controller.h -- public API of the generated simultaneous MHE-MPC controller.
+ * Generated by rtmhempc.codegen; allocation-free, one static instance.
+ *
+ *   {p}init(x_prior, u_prev);            // NULL = zeros
+ *   status = {p}step(y, u);              // y: {dims['ny']} entries (NaN/Inf = missing), u: {dims['nu']}
+ *   {p}x_hat(), {p}plan(), {p}last_iterations(), {p}last_status(), {p}status_message(s)
+ */
+#ifndef {P}CONTROLLER_H
+#define {P}CONTROLLER_H
+
+#ifdef __cplusplus
+extern "C" {{
+#endif
+
+typedef {ctype} {p}real;
+
+#define {P}NX {dims['nx']}
+#define {P}NU {dims['nu']}
+#define {P}NY {dims['ny']}
+#define {P}NE {dims['Ne']}
+#define {P}NC {dims['Nc']}
+
+/* step status (message table: {p}status_message) */
+typedef enum {{
+    {P}OK = 0,           /* QP solved (or solved inaccurate), u = first planned input */
+    {P}FALLBACK = 1,     /* QP failed: shifted previous plan clipped to U and dU applied */
+    {P}BAD_ARGUMENT = 2  /* NULL y or u */
+}} {p}status;
+
+/* QP status of the last step (message table: {p}qp_status_message) */
+enum {{
+    {P}QP_SOLVED = 0, {P}QP_SOLVED_INACCURATE, {P}QP_MAX_ITER, {P}QP_INFEASIBLE, {P}QP_FAILED,
+    {P}QP_NONE
+}};
+
+/* fault bits of the last step ({p}last_faults) */
+#define {P}FAULT_MEASUREMENT_NONFINITE 1
+
+/* Start at sample 0 with prior x_prior (nx) and u_{{-1}} = u_prev (nu); NULL = zeros. */
+void {p}init(const {p}real *x_prior, const {p}real *u_prev);
+/* Push y_k (ny), compute and write u_k (nu). */
+{p}status {p}step(const {p}real *y, {p}real *u);
+
+const {p}real *{p}x_hat(void);         /* x_{{k|k}} (nx) */
+const {p}real *{p}plan(void);          /* u_{{k..k+Nc-1|k}} (Nc x nu, row-major) */
+const {p}real *{p}prior(void);         /* arrival prior of the next step (nx) */
+const {p}real *{p}u_last(void);        /* last applied input (nu) */
+int {p}last_iterations(void);           /* OSQP iterations of the last step */
+{p}status {p}last_status(void);
+int {p}last_qp_status(void);
+int {p}last_faults(void);
+void {p}last_costs({p}real *psi);      /* (Psi_E, Psi_C) of the LTV model; NaN after a fallback */
+int {p}sample(void);                    /* k of the next step */
+const char *{p}status_message(int status);
+const char *{p}qp_status_message(int qp_status);
+
+#ifdef __cplusplus
+}}
+#endif
+#endif /* {P}CONTROLLER_H */
+"""
+    (out / f"{prefix}controller.h").write_text(text)
+
+
+def _write_data(out, problem, cond, prefix, precision):
+    fr = _fmt(precision)
+    fi = lambda v: str(int(v))  # noqa: E731
+    nx, nu = cond.nx, cond.nu
+    real = "real"
+    parts = ["/* Generated by rtmhempc.codegen: constant data (flash) of this controller. */",
+             '#include "rtm_internal.h"', ""]
+
+    def arr(name, values, kind="r"):
+        parts.append(_carray(real if kind == "r" else "int32_t", f"{prefix}d_{name}",
+                             values, fr if kind == "r" else fi))
+
+    def box(b, n):
+        if b is None:
+            return np.full(n, -INF), np.full(n, INF)
+        return (np.where(np.isfinite(b.lower), b.lower, -INF),
+                np.where(np.isfinite(b.upper), b.upper, INF))
+
+    arr("LP", psd_sqrt(problem.P0_inv).ravel())
+    for nm, M in (("LQe", cond.LQe), ("LRe", cond.LRe), ("LQc", cond.LQc), ("LRc", cond.LRc),
+                  ("LS", cond.LS)):
+        arr(nm, np.asarray(M).ravel())
+    arr("x_ref", problem.x_ref)
+    arr("u_ref", problem.u_ref)
+    arr("box_lo", cond.box_lo)
+    arr("box_hi", cond.box_hi)
+    ulo, uup = box(problem.u_bounds, nu)
+    dlo, dup = box(problem.du_bounds, nu)
+    arr("u_lo", ulo); arr("u_up", uup); arr("du_lo", dlo); arr("du_up", dup)
+
+    kinds, nodes, comps, cols, lo, up = [], [], [], [], [], []
+
+    def rows(kind, node_range, idx, blo, bup, col_of=None):
+        for n in node_range:
+            for c, lv, uv in zip(idx, blo, bup):
+                kinds.append(ROW_KINDS[kind]); nodes.append(n); comps.append(int(c))
+                cols.append(col_of(n, c) if col_of else -1)
+                lo.append(lv); up.append(uv)
+
+    Ne, Nc = cond.Ne, cond.Nc
+    rows("x_est", range(Ne + 1), cond.xi, cond.xlo, cond.xup)
+    rows("x_ctl", range(1, Nc + 1), cond.xi, cond.xlo, cond.xup)
+    rows("x_term", [Nc], cond.ti, cond.tlo, cond.tup)
+    rows("v", range(Ne + 1), cond.vi, cond.vlo, cond.vup)
+    rows("w", range(Ne), cond.wi, cond.wlo, cond.wup, lambda n, c: cond.iw0 + n * nx + c)
+    rows("u", range(Nc), cond.ui, cond.ulo, cond.uup, lambda n, c: cond.iu0 + n * nu + c)
+    rows("du", range(Nc), cond.di, cond.dlo, cond.dup, lambda n, c: cond.iu0 + n * nu + c)
+    if len(kinds) != cond.m_rows:
+        raise RuntimeError(f"row descriptors ({len(kinds)}) disagree with the condenser "
+                           f"({cond.m_rows} rows)")
+    # static rows must match the condenser's A_static
+    s = cond.static_start
+    for r in range(s, cond.m_rows):
+        ref = cond.A_static[r - s]
+        nzc = np.flatnonzero(ref)
+        if cols[r] not in nzc or not np.all(ref[nzc] == np.where(nzc == cols[r], 1.0, -1.0)):
+            raise RuntimeError(f"static row {r} does not match the condenser")
+    arr("row_kind", kinds, "i"); arr("row_node", nodes, "i"); arr("row_comp", comps, "i")
+    arr("row_col", cols, "i"); arr("row_lo", lo); arr("row_up", up)
+    arr("A_p", cond.A_indptr, "i")
+    arr("A_i", cond.A_rows, "i")
+    maps = [cond.dual_shift(t, t + 1) for t in range(Ne)] + [cond.dual_shift(Ne, Ne)]
+    arr("dual_map", np.concatenate(maps) if cond.m_rows else [], "i")
+    (out / f"{prefix}data.c").write_text("\n".join(parts))
+
+
+def _write_build_files(out, prefix, precision):
+    fsrc = "-include runtime/float_math.h -fsingle-precision-constant" if precision == "float" else ""
+    fall = "-fsingle-precision-constant" if precision == "float" else ""
+    mk = f"""# Generated by rtmhempc.codegen: host build of the {prefix} controller.
+#   make            -> lib{prefix}ctrl.a, example (closed loop on the model), lib{prefix}ctrl.so
+CC      ?= gcc
+OPT     ?= -O2
+INC     := -I. -Iruntime -Iosqp -Iosqp/inc/public -Iosqp/inc/private
+STRICT  := {' '.join(PROJECT_CFLAGS)}
+OSQPW   := {' '.join(OSQP_CFLAGS)}
+CASADIW := {' '.join(CASADI_CFLAGS)} {fsrc}
+COMMON  := $(OPT) -fPIC {fall} $(INC)
+BUILD   ?= build
+
+PROJ  := runtime/rtm_condense.c runtime/rtm_step.c {prefix}data.c
+MODEL := {prefix}model.c
+QP    := osqp/{prefix}qp_workspace.c $(wildcard osqp/src/*.c)
+OBJS  := $(addprefix $(BUILD)/,$(PROJ:.c=.o) $(MODEL:.c=.o) $(QP:.c=.o))
+
+all: $(BUILD)/lib{prefix}ctrl.a $(BUILD)/lib{prefix}ctrl.so $(BUILD)/example
+
+$(addprefix $(BUILD)/,$(PROJ:.c=.o)) $(BUILD)/main.o: $(BUILD)/%.o: %.c
+\t@mkdir -p $(dir $@)
+\t$(CC) $(STRICT) $(COMMON) -c $< -o $@
+$(addprefix $(BUILD)/,$(MODEL:.c=.o)): $(BUILD)/%.o: %.c
+\t@mkdir -p $(dir $@)
+\t$(CC) $(CASADIW) $(COMMON) -c $< -o $@
+$(addprefix $(BUILD)/,$(QP:.c=.o)): $(BUILD)/%.o: %.c
+\t@mkdir -p $(dir $@)
+\t$(CC) $(OSQPW) $(COMMON) -c $< -o $@
+
+$(BUILD)/lib{prefix}ctrl.a: $(OBJS)
+\tar rcs $@ $^
+$(BUILD)/lib{prefix}ctrl.so: $(OBJS)
+\t$(CC) -shared -o $@ $^ -lm
+$(BUILD)/example: $(BUILD)/main.o $(BUILD)/lib{prefix}ctrl.a
+\t$(CC) -o $@ $^ -lm
+
+clean:
+\trm -rf $(BUILD)
+.PHONY: all clean
+"""
+    (out / "Makefile").write_text(mk)
+    cm = f"""# Generated by rtmhempc.codegen: host build of the {prefix} controller.
+cmake_minimum_required(VERSION 3.13)
+project({prefix}ctrl C)
+set(CMAKE_C_STANDARD 99)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+file(GLOB OSQP_SRC ${{CMAKE_CURRENT_SOURCE_DIR}}/osqp/src/*.c)
+set(QP_SRC ${{CMAKE_CURRENT_SOURCE_DIR}}/osqp/{prefix}qp_workspace.c ${{OSQP_SRC}})
+set(PROJ_SRC runtime/rtm_condense.c runtime/rtm_step.c {prefix}data.c)
+add_library({prefix}ctrl STATIC ${{PROJ_SRC}} {prefix}model.c ${{QP_SRC}})
+target_include_directories({prefix}ctrl PUBLIC . runtime osqp osqp/inc/public osqp/inc/private)
+target_compile_options({prefix}ctrl PRIVATE {fall})
+set_source_files_properties(${{PROJ_SRC}} PROPERTIES COMPILE_OPTIONS "{';'.join(PROJECT_CFLAGS)}")
+set_source_files_properties({prefix}model.c PROPERTIES COMPILE_OPTIONS "{';'.join(CASADI_CFLAGS + (['-include', '${CMAKE_CURRENT_SOURCE_DIR}/runtime/float_math.h'] if precision == 'float' else []))}")
+set_source_files_properties(${{QP_SRC}} PROPERTIES COMPILE_OPTIONS "{';'.join(OSQP_CFLAGS)}")
+target_link_libraries({prefix}ctrl PUBLIC m)
+add_executable({prefix}example main.c)
+target_compile_options({prefix}example PRIVATE {';'.join(PROJECT_CFLAGS)})
+target_link_libraries({prefix}example {prefix}ctrl)
+"""
+    (out / "CMakeLists.txt").write_text(cm)
+    fmt = "%.17g" if precision == "double" else "%.9g"
+    main = f"""/* Example (generated): closed loop of the {prefix} controller on its own model
+ * (the CasADi stage function as the plant, no noise); prints k, u and x_hat. */
+#include <stdio.h>
+#include "{prefix}controller.h"
+#include "{prefix}model.h"
+
+int main(void)
+{{
+    {prefix}real x[{prefix.upper()}NX] = {{0}}, xn[{prefix.upper()}NX], y[{prefix.upper()}NY], u[{prefix.upper()}NU];
+    {prefix}real A[{prefix.upper()}NX * {prefix.upper()}NX], B[{prefix.upper()}NX * {prefix.upper()}NU], C[{prefix.upper()}NY * {prefix.upper()}NX];
+    const {prefix}real *arg[2];
+    {prefix}real *res[3];
+    x[0] = 1;
+    {prefix}init(0, 0);
+    for (int k = 0; k < 100; ++k) {{
+        arg[0] = x; res[0] = y; res[1] = C;
+        {prefix}output(arg, res, 0, 0, 0);
+        {prefix}status s = {prefix}step(y, u);
+        printf("%d %s", k, {prefix}status_message(s));
+        for (int i = 0; i < {prefix.upper()}NU; ++i) printf(" {fmt}", (double)u[i]);
+        for (int i = 0; i < {prefix.upper()}NX; ++i) printf(" {fmt}", (double){prefix}x_hat()[i]);
+        printf("\\n");
+        arg[0] = x; arg[1] = u; res[0] = xn; res[1] = A; res[2] = B;
+        {prefix}stage(arg, res, 0, 0, 0);
+        for (int i = 0; i < {prefix.upper()}NX; ++i) x[i] = xn[i];
+    }}
+    return 0;
+}}
+"""
+    (out / "main.c").write_text(main)

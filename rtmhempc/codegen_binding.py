@@ -1,0 +1,173 @@
+"""Host build of generated code and its ctypes binding.
+
+``build_shared(gen)`` compiles every source of a :class:`GeneratedCode`
+into its own object (so tests can inspect each with ``nm -u``) and links a
+shared library; :class:`CController` loads it and offers the Python
+controllers' API (``step``, ``x_hat``, ``plan``, ``last``, ``reset``,
+``model``, ``problem``) so :func:`rtmhempc.closed_loop` runs it unchanged.
+"""
+from __future__ import annotations
+
+import ctypes
+import subprocess
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from .controllers import StepInfo, check_measurement, _vector_arg
+
+__all__ = ["compile_objects", "build_shared", "CController", "BuildError"]
+
+_QP_STATUS = ("solved", "solved_inaccurate", "max_iter_reached", "infeasible", "failed", "none")
+_STATUS = ("ok", "fallback", "bad_argument")
+
+
+class BuildError(RuntimeError):
+    """A compiler or linker call failed (message holds its output)."""
+
+
+def run(cmd, cwd=None):
+    """Run a command; raise BuildError with its output when it fails."""
+    p = subprocess.run([str(c) for c in cmd], cwd=cwd, capture_output=True, text=True)
+    if p.returncode != 0:
+        raise BuildError(f"command failed ({p.returncode}): {' '.join(map(str, cmd))}\n"
+                         f"{p.stdout}{p.stderr}")
+    return p.stdout + p.stderr
+
+
+def compile_objects(gen, build_dir, cc="gcc", arch=(), opt="-O2", extra=(), jobs=2,
+                    with_osqp_library=True):
+    """Compile the sources of ``gen`` to objects in ``build_dir``; returns their paths.
+
+    Project C gets ``-std=c99 -Wall -Wextra -Werror``; vendored OSQP/CasADi
+    their relaxed flags. Float builds add ``-fsingle-precision-constant``.
+    """
+    build_dir = Path(build_dir)
+    (build_dir / "obj").mkdir(parents=True, exist_ok=True)
+    srcs = gen.project_sources + gen.model_sources + gen.workspace_sources
+    if with_osqp_library:
+        srcs += gen.osqp_library_sources
+    inc = [f"-I{d}" for d in gen.include_dirs]
+    fl = ["-fsingle-precision-constant"] if gen.precision == "float" else []
+    jobs_list = []
+    for s in srcs:
+        rel = Path(s).relative_to(gen.out_dir)
+        obj = build_dir / "obj" / (str(rel.with_suffix("")).replace("/", "_") + ".o")
+        cmd = [cc, *arch, opt, *gen.flags_for(s), *fl, *extra, *inc, "-c", str(s), "-o", str(obj)]
+        jobs_list.append((cmd, obj))
+    with ThreadPoolExecutor(max_workers=max(1, jobs)) as ex:
+        list(ex.map(lambda c: run(c[0]), jobs_list))
+    return [o for _, o in jobs_list]
+
+
+def build_shared(gen, build_dir=None, cc="gcc", opt="-O2", jobs=2):
+    """Compile ``gen`` and link ``lib<prefix>ctrl.so``; returns its path."""
+    build_dir = Path(build_dir) if build_dir is not None else gen.out_dir / "build"
+    objs = compile_objects(gen, build_dir, cc=cc, opt=opt, extra=["-fPIC"], jobs=jobs)
+    lib = build_dir / f"lib{gen.prefix}ctrl.so"
+    run([cc, "-shared", "-o", lib, *objs, "-lm"])
+    return lib
+
+
+class CController:
+    """A generated controller loaded from its shared library.
+
+    Same API as :class:`rtmhempc.SimultaneousController` (``step(y)``,
+    ``x_hat``, ``plan``, ``last``, ``reset()``, ``model``, ``problem``).
+    ``last.solve_time`` is the time of the whole C step (the C code has no
+    clock); ``last.step_time`` includes the ctypes call.
+
+    Parameters
+    ----------
+    gen : GeneratedCode
+    lib_path : str or Path
+    x_prior, u_prev : array_like, optional
+        Initial prior (default: the one of the representative QP) and u_{-1}.
+    """
+
+    def __init__(self, gen, lib_path, x_prior=None, u_prev=None):
+        self.generated, self.lib_path = gen, Path(lib_path)
+        self.problem, self.model = gen.problem, gen.problem.model
+        self._lib = ctypes.CDLL(str(self.lib_path))
+        self._real = ctypes.c_double if gen.precision == "double" else ctypes.c_float
+        self._dtype = np.float64 if gen.precision == "double" else np.float32
+        p, L, R = gen.prefix, self._lib, ctypes.POINTER(self._real)
+        self._f = {}
+        sigs = {"init": (None, [R, R]), "step": (ctypes.c_int, [R, R]), "x_hat": (R, []),
+                "plan": (R, []), "prior": (R, []), "u_last": (R, []),
+                "last_iterations": (ctypes.c_int, []), "last_status": (ctypes.c_int, []),
+                "last_qp_status": (ctypes.c_int, []), "last_faults": (ctypes.c_int, []),
+                "last_costs": (None, [R]), "sample": (ctypes.c_int, []),
+                "status_message": (ctypes.c_char_p, [ctypes.c_int])}
+        for name, (res, args) in sigs.items():
+            fn = getattr(L, p + name)
+            fn.restype, fn.argtypes = res, args
+            self._f[name] = fn
+        m = self.model
+        self._y = np.zeros(m.ny, self._dtype)
+        self._u = np.zeros(m.nu, self._dtype)
+        self._psi = np.zeros(2, self._dtype)
+        self.reset(gen.x_prior if x_prior is None else x_prior,
+                   np.zeros(m.nu) if u_prev is None else u_prev)
+
+    def _ptr(self, a):
+        return a.ctypes.data_as(ctypes.POINTER(self._real))
+
+    def _read(self, name, n):
+        ptr = self._f[name]()
+        return np.ctypeslib.as_array(ptr, shape=(n,)).astype(float)
+
+    def status_message(self, status):
+        """The C status message table entry for ``status``."""
+        return self._f["status_message"](int(status)).decode()
+
+    def reset(self, x_prior=None, u_prev=None):
+        """Start again from sample 0 (defaults as in the Python controllers)."""
+        m = self.model
+        x_prior = self._read("prior", m.nx) if x_prior is None else \
+            _vector_arg("x_prior", x_prior, m.nx)
+        if not np.all(np.isfinite(x_prior)):
+            raise ValueError("x_prior must be finite")
+        u_prev = self._read("u_last", m.nu) if u_prev is None else _vector_arg("u_prev", u_prev, m.nu)
+        if not np.all(np.isfinite(u_prev)):
+            raise ValueError("u_prev must be finite")
+        xp = np.asarray(x_prior, self._dtype).copy()
+        up = np.asarray(u_prev, self._dtype).copy()
+        self._f["init"](self._ptr(xp), self._ptr(up))
+        self.last = None
+
+    @property
+    def x_hat(self):
+        """Current estimate ``x_{k|k}``."""
+        return self._read("x_hat", self.model.nx)
+
+    @property
+    def plan(self):
+        """Planned inputs ``u_{k..k+Nc-1|k}`` (Nc x nu)."""
+        nu = self.model.nu
+        return self._read("plan", self.problem.Nc * nu).reshape(-1, nu)
+
+    def step(self, y, u_applied=None):
+        """Push ``y_k`` and return ``u_k`` (nu,); non-finite entries are missing."""
+        if u_applied is not None:
+            raise ValueError("u_applied is not supported by generated code (it applies its own u)")
+        t0 = time.perf_counter()
+        y, mask = check_measurement(y, self.model.ny)
+        self._y[:] = y
+        k = self._f["sample"]()
+        t1 = time.perf_counter()
+        st = self._f["step"](self._ptr(self._y), self._ptr(self._u))
+        t2 = time.perf_counter()
+        u = self._u.astype(float)
+        self._f["last_costs"](self._ptr(self._psi))
+        qp = _QP_STATUS[self._f["last_qp_status"]()]
+        faults = [] if mask.all() else ["measurement_nonfinite"]
+        status = _STATUS[st]
+        if status == "fallback":
+            faults.append(f"qp_{qp}")
+        self.last = StepInfo(k, u.copy(), self.x_hat, status, qp, self._f["last_iterations"](), 1,
+                             t2 - t1, time.perf_counter() - t0, float(self._psi[0]),
+                             float(self._psi[1]), tuple(faults))
+        return u
