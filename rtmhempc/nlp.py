@@ -183,7 +183,7 @@ class NLPController(_Base):
         Wn = np.vstack([W[s:], np.zeros((1, self.model.nx))])[:ne]
         Un = np.vstack([U[1:], U[-1:]])
         En = np.zeros(nlp.n_extra)
-        if self._extra is not None and len(self._extra) == nlp.n_extra:
+        if nlp.n_wc and self._extra is not None and len(self._extra) == nlp.n_extra:
             nx = self.model.nx
             wc = self._extra[:nlp.n_wc].reshape(-1, nx)
             En[:nlp.n_wc] = np.vstack([wc[1:], np.zeros((1, nx))]).ravel()
