@@ -55,13 +55,15 @@ RUNTIME_FILES = ("rtm_internal.h", "rtm_condense.c", "rtm_step.c", "float_math.h
 def codegen_defaults(precision):
     """OSQP settings used by ``generate`` unless ``solver_options`` overrides them.
 
-    ``qp.OSQP_DEFAULTS`` with a bounded ``max_iter`` (500); float builds use
-    ``eps_abs = eps_rel = 1e-4`` (1e-6 is below what single precision reaches).
+    ``qp.OSQP_DEFAULTS`` with a bounded ``max_iter`` (500), for both
+    precisions. (Loosening eps for float, e.g. 1e-4, stops the badly scaled
+    van der Pol QPs after ~10 iterations with inputs 0.4 off; at 1e-6 the float
+    solve still converges there and stays within 2e-2 of the double path.)
     """
+    if precision not in ("double", "float"):
+        raise ValueError(f"precision must be 'double' or 'float', got {precision!r}")
     opts = dict(OSQP_DEFAULTS)
     opts["max_iter"] = 500
-    if precision == "float":
-        opts.update(eps_abs=1e-4, eps_rel=1e-4)
     return opts
 
 
