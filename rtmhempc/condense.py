@@ -135,6 +135,13 @@ class Condenser:
         self._static_rows()
         self._pattern()
         self._keys_cache = {}
+        self._eye = np.eye(nx)
+        self._LP_key, self._LP, self._Jw_cache = None, None, {}
+        nu = self.nu
+        self._Ju = np.zeros((Nc * nu, self.nz))
+        for i in range(Nc):
+            self._Ju[i * nu:(i + 1) * nu, self.iu0 + i * nu:self.iu0 + (i + 1) * nu] = self.LRc
+        self._ru = np.tile(self.LRc @ problem.u_ref, Nc)
 
     # -- fixed structure -------------------------------------------------------
     def _static_rows(self):
@@ -229,11 +236,14 @@ class Condenser:
         x0bar = np.clip(x0bar, self.box_lo, self.box_hi)
         Uall = np.vstack([U_applied.reshape(ne, nu), ubar.reshape(Nc, nu)])
         Wall = np.vstack([wbar.reshape(ne, nx), np.zeros((Nc, nx))])
-        X, Fv, Aj, Bj = mdl.trajectory(N)(x0bar, Uall.T, Wall.T, self.box_lo, self.box_hi)
+        n_out = 0 if self.role == "control" else ne + 1
+        X, Fv, Aj, Bj, hX, C = mdl.window(N, n_out)(x0bar, Uall.T, Wall.T, self.box_lo, self.box_hi)
         X = np.asarray(X).T                                     # (N+1, nx)
         Fv = np.asarray(Fv).T                                   # (N, nx)
         Aj = np.asarray(Aj).reshape(nx, N, nx).transpose(1, 0, 2)
         Bj = np.asarray(Bj).reshape(nx, N, nu).transpose(1, 0, 2)
+        hX = np.asarray(hX).T
+        C = np.asarray(C).reshape(ny, n_out, nx).transpose(1, 0, 2)
 
         zbar = np.zeros(nz)
         zbar[:nx] = x0bar
@@ -241,19 +251,24 @@ class Condenser:
         zbar[self.iu0:] = ubar.reshape(-1)
 
         # x_{n+1} = Fv_n + A_n (x_n - X_n) [+ B_n (u_i - ubar_i) | + w_n]  =>  x_n = M_n z + m_n
+        # i.e. x_n = X_n + M_n (z - zbar) + D_n, D_{n+1} = A_n D_n + defect_n (zero unless clipped)
         M = np.zeros((N + 1, nx, nz))
-        m = np.zeros((N + 1, nx))
-        M[0, :, :nx] = np.eye(nx)
+        M[0, :, :nx] = self._eye
         for n in range(N):
-            M[n + 1] = Aj[n] @ M[n]
-            m[n + 1] = Aj[n] @ (m[n] - X[n]) + Fv[n]
+            np.matmul(Aj[n], M[n], out=M[n + 1])
             if n < ne:
                 c = self.iw0 + n * nx
-                M[n + 1, :, c:c + nx] += np.eye(nx)
+                M[n + 1, :, c:c + nx] += self._eye
             else:
                 c = self.iu0 + (n - ne) * nu
                 M[n + 1, :, c:c + nu] += Bj[n]
-                m[n + 1] -= Bj[n] @ ubar[n - ne]
+        m = X - M @ zbar
+        defect = Fv + Wall - X[1:]
+        if np.any(defect):
+            D = np.zeros(nx)
+            for n in range(N):
+                D = Aj[n] @ D + defect[n]
+                m[n + 1] += D
 
         H = np.zeros((nz, nz))
         g = np.zeros(nz)
@@ -261,20 +276,15 @@ class Condenser:
         JC = np.zeros((0, nz)); rC = np.zeros(0)
         rho = np.zeros((ne + 1, ny)); CM = np.zeros((ne + 1, ny, nz))
         if self.role != "control":
-            hX, C = mdl.outputs(ne + 1)(X[:ne + 1].T)
-            hX = np.asarray(hX).T
-            C = np.asarray(C).reshape(ny, ne + 1, nx).transpose(1, 0, 2)
             CM = np.einsum("nyx,nxz->nyz", C, M[:ne + 1])
             rho = (np.where(np.isfinite(Y), Y, 0.0) - hX
                    - np.einsum("nyx,nx->ny", C, m[:ne + 1] - X[:ne + 1]))
             if Y_mask is not None and not Y_mask.all():
                 CM = CM * Y_mask[:, :, None]
                 rho = rho * Y_mask
-            LP = psd_sqrt(P_inv)
+            LP = self._arrival_sqrt(P_inv)
             Ja = np.zeros((nx, nz)); Ja[:, :nx] = LP
-            Jw = np.zeros((ne * nx, nz))
-            for j in range(ne):
-                Jw[j * nx:(j + 1) * nx, self.iw0 + j * nx:self.iw0 + (j + 1) * nx] = self.LQe
+            Jw = self._Jw(ne)
             Jv = np.einsum("ab,nbz->naz", self.LRe, CM).reshape(-1, nz)
             JE = np.vstack([Ja, Jw, Jv])
             rE = np.concatenate([LP @ prior, np.zeros(ne * nx), (rho @ self.LRe.T).reshape(-1)])
@@ -284,10 +294,7 @@ class Condenser:
             rx = ((self.problem.x_ref - mc[:Nc]) @ self.LQc.T).reshape(-1)
             JS = self.LS @ Mc[Nc]
             rS = self.LS @ (self.problem.x_ref - mc[Nc])
-            Ju = np.zeros((Nc * nu, nz))
-            for i in range(Nc):
-                Ju[i * nu:(i + 1) * nu, self.iu0 + i * nu:self.iu0 + (i + 1) * nu] = self.LRc
-            ru = np.tile(self.LRc @ self.problem.u_ref, Nc)
+            Ju, ru = self._Ju, self._ru
             JC = np.vstack([Jx, JS, Ju])
             rC = np.concatenate([rx, rS, ru])
         if self.phi > 0:
@@ -302,6 +309,22 @@ class Condenser:
 
         A, lo, up = self._constraints(ne, M, m, CM, rho, u_prev, x_pin, Y_mask)
         return CondensedQP(H, g, A, lo, up, M, m, JE, rE, JC, rC, ne, zbar, Aj)
+
+    def _arrival_sqrt(self, P_inv):
+        """psd_sqrt of the arrival weight, recomputed only when it changes."""
+        if self._LP_key is None or not np.array_equal(self._LP_key, P_inv):
+            self._LP_key, self._LP = np.array(P_inv, copy=True), psd_sqrt(P_inv)
+        return self._LP
+
+    def _Jw(self, ne):
+        """Residual rows of the process-noise cost for a window of ``ne`` (cached)."""
+        if ne not in self._Jw_cache:
+            nx = self.nx
+            Jw = np.zeros((ne * nx, self.nz))
+            for j in range(ne):
+                Jw[j * nx:(j + 1) * nx, self.iw0 + j * nx:self.iw0 + (j + 1) * nx] = self.LQe
+            self._Jw_cache[ne] = Jw
+        return self._Jw_cache[ne]
 
     def _constraints(self, ne, M, m, CM, rho, u_prev, x_pin, Y_mask=None):
         Ne, Nc, nz = self.Ne, self.Nc, self.nz

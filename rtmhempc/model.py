@@ -125,6 +125,36 @@ class Model:
         return xk
 
     # -- window functions used by the LTV path ---------------------------------
+    def window(self, N, n_out):
+        """``trajectory(N)`` plus ``h`` and ``dh/dx`` at the first ``n_out`` nodes, in one call.
+
+        ``(x0, U, W, lo, hi) -> (X, Fv, A, B, Yh, C)``: one compiled call per
+        step instead of one per stage (or per function) from Python.
+        """
+        key = ("win", N, n_out)
+        if key not in self._traj_cache:
+            x0 = ca.SX.sym("x0", self.nx)
+            U = ca.SX.sym("U", self.nu, N)
+            W = ca.SX.sym("W", self.nx, N)
+            lo = ca.SX.sym("lo", self.nx)
+            hi = ca.SX.sym("hi", self.nx)
+            X, Fv, A, B = self.trajectory(N)(x0, U, W, lo, hi)
+            Yh, C = self.outputs(n_out)(X[:, :n_out]) if n_out else (ca.SX(self.ny, 0), ca.SX(self.ny, 0))
+            outs = [X, Fv, A, B, Yh, C]
+            # one flat input and output: each DM conversion costs as much as the evaluation
+            flat = ca.Function(f"win{N}_{n_out}", [ca.vertcat(x0, ca.vec(U), ca.vec(W), lo, hi)],
+                               [ca.vertcat(*[ca.vec(o) for o in outs])])
+            sizes = np.cumsum([0] + [o.numel() for o in outs])
+            shapes = [o.shape for o in outs]
+
+            def call(x0v, Uv, Wv, lov, hiv):
+                v = np.concatenate([x0v, Uv.ravel(order="F"), Wv.ravel(order="F"), lov, hiv])
+                r = flat(v).full().ravel()
+                return [r[a:b].reshape(sh, order="F") for a, b, sh in zip(sizes[:-1], sizes[1:], shapes)]
+
+            self._traj_cache[key] = call
+        return self._traj_cache[key]
+
     def trajectory(self, N):
         """Compiled window function for ``N`` stages (cached).
 
