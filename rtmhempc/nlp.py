@@ -2,7 +2,7 @@
 
 The reference for the LTV-QP and what a user would otherwise pick. One NLP
 is built per backward-window length (``min(k, Ne)`` grows only during the
-first Ne samples) the first time it is needed; every step only sets its
+first Ne samples), all of them at construction; every step only sets the
 parameters (data) and warm-starts from the shifted previous solution.
 States are decision variables (multiple shooting), which IPOPT prefers.
 """
@@ -150,12 +150,12 @@ class NLPController(_Base):
         self._init_common(problem, x_prior, u_prev, 1, 0.0)
         self.ipopt_options = dict(IPOPT_DEFAULTS)
         self.ipopt_options.update(ipopt_options or {})
-        self._nlps = {}
+        # every window length's NLP is built here, so no step pays for a build
+        self._nlps = {ne: _WindowNLP(self.problem, ne, self.ipopt_options)
+                      for ne in range(problem.Ne + 1)}
         self.reset()
 
     def _nlp(self, ne):
-        if ne not in self._nlps:
-            self._nlps[ne] = _WindowNLP(self.problem, ne, self.ipopt_options)
         return self._nlps[ne]
 
     def reset(self, x_prior=None, u_prev=None):
