@@ -1,0 +1,231 @@
+"""Generated C controller vs the Python SimultaneousController (issue #4).
+
+Golden tests: the Python controller is the reference, the generated C must
+reproduce it. Tolerances: double C inputs equal Python's to 1e-6 over 200
+closed-loop steps (both with eps_abs = eps_rel = 1e-9, same max_iter);
+float C inputs within 5e-2 of the double Python path. The Cortex-M4F tests
+FAIL (never skip) when the arm toolchain or QEMU is missing.
+"""
+import shutil
+import subprocess
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import rtmhempc as rm
+from rtmhempc import codegen_target as ct
+from rtmhempc.codegen_binding import compile_objects, run
+
+TIGHT = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=4000)
+ALLOCATORS = {"malloc", "calloc", "realloc", "free", "_malloc_r", "_free_r", "_calloc_r",
+              "_realloc_r", "aligned_alloc", "posix_memalign"}
+
+
+def three_state_problem(Ne=6, Nc=8):
+    """A small nonlinear nx=3, nu=2, ny=2 model with state and input bounds."""
+    def f(x, u):
+        return [x[1] + 0.1 * ca.sin(x[0]) + u[0],
+                -0.5 * x[0] - 0.2 * x[1] ** 3 + x[2],
+                -0.3 * x[2] + 0.5 * u[1] + 0.1 * x[0] * x[1]]
+
+    m = rm.Model(f, lambda x: [x[0], x[2] + 0.1 * x[1] ** 2], 3, 2, 2, Ts=0.1, name="tri")
+    return rm.Problem(m, Ne, Nc, 0.7, P0=10.0, Qe=20.0, Re=100.0, Qc=[10.0, 5.0, 1.0],
+                      Rc=[0.1, 0.2], S=10.0, x_bounds=([-2.0, -1.5, -np.inf], [2.0, 1.5, np.inf]),
+                      u_bounds=(-1.0, 1.0), du_bounds=(-0.5, 0.5))
+
+
+def _closed_loop_pair(problem, gen_ctrl, x0, x_prior, steps, opts, noise=0.0, nan_at=()):
+    """Run Python and C side by side on the Python trajectory; returns (U_py, U_c, infos)."""
+    py = rm.SimultaneousController(problem, x_prior, solver_options=opts)
+    gen_ctrl.reset(x_prior, np.zeros(problem.model.nu))
+    m = problem.model
+    rng = np.random.default_rng(0)
+    x = np.asarray(x0, float)
+    Up, Uc, info = [], [], []
+    for k in range(steps):
+        y = np.asarray(m.h(x), float).reshape(-1) + noise * rng.standard_normal(m.ny)
+        if k in nan_at:
+            y[0] = np.nan
+        up, uc = py.step(y), gen_ctrl.step(y)
+        Up.append(up); Uc.append(uc); info.append((py.last, gen_ctrl.last))
+        x = np.asarray(m.F(x, up), float).reshape(-1)
+    return np.array(Up), np.array(Uc), info
+
+
+@pytest.fixture(scope="module")
+def vdp_double(tmp_path_factory):
+    d = tmp_path_factory.mktemp("vdp_double")
+    p = rm.examples.van_der_pol_problem(Ne=10, Nc=10)
+    g = rm.codegen.generate(p, d / "gen", precision="double", prefix="vdp_", solver_options=TIGHT)
+    return p, g, g.build()
+
+
+@pytest.fixture(scope="module")
+def tri_double(tmp_path_factory):
+    d = tmp_path_factory.mktemp("tri_double")
+    p = three_state_problem()
+    g = rm.codegen.generate(p, d / "gen", precision="double", prefix="tri_", solver_options=TIGHT)
+    return p, g, g.build()
+
+
+@pytest.fixture(scope="module")
+def vdp_float(tmp_path_factory):
+    d = tmp_path_factory.mktemp("vdp_float")
+    p = rm.examples.van_der_pol_problem(Ne=10, Nc=10)
+    g = rm.codegen.generate(p, d / "gen", precision="float", prefix="vdpf_")
+    return p, g, g.build()
+
+
+def test_double_vdp_matches_python_1e6(vdp_double):
+    p, g, c = vdp_double
+    Up, Uc, info = _closed_loop_pair(p, c, [1.5, -1.0], [0.0, 0.0], 200, TIGHT, noise=0.01,
+                                     nan_at=(30,))
+    assert np.max(np.abs(Up - Uc)) <= 1e-6
+    assert all(a.status == b.status for a, b in info)
+    assert info[30][1].faults == ("measurement_nonfinite",)
+    assert abs(info[50][0].iterations - info[50][1].iterations) <= 10
+
+
+def test_double_three_state_matches_python_1e6(tri_double):
+    p, g, c = tri_double
+    Up, Uc, info = _closed_loop_pair(p, c, [1.0, -0.5, 0.3], [0.0, 0.0, 0.0], 200, TIGHT,
+                                     noise=0.005)
+    assert np.max(np.abs(Up - Uc)) <= 1e-6
+    assert np.max(np.abs(info[-1][0].x_hat - info[-1][1].x_hat)) <= 1e-6
+    assert np.all(np.abs(Uc) <= 1.0 + 1e-9)           # U bound
+
+
+def test_binding_api_closed_loop(vdp_double):
+    p, g, c = vdp_double
+    c.reset([0.0, 0.0], [0.0])
+    cl = rm.closed_loop(c, [1.5, -1.0], 60)
+    assert cl.mse < 0.2 and np.all(np.abs(cl.x[-1]) < 0.05)
+    assert c.plan.shape == (p.Nc, 1) and c.x_hat.shape == (2,)
+    assert isinstance(c.last, rm.StepInfo) and c.last.status == "ok"
+    assert np.isfinite(c.last.cost_estimation) and c.last.sqp_iterations == 1
+    c.reset([0.0, 0.0], [0.0])
+    cl2 = rm.closed_loop(c, [1.5, -1.0], 60)
+    assert np.allclose(cl.u, cl2.u, rtol=0, atol=1e-9)  # reset repeats the run (to round-off)
+    assert c.status_message(1).startswith("fallback")
+    with pytest.raises(ValueError, match="y has shape"):
+        c.step([1.0, 2.0])
+
+
+def test_float_regulates_and_tracks_double_python(vdp_float):
+    p, g, c = vdp_float
+    Up, Uc, info = _closed_loop_pair(p, c, [1.5, -1.0], [0.0, 0.0], 200,
+                                     rm.codegen.codegen_defaults("double"))
+    assert np.max(np.abs(Up - Uc)) <= 5e-2
+    c.reset([0.0, 0.0], [0.0])
+    cl = rm.closed_loop(c, [1.5, -1.0], 150)           # the float controller in the loop
+    assert np.all(np.abs(cl.x[-20:]) < 0.05)
+
+
+def test_refuses_unsupported_modes(tmp_path):
+    p = rm.examples.van_der_pol_problem(Ne=3, Nc=3)
+    with pytest.raises(ValueError, match="sqp_iterations"):
+        rm.codegen.generate(p, tmp_path, sqp_iterations=2)
+    with pytest.raises(ValueError, match="disturbance"):
+        rm.codegen.generate(p, tmp_path, disturbance="worst_case")
+    with pytest.raises(ValueError, match="arrival"):
+        rm.codegen.generate(p, tmp_path, arrival="ekf")
+    with pytest.raises(ValueError, match="precision"):
+        rm.codegen.generate(p, tmp_path, precision="half")
+    with pytest.raises(ValueError, match="prefix"):
+        rm.codegen.generate(p, tmp_path, prefix="1bad")
+
+
+def test_no_allocator_symbols_and_strict_warnings(vdp_double, vdp_float):
+    # build() compiled the project's C with -std=c99 -Wall -Wextra -Werror (it would have raised)
+    for _, g, _ in (vdp_double, vdp_float):
+        objs = sorted((g.out_dir / "build" / "obj").glob("*.o"))
+        assert len(objs) >= 15
+        for o in objs:
+            und = set(run(["nm", "-u", o]).split())
+            assert not (und & ALLOCATORS), f"{o.name} references {und & ALLOCATORS}"
+        assert "-Werror" in g.flags_for(g.project_sources[0])
+
+
+def test_deterministic_generation(tmp_path):
+    p = rm.examples.cubic_problem(Ne=4, Nc=5)
+    a = rm.codegen.generate(p, tmp_path / "a", prefix="cu_")
+    b = rm.codegen.generate(p, tmp_path / "b", prefix="cu_")
+    for name in ("cu_data.c", "cu_config.h", "cu_controller.h", "cu_model.c",
+                 "osqp/cu_qp_workspace.c"):
+        assert (a.out_dir / name).read_text() == (b.out_dir / name).read_text(), name
+    assert "%" not in (a.out_dir / "cu_data.c").read_text()
+
+
+def test_two_controllers_link_into_one_binary(tmp_path, vdp_double, tri_double):
+    """Two prefixed double controllers + one OSQP library in one executable."""
+    _, g1, _ = vdp_double
+    _, g2, _ = tri_double
+    o1 = compile_objects(g1, tmp_path / "b1", jobs=2)
+    o2 = compile_objects(g2, tmp_path / "b2", jobs=2, with_osqp_library=False)
+    main = tmp_path / "main.c"
+    main.write_text("""#include <stdio.h>
+#include "vdp_controller.h"
+#include "tri_controller.h"
+int main(void) {
+    double y1[1] = {0.25}, u1[1], y2[2] = {0.5, 0.1}, u2[2];
+    vdp_init(0, 0); tri_init(0, 0);
+    for (int k = 0; k < 3; ++k) {
+        if (vdp_step(y1, u1) != VDP_OK || tri_step(y2, u2) != TRI_OK) return 1;
+    }
+    printf("%.17g %.17g %.17g\\n", u1[0], u2[0], u2[1]);
+    return 0;
+}
+""")
+    exe = tmp_path / "two"
+    run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", f"-I{g1.out_dir}", f"-I{g2.out_dir}",
+         main, *o1, *o2, "-lm", "-o", exe])
+    out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()
+    # same as each controller alone
+    ref = []
+    for g, ys in ((g1, [0.25]), (g2, [0.5, 0.1])):
+        c = g.build(build_dir=tmp_path / f"alone_{g.prefix}")
+        c.reset(np.zeros(g.dims["nx"]), np.zeros(g.dims["nu"]))
+        for _ in range(3):
+            u = c.step(ys)
+        ref.extend(u)
+    assert np.allclose([float(v) for v in out], ref, rtol=0, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def m4_vdp_float(tmp_path_factory):
+    if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
+        pytest.fail("arm-none-eabi-gcc and qemu-system-arm are required for the Cortex-M4 "
+                    "tests (apt: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
+    d = tmp_path_factory.mktemp("m4")
+    p = rm.examples.van_der_pol_problem(Ne=10, Nc=10)
+    g = rm.codegen.generate(p, d / "gen", precision="float", prefix="vdp_")
+    cl = ct.record_closed_loop(p, [1.5, -1.0], [0.0, 0.0], 120,
+                               solver_options=rm.codegen.codegen_defaults("double"))
+    res = ct.build_cortex_m4(g, d / "m4", cl.y)
+    ct.run_cortex_m4(res, 1, "float")
+    return g, cl, res
+
+
+def test_m4_float_fits_budget(m4_vdp_float):
+    g, cl, res = m4_vdp_float
+    assert res.flash_bytes <= 128 * 1024, res.sections
+    assert res.ram_bytes <= 96 * 1024, (res.data_bytes, res.bss_bytes, res.stack_bytes)
+    assert 0 < res.stack_bytes < 8192
+    for o in sorted((g.out_dir.parent / "m4" / "obj").glob("*.o")):
+        und = set(run(["arm-none-eabi-nm", "-u", o]).split())
+        assert not (und & ALLOCATORS), o.name
+        assert not any(s.startswith("__aeabi_d") for s in und), f"soft double in {o.name}"
+
+
+def test_m4_runs_under_qemu_and_matches_python(m4_vdp_float):
+    g, cl, res = m4_vdp_float
+    rep = res.report(cl.u)
+    assert rep["steps"] >= 100
+    assert rep["max_abs_u_diff"] <= 5e-2, rep
+    assert rep["fallback_steps"] == 0
+    assert rep["instructions_per_step_max"] > rep["instructions_per_step_median"] > 0
+    # deterministic: a second run gives the same bits and instruction counts
+    u1, i1 = res.u.copy(), res.instructions.copy()
+    ct.run_cortex_m4(res, 1, "float")
+    assert np.array_equal(u1, res.u) and np.array_equal(i1, res.instructions)
