@@ -95,6 +95,83 @@ def _add_validate(sub):
     sp.set_defaults(func=_run_validate)
 
 
+def _example_setup(example, rate, Ne=None, Nc=None):
+    """Problem (sampled at ``rate``), true x0, prior and noise of an example."""
+    from . import examples
+    from .sim import uniform_noise
+
+    Ts = 1.0 / rate if rate else 0.1
+    if example == "vdp":
+        p = examples.van_der_pol_problem(Ne=Ne or 10, Nc=Nc or 10, Ts=Ts)
+        return p, [1.5, -1.0], [0.0, 0.0], uniform_noise(0.0, 0.25), uniform_noise(0.0, 0.025)
+    p = examples.cubic_problem("S01", Ne=Ne or 10, Nc=Nc or 20, Ts=Ts)
+    return p, [0.5], [0.0], uniform_noise(0.0, 0.01), (lambda rng, n: rng.normal(0.0, 0.02, n))
+
+
+def _make_controller(kind, problem, prior, build_dir=None):
+    import rtmhempc as rm
+
+    if kind == "simultaneous":
+        return rm.SimultaneousController(problem, prior)
+    if kind == "independent":
+        return rm.IndependentController(problem, prior)
+    if kind == "nlp":
+        return rm.NLPController(problem, prior)
+    import tempfile
+    from . import codegen
+
+    out = build_dir or tempfile.mkdtemp(prefix="rtmhempc_rt_")
+    gen = codegen.generate(problem, os.path.join(out, "gen"), precision="double", x_prior=prior)
+    return gen.build()
+
+
+def _run_realtime(args):
+    import warnings
+    from . import realtime
+
+    p, x0, prior, w, v = _example_setup(args.example, args.rate, args.Ne, args.Nc)
+    ctrl = _make_controller(args.controller, p, prior)
+    print(f"{args.example}: {type(ctrl).__name__}, Ne={p.Ne}, Nc={p.Nc}, Ts={p.model.Ts:g} s, "
+          f"{args.rate:g} Hz for {args.duration:g} s, latency {args.latency:g} s, "
+          f"overrun policy {args.overrun}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = realtime.run(ctrl, x0=x0, rate=args.rate, duration=args.duration, latency=args.latency,
+                           overrun=args.overrun, w=w if args.noise else None,
+                           v=v if args.noise else None, seed=args.seed, live=args.live)
+    print(res.table())
+    os.makedirs(args.out, exist_ok=True)
+    png = res.plot(os.path.join(args.out, f"realtime_{args.example}_{args.controller}.png"))
+    print(f"plot: {png}")
+    if args.json:
+        res.save_json(args.json)
+        print(f"json: {args.json}")
+    return 0
+
+
+def _add_realtime(sub):
+    sp = sub.add_parser("realtime", help="fixed-rate controller against a wall-clock plant: "
+                                         "compute time, jitter, deadline misses")
+    sp.add_argument("--example", choices=["vdp", "cubic"], default="vdp")
+    sp.add_argument("--rate", type=float, default=100.0,
+                    help="controller rate in Hz; the example is sampled at 1/rate (default 100)")
+    sp.add_argument("--duration", type=float, default=5.0, help="seconds (default 5)")
+    sp.add_argument("--latency", type=float, default=0.0,
+                    help="fixed actuation latency in s (0: apply when computed, deadline = period)")
+    sp.add_argument("--overrun", choices=["hold", "plan"], default="hold",
+                    help="input at a missed deadline: hold the last one or the next of the last plan")
+    sp.add_argument("--controller", choices=["simultaneous", "independent", "nlp", "c"],
+                    default="simultaneous")
+    sp.add_argument("--Ne", type=int, default=None)
+    sp.add_argument("--Nc", type=int, default=None)
+    sp.add_argument("--noise", action="store_true", help="add the example's process/output noise")
+    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--live", action="store_true", help="live plot (needs a display)")
+    sp.add_argument("--out", default="out", help="directory for the PNG (default ./out)")
+    sp.add_argument("--json", default=None, help="write the JSON report to this file")
+    sp.set_defaults(func=_run_realtime)
+
+
 def _parser():
     ap = argparse.ArgumentParser(prog="rtmhempc", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)

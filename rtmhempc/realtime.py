@@ -1,0 +1,495 @@
+"""Real-time desktop simulation: a controller at a fixed rate against a plant in wall-clock time.
+
+The loop is single-threaded and event driven. The plant is integrated
+*lazily* in wall-clock time: its state is carried to any wall time ``t`` by
+RK4 sub-steps of the continuous model ``dx/dt = f(x, u) + w`` (or, for a
+discrete plant, by ``F`` at the multiples of its ``Ts``), with the input
+schedule that the loop has decided up to ``t``. Between ticks the loop
+catches the plant up to "now" and then sleeps.
+
+Schedule (absolute, no drift): tick ``k`` is due at ``t_sched[k] = k / rate``
+after the start (computed as ``k * period``, never by accumulating sleeps).
+The loop sleeps until ``t_sched[k]`` (``time.sleep`` to within ``spin``
+seconds, then a short busy wait), samples ``y = h(x(t_start)) + v`` at the
+actual start ``t_start``, calls ``controller.step(y)`` and records
+
+* ``compute = t_done - t_call`` (``t_call`` is after sampling the plant), ``jitter = t_start - t_sched``;
+* the deadline ``t_sched + latency`` when ``latency > 0`` (the input is
+  applied exactly then, a fixed actuation latency), else ``t_sched + period``
+  (the input is applied as soon as it is computed, at ``t_done``);
+* a **deadline miss** when ``t_done`` is past the deadline. The late result
+  is discarded and, at the deadline, the overrun policy applies
+  ``"hold"`` (keep the input being applied) or ``"plan"`` (the next element
+  of the last on-time plan: element ``j`` after ``j`` ticks without a fresh
+  result, clamped to the plan's end). The controller is told what was
+  really applied through ``step(y, u_applied=...)`` at the next tick when
+  it supports it (the Python controllers do; the generated C one does not,
+  which is counted in ``uninformed``).
+
+A tick that starts late is run late (no tick is skipped), so every tick has
+a measurement and the controller's sample index matches the schedule.
+
+Use :func:`run`; the CLI ``rtmhempc realtime`` wraps it for the examples.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["RealtimeResult", "run", "has_display"]
+
+_POLICIES = ("hold", "plan")
+
+
+def has_display():
+    """True when an interactive matplotlib window can be opened."""
+    if os.name == "nt" or os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        return True
+    import sys
+    return sys.platform == "darwin"
+
+
+class _Plant:
+    """Lazily integrated plant: state at wall time ``t`` under a piecewise-constant input."""
+
+    def __init__(self, model, x0, u0, dt_max):
+        self.model = model
+        self.x = np.asarray(x0, float).reshape(-1).copy()
+        if self.x.shape != (model.nx,):
+            raise ValueError(f"x0 has {self.x.size} entries, expected {model.nx}")
+        self.u = np.asarray(u0, float).reshape(-1).copy()
+        self.w = np.zeros(model.nx)
+        self.t = 0.0
+        self.events = []          # pending (t, u) input changes, sorted by time
+        self.log_t, self.log_x, self.log_u = [0.0], [self.x.copy()], [self.u.copy()]
+        if model.continuous:
+            x, u, w, h = model.x_sym, model.u_sym, ca.SX.sym("w", model.nx), ca.SX.sym("h")
+            f = ca.Function("f", [x, u, w], [model.f_expr + w])
+            k1 = f(x, u, w)
+            k2 = f(x + h / 2 * k1, u, w)
+            k3 = f(x + h / 2 * k2, u, w)
+            k4 = f(x + h * k3, u, w)
+            self._rk4 = ca.Function("rk4", [x, u, w, h], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+            self.dt_max = float(dt_max)
+        else:
+            self._F = model.F
+            self._next_sample = model.Ts
+
+    def schedule(self, t, u):
+        """Apply ``u`` from wall time ``t`` on (clamped to the integration front)."""
+        t = max(float(t), self.t)
+        self.events.append((t, np.asarray(u, float).reshape(-1).copy()))
+        self.events.sort(key=lambda e: e[0])
+        return t
+
+    def _advance(self, t1):
+        if t1 <= self.t:
+            return
+        if self.model.continuous:
+            span = t1 - self.t
+            n = max(1, int(np.ceil(span / self.dt_max - 1e-9)))
+            h = span / n
+            x = self.x
+            for _ in range(n):
+                x = np.asarray(self._rk4(x, self.u, self.w, h)).reshape(-1)
+            self.x = x
+        else:  # discrete plant: x changes at multiples of Ts
+            Ts = self.model.Ts
+            while self._next_sample <= t1 + 1e-12:
+                self.x = np.asarray(self._F(self.x, self.u)).reshape(-1) + self.w
+                self._next_sample += Ts
+        self.t = t1
+
+    def advance_to(self, t):
+        """Integrate to wall time ``t`` applying due input changes; return ``x(t)``."""
+        while self.events and self.events[0][0] <= t:
+            te, ue = self.events.pop(0)
+            self._advance(te)
+            self.u = ue
+            self.log_t.append(self.t); self.log_x.append(self.x.copy()); self.log_u.append(ue.copy())
+        self._advance(t)
+        if t > self.log_t[-1]:
+            self.log_t.append(self.t); self.log_x.append(self.x.copy()); self.log_u.append(self.u.copy())
+        return self.x.copy()
+
+
+@dataclass
+class RealtimeResult:
+    """One real-time run (arrays indexed by tick; times in seconds from the start).
+
+    Attributes
+    ----------
+    rate, period, latency, duration : float
+    overrun : str
+        Overrun policy, ``"hold"`` or ``"plan"``.
+    t_sched, t_start, t_call, t_done, t_apply : ndarray (ticks,)
+        Scheduled time ``k * period``, actual start (wake-up), call of
+        ``step()`` (after sampling the plant), its return, and the time the
+        tick's input (or its fallback) reached the plant.
+    compute, jitter : ndarray (ticks,)
+        ``t_done - t_call`` and ``t_start - t_sched``.
+    deadline : ndarray (ticks,)
+    miss : ndarray of bool (ticks,)
+        ``t_done > deadline``.
+    policy : list of str
+        ``"fresh"``, or the overrun policy used at that tick.
+    x, y, x_hat, u : ndarray
+        True state at ``t_start``, measurement, estimate, input applied for
+        the tick (the fresh one or the fallback).
+    iterations : ndarray (ticks,)
+        QP iterations reported by ``controller.last`` (-1 when absent).
+    plant_t, plant_x, plant_u : ndarray
+        The plant's integration log (every input change and tick).
+    uninformed : int
+        Overruns the controller could not be told about (no ``u_applied``).
+    """
+
+    rate: float
+    period: float
+    latency: float
+    duration: float
+    overrun: str
+    t_sched: np.ndarray
+    t_start: np.ndarray
+    t_call: np.ndarray
+    t_done: np.ndarray
+    t_apply: np.ndarray
+    deadline: np.ndarray
+    miss: np.ndarray
+    policy: list
+    x: np.ndarray
+    y: np.ndarray
+    x_hat: np.ndarray
+    u: np.ndarray
+    iterations: np.ndarray
+    plant_t: np.ndarray
+    plant_x: np.ndarray
+    plant_u: np.ndarray
+    uninformed: int = 0
+    controller: str = ""
+    wall_time: float = 0.0
+    info: list = field(default_factory=list, repr=False)
+
+    @property
+    def ticks(self):
+        return len(self.t_sched)
+
+    @property
+    def compute(self):
+        return self.t_done - self.t_call
+
+    @property
+    def jitter(self):
+        return self.t_start - self.t_sched
+
+    @property
+    def misses(self):
+        return int(np.sum(self.miss))
+
+    @property
+    def overruns(self):
+        """Ticks where each overrun policy supplied the input."""
+        return {p: sum(1 for q in self.policy if q == p) for p in _POLICIES}
+
+    def schedule_exact(self):
+        """True when every scheduled time is exactly ``k * period`` (no drift)."""
+        k = np.arange(self.ticks)
+        return bool(np.array_equal(self.t_sched, k * self.period))
+
+    def stats(self):
+        """Summary dictionary (times in milliseconds)."""
+        def q(a):
+            a = np.asarray(a) * 1e3
+            if not len(a):
+                return dict(median=None, p99=None, max=None)
+            return dict(median=float(np.median(a)), p99=float(np.percentile(a, 99)),
+                        max=float(np.max(a)))
+        budget = (self.latency if self.latency > 0 else self.period) * 1e3
+        return dict(controller=self.controller, rate_hz=self.rate, period_ms=self.period * 1e3,
+                    latency_ms=self.latency * 1e3, deadline_ms=budget, duration_s=self.duration,
+                    ticks=self.ticks, deadline_misses=self.misses,
+                    miss_rate=self.misses / max(self.ticks, 1),
+                    overrun_policy=self.overrun, overruns=self.overruns,
+                    uninformed_overruns=self.uninformed,
+                    late_starts=int(np.sum(self.jitter > self.period)),
+                    compute_ms=q(self.compute), jitter_ms=q(self.jitter),
+                    iterations_max=int(self.iterations.max()) if self.ticks else 0,
+                    schedule_exact=self.schedule_exact(), wall_time_s=self.wall_time,
+                    final_state=self.x[-1].tolist() if self.ticks else None)
+
+    def table(self):
+        """Plain-text report."""
+        s = self.stats()
+        c, j = s["compute_ms"], s["jitter_ms"]
+        lines = [f"real-time run: {s['controller']} at {s['rate_hz']:g} Hz for {s['duration_s']:g} s "
+                 f"(period {s['period_ms']:.3g} ms, deadline {s['deadline_ms']:.3g} ms, "
+                 f"latency {s['latency_ms']:.3g} ms, overrun policy {s['overrun_policy']})",
+                 f"{'':18s}{'median':>10s}{'p99':>10s}{'max':>10s}",
+                 f"{'compute [ms]':18s}{c['median']:10.3f}{c['p99']:10.3f}{c['max']:10.3f}",
+                 f"{'jitter [ms]':18s}{j['median']:10.3f}{j['p99']:10.3f}{j['max']:10.3f}",
+                 f"ticks {s['ticks']}, deadline misses {s['deadline_misses']} "
+                 f"({100 * s['miss_rate']:.1f} %), overruns handled {s['overruns']}, "
+                 f"late starts {s['late_starts']}, schedule exact: {s['schedule_exact']}",
+                 f"final state {np.round(self.x[-1], 4).tolist() if self.ticks else None}"]
+        return "\n".join(lines)
+
+    def to_dict(self, series=True):
+        d = self.stats()
+        if series:
+            d["series"] = dict(t_sched=self.t_sched.tolist(), t_start=self.t_start.tolist(),
+                               compute=self.compute.tolist(), miss=self.miss.tolist(),
+                               policy=list(self.policy), u=self.u.tolist(), x=self.x.tolist(),
+                               x_hat=self.x_hat.tolist(), y=self.y.tolist())
+        return d
+
+    def save_json(self, path, series=True):
+        with open(path, "w") as fh:
+            json.dump(self.to_dict(series), fh, indent=1)
+        return path
+
+    def plot(self, path=None, fig=None):
+        """States (true, continuous), estimates, inputs and compute time against the deadline."""
+        import matplotlib
+        if path is not None and fig is None:
+            matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+
+        fig = fig or plt.figure(figsize=(10, 8))
+        fig.clf()
+        ax = fig.subplots(3, 1, sharex=True)
+        nx = self.plant_x.shape[1] if self.plant_x.size else 0
+        for i in range(nx):
+            line, = ax[0].plot(self.plant_t, self.plant_x[:, i], lw=1.2, label=f"x{i + 1}")
+            if len(self.x_hat):
+                ax[0].plot(self.t_start, self.x_hat[:, i], ".", ms=3, color=line.get_color(),
+                           label=f"x̂{i + 1}")
+        ax[0].set_ylabel("state"); ax[0].legend(ncol=4, fontsize=8); ax[0].grid(alpha=.3)
+        for i in range(self.plant_u.shape[1] if self.plant_u.size else 0):
+            ax[1].step(self.plant_t, self.plant_u[:, i], where="post", lw=1, label=f"u{i + 1} applied")
+        mk = self.miss
+        if mk.any():
+            ax[1].plot(self.t_apply[mk], self.u[mk, 0], "rx", label="overrun fallback")
+        ax[1].set_ylabel("input"); ax[1].legend(fontsize=8); ax[1].grid(alpha=.3)
+        ax[2].plot(self.t_sched, self.compute * 1e3, ".", ms=3, label="compute")
+        ax[2].plot(self.t_sched, self.jitter * 1e3, ".", ms=2, alpha=.5, label="jitter")
+        ax[2].axhline((self.latency if self.latency > 0 else self.period) * 1e3, color="r",
+                      lw=1, label="deadline")
+        if mk.any():
+            ax[2].plot(self.t_sched[mk], self.compute[mk] * 1e3, "rx", label="miss")
+        ax[2].set_yscale("log"); ax[2].set_ylabel("ms"); ax[2].set_xlabel("t [s]")
+        ax[2].legend(fontsize=8); ax[2].grid(alpha=.3)
+        s = self.stats()
+        fig.suptitle(f"{self.controller} at {self.rate:g} Hz: {s['deadline_misses']} misses / "
+                     f"{s['ticks']} ticks, compute median {s['compute_ms']['median']:.2f} ms")
+        fig.tight_layout()
+        if path is not None:
+            fig.savefig(path, dpi=110)
+            plt.close(fig)
+        return path
+
+
+def _accepts_u_applied(controller):
+    import inspect
+    try:
+        return "u_applied" in inspect.signature(controller.step).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=0.0,
+        overrun="hold", w=None, v=None, seed=0, dt_max=None, spin=5e-4, live=False,
+        live_every=0.25, warmup=True, clock=time.perf_counter, sleep=time.sleep, progress=None):
+    """Run ``controller`` at ``rate`` Hz against ``plant_model`` in wall-clock time.
+
+    Parameters
+    ----------
+    controller : object with ``step(y)``, ``x_hat``, ``plan`` and ``last``
+        Any rtmhempc controller (Python, NLP or generated C).
+    plant_model : Model, optional
+        The plant (default: the controller's model). Continuous models are
+        integrated with RK4 sub-steps of at most ``dt_max``.
+    x0 : array_like (nx,)
+        True initial state.
+    rate : float, optional
+        Ticks per second (default ``1 / Ts`` of the controller's model). A
+        rate that differs from the controller's ``1/Ts`` is allowed (the
+        controller then predicts with a wrong sample time) and warned about.
+    duration : float
+        Seconds of wall-clock time; ``round(duration * rate)`` ticks.
+    latency : float
+        Fixed actuation latency in seconds (``0 <= latency <= period``);
+        0 applies each input as soon as it is computed.
+    overrun : {"hold", "plan"}
+        What reaches the plant at a missed deadline.
+    w, v : callable ``(rng, n) -> ndarray``, optional
+        Process noise (a rate added to ``dx/dt``, held over each period) and
+        measurement noise.
+    seed : int
+    dt_max : float, optional
+        Largest RK4 sub-step (default ``period / 10``).
+    spin : float
+        Busy-wait this long before each tick for a precise start.
+    warmup : bool
+        Before the clock starts, run ``Ne + 1`` untimed steps on the
+        measurement of ``x0`` and ``reset()`` the controller, so one-off
+        costs (compiling the window functions of each window length, the
+        solver setup) do not land in the first ticks. Needs ``reset()``.
+    live : bool
+        Update a matplotlib window in the slack time when a display exists.
+    clock, sleep : callables
+        Time source and sleep (injectable for tests).
+    progress : callable, optional
+        ``progress(k, result_so_far)`` called after each tick (e.g. for logging).
+
+    Returns
+    -------
+    RealtimeResult
+    """
+    import warnings
+
+    if overrun not in _POLICIES:
+        raise ValueError(f"overrun must be one of {_POLICIES}, got {overrun!r}")
+    model = plant_model if plant_model is not None else controller.model
+    cm = controller.model
+    if (model.nx, model.nu, model.ny) != (cm.nx, cm.nu, cm.ny):
+        raise ValueError(f"plant_model dimensions (nx, nu, ny) = {(model.nx, model.nu, model.ny)} "
+                         f"differ from the controller's {(cm.nx, cm.nu, cm.ny)}")
+    if x0 is None:
+        raise ValueError("x0 (the true initial state) is required")
+    rate = 1.0 / cm.Ts if rate is None else float(rate)
+    if not np.isfinite(rate) or rate <= 0:
+        raise ValueError(f"rate must be a positive number of Hz, got {rate!r}")
+    period = 1.0 / rate
+    if abs(period - cm.Ts) > 1e-9 * cm.Ts:
+        warnings.warn(f"rate {rate:g} Hz differs from the controller's 1/Ts = {1 / cm.Ts:g} Hz",
+                      stacklevel=2)
+    if not np.isfinite(duration) or duration <= 0:
+        raise ValueError(f"duration must be > 0 seconds, got {duration!r}")
+    latency = float(latency)
+    if not 0.0 <= latency <= period:
+        raise ValueError(f"latency must be in [0, period = {period:g}] s, got {latency!r}")
+    n = int(round(duration * rate))
+    rng = np.random.default_rng(seed)
+    nx, nu, ny = model.nx, model.nu, model.ny
+    u_prev0 = getattr(getattr(controller, "window", None), "u_last", None)
+    u_cur = np.zeros(nu) if u_prev0 is None else np.asarray(u_prev0, float).copy()
+    plant = _Plant(model, x0, u_cur, dt_max if dt_max is not None else period / 10)
+    informs = _accepts_u_applied(controller)
+
+    T = {k: np.zeros(n) for k in ("sched", "start", "call", "done", "apply", "deadline")}
+    miss = np.zeros(n, bool)
+    X, Y = np.zeros((n, nx)), np.zeros((n, ny))
+    XH, U = np.zeros((n, nx)), np.zeros((n, nu))
+    iters = np.full(n, -1)
+    policy, info = [], []
+    plan, plan_age = None, 0          # last on-time plan and ticks since it was computed
+    pending_applied = None            # u_applied to tell the controller at its next step
+    uninformed = 0
+
+    if warmup and hasattr(controller, "reset"):
+        y0 = np.asarray(model.h(np.asarray(x0, float))).reshape(-1)
+        for _ in range(getattr(getattr(controller, "problem", None), "Ne", 0) + 2):
+            controller.step(y0)
+        controller.reset()
+
+    fig = None
+    if live:
+        if has_display():
+            import matplotlib.pyplot as plt
+            plt.ion()
+            fig = plt.figure(figsize=(10, 8))
+        else:
+            print("realtime: --live needs a display (no DISPLAY/WAYLAND_DISPLAY); "
+                  "running without the live plot, the PNG report is written at the end")
+    last_draw = -np.inf
+
+    t0 = clock()
+    now = lambda: clock() - t0  # noqa: E731
+    for k in range(n):
+        ts = k * period
+        T["sched"][k] = ts
+        # catch the plant up while waiting, then sleep until the tick
+        plant.advance_to(min(now(), ts))
+        rem = ts - now()
+        if rem > spin:
+            sleep(rem - spin)
+        while now() < ts:
+            pass
+        t_start = now()
+        x = plant.advance_to(t_start)
+        if w is not None:
+            plant.w = np.asarray(w(rng, nx), float).reshape(nx)
+        vk = np.asarray(v(rng, ny), float).reshape(ny) if v is not None else np.zeros(ny)
+        y = np.asarray(model.h(x)).reshape(-1) + vk
+        t_call = now()
+        if pending_applied is not None and informs:
+            u = controller.step(y, u_applied=pending_applied)
+        else:
+            u = controller.step(y)
+        t_done = now()
+        pending_applied = None
+        u = np.asarray(u, float).reshape(-1)
+        deadline = ts + (latency if latency > 0 else period)
+        if t_done <= deadline:
+            t_apply = plant.schedule(ts + latency if latency > 0 else t_done, u)
+            u_applied, pol = u, "fresh"
+            plan, plan_age = np.atleast_2d(np.asarray(controller.plan, float)), 0
+        else:
+            miss[k] = True
+            plan_age += 1
+            if overrun == "plan" and plan is not None and len(plan):
+                u_applied = plan[min(plan_age, len(plan) - 1)].copy()
+            else:
+                u_applied = u_cur.copy()
+            t_apply = plant.schedule(deadline, u_applied)
+            pol = overrun
+            if informs:
+                pending_applied = u_applied
+            else:
+                uninformed += 1
+        u_cur = u_applied
+        T["start"][k], T["call"][k], T["done"][k] = t_start, t_call, t_done
+        T["apply"][k], T["deadline"][k] = t_apply, deadline
+        X[k], Y[k], XH[k], U[k] = x, y, np.asarray(controller.x_hat, float).reshape(-1), u_applied
+        last = getattr(controller, "last", None)
+        info.append(last)
+        iters[k] = getattr(last, "iterations", -1) if last is not None else -1
+        policy.append(pol)
+        if progress is not None:
+            progress(k, None)
+        if fig is not None and t_done - last_draw >= live_every and (k + 1) * period - now() > 0.5 * period:
+            _live_update(fig, plant, T, XH, k, period, latency)
+            last_draw = now()
+    end = n * period
+    plant.advance_to(max(end, plant.t))
+    wall = now()
+    res = RealtimeResult(rate, period, latency, duration, overrun, T["sched"], T["start"], T["call"], T["done"],
+                         T["apply"], T["deadline"], miss, policy, X, Y, XH, U, iters,
+                         np.array(plant.log_t), np.array(plant.log_x), np.array(plant.log_u),
+                         uninformed, type(controller).__name__, wall, info)
+    if fig is not None:
+        import matplotlib.pyplot as plt
+        res.plot(fig=fig)
+        plt.ioff()
+    return res
+
+
+def _live_update(fig, plant, T, XH, k, period, latency):
+    import matplotlib.pyplot as plt
+
+    fig.clf()
+    ax = fig.subplots(2, 1, sharex=True)
+    px = np.array(plant.log_x)
+    ax[0].plot(plant.log_t, px)
+    ax[0].plot(T["start"][:k + 1], XH[:k + 1], ".", ms=2)
+    ax[0].set_ylabel("state")
+    ax[1].plot(T["sched"][:k + 1], (T["done"][:k + 1] - T["start"][:k + 1]) * 1e3, ".", ms=2)
+    ax[1].axhline((latency if latency > 0 else period) * 1e3, color="r")
+    ax[1].set_ylabel("compute [ms]")
+    fig.canvas.draw_idle()
+    plt.pause(0.001)

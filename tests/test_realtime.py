@@ -1,0 +1,182 @@
+"""Real-time loop: tick counts, exact schedule, overrun policies (counts and logic, not speed)."""
+import time
+import warnings
+
+import numpy as np
+import pytest
+
+import rtmhempc as rm
+from rtmhempc import realtime
+
+
+class FakeClock:
+    """Deterministic time: sleep() and the controller advance it, nothing else does."""
+
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        self.t += 1e-7          # every reading costs a little, so busy waits terminate
+        return self.t
+
+    def sleep(self, dt):
+        self.t += max(dt, 0.0)
+
+
+class SlowEvery:
+    """Wraps a controller; every ``n``-th step takes ``extra`` seconds more (on ``clock``)."""
+
+    def __init__(self, inner, n, extra, clock=None):
+        self.inner, self.n, self.extra, self.clock = inner, n, extra, clock
+        self.model, self.problem = inner.model, inner.problem
+        self.calls, self.u_applied = 0, []
+
+    def step(self, y, u_applied=None):
+        self.calls += 1
+        self.u_applied.append(u_applied)
+        u = self.inner.step(y, u_applied=u_applied)
+        if self.calls % self.n == 0:
+            if self.clock is None:
+                time.sleep(self.extra)
+            else:
+                self.clock.t += self.extra
+        return u
+
+    def reset(self):
+        self.calls = 0
+        self.u_applied = []
+        self.inner.reset()
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+@pytest.fixture
+def vdp50():
+    return rm.examples.van_der_pol_problem(Ne=4, Nc=5, Ts=0.02)
+
+
+def test_ticks_and_exact_schedule_real_clock(vdp50):
+    ctrl = rm.SimultaneousController(vdp50, [0.0, 0.0])
+    res = realtime.run(ctrl, x0=[1.0, -0.5], rate=50, duration=1.0)
+    assert res.ticks == 50
+    assert res.schedule_exact()
+    np.testing.assert_array_equal(res.t_sched, np.arange(50) * 0.02)
+    # starts are never before their scheduled time; the inputs come from the controller
+    assert np.all(res.t_start >= res.t_sched)
+    assert np.all(res.t_done >= res.t_call)
+    assert res.overruns["hold"] == res.misses
+    assert res.stats()["ticks"] == 50
+    assert len(res.info) == 50 and res.info[-1].k == 49   # warm-up was reset away
+
+
+def test_overrun_hold_counted_real_clock(vdp50):
+    inner = rm.SimultaneousController(vdp50, [0.0, 0.0])
+    slow = SlowEvery(inner, n=5, extra=0.03)      # 1.5 periods on every 5th step
+    res = realtime.run(slow, x0=[1.0, -0.5], rate=50, duration=1.0, overrun="hold", warmup=False)
+    assert res.ticks == 50
+    slow_ticks = np.arange(4, 50, 5)
+    assert np.all(res.miss[slow_ticks])            # every artificially slow tick misses
+    assert res.overruns["hold"] == res.misses >= len(slow_ticks)
+    for k in np.flatnonzero(res.miss):
+        if k > 0:   # hold: the input applied is the one applied before
+            np.testing.assert_array_equal(res.u[k], res.u[k - 1])
+    assert res.schedule_exact()
+
+
+def test_fake_clock_exact_counts_plan_policy(vdp50):
+    clk = FakeClock()
+    inner = rm.SimultaneousController(vdp50, [0.0, 0.0])
+    slow = SlowEvery(inner, n=4, extra=0.025, clock=clk)
+    res = realtime.run(slow, x0=[1.0, -0.5], rate=50, duration=2.0, overrun="plan",
+                       clock=clk, sleep=clk.sleep, warmup=False)
+    assert res.ticks == 100
+    expected = np.zeros(100, bool)
+    expected[3::4] = True
+    np.testing.assert_array_equal(res.miss, expected)
+    assert res.overruns == {"hold": 0, "plan": 25}
+    assert res.schedule_exact()
+    # a tick that overran past the next tick's time starts late, but none is skipped
+    assert res.stats()["late_starts"] == 0
+    assert np.all(res.jitter[4::4] > 0)
+    # the plan policy applies element 1 of the previous tick's plan, and the controller is told
+    for k in np.flatnonzero(res.miss[:-1]):   # the controller is told what was applied instead
+        assert slow.u_applied[k + 1] is not None
+        np.testing.assert_array_equal(slow.u_applied[k + 1], res.u[k])
+    assert slow.u_applied[1] is None
+
+
+def test_plan_policy_uses_next_plan_element(vdp50):
+    clk = FakeClock()
+    inner = rm.SimultaneousController(vdp50, [0.0, 0.0])
+
+    class Recorder(SlowEvery):
+        plans = []
+
+        def step(self, y, u_applied=None):
+            u = super().step(y, u_applied)
+            self.plans.append(self.inner.plan.copy())
+            return u
+
+    slow = Recorder(inner, n=3, extra=0.03, clock=clk)
+    res = realtime.run(slow, x0=[1.0, -0.5], rate=50, duration=0.6, overrun="plan",
+                       clock=clk, sleep=clk.sleep, warmup=False)
+    for k in np.flatnonzero(res.miss):
+        np.testing.assert_allclose(res.u[k], slow.plans[k - 1][1])
+
+
+def test_latency_applies_at_fixed_time(vdp50):
+    clk = FakeClock()
+    ctrl = rm.SimultaneousController(vdp50, [0.0, 0.0])
+    res = realtime.run(ctrl, x0=[1.0, -0.5], rate=50, duration=0.5, latency=0.005,
+                       clock=clk, sleep=clk.sleep)
+    assert res.misses == 0
+    np.testing.assert_allclose(res.t_apply, res.t_sched + 0.005)
+
+
+def test_discrete_plant_and_validation(vdp50):
+    ctrl = rm.SimultaneousController(vdp50, [0.0, 0.0])
+    clk = FakeClock()
+    with pytest.raises(ValueError, match="overrun"):
+        realtime.run(ctrl, x0=[1, 0], rate=50, overrun="skip")
+    with pytest.raises(ValueError, match="latency"):
+        realtime.run(ctrl, x0=[1, 0], rate=50, latency=0.5)
+    with pytest.raises(ValueError, match="x0"):
+        realtime.run(ctrl, rate=50)
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        realtime.run(ctrl, x0=[1.0, -0.5], rate=25, duration=0.2, clock=clk, sleep=clk.sleep)
+    assert any("differs" in str(r.message) for r in rec)
+    # the plant integrated in wall time matches the discrete model between ticks: with
+    # latency = period, u_{k-1} acts on [t_k, t_{k+1}) and one RK4 step of Ts is F
+    clk = FakeClock()
+    ctrl.reset()
+    res = realtime.run(ctrl, x0=[1.0, -0.5], rate=50, duration=0.4, clock=clk, sleep=clk.sleep,
+                       latency=0.02, dt_max=0.02)
+    assert res.ticks == 20
+    F = vdp50.model.F
+    for k in range(1, res.ticks - 1):
+        u_prev = res.u[k - 1]
+        np.testing.assert_allclose(res.x[k + 1], np.asarray(F(res.x[k], u_prev)).ravel(), atol=1e-4)
+
+
+def test_discrete_plant_model():
+    mdl = rm.Model(lambda x, u: 0.9 * x + 0.1 * u, lambda x: x, 1, 1, 1, Ts=0.02, continuous=False)
+    p = rm.Problem(mdl, 3, 5, 0.5, P0=1.0, Qe=1.0, Re=1.0, Qc=1.0, Rc=1.0, S=1.0)
+    ctrl = rm.SimultaneousController(p, [0.0])
+    clk = FakeClock()
+    res = realtime.run(ctrl, x0=[1.0], rate=50, duration=0.3, clock=clk, sleep=clk.sleep)
+    assert res.ticks == 15 and res.misses == 0
+    assert abs(res.x[-1, 0]) < abs(res.x[0, 0])
+
+
+def test_cli_realtime(tmp_path):
+    from rtmhempc.cli import main
+    js = tmp_path / "rt.json"
+    rc = main(["realtime", "--example", "cubic", "--rate", "50", "--duration", "0.4",
+               "--out", str(tmp_path), "--json", str(js)])
+    assert rc == 0
+    import json
+    d = json.loads(js.read_text())
+    assert d["ticks"] == 20 and d["schedule_exact"]
+    assert (tmp_path / "realtime_cubic_simultaneous.png").exists()
