@@ -10,7 +10,9 @@ from .problem import Bounds, Problem
 from .controllers import IndependentController, SimultaneousController, StepInfo
 from .nlp import NLPController
 from .sim import ClosedLoop, closed_loop
+from .validate import ValidationReport, validate   # rm.validate is the function
 
 __all__ = ["Model", "Problem", "Bounds", "SimultaneousController", "IndependentController",
-           "NLPController", "StepInfo", "ClosedLoop", "closed_loop", "examples"]
+           "NLPController", "StepInfo", "ClosedLoop", "closed_loop", "examples", "validate",
+           "ValidationReport"]
 __version__ = "0.1.0"
