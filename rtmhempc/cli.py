@@ -172,6 +172,28 @@ def _add_realtime(sub):
     sp.set_defaults(func=_run_realtime)
 
 
+def _add_codegen(sub):
+    sp = sub.add_parser("codegen", help="generate the C controller, build it for host or "
+                        "Cortex-M4F (QEMU) and compare with Python")
+    sp.add_argument("--example", choices=["vdp", "cubic"], default="vdp")
+    sp.add_argument("--precision", choices=["double", "float"], default="double")
+    sp.add_argument("--target", choices=["host", "cortex-m4"], default="host")
+    sp.add_argument("--qemu", action="store_true", help="cortex-m4: run the replay under QEMU")
+    sp.add_argument("--json", default=None, help="write the JSON report to this file")
+    sp.add_argument("--out", required=True, help="output directory (gen/, build/, m4/)")
+    sp.add_argument("--Ne", type=int, default=10, help="estimation window (default 10)")
+    sp.add_argument("--Nc", type=int, default=10, help="control window (default 10)")
+    sp.add_argument("--steps", type=int, default=120, help="closed-loop steps (default 120)")
+    sp.add_argument("--nlp-steps", type=int, default=0,
+                    help="host: also time this many NLPController steps (default 0)")
+
+    def _run(args):
+        from .codegen_report import run_codegen
+        return run_codegen(args)
+
+    sp.set_defaults(func=_run)
+
+
 def _parser():
     ap = argparse.ArgumentParser(prog="rtmhempc", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
