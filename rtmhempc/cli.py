@@ -172,6 +172,30 @@ def _add_realtime(sub):
     sp.set_defaults(func=_run_realtime)
 
 
+def _add_sim(sub):
+    """``rtmhempc sim example1|example2``: the paper's examples (package ``sims``)."""
+    sp = sub.add_parser("sim", help="reproduce the paper's examples (Monte Carlo, plots, records)")
+    sp.add_argument("example", choices=["example1", "example2"])
+    sp.add_argument("--quick", action="store_true",
+                    help="fewer and shorter runs (same grid); ~5 min per example on 2 cores")
+    sp.add_argument("--json", default=None, help="write the summary JSON to this file")
+    sp.add_argument("--out", default=None, help="directory for records/plots (default out/<example>)")
+    sp.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://host:8786)")
+    sp.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
+    sp.add_argument("--runs", type=int, default=None, help="Monte Carlo runs per cell (default 100)")
+    sp.add_argument("--steps", type=int, default=None, help="samples per run (default per example)")
+    sp.add_argument("--nlp-runs", type=int, default=None, help="example2: runs of the NLP row")
+    sp.add_argument("--seed", type=int, default=0, help="base seed of the sweep")
+    sp.add_argument("--grid", default=None, help=argparse.SUPPRESS)   # tests: reduced grid (JSON)
+    sp.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    def run(args):
+        from sims.cli import run_sim
+        return run_sim(args)
+
+    sp.set_defaults(func=run)
+
+
 def _add_codegen(sub):
     sp = sub.add_parser("codegen", help="generate the C controller, build it for host or "
                         "Cortex-M4F (QEMU) and compare with Python")
@@ -192,6 +216,43 @@ def _add_codegen(sub):
         return run_codegen(args)
 
     sp.set_defaults(func=_run)
+
+
+def _run_design(args):
+    from . import design
+
+    res = design.design_example(args.example, args.constraints, N_max=args.N_max, steps=args.steps,
+                                est_steps=args.est_steps, Ne=args.Ne, Nc=args.Nc, seed=args.seed,
+                                delta=args.delta, delta_w=args.delta_w, Qwc=args.qwc,
+                                w_max=args.w_max, out=args.out)
+    print(design.table(res))
+    for pth in res.get("plots", []):
+        print(f"plot: {pth}")
+    if args.json:
+        design.save_json(res, args.json)
+        print(f"json: {args.json}")
+    return 0
+
+
+def _add_design(sub):
+    sp = sub.add_parser("design", help="minimum horizons: Theorem 1's N_c (omega curves) and "
+                                       "example 1's N_e")
+    sp.add_argument("--example", choices=["cubic", "vdp"], default="cubic")
+    sp.add_argument("--constraints", choices=["S01", "S02"], default="S01", help="cubic example set")
+    sp.add_argument("--N-max", dest="N_max", type=int, default=30, help="largest N_c tried (30)")
+    sp.add_argument("--steps", type=int, default=20, help="closed-loop samples per N_c (20)")
+    sp.add_argument("--est-steps", type=int, default=60, help="samples of the N_e run (60)")
+    sp.add_argument("--Ne", type=int, default=None, help="estimation window of the N_e run (30)")
+    sp.add_argument("--Nc", type=int, default=10, help="control window of the N_e run (10)")
+    sp.add_argument("--delta", type=float, default=1.0, help="delta of Assumption 3 (1)")
+    sp.add_argument("--delta-w", dest="delta_w", type=float, default=None,
+                    help="Delta^w_c (default: the paper's 0.1, or from --qwc/--w-max)")
+    sp.add_argument("--qwc", type=float, default=None, help="Qwc for computing Delta^w_c")
+    sp.add_argument("--w-max", dest="w_max", type=float, default=None, help="|w| bound for Delta^w_c")
+    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--out", default="out", help="directory for the PNGs (default ./out)")
+    sp.add_argument("--json", default=None, help="write the numbers to this JSON file")
+    sp.set_defaults(func=_run_design)
 
 
 def _parser():
