@@ -255,6 +255,51 @@ def _add_design(sub):
     sp.set_defaults(func=_run_design)
 
 
+def _run_budget(args):
+    from . import budget, examples
+
+    if args.example == "vdp":
+        fac = lambda N: examples.van_der_pol_problem(Ne=N, Nc=N)  # noqa: E731
+        p = examples.van_der_pol_problem(Ne=args.Ne, Nc=args.Nc)
+    else:
+        fac = lambda N: examples.cubic_problem("S01", Ne=N, Nc=N)  # noqa: E731
+        p = examples.cubic_problem("S01", Ne=args.Ne, Nc=args.Nc)
+    bud = p.model.Ts if args.budget is None else args.budget
+    rep = budget.check(p, args.target, clock=args.clock, budget=bud, max_iter=args.max_iter,
+                       steps=args.steps, precision=args.precision, build_dir=args.build_dir,
+                       horizons=args.horizons or (), problem_factory=fac,
+                       cpi=tuple(args.cpi) if args.cpi else None)
+    print(rep.table())
+    if args.json:
+        budget.save_json(rep, args.json)
+        print(f"json: {args.json}")
+    return 0 if rep.passed else 1
+
+
+def _add_budget(sub):
+    sp = sub.add_parser("budget", help="deterministic worst-case instructions per generated step "
+                                       "against a time budget (callgrind / QEMU icount)")
+    sp.add_argument("--example", choices=["vdp", "cubic"], default="vdp")
+    sp.add_argument("--target", choices=["host", "cortex-m4"], default="host")
+    sp.add_argument("--clock", type=float, default=None,
+                    help="core clock in Hz (default 3e9 host, 168e6 cortex-m4)")
+    sp.add_argument("--budget", type=float, default=None,
+                    help="seconds per step (default: the example's Ts)")
+    sp.add_argument("--max-iter", type=int, default=500, help="OSQP iteration cap (default 500)")
+    sp.add_argument("--cpi", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                    help="cycles per instruction, optimistic and worst (verdict uses HI)")
+    sp.add_argument("--precision", choices=["double", "float"], default=None,
+                    help="default double on host, float on cortex-m4")
+    sp.add_argument("--Ne", type=int, default=10)
+    sp.add_argument("--Nc", type=int, default=10)
+    sp.add_argument("--steps", type=int, default=60, help="replayed closed-loop steps (default 60)")
+    sp.add_argument("--horizons", type=int, nargs="*", default=None,
+                    help="also measure Ne=Nc=N for these N and say which fit")
+    sp.add_argument("--build-dir", default=None)
+    sp.add_argument("--json", default=None)
+    sp.set_defaults(func=_run_budget)
+
+
 def _parser():
     ap = argparse.ArgumentParser(prog="rtmhempc", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)

@@ -69,7 +69,7 @@ def run_task(task):
         mse_x1=float(np.mean(Xk[:, 0] ** 2)) if Xk.size else None,
         mse_x2=float(np.mean(Xk[:, 1] ** 2)) if Xk.size else None,
         est_mse=float(np.mean(e ** 2)) if e.size else None,
-        failures=dict(fallback_steps=r["fallback"], dead_at=r["dead_at"],
+        failures=dict(fallback_steps=r["fallback"], dead_at=r["dead_at"], error=r["error"],
                       diverged=bool(r["diverged"]),
                       failed=bool(r["fallback"] or r["dead_at"] is not None or r["diverged"])),
         timing=timing_summary(r["step_time"]),
@@ -298,3 +298,17 @@ def main(runs=100, steps=STEPS, nlp_runs=20, seed=0, out="out/example2", json_pa
                        paired_wins={f"{k}": v for k, v in paired_wins(records).items()},
                        step_time_ms_Ne10_Nc10=times), fh, indent=1, default=float)
     return dict(records=records, cells=cells, summary=summary, pngs=pngs, times=times)
+
+
+def format_table(cells):
+    """Markdown table: one row per (eps, Ne, Nc), MSE per method, who is lower."""
+    rows = compare(cells)
+    methods = [m for m in ("simultaneous", "independent", "nlp") if any(m in r for r in rows)]
+    head = "| eps | Ne | Nc | " + " | ".join(f"MSE {m}" for m in methods) + " | sim < ind | failed runs s/i |"
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for r in rows:
+        vals = " | ".join(f"{r[m]:.4f}" if m in r and r[m] is not None else "" for m in methods)
+        lines.append(f"| {r['eps']} | {r['Ne']} | {r['Nc']} | {vals} | "
+                     f"{'yes' if r.get('simultaneous_lower') else 'no'} | "
+                     f"{r.get('simultaneous_failed', '')}/{r.get('independent_failed', '')} |")
+    return "\n".join(lines)

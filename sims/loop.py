@@ -10,7 +10,8 @@ Two additions the Monte Carlo needs:
   the remaining samples are NaN and the run is marked ``diverged``;
 * once the controller returns a non-finite estimate it cannot recover (its
   nominal trajectory is NaN); from then on the plant runs open loop
-  (``u = 0``) and the run is marked ``dead_at = k``. That keeps the cost of
+  (``u = 0``) and the run is marked ``dead_at = k``; the same when
+  ``step()`` raises (the message is kept in ``error``). That keeps the cost of
   the failure in the MSE without spending 4000 OSQP iterations per step.
 """
 from __future__ import annotations
@@ -49,13 +50,24 @@ def run_loop(ctrl, x0, steps, w, v, rng, diverge_at=np.inf, plan_states=False):
     Y = np.full((steps, ny), np.nan); U = np.full((steps, nu), np.nan)
     XH = np.full((steps, nx), np.nan); T = np.full(steps, np.nan)
     XN = np.full((steps, nx), np.nan) if plan_states else None
-    fallback, dead_at, diverged, iters = 0, None, False, 0
+    fallback, dead_at, diverged, iters, error = 0, None, False, 0, None
     for k in range(steps):
         vk = v(rng, ny)
         Y[k] = np.asarray(model.h(X[k]), float).reshape(-1) + vk
         if dead_at is None:
             t0 = time.perf_counter()
-            U[k] = ctrl.step(Y[k])
+            try:
+                U[k] = ctrl.step(Y[k])
+            except Exception as exc:   # e.g. OSQP refusing non-finite data: the controller is dead
+                T[k] = time.perf_counter() - t0
+                error = f"k={k}: {type(exc).__name__}: {exc}"
+                dead_at, U[k] = k, 0.0
+                wk = w(rng, nx)
+                X[k + 1] = np.asarray(model.F(X[k], U[k]), float).reshape(-1) + scale * wk
+                if not np.all(np.isfinite(X[k + 1])) or np.max(np.abs(X[k + 1])) > diverge_at:
+                    diverged = True
+                    break
+                continue
             T[k] = time.perf_counter() - t0
             XH[k] = ctrl.x_hat
             info = ctrl.last
@@ -77,7 +89,8 @@ def run_loop(ctrl, x0, steps, w, v, rng, diverge_at=np.inf, plan_states=False):
                 X[k + 1] = np.nan
             break
     return dict(x=X, y=Y, u=U, x_hat=XH, step_time=T, x_terminal=XN, fallback=fallback,
-                dead_at=dead_at, diverged=diverged, iterations=iters, steps_run=k + 1)
+                dead_at=dead_at, diverged=diverged, iterations=iters, steps_run=k + 1,
+                error=error)
 
 
 def timing_summary(step_time):

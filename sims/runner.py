@@ -25,7 +25,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
-__all__ = ["run_seed", "run_sweep", "save_records", "load_records", "flatten", "quiet_stdout"]
+__all__ = ["run_seed", "run_sweep", "save_records", "save_json", "load_records", "flatten", "quiet_stdout"]
 
 
 def run_seed(base_seed, run_index):
@@ -181,6 +181,14 @@ def save_records(records, json_path=None, csv_path=None):
             for r in rows:
                 wr.writerow(r)
     return records
+
+
+def save_json(obj, path):
+    """Write any JSON-able object (numpy scalars/arrays converted, NaN -> null)."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w") as fh:
+        json.dump(_jsonable(obj), fh, indent=1, sort_keys=True)
+    return path
 
 
 def load_records(json_path):
