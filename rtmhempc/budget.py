@@ -1,0 +1,413 @@
+"""Timing budget: deterministic worst-case cost of one generated step, against a deadline.
+
+Measurement (deterministic, no wall clock):
+
+* ``target="host"``: the generated C (``gcc -O2``) runs a replay main that
+  feeds a recorded closed-loop measurement sequence (van der Pol from
+  ``x0 = (1.5, -1)`` saturates ``u`` and the rate limit, so input and
+  rate constraints are active) to ``<prefix>step()``. It runs under
+  ``valgrind --tool=callgrind --toggle-collect=<prefix>step
+  --dump-after=<prefix>step``: every dump holds the instructions (``Ir``)
+  of exactly one call of ``step`` and its callees, so the counts are
+  **per step**, not a loop total divided by the steps.
+* ``target="cortex-m4"``: the same replay main cross-compiled with
+  arm-none-eabi-gcc for the Cortex-M4F and run under QEMU ``mps2-an386``
+  with ``-icount shift=6``; ``rt_insn_counter()`` read around each
+  ``step()`` gives the instructions retired per step (exact to 1).
+
+Both runs also print the OSQP iterations of every step, and the counts are
+fitted as ``instructions = a + b * iterations`` (least squares for ``b``;
+``a_worst = max_k(instructions_k - b * iterations_k)``, the worst fixed part:
+linearisation, condensing, matrix update and KKT factorisation). Since the
+generated solver stops at ``max_iter``, ``a_worst + b * max_iter`` bounds a
+step (the worst case over the data's fixed parts; a step with a different
+active set can still differ by a little, see ``docs/budget.md``).
+
+Time model: ``seconds = instructions * CPI / clock``. The CPI is stated, not
+measured: Cortex-M4F at 168 MHz with flash wait states and the ART
+accelerator (STM32F4 class) ``CPI in [1.0, 1.5]``, 1.5 used for the verdict
+(single-cycle ALU/FPU ops, 2-cycle loads, branch refills and wait states
+on cache misses); host (out-of-order x86-64) ``CPI in [0.3, 1.0]``, 1.0 used
+for the verdict (conservative; the real figure is nearer 0.3-0.5). Doubles
+on the M4F are soft-float (~10-20x the float cost); the M4 default is float.
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+import shutil
+import subprocess
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["CPI_MODELS", "BudgetReport", "fit_counts", "verdict", "measure", "check",
+           "replay_measurements"]
+
+#: Cycles-per-instruction models: (optimistic, worst); the verdict uses the worst.
+CPI_MODELS = {
+    "cortex-m4": dict(cpi=(1.0, 1.5), precision="float", clock=168e6,
+                      note="Cortex-M4F, flash wait states with ART accelerator; 1.5 for the verdict"),
+    "host": dict(cpi=(0.3, 1.0), precision="double", clock=3.0e9,
+                 note="out-of-order x86-64; 1.0 for the verdict (conservative)"),
+}
+
+
+def fit_counts(instructions, iterations):
+    """Fit ``instructions = a + b * iterations``.
+
+    Returns
+    -------
+    dict with ``a`` (least-squares intercept), ``b`` (instructions per OSQP
+    iteration), ``a_worst = max(instructions - b * iterations)`` and ``r2``.
+    With one distinct iteration count ``b`` is 0 and ``a_worst`` the maximum.
+    """
+    ins = np.asarray(instructions, float).ravel()
+    it = np.asarray(iterations, float).ravel()
+    if ins.shape != it.shape or ins.size == 0:
+        raise ValueError("instructions and iterations must be non-empty and of equal length")
+    if np.ptp(it) == 0:
+        return dict(a=float(ins.mean()), b=0.0, a_worst=float(ins.max()), r2=0.0)
+    A = np.column_stack([np.ones_like(it), it])
+    (a, b), *_ = np.linalg.lstsq(A, ins, rcond=None)
+    b = max(float(b), 0.0)
+    res = ins - (a + b * it)
+    ss = np.sum((ins - ins.mean()) ** 2)
+    return dict(a=float(a), b=b, a_worst=float(np.max(ins - b * it)),
+                r2=float(1 - np.sum(res ** 2) / ss) if ss > 0 else 1.0)
+
+
+@dataclass
+class BudgetReport:
+    """Verdict of one budget check (times in seconds)."""
+
+    target: str
+    clock: float
+    budget: float
+    cpi: tuple
+    max_iter: int
+    steps: int
+    instructions_max: int
+    instructions_median: float
+    iterations_max: int
+    iterations_median: float
+    hit_cap_steps: int
+    a: float
+    b: float
+    a_worst: float
+    r2: float
+    bound_instructions: float
+    time_measured_worst: float
+    time_bound: float
+    passed: bool
+    margin: float
+    suggested_max_iter: int
+    method: str = ""
+    precision: str = ""
+    problem: dict = field(default_factory=dict)
+    horizons: list = field(default_factory=list)
+
+    def table(self):
+        lo, hi = self.cpi
+        ok = "PASS" if self.passed else "FAIL"
+        lines = [
+            f"budget check: {self.target} ({self.precision}) at {self.clock / 1e6:g} MHz, "
+            f"budget {self.budget * 1e3:.4g} ms, CPI {lo}-{hi} (verdict at {hi})",
+            f"  method: {self.method}",
+            f"  steps measured {self.steps}; OSQP iterations median {self.iterations_median:g}, "
+            f"max {self.iterations_max} (cap max_iter={self.max_iter}, hit in {self.hit_cap_steps})",
+            f"  instructions/step: median {self.instructions_median:,.0f}, max {self.instructions_max:,}",
+            f"  fit: instructions = {self.a:,.0f} + {self.b:,.0f} * iterations (r2 {self.r2:.3f}); "
+            f"worst fixed part {self.a_worst:,.0f}",
+            f"  worst measured step: {self.time_measured_worst * 1e3:.4g} ms; bound at the cap "
+            f"({self.bound_instructions:,.0f} instr): {self.time_bound * 1e3:.4g} ms",
+            f"  verdict: {ok}, margin {self.margin * 1e3:+.4g} ms "
+            f"({100 * self.margin / self.budget:+.1f} % of the budget)",
+            f"  largest max_iter that fits: {self.suggested_max_iter}",
+        ]
+        for h in self.horizons:
+            lines.append(f"  horizon Ne=Nc={h['N']}: worst fixed {h['a_worst']:,.0f} + "
+                         f"{h['b']:,.0f}/iter -> bound {h['time_bound'] * 1e3:.4g} ms "
+                         f"({'fits' if h['passed'] else 'does not fit'}; max_iter that fits "
+                         f"{h['suggested_max_iter']})")
+        return "\n".join(lines)
+
+    def to_dict(self):
+        d = asdict(self)
+        d["cpi"] = list(self.cpi)
+        return d
+
+
+def verdict(instructions, iterations, clock, budget, max_iter, cpi=(1.0, 1.5), target="custom",
+            method="", precision="", problem=None):
+    """Map per-step instruction counts to time and decide pass/fail.
+
+    Parameters
+    ----------
+    instructions, iterations : array_like (steps,)
+        Instructions and OSQP iterations of each measured step.
+    clock : float
+        Core clock in Hz.
+    budget : float
+        Seconds available per step.
+    max_iter : int
+        OSQP iteration cap of the generated solver (bounds a step).
+    cpi : (float, float)
+        Optimistic and worst cycles per instruction; the verdict uses the worst.
+
+    Returns
+    -------
+    BudgetReport
+    """
+    if not (np.isfinite(clock) and clock > 0):
+        raise ValueError(f"clock must be a positive frequency in Hz, got {clock!r}")
+    if not (np.isfinite(budget) and budget > 0):
+        raise ValueError(f"budget must be a positive number of seconds, got {budget!r}")
+    if isinstance(max_iter, bool) or int(max_iter) != max_iter or max_iter < 1:
+        raise ValueError(f"max_iter must be an integer >= 1, got {max_iter!r}")
+    lo, hi = float(cpi[0]), float(cpi[1])
+    if not 0 < lo <= hi:
+        raise ValueError(f"cpi must be (optimistic, worst) with 0 < optimistic <= worst, got {cpi!r}")
+    ins = np.asarray(instructions, float).ravel()
+    its = np.asarray(iterations, int).ravel()
+    fit = fit_counts(ins, its)
+    bound = max(fit["a_worst"] + fit["b"] * max_iter, float(ins.max()))
+    t_bound = bound * hi / clock
+    cyc = budget * clock / hi
+    if fit["b"] > 0:
+        sug = int(math.floor((cyc - fit["a_worst"]) / fit["b"]))
+    else:
+        sug = int(max_iter) if fit["a_worst"] <= cyc else 0
+    sug = max(sug, 0)
+    return BudgetReport(target, float(clock), float(budget), (lo, hi), int(max_iter), int(ins.size),
+                        int(ins.max()), float(np.median(ins)), int(its.max()), float(np.median(its)),
+                        int(np.sum(its >= max_iter)), fit["a"], fit["b"], fit["a_worst"], fit["r2"],
+                        bound, float(ins.max()) * hi / clock, t_bound, bool(t_bound <= budget),
+                        budget - t_bound, sug, method, precision, problem or {})
+
+
+# --- measurement on generated code ---------------------------------------------------------
+
+_MAIN = r"""/* Generated by rtmhempc.budget: replay a measurement sequence through <prefix>step()
+ * and print per step: "S k status iterations [instructions]". */
+#include <stdint.h>
+#include "rtm_config.h"
+#ifdef RTM_BUDGET_M4
+#include "rt_target.h"
+#define OUT(s) sh_puts(s)
+#define OUTU(v) sh_putu((uint32_t)(v))
+#else
+#include <stdio.h>
+#define OUT(s) fputs((s), stdout)
+#define OUTU(v) printf("%lu", (unsigned long)(v))
+#endif
+#define RTM_CAT_(a, b) a##b
+#define RTM_CAT(a, b) RTM_CAT_(a, b)
+#define RTM(name) RTM_CAT(RTM_PREFIX, name)
+extern const real rtm_replay_y[];
+extern const real rtm_replay_x_prior[RTM_NX];
+extern const int32_t rtm_replay_steps;
+
+int main(void)
+{
+    real u[RTM_NU];
+    RTM(init)(rtm_replay_x_prior, 0);
+    for (int32_t k = 0; k < rtm_replay_steps; ++k) {
+#ifdef RTM_BUDGET_M4
+        const uint64_t t0 = rt_insn_counter();
+#endif
+        const int st = (int)RTM(step)(&rtm_replay_y[k * RTM_NY], u);
+#ifdef RTM_BUDGET_M4
+        const uint64_t t1 = rt_insn_counter();
+#endif
+        OUT("S "); OUTU(k); OUT(" "); OUTU(st); OUT(" "); OUTU(RTM(last_iterations)());
+#ifdef RTM_BUDGET_M4
+        OUT(" "); OUTU(t1 - t0);
+#endif
+        OUT("\n");
+    }
+    return 0;
+}
+"""
+
+
+def replay_measurements(problem, steps=60, x0=None, x_prior=None, seed=0, noise=True,
+                        solver_options=None):
+    """Measurements of a Python closed loop to replay (exercising active constraints).
+
+    The default ``x0`` is the examples' (1.5, -1) for van der Pol (``u`` hits
+    its bound and the rate limit in the first samples) and 0.5 otherwise.
+    """
+    from .codegen_target import record_closed_loop
+    from .sim import uniform_noise
+
+    nx = problem.model.nx
+    x0 = ([1.5, -1.0] if nx == 2 else [0.5] * nx) if x0 is None else x0
+    x_prior = np.zeros(nx) if x_prior is None else x_prior
+    nz = (uniform_noise(0.0, 0.25), uniform_noise(0.0, 0.025)) if noise else None
+    cl = record_closed_loop(problem, x0, x_prior, steps, solver_options=solver_options, seed=seed,
+                            noise=nz)
+    return cl.y, np.asarray(x_prior, float)
+
+
+def _parse(out, m4):
+    rows = []
+    for line in out.splitlines():
+        f = line.split()
+        if f and f[0] == "S":
+            rows.append([int(v) for v in f[1:]])
+    if not rows:
+        raise RuntimeError(f"no step lines in the replay output:\n{out[-1500:]}")
+    rows = np.array(rows)
+    return rows[:, 1], rows[:, 2], (rows[:, 3] if m4 else None)
+
+
+def _host_counts(gen, build, Y, x_prior, prefix):
+    from .codegen_binding import compile_objects, run
+    from .codegen import PROJECT_CFLAGS
+    from .codegen_target import _write_replay
+
+    if shutil.which("valgrind") is None:
+        raise RuntimeError("target host needs valgrind on PATH (apt: valgrind)")
+    replay = gen.out_dir / "rtm_replay_data.c"
+    _write_replay(gen, replay, Y, x_prior)
+    main = build / "budget_main.c"
+    main.write_text(_MAIN)
+    objs = compile_objects(gen, build, cc="gcc", opt="-O2", extra=["-g"])
+    inc = [f"-I{d}" for d in gen.include_dirs]
+    fl = ["-fsingle-precision-constant"] if gen.precision == "float" else []
+    for s in (main, replay):
+        o = build / "obj" / f"budget_{s.stem}.o"
+        run(["gcc", "-O2", "-g", *PROJECT_CFLAGS, *fl, *inc, "-c", str(s), "-o", str(o)])
+        objs.append(o)
+    exe = build / "budget_replay"
+    run(["gcc", *map(str, objs), "-lm", "-o", str(exe)])
+    outbase = build / "callgrind.out"
+    for old in build.glob("callgrind.out*"):
+        old.unlink()
+    cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={outbase}",
+           f"--toggle-collect={prefix}step", f"--dump-after={prefix}step", "--dump-instr=no",
+           str(exe)]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    if p.returncode != 0:
+        raise RuntimeError(f"callgrind failed: {' '.join(cmd)}\n{p.stderr[-2000:]}")
+    status, iters, _ = _parse(p.stdout, False)
+    dumps = sorted(build.glob("callgrind.out.*"), key=lambda q: int(q.suffix[1:]))
+    counts = []
+    for d in dumps:
+        m = re.search(r"^(?:summary|totals):\s+(\d+)", d.read_text(), re.M)
+        counts.append(int(m.group(1)) if m else 0)
+    counts = [c for c in counts if c > 0]
+    if len(counts) != len(iters):
+        raise RuntimeError(f"{len(counts)} callgrind dumps for {len(iters)} steps")
+    return np.array(counts), iters, status, " ".join(cmd)
+
+
+def _m4_counts(gen, build, Y, x_prior):
+    from .codegen import PROJECT_CFLAGS
+    from .codegen_binding import compile_objects, run
+    from .codegen_target import (M4_ARCH, M4_COMMON, QEMU_CMD, TARGET_DIR, _write_replay,
+                                 require_arm_toolchain)
+
+    require_arm_toolchain()
+    replay = gen.out_dir / "rtm_replay_data.c"
+    _write_replay(gen, replay, Y, x_prior)
+    main = build / "budget_main.c"
+    main.write_text(_MAIN)
+    objs = compile_objects(gen, build, cc="arm-none-eabi-gcc", arch=M4_ARCH, opt="-O2",
+                           extra=M4_COMMON)
+    inc = [f"-I{d}" for d in gen.include_dirs] + [f"-I{TARGET_DIR}"]
+    fl = ["-fsingle-precision-constant"] if gen.precision == "float" else []
+    srcs = [(main, fl + ["-DRTM_BUDGET_M4"]), (replay, fl), (TARGET_DIR / "startup.c", []),
+            (TARGET_DIR / "semihost.c", []), (TARGET_DIR / "rt_target.c", [])]
+    for s, extra in srcs:
+        o = build / "obj" / f"m4b_{Path(s).stem}.o"
+        run(["arm-none-eabi-gcc", *M4_ARCH, "-O2", *PROJECT_CFLAGS, *M4_COMMON, *extra, *inc,
+             "-c", str(s), "-o", str(o)])
+        objs.append(o)
+    elf = build / "budget.elf"
+    run(["arm-none-eabi-gcc", *M4_ARCH, "--specs=rdimon.specs", "-nostartfiles",
+         "-T", str(TARGET_DIR / "mps2_an386.ld"), "-Wl,--gc-sections", *map(str, objs), "-lm",
+         "-o", str(elf)])
+    log = build / "budget.out"
+    if log.exists():
+        log.unlink()
+    cmd = [*QEMU_CMD, "-chardev", f"file,id=shc,path={log}",
+           "-semihosting-config", "enable=on,target=native,chardev=shc", "-kernel", str(elf)]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL)
+    out = log.read_text() if log.exists() else ""
+    if p.returncode != 0:
+        raise RuntimeError(f"QEMU run failed ({p.returncode}): {' '.join(cmd)}\n{out[-1500:]}")
+    status, iters, counts = _parse(out, True)
+    return counts, iters, status, " ".join(cmd)
+
+
+def measure(problem, target="host", max_iter=500, steps=60, precision=None, build_dir=None,
+            solver_options=None, Y=None, x_prior=None):
+    """Per-step instruction counts and OSQP iterations of the generated step of ``problem``.
+
+    Returns
+    -------
+    dict with ``instructions``, ``iterations``, ``status`` (arrays), ``method``
+    (the exact command) and ``precision``.
+    """
+    from . import codegen
+
+    if target not in CPI_MODELS:
+        raise ValueError(f"target must be one of {sorted(CPI_MODELS)}, got {target!r}")
+    precision = precision or CPI_MODELS[target]["precision"]
+    opts = codegen.codegen_defaults(precision)
+    opts.update(solver_options or {})
+    opts["max_iter"] = int(max_iter)
+    build = Path(build_dir) if build_dir else Path(tempfile.mkdtemp(prefix="rtmhempc_budget_"))
+    build.mkdir(parents=True, exist_ok=True)
+    if Y is None:
+        Y, x_prior = replay_measurements(problem, steps, solver_options=opts)
+    x_prior = np.zeros(problem.model.nx) if x_prior is None else x_prior
+    gen = codegen.generate(problem, build / "gen", precision=precision, solver_options=opts,
+                           x_prior=x_prior)
+    if target == "host":
+        ins, its, st, cmd = _host_counts(gen, build, Y, x_prior, gen.prefix)
+        method = (f"callgrind Ir per call of {gen.prefix}step (toggle-collect + dump-after), "
+                  f"gcc -O2, {precision}: {cmd}")
+    else:
+        ins, its, st, cmd = _m4_counts(gen, build, Y, x_prior)
+        method = (f"QEMU mps2-an386 -icount shift=6, rt_insn_counter() around each "
+                  f"{gen.prefix}step, arm-none-eabi-gcc -O2 -mfpu=fpv4-sp-d16, {precision}")
+    return dict(instructions=ins, iterations=its, status=st, method=method, precision=precision,
+                build_dir=str(build))
+
+
+def check(problem, target="host", clock=None, budget=0.01, max_iter=500, steps=60, cpi=None,
+          precision=None, build_dir=None, horizons=(), problem_factory=None):
+    """Measure and judge: :func:`measure` then :func:`verdict`.
+
+    ``horizons`` (with ``problem_factory(N) -> Problem``) repeats the
+    measurement for ``Ne = Nc = N`` and reports which horizons fit.
+    """
+    m = CPI_MODELS.get(target)
+    if m is None:
+        raise ValueError(f"target must be one of {sorted(CPI_MODELS)}, got {target!r}")
+    clock = m["clock"] if clock is None else clock
+    cpi = m["cpi"] if cpi is None else cpi
+    r = measure(problem, target, max_iter, steps, precision, build_dir)
+    rep = verdict(r["instructions"], r["iterations"], clock, budget, max_iter, cpi, target,
+                  r["method"], r["precision"],
+                  dict(model=problem.model.name, Ne=problem.Ne, Nc=problem.Nc))
+    for N in horizons:
+        pN = problem_factory(N)
+        rN = measure(pN, target, max_iter, steps, precision)
+        vN = verdict(rN["instructions"], rN["iterations"], clock, budget, max_iter, cpi, target)
+        rep.horizons.append(dict(N=N, a_worst=vN.a_worst, b=vN.b, time_bound=vN.time_bound,
+                                 passed=vN.passed, suggested_max_iter=vN.suggested_max_iter,
+                                 instructions_max=vN.instructions_max))
+    return rep
+
+
+def save_json(report, path):
+    with open(path, "w") as fh:
+        json.dump(report.to_dict(), fh, indent=1)
+    return path

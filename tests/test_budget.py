@@ -1,0 +1,80 @@
+"""Timing budget: fit/verdict logic on synthetic counts, and deterministic counts of the
+generated van der Pol step (callgrind on the host, QEMU icount on the Cortex-M4F)."""
+import shutil
+
+import numpy as np
+import pytest
+
+import rtmhempc as rm
+from rtmhempc import budget
+
+
+def test_fit_recovers_affine_model():
+    it = np.array([10, 20, 30, 40, 25, 100])
+    ins = 1_000_000 + 40_000 * it
+    ins[2] += 5_000          # one step with a heavier fixed part
+    f = budget.fit_counts(ins, it)
+    assert abs(f["b"] - 40_000) < 200
+    assert f["a_worst"] >= 1_000_000 + 5_000 - 1e-6 + (40_000 - f["b"]) * 30 - 1
+    assert f["r2"] > 0.999
+
+
+def test_verdict_pass_fail_and_suggestion():
+    it = np.array([10, 20, 30, 40])
+    ins = 1_000_000 + 40_000 * it
+    # 168 MHz, CPI 1.5: 10 ms = 1.12e6 instructions
+    rep = budget.verdict(ins, it, 168e6, 0.010, max_iter=500, cpi=(1.0, 1.5))
+    assert not rep.passed and rep.margin < 0
+    assert rep.bound_instructions == pytest.approx(1_000_000 + 40_000 * 500)
+    assert rep.suggested_max_iter == 3      # floor((1.12e6 - 1e6) / 4e4)
+    rep2 = budget.verdict(ins, it, 168e6, 0.2, max_iter=500)
+    assert rep2.passed and rep2.margin > 0
+    assert rep2.time_bound == pytest.approx(21e6 * 1.5 / 168e6)
+    assert "PASS" in rep2.table() and "FAIL" in rep.table()
+    with pytest.raises(ValueError, match="clock"):
+        budget.verdict(ins, it, 0, 0.01, 10)
+    with pytest.raises(ValueError, match="cpi"):
+        budget.verdict(ins, it, 1e6, 0.01, 10, cpi=(2.0, 1.0))
+    with pytest.raises(ValueError, match="max_iter"):
+        budget.verdict(ins, it, 1e6, 0.01, 0)
+
+
+def test_constant_iterations():
+    rep = budget.verdict([5, 7, 6], [3, 3, 3], 1e6, 1.0, 10)
+    assert rep.b == 0 and rep.a_worst == 7 and rep.passed
+
+
+@pytest.fixture(scope="module")
+def vdp():
+    return rm.examples.van_der_pol_problem(Ne=10, Nc=10)
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed")
+def test_host_counts_deterministic_and_within_budget(vdp, tmp_path):
+    Y, xp = budget.replay_measurements(vdp, steps=25)
+    r1 = budget.measure(vdp, "host", max_iter=500, Y=Y, x_prior=xp, build_dir=tmp_path / "a")
+    r2 = budget.measure(vdp, "host", max_iter=500, Y=Y, x_prior=xp, build_dir=tmp_path / "b")
+    np.testing.assert_array_equal(r1["instructions"], r2["instructions"])
+    np.testing.assert_array_equal(r1["iterations"], r2["iterations"])
+    assert len(r1["instructions"]) == 25
+    # stated budget: <= 30e6 instructions per step at max_iter = 500 (measured ~22e6 bound)
+    rep = budget.verdict(r1["instructions"], r1["iterations"], 3e9, 0.1, 500, cpi=(0.3, 1.0))
+    assert rep.bound_instructions <= 30e6
+    assert rep.r2 > 0.98 and 20_000 < rep.b < 80_000
+    assert rep.passed      # 3 GHz host, Ts = 0.1 s
+
+
+@pytest.mark.skipif(shutil.which("qemu-system-arm") is None or shutil.which("arm-none-eabi-gcc") is None,
+                    reason="Cortex-M4 toolchain/QEMU not installed")
+def test_cortex_m4_counts_against_168mhz_budget(vdp, tmp_path):
+    # stated budget: Ts = 0.1 s on a 168 MHz Cortex-M4F at CPI 1.5 -> 11.2e6 instructions
+    rep = budget.check(vdp, "cortex-m4", clock=168e6, budget=0.1, max_iter=200, steps=40,
+                       build_dir=tmp_path)
+    assert rep.precision == "float"
+    assert rep.instructions_max <= 11.2e6
+    assert rep.passed and rep.suggested_max_iter >= 200
+    # the default cap (500) does not fit the bound: the verdict says so
+    rep500 = budget.verdict(np.full(2, rep.a_worst), [0, 1], 168e6, 0.1, 500)
+    assert rep500.a_worst == rep.a_worst
+    fail = budget.verdict([rep.a_worst, rep.a_worst + rep.b], [0, 1], 168e6, 0.1, 500)
+    assert not fail.passed
