@@ -14,7 +14,11 @@ import numpy as np
 from .condense import make_condenser
 from .qp import make_backend
 
-__all__ = ["StepInfo", "SimultaneousController", "IndependentController", "check_measurement"]
+__all__ = ["StepInfo", "SimultaneousController", "IndependentController", "check_measurement",
+           "SOFTEN_ON"]
+
+#: hard-QP statuses after which the softened QP is tried (max_iter_reached falls back directly)
+SOFTEN_ON = ("infeasible", "failed")
 
 
 @dataclass
@@ -30,8 +34,9 @@ class StepInfo:
     x_hat : ndarray (nx,)
         Estimate ``x_{k|k}``.
     status : str
-        ``"ok"``, or ``"fallback"`` when the QP failed and the shifted
-        previous plan was applied.
+        ``"ok"``, ``"softened"`` when the hard QP was infeasible (or failed)
+        and the softened QP was solved instead, or ``"fallback"`` when no QP
+        gave a solution and the shifted previous plan was applied.
     qp_status : str
         Status of the (last) QP solve.
     iterations : int
@@ -44,6 +49,9 @@ class StepInfo:
         Psi_E and Psi_C of the LTV model at the solution.
     faults : tuple of str
         Faults handled this step (e.g. ``"measurement_nonfinite"``).
+    violation : float
+        Sum of the slacks when the step solved the softened QP (status
+        ``"softened"``, see :mod:`rtmhempc.soft`), else 0.
     """
 
     k: int
@@ -58,6 +66,7 @@ class StepInfo:
     cost_estimation: float
     cost_control: float
     faults: tuple = field(default_factory=tuple)
+    violation: float = 0.0
 
     @property
     def cost(self):
@@ -135,6 +144,13 @@ class _Window:
         return 1 if self.k >= self.Ne else 0
 
 
+def _finite_qp(qp):
+    """True when the condensed QP data is finite (bounds may be +-INF = 1e30)."""
+    return bool(np.all(np.isfinite(qp.H)) and np.all(np.isfinite(qp.g))
+                and np.all(np.isfinite(qp.A)) and not np.any(np.isnan(qp.l))
+                and not np.any(np.isnan(qp.u)))
+
+
 class _LTVSolver:
     """One condenser + one QP workspace + the nominal (shifted) solution."""
 
@@ -144,6 +160,10 @@ class _LTVSolver:
         self.sqp_iterations, self.sqp_tol = sqp_iterations, sqp_tol
         c = self.cond
         self.nx, self.nu = c.nx, c.nu
+        self._solver_args = (solver, options)
+        self.soft = None          # softened QP + its own workspace, built when first needed
+        self.softened = None      # (hard status, violation) of the last solve, None if hard
+        self.repaired = False     # the last advance() had to repair a non-finite nominal
 
     def reset(self, x0bar, ubar):
         self.x0bar = x0bar.copy()
@@ -167,12 +187,23 @@ class _LTVSolver:
             idx = c.dual_shift(self.ne_prev, ne)
             y0 = np.where(idx >= 0, self.y_prev[np.maximum(idx, 0)], 0.0)
         iters, solve_time = 0, 0.0
+        self.softened = None
         x0bar, wbar, ubar = self.x0bar, self.wbar, self.ubar
         for it in range(self.sqp_iterations):
             qp = c.build(ne, x0bar, wbar, ubar, Y, U, prior, P_inv, u_prev, x_pin, mask)
+            if not _finite_qp(qp):   # overflowed linearisation: never hand it to the solver
+                from .qp import QPResult
+                res = QPResult(np.zeros(len(qp.g)), np.zeros(len(qp.l)), "nonfinite", 0, 0.0)
+                return None, qp, res, it + 1, iters, solve_time
             res = self.backend.solve(qp, c.warm_primal(qp), y0)
             iters += res.iterations
             solve_time += res.solve_time
+            if not res.ok and res.status in SOFTEN_ON:
+                sres = self._solve_soft(qp, res)
+                if sres is not None:
+                    iters += sres.iterations
+                    solve_time += sres.solve_time
+                    return c.primal(sres.x, qp), qp, sres, it + 1, iters, solve_time
             if not res.ok:
                 return None, qp, res, it + 1, iters, solve_time
             y0 = res.y
@@ -182,9 +213,38 @@ class _LTVSolver:
                 break
         return z, qp, res, it + 1, iters, solve_time
 
+    def _solve_soft(self, qp, hard):
+        """Solve the softened QP of ``qp`` (see :mod:`rtmhempc.soft`); None if it fails too."""
+        from .qp import QPResult
+        from .soft import SoftCondenser
+
+        if self.soft is None:
+            from .soft import SOFT_OSQP
+
+            sc = SoftCondenser(self.cond)
+            solver, options = self._solver_args
+            if solver == "osqp":
+                options = dict(options or {}, **SOFT_OSQP)
+            self.soft = (sc, make_backend(sc, solver, options))
+        sc, backend = self.soft
+        sq = sc.soften(qp)
+        x0 = np.concatenate([self.cond.warm_primal(qp), np.zeros(2 * sc.ns)])
+        res = backend.solve(sq, x0, None)
+        if not res.ok:
+            return None
+        x, violation = sc.split(res.x)
+        self.softened = (hard.status, violation)
+        # the hard rows keep their place: their duals warm-start the next (hard) QP
+        return QPResult(x, res.y[:len(qp.l)], res.status, res.iterations, res.solve_time)
+
     def advance(self, z, qp, res, ne, shift, ne_next):
         """Shift the solution into the next step's nominal (and remember the dual)."""
         X = qp.states(z)
+        self.repaired = not (np.all(np.isfinite(X)) and np.all(np.isfinite(z)))
+        if self.repaired:   # keep the nominal finite so the next steps can recover
+            lo, hi = self.cond.box_lo, self.cond.box_hi
+            X = np.clip(np.nan_to_num(X, nan=0.0, posinf=hi.max(), neginf=lo.min()), lo, hi)
+            z = np.nan_to_num(z, nan=0.0, posinf=0.0, neginf=0.0)
         x0, w, u = self.split(z, ne)
         self.x0bar = X[shift].copy()
         self.wbar = np.vstack([w[shift:], np.zeros((1, self.nx))])[:ne_next]
@@ -265,12 +325,14 @@ class _Base:
         ne = self.window.push(y, mask, u_applied)
         return t0, ne, faults
 
-    def _finish(self, t0, u, x_hat, status, qp_status, iters, nqp, solve_time, costs, faults):
+    def _finish(self, t0, u, x_hat, status, qp_status, iters, nqp, solve_time, costs, faults,
+                violation=0.0):
         w = self.window
         w.u_last = u.copy()
         self._x_hat, self._u = x_hat, u
         self.last = StepInfo(w.k, u.copy(), x_hat.copy(), status, qp_status, iters, nqp,
-                             solve_time, time.perf_counter() - t0, costs[0], costs[1], tuple(faults))
+                             solve_time, time.perf_counter() - t0, costs[0], costs[1], tuple(faults),
+                             float(violation))
         w.k += 1
         return u.copy()
 
@@ -342,24 +404,39 @@ class SimultaneousController(_Base):
             # project onto U and dU: the QP meets them only to its tolerance
             u = self._clip_input(z[s.cond.iu0:s.cond.iu0 + s.nu], w.u_last)
             status, costs = "ok", qp.costs(z)
+        violation = 0.0
+        if s.softened is not None and status == "ok":
+            faults += [f"qp_{s.softened[0]}", "softened"]
+            status, violation = "softened", s.softened[1]
         self.solution = (ne, *s.split(z, ne))   # (ne, x_{k-ne}, w, plan) for validation
         faults.extend(s.cond.step_faults)
         if self.problem.disturbance == "worst_case":
             self._worst_case_w = getattr(qp, "wc_w", None) if status == "ok" else None
         X = s.advance(z, qp, res, ne, w.shift, ne_next)
+        if s.repaired:
+            faults.append("nominal_nonfinite")
         if w.shift:
             self._arrival_step(X[0], U[0] if ne else u)
             w.prior = X[1].copy()
         self._plan = z[s.cond.iu0:].reshape(-1, s.nu).copy()
-        return self._finish(t0, u, X[ne].copy(), status, qp_status, iters, nqp, st, costs, faults)
+        return self._finish(t0, u, X[ne].copy(), status, qp_status, iters, nqp, st, costs, faults,
+                            violation)
 
 
 class IndependentController(_Base):
     """Independent MHE + MPC: an MHE (phi = 1) then an MPC (phi = 0) from its estimate.
 
-    Same parameters and API as :class:`SimultaneousController`; both QPs use
-    the same condensing and solver. ``last.iterations`` and
+    Both QPs use the same condensing and solver as
+    :class:`SimultaneousController`; ``last.iterations`` and
     ``last.solve_time`` add up both solves.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its ``phi`` is ignored: the MHE uses 1, the MPC 0.
+    x_prior : array_like (nx,)
+    sqp_iterations, sqp_tol, solver, solver_options, u_prev
+        As for :class:`SimultaneousController`, applied to both QPs.
     """
 
     def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="osqp",
@@ -409,7 +486,15 @@ class IndependentController(_Base):
         if self.problem.disturbance == "worst_case":
             self._worst_case_w = getattr(qc, "wc_w", None) if rc is not None else None
         costs = (qe.costs(ze)[0], qc.costs(zc)[1]) if status == "ok" else (np.nan, np.nan)
+        violation = 0.0
+        for tag, sv in (("mhe", self.mhe), ("mpc", self.mpc)):
+            if sv.softened is not None:
+                faults += [f"{tag}_{sv.softened[0]}", f"{tag}_softened"]
+                violation += sv.softened[1]
+                if status == "ok":
+                    status = "softened"
+
         self._plan = zc[mpc.cond.iu0:].reshape(-1, mpc.nu).copy()
         mpc.advance(zc, qc, rc, 0, 1, 0)
         return self._finish(t0, u, x_hat, status, qp_status, it1 + it2, n1 + n2, st1 + st2,
-                            costs, faults)
+                            costs, faults, violation)

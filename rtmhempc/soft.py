@@ -1,0 +1,181 @@
+"""Softened condensed QP: what a step solves when the hard QP is infeasible.
+
+Only used after the hard QP of a step was reported infeasible (or failed):
+the feasible default path never builds it, so its numerics (and the generated
+C that mirrors them) are untouched.
+
+Every row of the state box (estimation and control nodes, terminal box) and
+of ``v_hat`` (V) gets an elastic slack pair ``s+, s- >= 0``; input rows (U,
+dU) and the pin of the independent MPC stay hard, so an applied input always
+satisfies U and dU. The W rows stay hard as well: they bound decision
+variables directly, so they can never make the QP infeasible on their own,
+and keeping them hard is what bounds the effect of an outlier on the estimate
+(it can move ``x_hat`` by at most the W box per sample). With
+``s = s+ - s-``:
+
+    l_r <= a_r z + s_r <= u_r        (softened rows, same place as in the hard QP)
+    s+, s- >= 0                      (2 ns rows appended)
+    cost += rho_r * sum(s+ + s-)     (L1 penalty)
+
+For a V row the slack is the *outlier part* of the measurement: the modelled
+noise is ``v_hat = y - h(x_hat) - s`` in both the V row and the residual
+``|v_hat|^2_Re`` of Psi_E, so a measurement far outside V pulls the estimate
+with a bounded force (at most ``rho`` per unit, like a Huber loss) instead of a
+quadratic one.
+
+Penalties. State rows: the exact penalty ``rho = SOFT_PENALTY * max weight``
+with ``SOFT_PENALTY = 1e2`` and the max weight the largest eigenvalue of
+P0^-1, Qe, Re, Qc, Rc and S (large enough that the softened QP returns the
+hard solution when one exists, tested; 1e4 was tried first but OSQP then
+rarely converged within 20000 iterations on the van der Pol example). The
+softened workspace runs with ``SOFT_OSQP`` (eps 1e-5, max_iter 20000) over the
+controller's settings, so a softened step can take longer than a hard one. V rows:
+the Huber rate ``rho_v = 2 phi lambda_max(Re) max|V|``, the pull of a
+measurement at the edge of V, so an outlier pulls the estimate no harder than
+a measurement at the edge of V would (with the exact rate it would drag the
+estimate as far as the W box allows). The violation reported in
+``StepInfo.violation`` is ``sum(s+ + s-)`` over all softened rows.
+
+The pattern of the softened QP is fixed too (the hard pattern, the slack
+columns and the slack rows); it has its own OSQP workspace, set up the first
+time a step needs it and only ``update()``d afterwards.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from .condense import INF, CondensedQP
+
+__all__ = ["SoftCondenser", "SOFT_PENALTY", "SOFT_BLOCKS"]
+
+#: rho = SOFT_PENALTY * (largest weight of the problem)
+SOFT_PENALTY = 1e2
+#: OSQP settings of the softened workspace (over the controller's own)
+SOFT_OSQP = dict(eps_abs=1e-5, eps_rel=1e-5, max_iter=20000)
+#: row blocks of the hard QP that are softened
+SOFT_BLOCKS = ("x_est", "x_ctl", "x_term", "v")
+
+
+def _max_weight(problem):
+    mats = [problem.P0_inv, problem.Qe, problem.Re, problem.Qc, problem.Rc, problem.S]
+    return max(float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T)))) for M in mats)
+
+
+class SoftCondenser:
+    """The softened QP of a condenser (``z_soft = [z; s+; s-]``).
+
+    Parameters
+    ----------
+    cond : Condenser
+        The hard condenser (any role; a worst-case condenser is softened on
+        the rows of its base condenser).
+    """
+
+    def __init__(self, cond):
+        self.cond = cond
+        base = getattr(cond, "base", cond)
+        self.base = base
+        self.problem = cond.problem
+        self.phi = getattr(cond, "phi", base.phi)
+        rows = [np.arange(base.blocks[b].start, base.blocks[b].stop) for b in SOFT_BLOCKS
+                if b in base.blocks]
+        self.rows = np.concatenate(rows).astype(int) if rows else np.zeros(0, int)
+        self.ns = len(self.rows)
+        self.rho = SOFT_PENALTY * max(_max_weight(self.problem), 1.0)
+        vb = base.blocks.get("v", slice(0, 0))
+        self.v_rows = np.arange(vb.start, vb.stop)
+        rates = np.full(self.ns, self.rho)
+        if len(self.v_rows):
+            vmax = max(np.max(np.abs(base.vlo[base.vlo > -INF]), initial=0.0),
+                       np.max(np.abs(base.vup[base.vup < INF]), initial=0.0))
+            lre = float(np.max(np.linalg.eigvalsh(self.problem.Re)))
+            rho_v = 2 * self.phi * lre * max(vmax, 1e-3)
+            rates[np.isin(self.rows, self.v_rows)] = max(rho_v, 1e-6)
+        self.rates = np.concatenate([rates, rates])
+        self._pattern_ready = False
+
+    # -- pattern ---------------------------------------------------------------
+    def _make_pattern(self, qp):
+        _, A = self.cond.csc(qp)
+        n, m, ns = len(qp.g), len(qp.l), self.ns
+        self.n, self.m = n, m
+        S = np.zeros((m + 2 * ns, n + 2 * ns), bool)
+        A = A.tocoo()
+        S[A.row, A.col] = True
+        S[self.rows, n + np.arange(ns)] = True
+        S[self.rows, n + ns + np.arange(ns)] = True
+        S[m + np.arange(2 * ns), n + np.arange(2 * ns)] = True
+        cols, r = np.nonzero(S.T)
+        self.A_rows, self.A_cols = r, cols
+        self.A_indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=n + 2 * ns))])
+        N = n + 2 * ns
+        tc, tr = np.nonzero(np.triu(np.ones((N, N), bool)).T)
+        self.P_rows, self.P_cols = tr, tc
+        self.P_indptr = np.concatenate([[0], np.cumsum(np.bincount(tc, minlength=N))])
+        self.m_rows, self.nz = m + 2 * ns, N
+        self._pattern_ready = True
+
+    def csc(self, qp):
+        P = sp.csc_matrix((qp.H[self.P_rows, self.P_cols], self.P_rows, self.P_indptr),
+                          shape=(self.nz, self.nz))
+        A = sp.csc_matrix((qp.A[self.A_rows, self.A_cols], self.A_rows, self.A_indptr),
+                          shape=(self.m_rows, self.nz))
+        return P, A
+
+    def values(self, qp):
+        return qp.H[self.P_rows, self.P_cols], qp.A[self.A_rows, self.A_cols]
+
+    # -- per step --------------------------------------------------------------
+    def soften(self, qp):
+        """The softened QP of a hard condensed QP (a ``CondensedQP`` in ``[z; s+; s-]``)."""
+        if not self._pattern_ready:
+            self._make_pattern(qp)
+        n, m, ns = self.n, self.m, self.ns
+        N = n + 2 * ns
+        # slack -> row map: D (m x ns), a_r z + (s+ - s-)_r
+        D = np.zeros((m, ns))
+        D[self.rows, np.arange(ns)] = 1.0
+        A = np.zeros((m + 2 * ns, N))
+        A[:m, :n] = qp.A
+        A[:m, n:n + ns] = D
+        A[:m, n + ns:] = -D
+        A[m:, n:] = np.eye(2 * ns)
+        lo = np.concatenate([qp.l, np.zeros(2 * ns)])
+        up = np.concatenate([qp.u, np.full(2 * ns, INF)])
+        H = np.zeros((N, N))
+        H[:n, :n] = qp.H
+        g = np.concatenate([qp.g, self.rates])
+        # V slacks: the outlier part leaves the residual of Psi_E too
+        JE, rE = qp.JE, qp.rE
+        ne, ny = qp.ne, self.base.ny
+        base = self.base
+        if self.phi > 0 and len(base.vi) and JE.shape[0] == base.nx + ne * base.nx + (ne + 1) * ny:
+            E = np.zeros((JE.shape[0], ns))                   # d(JE z_soft)/d s
+            r0 = base.nx + ne * base.nx
+            nv = len(base.vi)
+            pos = {r: i for i, r in enumerate(self.rows)}
+            for j in range(ne + 1):
+                for q, c in enumerate(base.vi):
+                    row = self.v_rows[j * nv + q]
+                    if qp.l[row] <= -INF and qp.u[row] >= INF:
+                        continue                              # missing measurement: row off
+                    E[r0 + j * ny:r0 + (j + 1) * ny, pos[row]] = base.LRe[:, c]
+            J = np.hstack([JE[:, :n] if JE.shape[1] >= n else
+                           np.hstack([JE, np.zeros((JE.shape[0], n - JE.shape[1]))]), E, -E])
+            J0 = np.hstack([J[:, :n], np.zeros((JE.shape[0], 2 * ns))])
+            H += 2 * self.phi * (J.T @ J - J0.T @ J0)
+            g -= 2 * self.phi * ((J - J0).T @ rE)
+        zbar = np.concatenate([qp.zbar, np.zeros(2 * ns)]) if len(qp.zbar) == n else None
+        sq = CondensedQP(H, g, A, lo, up, qp.M, qp.m, qp.JE, qp.rE, qp.JC, qp.rC, qp.ne,
+                         zbar if zbar is not None else np.zeros(N), qp.Aj)
+        return sq
+
+    def split(self, x):
+        """``(x_hard, violation)`` of a softened solution: the hard QP's variables and sum(s)."""
+        n, ns = self.n, self.ns
+        s = np.maximum(x[n:n + 2 * ns], 0.0)
+        return x[:n], float(np.sum(s))
+
+    def warm_primal(self, qp_hard, x_hard):
+        return np.concatenate([x_hard, np.zeros(2 * self.ns)])
