@@ -109,6 +109,7 @@ class ControlDesign:
     Nc_simulated: int         # smallest i with delta * omega(i) < 1 (-1: none)
     x0: list
     fallbacks: int = 0
+    diverged: list = field(default_factory=list)   # horizons whose closed loop diverged
 
 
 @dataclass
@@ -139,7 +140,10 @@ def paper_setup(example, constraints="S01"):
         def make(Nc, Ne=30, **kw):
             return examples.cubic_problem(constraints, Ne=Ne, Nc=Nc, phi=0.5, **kw)
         cands = [np.array([s]) for s in np.linspace(-0.8, 0.8, 9) if abs(s) > 1e-12]
-        return make, cands, np.array([-2.5]), uniform_noise(*lim), v
+        # the paper's prior -2.5 (its i-IOSS figure, S01); without a state box (S02) the nominal
+        # rollout of x^3 from -2.5 diverges within the window, so S02 starts from prior 0
+        prior = np.array([-2.5]) if constraints == "S01" else np.zeros(1)
+        return make, cands, prior, uniform_noise(*lim), v
     if example == "vdp":
         def make(Nc, Ne=10, **kw):
             return examples.van_der_pol_problem(Ne=Ne, Nc=Nc, **kw)
@@ -174,43 +178,41 @@ def control_horizon(make, x0, x_prior, controller="simultaneous", N_max=30, step
     dw_src = "given" if delta_w is not None else "paper (0.1)"
     dw = 0.1 if delta_w is None else float(delta_w)
     fallbacks = 0
+    diverged = []
     for N in range(1, N_max + 1):
         p = make(N)
-        ctrl = _ctrl(controller, p, x_prior)
-        r = closed_loop(ctrl, x0, steps, w=w, v=v, seed=seed)
-        fallbacks += sum(i.status != "ok" for i in r.info)
-        s0 = _sigma(p, r.x_hat[0])
-        Ls, om = [], []
-        if N == 1 and Qwc is not None and w_max is not None and delta_w is None:
-            pass
-        for k, info in enumerate(r.info):
-            xh = r.x_hat[k]
-            s = _sigma(p, xh)
-            if s < rel_floor * s0 or not np.isfinite(info.cost_control):
-                continue
-            Ls.append(info.cost_control / s)
-        # omega from the plans: re-run quickly, recording the plan of each step
         ctrl = _ctrl(controller, p, x_prior)
         rng = np.random.default_rng(seed)
         x = np.asarray(x0, float)
         scale = p.model.Ts if p.model.continuous else 1.0
+        Ls, om, s0 = [], [], None
         for k in range(steps):
             vk = v(rng, p.model.ny) if v is not None else 0.0
-            u = ctrl.step(np.asarray(p.model.h(x)).reshape(-1) + vk)
+            try:
+                u = ctrl.step(np.asarray(p.model.h(x)).reshape(-1) + vk)
+            except Exception:          # a diverged plant makes the LTV data non-finite
+                diverged.append(N)
+                break
+            info = ctrl.last
+            fallbacks += info.status != "ok"
             xh = ctrl.x_hat
+            s = _sigma(p, xh)
+            s0 = s if s0 is None else s0
             e = xh - p.x_ref
             lc = float(e @ p.Qc @ e + (u - p.u_ref) @ p.Rc @ (u - p.u_ref))
-            if k == 0 and delta_w is None and Qwc is not None and w_max is not None:
+            if k == 0 and N == 1 and delta_w is None and Qwc is not None and w_max is not None:
                 wm = np.broadcast_to(np.asarray(w_max, float), (p.model.nx,))
                 Qw = np.asarray(Qwc, float) * np.eye(p.model.nx) if np.ndim(Qwc) == 0 else np.asarray(Qwc)
-                dw_k = float(wm @ Qw @ wm) / lc
-                if N == 1:
-                    dw, dw_src = dw_k, "Qwc w_max^2 / l_c(x0)"
-            if _sigma(p, xh) >= rel_floor * s0 and lc > 0:
+                dw, dw_src = float(wm @ Qw @ wm) / lc, "Qwc w_max^2 / l_c(x0)"
+            if s >= rel_floor * s0 and lc > 0 and info.status == "ok":
+                Ls.append(info.cost_control / s)
                 Xi = p.model.simulate(xh, ctrl.plan)[-1] - p.x_ref
                 om.append(float(Xi @ p.S @ Xi) / lc)
             wk = w(rng, p.model.nx) if w is not None else 0.0
             x = np.asarray(p.model.F(x, u)).reshape(-1) + scale * wk
+            if not np.all(np.isfinite(x)) or np.max(np.abs(x)) > 1e3:
+                diverged.append(N)
+                break
         L_i.append(max(Ls) if Ls else float("nan"))
         omega.append((max(om) if om else float("nan")))
     omega = [o + dw / delta if np.isfinite(o) else o for o in omega]
@@ -221,7 +223,8 @@ def control_horizon(make, x0, x_prior, controller="simultaneous", N_max=30, step
     ok = [i for i in range(1, N_max + 1) if np.isfinite(omega[i]) and delta * omega[i] < 1]
     return ControlDesign(controller, list(range(N_max + 1)), [float(x) for x in L_i],
                          [float(x) for x in omega], L, float(delta), float(dw), dw_src, int(Nc),
-                         int(ok[0]) if ok else -1, [float(a) for a in np.ravel(x0)], int(fallbacks))
+                         int(ok[0]) if ok else -1, [float(a) for a in np.ravel(x0)], int(fallbacks),
+                         sorted(set(diverged)))
 
 
 def estimation_horizon(make, x0, x_prior, controller="simultaneous", Nc=10, Ne=30, steps=60,
