@@ -421,7 +421,9 @@ def main(runs=100, mc_steps=MC_STEPS, pair_steps=PAIR_STEPS, omega_steps=OMEGA_S
          out="out/example1", json_path=None, workers=None, scheduler=None, progress=True,
          grid=None):
     """Run example 1; write records (JSON + CSV), plots, summary; return the summary."""
-    tasks = build_tasks(runs, mc_steps, pair_steps, omega_steps, seed=seed, **(grid or {}))
+    kw = dict(mc_steps=mc_steps, pair_steps=pair_steps, omega_steps=omega_steps, seed=seed)
+    kw.update(grid or {})
+    tasks = build_tasks(runs, **kw)
     records = run_sweep(run_task, tasks, workers=workers, scheduler=scheduler, progress=progress,
                         desc="example1")
     records.sort(key=lambda r: (r["kind"], r["set"], r["method"], r.get("Nc", 0), r.get("run", 0)))

@@ -167,9 +167,10 @@ def plot_mse(cells, path):
 
     methods = [m for m in ("simultaneous", "independent", "nlp") if any(c["method"] == m for c in cells)]
     colors = dict(simultaneous="tab:blue", independent="tab:red", nlp="tab:green")
-    fig, axes = plt.subplots(1, 2, figsize=(13, 4.2))
-    for ax, e in zip(axes, EPS):
-        keys = [(ne, nc) for ne in NE for nc in NC]
+    eps_list = sorted({c["eps"] for c in cells})
+    fig, axes = plt.subplots(1, len(eps_list), figsize=(6.5 * len(eps_list), 4.2), squeeze=False)
+    for ax, e in zip(axes[0], eps_list):
+        keys = sorted({(c["Ne"], c["Nc"]) for c in cells if c["eps"] == e})
         x = np.arange(len(keys))
         width = 0.8 / len(methods)
         for j, m in enumerate(methods):
@@ -183,7 +184,8 @@ def plot_mse(cells, path):
         ax.set_xticklabels([f"{ne}-{nc}" for ne, nc in keys], rotation=60, fontsize=8)
         ax.set_xlabel("Ne-Nc")
         ax.set_ylabel("MSE (mean over runs)")
-        ax.set_yscale("log")
+        if any(c["mse"] > 0 for c in cells if c["eps"] == e):
+            ax.set_yscale("log")
         runs = max((c["runs"] for c in cells if c["eps"] == e), default=0)
         ax.set_title(f"eps = {e}  ({runs} runs per cell)")
         ax.grid(True, axis="y", alpha=0.3)
