@@ -1,0 +1,389 @@
+"""Benchmarks: one command, one machine, one run.
+
+    python benchmarks/run.py [--quick]
+
+Prints a table and writes docs/benchmarks.md and docs/img/benchmarks*.png:
+
+1. per-step time in a van der Pol closed loop (Ne = Nc = 10, Ts = 0.1 s,
+   x0 = (1.5, -1), the paper's noise) of: generated C (double, float; the
+   C call only), Python SimultaneousController, IndependentController,
+   NLPController (IPOPT), and the LTV QP rebuilt in CVXPY each step from the
+   Condenser's QP (CVXPY's OSQP);
+2. QP back ends through qpsolvers on the same recorded condensed QPs (cold
+   start) next to the persistent warm-started OSQP workspace, and the sparse
+   formulation (states as variables, CVXPY) next to the condensed one;
+3. scaling with Ne + Nc from 10 to 100: step time, OSQP iterations, QP data;
+4. a lower bound: one dense Cholesky factorisation + solve of the condensed
+   Hessian plus forming it (H = J'J) from the condensing residual Jacobians.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import rtmhempc as rm  # noqa: E402
+from rtmhempc.qp import INF, QPResult  # noqa: E402
+from rtmhempc.sim import uniform_noise  # noqa: E402
+
+X0, PRIOR = [1.5, -1.0], [0.0, 0.0]
+NOISE = (uniform_noise(0.0, 0.25), uniform_noise(0.0, 0.025))
+
+
+def stats(a):
+    a = np.asarray(a, float)
+    return float(np.median(a)), float(np.max(a))
+
+
+class CVXPYBackend:
+    """Builds a CVXPY problem from the condensed QP at every step and solves it (OSQP)."""
+
+    name = "cvxpy"
+
+    def __init__(self, solver="OSQP"):
+        import cvxpy as cp
+        self.cp, self.solver = cp, solver
+
+    def reset(self):
+        pass
+
+    def solve(self, qp, x0=None, y0=None):
+        cp = self.cp
+        t0 = time.perf_counter()
+        z = cp.Variable(len(qp.g))
+        lo, up = np.where(qp.l <= -INF, -np.inf, qp.l), np.where(qp.u >= INF, np.inf, qp.u)
+        fin_l, fin_u = np.isfinite(lo), np.isfinite(up)
+        Az = qp.A @ z
+        cons = []
+        if fin_u.any():
+            cons.append(qp.A[fin_u] @ z <= up[fin_u])
+        if fin_l.any():
+            cons.append(qp.A[fin_l] @ z >= lo[fin_l])
+        H = 0.5 * (qp.H + qp.H.T)
+        prob = cp.Problem(cp.Minimize(0.5 * cp.quad_form(z, cp.psd_wrap(H)) + qp.g @ z), cons)
+        del Az
+        prob.solve(solver=self.solver, eps_abs=1e-6, eps_rel=1e-6, max_iter=4000, verbose=False,
+                   polishing=False)
+        dt = time.perf_counter() - t0
+        if z.value is None:
+            return QPResult(np.full(len(qp.g), np.nan), np.zeros(len(qp.l)), "failed", 0, dt)
+        y = np.zeros(len(qp.l))
+        k = 0
+        if fin_u.any():
+            y[fin_u] += cons[k].dual_value; k += 1
+        if fin_l.any():
+            y[fin_l] -= cons[k].dual_value
+        return QPResult(np.asarray(z.value), y, "solved", 0, dt)
+
+
+def closed_loop_times(make, steps, warm=True):
+    """Per-step times of ``make()``'s controller in the vdp closed loop (after a warm-up)."""
+    ctrl = make()
+    if warm:   # untimed warm-up run (window-function compilation, solver setup), then reset
+        rm.closed_loop(ctrl, X0, 12, w=NOISE[0], v=NOISE[1], seed=1)
+        ctrl.reset()
+    cl = rm.closed_loop(ctrl, X0, steps, w=NOISE[0], v=NOISE[1], seed=0)
+    st = np.array([i.step_time for i in cl.info])
+    solve = np.array([i.solve_time for i in cl.info])
+    its = np.array([i.iterations for i in cl.info])
+    return dict(step=st, solve=solve, iters=its, mse=cl.mse, ctrl=ctrl)
+
+
+class Recorder:
+    """Wraps a Condenser.build to record its arguments and the QPs of a run."""
+
+    def __init__(self, cond):
+        self.cond, self.inner, self.calls, self.qps, self.times = cond, cond.build, [], [], []
+
+    def __call__(self, *a, **k):
+        t0 = time.perf_counter()
+        qp = self.inner(*a, **k)
+        self.times.append(time.perf_counter() - t0)
+        self.calls.append((a, k))
+        self.qps.append(qp)
+        return qp
+
+
+def sparse_cvxpy(p, ne, x0bar, wbar, ubar, Y, Ua, prior, Pinv, u_prev, x_pin=None, Y_mask=None):
+    """The LTV QP with the states as variables (sparse), built in CVXPY and solved by OSQP."""
+    import cvxpy as cp
+    m, Nc = p.model, p.Nc
+    nx, nu = m.nx, m.nu
+    mask = np.ones((ne + 1, m.ny), bool) if Y_mask is None else Y_mask
+    N = ne + Nc
+    Uall = np.vstack([np.asarray(Ua).reshape(ne, nu), ubar])
+    Wall = np.vstack([np.asarray(wbar).reshape(-1, nx)[:ne], np.zeros((Nc, nx))])
+    t0 = time.perf_counter()
+    xb = [np.asarray(x0bar, float)]
+    for n in range(N):
+        xb.append(np.asarray(m.F(xb[n], Uall[n])).ravel() + Wall[n])
+    x = cp.Variable((N + 1, nx)); w = cp.Variable((ne, nx)) if ne else None
+    u = cp.Variable((Nc, nu))
+    cons, psiE, psiC = [], 0, 0
+    for n in range(N):
+        A = np.asarray(m.F_x(xb[n], Uall[n])); B = np.asarray(m.F_u(xb[n], Uall[n]))
+        Fb = np.asarray(m.F(xb[n], Uall[n])).ravel()
+        if n < ne:
+            cons.append(x[n + 1] == Fb + A @ (x[n] - xb[n]) + w[n])
+        else:
+            i = n - ne
+            cons.append(x[n + 1] == Fb + A @ (x[n] - xb[n]) + B @ (u[i] - ubar[i]))
+    psiE += cp.quad_form(x[0] - prior, cp.psd_wrap(Pinv))
+    for j in range(ne):
+        psiE += cp.quad_form(w[j], p.Qe)
+    for j in range(ne + 1):
+        C = np.asarray(m.h_x(xb[j])); hb = np.asarray(m.h(xb[j])).ravel()
+        v = cp.multiply(mask[j].astype(float), np.where(mask[j], Y[j], 0.0) - hb - C @ (x[j] - xb[j]))
+        psiE += cp.quad_form(v, p.Re)
+    xr = np.zeros(nx) if p.x_ref is None else p.x_ref
+    ur = np.zeros(nu) if p.u_ref is None else p.u_ref
+    for i in range(Nc):
+        psiC += cp.quad_form(x[ne + i] - xr, p.Qc) + cp.quad_form(u[i] - ur, p.Rc)
+        if p.u_bounds is not None:
+            cons += [u[i] >= p.u_bounds.lower, u[i] <= p.u_bounds.upper]
+        if p.du_bounds is not None:
+            du = u[i] - (u[i - 1] if i else u_prev)
+            cons += [du >= p.du_bounds.lower, du <= p.du_bounds.upper]
+    psiC += cp.quad_form(x[N] - xr, p.S)
+    if p.x_bounds is not None:
+        cons += [x >= np.tile(p.x_bounds.lower, (N + 1, 1)), x <= np.tile(p.x_bounds.upper, (N + 1, 1))]
+    prob = cp.Problem(cp.Minimize(p.phi * psiE + (1 - p.phi) * psiC), cons)
+    t1 = time.perf_counter()
+    prob.solve(solver=cp.OSQP, eps_abs=1e-6, eps_rel=1e-6, max_iter=4000, polishing=False)
+    t2 = time.perf_counter()
+    return t2 - t0, t2 - t1, prob.status
+
+
+def qpsolvers_times(qps, solvers):
+    from rtmhempc.qp import QpsolversBackend
+    out = {}
+    for s in solvers:
+        try:
+            be = QpsolversBackend(None, s)
+        except ValueError:
+            continue
+        ts, fails = [], 0
+        for qp in qps:
+            r = be.solve(qp)
+            ts.append(r.solve_time)
+            fails += not r.ok
+        out[s] = dict(times=np.array(ts), fails=fails)
+    return out
+
+
+def lower_bound(qps):
+    """Dense Cholesky + solve of H, plus forming H = J'J from the residual Jacobians."""
+    import scipy.linalg as sl
+    ts = []
+    for qp in qps:
+        for _ in range(3):
+            t0 = time.perf_counter()
+            H = qp.JE.T @ qp.JE + qp.JC.T @ qp.JC
+            c = sl.cho_factor(qp.H + 1e-12 * np.eye(len(qp.g)), lower=True, check_finite=False)
+            sl.cho_solve(c, -qp.g, check_finite=False)
+            ts.append(time.perf_counter() - t0)
+        del H
+    return np.array(ts)
+
+
+def c_controllers(p, steps, precisions=("double", "float")):
+    out = {}
+    try:
+        from rtmhempc import codegen
+    except ImportError:
+        return out
+    for prec in precisions:
+        try:
+            d = tempfile.mkdtemp(prefix=f"rtm_bench_{prec}_")
+            gen = codegen.generate(p, os.path.join(d, "gen"), precision=prec, x_prior=PRIOR)
+            c = gen.build()
+        except Exception as exc:   # no compiler etc.: report, not crash
+            print(f"  generated C ({prec}) unavailable: {exc}")
+            continue
+        r = closed_loop_times(lambda c=c: c, steps)
+        out[f"generated C ({prec})"] = dict(step=r["solve"], iters=r["iters"], mse=r["mse"],
+                                            wrapped=r["step"])
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer steps and horizons")
+    ap.add_argument("--out", default=str(ROOT / "docs"))
+    args = ap.parse_args(argv)
+    warnings.simplefilter("ignore")
+    steps = 40 if args.quick else 100
+    out = Path(args.out); (out / "img").mkdir(parents=True, exist_ok=True)
+    p = rm.examples.van_der_pol_problem(Ne=10, Nc=10)
+    t_start = time.time()
+
+    print(f"[1/4] closed loop, vdp Ne=Nc=10, {steps} steps")
+    rows = {}
+    rows.update(c_controllers(p, steps))
+    sim = closed_loop_times(lambda: rm.SimultaneousController(p, PRIOR), steps)
+    rows["Python SimultaneousController"] = sim
+    rows["Python IndependentController"] = closed_loop_times(
+        lambda: rm.IndependentController(p, PRIOR), steps)
+    rows["NLPController (IPOPT)"] = closed_loop_times(lambda: rm.NLPController(p, PRIOR),
+                                                      steps // 2 if args.quick else steps)
+
+    def make_cvx():
+        c = rm.SimultaneousController(p, PRIOR)
+        c.solver.backend = CVXPYBackend()
+        return c
+    rows["CVXPY re-solve per step (condensed QP)"] = closed_loop_times(
+        make_cvx, steps // 4 if args.quick else steps // 2)
+    nlp_med = np.median(rows["NLPController (IPOPT)"]["step"])
+    lb = None
+
+    print("[2/4] QP back ends on the recorded condensed QPs")
+    rec_ctrl = rm.SimultaneousController(p, PRIOR)
+    rec = Recorder(rec_ctrl.solver.cond)
+    rec_ctrl.solver.cond.build = rec
+    rm.closed_loop(rec_ctrl, X0, steps, w=NOISE[0], v=NOISE[1], seed=0)
+    qps = rec.qps
+    import qpsolvers
+    solvers = [s for s in ("osqp", "daqp", "clarabel", "proxqp", "piqp", "quadprog", "highs")
+               if s in qpsolvers.available_solvers]
+    qpt = qpsolvers_times(qps, solvers)
+    warm = sim["solve"]
+    n_sparse = min(len(rec.calls), 15 if args.quick else 40)
+    sp_total, sp_solve, cd_total = [], [], []
+    cvx = CVXPYBackend()
+    for (a, k), qp in list(zip(rec.calls, qps))[:n_sparse]:
+        tt, ts, stt = sparse_cvxpy(p, *a, **k)
+        sp_total.append(tt); sp_solve.append(ts)
+        cd_total.append(cvx.solve(qp).solve_time)
+    lb = lower_bound(qps)
+    cond_t = np.array(rec.times)
+
+    print("[3/4] scaling with Ne + Nc")
+    Ns = [5, 10, 25, 50] if args.quick else [5, 10, 15, 25, 35, 50]
+    scal = []
+    for N in Ns:
+        pN = rm.examples.van_der_pol_problem(Ne=N, Nc=N)
+        r = closed_loop_times(lambda pN=pN: rm.SimultaneousController(pN, PRIOR),
+                              20 if args.quick else 40)
+        ctrl = r["ctrl"]
+        cN = ctrl.solver.cond
+        qp = cN.build(min(N, 5), np.zeros(2), np.zeros((min(N, 5), 2)), np.zeros((N, 1)),
+                      np.zeros((min(N, 5) + 1, 1)), np.zeros((min(N, 5), 1)), np.zeros(2),
+                      np.eye(2), np.zeros(1))
+        nnzA = int(np.count_nonzero(qp.A))   # of a sample QP (ne = min(N, 5)); nnzH = int(np.count_nonzero(np.triu(qp.H)))
+        mem = (nnzA + nnzH) * 12 + (qp.A.shape[0] * 2 + len(qp.g)) * 8   # CSC values+indices
+        med, mx = stats(r["step"])
+        scal.append(dict(N=2 * N, nz=len(qp.g), m=qp.A.shape[0], med=med, max=mx,
+                         it_med=float(np.median(r["iters"])), it_max=int(r["iters"].max()),
+                         solve_med=float(np.median(r["solve"])), nnzA=nnzA, nnzH=nnzH,
+                         mem_kib=mem / 1024, dense_kib=(qp.H.nbytes + qp.A.nbytes) / 1024))
+
+    print("[4/4] report")
+    lines = []
+    md = lines.append
+    md("# Benchmarks\n")
+    md(f"Generated by `python benchmarks/run.py{' --quick' if args.quick else ''}` in one run on "
+       f"{platform.processor() or platform.machine()} ({os.cpu_count()} cores), Python "
+       f"{platform.python_version()}, {time.strftime('%Y-%m-%d')}. Times are wall-clock "
+       f"`perf_counter` per step; other processes were running on the machine, so maxima "
+       f"are noisy (medians are the figures to compare).\n")
+    md(f"## 1. Per-step time, van der Pol closed loop (Ne = Nc = 10, Ts = 0.1 s, {steps} steps)\n")
+    md("| controller | median [ms] | max [ms] | median iters | NLP / this (median) | "
+       "this / lower bound | closed-loop MSE |")
+    md("|---|---:|---:|---:|---:|---:|---:|")
+    table1 = []
+    for name, r in rows.items():
+        med, mx = stats(r["step"])
+        ratio = nlp_med / med
+        table1.append((name, med, mx, ratio))
+        md(f"| {name} | {med * 1e3:.3f} | {mx * 1e3:.3f} | {np.median(r['iters']):.0f} | "
+           f"{ratio:.1f}x | {med / np.median(lb):.0f}x | {r['mse']:.4f} |")
+    md("\nGenerated C: the C `step()` call alone (`last.solve_time`); with the ctypes "
+       "wrapper it is " + ", ".join(f"{n.split('(')[1][:-1]} {np.median(r['wrapped']) * 1e3:.3f} ms"
+                                    for n, r in rows.items() if "wrapped" in r) + " (median).\n")
+    gc = [r for n, r in rows.items() if n == "generated C (double)"]
+    musts = []
+    if gc:
+        rc = nlp_med / np.median(gc[0]["step"])
+        musts.append(f"generated C (double) vs NLPController: {rc:.0f}x (must be >= 20x: "
+                     f"{'met' if rc >= 20 else 'NOT met'})")
+    rs = nlp_med / np.median(sim["step"])
+    musts.append(f"Python SimultaneousController vs NLPController: {rs:.1f}x (must be >= 3x: "
+                 f"{'met' if rs >= 3 else 'NOT met'})")
+    md("**Requirements (median per step, one run):** " + "; ".join(musts) + ".\n")
+
+    md(f"## 2. QP back ends on the same {len(qps)} condensed QPs (nz = {len(qps[0].g)}, "
+       f"m = {qps[0].A.shape[0]})\n")
+    md("| solver | median [ms] | max [ms] | failures | / lower bound (median) |")
+    md("|---|---:|---:|---:|---:|")
+    lbm = np.median(lb)
+    md(f"| OSQP persistent workspace, warm start (the controller) | {np.median(warm) * 1e3:.3f} | "
+       f"{warm.max() * 1e3:.3f} | 0 | {np.median(warm) / lbm:.1f}x |")
+    table2 = [("OSQP warm (controller)", np.median(warm), warm.max())]
+    for s, r in qpt.items():
+        med, mx = stats(r["times"])
+        table2.append((f"{s} (qpsolvers, cold)", med, mx))
+        md(f"| {s} via qpsolvers, cold | {med * 1e3:.3f} | {mx * 1e3:.3f} | {r['fails']} | "
+           f"{med / lbm:.1f}x |")
+    md(f"| CVXPY build + OSQP, condensed ({n_sparse} QPs) | {np.median(cd_total) * 1e3:.3f} | "
+       f"{np.max(cd_total) * 1e3:.3f} | - | {np.median(cd_total) / lbm:.0f}x |")
+    md(f"| CVXPY build + OSQP, sparse (states as variables, {n_sparse} QPs) | "
+       f"{np.median(sp_total) * 1e3:.3f} | {np.max(sp_total) * 1e3:.3f} | - | "
+       f"{np.median(sp_total) / lbm:.0f}x |")
+    md(f"| ... of which the sparse solve call | {np.median(sp_solve) * 1e3:.3f} | "
+       f"{np.max(sp_solve) * 1e3:.3f} | - | |")
+    md(f"\n**Lower bound:** forming H = J'J from the residual Jacobians + one dense Cholesky "
+       f"factorisation and solve of the {len(qps[0].g)}x{len(qps[0].g)} Hessian (NumPy/LAPACK): "
+       f"median {lbm * 1e6:.1f} us, max {lb.max() * 1e6:.1f} us. The Python condensing "
+       f"(`Condenser.build`, linearisation included) takes median {np.median(cond_t) * 1e3:.3f} ms.\n")
+
+    md("## 3. Scaling with Ne + Nc (Python SimultaneousController, Ne = Nc)\n")
+    md("| Ne+Nc | nz | m | step median [ms] | step max [ms] | OSQP solve median [ms] | "
+       "iters median | iters max | nnz(A) | nnz(triu H) | QP data CSC [KiB] | dense H+A [KiB] |")
+    md("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for s in scal:
+        md(f"| {s['N']} | {s['nz']} | {s['m']} | {s['med'] * 1e3:.2f} | {s['max'] * 1e3:.2f} | "
+           f"{s['solve_med'] * 1e3:.2f} | {s['it_med']:.0f} | {s['it_max']} | {s['nnzA']} | "
+           f"{s['nnzH']} | {s['mem_kib']:.1f} | {s['dense_kib']:.1f} |")
+    md("\n![per-step times](img/benchmarks.png)\n\n![scaling](img/benchmarks_scaling.png)\n")
+    md(f"Total benchmark wall time {time.time() - t_start:.0f} s.\n")
+    (out / "benchmarks.md").write_text("\n".join(lines) + "\n")
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(10, 5))
+    names = [t[0] for t in table1] + [t[0] for t in table2]
+    meds = [t[1] for t in table1] + [t[1] for t in table2]
+    mxs = [t[2] for t in table1] + [t[2] for t in table2]
+    y = np.arange(len(names))
+    ax.barh(y, np.array(mxs) * 1e3, color="#ccd", label="max")
+    ax.barh(y, np.array(meds) * 1e3, color="#36c", label="median")
+    ax.axvline(lbm * 1e3, color="k", ls="--", label="lower bound")
+    ax.set_yticks(y, names, fontsize=8); ax.set_xscale("log"); ax.set_xlabel("ms per step / per QP")
+    ax.legend(); ax.invert_yaxis(); fig.tight_layout(); fig.savefig(out / "img" / "benchmarks.png", dpi=110)
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    Nn = [s["N"] for s in scal]
+    ax[0].loglog(Nn, [s["med"] * 1e3 for s in scal], "o-", label="step median")
+    ax[0].loglog(Nn, [s["solve_med"] * 1e3 for s in scal], "s-", label="OSQP solve median")
+    ax[0].set_xlabel("Ne + Nc"); ax[0].set_ylabel("ms"); ax[0].legend(); ax[0].grid(alpha=.3)
+    ax[1].plot(Nn, [s["it_med"] for s in scal], "o-", label="iters median")
+    ax[1].plot(Nn, [s["mem_kib"] for s in scal], "s-", label="QP data CSC [KiB]")
+    ax[1].set_xlabel("Ne + Nc"); ax[1].legend(); ax[1].grid(alpha=.3)
+    fig.tight_layout(); fig.savefig(out / "img" / "benchmarks_scaling.png", dpi=110)
+    print("\n".join(lines))
+    print(f"\nwrote {out / 'benchmarks.md'} and {out / 'img'}/benchmarks*.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
