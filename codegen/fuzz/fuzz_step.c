@@ -1,0 +1,134 @@
+/*
+ * fuzz_step.c -- libFuzzer harness for a generated controller (issue #7).
+ *
+ * Generated with prefix "fz_" (fz_controller.h). Input bytes become ny-vectors
+ * of measurements: each value is 9 bytes, a selector and 8 payload bytes, so
+ * NaN, +-Inf, +-1e308, denormals, zeros, raw bit patterns and plausible
+ * values all occur. Every input restarts the controller (fz_init) and runs up
+ * to FUZZ_MAX_STEPS steps; after each step u must be finite, inside U and
+ * inside the dU box around the previous input, and the status a known one.
+ *
+ * Build (see tests/test_fuzz_c.py):
+ *   clang -fsanitize=fuzzer,address,undefined -DULO=.. -DUHI=.. -DDULO=.. -DDUHI=.. \
+ *         fuzz_step.c <generated objects> -lm
+ * Without -DFUZZ_MAIN_LOOP this is a libFuzzer target; with it, a plain
+ * closed-loop program (van der Pol plant, NaN bursts) for valgrind.
+ */
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fz_controller.h"
+
+#ifndef FUZZ_MAX_STEPS
+#define FUZZ_MAX_STEPS 40
+#endif
+#ifndef ULO
+#define ULO (-HUGE_VAL)
+#endif
+#ifndef UHI
+#define UHI HUGE_VAL
+#endif
+#ifndef DULO
+#define DULO (-HUGE_VAL)
+#endif
+#ifndef DUHI
+#define DUHI HUGE_VAL
+#endif
+#define TOL 1e-6
+
+static void check_u(const fz_real *u, const fz_real *u_prev, int status, int k)
+{
+    if (status != FZ_OK && status != FZ_FALLBACK) {
+        fprintf(stderr, "step %d: unexpected status %d\n", k, status);
+        abort();
+    }
+    for (int i = 0; i < FZ_NU; ++i) {
+        const double v = (double)u[i], d = (double)u[i] - (double)u_prev[i];
+        if (!isfinite(v) || v < ULO - TOL || v > UHI + TOL || d < DULO - TOL || d > DUHI + TOL) {
+            fprintf(stderr, "step %d: u[%d] = %.17g (prev %.17g) outside U/dU or non-finite\n",
+                    k, i, v, (double)u_prev[i]);
+            abort();
+        }
+    }
+}
+
+static double decode(const uint8_t *b)
+{
+    double raw;
+    uint64_t bits;
+    memcpy(&bits, b + 1, 8);
+    memcpy(&raw, &bits, 8);
+    switch (b[0] % 12) {
+    case 0: return NAN;
+    case 1: return HUGE_VAL;
+    case 2: return -HUGE_VAL;
+    case 3: return 1e308;
+    case 4: return -1e308;
+    case 5: return 4.9e-324 * (double)(bits % 1000);      /* denormals */
+    case 6: return 0.0;
+    case 7: return raw;                                     /* any bit pattern */
+    case 8: return ((double)(bits % 2000001) - 1000000.0) * 1e-3;   /* |y| <= 1000 */
+    default: return ((double)(bits % 20001) - 10000.0) * 1e-4;      /* |y| <= 1 */
+    }
+}
+
+#ifndef FUZZ_MAIN_LOOP
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
+{
+    fz_real y[FZ_NY], u[FZ_NU], u_prev[FZ_NU];
+    const size_t per_step = 9 * FZ_NY;
+    fz_init(NULL, NULL);
+    for (int i = 0; i < FZ_NU; ++i) u_prev[i] = 0;
+    for (int k = 0; k < FUZZ_MAX_STEPS && (size_t)(k + 1) * per_step <= size; ++k) {
+        for (int i = 0; i < FZ_NY; ++i) y[i] = (fz_real)decode(data + k * per_step + 9 * i);
+        const int st = (int)fz_step(y, u);
+        check_u(u, u_prev, st, k);
+        (void)fz_x_hat();
+        (void)fz_status_message(st);
+        (void)fz_qp_status_message(fz_last_qp_status());
+        for (int i = 0; i < FZ_NU; ++i) u_prev[i] = u[i];
+    }
+    return 0;
+}
+#else
+/* closed loop on the van der Pol plant (eps = 1, Ts = 0.1, RK4), NY = 1, NU = 1 */
+static void vdp_f(const double *x, double u, double *dx)
+{
+    dx[0] = (1 - x[1] * x[1]) * x[0] - 2 * x[1] + u;
+    dx[1] = 2 * x[0];
+}
+
+int main(void)
+{
+    double x[2] = {1.5, -1.0};
+    fz_real y[FZ_NY], u[FZ_NU], u_prev[FZ_NU] = {0};
+    int fallbacks = 0, faults = 0;
+    fz_init(NULL, NULL);
+    for (int k = 0; k < 150; ++k) {
+        y[0] = (fz_real)(0.5 * (x[0] + x[1]));
+        if (k >= 20 && k < 70) y[0] = (fz_real)NAN;          /* 50-sample dropout burst */
+        if (k == 90) y[0] = (fz_real)1e308;                   /* absurd outlier */
+        if (k == 100) y[0] = (fz_real)INFINITY;
+        const int st = (int)fz_step(y, u);
+        check_u(u, u_prev, st, k);
+        fallbacks += st == FZ_FALLBACK;
+        faults += (fz_last_faults() & FZ_FAULT_MEASUREMENT_NONFINITE) != 0;
+        for (int i = 0; i < FZ_NU; ++i) u_prev[i] = u[i];
+        double k1[2], k2[2], k3[2], k4[2], t[2], h = 0.1;
+        vdp_f(x, (double)u[0], k1);
+        for (int i = 0; i < 2; ++i) t[i] = x[i] + 0.5 * h * k1[i];
+        vdp_f(t, (double)u[0], k2);
+        for (int i = 0; i < 2; ++i) t[i] = x[i] + 0.5 * h * k2[i];
+        vdp_f(t, (double)u[0], k3);
+        for (int i = 0; i < 2; ++i) t[i] = x[i] + h * k3[i];
+        vdp_f(t, (double)u[0], k4);
+        for (int i = 0; i < 2; ++i) x[i] += h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
+    }
+    printf("final |x| = %.3g %.3g, nonfinite faults %d, fallbacks %d\n", fabs(x[0]), fabs(x[1]),
+           faults, fallbacks);
+    return (fabs(x[0]) < 0.05 && fabs(x[1]) < 0.05 && faults == 51) ? 0 : 2;
+}
+#endif
