@@ -128,10 +128,7 @@ class Condenser:
             self.blocks[name] = slice(off, off + n)
             off += n
         self.m_rows = off
-        # box of the nominal rollout: the state bounds, else a large one against overflow
-        xb = problem.x_bounds
-        self.box_lo = np.full(nx, -1e6) if xb is None else np.maximum(xb.lower, -1e6)
-        self.box_hi = np.full(nx, 1e6) if xb is None else np.minimum(xb.upper, 1e6)
+        self.box_lo, self.box_hi = problem.state_box()
         self._static_rows()
         self._pattern()
         self._keys_cache = {}

@@ -198,13 +198,17 @@ class Model:
             self._traj_cache[key] = hc.map(N)
         return self._traj_cache[key]
 
-    def simulate(self, x0, U, W=None):
-        """Roll out the discrete model from ``x0`` over the inputs ``U`` (N x nu)."""
+    def simulate(self, x0, U, W=None, box=None):
+        """Roll out the discrete model from ``x0`` over the inputs ``U`` (N x nu).
+
+        ``box = (lo, hi)`` holds every node inside it (see :meth:`trajectory`).
+        """
         U = np.atleast_2d(np.asarray(U, float))
         N = U.shape[0]
         W = np.zeros((N, self.nx)) if W is None else np.atleast_2d(np.asarray(W, float))
         big = np.full(self.nx, np.inf)
-        X = self.trajectory(N)(np.asarray(x0, float), U.T, W.T, -big, big)[0]
+        lo, hi = (-big, big) if box is None else box
+        X = self.trajectory(N)(np.clip(np.asarray(x0, float), lo, hi), U.T, W.T, lo, hi)[0]
         return np.asarray(X).T
 
     def __repr__(self):

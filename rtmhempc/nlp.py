@@ -174,12 +174,13 @@ class NLPController(_Base):
         w = self.window
         if self._guess is None:
             Ua = np.zeros((0, self.model.nu))
-            X = self.model.simulate(w.prior, np.vstack([Ua, self._plan]))
+            X = self.model.simulate(w.prior, np.vstack([Ua, self._plan]), box=self.problem.state_box())
             return np.concatenate([X.ravel(), np.zeros(0), self._plan.ravel(), np.zeros(nlp.n_extra)])
         X, W, U = self._guess
         s = 1 if ne == len(W) else 0          # window start moved
         Xn = X[s:]
-        Xn = np.vstack([Xn, np.asarray(self.model.F(Xn[-1], U[-1])).reshape(1, -1)])[:nlp.N + 1]
+        xn = np.clip(np.asarray(self.model.F(Xn[-1], U[-1])).reshape(1, -1), *self.problem.state_box())
+        Xn = np.vstack([Xn, xn])[:nlp.N + 1]
         Wn = np.vstack([W[s:], np.zeros((1, self.model.nx))])[:ne]
         Un = np.vstack([U[1:], U[-1:]])
         En = np.zeros(nlp.n_extra)

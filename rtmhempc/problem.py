@@ -234,6 +234,17 @@ class Problem:
             self.arrival_options = _arrival_options(self, arrival, arrival_options)
         self.P0_inv = np.linalg.inv(self.P0)
 
+    def state_box(self):
+        """``(lo, hi)`` that nominal rollouts are held in: the state bounds, else +-1e6.
+
+        A linearisation point of an unstable model must stay finite; inside
+        the state bounds holding changes nothing.
+        """
+        xb, big = self.x_bounds, np.full(self.model.nx, 1e6)
+        if xb is None:
+            return -big, big
+        return np.maximum(xb.lower, -big), np.minimum(xb.upper, big)
+
     def _dare(self):
         import control
 
