@@ -26,8 +26,9 @@ actual start ``t_start``, calls ``controller.step(y)`` and records
   it supports it (the Python controllers do; the generated C one does not,
   which is counted in ``uninformed``).
 
-A tick that starts late is run late (no tick is skipped), so every tick has
-a measurement and the controller's sample index matches the schedule.
+A tick that starts late (an earlier step overran) is run late; a tick whose
+whole slot has already passed is skipped (``skip_late``): the overrun policy
+supplies its input and it counts as a miss, so lateness cannot accumulate.
 
 Use :func:`run`; the CLI ``rtmhempc realtime`` wraps it for the examples.
 """
@@ -174,6 +175,7 @@ class RealtimeResult:
     controller: str = ""
     wall_time: float = 0.0
     info: list = field(default_factory=list, repr=False)
+    skipped: np.ndarray = None
 
     @property
     def ticks(self):
@@ -204,7 +206,8 @@ class RealtimeResult:
     def stats(self):
         """Summary dictionary (times in milliseconds)."""
         def q(a):
-            a = np.asarray(a) * 1e3
+            a = np.asarray(a, float) * 1e3
+            a = a[np.isfinite(a)]
             if not len(a):
                 return dict(median=None, p99=None, max=None)
             return dict(median=float(np.median(a)), p99=float(np.percentile(a, 99)),
@@ -216,11 +219,12 @@ class RealtimeResult:
                     miss_rate=self.misses / max(self.ticks, 1),
                     overrun_policy=self.overrun, overruns=self.overruns,
                     uninformed_overruns=self.uninformed,
-                    late_starts=int(np.sum(self.jitter > self.period)),
+                    late_starts=int(np.nansum(self.jitter > self.period)),
+                    skipped_ticks=int(np.sum(self.skipped)) if self.skipped is not None else 0,
                     compute_ms=q(self.compute), jitter_ms=q(self.jitter),
                     iterations_max=int(self.iterations.max()) if self.ticks else 0,
                     schedule_exact=self.schedule_exact(), wall_time_s=self.wall_time,
-                    final_state=self.x[-1].tolist() if self.ticks else None)
+                    final_state=self.plant_x[-1].tolist() if len(self.plant_x) else None)
 
     def table(self):
         """Plain-text report."""
@@ -234,8 +238,9 @@ class RealtimeResult:
                  f"{'jitter [ms]':18s}{j['median']:10.3f}{j['p99']:10.3f}{j['max']:10.3f}",
                  f"ticks {s['ticks']}, deadline misses {s['deadline_misses']} "
                  f"({100 * s['miss_rate']:.1f} %), overruns handled {s['overruns']}, "
-                 f"late starts {s['late_starts']}, schedule exact: {s['schedule_exact']}",
-                 f"final state {np.round(self.x[-1], 4).tolist() if self.ticks else None}"]
+                 f"skipped {s['skipped_ticks']}, late starts {s['late_starts']}, "
+                 f"schedule exact: {s['schedule_exact']}",
+                 f"final state {np.round(self.plant_x[-1], 4).tolist() if len(self.plant_x) else None}"]
         return "\n".join(lines)
 
     def to_dict(self, series=True):
@@ -303,7 +308,7 @@ def _accepts_u_applied(controller):
 
 def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=0.0,
         overrun="hold", w=None, v=None, seed=0, dt_max=None, spin=5e-4, live=False,
-        live_every=0.25, warmup=True, clock=time.perf_counter, sleep=time.sleep, progress=None):
+        live_every=0.25, warmup=True, skip_late=True, clock=time.perf_counter, sleep=time.sleep, progress=None):
     """Run ``controller`` at ``rate`` Hz against ``plant_model`` in wall-clock time.
 
     Parameters
@@ -339,6 +344,11 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
         measurement of ``x0`` and ``reset()`` the controller, so one-off
         costs (compiling the window functions of each window length, the
         solver setup) do not land in the first ticks. Needs ``reset()``.
+    skip_late : bool
+        Skip a tick whose whole slot (``t_sched + period``) passed before it
+        could start (an earlier step overran by more than a period): no
+        measurement and no step, the overrun policy supplies its input, it
+        counts as a miss and in ``skipped``. False runs every tick, late.
     live : bool
         Update a matplotlib window in the slack time when a display exists.
     clock, sleep : callables
@@ -410,9 +420,27 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
 
     t0 = clock()
     now = lambda: clock() - t0  # noqa: E731
+    skipped = np.zeros(n, bool)
     for k in range(n):
         ts = k * period
         T["sched"][k] = ts
+        if skip_late and now() > ts + period:
+            # the whole slot of tick k has passed while an earlier step overran: skip it
+            deadline = ts + (latency if latency > 0 else period)
+            skipped[k] = miss[k] = True
+            plan_age += 1
+            if overrun == "plan" and plan is not None and len(plan):
+                u_applied = plan[min(plan_age, len(plan) - 1)].copy()
+            else:
+                u_applied = u_cur.copy()
+            t_apply = plant.schedule(deadline, u_applied)
+            u_cur = u_applied
+            T["start"][k] = T["call"][k] = T["done"][k] = np.nan
+            T["apply"][k], T["deadline"][k] = t_apply, deadline
+            X[k], Y[k], XH[k], U[k] = np.nan, np.nan, np.nan, u_applied
+            info.append(None)
+            policy.append(overrun)
+            continue
         # catch the plant up while waiting, then sleep until the tick
         plant.advance_to(min(now(), ts))
         rem = ts - now()
@@ -428,7 +456,12 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
         y = np.asarray(model.h(x)).reshape(-1) + vk
         t_call = now()
         if pending_applied is not None and informs:
-            u = controller.step(y, u_applied=pending_applied)
+            try:
+                u = controller.step(y, u_applied=pending_applied)
+            except ValueError:      # e.g. generated C: no u_applied; stop trying
+                informs = False
+                uninformed += 1
+                u = controller.step(y)
         else:
             u = controller.step(y)
         t_done = now()
@@ -471,7 +504,7 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
     res = RealtimeResult(rate, period, latency, duration, overrun, T["sched"], T["start"], T["call"], T["done"],
                          T["apply"], T["deadline"], miss, policy, X, Y, XH, U, iters,
                          np.array(plant.log_t), np.array(plant.log_x), np.array(plant.log_u),
-                         uninformed, type(controller).__name__, wall, info)
+                         uninformed, type(controller).__name__, wall, info, skipped)
     if fig is not None:
         import matplotlib.pyplot as plt
         res.plot(fig=fig)

@@ -73,9 +73,9 @@ def test_ticks_and_exact_schedule_real_clock(vdp50):
 def test_overrun_hold_counted_real_clock(vdp50):
     inner = rm.SimultaneousController(vdp50, [0.0, 0.0])
     slow = SlowEvery(inner, n=5, extra=0.03)      # 1.5 periods on every 5th step
-    res = realtime.run(slow, x0=[1.0, -0.5], rate=50, duration=1.0, overrun="hold", warmup=False)
+    res = realtime.run(slow, x0=[1.0, -0.5], rate=50, duration=1.0, overrun="hold")
     assert res.ticks == 50
-    slow_ticks = np.arange(4, 50, 5)
+    slow_ticks = np.flatnonzero(~res.skipped)[4::5]   # ticks of every 5th step call
     assert np.all(res.miss[slow_ticks])            # every artificially slow tick misses
     assert res.overruns["hold"] == res.misses >= len(slow_ticks)
     for k in np.flatnonzero(res.miss):
@@ -180,3 +180,22 @@ def test_cli_realtime(tmp_path):
     d = json.loads(js.read_text())
     assert d["ticks"] == 20 and d["schedule_exact"]
     assert (tmp_path / "realtime_cubic_simultaneous.png").exists()
+
+
+def test_sustained_overrun_skips_ticks(vdp50):
+    clk = FakeClock()
+    inner = rm.SimultaneousController(vdp50, [0.0, 0.0])
+    slow = SlowEvery(inner, n=1, extra=0.05, clock=clk)      # every step 2.5 periods
+    res = realtime.run(slow, x0=[1.0, -0.5], rate=50, duration=1.0, overrun="hold",
+                       clock=clk, sleep=clk.sleep, warmup=False)
+    assert res.ticks == 50 and res.schedule_exact()
+    assert res.misses == 50                       # every tick misses (ran late or skipped)
+    ran = ~res.skipped
+    assert slow.calls == int(ran.sum())
+    # a step of 2.5 periods started on time ends mid-slot of tick k+2 (k+1 skipped, k+2 runs
+    # late); one started half a period late ends past k+2's slot: run, skip, run, skip, skip, ...
+    expected = np.sort(np.concatenate([np.arange(0, 50, 5), np.arange(2, 50, 5)]))
+    np.testing.assert_array_equal(np.flatnonzero(ran), expected)
+    assert res.stats()["skipped_ticks"] == 50 - len(expected)
+    assert res.overruns["hold"] == 50
+    assert np.nanmax(res.jitter) < res.period               # lateness does not accumulate
