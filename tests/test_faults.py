@@ -107,18 +107,19 @@ def test_long_dropout_burst_then_recovery(cls):
     assert all(i.status == "ok" for i in infos[-20:])
 
 
-def test_true_state_outside_X_softened():
+@pytest.mark.parametrize("cls", [rm.SimultaneousController, rm.IndependentController])
+def test_true_state_outside_X_softened(cls):
     """True state outside X with a V box: the hard QP is infeasible, the softened QP is used."""
     p = vdp(v_bounds=(-0.5, 0.5), x_bounds=(-1.0, 1.0))
-    ctrl = rm.SimultaneousController(p, [0.0, 0.0])
+    ctrl = cls(p, [0.0, 0.0])
     X, U, XH, infos = run(ctrl, p.model, [1.8, 1.8], 60)
     soft = [i for i in infos if i.status == "softened"]
     assert soft, [i.status for i in infos[:5]]
-    assert all(i.violation > 0 and "softened" in i.faults for i in soft)
-    assert all(("qp_infeasible" in i.faults) or ("qp_failed" in i.faults) for i in soft)
+    assert all(i.violation > 0 and any(f.endswith("softened") for f in i.faults) for i in soft)
+    assert all(any(f.endswith(("_infeasible", "_failed")) for f in i.faults) for i in soft)
     assert all(i.violation == 0.0 for i in infos if i.status == "ok")
     for i in infos:   # every non-ok step names its fault
-        assert i.status == "ok" or any(f.startswith("qp_") for f in i.faults), i
+        assert i.status == "ok" or any(f.startswith(("qp_", "mhe_", "mpc_")) for f in i.faults), i
     assert np.max(np.abs(X[-10:])) < 0.05
     assert all(i.status == "ok" for i in infos[-10:])
 

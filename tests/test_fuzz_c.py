@@ -53,12 +53,22 @@ def test_libfuzzer_step(generated):
     p, gen, out = generated
     clang = need("clang")
     san = "-fsanitize=address,undefined"
-    objs = _objects(gen, out / "fuzz", clang, ["-g", "-fno-omit-frame-pointer", san,
-                                                "-fsanitize=fuzzer-no-link"])
+    base = ["-g", "-fno-omit-frame-pointer", san]
+    # coverage feedback on the project's C, the model and the workspace; OSQP's library gets the
+    # sanitizers only (its comparison tracing in QDLDL made a step ~20x slower)
+    objs = [str(o) for o in compile_objects(gen, out / "fuzz", cc=clang, opt="-O1",
+                                            extra=base + ["-fsanitize=fuzzer-no-link"],
+                                            with_osqp_library=False)]
+    lib = set(map(str, gen.osqp_library_sources))
+    objs += [str(o) for o, s in zip(compile_objects(gen, out / "fuzz_lib", cc=clang, opt="-O1",
+                                                    extra=base),
+                                    gen.project_sources + gen.model_sources
+                                    + gen.workspace_sources + gen.osqp_library_sources)
+             if str(s) in lib]
     exe = out / "fuzz_step"
     inc = [f"-I{d}" for d in gen.include_dirs]
     r = subprocess.run([clang, "-g", "-O1", "-fsanitize=fuzzer,address,undefined",
-                        "-fno-sanitize-recover=undefined", "-DFUZZ_MAX_STEPS=12", *bound_defines(p), *inc,
+                        "-fno-sanitize-recover=undefined", "-DFUZZ_MAX_STEPS=12", "-DFUZZ_CHECK_XHAT", *bound_defines(p), *inc,
                         str(HARNESS), *objs, "-lm", "-o", str(exe)], capture_output=True, text=True)
     if r.returncode:
         pytest.fail(f"clang -fsanitize=fuzzer build failed (is libclang-rt installed?):\n{r.stderr}")

@@ -86,7 +86,15 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         for (int i = 0; i < FZ_NY; ++i) y[i] = (fz_real)decode(data + k * per_step + 9 * i);
         const int st = (int)fz_step(y, u);
         check_u(u, u_prev, st, k);
+#ifdef FUZZ_CHECK_XHAT
+        for (int i = 0; i < FZ_NX; ++i)
+            if (!isfinite((double)fz_x_hat()[i])) {
+                fprintf(stderr, "step %d: x_hat[%d] non-finite\n", k, i);
+                abort();
+            }
+#else
         (void)fz_x_hat();
+#endif
         (void)fz_status_message(st);
         (void)fz_qp_status_message(fz_last_qp_status());
         for (int i = 0; i < FZ_NU; ++i) u_prev[i] = u[i];
