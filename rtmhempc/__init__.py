@@ -5,6 +5,7 @@ full NLP reference (CasADi + IPOPT) and a generator of static C code.
 """
 from . import examples
 from . import codegen
+from . import budget, realtime
 from .model import Model
 from .problem import Bounds, Problem
 from .controllers import IndependentController, SimultaneousController, StepInfo
