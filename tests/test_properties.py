@@ -44,7 +44,8 @@ def test_model_validation(nx, Ts):
 
 
 PROBLEM = rm.examples.van_der_pol_problem(Ne=4, Nc=5)
-CTRL = rm.SimultaneousController(PROBLEM, [0.0, 0.0])
+CTRLS = {"sim": rm.SimultaneousController(PROBLEM, [0.0, 0.0]),
+         "ind": rm.IndependentController(PROBLEM, [0.0, 0.0])}
 measurements = st.one_of(
     hnp.arrays(st.sampled_from([np.float64, np.float32, np.int64, np.float16, np.complex128,
                                 np.bool_, object]),
@@ -54,8 +55,9 @@ measurements = st.one_of(
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=list(HealthCheck))
-@given(seq=st.lists(measurements, min_size=1, max_size=6))
-def test_step_arbitrary_measurements(seq):
+@given(seq=st.lists(measurements, min_size=1, max_size=6), which=st.sampled_from(sorted(CTRLS)))
+def test_step_arbitrary_measurements(seq, which):
+    CTRL = CTRLS[which]
     CTRL.reset()
     u_prev = np.zeros(1)
     for y in seq:
