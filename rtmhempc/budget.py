@@ -109,6 +109,7 @@ class BudgetReport:
     precision: str = ""
     problem: dict = field(default_factory=dict)
     horizons: list = field(default_factory=list)
+    nonok_steps: int = -1      # steps whose C status was not ok (e.g. fallback at the cap); -1 unknown
 
     def table(self):
         lo, hi = self.cpi
@@ -126,8 +127,12 @@ class BudgetReport:
             f"({self.bound_instructions:,.0f} instr): {self.time_bound * 1e3:.4g} ms",
             f"  verdict: {ok}, margin {self.margin * 1e3:+.4g} ms "
             f"({100 * self.margin / self.budget:+.1f} % of the budget)",
-            f"  largest max_iter that fits: {self.suggested_max_iter}",
+            f"  largest max_iter that fits: {self.suggested_max_iter} (zero margin: re-check at "
+            f"the chosen cap, capped steps change the replay)",
         ]
+        if self.nonok_steps >= 0:
+            lines.insert(3, f"  steps with a non-ok C status (fallback after the cap etc.): "
+                            f"{self.nonok_steps}")
         for h in self.horizons:
             lines.append(f"  horizon Ne=Nc={h['N']}: worst fixed {h['a_worst']:,.0f} + "
                          f"{h['b']:,.0f}/iter -> bound {h['time_bound'] * 1e3:.4g} ms "
@@ -397,6 +402,7 @@ def check(problem, target="host", clock=None, budget=0.01, max_iter=500, steps=6
     rep = verdict(r["instructions"], r["iterations"], clock, budget, max_iter, cpi, target,
                   r["method"], r["precision"],
                   dict(model=problem.model.name, Ne=problem.Ne, Nc=problem.Nc))
+    rep.nonok_steps = int(np.sum(np.asarray(r["status"]) != 0))
     for N in horizons:
         pN = problem_factory(N)
         rN = measure(pN, target, max_iter, steps, precision)
