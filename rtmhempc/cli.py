@@ -6,11 +6,9 @@ registers a parser and its handler; ``main`` only dispatches.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 
-import numpy as np
 
 __all__ = ["main"]
 
@@ -37,16 +35,22 @@ def _common(sp, steps=100):
 
 
 def _run_demo(args):
-    from .validate import validate, save_json
+    from .validate import validate
 
     p, w, v = _vdp_setup(args)
     print(f"van der Pol, eps={args.eps}, Ne={p.Ne}, Nc={p.Nc}, phi={p.phi}, Ts={p.model.Ts}s, "
           f"{args.steps} samples; x0={args.x0}, prior={args.prior}; w~U(0,0.25), v~U(0,0.025)")
     rep = validate(p, args.x0, args.prior, steps=args.steps, seed=args.seed, w=w, v=v, progress=True)
+    return _report(rep, args, "demo.png")
+
+
+def _report(rep, args, png_name):
+    """Print a validation report's table, save its plot and (optionally) its JSON."""
+    from .validate import save_json
+
     print(rep.table())
     os.makedirs(args.out, exist_ok=True)
-    png = rep.plot(os.path.join(args.out, "demo.png"))
-    print(f"plot: {png}")
+    print(f"plot: {rep.plot(os.path.join(args.out, png_name))}")
     if args.json:
         save_json(rep, args.json)
         print(f"json: {args.json}")
@@ -62,7 +66,7 @@ def _add_demo(sub):
 def _run_validate(args):
     from . import examples
     from .sim import uniform_noise
-    from .validate import validate, save_json
+    from .validate import validate
 
     if args.example == "vdp":
         p, w, v = _vdp_setup(args)
@@ -77,13 +81,7 @@ def _run_validate(args):
         x0, prior = args.x0[:1] if len(args.x0) != 1 else args.x0, args.prior[:1]
     rep = validate(p, x0, prior, steps=args.steps, seed=args.seed, w=w, v=v,
                    sqp_iterations=args.sqp_iterations, progress=True)
-    print(rep.table())
-    os.makedirs(args.out, exist_ok=True)
-    print(f"plot: {rep.plot(os.path.join(args.out, 'validate.png'))}")
-    if args.json:
-        save_json(rep, args.json)
-        print(f"json: {args.json}")
-    return 0
+    return _report(rep, args, "validate.png")
 
 
 def _add_validate(sub):

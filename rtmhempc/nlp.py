@@ -162,7 +162,7 @@ class NLPController(_Base):
         """Start again from sample 0, with a new prior and ``u_{-1}`` (default: the initial ones)."""
         w = self.window
         w.reset(w.x_prior0 if x_prior is None else x_prior, w.u_prev0 if u_prev is None else u_prev)
-        Nc, nu = self.problem.Nc, self.model.nu
+        Nc = self.problem.Nc
         self._guess = None
         self._extra = None
         self._x_hat = w.prior.copy()

@@ -69,18 +69,22 @@ def _weight(name, value, n, definite=False):
     return M
 
 
+def _array(name, value, n, what="must be a number or an array of numbers"):
+    """A scalar (broadcast) or n entries as a float vector; TypeError/ValueError name ``name``."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} {what}") from None
+    a = np.full(n, float(a)) if a.ndim == 0 else a.reshape(-1)
+    if a.shape[0] != n:
+        raise ValueError(f"{name} has {a.shape[0]} entries, expected {n}")
+    return a
+
+
 def _vector(name, value, n, default=0.0):
     if value is None:
         return np.full(n, float(default))
-    try:
-        v = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a number or an array of numbers") from None
-    if v.ndim == 0:
-        v = np.full(n, float(v))
-    v = v.reshape(-1)
-    if v.shape[0] != n:
-        raise ValueError(f"{name} has {v.shape[0]} entries, expected {n}")
+    v = _array(name, value, n)
     if not np.all(np.isfinite(v)):
         raise ValueError(f"{name} must be finite")
     return v
@@ -99,15 +103,7 @@ def _bounds(name, value, n):
             v = fill
         elif isinstance(v, (list, tuple)):
             v = [fill if e is None else e for e in v]   # None per entry: no bound there
-        try:
-            a = np.asarray(v, dtype=float)
-        except (TypeError, ValueError):
-            raise TypeError(f"{name} {side} bound must be numeric") from None
-        if a.ndim == 0:
-            a = np.full(n, float(a))
-        a = a.reshape(-1)
-        if a.shape[0] != n:
-            raise ValueError(f"{name} {side} bound has {a.shape[0]} entries, expected {n}")
+        a = _array(f"{name} {side} bound", v, n, what="must be numeric")
         if np.any(np.isnan(a)):
             raise ValueError(f"{name} {side} bound contains NaN")
         sides.append(a)

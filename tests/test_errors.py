@@ -1,5 +1,4 @@
 """Every validation path of Model, Problem and the controllers names its argument."""
-import casadi as ca
 import numpy as np
 import pytest
 
