@@ -80,7 +80,40 @@ def make_condenser(problem, role="simultaneous"):
     return Condenser(problem, role)
 
 
-class Condenser:
+class FixedPattern:
+    """A QP whose A and triu(H) keep one sparsity pattern (explicit zeros kept).
+
+    ``_set_pattern`` records the structural nonzeros in CSC order; ``csc`` and
+    ``values`` read them out of the dense ``qp.H`` and ``qp.A``, which is all
+    a persistent OSQP workspace needs (setup once, update values after).
+    """
+
+    def _set_pattern(self, A_mask, P_mask=None):
+        nz = A_mask.shape[1]
+        if P_mask is None:
+            P_mask = np.triu(np.ones((nz, nz), bool))
+        self.m_rows, self.nz = A_mask.shape
+        cols, rows = np.nonzero(A_mask.T)          # column-major = CSC order
+        self.A_rows, self.A_cols = rows, cols
+        self.A_indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=nz))])
+        tc, tr = np.nonzero(np.triu(P_mask).T)
+        self.P_rows, self.P_cols = tr, tc
+        self.P_indptr = np.concatenate([[0], np.cumsum(np.bincount(tc, minlength=nz))])
+
+    def csc(self, qp):
+        """``(P, A)`` as scipy CSC matrices with the fixed pattern (for setup)."""
+        P = sp.csc_matrix((qp.H[self.P_rows, self.P_cols], self.P_rows, self.P_indptr),
+                          shape=(self.nz, self.nz))
+        A = sp.csc_matrix((qp.A[self.A_rows, self.A_cols], self.A_rows, self.A_indptr),
+                          shape=(self.m_rows, self.nz))
+        return P, A
+
+    def values(self, qp):
+        """``(Px, Ax)``: the pattern's values for ``OSQP.update``."""
+        return qp.H[self.P_rows, self.P_cols], qp.A[self.A_rows, self.A_cols]
+
+
+class Condenser(FixedPattern):
     """Builds the condensed QP of a problem in one of three roles.
 
     Parameters
@@ -190,25 +223,7 @@ class Condenser:
         for j in range(Ne + 1):
             S[r:r + len(self.vi)] = dep_est(j); r += len(self.vi)
         S[r:] = self.A_static != 0
-        cols, rows = np.nonzero(S.T)          # column-major = CSC order
-        self.A_rows, self.A_cols = rows, cols
-        indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=nz))])
-        self.A_indptr = indptr
-        tc, tr = np.nonzero(np.triu(np.ones((nz, nz), bool)).T)
-        self.P_rows, self.P_cols = tr, tc
-        self.P_indptr = np.concatenate([[0], np.cumsum(np.bincount(tc, minlength=nz))])
-
-    def csc(self, qp):
-        """``(P, A)`` as scipy CSC matrices with the fixed pattern (for setup)."""
-        P = sp.csc_matrix((qp.H[self.P_rows, self.P_cols], self.P_rows, self.P_indptr),
-                          shape=(self.nz, self.nz))
-        A = sp.csc_matrix((qp.A[self.A_rows, self.A_cols], self.A_rows, self.A_indptr),
-                          shape=(self.m_rows, self.nz))
-        return P, A
-
-    def values(self, qp):
-        """``(Px, Ax)``: the pattern's values for ``OSQP.update``."""
-        return qp.H[self.P_rows, self.P_cols], qp.A[self.A_rows, self.A_cols]
+        self._set_pattern(S)
 
     # -- per step --------------------------------------------------------------
     def build(self, ne, x0bar, wbar, ubar, Y, U_applied, prior, P_inv, u_prev, x_pin=None,

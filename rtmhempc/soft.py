@@ -43,9 +43,8 @@ time a step needs it and only ``update()``d afterwards.
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
-from .condense import INF, CondensedQP
+from .condense import INF, CondensedQP, FixedPattern
 
 __all__ = ["SoftCondenser", "SOFT_PENALTY", "SOFT_BLOCKS"]
 
@@ -62,7 +61,7 @@ def _max_weight(problem):
     return max(float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T)))) for M in mats)
 
 
-class SoftCondenser:
+class SoftCondenser(FixedPattern):
     """The softened QP of a condenser (``z_soft = [z; s+; s-]``).
 
     Parameters
@@ -106,25 +105,8 @@ class SoftCondenser:
         S[self.rows, n + np.arange(ns)] = True
         S[self.rows, n + ns + np.arange(ns)] = True
         S[m + np.arange(2 * ns), n + np.arange(2 * ns)] = True
-        cols, r = np.nonzero(S.T)
-        self.A_rows, self.A_cols = r, cols
-        self.A_indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=n + 2 * ns))])
-        N = n + 2 * ns
-        tc, tr = np.nonzero(np.triu(np.ones((N, N), bool)).T)
-        self.P_rows, self.P_cols = tr, tc
-        self.P_indptr = np.concatenate([[0], np.cumsum(np.bincount(tc, minlength=N))])
-        self.m_rows, self.nz = m + 2 * ns, N
+        self._set_pattern(S)
         self._pattern_ready = True
-
-    def csc(self, qp):
-        P = sp.csc_matrix((qp.H[self.P_rows, self.P_cols], self.P_rows, self.P_indptr),
-                          shape=(self.nz, self.nz))
-        A = sp.csc_matrix((qp.A[self.A_rows, self.A_cols], self.A_rows, self.A_indptr),
-                          shape=(self.m_rows, self.nz))
-        return P, A
-
-    def values(self, qp):
-        return qp.H[self.P_rows, self.P_cols], qp.A[self.A_rows, self.A_cols]
 
     # -- per step --------------------------------------------------------------
     def soften(self, qp):

@@ -38,9 +38,8 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
-import scipy.sparse as sp
 
-from .condense import INF, Condenser, CondensedQP
+from .condense import INF, Condenser, CondensedQP, FixedPattern
 from .problem import psd_sqrt
 
 __all__ = ["WorstCaseCondenser", "WorstCaseQP", "concavity", "gamma_w", "check_qwc",
@@ -160,7 +159,7 @@ def _as_wcqp(qp, **extra):
     return out
 
 
-class WorstCaseCondenser:
+class WorstCaseCondenser(FixedPattern):
     """Condenser for ``disturbance="worst_case"`` (roles "simultaneous" and "control").
 
     Wraps the default :class:`~rtmhempc.condense.Condenser` (same ``z``, same
@@ -216,27 +215,13 @@ class WorstCaseCondenser:
         S[self.r_eq + self.im, self.ilm + np.arange(nmi)] = True
         S[self.r_lam + np.arange(npl + nmi), self.ilp + np.arange(npl + nmi)] = True
         S[self.r_box + np.arange(nb), self.iw + self.ib] = True
-        cols, rows = np.nonzero(S.T)
-        self.A_rows, self.A_cols = rows, cols
-        self.A_indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=self.nz))])
         T = np.zeros((self.nz, self.nz), bool)
-        T[:self.ilp, :self.ilp] = np.triu(np.ones((self.ilp, self.ilp), bool))
-        tc, tr = np.nonzero(T.T)
-        self.P_rows, self.P_cols = tr, tc
-        self.P_indptr = np.concatenate([[0], np.cumsum(np.bincount(tc, minlength=self.nz))])
+        T[:self.ilp, :self.ilp] = True
+        self._set_pattern(S, T)
         self.blo = np.where(np.isfinite(lo[self.ib]), lo[self.ib], -INF)
         self.bup = np.where(np.isfinite(up[self.ib]), up[self.ib], INF)
 
-    # -- the pattern interface used by the back ends ------------------------------
-    def csc(self, qp):
-        P = sp.csc_matrix((qp.H[self.P_rows, self.P_cols], self.P_rows, self.P_indptr),
-                          shape=(self.nz, self.nz))
-        A = sp.csc_matrix((qp.A[self.A_rows, self.A_cols], self.A_rows, self.A_indptr),
-                          shape=(self.m_rows, self.nz))
-        return P, A
-
-    def values(self, qp):
-        return qp.H[self.P_rows, self.P_cols], qp.A[self.A_rows, self.A_cols]
+    # -- the pattern interface used by the back ends (csc, values) come from FixedPattern
 
     def dual_shift(self, ne_prev, ne):
         idx = self.base.dual_shift(ne_prev, ne)
