@@ -8,9 +8,9 @@ import time
 __all__ = ["QUICK", "FULL", "run_sim"]
 
 #: --quick: fewer and shorter runs, same grid (sized from measured run times on 2 cores)
-QUICK = {"example1": dict(runs=20, steps=120), "example2": dict(runs=10, steps=100, nlp_runs=3)}
+QUICK = {"example1": dict(runs=20, steps=120, design_n_max=30), "example2": dict(runs=10, steps=100, nlp_runs=3)}
 #: default (full) settings: the paper's 100 runs
-FULL = {"example1": dict(runs=100, steps=200), "example2": dict(runs=100, steps=150, nlp_runs=20)}
+FULL = {"example1": dict(runs=100, steps=200, design_n_max=70), "example2": dict(runs=100, steps=150, nlp_runs=20)}
 
 
 def run_sim(args):
@@ -21,10 +21,12 @@ def run_sim(args):
         cfg["steps"] = args.steps
     if args.nlp_runs is not None and args.example == "example2":
         cfg["nlp_runs"] = args.nlp_runs
-    grid = json.loads(args.grid) if args.grid else None
+    grid = json.loads(args.grid) if args.grid else {}
+    if args.example == "example1":
+        grid = {"design_n_max": cfg["design_n_max"], **grid}
     out = args.out or os.path.join("out", args.example)
     common = dict(seed=args.seed, out=out, json_path=args.json, workers=args.workers,
-                  scheduler=args.scheduler, progress=not args.no_progress, grid=grid)
+                  scheduler=args.scheduler, progress=not args.no_progress, grid=grid or None)
     t0 = time.perf_counter()
     if args.example == "example2":
         from . import example2

@@ -239,7 +239,10 @@ def regulation_shares(records):
                          regulated=int(sum(r["regulated"] for r in rs)),
                          share=float(np.mean([r["regulated"] for r in rs])),
                          diverged=int(sum(r["diverged"] for r in rs)),
-                         K_min=_min([r["K_min_positive"] for r in rs])))
+                         K_min_all=_min([r["K_min_positive"] for r in rs]),
+                         # N_e uses the regulated runs: a diverging run's last steps (input
+                         # saturated the wrong way) give K ~ 0 and an unbounded N_e
+                         K_min=_min([r["K_min_positive"] for r in rs if r["regulated"]])))
     return rows
 
 
@@ -429,6 +432,13 @@ def main(runs=100, mc_steps=MC_STEPS, pair_steps=PAIR_STEPS, omega_steps=OMEGA_S
     records.sort(key=lambda r: (r["kind"], r["set"], r["method"], r.get("Nc", 0), r.get("run", 0)))
     os.makedirs(out, exist_ok=True)
     save_records(records, os.path.join(out, "records.json"), os.path.join(out, "records.csv"))
+    config = dict(runs=runs, mc_steps=mc_steps, pair_steps=pair_steps, omega_steps=omega_steps,
+                  seed=seed, Ts=0.1, Ne=NE, reg_rms=REG_RMS, diverge_at=DIVERGE_AT)
+    return summarize(records, out, json_path, config)
+
+
+def summarize(records, out, json_path=None, config=None):
+    """Tables, plots and summary.json from the records (also from a saved records.json)."""
     pair = pair_analysis(records)
     shares = regulation_shares(records)
     curves = omega_curves(records)
@@ -437,8 +447,7 @@ def main(runs=100, mc_steps=MC_STEPS, pair_steps=PAIR_STEPS, omega_steps=OMEGA_S
             plot_mc(records, os.path.join(out, "example1_s02.png")),
             plot_omega(curves, os.path.join(out, "example1_omega.png"))]
     summary = dict(
-        config=dict(runs=runs, mc_steps=mc_steps, pair_steps=pair_steps, omega_steps=omega_steps,
-                    seed=seed, Ts=0.1, Ne=NE, reg_rms=REG_RMS, diverge_at=DIVERGE_AT),
+        config=config or {},
         regulation=shares,
         Ne_minima=minima,
         design=design_rows(records),

@@ -52,6 +52,8 @@ def run_task(task):
     seed = int(task["seed"])
     rng = np.random.default_rng(seed)
     x0 = rng.uniform(-X0_HALF_WIDTH, X0_HALF_WIDTH, 2)
+    if task.get("x0_zero"):       # side check: regulation of the noise only (same noise draws)
+        x0 = np.zeros(2)
     p = rm.examples.van_der_pol_problem(eps=task["eps"], Ne=task["Ne"], Nc=task["Nc"],
                                         phi=task["phi"])
     ctrl = make_controller(task["method"], p, np.zeros(2))
