@@ -37,7 +37,8 @@ estimate as far as the W box allows). The violation reported in
 ``StepInfo.violation`` is ``sum(s+ + s-)`` over all softened rows.
 
 The pattern of the softened QP is fixed too (the hard pattern, the slack
-columns and the slack rows); it has its own OSQP workspace, set up the first
+columns and the slack rows; in the cost the hard H plus the coupling of the V
+slacks, ``SoftCondenser.P_mask``); it has its own OSQP workspace, set up the first
 time a step needs it and only ``update()``d afterwards.
 """
 from __future__ import annotations
@@ -105,8 +106,24 @@ class SoftCondenser(FixedPattern):
         S[self.rows, n + np.arange(ns)] = True
         S[self.rows, n + ns + np.arange(ns)] = True
         S[m + np.arange(2 * ns), n + np.arange(2 * ns)] = True
-        self._set_pattern(S)
+        self._set_pattern(S, self.P_mask(n))
         self._pattern_ready = True
+
+    def coupled(self):
+        """Slack columns (of the 2 ns) with cost terms: the V slacks when phi > 0."""
+        cv = np.isin(self.rows, self.v_rows) if self.phi > 0 else np.zeros(self.ns, bool)
+        return np.concatenate([cv, cv])
+
+    def P_mask(self, n):
+        """Structural nonzeros of triu(H_soft): the hard H (dense triu), and for each coupled
+        slack column the z rows and the coupled slack rows (the generated C fills the same)."""
+        ns = self.ns
+        P = np.zeros((n + 2 * ns, n + 2 * ns), bool)
+        P[:n, :n] = True
+        c = np.flatnonzero(self.coupled())
+        P[:n, n + c] = True
+        P[np.ix_(n + c, n + c)] = True
+        return np.triu(P)
 
     # -- per step --------------------------------------------------------------
     def soften(self, qp):
