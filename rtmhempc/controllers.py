@@ -86,6 +86,8 @@ def _vector_arg(name, value, n):
 
 def check_measurement(y, ny):
     """Validate a measurement: shape errors raise; non-finite entries are returned masked."""
+    if np.iscomplexobj(y):
+        raise TypeError("y must be real, got complex values")
     try:
         arr = np.asarray(y, dtype=float)
     except (TypeError, ValueError):

@@ -131,6 +131,8 @@ def test_step_with_wrong_measurement_shape(C):
         c.step([0.0, 1.0])
     with pytest.raises(TypeError, match="y must be a numeric array"):
         c.step("abc")
+    with pytest.raises(TypeError, match="y must be real"):
+        c.step([1j])
     with pytest.raises(ValueError, match="u_applied has 2 entries"):
         c.step([0.0], u_applied=[1.0, 2.0])
     u = c.step(np.array([[0.1]]))        # (1, 1) is accepted as (1,)
