@@ -110,12 +110,18 @@ class GeneratedCode:
         nx, nu, ny, Ne, Nc, nz, m, nnz_A, nnz_P.
     x_prior : ndarray
         Prior used for the representative QP (and the default of ``init``).
+    soften : bool
+        Whether the C solves the softened QP after an infeasible/failed hard one.
+    soft_options : dict or None
+        OSQP settings of the softened workspace (``solver_options`` + ``soft.SOFT_OSQP``).
     """
 
-    def __init__(self, out_dir, problem, precision, prefix, solver_options, dims, x_prior):
+    def __init__(self, out_dir, problem, precision, prefix, solver_options, dims, x_prior,
+                 soften=True, soft_options=None):
         self.out_dir = Path(out_dir)
         self.problem, self.precision, self.prefix = problem, precision, prefix
         self.solver_options, self.dims, self.x_prior = solver_options, dims, x_prior
+        self.soften, self.soft_options = soften, soft_options
 
     # -- sources -------------------------------------------------------------
     @property
@@ -131,7 +137,10 @@ class GeneratedCode:
 
     @property
     def workspace_sources(self):
-        return [self.out_dir / "osqp" / f"{self.prefix}qp_workspace.c"]
+        ws = [self.out_dir / "osqp" / f"{self.prefix}qp_workspace.c"]
+        if self.soften:
+            ws.append(self.out_dir / "osqp" / f"{self.prefix}sqp_workspace.c")
+        return ws
 
     @property
     def osqp_library_sources(self):
@@ -188,7 +197,7 @@ def _check(problem, precision, prefix, sqp_iterations, disturbance, arrival):
 
 
 def generate(problem, out_dir, precision="double", prefix=None, solver_options=None,
-             x_prior=None, sqp_iterations=1, disturbance=None, arrival=None):
+             x_prior=None, sqp_iterations=1, disturbance=None, arrival=None, soften=True):
     """Write the C controller of ``problem`` into ``out_dir``.
 
     Parameters
@@ -208,6 +217,11 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         Must be 1 (one QP per step); other values are refused.
     disturbance, arrival : str, optional
         Must be ``"none"`` / ``"fixed"`` (default: the problem's, checked).
+    soften : bool
+        Also generate the softened QP (:mod:`rtmhempc.soft`, its own OSQP
+        workspace ``<prefix>sqp_``): when the hard QP is infeasible or fails
+        the C solves it like ``SimultaneousController`` (status ``SOFTENED``).
+        ``False`` saves its flash/RAM; such steps then fall back.
 
     Returns
     -------
@@ -227,24 +241,73 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
 
+    if not isinstance(soften, bool):
+        raise TypeError(f"soften must be True or False, got {soften!r}")
     cond = Condenser(problem, "simultaneous")
     qp0 = _representative_qp(cond, problem, x_prior)
     _write_osqp(cond, qp0, opts, out / "osqp", prefix, precision)
+    sc, sopts = None, None
+    soft_ws = [out / "osqp" / f"{prefix}sqp_workspace.{e}" for e in ("c", "h")]
+    for f in soft_ws:
+        if f.exists():
+            f.unlink()
+    if soften:
+        sc, sopts = _write_soft_osqp(cond, qp0, opts, out, prefix, precision)
     _write_model(mdl, out, prefix, precision)
     (out / "runtime").mkdir(exist_ok=True)
     for f in RUNTIME_FILES:
         shutil.copyfile(RUNTIME_DIR / f, out / "runtime" / f)
     dims = dict(nx=nx, nu=nu, ny=ny, Ne=cond.Ne, Nc=cond.Nc, nz=cond.nz, m=cond.m_rows,
-                nnz_A=int(len(cond.A_rows)), nnz_P=int(len(cond.P_rows)))
+                nnz_A=int(len(cond.A_rows)), nnz_P=int(len(cond.P_rows)),
+                ns=sc.ns if sc else 0, nnz_A_soft=int(len(sc.A_rows)) if sc else 0,
+                nnz_P_soft=int(len(sc.P_rows)) if sc else 0)
     _write_config(out, problem, cond, prefix, precision, dims, opts)
     _write_public_header(out, prefix, precision, dims)
-    _write_data(out, problem, cond, prefix, precision)
+    _write_data(out, problem, cond, prefix, precision, sc)
     _write_build_files(out, prefix, precision)
     meta = dict(prefix=prefix, precision=precision, dims=dims,
                 solver_options={k: opts[k] for k in sorted(opts)}, model=mdl.name,
-                problem=repr(problem))
+                problem=repr(problem), soften=soften,
+                soft_options={k: sopts[k] for k in sorted(sopts)} if sopts else None)
     (out / "rtmhempc_codegen.json").write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
-    return GeneratedCode(out, problem, precision, prefix, opts, dims, x_prior)
+    return GeneratedCode(out, problem, precision, prefix, opts, dims, x_prior, soften, sopts)
+
+
+def _write_soft_osqp(cond, qp0, opts, out, prefix, precision):
+    """Second workspace ``<prefix>sqp_``: the softened QP of the representative QP.
+
+    Settings as ``_LTVSolver._solve_soft``: the controller's, then ``SOFT_OSQP``.
+    Only the workspace files are kept; the OSQP library is the one of ``osqp/``.
+    Also checks that the slack structure is the one the C runtime assumes.
+    """
+    import tempfile
+
+    from .soft import SOFT_OSQP, SoftCondenser
+
+    sc = SoftCondenser(cond)
+    sq0 = sc.soften(qp0)
+    n, m, ns = cond.nz, cond.m_rows, sc.ns
+    if not np.array_equal(sc.rows, np.arange(ns)):
+        raise RuntimeError("softened rows are not the leading block of the hard rows")
+    # C fills A_soft as [hard columns; per slack column (row k, row m+k)] and triu(H_soft) as
+    # the hard triu followed, per coupled slack column, by all z rows and the coupled slack rows
+    exp_r, cpl = [], np.flatnonzero(sc.coupled())
+    for j in range(2 * ns):
+        if j in set(cpl):
+            exp_r += list(range(n)) + [n + i for i in cpl if i <= j]
+    if not (np.array_equal(sc.A_rows[len(cond.A_rows):],
+                           np.ravel([[j % ns, m + j] for j in range(2 * ns)]).astype(int))
+            and np.array_equal(sc.A_rows[:len(cond.A_rows)], cond.A_rows)
+            and np.array_equal(sc.P_rows[:len(cond.P_rows)], cond.P_rows)
+            and np.array_equal(sc.P_rows[len(cond.P_rows):], np.array(exp_r, int))):
+        raise RuntimeError("softened QP pattern differs from the one the C runtime fills")
+    sopts = dict(opts, **SOFT_OSQP)
+    with tempfile.TemporaryDirectory() as tmp:
+        _write_osqp(sc, sq0, sopts, Path(tmp) / "osqp", f"{prefix}s", precision)
+        for e in ("c", "h"):
+            shutil.copyfile(Path(tmp) / "osqp" / f"{prefix}sqp_workspace.{e}",
+                            out / "osqp" / f"{prefix}sqp_workspace.{e}")
+    return sc, sopts
 
 
 def _representative_qp(cond, problem, x_prior):
@@ -329,7 +392,21 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts):
         f"#define RTM_QP_SOLVED {P}QP_SOLVED", f"#define RTM_QP_SOLVED_INACCURATE {P}QP_SOLVED_INACCURATE",
         f"#define RTM_QP_MAX_ITER {P}QP_MAX_ITER", f"#define RTM_QP_INFEASIBLE {P}QP_INFEASIBLE",
         f"#define RTM_QP_FAILED {P}QP_FAILED", f"#define RTM_QP_NONE {P}QP_NONE",
+        f"#define RTM_SOFTENED {P}SOFTENED", f"#define RTM_QP_NONFINITE {P}QP_NONFINITE",
         f"#define RTM_FAULT_MEASUREMENT_NONFINITE {P}FAULT_MEASUREMENT_NONFINITE",
+        f"#define RTM_FAULT_QP_INFEASIBLE {P}FAULT_QP_INFEASIBLE",
+        f"#define RTM_FAULT_QP_FAILED {P}FAULT_QP_FAILED",
+        f"#define RTM_FAULT_QP_MAX_ITER {P}FAULT_QP_MAX_ITER_REACHED",
+        f"#define RTM_FAULT_QP_NONFINITE {P}FAULT_QP_NONFINITE",
+        f"#define RTM_FAULT_SOFTENED {P}FAULT_SOFTENED",
+        f"#define RTM_FAULT_NOMINAL_NONFINITE {P}FAULT_NOMINAL_NONFINITE",
+        f"#define RTM_SOFTEN {1 if dims['ns'] or dims['nnz_P_soft'] else 0}",
+        f"#define RTM_NS {dims['ns']}", f"#define RTM_NSBUF {max(dims['ns'], 1)}",
+        f"#define RTM_NSV {len(cond.vi) * (cond.Ne + 1) if dims['ns'] else 0}",
+        f"#define RTM_NSOFT {dims['nz'] + 2 * dims['ns']}",
+        f"#define RTM_MSOFT {dims['m'] + 2 * dims['ns']}",
+        f"#define RTM_NNZPS {max(dims['nnz_P_soft'], 1)}",
+        f"#define RTM_NNZAS {max(dims['nnz_A_soft'], 1)}",
         "", f"#endif /* {guard} */", ""]
     (out / f"{prefix}config.h").write_text("\n".join(lines))
     (out / "rtm_config.h").write_text(
@@ -346,6 +423,7 @@ def _write_public_header(out, prefix, precision, dims):
  *
  *   {p}init(x_prior, u_prev);            // NULL = zeros
  *   status = {p}step(y, u);              // y: {dims['ny']} entries (NaN/Inf = missing), u: {dims['nu']}
+ *   status = {p}step_applied(y, u_applied, u);   // u_applied: input really applied at k-1
  *   {p}x_hat(), {p}plan(), {p}last_iterations(), {p}last_status(), {p}status_message(s)
  */
 #ifndef {P}CONTROLLER_H
@@ -367,22 +445,32 @@ typedef {ctype} {p}real;
 typedef enum {{
     {P}OK = 0,           /* QP solved (or solved inaccurate), u = first planned input */
     {P}FALLBACK = 1,     /* QP failed: shifted previous plan clipped to U and dU applied */
-    {P}BAD_ARGUMENT = 2  /* NULL y or u */
+    {P}BAD_ARGUMENT = 2, /* NULL y or u, or non-finite u_applied: nothing done */
+    {P}SOFTENED = 3      /* hard QP infeasible/failed, softened QP solved ({p}last_violation) */
 }} {p}status;
 
 /* QP status of the last step (message table: {p}qp_status_message) */
 enum {{
     {P}QP_SOLVED = 0, {P}QP_SOLVED_INACCURATE, {P}QP_MAX_ITER, {P}QP_INFEASIBLE, {P}QP_FAILED,
-    {P}QP_NONE
+    {P}QP_NONE, {P}QP_NONFINITE   /* QP data non-finite: not handed to OSQP */
 }};
 
 /* fault bits of the last step ({p}last_faults) */
-#define {P}FAULT_MEASUREMENT_NONFINITE 1
+#define {P}FAULT_MEASUREMENT_NONFINITE 1   /* "measurement_nonfinite" */
+#define {P}FAULT_QP_INFEASIBLE 2           /* "qp_infeasible" (hard QP) */
+#define {P}FAULT_QP_FAILED 4               /* "qp_failed" */
+#define {P}FAULT_QP_MAX_ITER_REACHED 8     /* "qp_max_iter_reached" */
+#define {P}FAULT_QP_NONFINITE 16           /* "qp_nonfinite" */
+#define {P}FAULT_SOFTENED 32               /* "softened" */
+#define {P}FAULT_NOMINAL_NONFINITE 64      /* "nominal_nonfinite": nominal repaired */
 
 /* Start at sample 0 with prior x_prior (nx) and u_{{-1}} = u_prev (nu); NULL = zeros. */
 void {p}init(const {p}real *x_prior, const {p}real *u_prev);
 /* Push y_k (ny), compute and write u_k (nu). */
 {p}status {p}step(const {p}real *y, {p}real *u);
+/* Same, with u_applied (nu) = the input really applied at k-1 (the estimation window uses it;
+ * NULL = the one returned). Like Python's step(y, u_applied=...). */
+{p}status {p}step_applied(const {p}real *y, const {p}real *u_applied, {p}real *u);
 
 const {p}real *{p}x_hat(void);         /* x_{{k|k}} (nx) */
 const {p}real *{p}plan(void);          /* u_{{k..k+Nc-1|k}} (Nc x nu, row-major) */
@@ -393,6 +481,7 @@ int {p}last_iterations(void);           /* OSQP iterations of the last step */
 int {p}last_qp_status(void);
 int {p}last_faults(void);
 void {p}last_costs({p}real *psi);      /* (Psi_E, Psi_C) of the LTV model; NaN after a fallback */
+{p}real {p}last_violation(void);       /* sum of the slacks of a SOFTENED step, else 0 */
 int {p}sample(void);                    /* k of the next step */
 const char *{p}status_message(int status);
 const char *{p}qp_status_message(int qp_status);
@@ -405,7 +494,7 @@ const char *{p}qp_status_message(int qp_status);
     (out / f"{prefix}controller.h").write_text(text)
 
 
-def _write_data(out, problem, cond, prefix, precision):
+def _write_data(out, problem, cond, prefix, precision, sc=None):
     fr = _fmt(precision)
     fi = lambda v: str(int(v))  # noqa: E731
     nx, nu = cond.nx, cond.nu
@@ -468,6 +557,8 @@ def _write_data(out, problem, cond, prefix, precision):
     arr("A_i", cond.A_rows, "i")
     maps = [cond.dual_shift(t, t + 1) for t in range(Ne)] + [cond.dual_shift(Ne, Ne)]
     arr("dual_map", np.concatenate(maps) if cond.m_rows else [], "i")
+    if sc is not None:
+        arr("s_rate", sc.rates[:sc.ns])          # L1 rate of slack pair k (row k)
     (out / f"{prefix}data.c").write_text("\n".join(parts))
 
 

@@ -18,10 +18,15 @@ import numpy as np
 
 from .controllers import StepInfo, check_measurement, _vector_arg
 
-__all__ = ["compile_objects", "build_shared", "CController", "BuildError"]
+__all__ = ["compile_objects", "build_shared", "CController", "BuildError", "FAULT_BITS"]
 
-_QP_STATUS = ("solved", "solved_inaccurate", "max_iter_reached", "infeasible", "failed", "none")
-_STATUS = ("ok", "fallback", "bad_argument")
+_QP_STATUS = ("solved", "solved_inaccurate", "max_iter_reached", "infeasible", "failed", "none",
+              "nonfinite")
+_STATUS = ("ok", "fallback", "bad_argument", "softened")
+#: fault bits of <prefix>last_faults() -> StepInfo.faults names (Python's, in its order)
+FAULT_BITS = ((1, "measurement_nonfinite"), (2, "qp_infeasible"), (4, "qp_failed"),
+              (8, "qp_max_iter_reached"), (16, "qp_nonfinite"), (32, "softened"),
+              (64, "nominal_nonfinite"))
 
 
 class BuildError(RuntimeError):
@@ -95,7 +100,9 @@ class CController:
         self._dtype = np.float64 if gen.precision == "double" else np.float32
         p, L, R = gen.prefix, self._lib, ctypes.POINTER(self._real)
         self._f = {}
-        sigs = {"init": (None, [R, R]), "step": (ctypes.c_int, [R, R]), "x_hat": (R, []),
+        sigs = {"init": (None, [R, R]), "step": (ctypes.c_int, [R, R]),
+                "step_applied": (ctypes.c_int, [R, R, R]), "last_violation": (self._real, []),
+                "x_hat": (R, []),
                 "plan": (R, []), "prior": (R, []), "u_last": (R, []),
                 "last_iterations": (ctypes.c_int, []), "last_status": (ctypes.c_int, []),
                 "last_qp_status": (ctypes.c_int, []), "last_faults": (ctypes.c_int, []),
@@ -108,6 +115,7 @@ class CController:
         m = self.model
         self._y = np.zeros(m.ny, self._dtype)
         self._u = np.zeros(m.nu, self._dtype)
+        self._ua = np.zeros(m.nu, self._dtype)
         self._psi = np.zeros(2, self._dtype)
         self.reset(gen.x_prior if x_prior is None else x_prior,
                    np.zeros(m.nu) if u_prev is None else u_prev)
@@ -150,24 +158,33 @@ class CController:
         return self._read("plan", self.problem.Nc * nu).reshape(-1, nu)
 
     def step(self, y, u_applied=None):
-        """Push ``y_k`` and return ``u_k`` (nu,); non-finite entries are missing."""
-        if u_applied is not None:
-            raise ValueError("u_applied is not supported by generated code (it applies its own u)")
+        """Push ``y_k`` and return ``u_k`` (nu,); non-finite entries are missing.
+
+        ``u_applied``, when given, is the input really applied at k-1 (the
+        estimation window uses it), as in the Python controllers.
+        """
         t0 = time.perf_counter()
         y, mask = check_measurement(y, self.model.ny)
+        ua = None
+        if u_applied is not None:
+            ua = _vector_arg("u_applied", u_applied, self.model.nu)
+            if not np.all(np.isfinite(ua)):
+                raise ValueError("u_applied must be finite")
+            self._ua[:] = ua
         self._y[:] = y
         k = self._f["sample"]()
         t1 = time.perf_counter()
-        st = self._f["step"](self._ptr(self._y), self._ptr(self._u))
+        st = self._f["step_applied"](self._ptr(self._y), None if ua is None else self._ptr(self._ua),
+                                     self._ptr(self._u))
         t2 = time.perf_counter()
         u = self._u.astype(float)
         self._f["last_costs"](self._ptr(self._psi))
         qp = _QP_STATUS[self._f["last_qp_status"]()]
-        faults = [] if mask.all() else ["measurement_nonfinite"]
+        bits = self._f["last_faults"]()
+        faults = tuple(name for b, name in FAULT_BITS if bits & b)
         status = _STATUS[st]
-        if status == "fallback":
-            faults.append(f"qp_{qp}")
+        violation = float(self._f["last_violation"]()) if status == "softened" else 0.0
         self.last = StepInfo(k, u.copy(), self.x_hat, status, qp, self._f["last_iterations"](), 1,
                              t2 - t1, time.perf_counter() - t0, float(self._psi[0]),
-                             float(self._psi[1]), tuple(faults))
+                             float(self._psi[1]), faults, violation)
         return u

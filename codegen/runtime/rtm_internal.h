@@ -44,6 +44,12 @@ extern const int32_t RTM(d_dual_map)[(RTM_NE + 1) * RTM_MBUF];
 /* ---- OSQP workspace (osqp/<prefix>qp_workspace.c) ---- */
 extern OSQPSolver RTM(qp_solver);
 
+#if RTM_SOFTEN
+/* ---- softened QP (rtmhempc/soft.py): z_soft = [z; s+; s-], slack pair k on row k < RTM_NS ---- */
+extern const real RTM(d_s_rate)[RTM_NSBUF];    /* L1 rate of slack pair k */
+extern OSQPSolver RTM(sqp_solver);              /* osqp/<prefix>sqp_workspace.c */
+#endif
+
 /* ---- condensed QP of one step (rtm_condense.c) ---- */
 typedef struct {
     int ne;

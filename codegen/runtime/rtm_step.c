@@ -4,6 +4,10 @@
  * push y_k, shift the windows, condense around the shifted previous solution,
  * update + warm-start + solve the OSQP workspace, extract u_k and x_{k|k},
  * shift the solution into the next nominal, update the prior.
+ * Faults as in Python: non-finite QP data is never handed to OSQP (fallback,
+ * "qp_nonfinite"); an infeasible or failed hard QP is followed by the softened
+ * QP of rtmhempc/soft.py in its own workspace (RTM_SOFTEN; status SOFTENED);
+ * a non-finite nominal is repaired (clipped into the state box).
  * One static instance per prefix; no allocation, no recursion.
  */
 #include <math.h>
@@ -38,6 +42,7 @@ static struct {
     real x_hat[NX];
     real plan[NC * NU];
     real costs[2];
+    real violation;
     int iterations;
     int status;
     int qp_status;
@@ -46,14 +51,30 @@ static struct {
 
 static RTM(qp_t) QP;
 
+#if RTM_SOFTEN
+#define NS RTM_NS
+#define NSOFT RTM_NSOFT
+#define MSOFT RTM_MSOFT
+#define NNZA_SOFT (RTM_NNZA + 4 * NS)   /* hard columns + (row k, row m+k) per slack column */
+static struct {                         /* the softened QP of one step (SoftCondenser.soften) */
+    real Px[RTM_NNZPS];
+    real Ax[RTM_NNZAS];
+    real q[NSOFT];
+    real l[MSOFT], u[MSOFT];
+    real x0[NSOFT];
+    real y0[MSOFT];                     /* zero dual warm start, as Python */
+} SQ;
+#endif
+
 static const char *const status_msg[] = {
     "ok",
     "fallback: QP failed, shifted previous plan applied (clipped to U and dU)",
-    "bad argument (NULL pointer)",
+    "bad argument (NULL pointer or non-finite u_applied)",
+    "softened: hard QP infeasible or failed, softened QP solved (see last_violation)",
 };
 
 static const char *const qp_status_msg[] = {
-    "solved", "solved_inaccurate", "max_iter_reached", "infeasible", "failed", "none",
+    "solved", "solved_inaccurate", "max_iter_reached", "infeasible", "failed", "none", "nonfinite",
 };
 
 const char *RTM(status_message)(int status)
@@ -101,19 +122,24 @@ void RTM(init)(const real *x_prior, const real *u_prev)
     S.qp_status = RTM_QP_NONE;
     S.faults = 0;
     S.costs[0] = S.costs[1] = 0;
+    S.violation = 0;
     S.initialised = 1;
     /* back to the initial step size so that a restarted run repeats the first one */
     (void)osqp_update_rho(&RTM(qp_solver), (OSQPFloat)RTM_RHO0);
+#if RTM_SOFTEN
+    (void)osqp_update_rho(&RTM(sqp_solver), (OSQPFloat)RTM_RHO0);
+#endif
 }
 
-static void push(const real *y)
+static void push(const real *y, const real *u_applied)
 {
-    if (S.k > 0 && NE > 0) {               /* U.append(u_last), keep the last Ne */
+    const real *ua = u_applied ? u_applied : S.u_last;
+    if (S.k > 0 && NE > 0) {               /* U.append(u_applied or u_last), keep the last Ne */
         if (S.nU == NE) {
             for (int i = 0; i < (NE - 1) * NU; ++i) S.U[i] = S.U[i + NU];
             --S.nU;
         }
-        for (int i = 0; i < NU; ++i) S.U[S.nU * NU + i] = S.u_last[i];
+        for (int i = 0; i < NU; ++i) S.U[S.nU * NU + i] = ua[i];
         ++S.nU;
     }
     if (S.nY == NE + 1) {                  /* Y.append(y), keep the last Ne+1 */
@@ -148,16 +174,163 @@ static int map_qp_status(OSQPInt flag, OSQPInt val)
     }
 }
 
+static int finite_qp(void)
+{   /* _finite_qp: H, g, A finite, bounds not NaN (+-INF allowed) */
+    for (int i = 0; i < RTM_NNZP; ++i) if (!isfinite(QP.Px[i])) return 0;
+    for (int i = 0; i < RTM_NNZA; ++i) if (!isfinite(QP.Ax[i])) return 0;
+    for (int i = 0; i < NZ; ++i) if (!isfinite(QP.g[i])) return 0;
+    for (int r = 0; r < RTM_M; ++r) if (isnan(QP.l[r]) || isnan(QP.u[r])) return 0;
+    return 1;
+}
+
+static int qp_fault(int qp_status)
+{
+    switch (qp_status) {
+    case RTM_QP_INFEASIBLE: return RTM_FAULT_QP_INFEASIBLE;
+    case RTM_QP_MAX_ITER: return RTM_FAULT_QP_MAX_ITER;
+    case RTM_QP_NONFINITE: return RTM_FAULT_QP_NONFINITE;
+    case RTM_QP_FAILED: return RTM_FAULT_QP_FAILED;
+    default: return 0;
+    }
+}
+
+#if RTM_SOFTEN
+/* SoftCondenser.soften: A_soft = [A, D, -D; 0, I], l = [l; 0], u = [u; INF],
+ * q = [g; rate; rate], H_soft = H plus, for the V slacks (phi > 0), the slack in the
+ * residual of Psi_E: |LRe (C M z - rho + s e_c)|^2 at the slack's node. */
+static void soft_build(int ne)
+{
+    const real phi2 = (real)(2 * RTM_PHI);
+    int p = RTM_NNZA;
+    for (int i = 0; i < RTM_NNZP; ++i) SQ.Px[i] = QP.Px[i];
+    for (int i = 0; i < RTM_NNZA; ++i) SQ.Ax[i] = QP.Ax[i];
+    for (int k = 0; k < NS; ++k) { SQ.Ax[p++] = 1; SQ.Ax[p++] = 1; }
+    for (int k = 0; k < NS; ++k) { SQ.Ax[p++] = -1; SQ.Ax[p++] = 1; }
+    for (int r = 0; r < RTM_M; ++r) { SQ.l[r] = QP.l[r]; SQ.u[r] = QP.u[r]; }
+    for (int r = RTM_M; r < MSOFT; ++r) { SQ.l[r] = 0; SQ.u[r] = (real)RTM_INF; }
+    for (int i = 0; i < NZ; ++i) SQ.q[i] = QP.g[i];
+    for (int k = 0; k < NS; ++k) SQ.q[NZ + k] = SQ.q[NZ + NS + k] = RTM(d_s_rate)[k];
+#if RTM_NSV > 0                            /* softened V rows */
+    if (!(RTM_PHI > 0)) return;
+    p = RTM_NNZP;
+    for (int j = 0; j < 2 * NS; ++j) {
+        const int k = j % NS;
+        if (RTM(d_row_kind)[k] != RTM_ROW_V) continue;
+        const int node = RTM(d_row_node)[k], c = RTM(d_row_comp)[k];
+        const real sj = j < NS ? 1 : -1;
+        const int on = node <= ne && QP.mask[node * NY + c];
+        /* z rows: 2 phi sj sum_i (LRe C M)_ia LRe_ic */
+        for (int a = 0; a < NZ; ++a) {
+            real e = 0;
+            if (on)
+                for (int i = 0; i < NY; ++i) {
+                    real jia = 0;
+                    for (int t = 0; t < NY; ++t)
+                        jia += RTM(d_LRe)[i * NY + t] * QP.CM[(node * NY + t) * NZ + a];
+                    e += jia * RTM(d_LRe)[i * NY + c];
+                }
+            SQ.Px[p++] = phi2 * sj * e;
+        }
+        /* coupled slack rows j2 <= j: 2 phi sj s2 (LRe' LRe)_{c c2} at the same node */
+        for (int j2 = 0; j2 <= j; ++j2) {
+            const int k2 = j2 % NS;
+            if (RTM(d_row_kind)[k2] != RTM_ROW_V) continue;
+            const int node2 = RTM(d_row_node)[k2], c2 = RTM(d_row_comp)[k2];
+            const real s2 = j2 < NS ? 1 : -1;
+            real v = 0;
+            if (on && node2 == node && QP.mask[node * NY + c2]) {
+                for (int i = 0; i < NY; ++i) v += RTM(d_LRe)[i * NY + c] * RTM(d_LRe)[i * NY + c2];
+                v *= phi2 * sj * s2;
+            }
+            SQ.Px[p++] = v;
+        }
+        if (on) {                          /* q -= 2 phi sj E' rE, rE = LRe rho */
+            real e = 0;
+            for (int i = 0; i < NY; ++i) {
+                real ri = 0;
+                for (int t = 0; t < NY; ++t) ri += RTM(d_LRe)[i * NY + t] * QP.rho[node * NY + t];
+                e += RTM(d_LRe)[i * NY + c] * ri;
+            }
+            SQ.q[NZ + j] -= phi2 * sj * e;
+        }
+    }
+#else
+    (void)ne;
+    (void)phi2;
+#endif
+}
+
+/* _LTVSolver._solve_soft: 1 and S.z, S.y_prev, S.violation set when the softened QP solved */
+static int solve_soft(int ne)
+{
+    OSQPSolver *sv = &RTM(sqp_solver);
+    OSQPInt flag;
+    int st;
+    soft_build(ne);
+    for (int i = 0; i < NSOFT; ++i) SQ.x0[i] = i < NZ ? QP.zbar[i] : 0;
+    for (int r = 0; r < MSOFT; ++r) SQ.y0[r] = 0;
+    flag = osqp_update_data_vec(sv, SQ.q, SQ.l, SQ.u);
+    if (!flag) flag = osqp_update_data_mat(sv, SQ.Px, OSQP_NULL, RTM_NNZPS,
+                                           SQ.Ax, OSQP_NULL, NNZA_SOFT);
+    if (!flag) flag = osqp_warm_start(sv, SQ.x0, SQ.y0);
+    if (!flag) flag = osqp_solve(sv);
+    st = map_qp_status(flag, sv->info->status_val);
+    if (st != RTM_QP_SOLVED && st != RTM_QP_SOLVED_INACCURATE) return 0;
+    for (int i = 0; i < NSOFT; ++i)
+        if (!isfinite(sv->solution->x[i])) return 0;
+    S.violation = 0;
+    for (int i = NZ; i < NSOFT; ++i) S.violation += sv->solution->x[i] > 0 ? sv->solution->x[i] : 0;
+    for (int i = 0; i < NZ; ++i) S.z[i] = sv->solution->x[i];
+    for (int r = 0; r < RTM_M; ++r) S.y_prev[r] = sv->solution->y[r];
+    S.iterations += (int)sv->info->iter;
+    S.qp_status = st;
+    return 1;
+}
+#endif
+
+/* advance(): a non-finite nominal is repaired like Python (nan -> 0, +-inf -> the box's
+ * extreme, all nodes clipped into the box; z: non-finite -> 0) */
+static void repair_nominal(int nnode)
+{
+    int bad = 0;
+    real hmax = RTM(d_box_hi)[0], lmin = RTM(d_box_lo)[0];
+    for (int i = 0; i < nnode * NX; ++i) bad |= !isfinite(S.Xs[i]);
+    for (int i = 0; i < NZ; ++i) bad |= !isfinite(S.z[i]);
+    if (!bad) return;
+    S.faults |= RTM_FAULT_NOMINAL_NONFINITE;
+    for (int i = 1; i < NX; ++i) {
+        hmax = RTM(d_box_hi)[i] > hmax ? RTM(d_box_hi)[i] : hmax;
+        lmin = RTM(d_box_lo)[i] < lmin ? RTM(d_box_lo)[i] : lmin;
+    }
+    for (int n = 0; n < nnode; ++n)
+        for (int i = 0; i < NX; ++i) {
+            real v = S.Xs[n * NX + i];
+            v = isnan(v) ? 0 : (isinf(v) ? (v > 0 ? hmax : lmin) : v);
+            v = v < RTM(d_box_lo)[i] ? RTM(d_box_lo)[i] : v;
+            S.Xs[n * NX + i] = v > RTM(d_box_hi)[i] ? RTM(d_box_hi)[i] : v;
+        }
+    for (int i = 0; i < NZ; ++i) if (!isfinite(S.z[i])) S.z[i] = 0;
+}
+
 RTM(status) RTM(step)(const real *y, real *u)
 {
+    return RTM(step_applied)(y, 0, u);
+}
+
+RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
+{
     OSQPSolver *solver = &RTM(qp_solver);
-    int ok, ne, ne_next, shift;
+    int ok, softened = 0, ne, ne_next, shift;
     OSQPInt flag;
 
     if (!y || !u) return RTM_BAD_ARGUMENT;
+    if (u_applied)
+        for (int i = 0; i < NU; ++i)
+            if (!isfinite(u_applied[i])) return RTM_BAD_ARGUMENT;
     if (!S.initialised) RTM(init)(0, 0);
     S.faults = 0;
-    push(y);
+    S.violation = 0;
+    push(y, u_applied);
     ne = S.k < NE ? S.k : NE;
 
     /* warm start of the dual: rows follow their (kind, time, component) key */
@@ -170,26 +343,44 @@ RTM(status) RTM(step)(const real *y, real *u)
     }
 
     RTM(condense)(&QP, ne, S.x0bar, S.wbar, S.ubar, S.Y, S.mask, S.U, S.prior, S.u_last);
-    flag = osqp_update_data_vec(solver, QP.g, QP.l, QP.u);
-    if (!flag) flag = osqp_update_data_mat(solver, QP.Px, OSQP_NULL, RTM_NNZP,
-                                           QP.Ax, OSQP_NULL, RTM_NNZA);
-    if (!flag) flag = osqp_warm_start(solver, QP.zbar, S.y0);
-    if (!flag) flag = osqp_solve(solver);
-    S.qp_status = map_qp_status(flag, solver->info->status_val);
-    S.iterations = (int)solver->info->iter;
-    ok = S.qp_status == RTM_QP_SOLVED || S.qp_status == RTM_QP_SOLVED_INACCURATE;
-    if (ok)
-        for (int i = 0; i < NZ; ++i)
-            if (!isfinite(solver->solution->x[i])) { ok = 0; S.qp_status = RTM_QP_FAILED; }
+    S.iterations = 0;
+    if (!finite_qp()) {                    /* overflowed linearisation: never hand it to OSQP */
+        S.qp_status = RTM_QP_NONFINITE;
+        ok = 0;
+    } else {
+        flag = osqp_update_data_vec(solver, QP.g, QP.l, QP.u);
+        if (!flag) flag = osqp_update_data_mat(solver, QP.Px, OSQP_NULL, RTM_NNZP,
+                                               QP.Ax, OSQP_NULL, RTM_NNZA);
+        if (!flag) flag = osqp_warm_start(solver, QP.zbar, S.y0);
+        if (!flag) flag = osqp_solve(solver);
+        S.qp_status = map_qp_status(flag, solver->info->status_val);
+        S.iterations = (int)solver->info->iter;
+        ok = S.qp_status == RTM_QP_SOLVED || S.qp_status == RTM_QP_SOLVED_INACCURATE;
+        if (ok)
+            for (int i = 0; i < NZ; ++i)
+                if (!isfinite(solver->solution->x[i])) { ok = 0; S.qp_status = RTM_QP_FAILED; }
+        if (ok) {
+            for (int i = 0; i < NZ; ++i) S.z[i] = solver->solution->x[i];
+            for (int r = 0; r < RTM_M; ++r) S.y_prev[r] = solver->solution->y[r];
+        }
+#if RTM_SOFTEN
+        if (!ok && (S.qp_status == RTM_QP_INFEASIBLE || S.qp_status == RTM_QP_FAILED)) {
+            const int hard = S.qp_status;
+            if (solve_soft(ne)) {
+                ok = softened = 1;
+                S.faults |= qp_fault(hard) | RTM_FAULT_SOFTENED;
+            }
+        }
+#endif
+    }
 
     if (ok) {
-        for (int i = 0; i < NZ; ++i) S.z[i] = solver->solution->x[i];
         /* project onto U and dU: the QP meets them only to its tolerance */
         clip_input(&S.z[IU0], S.u_last, u);
-        for (int r = 0; r < RTM_M; ++r) S.y_prev[r] = solver->solution->y[r];
         S.have_dual = 1;
-        S.status = RTM_OK;
+        S.status = softened ? RTM_SOFTENED : RTM_OK;
     } else {                               /* apply the shifted previous plan */
+        S.faults |= qp_fault(S.qp_status);
         for (int i = 0; i < NZ; ++i) S.z[i] = QP.zbar[i];
         clip_input(S.ubar, S.u_last, u);
         S.have_dual = 0;
@@ -201,6 +392,7 @@ RTM(status) RTM(step)(const real *y, real *u)
     } else {
         S.costs[0] = S.costs[1] = (real)NAN;
     }
+    repair_nominal(ne + NC + 1);
 
     /* shift into the next nominal */
     shift = S.k >= NE ? 1 : 0;
@@ -233,4 +425,5 @@ RTM(status) RTM(last_status)(void) { return (RTM(status))S.status; }
 int RTM(last_qp_status)(void) { return S.qp_status; }
 int RTM(last_faults)(void) { return S.faults; }
 void RTM(last_costs)(real *psi) { psi[0] = S.costs[0]; psi[1] = S.costs[1]; }
+real RTM(last_violation)(void) { return S.violation; }
 int RTM(sample)(void) { return S.k; }
