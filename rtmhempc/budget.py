@@ -373,7 +373,7 @@ def measure(problem, target="host", max_iter=500, steps=60, precision=None, buil
         Y, x_prior = replay_measurements(problem, steps, solver_options=opts)
     x_prior = np.zeros(problem.model.nx) if x_prior is None else x_prior
     gen = codegen.generate(problem, build / "gen", precision=precision, solver_options=opts,
-                           x_prior=x_prior)
+                           x_prior=x_prior, target=target)
     if target == "host":
         ins, its, st, cmd = _host_counts(gen, build, Y, x_prior, gen.prefix)
         method = (f"callgrind Ir per call of {gen.prefix}step (toggle-collect + dump-after), "

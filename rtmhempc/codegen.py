@@ -34,7 +34,7 @@ from .problem import Problem, psd_sqrt
 from .qp import OSQP_DEFAULTS
 
 __all__ = ["generate", "GeneratedCode", "CODEGEN_DIR", "RUNTIME_DIR", "codegen_defaults",
-           "PROJECT_CFLAGS", "OSQP_CFLAGS", "CASADI_CFLAGS"]
+           "PROJECT_CFLAGS", "OSQP_CFLAGS", "CASADI_CFLAGS", "SOFTEN_DEFAULT"]
 
 CODEGEN_DIR = Path(__file__).resolve().parents[1] / "codegen"
 RUNTIME_DIR = CODEGEN_DIR / "runtime"
@@ -47,6 +47,10 @@ OSQP_CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wno-unused-function"
                "-Wno-missing-field-initializers"]
 #: CasADi output: unused iw/w/mem arguments.
 CASADI_CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter"]
+
+#: default of ``generate(soften=...)`` per target: the softened QP's second OSQP workspace
+#: (vdp Ne = Nc = 10, float: +63 KiB flash, +90 KiB RAM) does not fit the Cortex-M4 budget
+SOFTEN_DEFAULT = {"host": True, "cortex-m4": False}
 
 ROW_KINDS = {"x_est": 0, "x_ctl": 1, "x_term": 2, "v": 3, "w": 4, "u": 5, "du": 6}
 RUNTIME_FILES = ("rtm_internal.h", "rtm_condense.c", "rtm_step.c", "float_math.h")
@@ -197,7 +201,8 @@ def _check(problem, precision, prefix, sqp_iterations, disturbance, arrival):
 
 
 def generate(problem, out_dir, precision="double", prefix=None, solver_options=None,
-             x_prior=None, sqp_iterations=1, disturbance=None, arrival=None, soften=True):
+             x_prior=None, sqp_iterations=1, disturbance=None, arrival=None, soften=None,
+             target="host"):
     """Write the C controller of ``problem`` into ``out_dir``.
 
     Parameters
@@ -217,11 +222,14 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         Must be 1 (one QP per step); other values are refused.
     disturbance, arrival : str, optional
         Must be ``"none"`` / ``"fixed"`` (default: the problem's, checked).
-    soften : bool
+    soften : bool, optional
         Also generate the softened QP (:mod:`rtmhempc.soft`, its own OSQP
         workspace ``<prefix>sqp_``): when the hard QP is infeasible or fails
         the C solves it like ``SimultaneousController`` (status ``SOFTENED``).
-        ``False`` saves its flash/RAM; such steps then fall back.
+        ``False`` saves its flash/RAM; such steps then fall back. Default:
+        ``SOFTEN_DEFAULT[target]`` (on for ``"host"``, off for ``"cortex-m4"``).
+    target : {"host", "cortex-m4"}
+        Only selects the defaults above.
 
     Returns
     -------
@@ -241,6 +249,9 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
 
+    if target not in SOFTEN_DEFAULT:
+        raise ValueError(f"target must be one of {sorted(SOFTEN_DEFAULT)}, got {target!r}")
+    soften = SOFTEN_DEFAULT[target] if soften is None else soften
     if not isinstance(soften, bool):
         raise TypeError(f"soften must be True or False, got {soften!r}")
     cond = Condenser(problem, "simultaneous")

@@ -95,7 +95,7 @@ def run_codegen(args):
     out = Path(args.out)
     prefix = f"{args.example}_"
     gen = codegen.generate(p, out / "gen", precision=args.precision, prefix=prefix,
-                           x_prior=x_prior)
+                           x_prior=x_prior, target=args.target)
     ref_opts = dict(gen.solver_options)        # the Python (double) reference uses the same
     report = dict(example=args.example, precision=args.precision, target=args.target,
                   Ne=p.Ne, Nc=p.Nc, dims=gen.dims, prefix=prefix, out=str(gen.out_dir),

@@ -199,7 +199,8 @@ def m4_vdp_float(tmp_path_factory):
                     "tests (apt: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
     d = tmp_path_factory.mktemp("m4")
     p = rm.examples.van_der_pol_problem(Ne=10, Nc=10)
-    g = rm.codegen.generate(p, d / "gen", precision="float", prefix="vdp_")
+    g = rm.codegen.generate(p, d / "gen", precision="float", prefix="vdp_", target="cortex-m4")
+    assert not g.soften                  # SOFTEN_DEFAULT: the second workspace does not fit
     cl = ct.record_closed_loop(p, [1.5, -1.0], [0.0, 0.0], 120,
                                solver_options=rm.codegen.codegen_defaults("double"))
     res = ct.build_cortex_m4(g, d / "m4", cl.y)
