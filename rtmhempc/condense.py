@@ -172,6 +172,9 @@ class Condenser(FixedPattern):
         for i in range(Nc):
             self._Ju[i * nu:(i + 1) * nu, self.iu0 + i * nu:self.iu0 + (i + 1) * nu] = self.LRc
         self._ru = np.tile(self.LRc @ problem.u_ref, Nc)
+        # compile every window length's CasADi function now, not in the first Ne steps
+        for ne in range(Ne + 1):
+            problem.model.window(ne + Nc, 0 if role == "control" else ne + 1)
 
     # -- fixed structure -------------------------------------------------------
     def _static_rows(self):

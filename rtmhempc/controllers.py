@@ -173,6 +173,13 @@ class _LTVSolver:
         self.ubar = np.tile(ubar, (self.cond.Nc, 1))
         self.y_prev, self.ne_prev = None, None
         self.backend.reset()
+        if getattr(self.backend, "solver", True) is None:
+            # set the workspace up now (k = 0 data with zero measurements), not in the first step
+            c = self.cond
+            qp = c.build(0, self.x0bar, self.wbar, self.ubar, np.zeros((1, c.ny)), np.zeros((0, c.nu)),
+                         self.x0bar, c.problem.P0_inv, self.ubar[0] if c.Nc else np.zeros(c.nu),
+                         self.x0bar if c.pin else None)
+            self.backend.prepare(qp)
 
     def split(self, z, ne):
         c = self.cond

@@ -59,15 +59,19 @@ class OSQPBackend:
         if self.solver is not None:
             self.solver._solver.update_rho(self.options.get("rho", 0.1))
 
+    def prepare(self, qp):
+        """Set the workspace up on a representative QP (any QP of the pattern)."""
+        P, A = self.condenser.csc(qp)
+        self.solver = self._osqp.OSQP()
+        try:
+            self.solver.setup(P, qp.g, A, qp.l, qp.u, **self.options)
+        except TypeError as exc:
+            raise ValueError(f"solver_options: {exc}") from exc
+
     def solve(self, qp, x0=None, y0=None):
         Px, Ax = self.condenser.values(qp)
         if self.solver is None:
-            P, A = self.condenser.csc(qp)
-            self.solver = self._osqp.OSQP()
-            try:
-                self.solver.setup(P, qp.g, A, qp.l, qp.u, **self.options)
-            except TypeError as exc:
-                raise ValueError(f"solver_options: {exc}") from exc
+            self.prepare(qp)
         else:
             self.solver.update(q=qp.g, l=qp.l, u=qp.u, Px=Px, Ax=Ax)
         if x0 is not None:
@@ -98,6 +102,9 @@ class QpsolversBackend:
         self.options = dict(options or {})
 
     def reset(self):
+        pass
+
+    def prepare(self, qp):
         pass
 
     def solve(self, qp, x0=None, y0=None):
