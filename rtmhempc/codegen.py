@@ -202,7 +202,7 @@ def _check(problem, precision, prefix, sqp_iterations, disturbance, arrival):
 
 def generate(problem, out_dir, precision="double", prefix=None, solver_options=None,
              x_prior=None, sqp_iterations=1, disturbance=None, arrival=None, soften=None,
-             target="host"):
+             target="host", soft_solver_options=None):
     """Write the C controller of ``problem`` into ``out_dir``.
 
     Parameters
@@ -230,6 +230,10 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         ``SOFTEN_DEFAULT[target]`` (on for ``"host"``, off for ``"cortex-m4"``).
     target : {"host", "cortex-m4"}
         Only selects the defaults above.
+    soft_solver_options : dict, optional
+        Settings of the softened workspace over ``solver_options`` +
+        ``soft.SOFT_OSQP`` (what ``SimultaneousController`` uses); e.g. a lower
+        ``max_iter`` to bound a softened step's time (then it differs from Python).
 
     Returns
     -------
@@ -263,7 +267,10 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         if f.exists():
             f.unlink()
     if soften:
-        sc, sopts = _write_soft_osqp(cond, qp0, opts, out, prefix, precision)
+        if soft_solver_options is not None and not isinstance(soft_solver_options, dict):
+            raise TypeError("soft_solver_options must be a dict of OSQP settings")
+        sc, sopts = _write_soft_osqp(cond, qp0, opts, out, prefix, precision,
+                                     soft_solver_options)
     _write_model(mdl, out, prefix, precision)
     (out / "runtime").mkdir(exist_ok=True)
     for f in RUNTIME_FILES:
@@ -284,7 +291,7 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     return GeneratedCode(out, problem, precision, prefix, opts, dims, x_prior, soften, sopts)
 
 
-def _write_soft_osqp(cond, qp0, opts, out, prefix, precision):
+def _write_soft_osqp(cond, qp0, opts, out, prefix, precision, extra=None):
     """Second workspace ``<prefix>sqp_``: the softened QP of the representative QP.
 
     Settings as ``_LTVSolver._solve_soft``: the controller's, then ``SOFT_OSQP``.
@@ -313,6 +320,7 @@ def _write_soft_osqp(cond, qp0, opts, out, prefix, precision):
             and np.array_equal(sc.P_rows[len(cond.P_rows):], np.array(exp_r, int))):
         raise RuntimeError("softened QP pattern differs from the one the C runtime fills")
     sopts = dict(opts, **SOFT_OSQP)
+    sopts.update(extra or {})
     with tempfile.TemporaryDirectory() as tmp:
         _write_osqp(sc, sq0, sopts, Path(tmp) / "osqp", f"{prefix}s", precision)
         for e in ("c", "h"):

@@ -37,11 +37,15 @@ def bound_defines(p):
 
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory):
-    p = rm.examples.van_der_pol_problem(Ne=4, Nc=5)
+    # a V box: outliers make the hard QP infeasible and exercise the softened QP
+    p = rm.examples.van_der_pol_problem(Ne=4, Nc=5, v_bounds=(-0.5, 0.5))
     out = tmp_path_factory.mktemp("fz")
-    # a low iteration cap keeps the sanitised fuzz target fast and exercises the fallback
+    # a low iteration cap (hard and softened) keeps the sanitised fuzz target fast and
+    # exercises the fallback
     gen = rm.codegen.generate(p, out / "gen", precision="double", prefix="fz_",
-                              solver_options=dict(max_iter=300))
+                              solver_options=dict(max_iter=300),
+                              soft_solver_options=dict(max_iter=300))
+    assert gen.soften
     return p, gen, out
 
 
@@ -122,7 +126,7 @@ def test_c_binding_faults(generated):
         u = c.step(y)
         assert np.all(np.isfinite(u)) and abs(u[0]) <= 5 + 1e-9 and abs(u[0] - u_prev[0]) <= 2 + 1e-9
         nonfinite += "measurement_nonfinite" in c.last.faults
-        assert c.last.status in ("ok", "fallback")
+        assert c.last.status in ("ok", "fallback", "softened")
         u_prev = u
         x = np.asarray(model.F(x, u)).reshape(-1)
     assert nonfinite == 50

@@ -7,6 +7,11 @@
  * values all occur. Every input restarts the controller (fz_init) and runs up
  * to FUZZ_MAX_STEPS steps; after each step u must be finite, inside U and
  * inside the dU box around the previous input, and the status a known one.
+ * The selector's high bits also choose the actuator: bit 4 tells the
+ * controller an applied input 0.8 u + 0.1 (fz_step_applied), bit 5 first tries
+ * a non-finite u_applied, which must be refused (BAD_ARGUMENT, k unchanged).
+ * The controller has a V box, so outliers drive the softened QP (SOFTENED,
+ * violation >= 0 and finite; 0 on other steps).
  *
  * Build (see tests/test_fuzz_c.py):
  *   clang -fsanitize=fuzzer,address,undefined -DULO=.. -DUHI=.. -DDULO=.. -DDUHI=.. \
@@ -41,8 +46,15 @@
 
 static void check_u(const fz_real *u, const fz_real *u_prev, int status, int k)
 {
-    if (status != FZ_OK && status != FZ_FALLBACK) {
+    const double viol = (double)fz_last_violation();
+    if (status != FZ_OK && status != FZ_FALLBACK && status != FZ_SOFTENED) {
         fprintf(stderr, "step %d: unexpected status %d\n", k, status);
+        abort();
+    }
+    if (!isfinite(viol) || viol < 0 || (status != FZ_SOFTENED && viol != 0)
+        || (status == FZ_SOFTENED && !(fz_last_faults() & FZ_FAULT_SOFTENED))) {
+        fprintf(stderr, "step %d: status %d, violation %.17g, faults %d\n", k, status, viol,
+                fz_last_faults());
         abort();
     }
     for (int i = 0; i < FZ_NU; ++i) {
@@ -78,13 +90,22 @@ static double decode(const uint8_t *b)
 #ifndef FUZZ_MAIN_LOOP
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
-    fz_real y[FZ_NY], u[FZ_NU], u_prev[FZ_NU];
+    fz_real y[FZ_NY], u[FZ_NU], u_prev[FZ_NU], ua[FZ_NU];
     const size_t per_step = 9 * FZ_NY;
     fz_init(NULL, NULL);
     for (int i = 0; i < FZ_NU; ++i) u_prev[i] = 0;
     for (int k = 0; k < FUZZ_MAX_STEPS && (size_t)(k + 1) * per_step <= size; ++k) {
+        const uint8_t sel = data[k * per_step];
         for (int i = 0; i < FZ_NY; ++i) y[i] = (fz_real)decode(data + k * per_step + 9 * i);
-        const int st = (int)fz_step(y, u);
+        if (sel & 32) {                    /* a non-finite u_applied is refused, nothing done */
+            for (int i = 0; i < FZ_NU; ++i) ua[i] = (fz_real)(i == 0 ? NAN : 0.0);
+            if (fz_step_applied(y, ua, u) != FZ_BAD_ARGUMENT || fz_sample() != k) {
+                fprintf(stderr, "step %d: non-finite u_applied not refused\n", k);
+                abort();
+            }
+        }
+        for (int i = 0; i < FZ_NU; ++i) ua[i] = (fz_real)(0.8 * (double)u_prev[i] + 0.1);
+        const int st = (sel & 16) ? (int)fz_step_applied(y, ua, u) : (int)fz_step(y, u);
         check_u(u, u_prev, st, k);
 #ifdef FUZZ_CHECK_XHAT
         for (int i = 0; i < FZ_NX; ++i)
@@ -112,31 +133,38 @@ static void vdp_f(const double *x, double u, double *dx)
 int main(void)
 {
     double x[2] = {1.5, -1.0};
-    fz_real y[FZ_NY], u[FZ_NU], u_prev[FZ_NU] = {0};
-    int fallbacks = 0, faults = 0;
+    fz_real y[FZ_NY], u[FZ_NU], u_prev[FZ_NU] = {0}, ua[FZ_NU] = {0};
+    int fallbacks = 0, faults = 0, softened = 0;
     fz_init(NULL, NULL);
-    for (int k = 0; k < 150; ++k) {
+    for (int k = 0; k < 190; ++k) {
         y[0] = (fz_real)(0.5 * (x[0] + x[1]));
         if (k >= 20 && k < 70) y[0] = (fz_real)NAN;          /* 50-sample dropout burst */
         if (k == 90) y[0] = (fz_real)1e308;                   /* absurd outlier */
         if (k == 100) y[0] = (fz_real)INFINITY;
-        const int st = (int)fz_step(y, u);
+        if (k == 110) y[0] += (fz_real)100;                   /* outlier outside V: softened */
+        /* actuator fault 120..139: the plant gets 0.8 u + 0.1, the controller is told */
+        const int st = (int)fz_step_applied(y, k > 120 && k <= 140 ? ua : NULL, u);
         check_u(u, u_prev, st, k);
         fallbacks += st == FZ_FALLBACK;
+        softened += st == FZ_SOFTENED;
         faults += (fz_last_faults() & FZ_FAULT_MEASUREMENT_NONFINITE) != 0;
-        for (int i = 0; i < FZ_NU; ++i) u_prev[i] = u[i];
+        for (int i = 0; i < FZ_NU; ++i) {
+            u_prev[i] = u[i];
+            ua[i] = (fz_real)(k >= 120 && k < 140 ? 0.8 * (double)u[i] + 0.1 : (double)u[i]);
+        }
         double k1[2], k2[2], k3[2], k4[2], t[2], h = 0.1;
-        vdp_f(x, (double)u[0], k1);
+        const double up = (double)ua[0];
+        vdp_f(x, up, k1);
         for (int i = 0; i < 2; ++i) t[i] = x[i] + 0.5 * h * k1[i];
-        vdp_f(t, (double)u[0], k2);
+        vdp_f(t, up, k2);
         for (int i = 0; i < 2; ++i) t[i] = x[i] + 0.5 * h * k2[i];
-        vdp_f(t, (double)u[0], k3);
+        vdp_f(t, up, k3);
         for (int i = 0; i < 2; ++i) t[i] = x[i] + h * k3[i];
-        vdp_f(t, (double)u[0], k4);
+        vdp_f(t, up, k4);
         for (int i = 0; i < 2; ++i) x[i] += h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
     }
-    printf("final |x| = %.3g %.3g, nonfinite faults %d, fallbacks %d\n", fabs(x[0]), fabs(x[1]),
-           faults, fallbacks);
-    return (fabs(x[0]) < 0.05 && fabs(x[1]) < 0.05 && faults == 51) ? 0 : 2;
+    printf("final |x| = %.3g %.3g, nonfinite faults %d, fallbacks %d, softened %d\n", fabs(x[0]),
+           fabs(x[1]), faults, fallbacks, softened);
+    return (fabs(x[0]) < 0.05 && fabs(x[1]) < 0.05 && faults == 51 && softened > 0) ? 0 : 2;
 }
 #endif
