@@ -49,7 +49,7 @@ OSQP_CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wno-unused-function"
 CASADI_CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter"]
 
 #: default of ``generate(soften=...)`` per target: the softened QP's second OSQP workspace
-#: (vdp Ne = Nc = 10, float: +63 KiB flash, +90 KiB RAM) does not fit the Cortex-M4 budget
+#: (vdp Ne = Nc = 10, float: +61 KiB flash, +87 KiB RAM) does not fit the Cortex-M4 budget
 SOFTEN_DEFAULT = {"host": True, "cortex-m4": False}
 
 ROW_KINDS = {"x_est": 0, "x_ctl": 1, "x_term": 2, "v": 3, "w": 4, "u": 5, "du": 6}
