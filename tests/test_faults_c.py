@@ -179,3 +179,25 @@ def test_c_soften_off_falls_back(tmp_path):
         x = np.asarray(p.model.F(x, u)).reshape(-1)
     assert st[0] == ("fallback", ("qp_infeasible",))
     assert all(s != "softened" for s, _ in st)
+
+
+def test_c_float_softened_bounded(tmp_path):
+    """Float build with the softened QP: finite, in-bound inputs; softened steps occur.
+
+    Not compared with Python: the soft rates (1e2 x the largest weight, here ~1e7) make the
+    float softened QP badly conditioned; OSQP then sometimes reports it infeasible (fallback)
+    and softened inputs differ from double Python by up to ~0.8 (measured).
+    """
+    p = vdp(v_bounds=(-0.5, 0.5), x_bounds=(-1.0, 1.0))
+    g = rm.codegen.generate(p, tmp_path / "gen", precision="float", prefix="fcf_")
+    c = g.build()
+    c.reset([0.0, 0.0], [0.0])
+    x, u_prev, st = np.array([1.8, 1.8]), np.zeros(1), []
+    for k in range(60):
+        u = c.step(np.asarray(p.model.h(x)).reshape(-1))
+        assert in_bounds(p, u, u_prev, tol=1e-5) and np.all(np.isfinite(c.x_hat))
+        st.append(c.last.status)
+        u_prev = u
+        x = np.asarray(p.model.F(x, u)).reshape(-1)
+    assert "softened" in st and set(st) <= {"ok", "softened", "fallback"}
+    assert np.max(np.abs(x)) < 0.1
