@@ -99,6 +99,7 @@ def run_codegen(args):
     ref_opts = dict(gen.solver_options)        # the Python (double) reference uses the same
     report = dict(example=args.example, precision=args.precision, target=args.target,
                   Ne=p.Ne, Nc=p.Nc, dims=gen.dims, prefix=prefix, out=str(gen.out_dir),
+                  soften=gen.soften,
                   solver_options={k: gen.solver_options[k] for k in sorted(gen.solver_options)})
     print(f"generated {gen.out_dir} ({args.precision}, prefix {prefix}, nz={gen.dims['nz']}, "
           f"m={gen.dims['m']})")
