@@ -65,7 +65,7 @@ class OSQPBackend:
         self.solver = self._osqp.OSQP()
         try:
             self.solver.setup(P, qp.g, A, qp.l, qp.u, **self.options)
-        except TypeError as exc:
+        except (TypeError, ValueError) as exc:
             raise ValueError(f"solver_options: {exc}") from exc
 
     def solve(self, qp, x0=None, y0=None):

@@ -119,9 +119,8 @@ def test_controller_argument_errors():
         rm.SimultaneousController(p, [0, 0], u_prev=[0, 0])
     with pytest.raises(ValueError, match="solver 'nosuch' is not installed"):
         rm.SimultaneousController(p, [0, 0], solver="nosuch")
-    c = rm.SimultaneousController(p, [0, 0], solver_options=dict(nosuch=1))
-    with pytest.raises(ValueError, match="nosuch"):
-        c.step([0.0])
+    with pytest.raises(ValueError, match="solver_options: .*nosuch"):
+        rm.SimultaneousController(p, [0, 0], solver_options=dict(nosuch=1))
 
 
 @pytest.mark.parametrize("C", [rm.SimultaneousController, rm.IndependentController, rm.NLPController])
