@@ -125,49 +125,12 @@ class Recorder:
 
 
 def sparse_cvxpy(p, ne, x0bar, wbar, ubar, Y, Ua, prior, Pinv, u_prev, x_pin=None, Y_mask=None):
-    """The LTV QP with the states as variables (sparse), built in CVXPY and solved by OSQP."""
+    """The LTV QP with the states as variables (rtmhempc.sparse), built in CVXPY and solved by OSQP."""
     import cvxpy as cp
-    m, Nc = p.model, p.Nc
-    nx, nu = m.nx, m.nu
-    mask = np.ones((ne + 1, m.ny), bool) if Y_mask is None else Y_mask
-    N = ne + Nc
-    Uall = np.vstack([np.asarray(Ua).reshape(ne, nu), ubar])
-    Wall = np.vstack([np.asarray(wbar).reshape(-1, nx)[:ne], np.zeros((Nc, nx))])
+    from rtmhempc.sparse import sparse_ltv_problem
+
     t0 = time.perf_counter()
-    xb = [np.asarray(x0bar, float)]
-    for n in range(N):
-        xb.append(np.asarray(m.F(xb[n], Uall[n])).ravel() + Wall[n])
-    x = cp.Variable((N + 1, nx)); w = cp.Variable((ne, nx)) if ne else None
-    u = cp.Variable((Nc, nu))
-    cons, psiE, psiC = [], 0, 0
-    for n in range(N):
-        A = np.asarray(m.F_x(xb[n], Uall[n])); B = np.asarray(m.F_u(xb[n], Uall[n]))
-        Fb = np.asarray(m.F(xb[n], Uall[n])).ravel()
-        if n < ne:
-            cons.append(x[n + 1] == Fb + A @ (x[n] - xb[n]) + w[n])
-        else:
-            i = n - ne
-            cons.append(x[n + 1] == Fb + A @ (x[n] - xb[n]) + B @ (u[i] - ubar[i]))
-    psiE += cp.quad_form(x[0] - prior, cp.psd_wrap(Pinv))
-    for j in range(ne):
-        psiE += cp.quad_form(w[j], p.Qe)
-    for j in range(ne + 1):
-        C = np.asarray(m.h_x(xb[j])); hb = np.asarray(m.h(xb[j])).ravel()
-        v = cp.multiply(mask[j].astype(float), np.where(mask[j], Y[j], 0.0) - hb - C @ (x[j] - xb[j]))
-        psiE += cp.quad_form(v, p.Re)
-    xr = np.zeros(nx) if p.x_ref is None else p.x_ref
-    ur = np.zeros(nu) if p.u_ref is None else p.u_ref
-    for i in range(Nc):
-        psiC += cp.quad_form(x[ne + i] - xr, p.Qc) + cp.quad_form(u[i] - ur, p.Rc)
-        if p.u_bounds is not None:
-            cons += [u[i] >= p.u_bounds.lower, u[i] <= p.u_bounds.upper]
-        if p.du_bounds is not None:
-            du = u[i] - (u[i - 1] if i else u_prev)
-            cons += [du >= p.du_bounds.lower, du <= p.du_bounds.upper]
-    psiC += cp.quad_form(x[N] - xr, p.S)
-    if p.x_bounds is not None:
-        cons += [x >= np.tile(p.x_bounds.lower, (N + 1, 1)), x <= np.tile(p.x_bounds.upper, (N + 1, 1))]
-    prob = cp.Problem(cp.Minimize(p.phi * psiE + (1 - p.phi) * psiC), cons)
+    prob = sparse_ltv_problem(p, ne, x0bar, wbar, ubar, Y, Ua, prior, Pinv, u_prev, Y_mask)[0]
     t1 = time.perf_counter()
     prob.solve(solver=cp.OSQP, eps_abs=1e-6, eps_rel=1e-6, max_iter=4000, polishing=False)
     t2 = time.perf_counter()

@@ -125,6 +125,11 @@ class Model:
         return xk
 
     # -- window functions used by the LTV path ---------------------------------
+    def _window_symbols(self, N):
+        """Symbols ``x0, U, W, lo, hi`` of an ``N``-stage window function."""
+        return (ca.SX.sym("x0", self.nx), ca.SX.sym("U", self.nu, N), ca.SX.sym("W", self.nx, N),
+                ca.SX.sym("lo", self.nx), ca.SX.sym("hi", self.nx))
+
     def window(self, N, n_out):
         """``trajectory(N)`` plus ``h`` and ``dh/dx`` at the first ``n_out`` nodes, in one call.
 
@@ -133,11 +138,7 @@ class Model:
         """
         key = ("win", N, n_out)
         if key not in self._traj_cache:
-            x0 = ca.SX.sym("x0", self.nx)
-            U = ca.SX.sym("U", self.nu, N)
-            W = ca.SX.sym("W", self.nx, N)
-            lo = ca.SX.sym("lo", self.nx)
-            hi = ca.SX.sym("hi", self.nx)
+            x0, U, W, lo, hi = self._window_symbols(N)
             X, Fv, A, B = self.trajectory(N)(x0, U, W, lo, hi)
             Yh, C = self.outputs(n_out)(X[:, :n_out]) if n_out else (ca.SX(self.ny, 0), ca.SX(self.ny, 0))
             outs = [X, Fv, A, B, Yh, C]
@@ -167,11 +168,7 @@ class Model:
         """
         key = ("traj", N)
         if key not in self._traj_cache:
-            x0 = ca.SX.sym("x0", self.nx)
-            U = ca.SX.sym("U", self.nu, N)
-            W = ca.SX.sym("W", self.nx, N)
-            lo = ca.SX.sym("lo", self.nx)
-            hi = ca.SX.sym("hi", self.nx)
+            x0, U, W, lo, hi = self._window_symbols(N)
             fab = ca.Function("fab", [self.x_sym, self.u_sym],
                               [self.F_expr, ca.jacobian(self.F_expr, self.x_sym),
                                ca.jacobian(self.F_expr, self.u_sym)])

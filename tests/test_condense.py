@@ -6,6 +6,7 @@ import pytest
 import rtmhempc as rm
 from rtmhempc.condense import Condenser
 from rtmhempc.qp import OSQPBackend
+from rtmhempc.sparse import sparse_ltv_problem
 
 from conftest import TIGHT_OSQP
 
@@ -19,47 +20,11 @@ def _problem():
 
 
 def _sparse_solution(p, ne, x0bar, wbar, ubar, Y, Ua, prior, Pinv, u_prev, mask):
-    """The same LTV QP with the states as variables, linearised independently."""
-    m, Nc = p.model, p.Nc
-    nx, nu = m.nx, m.nu
-    N = ne + Nc
-    Uall = np.vstack([Ua, ubar])
-    Wall = np.vstack([wbar, np.zeros((Nc, nx))])
-    xb = [x0bar]
-    for n in range(N):
-        xb.append(np.asarray(m.F(xb[n], Uall[n])).ravel() + Wall[n])
-    x = cp.Variable((N + 1, nx)); w = cp.Variable((ne, nx)) if ne else None; u = cp.Variable((Nc, nu))
-    cons, psiE, psiC = [], 0, 0
-    for n in range(N):
-        A = np.asarray(m.F_x(xb[n], Uall[n])); B = np.asarray(m.F_u(xb[n], Uall[n]))
-        Fb = np.asarray(m.F(xb[n], Uall[n])).ravel()
-        if n < ne:
-            cons.append(x[n + 1] == Fb + A @ (x[n] - xb[n]) + w[n])
-        else:
-            i = n - ne
-            cons.append(x[n + 1] == Fb + A @ (x[n] - xb[n]) + B @ (u[i] - ubar[i]))
-    psiE += cp.quad_form(x[0] - prior, Pinv)
-    for j in range(ne):
-        psiE += cp.quad_form(w[j], p.Qe)
-        cons += [w[j] >= p.w_bounds.lower, w[j] <= p.w_bounds.upper]
-    for j in range(ne + 1):
-        C = np.asarray(m.h_x(xb[j])); hb = np.asarray(m.h(xb[j])).ravel()
-        v = cp.multiply(mask[j].astype(float), np.where(mask[j], Y[j], 0.0) - hb - C @ (x[j] - xb[j]))
-        psiE += cp.quad_form(v, p.Re)
-        if mask[j].all():
-            cons += [v >= p.v_bounds.lower, v <= p.v_bounds.upper]
-    for i in range(Nc):
-        psiC += cp.quad_form(x[ne + i] - p.x_ref, p.Qc) + cp.quad_form(u[i] - p.u_ref, p.Rc)
-        cons += [u[i] >= p.u_bounds.lower, u[i] <= p.u_bounds.upper]
-        du = u[i] - (u[i - 1] if i else u_prev)
-        cons += [du >= p.du_bounds.lower, du <= p.du_bounds.upper]
-    psiC += cp.quad_form(x[N] - p.x_ref, p.S)
-    cons += [x >= np.tile(p.x_bounds.lower, (N + 1, 1)), x <= np.tile(p.x_bounds.upper, (N + 1, 1))]
-    cons += [x[N] >= p.terminal_bounds.lower, x[N] <= p.terminal_bounds.upper]
-    prob = cp.Problem(cp.Minimize(p.phi * psiE + (1 - p.phi) * psiC), cons)
+    """The same LTV QP with the states as variables, linearised independently (rtmhempc.sparse)."""
+    prob, x, w, u = sparse_ltv_problem(p, ne, x0bar, wbar, ubar, Y, Ua, prior, Pinv, u_prev, mask)
     prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
     assert prob.status == "optimal"
-    return x.value[0], (w.value if ne else np.zeros((0, nx))), u.value, x.value
+    return x.value[0], (w.value if ne else np.zeros((0, 2))), u.value, x.value
 
 
 @pytest.mark.parametrize("ne,missing", [(4, False), (2, False), (0, False), (4, True)])

@@ -23,6 +23,16 @@ enum { RTM_ROW_XE = 0, RTM_ROW_XC, RTM_ROW_XT, RTM_ROW_V, RTM_ROW_W, RTM_ROW_U, 
 
 #define RTM_NNODE (RTM_NE + RTM_NC + 1)
 
+/* short names for the runtime's own .c files (not exported: the public header does not include this) */
+#define NX RTM_NX
+#define NU RTM_NU
+#define NY RTM_NY
+#define NE RTM_NE
+#define NC RTM_NC
+#define NZ RTM_NZ
+#define IW0 RTM_IW0
+#define IU0 RTM_IU0
+
 /* ---- constant data (<prefix>data.c) ---- */
 extern const real RTM(d_LP)[RTM_NX * RTM_NX];     /* sqrt(P0^-1) */
 extern const real RTM(d_LQe)[RTM_NX * RTM_NX];

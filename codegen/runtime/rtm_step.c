@@ -13,15 +13,6 @@
 #include <math.h>
 #include "rtm_internal.h"
 
-#define NX RTM_NX
-#define NU RTM_NU
-#define NY RTM_NY
-#define NE RTM_NE
-#define NC RTM_NC
-#define NZ RTM_NZ
-#define IW0 RTM_IW0
-#define IU0 RTM_IU0
-
 static struct {
     int initialised;
     int k;
