@@ -162,12 +162,17 @@ class Problem:
         Weight of the maximised future disturbances (``"worst_case"`` only).
     arrival : {"fixed", "ekf", "adaptive"}
         Arrival-cost update (DESIGN §5).
+    nominal_bounds : (lower, upper), optional
+        Box the nominal rollout (the linearisation point) is held in; it
+        constrains nothing in the QP. Default: ``x_bounds``, else +-1e6. Give
+        one for an unstable model without state bounds, whose rollout over a
+        long horizon would otherwise reach absurd linearisation points.
     """
 
     def __init__(self, model, Ne, Nc, phi, P0, Qe, Re, Qc, Rc, S,
                  x_bounds=None, u_bounds=None, du_bounds=None, w_bounds=None, v_bounds=None,
                  x_ref=None, u_ref=None, disturbance="none", Qwc=None, arrival="fixed",
-                 terminal_bounds=None, arrival_options=None):
+                 terminal_bounds=None, arrival_options=None, nominal_bounds=None):
         if not isinstance(model, Model):
             raise TypeError(f"model must be an rtmhempc.Model, got {type(model).__name__}")
         self.model = model
@@ -192,6 +197,7 @@ class Problem:
         self.w_bounds = _bounds("w_bounds", w_bounds, nx)
         self.v_bounds = _bounds("v_bounds", v_bounds, ny)
         self.terminal_bounds = _bounds("terminal_bounds", terminal_bounds, nx)
+        self.nominal_bounds = _bounds("nominal_bounds", nominal_bounds, nx)
         for nm, b in (("x_ref", self.x_bounds), ("u_ref", self.u_bounds)):
             ref = self.x_ref if nm == "x_ref" else self.u_ref
             if b is not None and not b.contains(ref):
@@ -231,12 +237,13 @@ class Problem:
         self.P0_inv = np.linalg.inv(self.P0)
 
     def state_box(self):
-        """``(lo, hi)`` that nominal rollouts are held in: the state bounds, else +-1e6.
+        """``(lo, hi)`` that nominal rollouts are held in: ``nominal_bounds``, else the
+        state bounds, else +-1e6.
 
         A linearisation point of an unstable model must stay finite; inside
         the state bounds holding changes nothing.
         """
-        xb, big = self.x_bounds, np.full(self.model.nx, 1e6)
+        xb, big = self.nominal_bounds or self.x_bounds, np.full(self.model.nx, 1e6)
         if xb is None:
             return -big, big
         return np.maximum(xb.lower, -big), np.minimum(xb.upper, big)
@@ -262,7 +269,8 @@ class Problem:
                     w_bounds=self.w_bounds, v_bounds=self.v_bounds, x_ref=self.x_ref,
                     u_ref=self.u_ref, disturbance=self.disturbance, Qwc=self.Qwc,
                     arrival=self.arrival, terminal_bounds=self.terminal_bounds,
-                    arrival_options=self.arrival_options or None)
+                    arrival_options=self.arrival_options or None,
+                    nominal_bounds=self.nominal_bounds)
         args.update(changes)
         return Problem(**args)
 

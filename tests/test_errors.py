@@ -142,3 +142,13 @@ def test_cli_reports_errors(capsys):
     from rtmhempc.cli import main
     assert main(["demo", "--Ne", "-1", "--steps", "2", "--out", "/tmp"]) == 2
     assert "Ne must be >= 0" in capsys.readouterr().err
+
+
+def test_nominal_bounds_hold_the_linearisation_point_only():
+    p = problem(nominal_bounds=(-2, 2))
+    lo, hi = p.state_box()
+    assert lo.tolist() == [-2, -2] and hi.tolist() == [2, 2] and p.x_bounds is None
+    assert problem(x_bounds=(-5, 5)).state_box()[1].tolist() == [5, 5]
+    assert problem().state_box()[1].tolist() == [1e6, 1e6]
+    with pytest.raises(ValueError, match="nominal_bounds: lower bound"):
+        problem(nominal_bounds=(1, -1))
