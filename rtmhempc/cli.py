@@ -1,4 +1,4 @@
-"""Command line: ``rtmhempc demo | validate | ...``.
+"""rtmhempc: simultaneous MHE-MPC as one LTV QP per step, generated as static C.
 
 Each sub-command lives in its own ``_add_<name>(sub)`` function that
 registers a parser and its handler; ``main`` only dispatches.

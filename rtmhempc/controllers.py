@@ -180,6 +180,8 @@ class _LTVSolver:
                          self.x0bar, c.problem.P0_inv, self.ubar[0] if c.Nc else np.zeros(c.nu),
                          self.x0bar if c.pin else None)
             self.backend.prepare(qp)
+            sc, backend = self._soft_solver()   # the softened QP's workspace too: no set-up mid-run
+            backend.prepare(sc.soften(qp))
 
     def split(self, z, ne):
         c = self.cond
@@ -222,20 +224,23 @@ class _LTVSolver:
                 break
         return z, qp, res, it + 1, iters, solve_time
 
-    def _solve_soft(self, qp, hard):
-        """Solve the softened QP of ``qp`` (see :mod:`rtmhempc.soft`); None if it fails too."""
-        from .qp import QPResult
-        from .soft import SoftCondenser
-
+    def _soft_solver(self):
+        """The softened QP's condenser and back end (created once)."""
         if self.soft is None:
-            from .soft import SOFT_OSQP
+            from .soft import SOFT_OSQP, SoftCondenser
 
             sc = SoftCondenser(self.cond)
             solver, options = self._solver_args
             if solver == "osqp":
                 options = dict(options or {}, **SOFT_OSQP)
             self.soft = (sc, make_backend(sc, solver, options))
-        sc, backend = self.soft
+        return self.soft
+
+    def _solve_soft(self, qp, hard):
+        """Solve the softened QP of ``qp`` (see :mod:`rtmhempc.soft`); None if it fails too."""
+        from .qp import QPResult
+
+        sc, backend = self._soft_solver()
         sq = sc.soften(qp)
         x0 = np.concatenate([self.cond.warm_primal(qp), np.zeros(2 * sc.ns)])
         res = backend.solve(sq, x0, None)

@@ -125,12 +125,13 @@ def test_true_state_outside_X_softened(cls):
 
 
 def test_soft_qp_not_used_when_feasible():
-    """The feasible default path is untouched: no slack QP is ever built."""
+    """The feasible default path is untouched: the slack QP (set up at construction, so a
+    softened step never pays for a set-up) is never solved."""
     p = vdp(v_bounds=(-0.5, 0.5))
     ctrl = rm.SimultaneousController(p, [0.0, 0.0])
+    assert ctrl.solver.soft[1].solver is not None
     X, U, XH, infos = run(ctrl, p.model, [1.0, -0.5], 40)
-    assert all(i.status == "ok" and i.violation == 0.0 for i in infos)
-    assert ctrl.solver.soft is None
+    assert all(i.status == "ok" and i.violation == 0.0 and "softened" not in i.faults for i in infos)
 
 
 def test_soft_qp_equals_hard_when_feasible():
