@@ -597,7 +597,7 @@ BUILD   ?= build
 
 PROJ  := runtime/rtm_condense.c runtime/rtm_step.c {prefix}data.c
 MODEL := {prefix}model.c
-QP    := osqp/{prefix}qp_workspace.c $(wildcard osqp/src/*.c)
+QP    := $(wildcard osqp/{prefix}*qp_workspace.c) $(wildcard osqp/src/*.c)
 OBJS  := $(addprefix $(BUILD)/,$(PROJ:.c=.o) $(MODEL:.c=.o) $(QP:.c=.o))
 
 all: $(BUILD)/lib{prefix}ctrl.a $(BUILD)/lib{prefix}ctrl.so $(BUILD)/example
@@ -630,7 +630,8 @@ project({prefix}ctrl C)
 set(CMAKE_C_STANDARD 99)
 set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 file(GLOB OSQP_SRC ${{CMAKE_CURRENT_SOURCE_DIR}}/osqp/src/*.c)
-set(QP_SRC ${{CMAKE_CURRENT_SOURCE_DIR}}/osqp/{prefix}qp_workspace.c ${{OSQP_SRC}})
+file(GLOB WS_SRC ${{CMAKE_CURRENT_SOURCE_DIR}}/osqp/{prefix}*qp_workspace.c)
+set(QP_SRC ${{WS_SRC}} ${{OSQP_SRC}})
 set(PROJ_SRC runtime/rtm_condense.c runtime/rtm_step.c {prefix}data.c)
 add_library({prefix}ctrl STATIC ${{PROJ_SRC}} {prefix}model.c ${{QP_SRC}})
 target_include_directories({prefix}ctrl PUBLIC . runtime osqp osqp/inc/public osqp/inc/private)
