@@ -16,8 +16,12 @@ from .condense import INF
 
 __all__ = ["QPResult", "OSQPBackend", "QpsolversBackend", "make_backend", "OSQP_DEFAULTS"]
 
+# scaling=0: OSQP re-runs its Ruiz equilibration on every matrix update (28 % of a generated
+# step on the host); on the paper's examples the unscaled condensed QPs also need as many or
+# fewer iterations (van der Pol eps=1: p95 30 vs 70, max 40 vs 450; eps=3, Ne=20, Nc=35:
+# median 420 vs 745), measured with rm.closed_loop over 2-3 seeds.
 OSQP_DEFAULTS = dict(eps_abs=1e-6, eps_rel=1e-6, max_iter=4000, polishing=False,
-                     warm_starting=True, verbose=False, check_termination=10)
+                     warm_starting=True, verbose=False, check_termination=10, scaling=0)
 
 
 @dataclass
@@ -51,6 +55,7 @@ class OSQPBackend:
         self._osqp = osqp
         self.condenser = condenser
         self.options = dict(OSQP_DEFAULTS)
+        self.options.update(getattr(condenser, "osqp_defaults", {}))   # a QP family's own needs
         self.options.update(options or {})
         self.solver = None
 

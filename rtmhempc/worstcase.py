@@ -191,6 +191,9 @@ class WorstCaseCondenser(FixedPattern):
             for a in ("A_rows", "A_cols", "A_indptr", "P_rows", "P_cols", "P_indptr"):
                 setattr(self, a, getattr(base, a))
             return
+        # the dual QP in (z, w, lam+, lam-) mixes very different scales: it needs OSQP's
+        # equilibration, which the plain condensed QP does without (qp.OSQP_DEFAULTS)
+        self.osqp_defaults = {"scaling": 10}
         wb = problem.w_bounds
         lo = np.tile(wb.lower, Nc)
         up = np.tile(wb.upper, Nc)
