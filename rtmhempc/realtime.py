@@ -306,6 +306,13 @@ def _accepts_u_applied(controller):
         return False
 
 
+
+def _policy_input(overrun, plan, plan_age, u_cur):
+    """The input an overrun policy applies: the plan's element ``plan_age`` or the last one held."""
+    if overrun == "plan" and plan is not None and len(plan):
+        return plan[min(plan_age, len(plan) - 1)].copy()
+    return u_cur.copy()
+
 def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=0.0,
         overrun="hold", w=None, v=None, seed=0, dt_max=None, spin=5e-4, live=False,
         live_every=0.25, warmup=True, skip_late=True, clock=time.perf_counter, sleep=time.sleep, progress=None):
@@ -429,10 +436,7 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
             deadline = ts + (latency if latency > 0 else period)
             skipped[k] = miss[k] = True
             plan_age += 1
-            if overrun == "plan" and plan is not None and len(plan):
-                u_applied = plan[min(plan_age, len(plan) - 1)].copy()
-            else:
-                u_applied = u_cur.copy()
+            u_applied = _policy_input(overrun, plan, plan_age, u_cur)
             t_apply = plant.schedule(deadline, u_applied)
             u_cur = u_applied
             T["start"][k] = T["call"][k] = T["done"][k] = np.nan
@@ -475,10 +479,7 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
         else:
             miss[k] = True
             plan_age += 1
-            if overrun == "plan" and plan is not None and len(plan):
-                u_applied = plan[min(plan_age, len(plan) - 1)].copy()
-            else:
-                u_applied = u_cur.copy()
+            u_applied = _policy_input(overrun, plan, plan_age, u_cur)
             t_apply = plant.schedule(deadline, u_applied)
             pol = overrun
             if informs:
