@@ -147,10 +147,16 @@ class _Window:
 
 
 def _finite_qp(qp):
-    """True when the condensed QP data is finite (bounds may be +-INF = 1e30)."""
-    return bool(np.all(np.isfinite(qp.H)) and np.all(np.isfinite(qp.g))
-                and np.all(np.isfinite(qp.A)) and not np.any(np.isnan(qp.l))
-                and not np.any(np.isnan(qp.u)))
+    """True when the condensed QP data is usable: H, g, A finite, bounds not NaN and
+    ``l <= u`` once clipped to +-INF (what the solver sees; huge but finite entries are
+    left to OSQP's equilibration, which copes with them better than a fallback)."""
+    from .condense import INF
+
+    if not (np.all(np.isfinite(qp.H)) and np.all(np.isfinite(qp.g)) and np.all(np.isfinite(qp.A))):
+        return False
+    if np.any(np.isnan(qp.l)) or np.any(np.isnan(qp.u)):
+        return False
+    return bool(np.all(np.maximum(qp.l, -INF) <= np.minimum(qp.u, INF)))
 
 
 class _LTVSolver:

@@ -16,12 +16,13 @@ from .condense import INF
 
 __all__ = ["QPResult", "OSQPBackend", "QpsolversBackend", "make_backend", "OSQP_DEFAULTS"]
 
-# scaling=0: OSQP re-runs its Ruiz equilibration on every matrix update (28 % of a generated
-# step on the host); on the paper's examples the unscaled condensed QPs also need as many or
-# fewer iterations (van der Pol eps=1: p95 30 vs 70, max 40 vs 450; eps=3, Ne=20, Nc=35:
-# median 420 vs 745), measured with rm.closed_loop over 2-3 seeds.
+# scaling=2: OSQP re-runs its Ruiz equilibration on every matrix update (10 passes: 28 % of a
+# generated step on the host). Without it (0) the step is cheapest but ill-conditioned long
+# horizons of unstable models fail (cubic S02, Nc = 70: 2/12 and 0/12 runs regulated against
+# 5/12 and 3/12 with 10 passes); 2 passes keep that robustness (4/12, 7/12) and van der Pol's
+# iteration counts, at a C step of 0.23 ms instead of 0.30 (0 passes: 0.20 ms).
 OSQP_DEFAULTS = dict(eps_abs=1e-6, eps_rel=1e-6, max_iter=4000, polishing=False,
-                     warm_starting=True, verbose=False, check_termination=10, scaling=0)
+                     warm_starting=True, verbose=False, check_termination=10, scaling=2)
 
 
 @dataclass
@@ -75,14 +76,22 @@ class OSQPBackend:
 
     def solve(self, qp, x0=None, y0=None):
         Px, Ax = self.condenser.values(qp)
-        if self.solver is None:
-            self.prepare(qp)
-        else:
-            self.solver.update(q=qp.g, l=qp.l, u=qp.u, Px=Px, Ax=Ax)
-        if x0 is not None:
-            self.solver.warm_start(x=x0, y=y0 if y0 is not None else np.zeros(len(qp.l)))
         t0 = time.perf_counter()
-        res = self.solver.solve(raise_error=False)
+        if np.any(np.maximum(qp.l, -INF) > np.minimum(qp.u, INF)):
+            # OSQP would print an error and keep the previous vectors: never solve stale data
+            return QPResult(np.full(len(qp.g), np.nan), np.zeros(len(qp.l)), "failed", 0, 0.0)
+        try:
+            if self.solver is None:
+                self.prepare(qp)
+            else:
+                self.solver.update(q=qp.g, l=qp.l, u=qp.u, Px=Px, Ax=Ax)
+            if x0 is not None:
+                self.solver.warm_start(x=x0, y=y0 if y0 is not None else np.zeros(len(qp.l)))
+            t0 = time.perf_counter()
+            res = self.solver.solve(raise_error=False)
+        except self._osqp.OSQPException:   # data OSQP refuses (e.g. not quasi-definite): a failed solve
+            return QPResult(np.full(len(qp.g), np.nan), np.zeros(len(qp.l)), "failed", 0,
+                            time.perf_counter() - t0)
         dt = time.perf_counter() - t0
         status = _OSQP_STATUS.get(res.info.status, "failed")
         x = np.asarray(res.x, float)

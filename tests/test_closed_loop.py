@@ -107,3 +107,17 @@ def test_nonfinite_measurement_is_dropped_not_fatal(vdp_problem):
         u = c.step(y)
         assert np.all(np.isfinite(u)) and abs(u[0]) <= 5
     assert c.last.status == "ok"
+
+
+def test_osqp_refusing_the_data_is_a_failed_solve_not_an_exception(vdp_problem):
+    from rtmhempc.condense import Condenser
+    from rtmhempc.qp import OSQPBackend
+
+    cond = Condenser(vdp_problem)
+    qp = cond.build(0, np.zeros(2), np.zeros((0, 2)), np.zeros((vdp_problem.Nc, 1)), np.zeros((1, 1)),
+                    np.zeros((0, 1)), np.zeros(2), np.eye(2), np.zeros(1))
+    be = OSQPBackend(cond)
+    assert be.solve(qp).ok
+    qp.l[0], qp.u[0] = 1.0, -1.0          # l > u: OSQP refuses the update
+    res = be.solve(qp)
+    assert res.status == "failed" and not res.ok

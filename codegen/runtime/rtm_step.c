@@ -166,11 +166,12 @@ static int map_qp_status(OSQPInt flag, OSQPInt val)
 }
 
 static int finite_qp(void)
-{   /* _finite_qp: H, g, A finite, bounds not NaN (+-INF allowed) */
+{   /* _finite_qp: H, g, A finite, bounds not NaN, l <= u (already clipped to +-INF) */
     for (int i = 0; i < RTM_NNZP; ++i) if (!isfinite(QP.Px[i])) return 0;
     for (int i = 0; i < RTM_NNZA; ++i) if (!isfinite(QP.Ax[i])) return 0;
     for (int i = 0; i < NZ; ++i) if (!isfinite(QP.g[i])) return 0;
-    for (int r = 0; r < RTM_M; ++r) if (isnan(QP.l[r]) || isnan(QP.u[r])) return 0;
+    for (int r = 0; r < RTM_M; ++r)
+        if (isnan(QP.l[r]) || isnan(QP.u[r]) || QP.l[r] > QP.u[r]) return 0;
     return 1;
 }
 
