@@ -107,14 +107,10 @@ def _example_setup(example, rate, Ne=None, Nc=None):
 
 
 def _make_controller(kind, problem, prior, build_dir=None):
-    import rtmhempc as rm
+    from .nlp import METHODS, make_controller
 
-    if kind == "simultaneous":
-        return rm.SimultaneousController(problem, prior)
-    if kind == "independent":
-        return rm.IndependentController(problem, prior)
-    if kind == "nlp":
-        return rm.NLPController(problem, prior)
+    if kind in METHODS:
+        return make_controller(kind, problem, prior)
     import tempfile
     from . import codegen
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from .controllers import _Base
 
-__all__ = ["NLPController", "IPOPT_DEFAULTS"]
+__all__ = ["NLPController", "IPOPT_DEFAULTS", "make_controller", "METHODS"]
 
 IPOPT_DEFAULTS = {"print_level": 0, "sb": "yes", "tol": 1e-10, "acceptable_tol": 1e-8,
                   "max_iter": 500}
@@ -235,3 +235,17 @@ class NLPController(_Base):
         self._plan = U.copy()
         return self._finish(t0, u, X[ne].copy(), status, str(stats.get("return_status")),
                             int(stats.get("iter_count", 0)), 1, st, costs, faults)
+
+
+#: names accepted by :func:`make_controller`
+METHODS = ("simultaneous", "independent", "nlp")
+
+
+def make_controller(method, problem, x_prior, **options):
+    """``SimultaneousController`` / ``IndependentController`` / ``NLPController`` by name."""
+    from .controllers import IndependentController, SimultaneousController
+
+    classes = dict(zip(METHODS, (SimultaneousController, IndependentController, NLPController)))
+    if method not in classes:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    return classes[method](problem, x_prior, **options)

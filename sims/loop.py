@@ -20,21 +20,11 @@ import time
 
 import numpy as np
 
-import rtmhempc as rm
+from rtmhempc.nlp import METHODS, make_controller   # noqa: F401  (re-exported for the examples)
 
 __all__ = ["METHODS", "make_controller", "run_loop"]
 
-METHODS = ("simultaneous", "independent", "nlp")
 
-
-def make_controller(method, problem, x_prior):
-    if method == "simultaneous":
-        return rm.SimultaneousController(problem, x_prior)
-    if method == "independent":
-        return rm.IndependentController(problem, x_prior)
-    if method == "nlp":
-        return rm.NLPController(problem, x_prior)
-    raise ValueError(f"method must be one of {METHODS}, got {method!r}")
 
 
 def run_loop(ctrl, x0, steps, w, v, rng, diverge_at=np.inf, plan_states=False):
