@@ -41,20 +41,26 @@ def _run_demo(args):
     print(f"van der Pol, eps={args.eps}, Ne={p.Ne}, Nc={p.Nc}, phi={p.phi}, Ts={p.model.Ts}s, "
           f"{args.steps} samples; x0={args.x0}, prior={args.prior}; w~U(0,0.25), v~U(0,0.025)")
     rep = validate(p, args.x0, args.prior, steps=args.steps, seed=args.seed, w=w, v=v, progress=True)
-    return _report(rep, args, "demo.png")
+    return _validation_report(rep, args, "demo.png")
 
 
-def _report(rep, args, png_name):
-    """Print a validation report's table, save its plot and (optionally) its JSON."""
-    from .validate import save_json
-
-    print(rep.table())
-    os.makedirs(args.out, exist_ok=True)
-    print(f"plot: {rep.plot(os.path.join(args.out, png_name))}")
+def _report(table, plots, args, save_json):
+    """Print a command's table and plot paths; write its JSON report when asked."""
+    print(table)
+    for pth in plots:
+        print(f"plot: {pth}")
     if args.json:
-        save_json(rep, args.json)
+        save_json(args.json)
         print(f"json: {args.json}")
     return 0
+
+
+def _validation_report(rep, args, png_name):
+    from .validate import save_json
+
+    os.makedirs(args.out, exist_ok=True)
+    return _report(rep.table(), [rep.plot(os.path.join(args.out, png_name))], args,
+                   lambda path: save_json(rep, path))
 
 
 def _add_demo(sub):
@@ -81,7 +87,7 @@ def _run_validate(args):
         x0, prior = args.x0[:1] if len(args.x0) != 1 else args.x0, args.prior[:1]
     rep = validate(p, x0, prior, steps=args.steps, seed=args.seed, w=w, v=v,
                    sqp_iterations=args.sqp_iterations, progress=True)
-    return _report(rep, args, "validate.png")
+    return _validation_report(rep, args, "validate.png")
 
 
 def _add_validate(sub):
@@ -133,14 +139,9 @@ def _run_realtime(args):
         res = realtime.run(ctrl, x0=x0, rate=args.rate, duration=args.duration, latency=args.latency,
                            overrun=args.overrun, w=w if args.noise else None,
                            v=v if args.noise else None, seed=args.seed, live=args.live)
-    print(res.table())
     os.makedirs(args.out, exist_ok=True)
     png = res.plot(os.path.join(args.out, f"realtime_{args.example}_{args.controller}.png"))
-    print(f"plot: {png}")
-    if args.json:
-        res.save_json(args.json)
-        print(f"json: {args.json}")
-    return 0
+    return _report(res.table(), [png], args, res.save_json)
 
 
 def _add_realtime(sub):
@@ -219,13 +220,8 @@ def _run_design(args):
                                 est_steps=args.est_steps, Ne=args.Ne, Nc=args.Nc, seed=args.seed,
                                 delta=args.delta, delta_w=args.delta_w, Qwc=args.qwc,
                                 w_max=args.w_max, out=args.out)
-    print(design.table(res))
-    for pth in res.get("plots", []):
-        print(f"plot: {pth}")
-    if args.json:
-        design.save_json(res, args.json)
-        print(f"json: {args.json}")
-    return 0
+    return _report(design.table(res), res.get("plots", []), args,
+                   lambda path: design.save_json(res, path))
 
 
 def _add_design(sub):
