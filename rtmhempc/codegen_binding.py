@@ -117,8 +117,9 @@ class CController:
         self._u = np.zeros(m.nu, self._dtype)
         self._ua = np.zeros(m.nu, self._dtype)
         self._psi = np.zeros(2, self._dtype)
-        self.reset(gen.x_prior if x_prior is None else x_prior,
-                   np.zeros(m.nu) if u_prev is None else u_prev)
+        self.x_prior0 = _vector_arg("x_prior", gen.x_prior if x_prior is None else x_prior, m.nx)
+        self.u_prev0 = np.zeros(m.nu) if u_prev is None else _vector_arg("u_prev", u_prev, m.nu)
+        self.reset()
 
     def _ptr(self, a):
         return a.ctypes.data_as(ctypes.POINTER(self._real))
@@ -132,15 +133,15 @@ class CController:
         return self._f["status_message"](int(status)).decode()
 
     def reset(self, x_prior=None, u_prev=None):
-        """Start again from sample 0 (defaults as in the Python controllers)."""
+        """Start again from sample 0, with a new prior and ``u_{-1}`` (default: the initial ones)."""
         m = self.model
-        x_prior = self._read("prior", m.nx) if x_prior is None else \
-            _vector_arg("x_prior", x_prior, m.nx)
+        x_prior = self.x_prior0 if x_prior is None else _vector_arg("x_prior", x_prior, m.nx)
         if not np.all(np.isfinite(x_prior)):
             raise ValueError("x_prior must be finite")
-        u_prev = self._read("u_last", m.nu) if u_prev is None else _vector_arg("u_prev", u_prev, m.nu)
+        u_prev = self.u_prev0 if u_prev is None else _vector_arg("u_prev", u_prev, m.nu)
         if not np.all(np.isfinite(u_prev)):
             raise ValueError("u_prev must be finite")
+        self.x_prior0, self.u_prev0 = np.array(x_prior, float), np.array(u_prev, float)
         xp = np.asarray(x_prior, self._dtype).copy()
         up = np.asarray(u_prev, self._dtype).copy()
         self._f["init"](self._ptr(xp), self._ptr(up))

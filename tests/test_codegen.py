@@ -107,6 +107,9 @@ def test_binding_api_closed_loop(vdp_double):
     c.reset([0.0, 0.0], [0.0])
     cl2 = rm.closed_loop(c, [1.5, -1.0], 60)
     assert np.allclose(cl.u, cl2.u, rtol=0, atol=1e-9)  # reset repeats the run (to round-off)
+    c.reset()                                           # no arguments: back to the last given ones
+    cl3 = rm.closed_loop(c, [1.5, -1.0], 60)
+    assert np.allclose(cl.u, cl3.u, rtol=0, atol=1e-9)
     assert c.status_message(1).startswith("fallback")
     with pytest.raises(ValueError, match="y has shape"):
         c.step([1.0, 2.0])
