@@ -14,7 +14,8 @@ import numpy as np
 
 from .condense import INF
 
-__all__ = ["QPResult", "OSQPBackend", "QpsolversBackend", "make_backend", "OSQP_DEFAULTS"]
+__all__ = ["QPResult", "OSQPBackend", "QpsolversBackend", "make_backend", "OSQP_DEFAULTS",
+           "unconstrained_minimiser"]
 
 # scaling=2: OSQP re-runs its Ruiz equilibration on every matrix update (10 passes: 28 % of a
 # generated step on the host). Without it (0) the step is cheapest but ill-conditioned long
@@ -23,6 +24,41 @@ __all__ = ["QPResult", "OSQPBackend", "QpsolversBackend", "make_backend", "OSQP_
 # iteration counts, at a C step of 0.23 ms instead of 0.30 (0 passes: 0.20 ms).
 OSQP_DEFAULTS = dict(eps_abs=1e-6, eps_rel=1e-6, max_iter=4000, polishing=False,
                      warm_starting=True, verbose=False, check_termination=10, scaling=2)
+
+
+def unconstrained_minimiser(qp):
+    """``-H^-1 g`` when it satisfies ``l <= A z <= u``, else None.
+
+    For a convex QP whose unconstrained minimiser is feasible, that minimiser
+    *is* the solution (KKT with all multipliers zero): one Cholesky factorisation
+    of the condensed Hessian (upper triangle, as the C runtime) instead of ADMM
+    iterations. None when H is not positive definite or any bound is active
+    or violated, and then the QP goes to the solver as usual.
+    """
+    from scipy.linalg import LinAlgError, cho_factor, cho_solve
+
+    try:
+        z = -cho_solve(cho_factor(qp.H, lower=False, check_finite=False), qp.g, check_finite=False)
+    except (LinAlgError, ValueError):
+        return None
+    if not np.all(np.isfinite(z)):
+        return None
+    Az = qp.A @ z
+    return z if np.all(Az >= qp.l) and np.all(Az <= qp.u) else None
+
+
+def _unconstrained_result(qp, t0):
+    z = unconstrained_minimiser(qp)
+    if z is None:
+        return None
+    return QPResult(z, np.zeros(len(qp.l)), "solved", 0, time.perf_counter() - t0)
+
+
+def _pop_unconstrained_first(options, default):
+    flag = options.pop("unconstrained_first", default)
+    if not isinstance(flag, (bool, np.bool_)):
+        raise TypeError(f"solver_options: unconstrained_first must be True or False, got {flag!r}")
+    return bool(flag)
 
 
 @dataclass
@@ -46,7 +82,12 @@ _OSQP_STATUS = {"solved": "solved", "solved inaccurate": "solved_inaccurate",
 
 
 class OSQPBackend:
-    """Persistent OSQP workspace with the condenser's fixed pattern."""
+    """Persistent OSQP workspace with the condenser's fixed pattern.
+
+    ``options`` are OSQP settings plus ``unconstrained_first`` (default True):
+    try :func:`unconstrained_minimiser` first and call OSQP only when a bound
+    is active (the result then has 0 iterations).
+    """
 
     name = "osqp"
 
@@ -58,6 +99,7 @@ class OSQPBackend:
         self.options = dict(OSQP_DEFAULTS)
         self.options.update(getattr(condenser, "osqp_defaults", {}))   # a QP family's own needs
         self.options.update(options or {})
+        self.unconstrained_first = _pop_unconstrained_first(self.options, True)
         self.solver = None
 
     def reset(self):
@@ -80,6 +122,12 @@ class OSQPBackend:
         if np.any(np.maximum(qp.l, -INF) > np.minimum(qp.u, INF)):
             # OSQP would print an error and keep the previous vectors: never solve stale data
             return QPResult(np.full(len(qp.g), np.nan), np.zeros(len(qp.l)), "failed", 0, 0.0)
+        if self.unconstrained_first:
+            res = _unconstrained_result(qp, t0)
+            if res is not None:
+                if self.solver is None:
+                    self.prepare(qp)
+                return res
         try:
             if self.solver is None:
                 self.prepare(qp)
@@ -102,7 +150,11 @@ class OSQPBackend:
 
 
 class QpsolversBackend:
-    """Any qpsolvers back end on the same condensed QP (no warm workspace)."""
+    """Any qpsolvers back end on the same condensed QP (no warm workspace).
+
+    ``options`` go to the solver; ``unconstrained_first`` (default False here:
+    comparisons time the solver) works as in :class:`OSQPBackend`.
+    """
 
     def __init__(self, condenser, solver, options=None):
         import qpsolvers
@@ -114,6 +166,7 @@ class QpsolversBackend:
         self.name = solver
         self.condenser = condenser
         self.options = dict(options or {})
+        self.unconstrained_first = _pop_unconstrained_first(self.options, False)
 
     def reset(self):
         pass
@@ -124,6 +177,10 @@ class QpsolversBackend:
     def solve(self, qp, x0=None, y0=None):
         import scipy.sparse as sp
 
+        if self.unconstrained_first:
+            res = _unconstrained_result(qp, time.perf_counter())
+            if res is not None:
+                return res
         lo, up = qp.l, qp.u
         eq = (lo == up)
         hi_rows = ~eq & (up < INF)

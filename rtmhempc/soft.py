@@ -52,7 +52,7 @@ __all__ = ["SoftCondenser", "SOFT_PENALTY", "SOFT_BLOCKS"]
 #: rho = SOFT_PENALTY * (largest weight of the problem)
 SOFT_PENALTY = 1e2
 #: OSQP settings of the softened workspace (over the controller's own)
-SOFT_OSQP = dict(eps_abs=1e-5, eps_rel=1e-5, max_iter=20000)
+SOFT_OSQP = dict(eps_abs=1e-5, eps_rel=1e-5, max_iter=20000, unconstrained_first=False)
 #: row blocks of the hard QP that are softened
 SOFT_BLOCKS = ("x_est", "x_ctl", "x_term", "v")
 

@@ -184,7 +184,8 @@ def test_huge_measurement_1e308_falls_back_bounded():
 
 def test_iteration_cap_fallback_and_recovery():
     p = vdp()
-    ctrl = rm.SimultaneousController(p, [0.0, 0.0])
+    # OSQP on every step (the unconstrained shortcut would skip the capped solves)
+    ctrl = rm.SimultaneousController(p, [0.0, 0.0], solver_options={"unconstrained_first": False})
     plant = p.model
     x = np.array([1.0, -0.5])
     u_prev = np.zeros(1)

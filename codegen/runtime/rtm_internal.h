@@ -23,6 +23,12 @@ enum { RTM_ROW_XE = 0, RTM_ROW_XC, RTM_ROW_XT, RTM_ROW_V, RTM_ROW_W, RTM_ROW_U, 
 
 #define RTM_NNODE (RTM_NE + RTM_NC + 1)
 
+#if RTM_USE_FLOAT
+#define RTM_SQRT sqrtf
+#else
+#define RTM_SQRT sqrt
+#endif
+
 /* short names for the runtime's own .c files (not exported: the public header does not include this) */
 #define NX RTM_NX
 #define NU RTM_NU

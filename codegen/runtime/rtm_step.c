@@ -280,6 +280,51 @@ static int solve_soft(int ne)
 }
 #endif
 
+#if RTM_UNCONSTRAINED_FIRST
+/* qp.unconstrained_minimiser: z = -H^-1 g with H = U'U (Cholesky in place of QP.H's upper
+ * triangle: nothing reads QP.H after this, OSQP gets QP.Px); 1 when l <= A z <= u, i.e. z
+ * is the QP's solution with all multipliers zero. */
+static int unconstrained(real *z)
+{
+    real *H = QP.H;
+    real az[RTM_MBUF];
+    for (int k = 0; k < NZ; ++k) {         /* right-looking, rows contiguous */
+        real *Hk = H + k * NZ;
+        real d = Hk[k];
+        if (!(d > 0)) return 0;
+        d = RTM_SQRT(d);
+        Hk[k] = d;
+        for (int j = k + 1; j < NZ; ++j) Hk[j] /= d;
+        for (int i = k + 1; i < NZ; ++i) {
+            const real a = Hk[i];
+            real *Hi = H + i * NZ;
+            for (int j = i; j < NZ; ++j) Hi[j] -= a * Hk[j];
+        }
+    }
+    for (int i = 0; i < NZ; ++i) z[i] = -QP.g[i];
+    for (int k = 0; k < NZ; ++k) {         /* U' y = -g */
+        const real *Hk = H + k * NZ;
+        const real yk = z[k] / Hk[k];
+        z[k] = yk;
+        for (int j = k + 1; j < NZ; ++j) z[j] -= Hk[j] * yk;
+    }
+    for (int i = NZ - 1; i >= 0; --i) {    /* U z = y */
+        const real *Hi = H + i * NZ;
+        real v = z[i];
+        for (int j = i + 1; j < NZ; ++j) v -= Hi[j] * z[j];
+        z[i] = v / Hi[i];
+    }
+    for (int i = 0; i < NZ; ++i)
+        if (!isfinite(z[i])) return 0;
+    for (int r = 0; r < RTM_M; ++r) az[r] = 0;
+    for (int c = 0; c < NZ; ++c)
+        for (int p = RTM(d_A_p)[c]; p < RTM(d_A_p)[c + 1]; ++p) az[RTM(d_A_i)[p]] += QP.Ax[p] * z[c];
+    for (int r = 0; r < RTM_M; ++r)
+        if (!(az[r] >= QP.l[r] && az[r] <= QP.u[r])) return 0;
+    return 1;
+}
+#endif
+
 /* advance(): a non-finite nominal is repaired like Python (nan -> 0, +-inf -> the box's
  * extreme, all nodes clipped into the box; z: non-finite -> 0) */
 static void repair_nominal(int nnode)
@@ -339,6 +384,12 @@ RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
     if (!finite_qp()) {                    /* overflowed linearisation: never hand it to OSQP */
         S.qp_status = RTM_QP_NONFINITE;
         ok = 0;
+#if RTM_UNCONSTRAINED_FIRST
+    } else if (unconstrained(S.z)) {       /* no bound active: the QP's solution without OSQP */
+        S.qp_status = RTM_QP_SOLVED;
+        ok = 1;
+        for (int r = 0; r < RTM_M; ++r) S.y_prev[r] = 0;
+#endif
     } else {
         flag = osqp_update_data_vec(solver, QP.g, QP.l, QP.u);
         if (!flag) flag = osqp_update_data_mat(solver, QP.Px, OSQP_NULL, RTM_NNZP,

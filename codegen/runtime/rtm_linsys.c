@@ -1,0 +1,189 @@
+/*
+ * rtm_linsys.c -- dense reduced-KKT solver for the hard QP's OSQP workspace
+ * (see rtm_linsys.h). Compiled to nothing unless RTM_LINSYS_DENSE.
+ *
+ * OSQP hands over its scaled P (upper triangle) and A through the owner
+ * workspace; rho per row follows OSQP's rho_vec (or the scalar rho).
+ * A is kept by rows in profile form (each row's column range stored densely,
+ * no index loads in the inner loops). Per factorisation:
+ * sum_r len(r)^2 / 2 + nz^3 / 6 multiply-adds; per solve: 2 sum_r len(r) + nz^2.
+ */
+#include <math.h>
+#include "rtm_internal.h"
+
+#if RTM_LINSYS_DENSE
+#include "rtm_linsys.h"
+
+/* row ranges of A's pattern and the CSC -> profile map, once (the pattern never changes) */
+static void build_rows(rtm_dense_linsys *s, const OSQPCscMatrix *A)
+{
+    const OSQPInt m = s->m, n = s->n;
+    int32_t total = 0;
+    for (OSQPInt r = 0; r < m; ++r) {
+        s->c0[r] = (int32_t)n;
+        s->c1[r] = 0;
+    }
+    for (OSQPInt j = 0; j < n; ++j)
+        for (OSQPInt p = A->p[j]; p < A->p[j + 1]; ++p) {
+            const OSQPInt r = A->i[p];
+            if (j < s->c0[r]) s->c0[r] = (int32_t)j;
+            if (j + 1 > s->c1[r]) s->c1[r] = (int32_t)(j + 1);
+        }
+    for (OSQPInt r = 0; r < m; ++r) {
+        if (s->c1[r] < s->c0[r]) s->c0[r] = s->c1[r] = 0;   /* empty row */
+        s->off[r] = total;
+        total += s->c1[r] - s->c0[r];
+    }
+    for (int32_t q = 0; q < total; ++q) s->prof[q] = 0;      /* gaps inside a range stay 0 */
+    for (OSQPInt j = 0; j < n; ++j)
+        for (OSQPInt p = A->p[j]; p < A->p[j + 1]; ++p) {
+            const OSQPInt r = A->i[p];
+            s->pos[p] = s->off[r] + (int32_t)j - s->c0[r];
+        }
+}
+
+static void load_rho(rtm_dense_linsys *s, const OSQPFloat *rho_vec, OSQPFloat rho_sc)
+{
+    for (OSQPInt r = 0; r < s->m; ++r) s->rho[r] = rho_vec ? rho_vec[r] : rho_sc;
+}
+
+/* L L' = P + sigma I + A' diag(rho) A; 0 on success, 1 if not positive definite */
+static OSQPInt factor(rtm_dense_linsys *s)
+{
+    const OSQPWorkspace *work = s->owner->work;
+    const OSQPCscMatrix *P = work->data->P->csc, *A = work->data->A->csc;
+    const OSQPInt n = s->n, m = s->m;
+    /* local copies: the stores into L would otherwise reload every struct field */
+    const OSQPInt *restrict Pp = P->p, *restrict Pi = P->i;
+    const OSQPFloat *restrict Px = P->x, *restrict Ax = A->x, *restrict rho = s->rho;
+    const int32_t *restrict c0 = s->c0, *restrict c1 = s->c1, *restrict off = s->off;
+    const int32_t *restrict pos = s->pos;
+    OSQPFloat *restrict L = s->L, *restrict dinv = s->dinv, *restrict prof = s->prof;
+    const OSQPFloat sigma = s->owner->settings->sigma;
+
+    if (s->factored == 0) {
+        build_rows(s, A);
+        load_rho(s, s->owner->settings->rho_is_vec ? work->rho_vec->values : OSQP_NULL,
+                 s->owner->settings->rho);
+    }
+    for (OSQPInt p = 0; p < A->p[n]; ++p) prof[pos[p]] = Ax[p];
+    for (OSQPInt i = 0; i < n * n; ++i) L[i] = 0;
+    for (OSQPInt j = 0; j < n; ++j)                      /* triu(P) into the lower triangle */
+        for (OSQPInt p = Pp[j]; p < Pp[j + 1]; ++p)
+            if (Pi[p] <= j) L[j * n + Pi[p]] += Px[p];
+    for (OSQPInt j = 0; j < n; ++j) L[j * n + j] += sigma;
+    for (OSQPInt r = 0; r < m; ++r) {                    /* + rho_r a_r a_r' on row r's range */
+        const OSQPFloat *ar = prof + off[r] - c0[r];
+        for (int32_t a = c0[r]; a < c1[r]; ++a) {
+            const OSQPFloat va = rho[r] * ar[a];
+            OSQPFloat *La = L + a * n;
+            for (int32_t b = c0[r]; b <= a; ++b) La[b] += va * ar[b];
+        }
+    }
+    for (OSQPInt j = 0; j < n; ++j) {                    /* Cholesky, column by column */
+        OSQPFloat *Lj = L + j * n;
+        OSQPFloat d = Lj[j];
+        for (OSQPInt k = 0; k < j; ++k) d -= Lj[k] * Lj[k];
+        if (!(d > 0)) {
+            s->factored = -1;
+            return 1;
+        }
+        d = RTM_SQRT(d);
+        Lj[j] = d;
+        dinv[j] = (OSQPFloat)1 / d;
+        for (OSQPInt i = j + 1; i < n; ++i) {
+            OSQPFloat *Li = L + i * n;
+            OSQPFloat v = Li[j];
+            for (OSQPInt k = 0; k < j; ++k) v -= Li[k] * Lj[k];
+            Li[j] = v * dinv[j];
+        }
+    }
+    s->factored = 1;
+    return 0;
+}
+
+/* b = [b_x; b_z] -> [x; A x] with (P + sigma I + A' diag(rho) A) x = b_x + A' diag(rho) b_z */
+static OSQPInt solve(LinSysSolver *self, OSQPVectorf *b, OSQPInt admm_iter)
+{
+    rtm_dense_linsys *s = (rtm_dense_linsys *)self;
+    const OSQPInt n = s->n, m = s->m;
+    (void)admm_iter;
+    if (s->factored <= 0 && (s->factored < 0 || factor(s))) return 1;
+    {
+        const OSQPFloat *restrict L = s->L, *restrict dinv = s->dinv, *restrict rho = s->rho;
+        const OSQPFloat *restrict prof = s->prof;
+        const int32_t *restrict c0 = s->c0, *restrict c1 = s->c1, *restrict off = s->off;
+        OSQPFloat *restrict x = b->values, *restrict z = b->values + n;
+        for (OSQPInt r = 0; r < m; ++r) {               /* x = b_x + A' diag(rho) b_z */
+            const OSQPFloat *ar = prof + off[r] - c0[r];
+            const OSQPFloat wr = rho[r] * z[r];
+            for (int32_t c = c0[r]; c < c1[r]; ++c) x[c] += ar[c] * wr;
+        }
+        for (OSQPInt i = 0; i < n; ++i) {                /* L y = x */
+            const OSQPFloat *Li = L + i * n;
+            OSQPFloat v = x[i];
+            for (OSQPInt k = 0; k < i; ++k) v -= Li[k] * x[k];
+            x[i] = v * dinv[i];
+        }
+        for (OSQPInt i = n - 1; i >= 0; --i) {           /* L' x = y */
+            const OSQPFloat *Li = L + i * n;
+            const OSQPFloat xi = x[i] * dinv[i];
+            x[i] = xi;
+            for (OSQPInt k = 0; k < i; ++k) x[k] -= Li[k] * xi;
+        }
+        for (OSQPInt r = 0; r < m; ++r) {               /* z = A x */
+            const OSQPFloat *ar = prof + off[r] - c0[r];
+            OSQPFloat t = 0;
+            for (int32_t c = c0[r]; c < c1[r]; ++c) t += ar[c] * x[c];
+            z[r] = t;
+        }
+    }
+    return 0;
+}
+
+static const char *name(LinSysSolver *self)
+{
+    (void)self;
+    return "dense reduced-KKT Cholesky (rtmhempc)";
+}
+
+static void update_settings(LinSysSolver *self, const OSQPSettings *settings)
+{
+    (void)self;
+    (void)settings;
+}
+
+static void warm_start(LinSysSolver *self, const OSQPVectorf *x)
+{
+    (void)self;
+    (void)x;
+}
+
+static OSQPInt update_matrices(LinSysSolver *self, const OSQPMatrix *P, const OSQPInt *Px_idx,
+                               OSQPInt P_n, const OSQPMatrix *A, const OSQPInt *Ax_idx, OSQPInt A_n)
+{
+    (void)P; (void)Px_idx; (void)P_n; (void)A; (void)Ax_idx; (void)A_n;
+    return factor((rtm_dense_linsys *)self);   /* the owner's data already holds the new values */
+}
+
+static OSQPInt update_rho_vec(LinSysSolver *self, const OSQPVectorf *rho_vec, OSQPFloat rho_sc)
+{
+    rtm_dense_linsys *s = (rtm_dense_linsys *)self;
+    if (s->factored == 0) build_rows(s, s->owner->work->data->A->csc);
+    load_rho(s, s->owner->settings->rho_is_vec ? rho_vec->values : OSQP_NULL, rho_sc);
+    s->factored = 2;                           /* rows built, rho loaded: factor() keeps them */
+    return factor(s);
+}
+
+static OSQPFloat qp_L[RTM_NZ * RTM_NZ], qp_dinv[RTM_NZ], qp_rho[RTM_MBUF], qp_w[RTM_MBUF];
+static OSQPFloat qp_prof[RTM_MBUF * RTM_NZ];
+static int32_t qp_c0[RTM_MBUF], qp_c1[RTM_MBUF], qp_off[RTM_MBUF], qp_pos[RTM_NNZA_BUF];
+
+rtm_dense_linsys RTM(qp_dense) = {
+    {.type = OSQP_DIRECT_SOLVER, .name = &name, .solve = &solve, .update_settings = &update_settings,
+     .warm_start = &warm_start, .update_matrices = &update_matrices,
+     .update_rho_vec = &update_rho_vec, .nthreads = 1},
+    &RTM(qp_solver), RTM_NZ, RTM_M, qp_L, qp_dinv, qp_rho, qp_w, qp_prof, qp_c0, qp_c1, qp_off,
+    qp_pos, 0,
+};
+#endif
