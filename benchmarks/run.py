@@ -169,23 +169,47 @@ def lower_bound(qps):
     return np.array(ts)
 
 
-def c_controllers(p, steps, precisions=("double", "float")):
+#: generated-C variants: label -> (precision, linsys, unconstrained_first)
+C_VARIANTS = {
+    "generated C (double)": ("double", "dense", True),
+    "generated C (float)": ("float", "dense", True),
+    "generated C (double), OSQP every step": ("double", "dense", False),
+    "generated C (double), OSQP every step, QDLDL": ("double", "qdldl", False),
+}
+
+
+def c_controllers(p, steps):
     out = {}
-    try:
-        from rtmhempc import codegen
-    except ImportError:
-        return out
-    for prec in precisions:
+    from rtmhempc import codegen
+    for name, (prec, linsys, unc) in C_VARIANTS.items():
         try:
             d = tempfile.mkdtemp(prefix=f"rtm_bench_{prec}_")
-            gen = codegen.generate(p, os.path.join(d, "gen"), precision=prec, x_prior=PRIOR)
+            gen = codegen.generate(p, os.path.join(d, "gen"), precision=prec, x_prior=PRIOR,
+                                   linsys=linsys, solver_options={"unconstrained_first": unc})
             c = gen.build()
         except Exception as exc:   # no compiler etc.: report, not crash
-            print(f"  generated C ({prec}) unavailable: {exc}")
+            print(f"  {name} unavailable: {exc}")
             continue
         r = closed_loop_times(lambda c=c: c, steps)
-        out[f"generated C ({prec})"] = dict(step=r["solve"], iters=r["iters"], mse=r["mse"],
-                                            wrapped=r["step"])
+        out[name] = dict(step=r["solve"], iters=r["iters"], mse=r["mse"], wrapped=r["step"])
+    return out
+
+
+def c_instructions(p, steps):
+    """Deterministic per-step instruction counts (callgrind) of the C variants on one replay."""
+    import shutil
+    from rtmhempc import budget
+    if shutil.which("valgrind") is None:
+        print("  valgrind not found: no instruction counts")
+        return {}
+    Y, xp = budget.replay_measurements(p, steps, x0=X0, x_prior=PRIOR)
+    out = {}
+    for name, (prec, linsys, unc) in C_VARIANTS.items():
+        if prec != "double":
+            continue
+        r = budget.measure(p, "host", steps=steps, precision=prec, Y=Y, x_prior=xp,
+                           solver_options={"unconstrained_first": unc}, linsys=linsys)
+        out[name] = dict(ins=np.asarray(r["instructions"]), iters=np.asarray(r["iterations"]))
     return out
 
 
@@ -205,6 +229,9 @@ def main(argv=None):
     rows.update(c_controllers(p, steps))
     sim = closed_loop_times(lambda: rm.SimultaneousController(p, PRIOR), steps)
     rows["Python SimultaneousController"] = sim
+    sim_osqp = closed_loop_times(lambda: rm.SimultaneousController(
+        p, PRIOR, solver_options={"unconstrained_first": False}), steps)
+    rows["Python SimultaneousController, OSQP every step"] = sim_osqp
     rows["Python IndependentController"] = closed_loop_times(
         lambda: rm.IndependentController(p, PRIOR), steps)
     rows["NLPController (IPOPT)"] = closed_loop_times(lambda: rm.NLPController(p, PRIOR),
@@ -229,7 +256,8 @@ def main(argv=None):
     solvers = [s for s in ("osqp", "daqp", "clarabel", "proxqp", "piqp", "quadprog", "highs")
                if s in qpsolvers.available_solvers]
     qpt = qpsolvers_times(qps, solvers)
-    warm = sim["solve"]
+    warm = sim_osqp["solve"]
+    ins = c_instructions(p, steps)
     n_sparse = min(len(rec.calls), 15 if args.quick else 40)
     sp_total, sp_solve, cd_total = [], [], []
     cvx = CVXPYBackend()
@@ -282,19 +310,39 @@ def main(argv=None):
         table1.append((name, med, mx, ratio))
         md(f"| {name} | {med * 1e3:.3f} | {mx * 1e3:.3f} | {np.median(r['iters']):.0f} | "
            f"{ratio:.1f}x | {med / np.median(lb):.0f}x | {r['mse']:.4f} |")
-    md("\nGenerated C: the C `step()` call alone (`last.solve_time`); with the ctypes "
-       "wrapper it is " + ", ".join(f"{n.split('(')[1][:-1]} {np.median(r['wrapped']) * 1e3:.3f} ms"
-                                    for n, r in rows.items() if "wrapped" in r) + " (median).\n")
-    gc = [r for n, r in rows.items() if n == "generated C (double)"]
+    md("\nGenerated C: the C `step()` call alone (`last.solve_time`, `gcc -O2`); with the "
+       "ctypes wrapper the medians are " +
+       ", ".join(f"{np.median(r['wrapped']) * 1e3:.3f} ms" for n, r in rows.items()
+                 if "wrapped" in r) + " (same order). "
+       "Default: OSQP's ADMM with the dense reduced-KKT Cholesky (`linsys=\"dense\"`) and the "
+       "unconstrained minimiser first (`unconstrained_first`: when `-H^-1 g` satisfies every "
+       "bound it is the QP's solution and OSQP is not called; 0 iterations). \"OSQP every step\" "
+       "switches that off; \"QDLDL\" is OSQP's own sparse LDL' (the generator's output before).\n")
     musts = []
-    if gc:
-        rc = nlp_med / np.median(gc[0]["step"])
-        musts.append(f"generated C (double) vs NLPController: {rc:.0f}x (must be >= 20x: "
-                     f"{'met' if rc >= 20 else 'NOT met'})")
-    rs = nlp_med / np.median(sim["step"])
-    musts.append(f"Python SimultaneousController vs NLPController: {rs:.1f}x (must be >= 3x: "
-                 f"{'met' if rs >= 3 else 'NOT met'})")
+    for n in ("generated C (double)", "generated C (double), OSQP every step"):
+        if n in rows:
+            rc = nlp_med / np.median(rows[n]["step"])
+            musts.append(f"{n} vs NLPController: {rc:.0f}x (must be >= 20x: "
+                         f"{'met' if rc >= 20 else 'NOT met'})")
+    for n, r in (("Python SimultaneousController", sim),
+                 ("Python SimultaneousController, OSQP every step", sim_osqp)):
+        rs = nlp_med / np.median(r["step"])
+        musts.append(f"{n} vs NLPController: {rs:.1f}x (must be >= 3x: "
+                     f"{'met' if rs >= 3 else 'NOT met'})")
     md("**Requirements (median per step, one run):** " + "; ".join(musts) + ".\n")
+    if ins:
+        md("Deterministic instruction counts of the same C step (host, `gcc -O2`, callgrind "
+           f"`Ir` per `step()` call, {steps} replayed steps of the same closed loop; "
+           "`rtmhempc budget` measures the same way):\n")
+        md("| generated C (double) | median instr | max instr | median iters | max iters | "
+           "instr per ADMM iteration (fit) |")
+        md("|---|---:|---:|---:|---:|---:|")
+        for n, r in ins.items():
+            b = np.polyfit(r["iters"], r["ins"], 1)[0] if np.ptp(r["iters"]) else float("nan")
+            md(f"| {n.replace('generated C (double)', '').lstrip(', ') or 'default'} | "
+               f"{np.median(r['ins']):,.0f} | {r['ins'].max():,.0f} | "
+               f"{np.median(r['iters']):.0f} | {r['iters'].max()} | {b:,.0f} |")
+        md("")
 
     md(f"## 2. QP back ends on the same {len(qps)} condensed QPs (nz = {len(qps[0].g)}, "
        f"m = {qps[0].A.shape[0]})\n")

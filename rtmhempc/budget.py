@@ -351,8 +351,11 @@ def _m4_counts(gen, build, Y, x_prior):
 
 
 def measure(problem, target="host", max_iter=500, steps=60, precision=None, build_dir=None,
-            solver_options=None, Y=None, x_prior=None):
+            solver_options=None, Y=None, x_prior=None, linsys="dense"):
     """Per-step instruction counts and OSQP iterations of the generated step of ``problem``.
+
+    ``solver_options`` (e.g. ``unconstrained_first``) and ``linsys`` go to
+    :func:`rtmhempc.codegen.generate` (the replayed Python loop gets the same options).
 
     Returns
     -------
@@ -373,7 +376,7 @@ def measure(problem, target="host", max_iter=500, steps=60, precision=None, buil
         Y, x_prior = replay_measurements(problem, steps, solver_options=opts)
     x_prior = np.zeros(problem.model.nx) if x_prior is None else x_prior
     gen = codegen.generate(problem, build / "gen", precision=precision, solver_options=opts,
-                           x_prior=x_prior, target=target)
+                           x_prior=x_prior, target=target, linsys=linsys)
     if target == "host":
         ins, its, st, cmd = _host_counts(gen, build, Y, x_prior, gen.prefix)
         method = (f"callgrind Ir per call of {gen.prefix}step (toggle-collect + dump-after), "
@@ -382,12 +385,14 @@ def measure(problem, target="host", max_iter=500, steps=60, precision=None, buil
         ins, its, st, cmd = _m4_counts(gen, build, Y, x_prior)
         method = (f"QEMU mps2-an386 -icount shift=6, rt_insn_counter() around each "
                   f"{gen.prefix}step, arm-none-eabi-gcc -O2 -mfpu=fpv4-sp-d16, {precision}")
+    method += f"; linsys={linsys}, unconstrained_first={opts['unconstrained_first']}"
     return dict(instructions=ins, iterations=its, status=st, method=method, precision=precision,
                 build_dir=str(build))
 
 
 def check(problem, target="host", clock=None, budget=0.01, max_iter=500, steps=60, cpi=None,
-          precision=None, build_dir=None, horizons=(), problem_factory=None):
+          precision=None, build_dir=None, horizons=(), problem_factory=None,
+          solver_options=None, linsys="dense"):
     """Measure and judge: :func:`measure` then :func:`verdict`.
 
     ``horizons`` (with ``problem_factory(N) -> Problem``) repeats the
@@ -398,14 +403,16 @@ def check(problem, target="host", clock=None, budget=0.01, max_iter=500, steps=6
         raise ValueError(f"target must be one of {sorted(CPI_MODELS)}, got {target!r}")
     clock = m["clock"] if clock is None else clock
     cpi = m["cpi"] if cpi is None else cpi
-    r = measure(problem, target, max_iter, steps, precision, build_dir)
+    r = measure(problem, target, max_iter, steps, precision, build_dir, solver_options,
+                linsys=linsys)
     rep = verdict(r["instructions"], r["iterations"], clock, budget, max_iter, cpi, target,
                   r["method"], r["precision"],
                   dict(model=problem.model.name, Ne=problem.Ne, Nc=problem.Nc))
     rep.nonok_steps = int(np.sum(np.asarray(r["status"]) != 0))
     for N in horizons:
         pN = problem_factory(N)
-        rN = measure(pN, target, max_iter, steps, precision)
+        rN = measure(pN, target, max_iter, steps, precision, solver_options=solver_options,
+                     linsys=linsys)
         vN = verdict(rN["instructions"], rN["iterations"], clock, budget, max_iter, cpi, target)
         rep.horizons.append(dict(N=N, a_worst=vN.a_worst, b=vN.b, time_bound=vN.time_bound,
                                  passed=vN.passed, suggested_max_iter=vN.suggested_max_iter,

@@ -191,6 +191,13 @@ def _add_sim(sub):
     sp.set_defaults(func=run)
 
 
+def _add_solver_variant(sp):
+    sp.add_argument("--linsys", choices=["dense", "qdldl"], default="dense",
+                    help="OSQP linear-system solver of the generated QP (default dense)")
+    sp.add_argument("--osqp-every-step", action="store_true",
+                    help="call OSQP on every step (no unconstrained-minimiser shortcut)")
+
+
 def _add_codegen(sub):
     sp = sub.add_parser("codegen", help="generate the C controller, build it for host or "
                         "Cortex-M4F (QEMU) and compare with Python")
@@ -205,6 +212,7 @@ def _add_codegen(sub):
     sp.add_argument("--steps", type=int, default=120, help="closed-loop steps (default 120)")
     sp.add_argument("--nlp-steps", type=int, default=0,
                     help="host: also time this many NLPController steps (default 0)")
+    _add_solver_variant(sp)
 
     def _run(args):
         from .codegen_report import run_codegen
@@ -258,7 +266,8 @@ def _run_budget(args):
     rep = budget.check(p, args.target, clock=args.clock, budget=bud, max_iter=args.max_iter,
                        steps=args.steps, precision=args.precision, build_dir=args.build_dir,
                        horizons=args.horizons or (), problem_factory=fac,
-                       cpi=tuple(args.cpi) if args.cpi else None)
+                       cpi=tuple(args.cpi) if args.cpi else None, linsys=args.linsys,
+                       solver_options={"unconstrained_first": not args.osqp_every_step})
     print(rep.table())
     if args.json:
         budget.save_json(rep, args.json)
@@ -287,6 +296,7 @@ def _add_budget(sub):
                     help="also measure Ne=Nc=N for these N and say which fit")
     sp.add_argument("--build-dir", default=None)
     sp.add_argument("--json", default=None)
+    _add_solver_variant(sp)
     sp.set_defaults(func=_run_budget)
 
 

@@ -95,11 +95,12 @@ def run_codegen(args):
     out = Path(args.out)
     prefix = f"{args.example}_"
     gen = codegen.generate(p, out / "gen", precision=args.precision, prefix=prefix,
-                           x_prior=x_prior, target=args.target)
+                           x_prior=x_prior, target=args.target, linsys=args.linsys,
+                           solver_options={"unconstrained_first": not args.osqp_every_step})
     ref_opts = dict(gen.solver_options)        # the Python (double) reference uses the same
     report = dict(example=args.example, precision=args.precision, target=args.target,
                   Ne=p.Ne, Nc=p.Nc, dims=gen.dims, prefix=prefix, out=str(gen.out_dir),
-                  soften=gen.soften,
+                  soften=gen.soften, linsys=gen.linsys,
                   solver_options={k: gen.solver_options[k] for k in sorted(gen.solver_options)})
     print(f"generated {gen.out_dir} ({args.precision}, prefix {prefix}, nz={gen.dims['nz']}, "
           f"m={gen.dims['m']})")

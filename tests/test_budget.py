@@ -1,7 +1,6 @@
 """Timing budget: fit/verdict logic on synthetic counts, and deterministic counts of the
-generated van der Pol step (callgrind on the host, QEMU icount on the Cortex-M4F)."""
-import shutil
-
+generated van der Pol step (callgrind on the host, QEMU icount on the Cortex-M4F).
+Both fail, never skip, without valgrind / the arm toolchain (CI installs them)."""
 import numpy as np
 import pytest
 
@@ -49,7 +48,6 @@ def vdp():
     return rm.examples.van_der_pol_problem(Ne=10, Nc=10)
 
 
-@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed")
 def test_host_counts_deterministic_and_within_budget(vdp, tmp_path):
     Y, xp = budget.replay_measurements(vdp, steps=25)
     r1 = budget.measure(vdp, "host", max_iter=500, Y=Y, x_prior=xp, build_dir=tmp_path / "a")
@@ -60,14 +58,12 @@ def test_host_counts_deterministic_and_within_budget(vdp, tmp_path):
     # stated budget: <= 30e6 instructions per step at max_iter = 500 (measured ~22e6 bound)
     rep = budget.verdict(r1["instructions"], r1["iterations"], 3e9, 0.1, 500, cpi=(0.3, 1.0))
     assert rep.bound_instructions <= 30e6
-    # the fit: ~50k instructions per OSQP iteration; with few distinct iteration counts in the
+    # the fit: ~31k instructions per OSQP iteration (dense linsys; 40k with QDLDL); with few distinct iteration counts in the
     # replay (20-40, unscaled OSQP) r^2 is lower than over a wide range, hence 0.7
     assert rep.r2 > 0.7 and 20_000 < rep.b < 80_000
     assert rep.passed      # 3 GHz host, Ts = 0.1 s
 
 
-@pytest.mark.skipif(shutil.which("qemu-system-arm") is None or shutil.which("arm-none-eabi-gcc") is None,
-                    reason="Cortex-M4 toolchain/QEMU not installed")
 def test_cortex_m4_counts_against_168mhz_budget(vdp, tmp_path):
     # stated budget: Ts = 0.1 s on a 168 MHz Cortex-M4F at CPI 1.5 -> 11.2e6 instructions
     rep = budget.check(vdp, "cortex-m4", clock=168e6, budget=0.1, max_iter=200, steps=40,
