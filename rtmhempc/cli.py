@@ -191,7 +191,7 @@ def _add_sim(sub):
     sp.set_defaults(func=run)
 
 
-def _add_solver_variant(sp):
+def _solver_variant_args(sp):
     sp.add_argument("--linsys", choices=["dense", "qdldl"], default="dense",
                     help="OSQP linear-system solver of the generated QP (default dense)")
     sp.add_argument("--osqp-every-step", action="store_true",
@@ -212,7 +212,7 @@ def _add_codegen(sub):
     sp.add_argument("--steps", type=int, default=120, help="closed-loop steps (default 120)")
     sp.add_argument("--nlp-steps", type=int, default=0,
                     help="host: also time this many NLPController steps (default 0)")
-    _add_solver_variant(sp)
+    _solver_variant_args(sp)
 
     def _run(args):
         from .codegen_report import run_codegen
@@ -296,7 +296,7 @@ def _add_budget(sub):
                     help="also measure Ne=Nc=N for these N and say which fit")
     sp.add_argument("--build-dir", default=None)
     sp.add_argument("--json", default=None)
-    _add_solver_variant(sp)
+    _solver_variant_args(sp)
     sp.set_defaults(func=_run_budget)
 
 

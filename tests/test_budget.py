@@ -58,8 +58,8 @@ def test_host_counts_deterministic_and_within_budget(vdp, tmp_path):
     # stated budget: <= 30e6 instructions per step at max_iter = 500 (measured ~22e6 bound)
     rep = budget.verdict(r1["instructions"], r1["iterations"], 3e9, 0.1, 500, cpi=(0.3, 1.0))
     assert rep.bound_instructions <= 30e6
-    # the fit: ~31k instructions per OSQP iteration (dense linsys; 40k with QDLDL); with few distinct iteration counts in the
-    # replay (20-40, unscaled OSQP) r^2 is lower than over a wide range, hence 0.7
+    # the fit: ~31k instructions per OSQP iteration (dense linsys; 40k with QDLDL); the
+    # replay mixes shortcut steps (0 iterations) and 20-500-iteration steps, r^2 > 0.7 asserted
     assert rep.r2 > 0.7 and 20_000 < rep.b < 80_000
     assert rep.passed      # 3 GHz host, Ts = 0.1 s
 

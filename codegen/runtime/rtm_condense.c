@@ -17,18 +17,15 @@ static int col_end(int n, int ne)
     return n <= ne ? NX + n * NX : IU0 + (n - ne) * NU;
 }
 
-/* H[a][b] += wt * sum_i J[i][a] J[i][b] (a <= b < ncol), g[a] -= wt * sum_i J[i][a] r[i] */
+/* H[a][b] += wt * sum_i J[i][a] J[i][b] (a <= b < ncol), g[a] -= wt * sum_i J[i][a] r[i]:
+ * one rank-1 update of H's upper triangle per residual row (contiguous, see rtm_axpy) */
 static void add_rows(real *H, real *g, const real *J, const real *r, int nrows, int ncol, real wt)
 {
-    for (int a = 0; a < ncol; ++a) {
-        real ga = 0;
-        for (int i = 0; i < nrows; ++i) ga += J[i * NZ + a] * r[i];
-        g[a] -= wt * ga;
-        for (int b = a; b < ncol; ++b) {
-            real s = 0;
-            for (int i = 0; i < nrows; ++i) s += J[i * NZ + a] * J[i * NZ + b];
-            H[a * NZ + b] += wt * s;
-        }
+    for (int i = 0; i < nrows; ++i) {
+        const real *Ji = J + i * NZ;
+        rtm_axpy(g, Ji, -wt * r[i], ncol);
+        for (int a = 0; a < ncol; ++a)
+            if (Ji[a] != 0) rtm_axpy(H + a * NZ + a, Ji + a, wt * Ji[a], ncol - a);
     }
 }
 

@@ -29,6 +29,35 @@ enum { RTM_ROW_XE = 0, RTM_ROW_XC, RTM_ROW_XT, RTM_ROW_V, RTM_ROW_W, RTM_ROW_U, 
 #define RTM_SQRT sqrt
 #endif
 
+/* Dense kernels of the runtime's inner loops, unrolled by four: the loop overhead of the
+ * plain loops (compare, branch, index) was half of their instructions at -O2. */
+static inline real rtm_dot(const real *restrict a, const real *restrict b, int n)
+{
+    real s0 = 0, s1 = 0, s2 = 0, s3 = 0;
+    int k = 0;
+    for (; k + 4 <= n; k += 4) {
+        s0 += a[k] * b[k];
+        s1 += a[k + 1] * b[k + 1];
+        s2 += a[k + 2] * b[k + 2];
+        s3 += a[k + 3] * b[k + 3];
+    }
+    for (; k < n; ++k) s0 += a[k] * b[k];
+    return (s0 + s1) + (s2 + s3);
+}
+
+/* y += alpha x */
+static inline void rtm_axpy(real *restrict y, const real *restrict x, real alpha, int n)
+{
+    int k = 0;
+    for (; k + 4 <= n; k += 4) {
+        y[k] += alpha * x[k];
+        y[k + 1] += alpha * x[k + 1];
+        y[k + 2] += alpha * x[k + 2];
+        y[k + 3] += alpha * x[k + 3];
+    }
+    for (; k < n; ++k) y[k] += alpha * x[k];
+}
+
 /* short names for the runtime's own .c files (not exported: the public header does not include this) */
 #define NX RTM_NX
 #define NU RTM_NU

@@ -74,16 +74,12 @@ static OSQPInt factor(rtm_dense_linsys *s)
     for (OSQPInt j = 0; j < n; ++j) L[j * n + j] += sigma;
     for (OSQPInt r = 0; r < m; ++r) {                    /* + rho_r a_r a_r' on row r's range */
         const OSQPFloat *ar = prof + off[r] - c0[r];
-        for (int32_t a = c0[r]; a < c1[r]; ++a) {
-            const OSQPFloat va = rho[r] * ar[a];
-            OSQPFloat *La = L + a * n;
-            for (int32_t b = c0[r]; b <= a; ++b) La[b] += va * ar[b];
-        }
+        for (int32_t a = c0[r]; a < c1[r]; ++a)
+            rtm_axpy(L + a * n + c0[r], ar + c0[r], rho[r] * ar[a], a - c0[r] + 1);
     }
     for (OSQPInt j = 0; j < n; ++j) {                    /* Cholesky, column by column */
         OSQPFloat *Lj = L + j * n;
-        OSQPFloat d = Lj[j];
-        for (OSQPInt k = 0; k < j; ++k) d -= Lj[k] * Lj[k];
+        OSQPFloat d = Lj[j] - rtm_dot(Lj, Lj, (int)j);
         if (!(d > 0)) {
             s->factored = -1;
             return 1;
@@ -93,9 +89,7 @@ static OSQPInt factor(rtm_dense_linsys *s)
         dinv[j] = (OSQPFloat)1 / d;
         for (OSQPInt i = j + 1; i < n; ++i) {
             OSQPFloat *Li = L + i * n;
-            OSQPFloat v = Li[j];
-            for (OSQPInt k = 0; k < j; ++k) v -= Li[k] * Lj[k];
-            Li[j] = v * dinv[j];
+            Li[j] = (Li[j] - rtm_dot(Li, Lj, (int)j)) * dinv[j];
         }
     }
     s->factored = 1;
@@ -114,29 +108,17 @@ static OSQPInt solve(LinSysSolver *self, OSQPVectorf *b, OSQPInt admm_iter)
         const OSQPFloat *restrict prof = s->prof;
         const int32_t *restrict c0 = s->c0, *restrict c1 = s->c1, *restrict off = s->off;
         OSQPFloat *restrict x = b->values, *restrict z = b->values + n;
-        for (OSQPInt r = 0; r < m; ++r) {               /* x = b_x + A' diag(rho) b_z */
-            const OSQPFloat *ar = prof + off[r] - c0[r];
-            const OSQPFloat wr = rho[r] * z[r];
-            for (int32_t c = c0[r]; c < c1[r]; ++c) x[c] += ar[c] * wr;
-        }
-        for (OSQPInt i = 0; i < n; ++i) {                /* L y = x */
-            const OSQPFloat *Li = L + i * n;
-            OSQPFloat v = x[i];
-            for (OSQPInt k = 0; k < i; ++k) v -= Li[k] * x[k];
-            x[i] = v * dinv[i];
-        }
+        for (OSQPInt r = 0; r < m; ++r)                 /* x = b_x + A' diag(rho) b_z */
+            rtm_axpy(x + c0[r], prof + off[r], rho[r] * z[r], c1[r] - c0[r]);
+        for (OSQPInt i = 0; i < n; ++i)                  /* L y = x */
+            x[i] = (x[i] - rtm_dot(L + i * n, x, (int)i)) * dinv[i];
         for (OSQPInt i = n - 1; i >= 0; --i) {           /* L' x = y */
-            const OSQPFloat *Li = L + i * n;
             const OSQPFloat xi = x[i] * dinv[i];
             x[i] = xi;
-            for (OSQPInt k = 0; k < i; ++k) x[k] -= Li[k] * xi;
+            rtm_axpy(x, L + i * n, -xi, (int)i);
         }
-        for (OSQPInt r = 0; r < m; ++r) {               /* z = A x */
-            const OSQPFloat *ar = prof + off[r] - c0[r];
-            OSQPFloat t = 0;
-            for (int32_t c = c0[r]; c < c1[r]; ++c) t += ar[c] * x[c];
-            z[r] = t;
-        }
+        for (OSQPInt r = 0; r < m; ++r)                 /* z = A x */
+            z[r] = rtm_dot(prof + off[r], x + c0[r], c1[r] - c0[r]);
     }
     return 0;
 }

@@ -295,24 +295,17 @@ static int unconstrained(real *z)
         d = RTM_SQRT(d);
         Hk[k] = d;
         for (int j = k + 1; j < NZ; ++j) Hk[j] /= d;
-        for (int i = k + 1; i < NZ; ++i) {
-            const real a = Hk[i];
-            real *Hi = H + i * NZ;
-            for (int j = i; j < NZ; ++j) Hi[j] -= a * Hk[j];
-        }
+        for (int i = k + 1; i < NZ; ++i) rtm_axpy(H + i * NZ + i, Hk + i, -Hk[i], NZ - i);
     }
     for (int i = 0; i < NZ; ++i) z[i] = -QP.g[i];
     for (int k = 0; k < NZ; ++k) {         /* U' y = -g */
         const real *Hk = H + k * NZ;
-        const real yk = z[k] / Hk[k];
-        z[k] = yk;
-        for (int j = k + 1; j < NZ; ++j) z[j] -= Hk[j] * yk;
+        z[k] /= Hk[k];
+        rtm_axpy(z + k + 1, Hk + k + 1, -z[k], NZ - k - 1);
     }
     for (int i = NZ - 1; i >= 0; --i) {    /* U z = y */
         const real *Hi = H + i * NZ;
-        real v = z[i];
-        for (int j = i + 1; j < NZ; ++j) v -= Hi[j] * z[j];
-        z[i] = v / Hi[i];
+        z[i] = (z[i] - rtm_dot(Hi + i + 1, z + i + 1, NZ - i - 1)) / Hi[i];
     }
     for (int i = 0; i < NZ; ++i)
         if (!isfinite(z[i])) return 0;
