@@ -285,6 +285,7 @@ def main(argv=None):
         mem = (nnzA + nnzH) * 12 + (qp.A.shape[0] * 2 + len(qp.g)) * 8   # CSC values+indices
         med, mx = stats(r["step"])
         scal.append(dict(N=2 * N, nz=len(qp.g), m=qp.A.shape[0], med=med, max=mx,
+                         osqp_share=float(np.mean(r["iters"] > 0)),
                          it_med=float(np.median(r["iters"])), it_max=int(r["iters"].max()),
                          solve_med=float(np.median(r["solve"])), nnzA=nnzA, nnzH=nnzH,
                          mem_kib=mem / 1024, dense_kib=(qp.H.nbytes + qp.A.nbytes) / 1024))
@@ -309,7 +310,7 @@ def main(argv=None):
         ratio = nlp_med / med
         table1.append((name, med, mx, ratio))
         md(f"| {name} | {med * 1e3:.3f} | {mx * 1e3:.3f} | {np.median(r['iters']):.0f} | "
-           f"{ratio:.1f}x | {med / np.median(lb):.0f}x | {r['mse']:.4f} |")
+           f"{ratio:.1f}x | {med / np.median(lb):.1f}x | {r['mse']:.4f} |")
     md("\nGenerated C: the C `step()` call alone (`last.solve_time`, `gcc -O2`); with the "
        "ctypes wrapper the medians are " +
        ", ".join(f"{np.median(r['wrapped']) * 1e3:.3f} ms" for n, r in rows.items()
@@ -330,6 +331,9 @@ def main(argv=None):
         musts.append(f"{n} vs NLPController: {rs:.1f}x (must be >= 3x: "
                      f"{'met' if rs >= 3 else 'NOT met'})")
     md("**Requirements (median per step, one run):** " + "; ".join(musts) + ".\n")
+    md("The lower bound (section 2) is measured in NumPy; a generated-C step that takes the "
+       "shortcut *is* that bound's arithmetic in C (condensing, one Cholesky factorisation and "
+       "solve of H, plus one product with A for the bound check), which is why it is below it.\n")
     if ins:
         md("Deterministic instruction counts of the same C step (host, `gcc -O2`, callgrind "
            f"`Ir` per `step()` call, {steps} replayed steps of the same closed loop; "
@@ -370,12 +374,14 @@ def main(argv=None):
        f"(`Condenser.build`, linearisation included) takes median {np.median(cond_t) * 1e3:.3f} ms.\n")
 
     md("## 3. Scaling with Ne + Nc (Python SimultaneousController, Ne = Nc)\n")
-    md("| Ne+Nc | nz | m | step median [ms] | step max [ms] | OSQP solve median [ms] | "
-       "iters median | iters max | nnz(A) | nnz(triu H) | QP data CSC [KiB] | dense H+A [KiB] |")
-    md("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    md("| Ne+Nc | nz | m | step median [ms] | step max [ms] | QP solve median [ms] | "
+       "steps needing OSQP | iters median | iters max | nnz(A) | nnz(triu H) | QP data CSC [KiB] | "
+       "dense H+A [KiB] |")
+    md("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for s in scal:
         md(f"| {s['N']} | {s['nz']} | {s['m']} | {s['med'] * 1e3:.2f} | {s['max'] * 1e3:.2f} | "
-           f"{s['solve_med'] * 1e3:.2f} | {s['it_med']:.0f} | {s['it_max']} | {s['nnzA']} | "
+           f"{s['solve_med'] * 1e3:.2f} | {s['osqp_share']:.0%} | {s['it_med']:.0f} | "
+           f"{s['it_max']} | {s['nnzA']} | "
            f"{s['nnzH']} | {s['mem_kib']:.1f} | {s['dense_kib']:.1f} |")
     md("\n![per-step times](img/benchmarks.png)\n\n![scaling](img/benchmarks_scaling.png)\n")
     md(f"Total benchmark wall time {time.time() - t_start:.0f} s.\n")

@@ -138,7 +138,8 @@ def _run_realtime(args):
         warnings.simplefilter("ignore")
         res = realtime.run(ctrl, x0=x0, rate=args.rate, duration=args.duration, latency=args.latency,
                            overrun=args.overrun, w=w if args.noise else None,
-                           v=v if args.noise else None, seed=args.seed, live=args.live)
+                           v=v if args.noise else None, seed=args.seed, live=args.live,
+                           pause_gc=not args.keep_gc)
     os.makedirs(args.out, exist_ok=True)
     png = res.plot(os.path.join(args.out, f"realtime_{args.example}_{args.controller}.png"))
     return _report(res.table(), [png], args, res.save_json)
@@ -162,6 +163,8 @@ def _add_realtime(sub):
     sp.add_argument("--noise", action="store_true", help="add the example's process/output noise")
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--live", action="store_true", help="live plot (needs a display)")
+    sp.add_argument("--keep-gc", action="store_true",
+                    help="leave Python's garbage collector running during the loop (default: paused)")
     sp.add_argument("--out", default="out", help="directory for the PNG (default ./out)")
     sp.add_argument("--json", default=None, help="write the JSON report to this file")
     sp.set_defaults(func=_run_realtime)

@@ -26,7 +26,7 @@ __all__ = ["TARGET_DIR", "M4_ARCH", "build_cortex_m4", "run_cortex_m4", "M4Resul
 
 TARGET_DIR = CODEGEN_DIR / "targets" / "cortex-m4"
 M4_ARCH = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
-M4_COMMON = ["-g", "-ffunction-sections", "-fdata-sections", "-DRT_ICOUNT_SHIFT=6"]
+M4_COMMON = ["-g", "-ffunction-sections", "-fdata-sections", "-DRT_ICOUNT_SHIFT=6", "-ffp-contract=fast"]
 # semihosting console into a file (QEMU otherwise writes it to the controlling terminal)
 QEMU_CMD = ["qemu-system-arm", "-M", "mps2-an386", "-nographic", "-monitor", "none",
             "-serial", "none", "-icount", "shift=6,align=off,sleep=off"]

@@ -34,6 +34,8 @@ Use :func:`run`; the CLI ``rtmhempc realtime`` wraps it for the examples.
 """
 from __future__ import annotations
 
+import contextlib
+import gc
 import json
 import os
 import time
@@ -307,6 +309,19 @@ def _accepts_u_applied(controller):
 
 
 
+@contextlib.contextmanager
+def _gc_paused(on):
+    was = gc.isenabled()
+    if on:
+        gc.collect()
+        gc.disable()
+    try:
+        yield
+    finally:
+        if on and was:
+            gc.enable()
+
+
 def _policy_input(overrun, plan, plan_age, u_cur):
     """The input an overrun policy applies: the plan's element ``plan_age`` or the last one held."""
     if overrun == "plan" and plan is not None and len(plan):
@@ -315,7 +330,8 @@ def _policy_input(overrun, plan, plan_age, u_cur):
 
 def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=0.0,
         overrun="hold", w=None, v=None, seed=0, dt_max=None, spin=5e-4, live=False,
-        live_every=0.25, warmup=True, skip_late=True, clock=time.perf_counter, sleep=time.sleep, progress=None):
+        live_every=0.25, warmup=True, skip_late=True, clock=time.perf_counter, sleep=time.sleep, progress=None,
+        pause_gc=True):
     """Run ``controller`` at ``rate`` Hz against ``plant_model`` in wall-clock time.
 
     Parameters
@@ -356,6 +372,11 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
         could start (an earlier step overran by more than a period): no
         measurement and no step, the overrun policy supplies its input, it
         counts as a miss and in ``skipped``. False runs every tick, late.
+    pause_gc : bool
+        Collect garbage before the run and pause Python's cyclic garbage
+        collector during it (re-enabled after): a full collection with CasADi,
+        NumPy and Matplotlib loaded stalls the loop ~9 ms, a missed 100 Hz
+        deadline in every 10 s run. Reference counting still frees memory.
     live : bool
         Update a matplotlib window in the slack time when a display exists.
     clock, sleep : callables
@@ -425,80 +446,81 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
                   "running without the live plot, the PNG report is written at the end")
     last_draw = -np.inf
 
-    t0 = clock()
-    now = lambda: clock() - t0  # noqa: E731
-    skipped = np.zeros(n, bool)
-    for k in range(n):
-        ts = k * period
-        T["sched"][k] = ts
-        if skip_late and now() > ts + period:
-            # the whole slot of tick k has passed while an earlier step overran: skip it
-            deadline = ts + (latency if latency > 0 else period)
-            skipped[k] = miss[k] = True
-            plan_age += 1
-            u_applied = _policy_input(overrun, plan, plan_age, u_cur)
-            t_apply = plant.schedule(deadline, u_applied)
-            u_cur = u_applied
-            T["start"][k] = T["call"][k] = T["done"][k] = np.nan
-            T["apply"][k], T["deadline"][k] = t_apply, deadline
-            X[k], Y[k], XH[k], U[k] = np.nan, np.nan, np.nan, u_applied
-            info.append(None)
-            policy.append(overrun)
-            continue
-        # catch the plant up while waiting, then sleep until the tick
-        plant.advance_to(min(now(), ts))
-        rem = ts - now()
-        if rem > spin:
-            sleep(rem - spin)
-        while now() < ts:
-            pass
-        t_start = now()
-        x = plant.advance_to(t_start)
-        if w is not None:
-            plant.w = np.asarray(w(rng, nx), float).reshape(nx)
-        vk = np.asarray(v(rng, ny), float).reshape(ny) if v is not None else np.zeros(ny)
-        y = np.asarray(model.h(x)).reshape(-1) + vk
-        t_call = now()
-        if pending_applied is not None and informs:
-            try:
-                u = controller.step(y, u_applied=pending_applied)
-            except ValueError:      # e.g. generated C: no u_applied; stop trying
-                informs = False
-                uninformed += 1
-                u = controller.step(y)
-        else:
-            u = controller.step(y)
-        t_done = now()
-        pending_applied = None
-        u = np.asarray(u, float).reshape(-1)
-        deadline = ts + (latency if latency > 0 else period)
-        if t_done <= deadline:
-            t_apply = plant.schedule(ts + latency if latency > 0 else t_done, u)
-            u_applied, pol = u, "fresh"
-            plan, plan_age = np.atleast_2d(np.asarray(controller.plan, float)), 0
-        else:
-            miss[k] = True
-            plan_age += 1
-            u_applied = _policy_input(overrun, plan, plan_age, u_cur)
-            t_apply = plant.schedule(deadline, u_applied)
-            pol = overrun
-            if informs:
-                pending_applied = u_applied
+    with _gc_paused(pause_gc):
+        t0 = clock()
+        now = lambda: clock() - t0  # noqa: E731
+        skipped = np.zeros(n, bool)
+        for k in range(n):
+            ts = k * period
+            T["sched"][k] = ts
+            if skip_late and now() > ts + period:
+                # the whole slot of tick k has passed while an earlier step overran: skip it
+                deadline = ts + (latency if latency > 0 else period)
+                skipped[k] = miss[k] = True
+                plan_age += 1
+                u_applied = _policy_input(overrun, plan, plan_age, u_cur)
+                t_apply = plant.schedule(deadline, u_applied)
+                u_cur = u_applied
+                T["start"][k] = T["call"][k] = T["done"][k] = np.nan
+                T["apply"][k], T["deadline"][k] = t_apply, deadline
+                X[k], Y[k], XH[k], U[k] = np.nan, np.nan, np.nan, u_applied
+                info.append(None)
+                policy.append(overrun)
+                continue
+            # catch the plant up while waiting, then sleep until the tick
+            plant.advance_to(min(now(), ts))
+            rem = ts - now()
+            if rem > spin:
+                sleep(rem - spin)
+            while now() < ts:
+                pass
+            t_start = now()
+            x = plant.advance_to(t_start)
+            if w is not None:
+                plant.w = np.asarray(w(rng, nx), float).reshape(nx)
+            vk = np.asarray(v(rng, ny), float).reshape(ny) if v is not None else np.zeros(ny)
+            y = np.asarray(model.h(x)).reshape(-1) + vk
+            t_call = now()
+            if pending_applied is not None and informs:
+                try:
+                    u = controller.step(y, u_applied=pending_applied)
+                except ValueError:      # e.g. generated C: no u_applied; stop trying
+                    informs = False
+                    uninformed += 1
+                    u = controller.step(y)
             else:
-                uninformed += 1
-        u_cur = u_applied
-        T["start"][k], T["call"][k], T["done"][k] = t_start, t_call, t_done
-        T["apply"][k], T["deadline"][k] = t_apply, deadline
-        X[k], Y[k], XH[k], U[k] = x, y, np.asarray(controller.x_hat, float).reshape(-1), u_applied
-        last = getattr(controller, "last", None)
-        info.append(last)
-        iters[k] = getattr(last, "iterations", -1) if last is not None else -1
-        policy.append(pol)
-        if progress is not None:
-            progress(k, None)
-        if fig is not None and t_done - last_draw >= live_every and (k + 1) * period - now() > 0.5 * period:
-            _live_update(fig, plant, T, XH, k, period, latency)
-            last_draw = now()
+                u = controller.step(y)
+            t_done = now()
+            pending_applied = None
+            u = np.asarray(u, float).reshape(-1)
+            deadline = ts + (latency if latency > 0 else period)
+            if t_done <= deadline:
+                t_apply = plant.schedule(ts + latency if latency > 0 else t_done, u)
+                u_applied, pol = u, "fresh"
+                plan, plan_age = np.atleast_2d(np.asarray(controller.plan, float)), 0
+            else:
+                miss[k] = True
+                plan_age += 1
+                u_applied = _policy_input(overrun, plan, plan_age, u_cur)
+                t_apply = plant.schedule(deadline, u_applied)
+                pol = overrun
+                if informs:
+                    pending_applied = u_applied
+                else:
+                    uninformed += 1
+            u_cur = u_applied
+            T["start"][k], T["call"][k], T["done"][k] = t_start, t_call, t_done
+            T["apply"][k], T["deadline"][k] = t_apply, deadline
+            X[k], Y[k], XH[k], U[k] = x, y, np.asarray(controller.x_hat, float).reshape(-1), u_applied
+            last = getattr(controller, "last", None)
+            info.append(last)
+            iters[k] = getattr(last, "iterations", -1) if last is not None else -1
+            policy.append(pol)
+            if progress is not None:
+                progress(k, None)
+            if fig is not None and t_done - last_draw >= live_every and (k + 1) * period - now() > 0.5 * period:
+                _live_update(fig, plant, T, XH, k, period, latency)
+                last_draw = now()
     end = n * period
     plant.advance_to(max(end, plant.t))
     wall = now()

@@ -199,3 +199,17 @@ def test_sustained_overrun_skips_ticks(vdp50):
     assert res.stats()["skipped_ticks"] == 50 - len(expected)
     assert res.overruns["hold"] == 50
     assert np.nanmax(res.jitter) < res.period               # lateness does not accumulate
+
+
+@pytest.mark.parametrize("pause", [True, False])
+def test_garbage_collector_paused_during_the_loop_only(vdp50, pause):
+    import gc
+
+    clk = FakeClock()
+    seen = []
+    res = realtime.run(rm.SimultaneousController(vdp50, [0.0, 0.0]), x0=[1.0, -0.5], rate=50,
+                       duration=0.2, clock=clk, sleep=clk.sleep, warmup=False, pause_gc=pause,
+                       progress=lambda k, _: seen.append(gc.isenabled()))
+    assert res.ticks == 10 and len(seen) == 10
+    assert all(s is (not pause) for s in seen)
+    assert gc.isenabled()                 # restored after the run
