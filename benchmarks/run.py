@@ -213,6 +213,38 @@ def c_instructions(p, steps):
     return out
 
 
+def _static_bytes(build_dir):
+    """(text, data + bss) bytes of the controller's objects (``size``)."""
+    import subprocess
+    objs = sorted(str(o) for o in Path(build_dir, "obj").glob("*.o") if "budget" not in o.name)
+    out = subprocess.run(["size", "-t", *objs], capture_output=True, text=True).stdout.splitlines()
+    text, data, bss = (int(v) for v in out[-1].split()[:3])
+    return text, data + bss
+
+
+def c_scaling(Ns, steps):
+    """Generated C per-step instructions vs Ne + Nc, QDLDL vs the dense linsys (OSQP every step)."""
+    import shutil
+    from rtmhempc import budget
+    if shutil.which("valgrind") is None:
+        return []
+    rows = []
+    for N in Ns:
+        pN = rm.examples.van_der_pol_problem(Ne=N, Nc=N)
+        opts = {"unconstrained_first": False}
+        Y, xp = budget.replay_measurements(pN, steps, solver_options=opts)
+        row = dict(N=2 * N)
+        for linsys in ("qdldl", "dense"):
+            r = budget.measure(pN, "host", steps=steps, solver_options=opts, Y=Y, x_prior=xp,
+                               linsys=linsys)
+            ins, its = np.asarray(r["instructions"]), np.asarray(r["iterations"])
+            row[linsys] = dict(med=float(np.median(ins)), max=int(ins.max()),
+                               b=float(np.polyfit(its, ins, 1)[0]) if np.ptp(its) else float("nan"),
+                               it_med=float(np.median(its)), mem=_static_bytes(r["build_dir"]))
+        rows.append(row)
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer steps and horizons")
@@ -289,6 +321,9 @@ def main(argv=None):
                          it_med=float(np.median(r["iters"])), it_max=int(r["iters"].max()),
                          solve_med=float(np.median(r["solve"])), nnzA=nnzA, nnzH=nnzH,
                          mem_kib=mem / 1024, dense_kib=(qp.H.nbytes + qp.A.nbytes) / 1024))
+
+    print("      generated C: instructions vs Ne + Nc (callgrind)")
+    cscal = c_scaling([5, 10, 25] if args.quick else [5, 10, 25, 50], 20 if args.quick else 40)
 
     print("[4/4] report")
     lines = []
@@ -383,6 +418,18 @@ def main(argv=None):
            f"{s['solve_med'] * 1e3:.2f} | {s['osqp_share']:.0%} | {s['it_med']:.0f} | "
            f"{s['it_max']} | {s['nnzA']} | "
            f"{s['nnzH']} | {s['mem_kib']:.1f} | {s['dense_kib']:.1f} |")
+    if cscal:
+        md("\nGenerated C (double, host, OSQP on every step so that the QP solver is what scales; "
+           "callgrind instructions per `step()` over the same replay; static memory = .data + .bss "
+           "of the controller's objects, `size`):\n")
+        md("| Ne+Nc | QDLDL median instr | QDLDL max | QDLDL per iter | dense median instr | "
+           "dense max | dense per iter | median iters | QDLDL static [KiB] | dense static [KiB] |")
+        md("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+        for r in cscal:
+            q, d = r["qdldl"], r["dense"]
+            md(f"| {r['N']} | {q['med']:,.0f} | {q['max']:,} | {q['b']:,.0f} | {d['med']:,.0f} | "
+               f"{d['max']:,} | {d['b']:,.0f} | {d['it_med']:.0f} | {q['mem'][1] / 1024:.1f} | "
+               f"{d['mem'][1] / 1024:.1f} |")
     md("\n![per-step times](img/benchmarks.png)\n\n![scaling](img/benchmarks_scaling.png)\n")
     md(f"Total benchmark wall time {time.time() - t_start:.0f} s.\n")
     (out / "benchmarks.md").write_text("\n".join(lines) + "\n")
