@@ -32,11 +32,13 @@ def unconstrained_minimiser(qp):
     For a convex QP whose unconstrained minimiser is feasible, that minimiser
     *is* the solution (KKT with all multipliers zero): one Cholesky factorisation
     of the condensed Hessian (upper triangle, as the C runtime) instead of ADMM
-    iterations. None when H is not positive definite or any bound is active
-    or violated, and then the QP goes to the solver as usual.
+    iterations. None when H is not positive definite, a row is an equality or
+    any bound is active or violated; then the QP goes to the solver as usual.
     """
     from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
+    if np.any(qp.l == qp.u):   # an equality row (e.g. the pinned x of the MPC role): not the case
+        return None
     try:
         z = -cho_solve(cho_factor(qp.H, lower=False, check_finite=False), qp.g, check_finite=False)
     except (LinAlgError, ValueError):

@@ -146,3 +146,11 @@ def test_python_shortcut_changes_nothing_but_the_work(vdp):
     its_on = np.array([i.iterations for i in on.info])
     assert np.sum(its_on == 0) > 40 and np.all([i.iterations > 0 for i in off.info])
     assert all(i.status == "ok" and i.qp_status == "solved" for i in on.info)
+
+
+def test_unconstrained_minimiser_skips_equality_rows():
+    H, g, A = _random_qp(2)
+    Az = A @ np.linalg.solve(H, -g)
+    lo, up = Az - 1.0, Az + 1.0
+    lo[0] = up[0] = Az[0]                 # satisfied exactly, still an equality row: OSQP's job
+    assert unconstrained_minimiser(_qp(H, g, A, lo, up)) is None

@@ -288,6 +288,8 @@ static int unconstrained(real *z)
 {
     real *H = QP.H;
     real az[RTM_MBUF];
+    for (int r = 0; r < RTM_M; ++r)
+        if (QP.l[r] == QP.u[r]) return 0;  /* an equality row: OSQP's job (as Python) */
     for (int k = 0; k < NZ; ++k) {         /* right-looking, rows contiguous */
         real *Hk = H + k * NZ;
         real d = Hk[k];
