@@ -152,11 +152,11 @@ def _finite_qp(qp):
     left to OSQP's equilibration, which copes with them better than a fallback)."""
     from .condense import INF
 
-    if not (np.all(np.isfinite(qp.H)) and np.all(np.isfinite(qp.g)) and np.all(np.isfinite(qp.A))):
+    if not (np.isfinite(qp.H).all() and np.isfinite(qp.g).all() and np.isfinite(qp.A).all()):
         return False
-    if np.any(np.isnan(qp.l)) or np.any(np.isnan(qp.u)):
+    if np.isnan(qp.l).any() or np.isnan(qp.u).any():
         return False
-    return bool(np.all(np.maximum(qp.l, -INF) <= np.minimum(qp.u, INF)))
+    return bool((np.maximum(qp.l, -INF) <= np.minimum(qp.u, INF)).all())
 
 
 class _LTVSolver:

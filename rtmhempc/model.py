@@ -9,6 +9,7 @@ from Python).
 from __future__ import annotations
 
 import numbers
+import threading
 
 import casadi as ca
 import numpy as np
@@ -22,6 +23,34 @@ def _positive_int(name, value, minimum=1):
     if value < minimum:
         raise ValueError(f"{name} must be >= {minimum}, got {value}")
     return int(value)
+
+
+def _buffered(fn):
+    """``v -> fn(v)`` (one dense vector in, one out) through CasADi's FunctionBuffer.
+
+    The buffer reads and writes NumPy arrays in place, ~4x cheaper than a DM call
+    (30 vs 120 us for van der Pol's Ne = Nc = 10 window). One buffer per thread.
+    It moves nonzeros only, so ``fn``'s input and output must be dense (checked).
+    """
+    if not (fn.sparsity_in(0).is_dense() and fn.sparsity_out(0).is_dense()):
+        raise ValueError("_buffered needs a function with dense input and output")
+    if not hasattr(fn, "buffer"):                       # older CasADi: the plain call
+        return lambda v: fn(v).full().ravel()
+    bufs = {}
+
+    def evaluate(v):
+        b = bufs.get(threading.get_ident())
+        if b is None:
+            buf, ev = fn.buffer()
+            vin, out = np.zeros(fn.size1_in(0)), np.zeros(fn.size1_out(0))
+            buf.set_arg(0, memoryview(vin))
+            buf.set_res(0, memoryview(out))
+            b = bufs[threading.get_ident()] = (buf, ev, vin, out)
+        b[2][:] = v
+        b[1]()
+        return b[3].copy()
+
+    return evaluate
 
 
 class Model:
@@ -144,13 +173,14 @@ class Model:
             outs = [X, Fv, A, B, Yh, C]
             # one flat input and output: each DM conversion costs as much as the evaluation
             flat = ca.Function(f"win{N}_{n_out}", [ca.vertcat(x0, ca.vec(U), ca.vec(W), lo, hi)],
-                               [ca.vertcat(*[ca.vec(o) for o in outs])])
+                               [ca.densify(ca.vertcat(*[ca.vec(o) for o in outs]))])
             sizes = np.cumsum([0] + [o.numel() for o in outs])
             shapes = [o.shape for o in outs]
+            evaluate = _buffered(flat)
 
             def call(x0v, Uv, Wv, lov, hiv):
                 v = np.concatenate([x0v, Uv.ravel(order="F"), Wv.ravel(order="F"), lov, hiv])
-                r = flat(v).full().ravel()
+                r = evaluate(v)
                 return [r[a:b].reshape(sh, order="F") for a, b, sh in zip(sizes[:-1], sizes[1:], shapes)]
 
             self._traj_cache[key] = call

@@ -35,18 +35,19 @@ def unconstrained_minimiser(qp):
     iterations. None when H is not positive definite, a row is an equality or
     any bound is active or violated; then the QP goes to the solver as usual.
     """
-    from scipy.linalg import LinAlgError, cho_factor, cho_solve
+    from scipy.linalg.lapack import dpotrf, dpotrs   # LAPACK directly: the wrappers cost more
 
-    if np.any(qp.l == qp.u):   # an equality row (e.g. the pinned x of the MPC role): not the case
+    if (qp.l == qp.u).any():   # an equality row (e.g. the pinned x of the MPC role): not the case
         return None
-    try:
-        z = -cho_solve(cho_factor(qp.H, lower=False, check_finite=False), qp.g, check_finite=False)
-    except (LinAlgError, ValueError):
+    U, info = dpotrf(qp.H, lower=0, clean=0)
+    if info != 0:
         return None
-    if not np.all(np.isfinite(z)):
+    z, info = dpotrs(U, qp.g, lower=0)
+    z = -z
+    if info != 0 or not np.isfinite(z).all():
         return None
     Az = qp.A @ z
-    return z if np.all(Az >= qp.l) and np.all(Az <= qp.u) else None
+    return z if (Az >= qp.l).all() and (Az <= qp.u).all() else None
 
 
 def _unconstrained_result(qp, t0):

@@ -74,3 +74,23 @@ def test_pattern_is_fixed_across_window_lengths():
         assert not np.any((qp.A != 0) & ~S)
         sizes.add(len(cond.values(qp)[1]))
     assert len(sizes) == 1
+
+
+def test_window_call_equals_casadi_with_structural_zeros():
+    """Model.window (one buffered CasADi call) = the separate functions, also when the
+    Jacobians have structural zeros (identity output map, input in one state only)."""
+    import casadi as ca
+
+    m = rm.Model(lambda x, u: [(1 - x[1] ** 2) * x[0] - 2 * x[1] + u[0], 2 * x[0]],
+                 lambda x: [x[0], x[1]], 2, 1, 2, Ts=0.1, name="sz")
+    rng = np.random.default_rng(0)
+    for N, n_out in [(8, 1), (9, 2), (14, 7)]:
+        args = (rng.standard_normal(2), rng.standard_normal((1, N)),
+                0.1 * rng.standard_normal((2, N)), -5 * np.ones(2), 5 * np.ones(2))
+        got = m.window(N, n_out)(*args)
+        x0, U, W, lo, hi = m._window_symbols(N)
+        X, Fv, A, B = m.trajectory(N)(x0, U, W, lo, hi)
+        Yh, C = m.outputs(n_out)(X[:, :n_out])
+        for g, e in zip(got, (X, Fv, A, B, Yh, C)):
+            ref = np.array(ca.Function("r", [x0, U, W, lo, hi], [e])(*args))
+            np.testing.assert_allclose(g, ref, rtol=0, atol=1e-14)
