@@ -174,7 +174,11 @@ class Condenser(FixedPattern):
         self._ru = np.tile(self.LRc @ problem.u_ref, Nc)
         # compile every window length's CasADi function now, not in the first Ne steps
         for ne in range(Ne + 1):
-            problem.model.window(ne + Nc, 0 if role == "control" else ne + 1)
+            problem.model.window(ne + Nc, 0 if role == "control" else ne + 1, self._sens(ne))
+
+    def _sens(self, ne):
+        """``Model.window``'s ``sens`` argument for a window of ``ne`` estimation stages."""
+        return (ne, self.iw0, self.iu0, self.nz)
 
     # -- fixed structure -------------------------------------------------------
     def _static_rows(self):
@@ -252,7 +256,8 @@ class Condenser(FixedPattern):
         Uall = np.vstack([U_applied.reshape(ne, nu), ubar.reshape(Nc, nu)])
         Wall = np.vstack([wbar.reshape(ne, nx), np.zeros((Nc, nx))])
         n_out = 0 if self.role == "control" else ne + 1
-        X, Fv, Aj, Bj, hX, C = mdl.window(N, n_out)(x0bar, Uall.T, Wall.T, self.box_lo, self.box_hi)
+        X, Fv, Aj, Bj, hX, C, M = mdl.window(N, n_out, self._sens(ne))(
+            x0bar, Uall.T, Wall.T, self.box_lo, self.box_hi)
         X = np.asarray(X).T                                     # (N+1, nx)
         Fv = np.asarray(Fv).T                                   # (N, nx)
         Aj = np.asarray(Aj).reshape(nx, N, nx).transpose(1, 0, 2)
@@ -266,17 +271,8 @@ class Condenser(FixedPattern):
         zbar[self.iu0:] = ubar.reshape(-1)
 
         # x_{n+1} = Fv_n + A_n (x_n - X_n) [+ B_n (u_i - ubar_i) | + w_n]  =>  x_n = M_n z + m_n
-        # i.e. x_n = X_n + M_n (z - zbar) + D_n, D_{n+1} = A_n D_n + defect_n (zero unless clipped)
-        M = np.zeros((N + 1, nx, nz))
-        M[0, :, :nx] = self._eye
-        for n in range(N):
-            np.matmul(Aj[n], M[n], out=M[n + 1])
-            if n < ne:
-                c = self.iw0 + n * nx
-                M[n + 1, :, c:c + nx] += self._eye
-            else:
-                c = self.iu0 + (n - ne) * nu
-                M[n + 1, :, c:c + nu] += Bj[n]
+        # i.e. x_n = X_n + M_n (z - zbar) + D_n, D_{n+1} = A_n D_n + defect_n (zero unless clipped);
+        # M_{n+1} = A_n M_n + [I at w_n | B_n at u_n] comes from the window call (Model.window)
         m = X - M @ zbar
         defect = Fv + Wall - X[1:]
         if np.any(defect):

@@ -159,32 +159,59 @@ class Model:
         return (ca.SX.sym("x0", self.nx), ca.SX.sym("U", self.nu, N), ca.SX.sym("W", self.nx, N),
                 ca.SX.sym("lo", self.nx), ca.SX.sym("hi", self.nx))
 
-    def window(self, N, n_out):
+    def window(self, N, n_out, sens=None):
         """``trajectory(N)`` plus ``h`` and ``dh/dx`` at the first ``n_out`` nodes, in one call.
 
-        ``(x0, U, W, lo, hi) -> (X, Fv, A, B, Yh, C)``: one compiled call per
-        step instead of one per stage (or per function) from Python.
+        ``(x0, U, W, lo, hi) -> (X, Fv, A, B, Yh, C[, M])``: one compiled call per
+        step instead of one per stage (or per function) from Python. With
+        ``sens = (ne, iw0, iu0, nz)`` also the condensing sensitivities
+        ``M`` ((N+1) x nx x nz): ``M_0 = [I 0]``, ``M_{n+1} = A_n M_n + E_n`` with
+        ``E_n`` the identity at column ``iw0 + n nx`` (``n < ne``, the noise) or
+        ``B_n`` at ``iu0 + (n - ne) nu`` (the inputs) — the recursion of
+        ``Condenser.build``, evaluated in CasADi instead of N NumPy products.
         """
-        key = ("win", N, n_out)
+        key = ("win", N, n_out, sens)
         if key not in self._traj_cache:
             x0, U, W, lo, hi = self._window_symbols(N)
             X, Fv, A, B = self.trajectory(N)(x0, U, W, lo, hi)
             Yh, C = self.outputs(n_out)(X[:, :n_out]) if n_out else (ca.SX(self.ny, 0), ca.SX(self.ny, 0))
             outs = [X, Fv, A, B, Yh, C]
+            if sens is not None:
+                outs.append(self._sensitivities(A, B, N, *sens))
             # one flat input and output: each DM conversion costs as much as the evaluation
             flat = ca.Function(f"win{N}_{n_out}", [ca.vertcat(x0, ca.vec(U), ca.vec(W), lo, hi)],
                                [ca.densify(ca.vertcat(*[ca.vec(o) for o in outs]))])
             sizes = np.cumsum([0] + [o.numel() for o in outs])
             shapes = [o.shape for o in outs]
             evaluate = _buffered(flat)
+            nx = self.nx
 
             def call(x0v, Uv, Wv, lov, hiv):
                 v = np.concatenate([x0v, Uv.ravel(order="F"), Wv.ravel(order="F"), lov, hiv])
                 r = evaluate(v)
-                return [r[a:b].reshape(sh, order="F") for a, b, sh in zip(sizes[:-1], sizes[1:], shapes)]
+                res = [r[a:b].reshape(sh, order="F") for a, b, sh in zip(sizes[:-1], sizes[1:], shapes)]
+                if sens is not None:
+                    res[-1] = res[-1].reshape(N + 1, nx, -1)
+                return res
 
             self._traj_cache[key] = call
         return self._traj_cache[key]
+
+    def _sensitivities(self, A, B, N, ne, iw0, iu0, nz):
+        """SX ((N+1) nx x nz): the stacked M_n of ``window(..., sens)``."""
+        nx, nu = self.nx, self.nu
+        Mn = ca.horzcat(ca.SX.eye(nx), ca.SX(nx, nz - nx))
+        Ms = [Mn]
+        for n in range(N):
+            Mn = A[:, n * nx:(n + 1) * nx] @ Mn
+            if n < ne:
+                c = iw0 + n * nx
+                Mn[:, c:c + nx] = Mn[:, c:c + nx] + ca.SX.eye(nx)
+            else:
+                c = iu0 + (n - ne) * nu
+                Mn[:, c:c + nu] = Mn[:, c:c + nu] + B[:, n * nu:(n + 1) * nu]
+            Ms.append(Mn)
+        return ca.vertcat(*Ms)
 
     def trajectory(self, N):
         """Compiled window function for ``N`` stages (cached).
