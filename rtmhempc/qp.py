@@ -11,6 +11,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dpotrf, dpotrs   # LAPACK directly: scipy's wrappers cost more
 
 from .condense import INF
 
@@ -35,8 +36,6 @@ def unconstrained_minimiser(qp):
     iterations. None when H is not positive definite, a row is an equality or
     any bound is active or violated; then the QP goes to the solver as usual.
     """
-    from scipy.linalg.lapack import dpotrf, dpotrs   # LAPACK directly: the wrappers cost more
-
     if (qp.l == qp.u).any():   # an equality row (e.g. the pinned x of the MPC role): not the case
         return None
     U, info = dpotrf(qp.H, lower=0, clean=0)
