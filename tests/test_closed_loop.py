@@ -121,3 +121,18 @@ def test_osqp_refusing_the_data_is_a_failed_solve_not_an_exception(vdp_problem):
     qp.l[0], qp.u[0] = 1.0, -1.0          # l > u: OSQP refuses the update
     res = be.solve(qp)
     assert res.status == "failed" and not res.ok
+
+
+def test_steps_import_nothing():
+    """Everything a step needs is loaded at construction: a lazy import in the step path made
+    the first step ~75 ms (scipy's LAPACK); the real-time loop would miss its first deadline."""
+    import subprocess
+    import sys
+    code = ("import sys, warnings; warnings.simplefilter('ignore'); import rtmhempc as rm\n"
+            "p = rm.examples.van_der_pol_problem(Ne=10, Nc=10)\n"
+            "for cls in (rm.SimultaneousController, rm.IndependentController):\n"
+            "    c = cls(p, [0.0, 0.0]); before = set(sys.modules)\n"
+            "    rm.closed_loop(c, [1.5, -1.0], 15)\n"
+            "    new = sorted(set(sys.modules) - before)\n"
+            "    assert not new, (cls.__name__, new)\n")
+    subprocess.run([sys.executable, "-c", code], check=True)
