@@ -445,6 +445,12 @@ def _write_model(mdl, out, prefix, precision):
     return stage, output
 
 
+def _profile_size(cond):
+    """Entries of A stored by rows as contiguous column ranges (runtime/rtm_linsys.c)."""
+    rows, cols = np.asarray(cond.A_rows), np.asarray(cond.A_cols)
+    return int(sum(cols[rows == r].max() - cols[rows == r].min() + 1 for r in np.unique(rows)))
+
+
 def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys):
     P = prefix.upper()
     guard = f"{P}CONFIG_H"
@@ -468,6 +474,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys):
         f"#define RTM_INF {repr_float(INF, 17)}",
         f"#define RTM_RHO0 {repr_float(opts.get('rho', 0.1), 17)}",
         f"#define RTM_LINSYS_DENSE {1 if linsys == 'dense' else 0}",
+        f"#define RTM_PROF {max(_profile_size(cond), 1)}",
         f"#define RTM_UNCONSTRAINED_FIRST {1 if opts.get('unconstrained_first', True) else 0}",
         f"#define RTM_HAS_U {has(problem.u_bounds)}", f"#define RTM_HAS_DU {has(problem.du_bounds)}",
         f"#define RTM_STAGE {prefix}stage",

@@ -14,8 +14,9 @@
 #if RTM_LINSYS_DENSE
 #include "rtm_linsys.h"
 
-/* row ranges of A's pattern and the CSC -> profile map, once (the pattern never changes) */
-static void build_rows(rtm_dense_linsys *s, const OSQPCscMatrix *A)
+/* row ranges of A's pattern and the CSC -> profile map, once (the pattern never changes);
+ * 1 if the ranges do not fit RTM_PROF (generated from the same pattern: cannot happen) */
+static int build_rows(rtm_dense_linsys *s, const OSQPCscMatrix *A)
 {
     const OSQPInt m = s->m, n = s->n;
     int32_t total = 0;
@@ -34,12 +35,14 @@ static void build_rows(rtm_dense_linsys *s, const OSQPCscMatrix *A)
         s->off[r] = total;
         total += s->c1[r] - s->c0[r];
     }
+    if (total > RTM_PROF) return 1;
     for (int32_t q = 0; q < total; ++q) s->prof[q] = 0;      /* gaps inside a range stay 0 */
     for (OSQPInt j = 0; j < n; ++j)
         for (OSQPInt p = A->p[j]; p < A->p[j + 1]; ++p) {
             const OSQPInt r = A->i[p];
             s->pos[p] = s->off[r] + (int32_t)j - s->c0[r];
         }
+    return 0;
 }
 
 static void load_rho(rtm_dense_linsys *s, const OSQPFloat *rho_vec, OSQPFloat rho_sc)
@@ -62,7 +65,7 @@ static OSQPInt factor(rtm_dense_linsys *s)
     const OSQPFloat sigma = s->owner->settings->sigma;
 
     if (s->factored == 0) {
-        build_rows(s, A);
+        if (build_rows(s, A)) return 1;      /* stays unfactored: every solve fails */
         load_rho(s, s->owner->settings->rho_is_vec ? work->rho_vec->values : OSQP_NULL,
                  s->owner->settings->rho);
     }
@@ -151,14 +154,14 @@ static OSQPInt update_matrices(LinSysSolver *self, const OSQPMatrix *P, const OS
 static OSQPInt update_rho_vec(LinSysSolver *self, const OSQPVectorf *rho_vec, OSQPFloat rho_sc)
 {
     rtm_dense_linsys *s = (rtm_dense_linsys *)self;
-    if (s->factored == 0) build_rows(s, s->owner->work->data->A->csc);
+    if (s->factored == 0 && build_rows(s, s->owner->work->data->A->csc)) return 1;
     load_rho(s, s->owner->settings->rho_is_vec ? rho_vec->values : OSQP_NULL, rho_sc);
     s->factored = 2;                           /* rows built, rho loaded: factor() keeps them */
     return factor(s);
 }
 
 static OSQPFloat qp_L[RTM_NZ * RTM_NZ], qp_dinv[RTM_NZ], qp_rho[RTM_MBUF], qp_w[RTM_MBUF];
-static OSQPFloat qp_prof[RTM_MBUF * RTM_NZ];
+static OSQPFloat qp_prof[RTM_PROF];
 static int32_t qp_c0[RTM_MBUF], qp_c1[RTM_MBUF], qp_off[RTM_MBUF], qp_pos[RTM_NNZA_BUF];
 
 rtm_dense_linsys RTM(qp_dense) = {
