@@ -195,22 +195,32 @@ def c_controllers(p, steps):
     return out
 
 
-def c_instructions(p, steps):
-    """Deterministic per-step instruction counts (callgrind) of the C variants on one replay."""
+def _have_valgrind():
     import shutil
-    from rtmhempc import budget
     if shutil.which("valgrind") is None:
         print("  valgrind not found: no instruction counts")
+        return False
+    return True
+
+
+def _c_counts(p, steps, Y, xp, linsys, unc):
+    """Callgrind counts of the generated double step on a replay: per-step arrays, the fitted
+    instructions per ADMM iteration (``budget.fit_counts``) and the build directory."""
+    from rtmhempc import budget
+    r = budget.measure(p, "host", steps=steps, precision="double", Y=Y, x_prior=xp,
+                       solver_options={"unconstrained_first": unc}, linsys=linsys)
+    ins, its = np.asarray(r["instructions"]), np.asarray(r["iterations"])
+    return dict(ins=ins, iters=its, b=budget.fit_counts(ins, its)["b"], build_dir=r["build_dir"])
+
+
+def c_instructions(p, steps):
+    """Deterministic per-step instruction counts (callgrind) of the C variants on one replay."""
+    from rtmhempc import budget
+    if not _have_valgrind():
         return {}
     Y, xp = budget.replay_measurements(p, steps, x0=X0, x_prior=PRIOR)
-    out = {}
-    for name, (prec, linsys, unc) in C_VARIANTS.items():
-        if prec != "double":
-            continue
-        r = budget.measure(p, "host", steps=steps, precision=prec, Y=Y, x_prior=xp,
-                           solver_options={"unconstrained_first": unc}, linsys=linsys)
-        out[name] = dict(ins=np.asarray(r["instructions"]), iters=np.asarray(r["iterations"]))
-    return out
+    return {name: _c_counts(p, steps, Y, xp, linsys, unc)
+            for name, (prec, linsys, unc) in C_VARIANTS.items() if prec == "double"}
 
 
 def _static_bytes(build_dir):
@@ -224,9 +234,8 @@ def _static_bytes(build_dir):
 
 def c_scaling(Ns, steps):
     """Generated C per-step instructions vs Ne + Nc, QDLDL vs the dense linsys (OSQP every step)."""
-    import shutil
     from rtmhempc import budget
-    if shutil.which("valgrind") is None:
+    if not _have_valgrind():
         return []
     rows = []
     for N in Ns:
@@ -235,12 +244,9 @@ def c_scaling(Ns, steps):
         Y, xp = budget.replay_measurements(pN, steps, solver_options=opts)
         row = dict(N=2 * N)
         for linsys in ("qdldl", "dense"):
-            r = budget.measure(pN, "host", steps=steps, solver_options=opts, Y=Y, x_prior=xp,
-                               linsys=linsys)
-            ins, its = np.asarray(r["instructions"]), np.asarray(r["iterations"])
-            row[linsys] = dict(med=float(np.median(ins)), max=int(ins.max()),
-                               b=float(np.polyfit(its, ins, 1)[0]) if np.ptp(its) else float("nan"),
-                               it_med=float(np.median(its)), mem=_static_bytes(r["build_dir"]))
+            c = _c_counts(pN, steps, Y, xp, linsys, False)
+            row[linsys] = dict(med=float(np.median(c["ins"])), max=int(c["ins"].max()), b=c["b"],
+                               it_med=float(np.median(c["iters"])), mem=_static_bytes(c["build_dir"]))
         rows.append(row)
     return rows
 
@@ -377,10 +383,9 @@ def main(argv=None):
            "instr per ADMM iteration (fit) |")
         md("|---|---:|---:|---:|---:|---:|")
         for n, r in ins.items():
-            b = np.polyfit(r["iters"], r["ins"], 1)[0] if np.ptp(r["iters"]) else float("nan")
             md(f"| {n.replace('generated C (double)', '').lstrip(', ') or 'default'} | "
                f"{np.median(r['ins']):,.0f} | {r['ins'].max():,.0f} | "
-               f"{np.median(r['iters']):.0f} | {r['iters'].max()} | {b:,.0f} |")
+               f"{np.median(r['iters']):.0f} | {r['iters'].max()} | {r['b']:,.0f} |")
         md("")
 
     md(f"## 2. QP back ends on the same {len(qps)} condensed QPs (nz = {len(qps[0].g)}, "

@@ -32,7 +32,7 @@ import numpy as np
 
 from .condense import INF, Condenser
 from .problem import Problem, psd_sqrt
-from .qp import OSQP_DEFAULTS
+from .qp import OSQP_DEFAULTS, _pop_unconstrained_first
 
 __all__ = ["generate", "GeneratedCode", "CODEGEN_DIR", "RUNTIME_DIR", "codegen_defaults",
            "PROJECT_CFLAGS", "OSQP_CFLAGS", "CASADI_CFLAGS", "SOFTEN_DEFAULT"]
@@ -271,9 +271,7 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         if not isinstance(solver_options, dict):
             raise TypeError("solver_options must be a dict of OSQP settings")
         opts.update(solver_options)
-    if not isinstance(opts["unconstrained_first"], (bool, np.bool_)):
-        raise TypeError(f"solver_options: unconstrained_first must be True or False, got "
-                        f"{opts['unconstrained_first']!r}")
+    opts["unconstrained_first"] = _pop_unconstrained_first(opts, True)   # validated
     mdl = problem.model
     nx, nu, ny = mdl.nx, mdl.nu, mdl.ny
     x_prior = np.zeros(nx) if x_prior is None else np.asarray(x_prior, float).reshape(nx)
@@ -310,7 +308,7 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
                 nnz_P_soft=int(len(sc.P_rows)) if sc else 0)
     _write_config(out, problem, cond, prefix, precision, dims, opts, linsys)
     _write_public_header(out, prefix, precision, dims)
-    _write_data(out, problem, cond, prefix, precision, sc)
+    _write_data(out, problem, cond, prefix, precision, sc, linsys)
     _write_build_files(out, prefix, precision)
     meta = dict(prefix=prefix, precision=precision, dims=dims,
                 solver_options={k: opts[k] for k in sorted(opts)}, model=mdl.name,
@@ -445,10 +443,15 @@ def _write_model(mdl, out, prefix, precision):
     return stage, output
 
 
-def _profile_size(cond):
-    """Entries of A stored by rows as contiguous column ranges (runtime/rtm_linsys.c)."""
+def _row_profile(cond):
+    """A by rows as contiguous column ranges (runtime/rtm_linsys.c): row r holds columns
+    ``[c0[r], c1[r])`` at ``off[r]``; CSC entry p goes to ``pos[p]``; ``total`` entries."""
     rows, cols = np.asarray(cond.A_rows), np.asarray(cond.A_cols)
-    return int(sum(cols[rows == r].max() - cols[rows == r].min() + 1 for r in np.unique(rows)))
+    c0, c1 = np.zeros(cond.m_rows, int), np.zeros(cond.m_rows, int)
+    for r in np.unique(rows):
+        c0[r], c1[r] = cols[rows == r].min(), cols[rows == r].max() + 1
+    off = np.concatenate([[0], np.cumsum(c1 - c0)])
+    return c0, c1, off[:-1], off[rows] + cols - c0[rows], int(off[-1])
 
 
 def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys):
@@ -474,7 +477,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys):
         f"#define RTM_INF {repr_float(INF, 17)}",
         f"#define RTM_RHO0 {repr_float(opts.get('rho', 0.1), 17)}",
         f"#define RTM_LINSYS_DENSE {1 if linsys == 'dense' else 0}",
-        f"#define RTM_PROF {max(_profile_size(cond), 1)}",
+        f"#define RTM_PROF {max(_row_profile(cond)[4], 1)}",
         f"#define RTM_UNCONSTRAINED_FIRST {1 if opts.get('unconstrained_first', True) else 0}",
         f"#define RTM_HAS_U {has(problem.u_bounds)}", f"#define RTM_HAS_DU {has(problem.du_bounds)}",
         f"#define RTM_STAGE {prefix}stage",
@@ -591,7 +594,7 @@ const char *{p}qp_status_message(int qp_status);
     (out / f"{prefix}controller.h").write_text(text)
 
 
-def _write_data(out, problem, cond, prefix, precision, sc=None):
+def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense"):
     fr = _fmt(precision)
     fi = lambda v: str(int(v))  # noqa: E731
     nx, nu = cond.nx, cond.nu
@@ -652,6 +655,9 @@ def _write_data(out, problem, cond, prefix, precision, sc=None):
     arr("row_col", cols, "i"); arr("row_lo", lo); arr("row_up", up)
     arr("A_p", cond.A_indptr, "i")
     arr("A_i", cond.A_rows, "i")
+    if linsys == "dense":
+        c0, c1, off, pos, _ = _row_profile(cond)
+        arr("A_c0", c0, "i"); arr("A_c1", c1, "i"); arr("A_off", off, "i"); arr("A_pos", pos, "i")
     maps = [cond.dual_shift(t, t + 1) for t in range(Ne)] + [cond.dual_shift(Ne, Ne)]
     arr("dual_map", np.concatenate(maps) if cond.m_rows else [], "i")
     if sc is not None:

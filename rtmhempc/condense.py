@@ -165,7 +165,6 @@ class Condenser(FixedPattern):
         self._static_rows()
         self._pattern()
         self._keys_cache = {}
-        self._eye = np.eye(nx)
         self._LP_key, self._LP, self._Jw_cache = None, None, {}
         nu = self.nu
         self._Ju = np.zeros((Nc * nu, self.nz))
@@ -256,12 +255,11 @@ class Condenser(FixedPattern):
         Uall = np.vstack([U_applied.reshape(ne, nu), ubar.reshape(Nc, nu)])
         Wall = np.vstack([wbar.reshape(ne, nx), np.zeros((Nc, nx))])
         n_out = 0 if self.role == "control" else ne + 1
-        X, Fv, Aj, Bj, hX, C, M = mdl.window(N, n_out, self._sens(ne))(
+        X, Fv, Aj, _, hX, C, M = mdl.window(N, n_out, self._sens(ne))(
             x0bar, Uall.T, Wall.T, self.box_lo, self.box_hi)
         X = np.asarray(X).T                                     # (N+1, nx)
         Fv = np.asarray(Fv).T                                   # (N, nx)
         Aj = np.asarray(Aj).reshape(nx, N, nx).transpose(1, 0, 2)
-        Bj = np.asarray(Bj).reshape(nx, N, nu).transpose(1, 0, 2)
         hX = np.asarray(hX).T
         C = np.asarray(C).reshape(ny, n_out, nx).transpose(1, 0, 2)
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .condense import make_condenser
+from .condense import INF, make_condenser
 from .qp import make_backend
 
 __all__ = ["StepInfo", "SimultaneousController", "IndependentController", "check_measurement",
@@ -150,8 +150,6 @@ def _finite_qp(qp):
     """True when the condensed QP data is usable: H, g, A finite, bounds not NaN and
     ``l <= u`` once clipped to +-INF (what the solver sees; huge but finite entries are
     left to OSQP's equilibration, which copes with them better than a fallback)."""
-    from .condense import INF
-
     if not (np.isfinite(qp.H).all() and np.isfinite(qp.g).all() and np.isfinite(qp.A).all()):
         return False
     if np.isnan(qp.l).any() or np.isnan(qp.u).any():

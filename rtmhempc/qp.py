@@ -119,7 +119,6 @@ class OSQPBackend:
             raise ValueError(f"solver_options: {exc}") from exc
 
     def solve(self, qp, x0=None, y0=None):
-        Px, Ax = self.condenser.values(qp)
         t0 = time.perf_counter()
         if np.any(np.maximum(qp.l, -INF) > np.minimum(qp.u, INF)):
             # OSQP would print an error and keep the previous vectors: never solve stale data
@@ -134,6 +133,7 @@ class OSQPBackend:
             if self.solver is None:
                 self.prepare(qp)
             else:
+                Px, Ax = self.condenser.values(qp)
                 self.solver.update(q=qp.g, l=qp.l, u=qp.u, Px=Px, Ax=Ax)
             if x0 is not None:
                 self.solver.warm_start(x=x0, y=y0 if y0 is not None else np.zeros(len(qp.l)))

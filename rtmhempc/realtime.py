@@ -308,7 +308,6 @@ def _accepts_u_applied(controller):
         return False
 
 
-
 @contextlib.contextmanager
 def _gc_paused(on):
     was = gc.isenabled()
@@ -327,6 +326,7 @@ def _policy_input(overrun, plan, plan_age, u_cur):
     if overrun == "plan" and plan is not None and len(plan):
         return plan[min(plan_age, len(plan) - 1)].copy()
     return u_cur.copy()
+
 
 def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=0.0,
         overrun="hold", w=None, v=None, seed=0, dt_max=None, spin=5e-4, live=False,
@@ -453,9 +453,9 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
         for k in range(n):
             ts = k * period
             T["sched"][k] = ts
+            deadline = ts + (latency if latency > 0 else period)
             if skip_late and now() > ts + period:
                 # the whole slot of tick k has passed while an earlier step overran: skip it
-                deadline = ts + (latency if latency > 0 else period)
                 skipped[k] = miss[k] = True
                 plan_age += 1
                 u_applied = _policy_input(overrun, plan, plan_age, u_cur)
@@ -493,7 +493,6 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
             t_done = now()
             pending_applied = None
             u = np.asarray(u, float).reshape(-1)
-            deadline = ts + (latency if latency > 0 else period)
             if t_done <= deadline:
                 t_apply = plant.schedule(ts + latency if latency > 0 else t_done, u)
                 u_applied, pol = u, "fresh"

@@ -214,7 +214,7 @@ def m4_vdp_float(tmp_path_factory):
 def test_m4_float_fits_budget(m4_vdp_float):
     g, cl, res = m4_vdp_float
     # stated budget 128 KiB flash / 96 KiB RAM; with the dense reduced-KKT solver (no QDLDL
-    # data) measured 54 824 B / 52 640 B, so 72 KiB / 64 KiB is asserted (QDLDL: 85 048 / 75 096)
+    # data) measured 58 364 B / 48 280 B, so 72 KiB / 64 KiB is asserted (QDLDL: 85 048 / 75 096)
     assert res.flash_bytes <= 72 * 1024, res.sections
     assert res.ram_bytes <= 64 * 1024, (res.data_bytes, res.bss_bytes, res.stack_bytes)
     assert 0 < res.stack_bytes < 8192

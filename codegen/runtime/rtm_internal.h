@@ -84,6 +84,10 @@ extern const real RTM(d_row_lo)[RTM_MBUF], RTM(d_row_up)[RTM_MBUF];
 extern const int32_t RTM(d_row_kind)[RTM_MBUF], RTM(d_row_node)[RTM_MBUF];
 extern const int32_t RTM(d_row_comp)[RTM_MBUF], RTM(d_row_col)[RTM_MBUF];
 extern const int32_t RTM(d_A_p)[RTM_NZ + 1], RTM(d_A_i)[RTM_NNZA_BUF];
+/* A by rows, each row a contiguous column range [A_c0, A_c1) stored at A_off; A_pos[p] = where
+ * CSC entry p goes (rtm_linsys.c) */
+extern const int32_t RTM(d_A_c0)[RTM_MBUF], RTM(d_A_c1)[RTM_MBUF], RTM(d_A_off)[RTM_MBUF];
+extern const int32_t RTM(d_A_pos)[RTM_NNZA_BUF];
 extern const int32_t RTM(d_dual_map)[(RTM_NE + 1) * RTM_MBUF];
 
 /* ---- OSQP workspace (osqp/<prefix>qp_workspace.c) ---- */

@@ -3,7 +3,9 @@
  * (see rtm_linsys.h). Compiled to nothing unless RTM_LINSYS_DENSE.
  *
  * OSQP hands over its scaled P (upper triangle) and A through the owner
- * workspace; rho per row follows OSQP's rho_vec (or the scalar rho).
+ * workspace; rho per row follows OSQP's rho_vec (or the scalar rho), loaded by
+ * update_rho_vec: RTM(init) calls osqp_update_rho before any step, so the first
+ * factorisation always has it (without it factor() and solve() fail, never guess).
  * A is kept by rows in profile form (each row's column range stored densely,
  * no index loads in the inner loops). Per factorisation:
  * sum_r len(r)^2 / 2 + nz^3 / 6 multiply-adds; per solve: 2 sum_r len(r) + nz^2.
@@ -14,40 +16,10 @@
 #if RTM_LINSYS_DENSE
 #include "rtm_linsys.h"
 
-/* row ranges of A's pattern and the CSC -> profile map, once (the pattern never changes);
- * 1 if the ranges do not fit RTM_PROF (generated from the same pattern: cannot happen) */
-static int build_rows(rtm_dense_linsys *s, const OSQPCscMatrix *A)
-{
-    const OSQPInt m = s->m, n = s->n;
-    int32_t total = 0;
-    for (OSQPInt r = 0; r < m; ++r) {
-        s->c0[r] = (int32_t)n;
-        s->c1[r] = 0;
-    }
-    for (OSQPInt j = 0; j < n; ++j)
-        for (OSQPInt p = A->p[j]; p < A->p[j + 1]; ++p) {
-            const OSQPInt r = A->i[p];
-            if (j < s->c0[r]) s->c0[r] = (int32_t)j;
-            if (j + 1 > s->c1[r]) s->c1[r] = (int32_t)(j + 1);
-        }
-    for (OSQPInt r = 0; r < m; ++r) {
-        if (s->c1[r] < s->c0[r]) s->c0[r] = s->c1[r] = 0;   /* empty row */
-        s->off[r] = total;
-        total += s->c1[r] - s->c0[r];
-    }
-    if (total > RTM_PROF) return 1;
-    for (int32_t q = 0; q < total; ++q) s->prof[q] = 0;      /* gaps inside a range stay 0 */
-    for (OSQPInt j = 0; j < n; ++j)
-        for (OSQPInt p = A->p[j]; p < A->p[j + 1]; ++p) {
-            const OSQPInt r = A->i[p];
-            s->pos[p] = s->off[r] + (int32_t)j - s->c0[r];
-        }
-    return 0;
-}
-
 static void load_rho(rtm_dense_linsys *s, const OSQPFloat *rho_vec, OSQPFloat rho_sc)
 {
     for (OSQPInt r = 0; r < s->m; ++r) s->rho[r] = rho_vec ? rho_vec[r] : rho_sc;
+    s->have_rho = 1;
 }
 
 /* L L' = P + sigma I + A' diag(rho) A; 0 on success, 1 if not positive definite */
@@ -64,11 +36,7 @@ static OSQPInt factor(rtm_dense_linsys *s)
     OSQPFloat *restrict L = s->L, *restrict dinv = s->dinv, *restrict prof = s->prof;
     const OSQPFloat sigma = s->owner->settings->sigma;
 
-    if (s->factored == 0) {
-        if (build_rows(s, A)) return 1;      /* stays unfactored: every solve fails */
-        load_rho(s, s->owner->settings->rho_is_vec ? work->rho_vec->values : OSQP_NULL,
-                 s->owner->settings->rho);
-    }
+    if (!s->have_rho) return 1;              /* never reached through RTM(init): see the header */
     for (OSQPInt p = 0; p < A->p[n]; ++p) prof[pos[p]] = Ax[p];
     for (OSQPInt i = 0; i < n * n; ++i) L[i] = 0;
     for (OSQPInt j = 0; j < n; ++j)                      /* triu(P) into the lower triangle */
@@ -105,7 +73,7 @@ static OSQPInt solve(LinSysSolver *self, OSQPVectorf *b, OSQPInt admm_iter)
     rtm_dense_linsys *s = (rtm_dense_linsys *)self;
     const OSQPInt n = s->n, m = s->m;
     (void)admm_iter;
-    if (s->factored <= 0 && (s->factored < 0 || factor(s))) return 1;
+    if (s->factored != 1) return 1;
     {
         const OSQPFloat *restrict L = s->L, *restrict dinv = s->dinv, *restrict rho = s->rho;
         const OSQPFloat *restrict prof = s->prof;
@@ -154,21 +122,17 @@ static OSQPInt update_matrices(LinSysSolver *self, const OSQPMatrix *P, const OS
 static OSQPInt update_rho_vec(LinSysSolver *self, const OSQPVectorf *rho_vec, OSQPFloat rho_sc)
 {
     rtm_dense_linsys *s = (rtm_dense_linsys *)self;
-    if (s->factored == 0 && build_rows(s, s->owner->work->data->A->csc)) return 1;
     load_rho(s, s->owner->settings->rho_is_vec ? rho_vec->values : OSQP_NULL, rho_sc);
-    s->factored = 2;                           /* rows built, rho loaded: factor() keeps them */
     return factor(s);
 }
 
-static OSQPFloat qp_L[RTM_NZ * RTM_NZ], qp_dinv[RTM_NZ], qp_rho[RTM_MBUF], qp_w[RTM_MBUF];
-static OSQPFloat qp_prof[RTM_PROF];
-static int32_t qp_c0[RTM_MBUF], qp_c1[RTM_MBUF], qp_off[RTM_MBUF], qp_pos[RTM_NNZA_BUF];
+static OSQPFloat qp_L[RTM_NZ * RTM_NZ], qp_dinv[RTM_NZ], qp_rho[RTM_MBUF], qp_prof[RTM_PROF];
 
 rtm_dense_linsys RTM(qp_dense) = {
     {.type = OSQP_DIRECT_SOLVER, .name = &name, .solve = &solve, .update_settings = &update_settings,
      .warm_start = &warm_start, .update_matrices = &update_matrices,
      .update_rho_vec = &update_rho_vec, .nthreads = 1},
-    &RTM(qp_solver), RTM_NZ, RTM_M, qp_L, qp_dinv, qp_rho, qp_w, qp_prof, qp_c0, qp_c1, qp_off,
-    qp_pos, 0,
+    &RTM(qp_solver), RTM_NZ, RTM_M, qp_L, qp_dinv, qp_rho, qp_prof,
+    RTM(d_A_c0), RTM(d_A_c1), RTM(d_A_off), RTM(d_A_pos), 0, 0,
 };
 #endif

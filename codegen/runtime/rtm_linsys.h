@@ -31,12 +31,13 @@ typedef struct {
     OSQPFloat *L;              /* n x n, row-major: lower Cholesky factor of the reduced matrix */
     OSQPFloat *dinv;           /* n: 1 / L_ii */
     OSQPFloat *rho;            /* m: the rho of each row, as in the factor */
-    OSQPFloat *w;              /* m: work */
     /* A by rows in profile form: row r holds columns [c0[r], c1[r]) densely at prof + off[r]
-     * (the condensed rows are contiguous column ranges); pos[p] = where CSC entry p goes */
+     * (the condensed rows are contiguous column ranges); pos[p] = where CSC entry p goes.
+     * The index tables are generated (flash); prof gets A's values at each factorisation. */
     OSQPFloat *prof;
-    int32_t *c0, *c1, *off, *pos;
-    int factored;              /* 0 before the first factorisation, -1 when it failed */
+    const int32_t *c0, *c1, *off, *pos;
+    int have_rho;              /* rho loaded (RTM(init)'s osqp_update_rho does it first) */
+    int factored;              /* 1 factorised, 0 not yet, -1 failed (not positive definite) */
 } rtm_dense_linsys;
 
 #endif
