@@ -390,6 +390,30 @@ class Condenser(FixedPattern):
             up[b] = x_pin
         return A, lo, up
 
+    def bound_rows(self, n, m):
+        """``(rows, cols)``: rows of A that are simple bounds ``l <= z_col <= u`` (unit rows).
+
+        At most one row per variable: the pin of the independent MPC, then the
+        state box of the first estimation node (``x_{k-ne} = z[:nx]``), the W
+        box and the U box. A dense active-set solver takes them as bounds.
+        """
+        rows, cols = [], []
+        if self.pin:
+            b = self.blocks["pin"]
+            rows += list(range(b.start, b.stop)); cols += list(range(self.nx))
+        else:
+            b = self.blocks["x_est"]
+            rows += list(range(b.start, b.start + len(self.xi))); cols += list(self.xi)
+        b = self.blocks["w"]
+        for j in range(self.Ne):
+            rows += list(range(b.start + j * len(self.wi), b.start + (j + 1) * len(self.wi)))
+            cols += [self.iw0 + j * self.nx + c for c in self.wi]
+        b = self.blocks["u"]
+        for i in range(self.Nc):
+            rows += list(range(b.start + i * len(self.ui), b.start + (i + 1) * len(self.ui)))
+            cols += [self.iu0 + i * self.nu + c for c in self.ui]
+        return np.array(rows, int), np.array(cols, int)
+
     def warm_primal(self, qp):
         """Primal warm start of the solver for this QP (the nominal ``z``)."""
         return qp.zbar

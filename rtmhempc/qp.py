@@ -215,9 +215,104 @@ class QpsolversBackend:
         return QPResult(np.asarray(sol.x, float), y, "solved", iters, dt)
 
 
+DAQP_DEFAULTS = dict(iter_limit=1000, primal_tol=1e-6, dual_tol=1e-12, unconstrained_first=True)
+
+_DAQP_STATUS = {1: "solved", 2: "solved", -1: "infeasible", -2: "failed", -3: "infeasible",
+                -4: "max_iter_reached", -5: "failed", -6: "failed"}
+
+ACTIVE, LOWER, IMMUTABLE = 1, 2, 4
+
+
+class DAQPBackend:
+    """Persistent DAQP workspace (dense dual active-set) with simple bounds and warm start."""
+
+    name = "daqp"
+
+    def __init__(self, condenser, options=None):
+        import daqp
+        self._daqp = daqp
+        self.condenser = condenser
+        self.options = dict(DAQP_DEFAULTS)
+        self.options.update(options or {})
+        self.unconstrained_first = _pop_unconstrained_first(self.options, True)
+        self.model = None
+
+    def reset(self):
+        self.sense_prev = None
+
+    def _layout(self, qp):
+        n, m = len(qp.g), len(qp.l)
+        br, bc = self.condenser.bound_rows(n, m)
+        self.brow = np.full(n, -1, int)
+        self.brow[bc] = br
+        gen = np.ones(m, bool); gen[br] = False
+        self.grow = np.flatnonzero(gen)
+        # DAQP order: n simple bounds, then the general rows; cons[i] = condenser row or -1
+        self.cons = np.concatenate([self.brow, self.grow])
+        self.n, self.m = n, m
+
+    def _data(self, qp):
+        n = self.n
+        d = np.sqrt(np.diag(qp.H).copy())
+        d = np.where(d > 0, 1.0 / np.where(d > 0, d, 1.0), 1.0)
+        Hs = qp.H * d[:, None] * d[None, :]
+        fs = qp.g * d
+        As = qp.A[self.grow] * d[None, :]
+        lo = np.full(n + len(self.grow), -INF); up = np.full(n + len(self.grow), INF)
+        has = self.brow >= 0
+        lb = qp.l[self.brow[has]]; ub = qp.u[self.brow[has]]
+        lo[:n][has] = np.where(lb > -INF, lb / d[has], -INF)
+        up[:n][has] = np.where(ub < INF, ub / d[has], INF)
+        lo[n:] = qp.l[self.grow]; up[n:] = qp.u[self.grow]
+        return Hs, fs, As, up, lo, d
+
+    def prepare(self, qp):
+        self._layout(qp)
+        Hs, fs, As, up, lo, d = self._data(qp)
+        self.model = self._daqp.Model()
+        opts = {k: v for k, v in self.options.items()}
+        self.model.settings = opts
+        ef, _ = self.model.setup(Hs, fs, As, up, lo, np.zeros(len(up), np.int32))
+
+    def solve(self, qp, x0=None, y0=None):
+        t0 = time.perf_counter()
+        if self.unconstrained_first:
+            res = _unconstrained_result(qp, t0)
+            if res is not None:
+                if self.model is None:
+                    self.prepare(qp)
+                return res
+        if self.model is None:
+            self.prepare(qp)
+        Hs, fs, As, up, lo, d = self._data(qp)
+        sense = np.zeros(len(up), np.int32)
+        sense[lo == up] = ACTIVE | IMMUTABLE
+        if y0 is not None:
+            yc = np.where(self.cons >= 0, y0[np.maximum(self.cons, 0)], 0.0)
+            sense[yc > 0] |= ACTIVE
+            sense[yc < 0] |= ACTIVE | LOWER
+        self.model.update(H=Hs, f=fs, A=As, bupper=up, blower=lo, sense=sense)
+        t0 = time.perf_counter()
+        x, fval, ef, info = self.model.solve()
+        dt = time.perf_counter() - t0
+        status = _DAQP_STATUS.get(int(ef), "failed")
+        x = np.asarray(x, float) * d
+        lam = np.asarray(info["lam"], float)
+        y = np.zeros(self.m)
+        yb = lam[:self.n] / d
+        has = self.brow >= 0
+        y[self.brow[has]] = yb[has]
+        y[self.grow] = lam[self.n:]
+        if status == "solved" and not np.all(np.isfinite(x)):
+            status = "failed"
+        return QPResult(x, y, status, int(info["iterations"]), dt)
+
+
 def make_backend(condenser, solver="osqp", options=None):
     if not isinstance(solver, str):
         raise TypeError(f"solver must be a string, got {type(solver).__name__}")
     if solver == "osqp":
         return OSQPBackend(condenser, options)
+    if solver == "daqp":
+        return DAQPBackend(condenser, options)
     return QpsolversBackend(condenser, solver, options)

@@ -170,6 +170,15 @@ class SoftCondenser(FixedPattern):
                          zbar if zbar is not None else np.zeros(N), qp.Aj)
         return sq
 
+    def bound_rows(self, n, m):
+        """Simple-bound rows (see ``Condenser.bound_rows``): the hard QP's unsoftened ones
+        and the ``s >= 0`` rows of the slacks."""
+        ns = self.ns
+        r, c = self.cond.bound_rows(n - 2 * ns, m - 2 * ns)
+        keep = ~np.isin(r, self.rows)
+        return (np.concatenate([r[keep], m - 2 * ns + np.arange(2 * ns)]),
+                np.concatenate([c[keep], n - 2 * ns + np.arange(2 * ns)]))
+
     def split(self, x):
         """``(x_hard, violation)`` of a softened solution: the hard QP's variables and sum(s)."""
         n, ns = self.n, self.ns

@@ -226,6 +226,10 @@ class WorstCaseCondenser(FixedPattern):
 
     # -- the pattern interface used by the back ends (csc, values) come from FixedPattern
 
+    def bound_rows(self, n, m):
+        """The base QP's simple-bound rows (its rows and columns come first)."""
+        return self.base.bound_rows(self.nzb, self.mb)
+
     def dual_shift(self, ne_prev, ne):
         idx = self.base.dual_shift(ne_prev, ne)
         return np.concatenate([idx, np.full(self.m_rows - self.mb, -1, int)])
