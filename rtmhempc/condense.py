@@ -27,7 +27,7 @@ import scipy.sparse as sp
 
 from .problem import psd_sqrt
 
-__all__ = ["Condenser", "CondensedQP", "INF", "make_condenser"]
+__all__ = ["Condenser", "CondensedQP", "INF"]
 
 INF = 1e30  # OSQP_INFTY: what "no bound" becomes in the QP
 
@@ -70,14 +70,6 @@ def _box_rows(bounds):
     lo = np.where(np.isfinite(bounds.lower[idx]), bounds.lower[idx], -INF)
     up = np.where(np.isfinite(bounds.upper[idx]), bounds.upper[idx], INF)
     return idx, lo, up
-
-
-def make_condenser(problem, role="simultaneous"):
-    """The condenser for a problem and role (the worst-case one when the problem asks for it)."""
-    if problem.disturbance == "worst_case" and role != "estimation":
-        from .worstcase import WorstCaseCondenser
-        return WorstCaseCondenser(problem, role)
-    return Condenser(problem, role)
 
 
 class FixedPattern:

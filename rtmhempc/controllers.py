@@ -11,8 +11,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .condense import INF, make_condenser
+from .condense import INF
 from .qp import make_backend
+from .worstcase import make_condenser
 
 __all__ = ["StepInfo", "SimultaneousController", "IndependentController", "check_measurement",
            "SOFTEN_ON"]

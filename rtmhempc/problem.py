@@ -124,6 +124,66 @@ def psd_sqrt(M):
     return (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T
 
 
+#: relative margin below which H_w counts as not positive definite
+CONCAVITY_TOL = 1e-9
+
+
+def gamma_w(A_list, nx):
+    """``Gamma_w``: ``(Nc+1, nx, Nc*nx)``, ``d x_i / d w`` on the control window.
+
+    ``A_list`` holds the stage Jacobians ``A_0..A_{Nc-1}`` of the control window.
+    """
+    Nc = len(A_list)
+    Gam = np.zeros((Nc + 1, nx, Nc * nx))
+    for i in range(1, Nc + 1):
+        Gam[i] = A_list[i - 1] @ Gam[i - 1]
+        Gam[i][:, (i - 1) * nx:i * nx] += np.eye(nx)
+    return Gam
+
+
+def _weighted_rows(Gam, LQc, LS, nu):
+    """``G``: the w-columns of the control residual rows ``[Jx; JS; Ju]``."""
+    Nc = Gam.shape[0] - 1
+    nw = Gam.shape[2]
+    Gx = np.einsum("ab,nbw->naw", LQc, Gam[:Nc]).reshape(-1, nw)
+    return np.vstack([Gx, LS @ Gam[Nc], np.zeros((Nc * nu, nw))])
+
+
+def concavity(problem, A_list=None):
+    """``(H_w, G, Qwc_blk)`` for the problem, at ``A_list`` or at ``(x_ref, u_ref)``."""
+    m = problem.model
+    nx, Nc = m.nx, problem.Nc
+    if A_list is None:
+        A = np.asarray(m.F_x(problem.x_ref, problem.u_ref))
+        A_list = [A] * Nc
+    Gam = gamma_w(A_list, nx)
+    G = _weighted_rows(Gam, psd_sqrt(problem.Qc), psd_sqrt(problem.S), m.nu)
+    Qblk = np.kron(np.eye(Nc), problem.Qwc)
+    return Qblk - G.T @ G, G, Qblk
+
+
+def check_qwc(problem):
+    """Raise ``ValueError`` when ``Qwc`` does not make the inner max concave at the reference.
+
+    The message gives the smallest factor ``c`` such that ``c * Qwc`` works.
+    """
+    Hw, G, Qblk = concavity(problem)
+    emin = float(np.linalg.eigvalsh(Hw).min())
+    scale = max(1.0, float(np.abs(np.linalg.eigvalsh(Qblk)).max()))
+    if emin > CONCAVITY_TOL * scale:
+        return emin
+    Li = np.linalg.inv(np.linalg.cholesky(Qblk))
+    T = Li @ (G.T @ G) @ Li.T
+    cmin = float(np.linalg.eigvalsh(0.5 * (T + T.T)).max())
+    sug = problem.Qwc * cmin * 1.01
+    sug_s = f"{sug[0, 0]:.4g}" if np.allclose(sug, sug[0, 0] * np.eye(len(sug))) else "that matrix"
+    raise ValueError(
+        f"Qwc is too small for disturbance='worst_case': H_w = Qwc_blk - Gamma_w' Qbar Gamma_w has "
+        f"smallest eigenvalue {emin:.4g} at the reference linearisation (x_ref, u_ref), so the "
+        f"maximisation over the future disturbances is not concave. Qwc must exceed {cmin:.6g} "
+        f"times the given Qwc (e.g. Qwc = {sug_s}).")
+
+
 class Problem:
     """Simultaneous MHE-MPC problem at every sample (DESIGN §2).
 
@@ -222,7 +282,6 @@ class Problem:
                 raise ValueError("disturbance='worst_case' needs Qwc, the weight of the "
                                  "maximised future disturbances")
             self.Qwc = _weight("Qwc", Qwc, nx, definite=True)
-            from .worstcase import check_qwc
             check_qwc(self)
         if arrival not in ARRIVAL_MODES:
             raise ValueError(f"arrival must be one of {ARRIVAL_MODES}, got {arrival!r}")

@@ -40,69 +40,32 @@ import casadi as ca
 import numpy as np
 
 from .condense import INF, Condenser, CondensedQP, FixedPattern
-from .problem import psd_sqrt
+# the concavity condition is part of validating a Problem, so it lives below this module
+from .problem import CONCAVITY_TOL, _weighted_rows, check_qwc, concavity, gamma_w, psd_sqrt
 
-__all__ = ["WorstCaseCondenser", "WorstCaseQP", "concavity", "gamma_w", "check_qwc",
+__all__ = ["WorstCaseCondenser", "WorstCaseQP", "make_condenser", "concavity", "gamma_w", "check_qwc",
            "inner_max", "nlp_worst_case"]
 
-#: relative margin below which H_w counts as not positive definite
-CONCAVITY_TOL = 1e-9
+def make_condenser(problem, role="simultaneous"):
+    """The condenser for a problem and role.
 
+    Parameters
+    ----------
+    problem : Problem
+        The problem to condense.
+    role : {"simultaneous", "estimation", "control"}
+        Which part of the problem the QP covers (the independent scheme uses
+        "estimation" then "control").
 
-def gamma_w(A_list, nx):
-    """``Gamma_w``: ``(Nc+1, nx, Nc*nx)``, ``d x_i / d w`` on the control window.
-
-    ``A_list`` holds the stage Jacobians ``A_0..A_{Nc-1}`` of the control window.
+    Returns
+    -------
+    Condenser or WorstCaseCondenser
+        The worst-case condenser when ``problem.disturbance == "worst_case"``
+        and the role has a control window, the plain one otherwise.
     """
-    Nc = len(A_list)
-    Gam = np.zeros((Nc + 1, nx, Nc * nx))
-    for i in range(1, Nc + 1):
-        Gam[i] = A_list[i - 1] @ Gam[i - 1]
-        Gam[i][:, (i - 1) * nx:i * nx] += np.eye(nx)
-    return Gam
-
-
-def _weighted_rows(Gam, LQc, LS, nu):
-    """``G``: the w-columns of the control residual rows ``[Jx; JS; Ju]``."""
-    Nc = Gam.shape[0] - 1
-    nw = Gam.shape[2]
-    Gx = np.einsum("ab,nbw->naw", LQc, Gam[:Nc]).reshape(-1, nw)
-    return np.vstack([Gx, LS @ Gam[Nc], np.zeros((Nc * nu, nw))])
-
-
-def concavity(problem, A_list=None):
-    """``(H_w, G, Qwc_blk)`` for the problem, at ``A_list`` or at ``(x_ref, u_ref)``."""
-    m = problem.model
-    nx, Nc = m.nx, problem.Nc
-    if A_list is None:
-        A = np.asarray(m.F_x(problem.x_ref, problem.u_ref))
-        A_list = [A] * Nc
-    Gam = gamma_w(A_list, nx)
-    G = _weighted_rows(Gam, psd_sqrt(problem.Qc), psd_sqrt(problem.S), m.nu)
-    Qblk = np.kron(np.eye(Nc), problem.Qwc)
-    return Qblk - G.T @ G, G, Qblk
-
-
-def check_qwc(problem):
-    """Raise ``ValueError`` when ``Qwc`` does not make the inner max concave at the reference.
-
-    The message gives the smallest factor ``c`` such that ``c * Qwc`` works.
-    """
-    Hw, G, Qblk = concavity(problem)
-    emin = float(np.linalg.eigvalsh(Hw).min())
-    scale = max(1.0, float(np.abs(np.linalg.eigvalsh(Qblk)).max()))
-    if emin > CONCAVITY_TOL * scale:
-        return emin
-    Li = np.linalg.inv(np.linalg.cholesky(Qblk))
-    T = Li @ (G.T @ G) @ Li.T
-    cmin = float(np.linalg.eigvalsh(0.5 * (T + T.T)).max())
-    sug = problem.Qwc * cmin * 1.01
-    sug_s = f"{sug[0, 0]:.4g}" if np.allclose(sug, sug[0, 0] * np.eye(len(sug))) else "that matrix"
-    raise ValueError(
-        f"Qwc is too small for disturbance='worst_case': H_w = Qwc_blk - Gamma_w' Qbar Gamma_w has "
-        f"smallest eigenvalue {emin:.4g} at the reference linearisation (x_ref, u_ref), so the "
-        f"maximisation over the future disturbances is not concave. Qwc must exceed {cmin:.6g} "
-        f"times the given Qwc (e.g. Qwc = {sug_s}).")
+    if problem.disturbance == "worst_case" and role != "estimation":
+        return WorstCaseCondenser(problem, role)
+    return Condenser(problem, role)
 
 
 def inner_max(Hw, Gte, bounds=None, tol=1e-12, max_iter=10000):

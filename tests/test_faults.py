@@ -136,7 +136,7 @@ def test_soft_qp_not_used_when_feasible():
 
 def test_soft_qp_equals_hard_when_feasible():
     """The exact penalty: on a feasible QP the softened solution is the hard one."""
-    from rtmhempc.condense import make_condenser
+    from rtmhempc.worstcase import make_condenser
     from rtmhempc.qp import make_backend
     from rtmhempc.soft import SoftCondenser
 

@@ -1,0 +1,106 @@
+"""The package's import graph has no circle and the core layers import only downwards.
+
+The graph is read from the source with ``ast`` (module-level and function-level imports alike, so a
+lazy import inside a function cannot hide a circle); see docs/architecture.md for the layers.
+"""
+import ast
+import pathlib
+
+import rtmhempc
+
+PKG = pathlib.Path(rtmhempc.__file__).parent
+
+#: the core chain, lowest first: each module may import only modules to its left
+CORE = ["model", "problem", "condense", "qp", "controllers"]
+
+
+def _module_name(path):
+    parts = list(path.relative_to(PKG.parent).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _resolve(node, module, is_pkg, known):
+    """Package modules named by one ``import`` / ``from ... import`` node."""
+    if isinstance(node, ast.Import):
+        return {a.name for a in node.names if a.name in known}
+    if node.level:
+        base = module.split(".")
+        base = base[:len(base) - node.level + (1 if is_pkg else 0)]
+        target = ".".join(base + ([node.module] if node.module else []))
+    else:
+        target = node.module or ""
+    out = set()
+    if target in known:
+        out.add(target)
+    for a in node.names:           # ``from . import design`` names a module
+        if f"{target}.{a.name}" in known:
+            out.add(f"{target}.{a.name}")
+    return out
+
+
+def import_graph():
+    """``{module: set of package modules it imports}`` for every module of rtmhempc."""
+    files = {_module_name(p): p for p in PKG.rglob("*.py")}
+    graph = {}
+    for mod, path in files.items():
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                deps |= _resolve(node, mod, path.name == "__init__.py", files)
+        # a subpackage's modules import their own __init__ implicitly; the package root is
+        # the public facade that re-exports everything, so an edge to it is not a layer edge
+        graph[mod] = deps - {mod, "rtmhempc"}
+    return graph
+
+
+def find_cycle(graph):
+    """One import circle as a list of modules, or None."""
+    state = {}
+
+    def visit(node, stack):
+        state[node] = 1
+        stack.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return stack[stack.index(nxt):] + [nxt]
+            if nxt not in state:
+                found = visit(nxt, stack)
+                if found:
+                    return found
+        stack.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state:
+            found = visit(node, [])
+            if found:
+                return found
+    return None
+
+
+def test_graph_is_read():
+    g = import_graph()
+    assert "rtmhempc.controllers" in g
+    assert "rtmhempc.condense" in g["rtmhempc.controllers"]
+    assert "rtmhempc.model" in g["rtmhempc.problem"]
+
+
+def test_find_cycle_detects_a_circle():
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b"}, "b": set()}) is None
+
+
+def test_no_import_circle():
+    cycle = find_cycle(import_graph())
+    assert cycle is None, "import circle: " + " -> ".join(cycle)
+
+
+def test_core_layers_import_only_downwards():
+    g = import_graph()
+    for i, low in enumerate(CORE):
+        above = {f"rtmhempc.{m}" for m in CORE[i + 1:]}
+        bad = g[f"rtmhempc.{low}"] & above
+        assert not bad, f"rtmhempc.{low} imports {sorted(bad)}, which lie above it"
