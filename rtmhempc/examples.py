@@ -1,4 +1,10 @@
-"""The paper's two examples, with its weights and bounds.
+"""The paper's two examples, with its weights and bounds, and two test plants.
+
+The test plants are not from the paper: a cart-pole (unstable, 4 states) and
+the rotating oscillating masses of do-mpc's examples (stiff, 8 states). They
+exercise what the paper's scalar and 2-state examples do not: several
+outputs, bounds on every state, and a fast actuator lag integrated with
+RK4 substeps.
 
 Sample time (the paper does not state one): ``Ts = 0.1 s`` for both. The van
 der Pol oscillator linearised at the origin has a pair of poles at about
@@ -8,13 +14,16 @@ on |x| <= 0.8. Both are continuous models discretised by one RK4 step.
 """
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 
 from .model import Model
 from .problem import Problem
 
 __all__ = ["cubic_model", "cubic_problem", "van_der_pol_model", "van_der_pol_problem",
-           "PAPER_PHI", "CUBIC_SETS"]
+           "PAPER_PHI", "CUBIC_SETS", "cart_pole_model", "cart_pole_problem", "cart_pole_case",
+           "rotating_masses_model", "rotating_masses_problem", "rotating_masses_case",
+           "CART_POLE_X0", "ROTATING_MASSES_X0"]
 
 #: phi used by the paper for Ne = 2, 5, 10, 20 in example 2.
 PAPER_PHI = {2: 0.95, 5: 0.95, 10: 0.85, 20: 0.65}
@@ -63,3 +72,197 @@ def van_der_pol_problem(eps=1.0, Ne=10, Nc=10, phi=None, Ts=0.1, **overrides):
                 x_bounds=(-5.0, 5.0), u_bounds=(-5.0, 5.0), du_bounds=(-2.0, 2.0))
     args.update(overrides)
     return Problem(van_der_pol_model(eps, Ts), Ne, Nc, phi, **args)
+
+
+def cart_pole_model(Ts=0.05, substeps=1, m_cart=1.0, m_pole=0.1, half_length=0.5, g=9.81):
+    """A cart with a pole hinged on it (the classic cart-pole, pole angle from upright).
+
+    States ``x = (p, theta, dp, dtheta)``: cart position [m], pole angle from
+    the upright [rad], and their rates; input the force on the cart [N];
+    outputs ``y = (p, theta)``. The pole is a uniform rod of half length
+    ``half_length`` (inertia ``m_pole l^2 / 3`` about its centre), no friction:
+
+        a      = (F + m_p l dtheta^2 sin(theta)) / (m_c + m_p)
+        ddtheta = (g sin(theta) - cos(theta) a) / (l (4/3 - m_p cos(theta)^2 / (m_c + m_p)))
+        ddp    = a - m_p l ddtheta cos(theta) / (m_c + m_p)
+
+    Linearised at the upright it has a real unstable pole at about
+    3.8 rad/s with the default parameters.
+
+    Parameters
+    ----------
+    Ts : float
+        Sample time [s].
+    substeps : int
+        RK4 substeps per sample.
+    m_cart, m_pole, half_length, g : float
+        Cart mass [kg], pole mass [kg], pole half length [m], gravity [m/s^2].
+    """
+    for name, v in (("m_cart", m_cart), ("m_pole", m_pole), ("half_length", half_length), ("g", g)):
+        if not np.isfinite(v) or v <= 0:
+            raise ValueError(f"{name} must be a finite positive number, got {v!r}")
+    mt = m_cart + m_pole
+
+    def f(x, u):
+        th, dth = x[1], x[3]
+        s, c = ca.sin(th), ca.cos(th)
+        a = (u[0] + m_pole * half_length * dth ** 2 * s) / mt
+        ddth = (g * s - c * a) / (half_length * (4.0 / 3.0 - m_pole * c ** 2 / mt))
+        ddp = a - m_pole * half_length * ddth * c / mt
+        return [x[2], dth, ddp, ddth]
+
+    return Model(f, lambda x: [x[0], x[1]], 4, 1, 2, Ts=Ts, substeps=substeps, name="cart_pole")
+
+
+#: True initial state of the cart-pole's benchmark loop: a 0.2 rad tilt (the |dF| bound
+#: is active in the first steps).
+CART_POLE_X0 = (0.0, 0.2, 0.0, 0.0)
+
+
+def cart_pole_problem(Ne=10, Nc=15, phi=0.5, Ts=0.05, **overrides):
+    """The cart-pole regulated to the upright at the origin.
+
+    Bounds on every state (``|p| <= 1.5 m``, ``|theta| <= 0.6 rad``,
+    ``|dp| <= 3 m/s``, ``|dtheta| <= 6 rad/s``), ``|F| <= 10 N``,
+    ``|dF| <= 4 N`` per sample. Control weights ``Qc = diag(10, 40, 0.5, 0.5)``,
+    ``Rc = 0.05``, ``S = "dare"``. Estimation weights ``Qe = Re = 1e5`` (with
+    ``P0 = 1``): in the simultaneous problem the control cost also pulls on the
+    estimate, and estimation weights four orders of magnitude above the
+    control ones keep that bias far below the measurement noise. The price
+    is a badly conditioned condensed Hessian (see docs/conditioning.md).
+
+    Parameters
+    ----------
+    Ne, Nc : int
+        Estimation and control windows.
+    phi : float
+        Estimation/control trade-off.
+    Ts : float
+        Sample time [s].
+    **overrides
+        Any other :class:`Problem` argument, replacing the defaults above.
+
+    Returns
+    -------
+    Problem
+    """
+    args = dict(P0=1.0, Qe=1e5, Re=1e5, Qc=np.diag([10.0, 40.0, 0.5, 0.5]), Rc=0.05, S="dare",
+                x_bounds=([-1.5, -0.6, -3.0, -6.0], [1.5, 0.6, 3.0, 6.0]),
+                u_bounds=(-10.0, 10.0), du_bounds=(-4.0, 4.0))
+    args.update(overrides)
+    return Problem(cart_pole_model(Ts), Ne, Nc, phi, **args)
+
+
+def cart_pole_case(**overrides):
+    """``(problem, x0, x_prior)`` of the cart-pole's benchmark loop.
+
+    The true state starts at :data:`CART_POLE_X0` (0.2 rad tilt), the
+    estimator at rest on the upright; the loop adds output noise of
+    ``U(-0.005, 0.005)`` (m, rad) and no process noise. ``overrides`` go to
+    :func:`cart_pole_problem`. The tuple is what ``--problem FILE:FUNC``
+    accepts on the command line.
+    """
+    return cart_pole_problem(**overrides), np.array(CART_POLE_X0), np.zeros(4)
+
+
+def rotating_masses_model(Ts=0.1, substeps=10, inertia=2.25e-4, tau=1e-2):
+    """Three discs on a shaft between two stepper motors (do-mpc's rotating oscillating masses).
+
+    States ``x = (phi_1, phi_2, phi_3, dphi_1, dphi_2, dphi_3, phi_m1, phi_m2)``:
+    disc angles [rad], disc speeds [rad/s], and the two motor angles, which
+    follow their set points ``u = (phi_m1_set, phi_m2_set)`` [rad] with a
+    first-order lag ``tau``; outputs the disc angles ``y = phi``. Springs
+    ``c = (2.697, 2.66, 3.05, 2.86) 1e-3`` N m/rad (motor 1 - disc 1 - disc 2 -
+    disc 3 - motor 2), dampers ``d = (6.78, 8.01, 8.82) 1e-5`` N m s/rad, every
+    disc of inertia ``Theta = 2.25e-4`` kg m^2:
+
+        Theta ddphi_1 = -c_1 (phi_1 - phi_m1) - c_2 (phi_1 - phi_2) - d_1 dphi_1
+        Theta ddphi_2 = -c_2 (phi_2 - phi_1) - c_3 (phi_2 - phi_3) - d_2 dphi_2
+        Theta ddphi_3 = -c_3 (phi_3 - phi_2) - c_4 (phi_3 - phi_m2) - d_3 dphi_3
+        tau dphi_mi   = phi_mi_set - phi_mi
+
+    Source: the do-mpc repository, ``examples/rotating_oscillating_masses_mhe``
+    and the getting-started notebook (``template_model.py``; same equations
+    and constants). do-mpc's MHE example also estimates the inertia as a
+    parameter; here it is the nominal value, so the model has 8 states. The
+    motor lag (10 ms) against the 0.1 s sample makes it stiff: RK4 needs
+    ``substeps = 10`` (``h / tau = 1``) to stay stable and accurate.
+
+    Parameters
+    ----------
+    Ts : float
+        Sample time [s].
+    substeps : int
+        RK4 substeps per sample.
+    inertia, tau : float
+        Disc inertia [kg m^2] and motor time constant [s].
+    """
+    if not np.isfinite(inertia) or inertia <= 0:
+        raise ValueError(f"inertia must be a finite positive number, got {inertia!r}")
+    if not np.isfinite(tau) or tau <= 0:
+        raise ValueError(f"tau must be a finite positive number, got {tau!r}")
+    c = np.array([2.697, 2.66, 3.05, 2.86]) * 1e-3
+    d = np.array([6.78, 8.01, 8.82]) * 1e-5
+
+    def f(x, u):
+        p1, p2, p3, m1, m2 = x[0], x[1], x[2], x[6], x[7]
+        return [x[3], x[4], x[5],
+                (-c[0] * (p1 - m1) - c[1] * (p1 - p2) - d[0] * x[3]) / inertia,
+                (-c[1] * (p2 - p1) - c[2] * (p2 - p3) - d[1] * x[4]) / inertia,
+                (-c[2] * (p3 - p2) - c[3] * (p3 - m2) - d[2] * x[5]) / inertia,
+                (u[0] - m1) / tau, (u[1] - m2) / tau]
+
+    return Model(f, lambda x: [x[0], x[1], x[2]], 8, 2, 3, Ts=Ts, substeps=substeps,
+                 name="rotating_masses")
+
+
+#: do-mpc's initial state of the example: pi (1, 1, -1.5, 1, -1, 1, 0, 0).
+ROTATING_MASSES_X0 = tuple(np.pi * np.array([1.0, 1.0, -1.5, 1.0, -1.0, 1.0, 0.0, 0.0]))
+
+
+def rotating_masses_problem(Ne=10, Nc=20, phi=0.5, Ts=0.1, substeps=10, **overrides):
+    """The rotating masses regulated to rest at zero, with do-mpc's bounds.
+
+    do-mpc's example bounds the disc angles and the motor set points,
+    ``|phi_i| <= 2 pi`` and ``|u_i| <= 2 pi``; its cost is
+    ``phi_1^2 + phi_2^2 + phi_3^2`` per stage and at the end (here
+    ``Qc = S = diag(1, 1, 1, 0, ...)``) plus ``1e-2`` on input moves, which
+    becomes ``Rc = 1e-2`` on the inputs (the set points rest at zero). The
+    estimator measures the disc angles: ``Re = 1e4``, ``Qe = 1e4``, ``P0 = 10``.
+
+    Parameters
+    ----------
+    Ne, Nc : int
+        Estimation and control windows.
+    phi : float
+        Estimation/control trade-off.
+    Ts : float
+        Sample time [s].
+    substeps : int
+        RK4 substeps per sample.
+    **overrides
+        Any other :class:`Problem` argument, replacing the defaults above.
+
+    Returns
+    -------
+    Problem
+    """
+    two_pi = 2 * np.pi
+    inf = np.inf
+    args = dict(P0=10.0, Qe=1e4, Re=1e4, Qc=np.diag([1.0] * 3 + [0.0] * 5), Rc=1e-2,
+                S=np.diag([1.0] * 3 + [0.0] * 5),
+                x_bounds=([-two_pi] * 3 + [-inf] * 5, [two_pi] * 3 + [inf] * 5),
+                u_bounds=(-two_pi, two_pi))
+    args.update(overrides)
+    return Problem(rotating_masses_model(Ts, substeps), Ne, Nc, phi, **args)
+
+
+def rotating_masses_case(**overrides):
+    """``(problem, x0, x_prior)`` of the rotating masses' benchmark loop.
+
+    The true state starts at do-mpc's :data:`ROTATING_MASSES_X0`, the
+    estimator at rest at zero; the loop adds output noise of
+    ``U(-0.01, 0.01)`` rad and no process noise. ``overrides`` go to
+    :func:`rotating_masses_problem`.
+    """
+    return rotating_masses_problem(**overrides), np.array(ROTATING_MASSES_X0), np.zeros(8)
