@@ -158,9 +158,21 @@ def cart_pole_case(**overrides):
 
     The true state starts at :data:`CART_POLE_X0` (0.2 rad tilt), the
     estimator at rest on the upright; the loop adds output noise of
-    ``U(-0.005, 0.005)`` (m, rad) and no process noise. ``overrides`` go to
-    :func:`cart_pole_problem`. The tuple is what ``--problem FILE:FUNC``
-    accepts on the command line.
+    ``U(-0.005, 0.005)`` (m, rad) and no process noise. The tuple is what
+    ``--problem FILE:FUNC`` accepts on the command line.
+
+    Parameters
+    ----------
+    **overrides
+        Passed to :func:`cart_pole_problem`.
+
+    Returns
+    -------
+    problem : Problem
+    x0 : ndarray (4,)
+        True initial state.
+    x_prior : ndarray (4,)
+        Prior of the estimator.
     """
     return cart_pole_problem(**overrides), np.array(CART_POLE_X0), np.zeros(4)
 
@@ -262,7 +274,19 @@ def rotating_masses_case(**overrides):
 
     The true state starts at do-mpc's :data:`ROTATING_MASSES_X0`, the
     estimator at rest at zero; the loop adds output noise of
-    ``U(-0.01, 0.01)`` rad and no process noise. ``overrides`` go to
-    :func:`rotating_masses_problem`.
+    ``U(-0.01, 0.01)`` rad and no process noise.
+
+    Parameters
+    ----------
+    **overrides
+        Passed to :func:`rotating_masses_problem`.
+
+    Returns
+    -------
+    problem : Problem
+    x0 : ndarray (8,)
+        True initial state.
+    x_prior : ndarray (8,)
+        Prior of the estimator.
     """
     return rotating_masses_problem(**overrides), np.array(ROTATING_MASSES_X0), np.zeros(8)

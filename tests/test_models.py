@@ -70,7 +70,7 @@ def test_overrides_reach_the_problem():
     assert p.Ne == 4 and p.u_bounds.upper.tolist() == [1, 1] and p.Nc == 20
 
 
-@pytest.mark.parametrize("solver", [None, "osqp"])
+@pytest.mark.parametrize("solver", [None, "osqp", "daqp"])
 @pytest.mark.parametrize("controller", ["simultaneous", "independent"])
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_closed_loop_regulates_without_fallback(case, controller, solver):
