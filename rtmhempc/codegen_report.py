@@ -33,7 +33,7 @@ def host_run(problem, cctrl, x0, x_prior, steps, solver_options):
     """Python and C side by side on the Python closed loop: (U_py, U_c, t_py, t_c)."""
     from .controllers import SimultaneousController
 
-    py = SimultaneousController(problem, x_prior, solver_options=solver_options)
+    py = SimultaneousController(problem, x_prior, solver="osqp", solver_options=solver_options)
     cctrl.reset(x_prior, np.zeros(problem.model.nu))
     m = problem.model
     x = np.asarray(x0, float)

@@ -181,7 +181,7 @@ def record_closed_loop(problem, x0, x_prior, steps, solver_options=None, seed=0,
     from .controllers import SimultaneousController
     from .sim import closed_loop
 
-    ctrl = SimultaneousController(problem, x_prior, solver_options=solver_options)
+    ctrl = SimultaneousController(problem, x_prior, solver="osqp", solver_options=solver_options)
     w, v = noise if noise is not None else (None, None)
     cl = closed_loop(ctrl, x0, steps, w=w, v=v, seed=seed)
     return cl

@@ -16,10 +16,13 @@ from .qp import make_backend
 from .worstcase import make_condenser
 
 __all__ = ["StepInfo", "SimultaneousController", "IndependentController", "check_measurement",
-           "SOFTEN_ON"]
+           "SOFTEN_ON", "INACCURATE"]
 
 #: hard-QP statuses after which the softened QP is tried (max_iter_reached falls back directly)
 SOFTEN_ON = ("infeasible", "failed")
+#: QP statuses reported as the fault "qp_inaccurate" (the solver stopped at its cap or its
+#: tolerance was not met): never a silent "ok"
+INACCURATE = ("solved_inaccurate", "max_iter_reached")
 
 
 @dataclass
@@ -204,6 +207,7 @@ class _LTVSolver:
             y0 = np.where(idx >= 0, self.y_prev[np.maximum(idx, 0)], 0.0)
         iters, solve_time = 0, 0.0
         self.softened = None
+        self.inaccurate = False
         x0bar, wbar, ubar = self.x0bar, self.wbar, self.ubar
         for it in range(self.sqp_iterations):
             qp = c.build(ne, x0bar, wbar, ubar, Y, U, prior, P_inv, u_prev, x_pin, mask)
@@ -214,9 +218,11 @@ class _LTVSolver:
             res = self.backend.solve(qp, c.warm_primal(qp), y0)
             iters += res.iterations
             solve_time += res.solve_time
+            self.inaccurate |= res.status in INACCURATE
             if not res.ok and res.status in SOFTEN_ON:
                 sres = self._solve_soft(qp, res)
                 if sres is not None:
+                    self.inaccurate |= sres.status in INACCURATE
                     iters += sres.iterations
                     solve_time += sres.solve_time
                     return c.primal(sres.x, qp), qp, sres, it + 1, iters, solve_time
@@ -232,12 +238,12 @@ class _LTVSolver:
     def _soft_solver(self):
         """The softened QP's condenser and back end (created once)."""
         if self.soft is None:
-            from .soft import SOFT_OSQP, SoftCondenser
+            from .soft import SOFT_SETTINGS, SoftCondenser
 
             sc = SoftCondenser(self.cond)
             solver, options = self._solver_args
-            if solver == "osqp":
-                options = dict(options or {}, **SOFT_OSQP)
+            if solver in SOFT_SETTINGS:
+                options = dict(options or {}, **SOFT_SETTINGS[solver])
             self.soft = (sc, make_backend(sc, solver, options))
         return self.soft
 
@@ -357,7 +363,7 @@ class _Base:
 
 
 class SimultaneousController(_Base):
-    """Simultaneous MHE-MPC: one condensed LTV QP per step, solved by OSQP.
+    """Simultaneous MHE-MPC: one condensed LTV QP per step (DAQP by default).
 
     Parameters
     ----------
@@ -370,9 +376,12 @@ class SimultaneousController(_Base):
     sqp_tol : float, optional
         Stop the SQP loop early when ``max|z - zbar|`` falls below it.
     solver : str, optional
-        ``"osqp"`` (persistent, warm-started workspace) or any qpsolvers name.
+        ``"daqp"`` (default: dense dual active-set, persistent workspace,
+        warm-started active set), ``"osqp"`` (ADMM, persistent warm-started
+        workspace) or any qpsolvers name (cold solve per step, for comparisons).
     solver_options : dict, optional
-        Settings passed to the solver (OSQP defaults: ``qp.OSQP_DEFAULTS``).
+        Settings passed to the solver (defaults: ``qp.DAQP_DEFAULTS``,
+        ``qp.OSQP_DEFAULTS``).
     u_prev : array_like (nu,), optional
         ``u_{-1}`` for the rate limits (default zero).
 
@@ -386,7 +395,7 @@ class SimultaneousController(_Base):
     'ok'
     """
 
-    def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="osqp",
+    def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="daqp",
                  solver_options=None, u_prev=None):
         self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
         self.solver = _LTVSolver(problem, "simultaneous", solver, solver_options, sqp_iterations, sqp_tol)
@@ -427,6 +436,8 @@ class SimultaneousController(_Base):
         if s.softened is not None and status == "ok":
             faults += [f"qp_{s.softened[0]}", "softened"]
             status, violation = "softened", s.softened[1]
+        if s.inaccurate:
+            faults.append("qp_inaccurate")
         self.solution = (ne, *s.split(z, ne))   # (ne, x_{k-ne}, w, plan) for validation
         faults.extend(s.cond.step_faults)
         if self.problem.disturbance == "worst_case":
@@ -458,7 +469,7 @@ class IndependentController(_Base):
         As for :class:`SimultaneousController`, applied to both QPs.
     """
 
-    def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="osqp",
+    def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="daqp",
                  solver_options=None, u_prev=None):
         self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
         self.mhe = _LTVSolver(problem, "estimation", solver, solver_options, sqp_iterations, sqp_tol)
@@ -506,6 +517,8 @@ class IndependentController(_Base):
             self._worst_case_w = getattr(qc, "wc_w", None) if rc is not None else None
         costs = (qe.costs(ze)[0], qc.costs(zc)[1]) if status == "ok" else (np.nan, np.nan)
         violation = 0.0
+        if self.mhe.inaccurate or self.mpc.inaccurate:
+            faults.append("qp_inaccurate")
         for tag, sv in (("mhe", self.mhe), ("mpc", self.mpc)):
             if sv.softened is not None:
                 faults += [f"{tag}_{sv.softened[0]}", f"{tag}_softened"]

@@ -2,7 +2,8 @@
 
 ``OSQPBackend`` keeps one OSQP workspace for the whole run: it is set up
 once with the fixed pattern and then only ``update()``d and warm-started.
-``QpsolversBackend`` sends the same QP to any solver qpsolvers knows, for
+``DAQPBackend`` (the default) does the same with DAQP, a dense dual
+active-set solver. ``QpsolversBackend`` sends the same QP to any solver qpsolvers knows, for
 comparisons (it has no persistent workspace).
 """
 from __future__ import annotations
@@ -16,7 +17,7 @@ from scipy.linalg.lapack import dpotrf, dpotrs   # LAPACK directly: scipy's wrap
 from .condense import INF
 
 __all__ = ["QPResult", "OSQPBackend", "QpsolversBackend", "make_backend", "OSQP_DEFAULTS",
-           "unconstrained_minimiser"]
+           "unconstrained_minimiser", "DAQPBackend", "DAQP_DEFAULTS"]
 
 # scaling=2: OSQP re-runs its Ruiz equilibration on every matrix update (10 passes: 28 % of a
 # generated step on the host). Without it (0) the step is cheapest but ill-conditioned long
@@ -215,93 +216,125 @@ class QpsolversBackend:
         return QPResult(np.asarray(sol.x, float), y, "solved", iters, dt)
 
 
+#: DAQP settings of the Python back end and the generated C (one dict for both). iter_limit:
+#: a cap no replay of the examples comes near (vdp max 3, softened steps ~130 iterations).
 DAQP_DEFAULTS = dict(iter_limit=1000, primal_tol=1e-6, dual_tol=1e-12, unconstrained_first=True)
 
 _DAQP_STATUS = {1: "solved", 2: "solved", -1: "infeasible", -2: "failed", -3: "infeasible",
                 -4: "max_iter_reached", -5: "failed", -6: "failed"}
 
-ACTIVE, LOWER, IMMUTABLE = 1, 2, 4
+#: DAQP constraint-sense flags (daqp constants.h)
+DAQP_ACTIVE, DAQP_LOWER, DAQP_IMMUTABLE = 1, 2, 4
 
 
 class DAQPBackend:
-    """Persistent DAQP workspace (dense dual active-set) with simple bounds and warm start."""
+    """Persistent DAQP workspace (dense dual active-set solver) for the condensed QP.
+
+    Set up once, then ``update()``d with each step's data. The QP DAQP sees:
+
+    * every variable has a *simple bound* (DAQP's ``ms = n``): the rows that
+      :meth:`Condenser.bound_rows` names (pin, box of ``x_{k-ne}``, W, U),
+      +-``INF`` where there is none; the other rows of ``A`` are general rows,
+      in their order;
+    * Jacobi scaling ``z = D z~``, ``D = diag(H)^-1/2``: the condensed Hessian
+      of weights 1e5 against 1e-2 has cond ~1e9, D H D ~1e5 (docs/conditioning.md);
+    * the active set warm-started from the shifted duals of the previous step
+      (a nonzero dual marks the row active, a negative one at its lower side).
+
+    ``options`` are DAQP settings (``qp.DAQP_DEFAULTS``) plus
+    ``unconstrained_first`` (default True, as :class:`OSQPBackend`).
+    """
 
     name = "daqp"
 
     def __init__(self, condenser, options=None):
         import daqp
+
         self._daqp = daqp
         self.condenser = condenser
         self.options = dict(DAQP_DEFAULTS)
         self.options.update(options or {})
         self.unconstrained_first = _pop_unconstrained_first(self.options, True)
-        self.model = None
+        known = daqp.Model().settings
+        for key, val in self.options.items():
+            if key not in known:
+                raise ValueError(f"solver_options: {key!r} is not a DAQP setting; "
+                                 f"known: {sorted(known)}")
+            if isinstance(val, bool) or not isinstance(val, (int, float, np.integer, np.floating)) \
+                    or not np.isfinite(val):
+                raise ValueError(f"solver_options: {key} must be a finite number, got {val!r}")
+        if self.options["iter_limit"] < 1 or self.options["primal_tol"] <= 0:
+            raise ValueError("solver_options: iter_limit must be >= 1 and primal_tol > 0, got "
+                             f"{self.options['iter_limit']!r}, {self.options['primal_tol']!r}")
+        self.solver = None
 
     def reset(self):
-        self.sense_prev = None
+        pass   # the warm start comes from the duals passed to solve(); the workspace holds none
 
-    def _layout(self, qp):
-        n, m = len(qp.g), len(qp.l)
-        br, bc = self.condenser.bound_rows(n, m)
+    def _layout(self, n, m):
+        rows, cols = self.condenser.bound_rows(n, m)
         self.brow = np.full(n, -1, int)
-        self.brow[bc] = br
-        gen = np.ones(m, bool); gen[br] = False
-        self.grow = np.flatnonzero(gen)
-        # DAQP order: n simple bounds, then the general rows; cons[i] = condenser row or -1
-        self.cons = np.concatenate([self.brow, self.grow])
+        self.brow[cols] = rows
+        self.has = self.brow >= 0
+        general = np.ones(m, bool)
+        general[rows] = False
+        self.grow = np.flatnonzero(general)
+        self.cons = np.concatenate([self.brow, self.grow])   # DAQP constraint -> QP row (-1: none)
         self.n, self.m = n, m
 
     def _data(self, qp):
-        n = self.n
-        d = np.sqrt(np.diag(qp.H).copy())
-        d = np.where(d > 0, 1.0 / np.where(d > 0, d, 1.0), 1.0)
-        Hs = qp.H * d[:, None] * d[None, :]
-        fs = qp.g * d
-        As = qp.A[self.grow] * d[None, :]
-        lo = np.full(n + len(self.grow), -INF); up = np.full(n + len(self.grow), INF)
-        has = self.brow >= 0
-        lb = qp.l[self.brow[has]]; ub = qp.u[self.brow[has]]
+        """DAQP's (H, f, A, bupper, blower) of the scaled QP, and the scaling D."""
+        n, has = self.n, self.has
+        dh = np.diag(qp.H)
+        d = 1.0 / np.sqrt(np.where(dh > 0, dh, 1.0))
+        H = qp.H * d[:, None] * d[None, :]
+        lo = np.concatenate([np.full(n, -INF), qp.l[self.grow]])
+        up = np.concatenate([np.full(n, INF), qp.u[self.grow]])
+        lb, ub = qp.l[self.brow[has]], qp.u[self.brow[has]]
         lo[:n][has] = np.where(lb > -INF, lb / d[has], -INF)
         up[:n][has] = np.where(ub < INF, ub / d[has], INF)
-        lo[n:] = qp.l[self.grow]; up[n:] = qp.u[self.grow]
-        return Hs, fs, As, up, lo, d
+        return H, qp.g * d, qp.A[self.grow] * d[None, :], up, lo, d
 
     def prepare(self, qp):
-        self._layout(qp)
-        Hs, fs, As, up, lo, d = self._data(qp)
-        self.model = self._daqp.Model()
-        opts = {k: v for k, v in self.options.items()}
-        self.model.settings = opts
-        ef, _ = self.model.setup(Hs, fs, As, up, lo, np.zeros(len(up), np.int32))
+        """Set the workspace up on a representative QP (any QP of the pattern)."""
+        self._layout(len(qp.g), len(qp.l))
+        H, f, A, up, lo, _ = self._data(qp)
+        self.solver = self._daqp.Model()
+        self.solver.settings = self.options
+        self.solver.setup(H, f, A, up, lo, np.zeros(len(up), np.int32))
 
     def solve(self, qp, x0=None, y0=None):
         t0 = time.perf_counter()
+        if np.any(np.maximum(qp.l, -INF) > np.minimum(qp.u, INF)):
+            return QPResult(np.full(len(qp.g), np.nan), np.zeros(len(qp.l)), "failed", 0, 0.0)
         if self.unconstrained_first:
             res = _unconstrained_result(qp, t0)
             if res is not None:
-                if self.model is None:
+                if self.solver is None:
                     self.prepare(qp)
                 return res
-        if self.model is None:
+        if self.solver is None:
             self.prepare(qp)
-        Hs, fs, As, up, lo, d = self._data(qp)
+        H, f, A, up, lo, d = self._data(qp)
         sense = np.zeros(len(up), np.int32)
-        sense[lo == up] = ACTIVE | IMMUTABLE
         if y0 is not None:
             yc = np.where(self.cons >= 0, y0[np.maximum(self.cons, 0)], 0.0)
-            sense[yc > 0] |= ACTIVE
-            sense[yc < 0] |= ACTIVE | LOWER
-        self.model.update(H=Hs, f=fs, A=As, bupper=up, blower=lo, sense=sense)
+            sense[yc > 0] = DAQP_ACTIVE
+            sense[yc < 0] = DAQP_ACTIVE | DAQP_LOWER
+        sense[lo == up] = DAQP_ACTIVE | DAQP_IMMUTABLE
         t0 = time.perf_counter()
-        x, fval, ef, info = self.model.solve()
+        ef = self.solver.update(H=H, f=f, A=A if len(self.grow) else None,   # daqp: no empty A
+                                bupper=up, blower=lo, sense=sense)
+        if ef < 0:   # H not positive definite (the LDP transform needs its Cholesky factor)
+            return QPResult(np.full(len(qp.g), np.nan), np.zeros(len(qp.l)), "failed", 0,
+                            time.perf_counter() - t0)
+        x, _, exitflag, info = self.solver.solve()
         dt = time.perf_counter() - t0
-        status = _DAQP_STATUS.get(int(ef), "failed")
+        status = _DAQP_STATUS.get(int(exitflag), "failed")
         x = np.asarray(x, float) * d
         lam = np.asarray(info["lam"], float)
         y = np.zeros(self.m)
-        yb = lam[:self.n] / d
-        has = self.brow >= 0
-        y[self.brow[has]] = yb[has]
+        y[self.brow[self.has]] = lam[:self.n][self.has] / d[self.has]
         y[self.grow] = lam[self.n:]
         if status == "solved" and not np.all(np.isfinite(x)):
             status = "failed"

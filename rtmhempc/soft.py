@@ -47,12 +47,16 @@ import numpy as np
 
 from .condense import INF, CondensedQP, FixedPattern
 
-__all__ = ["SoftCondenser", "SOFT_PENALTY", "SOFT_BLOCKS"]
+__all__ = ["SoftCondenser", "SOFT_PENALTY", "SOFT_BLOCKS", "SOFT_SETTINGS"]
 
 #: rho = SOFT_PENALTY * (largest weight of the problem)
 SOFT_PENALTY = 1e2
 #: OSQP settings of the softened workspace (over the controller's own)
 SOFT_OSQP = dict(eps_abs=1e-5, eps_rel=1e-5, max_iter=20000, unconstrained_first=False)
+#: settings of the softened QP per solver, over the controller's own (DAQP: the slack Hessian
+#: is singular, DAQP's automatic proximal regularisation handles it; the unconstrained
+#: shortcut cannot apply, so it is not tried)
+SOFT_SETTINGS = {"osqp": SOFT_OSQP, "daqp": dict(unconstrained_first=False)}
 #: row blocks of the hard QP that are softened
 SOFT_BLOCKS = ("x_est", "x_ctl", "x_term", "v")
 

@@ -111,7 +111,7 @@ def _violation_fn(problem):
 
 
 def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterations=1,
-             solver_options=None, ipopt_options=None, progress=False):
+             solver_options=None, ipopt_options=None, progress=False, solver="daqp"):
     """Run the LTV-QP against the NLP, per step and in closed loop.
 
     Parameters
@@ -126,6 +126,9 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
         Noise generators, see :func:`rtmhempc.sim.closed_loop`.
     sqp_iterations : int
         For the LTV controller.
+    solver, solver_options : str, dict, optional
+        QP solver of the LTV controller and its settings (see
+        :class:`~rtmhempc.SimultaneousController`).
 
     Returns
     -------
@@ -133,7 +136,7 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
     """
     mdl = problem.model
     ltv = SimultaneousController(problem, x_prior, sqp_iterations=sqp_iterations,
-                                 solver_options=solver_options)
+                                 solver=solver, solver_options=solver_options)
     nlp = NLPController(problem, x_prior, ipopt_options=ipopt_options)
     rng = np.random.default_rng(seed)
     x = np.asarray(x0, float)

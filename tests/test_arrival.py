@@ -85,8 +85,7 @@ def test_nlp_controller_updates_the_arrival_cost():
 
 def test_ltv_and_nlp_reach_the_same_arrival_weight():
     p = rm.examples.van_der_pol_problem(Ne=2, Nc=4, arrival="ekf")
-    ltv = rm.SimultaneousController(p, [0.5, -0.5], sqp_iterations=30, sqp_tol=1e-11,
-                                    solver_options=dict(eps_abs=1e-10, eps_rel=1e-10, max_iter=100000))
+    ltv = rm.SimultaneousController(p, [0.5, -0.5], sqp_iterations=30, sqp_tol=1e-11)
     nlp = rm.NLPController(p, [0.5, -0.5])
     x = np.array([1.0, -1.0])
     for _ in range(6):

@@ -7,10 +7,11 @@ import rtmhempc as rm
 from conftest import TIGHT_OSQP, vdp_noise
 
 
-@pytest.mark.parametrize("eps", [0.1, 1.0])
-def test_iterated_ltv_equals_nlp_step_by_step(eps):
+@pytest.mark.parametrize("eps,solver", [(0.1, "daqp"), (1.0, "daqp"), (1.0, "osqp")])
+def test_iterated_ltv_equals_nlp_step_by_step(eps, solver):
     p = rm.examples.van_der_pol_problem(eps=eps, Ne=6, Nc=8)
-    sqp = rm.SimultaneousController(p, [0, 0], sqp_iterations=40, sqp_tol=1e-11, solver_options=TIGHT_OSQP)
+    sqp = rm.SimultaneousController(p, [0, 0], sqp_iterations=40, sqp_tol=1e-11, solver=solver,
+                                    solver_options=TIGHT_OSQP if solver == "osqp" else None)
     nlp = rm.NLPController(p, [0, 0], ipopt_options=dict(tol=1e-12))
     rng = np.random.default_rng(1)
     x, u_prev = np.array([1.5, -1.0]), None
@@ -76,7 +77,7 @@ def test_reset_restarts_identically(vdp_problem):
 
 def test_qpsolvers_backend_matches_osqp(vdp_problem):
     w, v = vdp_noise()
-    tight = rm.SimultaneousController(vdp_problem, [0, 0], solver_options=TIGHT_OSQP)
+    tight = rm.SimultaneousController(vdp_problem, [0, 0], solver="osqp", solver_options=TIGHT_OSQP)
     other = rm.SimultaneousController(vdp_problem, [0, 0], solver="clarabel",
                                      solver_options=dict(tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10))
     r1 = rm.closed_loop(tight, [1.5, -1.0], 30, w=w, v=v, seed=2)

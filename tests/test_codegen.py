@@ -37,7 +37,7 @@ def three_state_problem(Ne=6, Nc=8):
 
 def _closed_loop_pair(problem, gen_ctrl, x0, x_prior, steps, opts, noise=0.0, nan_at=()):
     """Run Python and C side by side on the Python trajectory; returns (U_py, U_c, infos)."""
-    py = rm.SimultaneousController(problem, x_prior, solver_options=opts)
+    py = rm.SimultaneousController(problem, x_prior, solver="osqp", solver_options=opts)
     gen_ctrl.reset(x_prior, np.zeros(problem.model.nu))
     m = problem.model
     rng = np.random.default_rng(0)

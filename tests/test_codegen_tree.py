@@ -11,7 +11,7 @@ import rtmhempc as rm
 
 def _python_inputs(p, steps):
     """The example's loop in Python: plant = the model, no noise, x0 = e1, prior 0."""
-    c = rm.SimultaneousController(p, np.zeros(p.model.nx), solver_options=rm.codegen.codegen_defaults("double"))
+    c = rm.SimultaneousController(p, np.zeros(p.model.nx), solver="osqp", solver_options=rm.codegen.codegen_defaults("double"))
     x = np.zeros(p.model.nx); x[0] = 1.0
     us = []
     for _ in range(steps):

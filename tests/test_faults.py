@@ -182,24 +182,33 @@ def test_huge_measurement_1e308_falls_back_bounded():
     assert np.max(np.abs(X[-10:])) < 0.05
 
 
-def test_iteration_cap_fallback_and_recovery():
+def _set_cap(backend, n):
+    if backend.name == "osqp":
+        backend.solver.update_settings(max_iter=n)
+    else:
+        backend.solver.settings = {"iter_limit": n}
+
+
+@pytest.mark.parametrize("solver", ["daqp", "osqp"])
+def test_iteration_cap_fallback_and_recovery(solver):
     p = vdp()
-    # OSQP on every step (the unconstrained shortcut would skip the capped solves)
-    ctrl = rm.SimultaneousController(p, [0.0, 0.0], solver_options={"unconstrained_first": False})
+    # the solver on every step (the unconstrained shortcut would skip the capped solves)
+    ctrl = rm.SimultaneousController(p, [0.0, 0.0], solver=solver,
+                                     solver_options={"unconstrained_first": False})
     plant = p.model
     x = np.array([1.0, -0.5])
     u_prev = np.zeros(1)
     statuses = []
     for k in range(50):
         if k in (10, 11, 12):
-            ctrl.solver.backend.solver.update_settings(max_iter=1)
+            _set_cap(ctrl.solver.backend, 1)
         elif k == 13:
-            ctrl.solver.backend.solver.update_settings(max_iter=4000)
+            _set_cap(ctrl.solver.backend, 4000)
         u = ctrl.step(np.asarray(plant.h(x)).reshape(-1))
         assert in_bounds(p, u, u_prev)
         if k in (10, 11, 12):
             assert ctrl.last.status == "fallback"
-            assert "qp_max_iter_reached" in ctrl.last.faults
+            assert "qp_max_iter_reached" in ctrl.last.faults and "qp_inaccurate" in ctrl.last.faults
             np.testing.assert_allclose(u, ctrl._clip_input(u, u_prev))
         statuses.append(ctrl.last.status)
         u_prev = u

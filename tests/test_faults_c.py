@@ -48,7 +48,7 @@ def in_bounds(problem, u, u_prev, tol=1e-9):
 
 def pair(problem, c, x0, steps, y_fault=None, u_plant=None, plant=None):
     """Python and C on the Python loop; u_applied passed to both when u_plant is given."""
-    py = rm.SimultaneousController(problem, [0.0, 0.0], solver_options=TIGHT)
+    py = rm.SimultaneousController(problem, [0.0, 0.0], solver="osqp", solver_options=TIGHT)
     c.reset([0.0, 0.0], [0.0])
     plant = plant or problem.model
     x = np.asarray(x0, float)

@@ -19,7 +19,7 @@ EVERY = dict(TIGHT, unconstrained_first=False)
 
 
 def _pair(p, c, steps, opts, x0=(1.5, -1.0), noise=0.01):
-    py = rm.SimultaneousController(p, [0.0, 0.0], solver_options=opts)
+    py = rm.SimultaneousController(p, [0.0, 0.0], solver="osqp", solver_options=opts)
     c.reset([0.0, 0.0], [0.0])
     rng = np.random.default_rng(3)
     x = np.asarray(x0, float)
@@ -138,9 +138,9 @@ def test_shortcut_option_validated_and_off_for_comparisons(tmp_path, vdp):
 
 
 def test_python_shortcut_changes_nothing_but_the_work(vdp):
-    on = rm.closed_loop(rm.SimultaneousController(vdp, [0.0, 0.0], solver_options=TIGHT),
+    on = rm.closed_loop(rm.SimultaneousController(vdp, [0.0, 0.0], solver="osqp", solver_options=TIGHT),
                         [1.5, -1.0], 80)
-    off = rm.closed_loop(rm.SimultaneousController(vdp, [0.0, 0.0], solver_options=EVERY),
+    off = rm.closed_loop(rm.SimultaneousController(vdp, [0.0, 0.0], solver="osqp", solver_options=EVERY),
                          [1.5, -1.0], 80)
     np.testing.assert_allclose(on.u, off.u, atol=1e-6)
     its_on = np.array([i.iterations for i in on.info])

@@ -127,7 +127,7 @@ def test_lost_concavity_is_solved_without_maximiser_and_reported():
 @pytest.mark.parametrize("box", [None, (-0.002, 0.002)])
 def test_sqp_converged_ltv_matches_nlp(box):
     p = rm.examples.van_der_pol_problem(Ne=3, Nc=4, disturbance="worst_case", Qwc=2e4, w_bounds=box)
-    ltv = rm.SimultaneousController(p, [0, 0], sqp_iterations=30, sqp_tol=1e-11, solver_options=TIGHT)
+    ltv = rm.SimultaneousController(p, [0, 0], sqp_iterations=30, sqp_tol=1e-11)
     nlp = rm.NLPController(p, [0, 0])
     x = np.array([1.5, -1.0])
     for _ in range(4):
