@@ -100,7 +100,7 @@ class CController:
         self._dtype = np.float64 if gen.precision == "double" else np.float32
         p, L, R = gen.prefix, self._lib, ctypes.POINTER(self._real)
         self._f = {}
-        sigs = {"init": (None, [R, R]), "step": (ctypes.c_int, [R, R]),
+        sigs = {"init": (ctypes.c_int, [R, R]), "step": (ctypes.c_int, [R, R]),
                 "step_applied": (ctypes.c_int, [R, R, R]), "last_violation": (self._real, []),
                 "x_hat": (R, []),
                 "plan": (R, []), "prior": (R, []), "u_last": (R, []),
@@ -141,10 +141,13 @@ class CController:
         u_prev = self.u_prev0 if u_prev is None else _vector_arg("u_prev", u_prev, m.nu)
         if not np.all(np.isfinite(u_prev)):
             raise ValueError("u_prev must be finite")
+        with np.errstate(over="ignore"):
+            xp = np.asarray(x_prior, self._dtype).copy()
+            up = np.asarray(u_prev, self._dtype).copy()
+        if self._f["init"](self._ptr(xp), self._ptr(up)) != 0:
+            raise ValueError(f"{self.generated.prefix}init refused x_prior={x_prior}, u_prev={u_prev}: "
+                             f"non-finite in {self.generated.precision} or u_prev outside u_bounds")
         self.x_prior0, self.u_prev0 = np.array(x_prior, float), np.array(u_prev, float)
-        xp = np.asarray(x_prior, self._dtype).copy()
-        up = np.asarray(u_prev, self._dtype).copy()
-        self._f["init"](self._ptr(xp), self._ptr(up))
         self.last = None
 
     @property

@@ -237,8 +237,11 @@ static void constraints(RTM(qp_t) *qp, int ne, const real *u_prev)
             u = up;
             break;
         }
-        qp->l[r] = clampinf(l);
-        qp->u[r] = clampinf(u);
+        /* a lower bound above +INF (or upper below -INF) cannot be met: keep it infinite so
+         * that the step's finite_qp() refuses it ("qp_nonfinite", as Python's _finite_qp),
+         * instead of clamping it into an equality row at INF that OSQP then fails on */
+        qp->l[r] = l > inf ? (real)INFINITY : clampinf(l);
+        qp->u[r] = u < -inf ? -(real)INFINITY : clampinf(u);
     }
     for (int col = 0; col < NZ; ++col)
         for (int p = RTM(d_A_p)[col]; p < RTM(d_A_p)[col + 1]; ++p) {

@@ -8,10 +8,18 @@
  * "qp_nonfinite"); an infeasible or failed hard QP is followed by the softened
  * QP of rtmhempc/soft.py in its own workspace (RTM_SOFTEN; status SOFTENED);
  * a non-finite nominal is repaired (clipped into the state box).
+ * Every entry point checks its arguments (NULL, NaN/Inf, u_prev outside U) and
+ * refuses with BAD_ARGUMENT, state unchanged; u is only written with finite values.
+ * The sample counter saturates at INT_MAX (only k < Ne changes the step).
+ * After init() every output equals a fresh instance's bit for bit: OSQP's
+ * scaling is recomputed from each step's own data (restart_scaling).
  * One static instance per prefix; no allocation, no recursion.
  */
+#include <limits.h>
 #include <math.h>
 #include "rtm_internal.h"
+#include "types.h"
+#include "algebra_impl.h"
 
 static struct {
     int initialised;
@@ -60,7 +68,7 @@ static struct {                         /* the softened QP of one step (SoftCond
 static const char *const status_msg[] = {
     "ok",
     "fallback: QP failed, shifted previous plan applied (clipped to U and dU)",
-    "bad argument (NULL pointer or non-finite u_applied)",
+    "bad argument (NULL pointer, non-finite value or u_prev outside U): nothing done",
     "softened: hard QP infeasible or failed, softened QP solved (see last_violation)",
 };
 
@@ -94,9 +102,36 @@ static void clip_input(const real *u, const real *u_prev, real *out)
     }
 }
 
-void RTM(init)(const real *x_prior, const real *u_prev)
+static int all_finite(const real *v, int n)
+{
+    for (int i = 0; i < n; ++i)
+        if (!isfinite(v[i])) return 0;
+    return 1;
+}
+
+/* OSQP rescales its stored data with the previous step's scaling before it computes the new
+ * one (osqp_update_data_mat: unscale, update, scale; update_data_vec scales with the old
+ * factors), so the rounding of every step depended on all the steps before it and a run
+ * after init() differed from a fresh instance's (4e-11, 1e-7 with faults). With the scaling
+ * set to the identity before the update, the stored data are exactly this step's and the
+ * scaling is computed from them alone: OSQP's numbers are a function of this step's QP. */
+static void restart_scaling(OSQPSolver *sv)
+{
+    OSQPScaling *sc = sv->work->scaling;
+    if (!sv->settings->scaling || !sc) return;
+    sc->c = sc->cinv = 1;
+    for (OSQPInt i = 0; i < sc->D->length; ++i) sc->D->values[i] = sc->Dinv->values[i] = 1;
+    for (OSQPInt i = 0; i < sc->E->length; ++i) sc->E->values[i] = sc->Einv->values[i] = 1;
+}
+
+RTM(status) RTM(init)(const real *x_prior, const real *u_prev)
 {
     real u0[NU];
+    if ((x_prior && !all_finite(x_prior, NX)) || (u_prev && !all_finite(u_prev, NU)))
+        return RTM_BAD_ARGUMENT;
+    if (u_prev && RTM_HAS_U)               /* as Python: an input U never allowed is refused */
+        for (int i = 0; i < NU; ++i)
+            if (u_prev[i] < RTM(d_u_lo)[i] || u_prev[i] > RTM(d_u_up)[i]) return RTM_BAD_ARGUMENT;
     S.k = 0;
     S.nY = S.nU = 0;
     for (int i = 0; i < NX; ++i) S.prior[i] = x_prior ? x_prior[i] : 0;
@@ -120,6 +155,7 @@ void RTM(init)(const real *x_prior, const real *u_prev)
 #if RTM_SOFTEN
     (void)osqp_update_rho(&RTM(sqp_solver), (OSQPFloat)RTM_RHO0);
 #endif
+    return RTM_OK;
 }
 
 static void push(const real *y, const real *u_applied)
@@ -201,7 +237,10 @@ static void soft_build(int ne)
     for (int r = 0; r < RTM_M; ++r) { SQ.l[r] = QP.l[r]; SQ.u[r] = QP.u[r]; }
     for (int r = RTM_M; r < MSOFT; ++r) { SQ.l[r] = 0; SQ.u[r] = (real)RTM_INF; }
     for (int i = 0; i < NZ; ++i) SQ.q[i] = QP.g[i];
-    for (int k = 0; k < NS; ++k) SQ.q[NZ + k] = SQ.q[NZ + NS + k] = RTM(d_s_rate)[k];
+    for (int k = 0; k < NS; ++k) {           /* two statements: one element when NS = 0 */
+        SQ.q[NZ + k] = RTM(d_s_rate)[k];
+        SQ.q[NZ + NS + k] = RTM(d_s_rate)[k];
+    }
 #if RTM_NSV > 0                            /* softened V rows */
     if (!(RTM_PHI > 0)) return;
     p = RTM_NNZP;
@@ -261,6 +300,7 @@ static int solve_soft(int ne)
     soft_build(ne);
     for (int i = 0; i < NSOFT; ++i) SQ.x0[i] = i < NZ ? QP.zbar[i] : 0;
     for (int r = 0; r < MSOFT; ++r) SQ.y0[r] = 0;
+    restart_scaling(sv);
     flag = osqp_update_data_vec(sv, SQ.q, SQ.l, SQ.u);
     if (!flag) flag = osqp_update_data_mat(sv, SQ.Px, OSQP_NULL, RTM_NNZPS,
                                            SQ.Ax, OSQP_NULL, NNZA_SOFT);
@@ -356,10 +396,8 @@ RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
     OSQPInt flag;
 
     if (!y || !u) return RTM_BAD_ARGUMENT;
-    if (u_applied)
-        for (int i = 0; i < NU; ++i)
-            if (!isfinite(u_applied[i])) return RTM_BAD_ARGUMENT;
-    if (!S.initialised) RTM(init)(0, 0);
+    if (u_applied && !all_finite(u_applied, NU)) return RTM_BAD_ARGUMENT;
+    if (!S.initialised) (void)RTM(init)(0, 0);
     S.faults = 0;
     S.violation = 0;
     push(y, u_applied);
@@ -386,6 +424,7 @@ RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
         for (int r = 0; r < RTM_M; ++r) S.y_prev[r] = 0;
 #endif
     } else {
+        restart_scaling(solver);
         flag = osqp_update_data_vec(solver, QP.g, QP.l, QP.u);
         if (!flag) flag = osqp_update_data_mat(solver, QP.Px, OSQP_NULL, RTM_NNZP,
                                                QP.Ax, OSQP_NULL, RTM_NNZA);
@@ -450,7 +489,12 @@ RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
     for (int i = 0; i < NC * NU; ++i) S.plan[i] = S.z[IU0 + i];
     for (int i = 0; i < NX; ++i) S.x_hat[i] = S.Xs[ne * NX + i];
     for (int i = 0; i < NU; ++i) S.u_last[i] = u[i];
-    ++S.k;
+    if (S.k < INT_MAX) ++S.k;              /* saturates: every k >= Ne steps alike, never wraps */
+#ifdef RTM_TEST_K_JUMP
+    /* test hook (tests/test_adversarial_c.py): once the window is full, jump the counter to
+     * RTM_TEST_K_JUMP, as if 2^31 steps had run */
+    if (S.k == NE + 1) S.k = RTM_TEST_K_JUMP;
+#endif
     return (RTM(status))S.status;
 }
 
@@ -464,4 +508,4 @@ int RTM(last_qp_status)(void) { return S.qp_status; }
 int RTM(last_faults)(void) { return S.faults; }
 void RTM(last_costs)(real *psi) { psi[0] = S.costs[0]; psi[1] = S.costs[1]; }
 real RTM(last_violation)(void) { return S.violation; }
-int RTM(sample)(void) { return S.k; }
+int RTM(sample)(void) { return S.k; }   /* saturates at INT_MAX */
