@@ -171,7 +171,7 @@ def _add_realtime(sub):
 
 
 def _add_sim(sub):
-    """``rtmhempc sim example1|example2``: the paper's examples (package ``sims``)."""
+    """``rtmhempc sim example1|example2``: the paper's examples (package ``rtmhempc.sims``)."""
     sp = sub.add_parser("sim", help="reproduce the paper's examples (Monte Carlo, plots, records)")
     sp.add_argument("example", choices=["example1", "example2"])
     sp.add_argument("--quick", action="store_true",
@@ -188,7 +188,7 @@ def _add_sim(sub):
     sp.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     def run(args):
-        from sims.cli import run_sim
+        from .sims.cli import run_sim
         return run_sim(args)
 
     sp.set_defaults(func=run)

@@ -37,7 +37,21 @@ from .qp import OSQP_DEFAULTS, _pop_unconstrained_first
 __all__ = ["generate", "GeneratedCode", "CODEGEN_DIR", "RUNTIME_DIR", "codegen_defaults",
            "PROJECT_CFLAGS", "OSQP_CFLAGS", "CASADI_CFLAGS", "SOFTEN_DEFAULT"]
 
-CODEGEN_DIR = Path(__file__).resolve().parents[1] / "codegen"
+
+
+def _codegen_dir():
+    """The hand-written C tree: ``rtmhempc/csrc`` in an installed package (pyproject maps the
+    repository's ``codegen/`` there), ``<repository>/codegen`` in a source checkout."""
+    here = Path(__file__).resolve().parent
+    for cand in (here / "csrc", here.parent / "codegen"):
+        if (cand / "runtime" / "rtm_internal.h").is_file():
+            return cand
+    raise FileNotFoundError(f"C runtime not found in {here / 'csrc'} (installed package) nor in "
+                            f"{here.parent / 'codegen'} (source checkout): broken installation")
+
+
+#: hand-written C shipped with the package: ``runtime/``, ``targets/``, ``fuzz/``
+CODEGEN_DIR = _codegen_dir()
 RUNTIME_DIR = CODEGEN_DIR / "runtime"
 
 #: Flags for the project's own C (runtime, data, main): warnings are errors.

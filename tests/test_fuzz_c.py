@@ -7,15 +7,15 @@ import os
 import re
 import shutil
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import rtmhempc as rm
+from rtmhempc.codegen import CODEGEN_DIR
 from rtmhempc.codegen_binding import compile_objects
 
-HARNESS = Path(__file__).resolve().parents[1] / "codegen" / "fuzz" / "fuzz_step.c"
+HARNESS = CODEGEN_DIR / "fuzz" / "fuzz_step.c"   # shipped with the package
 FUZZ_SECONDS = int(os.environ.get("RTM_FUZZ_SECONDS", "30"))
 
 

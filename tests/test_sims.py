@@ -1,12 +1,12 @@
-"""The paper-reproduction engine (package ``sims``): seeds, records, Dask path, CLI smoke."""
+"""The paper-reproduction engine (package ``rtmhempc.sims``): seeds, records, Dask path, CLI smoke."""
 import json
 import os
 
 import numpy as np
 import pytest
 
-from sims import example1, example2
-from sims.runner import run_seed, run_sweep, save_records, flatten
+from rtmhempc.sims import example1, example2
+from rtmhempc.sims.runner import run_seed, run_sweep, save_records, flatten
 
 TINY = dict(eps=(0.1,), Ne=(2,), Nc=(5,))
 

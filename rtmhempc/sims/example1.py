@@ -309,7 +309,7 @@ def ne_minima(records, pair):
         for sets, K, paper in (("S01", k01, 27), ("S02", k02, 98 if m == "independent" else 52)):
             row = dict(set=sets, method=m, K_min=K, paper_Ne_min=paper,
                        g=g_constant(max(abs(x) for x in X0_PAIR)), Ne_min=ne_minimum(K),
-                       source="sims.example1.ne_minimum")
+                       source="rtmhempc.sims.example1.ne_minimum")
             if design is not None and K:
                 # the colleague's formula with its g = 3 x0max^3 (x0max = 0.8), same K
                 row["Ne_min_design"] = design.ne_formula(1.0 / P0, QE, RE, A, 3 * 0.8 ** 3, K)

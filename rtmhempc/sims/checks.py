@@ -1,4 +1,4 @@
-"""Side checks behind the reproduction report (``python -m sims.checks``).
+"""Side checks behind the reproduction report (``python -m rtmhempc.sims.checks``).
 
 * ``phi_sensitivity``: example 2, one cell, the simultaneous controller with
   phi moved towards 1 (estimation-dominated) next to the independent one —
