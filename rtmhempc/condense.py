@@ -53,13 +53,24 @@ class CondensedQP:
 
     def states(self, z):
         """Predicted states ``x_n = M_n z + m_n`` of all window nodes (nodes x nx)."""
-        return np.einsum("nxz,z->nx", self.M, z) + self.m
+        return self.M @ z + self.m
 
     def costs(self, z):
         """``(Psi_E, Psi_C)`` of the LTV model at ``z``."""
         eE = self.JE @ z - self.rE
         eC = self.JC @ z - self.rC
         return float(eE @ eE), float(eC @ eC)
+
+
+def thin_factor(W):
+    """``T`` (rank x n) with ``T'T = W`` (PSD ``W``): the rows of zero weight dropped.
+
+    A state weight on a few of the states (the rotating masses weigh 3 of 8)
+    then costs rank, not n, rows in the Hessian's dense products.
+    """
+    w, V = np.linalg.eigh(W)
+    keep = w > 1e-14 * max(1.0, float(np.abs(w).max()))
+    return (V[:, keep] * np.sqrt(w[keep])).T
 
 
 def _box_rows(bounds):
@@ -163,6 +174,10 @@ class Condenser(FixedPattern):
         for i in range(Nc):
             self._Ju[i * nu:(i + 1) * nu, self.iu0 + i * nu:self.iu0 + (i + 1) * nu] = self.LRc
         self._ru = np.tile(self.LRc @ problem.u_ref, Nc)
+        # what _hessian adds per block: L'L of the block residuals, and thin factors of Qc, S
+        self._QeQe, self._RcRc = self.LQe.T @ self.LQe, self.LRc.T @ self.LRc
+        self._gu = np.tile(self.LRc.T @ (self.LRc @ problem.u_ref), Nc)
+        self._thin = (thin_factor(problem.Qc), thin_factor(problem.S))
         # compile every window length's CasADi function now, not in the first Ne steps
         for ne in range(Ne + 1):
             problem.model.window(ne + Nc, 0 if role == "control" else ne + 1, self._sens(ne))
@@ -271,50 +286,88 @@ class Condenser(FixedPattern):
                 D = Aj[n] @ D + defect[n]
                 m[n + 1] += D
 
-        H = np.zeros((nz, nz))
-        g = np.zeros(nz)
         JE = np.zeros((0, nz)); rE = np.zeros(0)
         JC = np.zeros((0, nz)); rC = np.zeros(0)
         rho = np.zeros((ne + 1, ny)); CM = np.zeros((ne + 1, ny, nz))
+        est, ctl = None, None
         if self.role != "control":
-            CM = np.einsum("nyx,nxz->nyz", C, M[:ne + 1])
+            CM = C @ M[:ne + 1]                                   # (ne+1, ny, nz)
             rho = (np.where(np.isfinite(Y), Y, 0.0) - hX
-                   - np.einsum("nyx,nx->ny", C, m[:ne + 1] - X[:ne + 1]))
+                   - (C @ (m[:ne + 1] - X[:ne + 1])[:, :, None])[:, :, 0])
             if Y_mask is not None and not Y_mask.all():
                 CM = CM * Y_mask[:, :, None]
                 rho = rho * Y_mask
-            LP = self._arrival_sqrt(P_inv)
+            LP, LPLP = self._arrival_sqrt(P_inv)
             Ja = np.zeros((nx, nz)); Ja[:, :nx] = LP
-            Jw = self._Jw(ne)
-            Jv = np.einsum("ab,nbz->naz", self.LRe, CM).reshape(-1, nz)
-            JE = np.vstack([Ja, Jw, Jv])
-            rE = np.concatenate([LP @ prior, np.zeros(ne * nx), (rho @ self.LRe.T).reshape(-1)])
+            Jv = (self.LRe @ CM).reshape(-1, nz)
+            rv = (rho @ self.LRe.T).reshape(-1)
+            rp = LP @ prior
+            JE = np.vstack([Ja, self._Jw(ne), Jv])
+            rE = np.concatenate([rp, np.zeros(ne * nx), rv])
+            est = (LPLP, LP.T @ rp, Jv, rv)
         if self.role != "estimation":
             Mc, mc = M[ne:], m[ne:]                           # control nodes 0..Nc
-            Jx = np.einsum("ab,nbz->naz", self.LQc, Mc[:Nc]).reshape(-1, nz)
-            rx = ((self.problem.x_ref - mc[:Nc]) @ self.LQc.T).reshape(-1)
+            ex = self.problem.x_ref - mc                      # (Nc+1, nx)
+            Jx = (self.LQc @ Mc[:Nc]).reshape(-1, nz)
+            rx = (ex[:Nc] @ self.LQc.T).reshape(-1)
             JS = self.LS @ Mc[Nc]
-            rS = self.LS @ (self.problem.x_ref - mc[Nc])
-            Ju, ru = self._Ju, self._ru
-            JC = np.vstack([Jx, JS, Ju])
-            rC = np.concatenate([rx, rS, ru])
-        if self.phi > 0:
-            H += 2 * self.phi * JE.T @ JE
-            g -= 2 * self.phi * JE.T @ rE
-        if self.phi < 1:
-            H += 2 * (1 - self.phi) * JC.T @ JC
-            g -= 2 * (1 - self.phi) * JC.T @ rC
-        for j in range(ne, Ne):                                # padded w: decoupled, at zero
-            c = self.iw0 + j * nx
-            H[c:c + nx, c:c + nx] += np.eye(nx)
+            rS = self.LS @ ex[Nc]
+            JC = np.vstack([Jx, JS, self._Ju])
+            rC = np.concatenate([rx, rS, self._ru])
+            # the same rows through the thin factors (no rows of zero weight) for H and g
+            Tq, Ts = self._thin
+            Jt = np.concatenate([(Tq @ Mc[:Nc]).reshape(-1, nz), Ts @ Mc[Nc]])
+            rt = np.concatenate([(ex[:Nc] @ Tq.T).reshape(-1), Ts @ ex[Nc]])
+            ctl = (Jt, rt)
+        H, g = self._hessian(ne, est, ctl)
 
         A, lo, up = self._constraints(ne, M, m, CM, rho, u_prev, x_pin, Y_mask)
         return CondensedQP(H, g, A, lo, up, M, m, JE, rE, JC, rC, ne, zbar, Aj)
 
+    def _hessian(self, ne, est, ctl):
+        """``H = 2 sum wt J'J``, ``g = -2 sum wt J'r`` over the residual blocks, block by block.
+
+        The same sums as ``JE'JE`` and ``JC'JC`` (and the order of rtm_condense.c's
+        ``cost``): the arrival, process-noise and input residuals touch one
+        diagonal block each and are added as ``L'L`` blocks; the output
+        residuals only touch the columns of ``x_{k-ne}`` and the ``ne`` noises;
+        the state residuals go through the thin factors of ``Qc`` and ``S``. Dense
+        products only where the rows are dense, each one BLAS call.
+        """
+        nx, nu, nz, Nc, phi = self.nx, self.nu, self.nz, self.Nc, self.phi
+        H = np.zeros((nz, nz))
+        g = np.zeros(nz)
+        if phi > 0 and est is not None:
+            wt = 2 * phi
+            LPLP, gp, Jv, rv = est
+            H[:nx, :nx] += wt * LPLP
+            g[:nx] -= wt * gp
+            if ne:
+                b = slice(self.iw0, self.iw0 + ne * nx)
+                r = np.arange(ne)
+                H[b, b].reshape(ne, nx, ne, nx)[r, :, r, :] += wt * self._QeQe
+            ce = self.iw0 + ne * nx                          # outputs depend on x0 and w_0..w_{ne-1}
+            Jv = np.ascontiguousarray(Jv[:, :ce])
+            H[:ce, :ce] += wt * (Jv.T @ Jv)
+            g[:ce] -= wt * (Jv.T @ rv)
+        if phi < 1 and ctl is not None:
+            wt = 2 * (1 - phi)
+            Jt, rt = ctl
+            H += wt * (Jt.T @ Jt)
+            g -= wt * (Jt.T @ rt)
+            b = slice(self.iu0, nz)
+            r = np.arange(Nc)
+            H[b, b].reshape(Nc, nu, Nc, nu)[r, :, r, :] += wt * self._RcRc
+            g[b] -= wt * self._gu
+        pad = np.arange(self.iw0 + ne * nx, self.iu0)           # padded w: decoupled, at zero
+        H[pad, pad] += 1.0
+        return H, g
+
     def _arrival_sqrt(self, P_inv):
-        """psd_sqrt of the arrival weight, recomputed only when it changes."""
+        """``(L, L'L)``, L the psd_sqrt of the arrival weight, recomputed only when it changes."""
         if self._LP_key is None or not np.array_equal(self._LP_key, P_inv):
-            self._LP_key, self._LP = np.array(P_inv, copy=True), psd_sqrt(P_inv)
+            L = psd_sqrt(P_inv)
+            self._LP_key, self._LP = np.array(P_inv, copy=True), (L, L.T @ L)
         return self._LP
 
     def _Jw(self, ne):
