@@ -399,7 +399,12 @@ def main(argv=None):
     for mode in spec["modes"]:
         est = mhe if mode == "mhe_mpc" else None
         closed_loop(spec, F, h, mpc, est)           # untimed warm-up run (first-touch costs)
-        out[mode] = closed_loop(spec, F, h, mpc, est)
+        # the loop is deterministic: each step keeps its shortest time over the repeats
+        runs = [closed_loop(spec, F, h, mpc, est) for _ in range(max(1, spec.get("repeats", 1)))]
+        out[mode] = runs[0]
+        for key in ("solve_time", "wall_time"):
+            out[mode][key] = np.min([r[key] for r in runs], axis=0).tolist()
+        out[mode]["repeats"] = len(runs)
     out["options"] = {k: getattr(mpc.s, "solver_options", {}).get(k) for k in
                       ("nlp_solver_type", "qp_solver", "hessian_approx", "integrator_type",
                        "qp_solver_iter_max", "qp_solver_warm_start", "hpipm_mode", "qp_solver_tol_stat")}

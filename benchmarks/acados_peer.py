@@ -176,7 +176,7 @@ def unsupported(problem):
 
 
 def problem_spec(problem, x0, x_prior, steps, noise, seed=0, u_prev=None,
-                 modes=("mpc", "mhe_mpc"), acados_options=None):
+                 modes=("mpc", "mhe_mpc"), acados_options=None, repeats=1):
     """The worker's input: problem data, model tapes and the closed loop's noise.
 
     The noise is drawn as ``rtmhempc.closed_loop`` draws it (``v`` then ``w``
@@ -189,6 +189,8 @@ def problem_spec(problem, x0, x_prior, steps, noise, seed=0, u_prev=None,
     steps : int
     noise : (w, v)
         The ``(rng, n) -> ndarray`` generators given to ``closed_loop`` (None: none).
+    repeats : int
+        Timed runs of the (deterministic) loop; each step keeps its shortest time.
     """
     why = unsupported(problem)
     if why:
@@ -212,7 +214,7 @@ def problem_spec(problem, x0, x_prior, steps, noise, seed=0, u_prev=None,
         du_bounds=_pair(problem.du_bounds), w_bounds=_pair(problem.w_bounds),
         terminal_bounds=_pair(problem.terminal_bounds),
         x0=mat(x0), x_prior=mat(x_prior), u_prev=mat(np.zeros(nu) if u_prev is None else u_prev),
-        steps=int(steps), w=W.tolist(), v=V.tolist(), modes=list(modes),
+        steps=int(steps), w=W.tolist(), v=V.tolist(), modes=list(modes), repeats=int(repeats),
         acados_options=dict(acados_options or {}))
 
 
@@ -277,8 +279,16 @@ def row_stats(res):
                 bad=int(np.count_nonzero(res["status"])), mse=float(res["mse"]))
 
 
+def format_row(label, s, ours):
+    """One markdown row of the peer table from :func:`row_stats`-like figures ``s``, with the
+    ratios of its median and max to each ``(median_s, max_s)`` of ``ours``."""
+    ratios = "".join(f" {s['med'] / m:.2f}x | {s['max'] / x:.2f}x |" for m, x in ours.values())
+    return (f"| {label} | {s['med'] * 1e3:.3f} | {s['max'] * 1e3:.3f} | {s['wall_med'] * 1e3:.3f} | "
+            f"{s['it_med']:.0f} | {s['it_max']} | {s['bad']} | {s['mse']:.4f} |{ratios}")
+
+
 def rows_markdown(results, ours):
-    """Markdown rows of the peer table.
+    """Markdown rows of the acados modes.
 
     Parameters
     ----------
@@ -292,28 +302,23 @@ def rows_markdown(results, ours):
     list of str
         One row per mode; an unavailable mode's row says why.
     """
-    cols = len(ours) * 2
     lines = []
     for mode, label in MODES.items():
         res = results.get(mode)
         if res is None:
             continue
         if not res.get("available"):
-            lines.append(f"| {label} | unavailable: {res['reason']} |" + " |" * (6 + cols))
+            lines.append(f"| {label} | unavailable: {res['reason']} |" + " |" * (6 + 2 * len(ours)))
             continue
-        s = row_stats(res)
-        ratios = "".join(f" {s['med'] / m:.2f}x | {s['max'] / x:.2f}x |" for m, x in ours.values())
-        lines.append(f"| {label} | {s['med'] * 1e3:.3f} | {s['max'] * 1e3:.3f} | "
-                     f"{s['wall_med'] * 1e3:.3f} | {s['it_med']:.0f} | {s['it_max']} | {s['bad']} | "
-                     f"{s['mse']:.4f} |{ratios}")
+        lines.append(format_row(label, row_stats(res), ours))
     return lines
 
 
 def header_markdown(ours):
     """Header of the peer table, one ratio column pair per entry of ``ours``."""
-    r = "".join(f" acados / {n}, median | acados / {n}, max |" for n in ours)
-    return ["| peer | median [ms] | max [ms] | median wall incl. Python setters [ms] | "
-            "median QP iters | max QP iters | steps with status != 0 | closed-loop MSE |" + r,
+    r = "".join(f" / {n}, median | / {n}, max |" for n in ours)
+    return ["| controller | median [ms] | max [ms] | median wall incl. Python calls [ms] | "
+            "median QP iters | max QP iters | steps not ok | closed-loop MSE |" + r,
             "|---|---:|---:|---:|---:|---:|---:|---:|" + "---:|" * (2 * len(ours))]
 
 

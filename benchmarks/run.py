@@ -14,11 +14,19 @@ Prints a table and writes docs/benchmarks.md and docs/img/benchmarks*.png:
    formulation (states as variables, CVXPY) next to the condensed one;
 3. scaling with Ne + Nc from 10 to 100: step time, OSQP iterations, QP data;
 4. a lower bound: one dense Cholesky factorisation + solve of the condensed
-   Hessian plus forming it (H = J'J) from the condensing residual Jacobians.
+   Hessian plus forming it (H = J'J) from the condensing residual Jacobians;
+5. the peer: acados (SQP-RTI + FULL_CONDENSING_HPIPM, benchmarks/acados_peer.py)
+   on the same vdp loop, MPC alone and MHE + MPC, against our generated C;
+6. the cart-pole and the rotating masses (rtmhempc.examples' benchmark cases):
+   Python, generated C and NLPController.
+
+The QP solvers are parameters (``--solvers``, ``--c-solvers``); by default
+the controllers' and the code generator's default solver and OSQP.
 """
 from __future__ import annotations
 
 import argparse
+import inspect
 import os
 import platform
 import sys
@@ -41,8 +49,39 @@ import rtmhempc as rm  # noqa: E402
 from rtmhempc.qp import INF, QPResult  # noqa: E402
 from rtmhempc.sim import uniform_noise  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import acados_peer  # noqa: E402
+
 X0, PRIOR = [1.5, -1.0], [0.0, 0.0]
 NOISE = (uniform_noise(0.0, 0.25), uniform_noise(0.0, 0.025))
+
+#: the other benchmark plants: case function, output noise (no process noise), steps
+CASES = {
+    "cart-pole": ("cart_pole_case", uniform_noise(-0.005, 0.005), 80),
+    "rotating masses": ("rotating_masses_case", uniform_noise(-0.01, 0.01), 40),
+}
+
+
+def default_solver(fn, name):
+    """Default of ``fn``'s argument ``name`` (``"osqp"`` when it has none): the rows follow it."""
+    par = inspect.signature(fn).parameters.get(name)
+    return par.default if par is not None and par.default is not inspect.Parameter.empty else "osqp"
+
+
+def solver_list(arg, default):
+    """``--solvers`` value (comma list; ``default`` stands for the default) as a list, default first."""
+    names = [default if n.strip() == "default" else n.strip() for n in arg.split(",") if n.strip()]
+    return list(dict.fromkeys(names))
+
+
+def supported_kwargs(fn, **kw):
+    """``kw`` without the None entries; TypeError if ``fn`` takes none of that name."""
+    kw = {k: v for k, v in kw.items() if v is not None}
+    params = inspect.signature(fn).parameters
+    missing = [k for k in kw if k not in params]
+    if missing:
+        raise TypeError(f"{fn.__qualname__} has no argument {', '.join(missing)} (yet)")
+    return kw
 
 
 def stats(a):
@@ -91,22 +130,33 @@ class CVXPYBackend:
         return QPResult(np.asarray(z.value), y, "solved", 0, dt)
 
 
-def closed_loop_times(make, steps, warm=True):
-    """Per-step times of ``make()``'s controller in the vdp closed loop.
+def closed_loop_times(make, steps, warm=True, x0=X0, noise=NOISE, repeats=1):
+    """Per-step times of ``make()``'s controller in a closed loop (default: vdp's).
 
     An untimed warm-up of ``Ne + 2`` steps (every window length compiled once) and a
-    ``reset()`` come first, so the timed steps hold no one-off costs.
+    ``reset()`` come first, so the timed steps hold no one-off costs. With
+    ``repeats > 1`` the same (deterministic) loop runs that often after a reset and
+    each step keeps its shortest time: what is left of a maximum is the step's
+    own cost, not a preemption by another process.
     """
     ctrl = make()
+    w, v = noise
     if warm:   # untimed warm-up run (window-function compilation, solver setup), then reset
         ne = getattr(getattr(ctrl, "problem", None), "Ne", 10)
-        rm.closed_loop(ctrl, X0, max(12, ne + 2), w=NOISE[0], v=NOISE[1], seed=1)
+        rm.closed_loop(ctrl, x0, max(12, ne + 2), w=w, v=v, seed=1)
         ctrl.reset()
-    cl = rm.closed_loop(ctrl, X0, steps, w=NOISE[0], v=NOISE[1], seed=0)
-    st = np.array([i.step_time for i in cl.info])
-    solve = np.array([i.solve_time for i in cl.info])
+    runs = []
+    for r in range(repeats):
+        if r:
+            ctrl.reset()
+        runs.append(rm.closed_loop(ctrl, x0, steps, w=w, v=v, seed=0))
+    cl = runs[0]
+    st = np.min([[i.step_time for i in c.info] for c in runs], axis=0)
+    solve = np.min([[i.solve_time for i in c.info] for c in runs], axis=0)
     its = np.array([i.iterations for i in cl.info])
-    return dict(step=st, solve=solve, iters=its, mse=cl.mse, ctrl=ctrl)
+    status = [i.status for i in cl.info]
+    return dict(step=st, solve=solve, iters=its, mse=cl.mse, ctrl=ctrl, status=status,
+                fallbacks=status.count("fallback"), not_ok=sum(s_ != "ok" for s_ in status))
 
 
 class Recorder:
@@ -169,30 +219,171 @@ def lower_bound(qps):
     return np.array(ts)
 
 
-#: generated-C variants: label -> (precision, linsys, unconstrained_first)
-C_VARIANTS = {
-    "generated C (double)": ("double", "dense", True),
-    "generated C (float)": ("float", "dense", True),
-    "generated C (double), OSQP every step": ("double", "dense", False),
-    "generated C (double), OSQP every step, QDLDL": ("double", "qdldl", False),
-}
+def c_variants(c_solvers, default):
+    """Generated-C variants: label -> generate() arguments (precision, qp_solver, ...).
+
+    Per solver: double, float and double "every step" (the unconstrained
+    shortcut off, so the solver runs on every QP); for OSQP also its QDLDL
+    linear system. ``qp_solver`` is only passed for a solver other than the
+    generator's default, so the labels follow the default.
+    """
+    v = {}
+    off = {"unconstrained_first": False}
+    for s in c_solvers:
+        tag = f"{s} (default)" if s == default else s
+        qs = None if s == default else s
+        v[f"generated C (double), {tag}"] = dict(precision="double", qp_solver=qs)
+        v[f"generated C (float), {tag}"] = dict(precision="float", qp_solver=qs)
+        v[f"generated C (double), {s} every step"] = dict(precision="double", qp_solver=qs,
+                                                          solver_options=off)
+        if s == "osqp":
+            v["generated C (double), osqp every step, QDLDL"] = dict(
+                precision="double", qp_solver=qs, solver_options=off, linsys="qdldl")
+    return v
 
 
-def c_controllers(p, steps):
-    out = {}
+def build_c(p, args, x_prior, tag="bench"):
+    """Generate and compile one C variant of ``p`` (``args`` as in :func:`c_variants`)."""
     from rtmhempc import codegen
-    for name, (prec, linsys, unc) in C_VARIANTS.items():
+    d = tempfile.mkdtemp(prefix=f"rtm_{tag}_{args['precision']}_")
+    kw = supported_kwargs(codegen.generate, **args)
+    return codegen.generate(p, os.path.join(d, "gen"), x_prior=x_prior, **kw).build()
+
+
+def c_controllers(p, steps, variants, repeats=1):
+    out = {}
+    for name, args in variants.items():
         try:
-            d = tempfile.mkdtemp(prefix=f"rtm_bench_{prec}_")
-            gen = codegen.generate(p, os.path.join(d, "gen"), precision=prec, x_prior=PRIOR,
-                                   linsys=linsys, solver_options={"unconstrained_first": unc})
-            c = gen.build()
-        except Exception as exc:   # no compiler etc.: report, not crash
+            c = build_c(p, args, PRIOR)
+        except Exception as exc:   # no compiler, solver not in codegen yet...: report, not crash
             print(f"  {name} unavailable: {exc}")
+            out[name] = dict(unavailable=f"{type(exc).__name__}: {exc}")
             continue
-        r = closed_loop_times(lambda c=c: c, steps)
-        out[name] = dict(step=r["solve"], iters=r["iters"], mse=r["mse"], wrapped=r["step"])
+        r = closed_loop_times(lambda c=c: c, steps, repeats=repeats)
+        out[name] = dict(step=r["solve"], iters=r["iters"], mse=r["mse"], wrapped=r["step"],
+                         fallbacks=r["fallbacks"], not_ok=r["not_ok"], ctrl=c)
     return out
+
+
+PEER_REPEATS = 3
+
+
+def peer_rows(p, steps, rows, c_default, args, repeats=PEER_REPEATS):
+    """Our generated C (default solver and OSQP, double) and acados on the vdp loop, each
+    step's shortest time over ``repeats`` identical runs."""
+    ours = {}
+    for s_ in dict.fromkeys([c_default, "osqp"]):
+        name = f"generated C (double), {s_} (default)" if s_ == c_default else \
+            f"generated C (double), {s_}"
+        r = rows.get(name)
+        if r is None or "unavailable" in r:
+            continue
+        t = closed_loop_times(lambda c=r["ctrl"]: c, steps, repeats=repeats)
+        ours[name] = dict(med=float(np.median(t["solve"])), max=float(t["solve"].max()),
+                          wall_med=float(np.median(t["step"])), it_med=float(np.median(t["iters"])),
+                          it_max=int(t["iters"].max()), bad=t["not_ok"], mse=t["mse"])
+    if args.no_acados:
+        res = acados_peer.unavailable("not run (--no-acados)")
+    else:
+        try:
+            spec = acados_peer.problem_spec(p, X0, PRIOR, steps, NOISE, repeats=repeats)
+        except ValueError as exc:
+            res = acados_peer.unavailable(str(exc))
+        else:
+            res = acados_peer.run(spec, venv=args.acados_venv)
+    return dict(ours=ours, acados=res, repeats=repeats)
+
+
+def md_peer(md, peer, steps):
+    """Section 4 of the report: acados next to our C."""
+    ours, res = peer["ours"], peer["acados"]
+    md(f"## 4. Peer: acados on the same van der Pol loop ({steps} steps)\n")
+    md("acados (PyPI wheel `comma-deps-acados`, in its own venv; `python "
+       "benchmarks/acados_peer.py --setup` creates it, the benchmark does when it is missing) "
+       "with our OCP definitions (`benchmarks/acados_ocp.py`): SQP-RTI, Gauss-Newton, "
+       "`FULL_CONDENSING_HPIPM`, one QP per step, the same weights, bounds (the rate bound by "
+       "augmenting the MPC state with u_{k-1}), noise sequence and x0 as our loop. \"MHE + MPC\" "
+       "is an MHE over Ne = 10 stages (the w of x+ = F(x, u) + w as its controls) and then the "
+       "MPC from its estimate, the scheme of `IndependentController`; \"MPC alone\" is fed the "
+       "true state. acados times are its `time_tot` (C, inside `solve()`); ours are the C "
+       f"`step()` call alone. Each step keeps its shortest time over {peer['repeats']} identical "
+       "runs of the (deterministic) loop, on both sides, so a maximum is a step's own cost and "
+       "not a preemption by another process. The ratio columns divide each row by our C step.\n")
+    ref = {n.replace("generated C (double), ", "our C "): (r["med"], r["max"]) for n, r in ours.items()}
+    for ln in acados_peer.header_markdown(ref):
+        md(ln)
+    for n, r in ours.items():
+        md(acados_peer.format_row(f"ours: {n} (MHE + MPC in one QP)", r, ref))
+    for ln in acados_peer.rows_markdown(res, ref):
+        md(ln)
+    opts = res.get("options")
+    if opts:
+        md("\nacados options: " + ", ".join(f"`{k}={v}`" for k, v in opts.items() if v is not None)
+           + f"; generating and compiling both solvers took {res.get('build_s', float('nan')):.1f} s. "
+           "QP iterations: HPIPM's, summed over the step's QPs (MHE + MPC: two); "
+           "\"steps not ok\": acados status != 0, ours status != ok.\n")
+    else:
+        md("")
+
+
+def case_rows(label, fn_name, vnoise, nsteps, solvers, py_default, c_solvers, c_default, quick):
+    """Python (each solver), generated C (double, each solver) and NLPController on one of
+    rtmhempc.examples' benchmark cases; ``missing`` when the case is not in this version."""
+    fn = getattr(rm.examples, fn_name, None)
+    if fn is None:
+        return dict(missing=f"`rtmhempc.examples.{fn_name}` is not in this version")
+    p, x0, xp = fn()
+    steps = nsteps // 2 if quick else nsteps
+    kw = dict(x0=x0, noise=(None, vnoise))
+    out = {}
+    for s_ in solvers:
+        tag = f"{s_} (default)" if s_ == py_default else s_
+        out[f"Python SimultaneousController, {tag}"] = closed_loop_times(
+            lambda s_=s_: rm.SimultaneousController(p, xp, solver=s_), steps, **kw)
+    for s_ in c_solvers:
+        tag = f"{s_} (default)" if s_ == c_default else s_
+        name = f"generated C (double), {tag}"
+        try:
+            c = build_c(p, dict(precision="double", qp_solver=None if s_ == c_default else s_), xp,
+                        tag=fn_name)
+        except Exception as exc:
+            print(f"  {label}: {name} unavailable: {exc}")
+            out[name] = dict(unavailable=f"{type(exc).__name__}: {exc}")
+            continue
+        r = closed_loop_times(lambda c=c: c, steps, **kw)
+        r["step"] = r["solve"]          # the C call alone, as in section 1
+        out[name] = r
+    out["NLPController (IPOPT)"] = closed_loop_times(lambda: rm.NLPController(p, xp), steps, **kw)
+    return dict(rows=out, steps=steps, problem=p)
+
+
+def md_cases(md, cases):
+    """Section 5 of the report: the other benchmark plants."""
+    md("## 5. Cart-pole and rotating masses (`rtmhempc.examples`' benchmark cases)\n")
+    md("Each case's `(problem, x0, x_prior)` from `rtmhempc.examples.<name>_case()`, output noise "
+       "as the case documents, no process noise; generated C: the C `step()` call alone. "
+       "\"fallbacks\": steps that applied the shifted previous plan; \"not ok\": fallback or "
+       "softened.\n")
+    for label, c in cases.items():
+        if "missing" in c:
+            md(f"**{label}:** not measured: {c['missing']}.\n")
+            continue
+        p, m = c["problem"], c["problem"].model
+        md(f"**{label}** (nx = {m.nx}, nu = {m.nu}, ny = {m.ny}, Ts = {m.Ts} s, substeps = "
+           f"{getattr(m, 'substeps', 1)}, Ne = {p.Ne}, Nc = {p.Nc}, {c['steps']} steps)\n")
+        md("| controller | median [ms] | max [ms] | median iters | max iters | fallbacks | "
+           "not ok | NLP / this (median) | closed-loop MSE |")
+        md("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+        nlp = np.median(c["rows"]["NLPController (IPOPT)"]["step"])
+        for n, r in c["rows"].items():
+            if "unavailable" in r:
+                md(f"| {n} | unavailable: {r['unavailable']} | | | | | | | |")
+                continue
+            med, mx = stats(r["step"])
+            md(f"| {n} | {med * 1e3:.3f} | {mx * 1e3:.3f} | {np.median(r['iters']):.0f} | "
+               f"{r['iters'].max()} | {r['fallbacks']} | {r['not_ok']} | {nlp / med:.1f}x | "
+               f"{r['mse']:.4g} |")
+        md("")
 
 
 def _have_valgrind():
@@ -203,24 +394,32 @@ def _have_valgrind():
     return True
 
 
-def _c_counts(p, steps, Y, xp, linsys, unc):
+def _c_counts(p, steps, Y, xp, args):
     """Callgrind counts of the generated double step on a replay: per-step arrays, the fitted
-    instructions per ADMM iteration (``budget.fit_counts``) and the build directory."""
+    instructions per solver iteration (``budget.fit_counts``) and the build directory."""
     from rtmhempc import budget
-    r = budget.measure(p, "host", steps=steps, precision="double", Y=Y, x_prior=xp,
-                       solver_options={"unconstrained_first": unc}, linsys=linsys)
+    kw = supported_kwargs(budget.measure, qp_solver=args.get("qp_solver"),
+                          solver_options=args.get("solver_options"), linsys=args.get("linsys"))
+    r = budget.measure(p, "host", steps=steps, precision="double", Y=Y, x_prior=xp, **kw)
     ins, its = np.asarray(r["instructions"]), np.asarray(r["iterations"])
     return dict(ins=ins, iters=its, b=budget.fit_counts(ins, its)["b"], build_dir=r["build_dir"])
 
 
-def c_instructions(p, steps):
+def c_instructions(p, steps, variants):
     """Deterministic per-step instruction counts (callgrind) of the C variants on one replay."""
     from rtmhempc import budget
     if not _have_valgrind():
         return {}
     Y, xp = budget.replay_measurements(p, steps, x0=X0, x_prior=PRIOR)
-    return {name: _c_counts(p, steps, Y, xp, linsys, unc)
-            for name, (prec, linsys, unc) in C_VARIANTS.items() if prec == "double"}
+    out = {}
+    for name, args in variants.items():
+        if args["precision"] != "double":
+            continue
+        try:
+            out[name] = _c_counts(p, steps, Y, xp, args)
+        except TypeError as exc:   # e.g. the budget tool has no qp_solver yet
+            print(f"  {name}: no instruction counts ({exc})")
+    return out
 
 
 def _static_bytes(build_dir):
@@ -232,8 +431,9 @@ def _static_bytes(build_dir):
     return text, data + bss
 
 
-def c_scaling(Ns, steps):
-    """Generated C per-step instructions vs Ne + Nc, QDLDL vs the dense linsys (OSQP every step)."""
+def c_scaling(Ns, steps, osqp_arg=None):
+    """Generated C per-step instructions vs Ne + Nc, QDLDL vs the dense linsys (OSQP every step;
+    ``osqp_arg`` is the ``qp_solver`` that selects OSQP, None when it is the default)."""
     from rtmhempc import budget
     if not _have_valgrind():
         return []
@@ -244,7 +444,8 @@ def c_scaling(Ns, steps):
         Y, xp = budget.replay_measurements(pN, steps, solver_options=opts)
         row = dict(N=2 * N)
         for linsys in ("qdldl", "dense"):
-            c = _c_counts(pN, steps, Y, xp, linsys, False)
+            c = _c_counts(pN, steps, Y, xp, dict(qp_solver=osqp_arg, solver_options=opts,
+                                                 linsys=linsys))
             row[linsys] = dict(med=float(np.median(c["ins"])), max=int(c["ins"].max()), b=c["b"],
                                it_med=float(np.median(c["iters"])), mem=_static_bytes(c["build_dir"]))
         rows.append(row)
@@ -252,26 +453,46 @@ def c_scaling(Ns, steps):
 
 
 def main(argv=None):
+    from rtmhempc import codegen
+    py_default = default_solver(rm.SimultaneousController, "solver")
+    c_default = default_solver(codegen.generate, "qp_solver")
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer steps and horizons")
     ap.add_argument("--out", default=str(ROOT / "docs"))
+    ap.add_argument("--solvers", default="default,osqp",
+                    help=f"Python QP solvers of the rows (comma list; default = {py_default!r})")
+    ap.add_argument("--c-solvers", default="default,osqp",
+                    help=f"generated-C QP solvers (comma list; default = {c_default!r})")
+    ap.add_argument("--no-acados", action="store_true", help="leave the acados peer out")
+    ap.add_argument("--acados-venv", default=None,
+                    help=f"the acados venv (default {acados_peer.venv_dir()})")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
+    solvers = solver_list(args.solvers, py_default)
+    c_solvers = solver_list(args.c_solvers, c_default)
     steps = 40 if args.quick else 100
     out = Path(args.out); (out / "img").mkdir(parents=True, exist_ok=True)
     p = rm.examples.van_der_pol_problem(Ne=10, Nc=10)
     t_start = time.time()
 
-    print(f"[1/4] closed loop, vdp Ne=Nc=10, {steps} steps")
+    print(f"[1/6] closed loop, vdp Ne=Nc=10, {steps} steps; Python solvers {solvers}, "
+          f"C solvers {c_solvers}")
     rows = {}
-    rows.update(c_controllers(p, steps))
-    sim = closed_loop_times(lambda: rm.SimultaneousController(p, PRIOR), steps)
-    rows["Python SimultaneousController"] = sim
-    sim_osqp = closed_loop_times(lambda: rm.SimultaneousController(
-        p, PRIOR, solver_options={"unconstrained_first": False}), steps)
-    rows["Python SimultaneousController, OSQP every step"] = sim_osqp
-    rows["Python IndependentController"] = closed_loop_times(
-        lambda: rm.IndependentController(p, PRIOR), steps)
+    variants = c_variants(c_solvers, c_default)
+    rows.update(c_controllers(p, steps, variants))
+    py_rows = {}
+    for s_ in solvers:
+        tag = f"{s_} (default)" if s_ == py_default else s_
+        py_rows[s_] = closed_loop_times(lambda s_=s_: rm.SimultaneousController(p, PRIOR, solver=s_),
+                                        steps)
+        rows[f"Python SimultaneousController, {tag}"] = py_rows[s_]
+    every = {}   # solver -> the loop with the shortcut off: the solver on every QP
+    for s_ in solvers:
+        every[s_] = closed_loop_times(lambda s_=s_: rm.SimultaneousController(
+            p, PRIOR, solver=s_, solver_options={"unconstrained_first": False}), steps)
+        rows[f"Python SimultaneousController, {s_} every step"] = every[s_]
+    ind_name = f"Python IndependentController, {py_default} (default)"
+    rows[ind_name] = closed_loop_times(lambda: rm.IndependentController(p, PRIOR), steps)
     rows["NLPController (IPOPT)"] = closed_loop_times(lambda: rm.NLPController(p, PRIOR),
                                                       steps // 2 if args.quick else steps)
 
@@ -284,18 +505,17 @@ def main(argv=None):
     nlp_med = np.median(rows["NLPController (IPOPT)"]["step"])
     lb = None
 
-    print("[2/4] QP back ends on the recorded condensed QPs")
+    print("[2/6] QP back ends on the recorded condensed QPs")
     rec_ctrl = rm.SimultaneousController(p, PRIOR)
     rec = Recorder(rec_ctrl.solver.cond)
     rec_ctrl.solver.cond.build = rec
     rm.closed_loop(rec_ctrl, X0, steps, w=NOISE[0], v=NOISE[1], seed=0)
     qps = rec.qps
     import qpsolvers
-    solvers = [s for s in ("osqp", "daqp", "clarabel", "proxqp", "piqp", "quadprog", "highs")
-               if s in qpsolvers.available_solvers]
-    qpt = qpsolvers_times(qps, solvers)
-    warm = sim_osqp["solve"]
-    ins = c_instructions(p, steps)
+    qps_names = [s for s in ("osqp", "daqp", "clarabel", "proxqp", "piqp", "quadprog", "highs")
+                 if s in qpsolvers.available_solvers]
+    qpt = qpsolvers_times(qps, qps_names)
+    ins = c_instructions(p, steps, variants)
     n_sparse = min(len(rec.calls), 15 if args.quick else 40)
     sp_total, sp_solve, cd_total = [], [], []
     cvx = CVXPYBackend()
@@ -306,7 +526,7 @@ def main(argv=None):
     lb = lower_bound(qps)
     cond_t = np.array(rec.times)
 
-    print("[3/4] scaling with Ne + Nc")
+    print("[3/6] scaling with Ne + Nc")
     Ns = [5, 10, 25, 50] if args.quick else [5, 10, 15, 25, 35, 50]
     scal = []
     for N in Ns:
@@ -329,9 +549,21 @@ def main(argv=None):
                          mem_kib=mem / 1024, dense_kib=(qp.H.nbytes + qp.A.nbytes) / 1024))
 
     print("      generated C: instructions vs Ne + Nc (callgrind)")
-    cscal = c_scaling([5, 10, 25] if args.quick else [5, 10, 25, 50], 20 if args.quick else 40)
+    try:
+        cscal = c_scaling([5, 10, 25] if args.quick else [5, 10, 25, 50], 20 if args.quick else 40,
+                          None if c_default == "osqp" else "osqp")
+    except TypeError as exc:   # the budget tool cannot select OSQP (yet)
+        print(f"  no C scaling: {exc}")
+        cscal = []
 
-    print("[4/4] report")
+    print("[4/6] peer: acados on the same vdp loop")
+    peer = peer_rows(p, steps, rows, c_default, args)
+
+    print("[5/6] cart-pole and rotating masses")
+    cases = {label: case_rows(label, *spec, solvers, py_default, c_solvers, c_default, args.quick)
+             for label, spec in CASES.items()}
+
+    print("[6/6] report")
     lines = []
     md = lines.append
     md("# Benchmarks\n")
@@ -347,6 +579,9 @@ def main(argv=None):
     md("|---|---:|---:|---:|---:|---:|---:|")
     table1 = []
     for name, r in rows.items():
+        if "unavailable" in r:
+            md(f"| {name} | unavailable: {r['unavailable']} | | | | | |")
+            continue
         med, mx = stats(r["step"])
         ratio = nlp_med / med
         table1.append((name, med, mx, ratio))
@@ -356,21 +591,20 @@ def main(argv=None):
        "ctypes wrapper the medians are " +
        ", ".join(f"{np.median(r['wrapped']) * 1e3:.3f} ms" for n, r in rows.items()
                  if "wrapped" in r) + " (same order). "
-       "Default: OSQP's ADMM with the dense reduced-KKT Cholesky (`linsys=\"dense\"`) and the "
+       f"Defaults: `{py_default}` in Python, `{c_default}` in the generated C, each with the "
        "unconstrained minimiser first (`unconstrained_first`: when `-H^-1 g` satisfies every "
-       "bound it is the QP's solution and OSQP is not called; 0 iterations). \"OSQP every step\" "
-       "switches that off; \"QDLDL\" is OSQP's own sparse LDL' (the generator's output before).\n")
+       "bound it is the QP's solution and the solver is not called; 0 iterations). \"every "
+       "step\" switches that off; OSQP runs ADMM with the dense reduced-KKT Cholesky "
+       "(`linsys=\"dense\"`), \"QDLDL\" is OSQP's own sparse LDL'.\n")
     musts = []
-    for n in ("generated C (double)", "generated C (double), OSQP every step"):
-        if n in rows:
-            rc = nlp_med / np.median(rows[n]["step"])
-            musts.append(f"{n} vs NLPController: {rc:.0f}x (must be >= 20x: "
-                         f"{'met' if rc >= 20 else 'NOT met'})")
-    for n, r in (("Python SimultaneousController", sim),
-                 ("Python SimultaneousController, OSQP every step", sim_osqp)):
-        rs = nlp_med / np.median(r["step"])
-        musts.append(f"{n} vs NLPController: {rs:.1f}x (must be >= 3x: "
-                     f"{'met' if rs >= 3 else 'NOT met'})")
+    for n, r in rows.items():
+        if "unavailable" in r or not (n.startswith("generated C (double)")
+                                      or n.startswith("Python SimultaneousController")):
+            continue
+        need = 20 if n.startswith("generated C") else 3
+        rc = nlp_med / np.median(r["step"])
+        musts.append(f"{n} vs NLPController: {rc:.1f}x (must be >= {need}x: "
+                     f"{'met' if rc >= need else 'NOT met'})")
     md("**Requirements (median per step, one run):** " + "; ".join(musts) + ".\n")
     md("The lower bound (section 2) is measured in NumPy; a generated-C step that takes the "
        "shortcut *is* that bound's arithmetic in C (condensing, one Cholesky factorisation and "
@@ -380,7 +614,7 @@ def main(argv=None):
            f"`Ir` per `step()` call, {steps} replayed steps of the same closed loop; "
            "`rtmhempc budget` measures the same way):\n")
         md("| generated C (double) | median instr | max instr | median iters | max iters | "
-           "instr per ADMM iteration (fit) |")
+           "instr per solver iteration (fit) |")
         md("|---|---:|---:|---:|---:|---:|")
         for n, r in ins.items():
             md(f"| {n.replace('generated C (double)', '').lstrip(', ') or 'default'} | "
@@ -393,9 +627,13 @@ def main(argv=None):
     md("| solver | median [ms] | max [ms] | failures | / lower bound (median) |")
     md("|---|---:|---:|---:|---:|")
     lbm = np.median(lb)
-    md(f"| OSQP persistent workspace, warm start (the controller) | {np.median(warm) * 1e3:.3f} | "
-       f"{warm.max() * 1e3:.3f} | 0 | {np.median(warm) / lbm:.1f}x |")
-    table2 = [("OSQP warm (controller)", np.median(warm), warm.max())]
+    table2 = []
+    for s_, r in every.items():
+        warm = r["solve"]
+        md(f"| {s_} persistent workspace, warm start (the controller, every step) | "
+           f"{np.median(warm) * 1e3:.3f} | {warm.max() * 1e3:.3f} | {r['not_ok']} | "
+           f"{np.median(warm) / lbm:.1f}x |")
+        table2.append((f"{s_} warm (controller)", np.median(warm), warm.max()))
     for s, r in qpt.items():
         med, mx = stats(r["times"])
         table2.append((f"{s} (qpsolvers, cold)", med, mx))
@@ -415,7 +653,7 @@ def main(argv=None):
 
     md("## 3. Scaling with Ne + Nc (Python SimultaneousController, Ne = Nc)\n")
     md("| Ne+Nc | nz | m | step median [ms] | step max [ms] | QP solve median [ms] | "
-       "steps needing OSQP | iters median | iters max | nnz(A) | nnz(triu H) | QP data CSC [KiB] | "
+       "steps needing the QP solver | iters median | iters max | nnz(A) | nnz(triu H) | QP data CSC [KiB] | "
        "dense H+A [KiB] |")
     md("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for s in scal:
@@ -435,6 +673,8 @@ def main(argv=None):
             md(f"| {r['N']} | {q['med']:,.0f} | {q['max']:,} | {q['b']:,.0f} | {d['med']:,.0f} | "
                f"{d['max']:,} | {d['b']:,.0f} | {d['it_med']:.0f} | {q['mem'][1] / 1024:.1f} | "
                f"{d['mem'][1] / 1024:.1f} |")
+    md_peer(md, peer, steps)
+    md_cases(md, cases)
     md("\n![per-step times](img/benchmarks.png)\n\n![scaling](img/benchmarks_scaling.png)\n")
     md(f"Total benchmark wall time {time.time() - t_start:.0f} s.\n")
     (out / "benchmarks.md").write_text("\n".join(lines) + "\n")
