@@ -51,6 +51,19 @@ class CondensedQP:
     zbar: np.ndarray
     Aj: np.ndarray = None  # (nodes-1, nx, nx) stage Jacobians dF/dx of the nominal (for extensions)
 
+    def scaled(self, d):
+        """The same QP in the variables ``z~ = z / d`` (``d`` pads with ones past ``len(d)``).
+
+        ``H, g, A`` and the residual/sensitivity rows take the column scaling;
+        rows, bounds and duals are unchanged.
+        """
+        n = len(self.g)
+        d = np.concatenate([d, np.ones(n - len(d))])
+        dz = d[:self.M.shape[2]]
+        return CondensedQP(self.H * d[:, None] * d[None, :], self.g * d, self.A * d[None, :],
+                           self.l, self.u, self.M * dz, self.m, self.JE * dz, self.rE,
+                           self.JC * dz, self.rC, self.ne, self.zbar / d, self.Aj)
+
     def states(self, z):
         """Predicted states ``x_n = M_n z + m_n`` of all window nodes (nodes x nx)."""
         return self.M @ z + self.m
@@ -145,6 +158,9 @@ class Condenser(FixedPattern):
         self.nz = nx + Ne * nx + Nc * nu
         self.iw0 = nx
         self.iu0 = nx + Ne * nx
+        #: variable scales of z (Problem.x_scale/u_scale): the solver works in z / zscale
+        self.zscale = np.concatenate([problem.x_scale, np.tile(problem.x_scale, Ne),
+                                      np.tile(problem.u_scale, Nc)])
 
         self.LQe, self.LRe = psd_sqrt(problem.Qe), psd_sqrt(problem.Re)
         self.LQc, self.LRc, self.LS = psd_sqrt(problem.Qc), psd_sqrt(problem.Rc), psd_sqrt(problem.S)

@@ -174,6 +174,8 @@ class _LTVSolver:
         self.soft = None          # softened QP + its own workspace, built when first needed
         self.softened = None      # (hard status, violation) of the last solve, None if hard
         self.repaired = False     # the last advance() had to repair a non-finite nominal
+        zs = getattr(self.cond, "base", self.cond).zscale
+        self.zscale = None if np.all(zs == 1.0) else zs
 
     def reset(self, x0bar, ubar):
         self.x0bar = x0bar.copy()
@@ -215,13 +217,16 @@ class _LTVSolver:
                 from .qp import QPResult
                 res = QPResult(np.zeros(len(qp.g)), np.zeros(len(qp.l)), "nonfinite", 0, 0.0)
                 return None, qp, res, it + 1, iters, solve_time
-            res = self.backend.solve(qp, c.warm_primal(qp), y0)
+            qs, d = self._scaled(qp)
+            res = self.backend.solve(qs, c.warm_primal(qp) / d, y0)
+            res.x = res.x * d
             iters += res.iterations
             solve_time += res.solve_time
             self.inaccurate |= res.status in INACCURATE
             if not res.ok and res.status in SOFTEN_ON:
-                sres = self._solve_soft(qp, res)
+                sres = self._solve_soft(qs, res, c.warm_primal(qp) / d)
                 if sres is not None:
+                    sres.x = sres.x * d
                     self.inaccurate |= sres.status in INACCURATE
                     iters += sres.iterations
                     solve_time += sres.solve_time
@@ -247,13 +252,20 @@ class _LTVSolver:
             self.soft = (sc, make_backend(sc, solver, options))
         return self.soft
 
-    def _solve_soft(self, qp, hard):
+    def _scaled(self, qp):
+        """``(qp in z / d, d)`` with the problem's variable scales (no copy when all are 1)."""
+        n = len(qp.g)
+        if self.zscale is None:
+            return qp, np.ones(n)
+        return qp.scaled(self.zscale), np.concatenate([self.zscale, np.ones(n - len(self.zscale))])
+
+    def _solve_soft(self, qp, hard, x_warm):
         """Solve the softened QP of ``qp`` (see :mod:`rtmhempc.soft`); None if it fails too."""
         from .qp import QPResult
 
         sc, backend = self._soft_solver()
         sq = sc.soften(qp)
-        x0 = np.concatenate([self.cond.warm_primal(qp), np.zeros(2 * sc.ns)])
+        x0 = np.concatenate([x_warm, np.zeros(2 * sc.ns)])
         res = backend.solve(sq, x0, None)
         if not res.ok:
             return None

@@ -90,6 +90,14 @@ def _vector(name, value, n, default=0.0):
     return v
 
 
+def _scale(name, value, n):
+    """Positive finite scales, a scalar or one per component (default 1)."""
+    v = _vector(name, value, n, default=1.0)
+    if np.any(v <= 0):
+        raise ValueError(f"{name} must be positive, got {v.tolist()}")
+    return v
+
+
 def _bounds(name, value, n):
     if value is None:
         return None
@@ -227,12 +235,21 @@ class Problem:
         constrains nothing in the QP. Default: ``x_bounds``, else +-1e6. Give
         one for an unstable model without state bounds, whose rollout over a
         long horizon would otherwise reach absurd linearisation points.
+    x_scale, u_scale : float or array_like (nx,) / (nu,), optional
+        Typical magnitudes of the states and inputs: the QP is solved in the
+        variables ``x / x_scale`` and ``u / u_scale`` (for ``x_{k-Ne}``, the
+        ``w`` and the ``u`` of ``z``). Default 1. DAQP (the default solver)
+        equilibrates every QP itself (Jacobi scaling), which a diagonal
+        change of variables cannot change; the scales matter for OSQP, whose
+        tolerances are absolute — give them in the units of a badly scaled
+        plant (e.g. a reactor temperature in K beside a concentration).
     """
 
     def __init__(self, model, Ne, Nc, phi, P0, Qe, Re, Qc, Rc, S,
                  x_bounds=None, u_bounds=None, du_bounds=None, w_bounds=None, v_bounds=None,
                  x_ref=None, u_ref=None, disturbance="none", Qwc=None, arrival="fixed",
-                 terminal_bounds=None, arrival_options=None, nominal_bounds=None):
+                 terminal_bounds=None, arrival_options=None, nominal_bounds=None,
+                 x_scale=None, u_scale=None):
         if not isinstance(model, Model):
             raise TypeError(f"model must be an rtmhempc.Model, got {type(model).__name__}")
         self.model = model
@@ -258,6 +275,8 @@ class Problem:
         self.v_bounds = _bounds("v_bounds", v_bounds, ny)
         self.terminal_bounds = _bounds("terminal_bounds", terminal_bounds, nx)
         self.nominal_bounds = _bounds("nominal_bounds", nominal_bounds, nx)
+        self.x_scale = _scale("x_scale", x_scale, nx)
+        self.u_scale = _scale("u_scale", u_scale, nu)
         for nm, b in (("x_ref", self.x_bounds), ("u_ref", self.u_bounds)):
             ref = self.x_ref if nm == "x_ref" else self.u_ref
             if b is not None and not b.contains(ref):
@@ -329,7 +348,8 @@ class Problem:
                     u_ref=self.u_ref, disturbance=self.disturbance, Qwc=self.Qwc,
                     arrival=self.arrival, terminal_bounds=self.terminal_bounds,
                     arrival_options=self.arrival_options or None,
-                    nominal_bounds=self.nominal_bounds)
+                    nominal_bounds=self.nominal_bounds, x_scale=self.x_scale,
+                    u_scale=self.u_scale)
         args.update(changes)
         return Problem(**args)
 

@@ -276,6 +276,7 @@ class DAQPBackend:
         self.brow = np.full(n, -1, int)
         self.brow[cols] = rows
         self.has = self.brow >= 0
+        self.bcol = np.flatnonzero(self.has)
         general = np.ones(m, bool)
         general[rows] = False
         self.grow = np.flatnonzero(general)
@@ -283,22 +284,25 @@ class DAQPBackend:
         self.n, self.m = n, m
 
     def _data(self, qp):
-        """DAQP's (H, f, A, bupper, blower) of the scaled QP, and the scaling D."""
+        """DAQP's (H, f, A, bupper, blower) of the Jacobi-scaled QP, the scaling D and the
+        bound rows' divisors (their coefficient times D: a bound row is ``a z_c``, a > 0)."""
         n, has = self.n, self.has
         dh = np.diag(qp.H)
         d = 1.0 / np.sqrt(np.where(dh > 0, dh, 1.0))
         H = qp.H * d[:, None] * d[None, :]
         lo = np.concatenate([np.full(n, -INF), qp.l[self.grow]])
         up = np.concatenate([np.full(n, INF), qp.u[self.grow]])
-        lb, ub = qp.l[self.brow[has]], qp.u[self.brow[has]]
-        lo[:n][has] = np.where(lb > -INF, lb / d[has], -INF)
-        up[:n][has] = np.where(ub < INF, ub / d[has], INF)
-        return H, qp.g * d, qp.A[self.grow] * d[None, :], up, lo, d
+        r, c = self.brow[has], self.bcol
+        div = qp.A[r, c] * d[c]
+        lb, ub = qp.l[r], qp.u[r]
+        lo[c] = np.where(lb > -INF, lb / div, -INF)
+        up[c] = np.where(ub < INF, ub / div, INF)
+        return H, qp.g * d, qp.A[self.grow] * d[None, :], up, lo, d, div
 
     def prepare(self, qp):
         """Set the workspace up on a representative QP (any QP of the pattern)."""
         self._layout(len(qp.g), len(qp.l))
-        H, f, A, up, lo, _ = self._data(qp)
+        H, f, A, up, lo, _, _ = self._data(qp)
         self.solver = self._daqp.Model()
         self.solver.settings = self.options
         self.solver.setup(H, f, A, up, lo, np.zeros(len(up), np.int32))
@@ -315,7 +319,7 @@ class DAQPBackend:
                 return res
         if self.solver is None:
             self.prepare(qp)
-        H, f, A, up, lo, d = self._data(qp)
+        H, f, A, up, lo, d, div = self._data(qp)
         sense = np.zeros(len(up), np.int32)
         if y0 is not None:
             yc = np.where(self.cons >= 0, y0[np.maximum(self.cons, 0)], 0.0)
@@ -334,7 +338,7 @@ class DAQPBackend:
         x = np.asarray(x, float) * d
         lam = np.asarray(info["lam"], float)
         y = np.zeros(self.m)
-        y[self.brow[self.has]] = lam[:self.n][self.has] / d[self.has]
+        y[self.brow[self.has]] = lam[self.bcol] / div
         y[self.grow] = lam[self.n:]
         if status == "solved" and not np.all(np.isfinite(x)):
             status = "failed"
