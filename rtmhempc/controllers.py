@@ -16,7 +16,7 @@ from .qp import make_backend
 from .worstcase import make_condenser
 
 __all__ = ["StepInfo", "SimultaneousController", "IndependentController", "check_measurement",
-           "SOFTEN_ON", "INACCURATE"]
+           "SOFTEN_ON", "INACCURATE", "limit_blas_threads"]
 
 #: hard-QP statuses after which the softened QP is tried (max_iter_reached falls back directly)
 SOFTEN_ON = ("infeasible", "failed")
@@ -76,6 +76,32 @@ class StepInfo:
     def cost(self):
         """Psi_E + Psi_C (unweighted sum; the QP minimises the phi-weighted one)."""
         return self.cost_estimation + self.cost_control
+
+
+_BLAS_LIMITED = False
+
+
+def limit_blas_threads():
+    """Limit the process's BLAS/LAPACK to one thread (once; called by every controller).
+
+    The step's dense products and factorisations are small (nz ~ 10-200):
+    BLAS threads cost more than they save, and on a loaded machine their
+    spinning stalls a step by up to 100x (rotating masses, nz = 128: Cholesky
+    0.1 ms -> 135 ms with two OpenBLAS threads and other processes running).
+    This is a process-wide setting (threadpoolctl); set the environment
+    variable ``RTMHEMPC_BLAS_THREADS`` to another count (or ``0``: leave BLAS
+    alone) before the first controller is built.
+    """
+    global _BLAS_LIMITED
+    if _BLAS_LIMITED:
+        return
+    _BLAS_LIMITED = True
+    import os
+
+    n = int(os.environ.get("RTMHEMPC_BLAS_THREADS", "1"))
+    if n > 0:
+        from threadpoolctl import threadpool_limits
+        threadpool_limits(limits=n, user_api="blas")
 
 
 def _vector_arg(name, value, n):
@@ -304,6 +330,7 @@ class _Base:
             raise ValueError(f"sqp_iterations must be an integer >= 1, got {sqp_iterations!r}")
         if not np.isfinite(sqp_tol) or sqp_tol < 0:
             raise ValueError(f"sqp_tol must be >= 0, got {sqp_tol!r}")
+        limit_blas_threads()
         self.problem = problem
         self.model = problem.model
         self.window = _Window(problem, x_prior, u_prev)
