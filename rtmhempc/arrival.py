@@ -1,4 +1,4 @@
-"""Arrival-cost updates (DESIGN §5): ``arrival="fixed" | "ekf" | "adaptive"``.
+"""Arrival-cost updates (docs/arrival-cost.md): ``arrival="fixed" | "ekf" | "adaptive"``.
 
 The arrival cost is ``||x_{k-Ne} - xbar_{k-Ne}||^2_{P^-1}``. When the window
 start moves (k >= Ne), the controllers set the next prior

@@ -1,4 +1,4 @@
-"""Generate a self-contained C99 controller for a Problem (DESIGN §7).
+"""Generate a self-contained C99 controller for a Problem (docs/codegen.md).
 
 ``generate(problem, out_dir)`` writes a C tree that performs the whole
 :class:`~rtmhempc.SimultaneousController` step (``sqp_iterations=1``,

@@ -337,7 +337,7 @@ class _Base:
         self.last = None
 
     def _arrival_step(self, x_first, u_first):
-        """Next arrival weight (DESIGN §5); nothing for ``arrival="fixed"``."""
+        """Next arrival weight (docs/arrival-cost.md); nothing for ``arrival="fixed"``."""
         if self.problem.arrival == "fixed":
             return
         from .arrival import update

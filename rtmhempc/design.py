@@ -95,7 +95,37 @@ def error_bound(k, Ne, Ne_min, x0_err, P_inv, Qe, Re, a, g, K, w_norm, v_norm, t
 
 @dataclass
 class ControlDesign:
-    """Result of :func:`control_horizon`."""
+    """Result of :func:`control_horizon`.
+
+    Attributes
+    ----------
+    controller : str
+        ``"simultaneous"`` or ``"independent"``.
+    horizons : list of int
+        ``0..N_max``; the index of ``L_i`` and ``omega``.
+    L_i : list of float
+        ``L_i`` per horizon (``L_0 = lambda_max(S) / lambda_min(Qc)``; nan when no sample of the
+        run counted).
+    omega : list of float
+        ``omega(i)`` per horizon, including ``Dw / delta`` (index 0: nan).
+    L : float
+        ``max_i L_i``, what Theorem 1's formula uses.
+    delta, delta_w : float
+        ``delta`` and the ``Delta^w_c`` used.
+    delta_w_source : str
+        Where ``delta_w`` came from: ``"given"``, ``"paper (0.1)"`` or ``"Qwc w_max^2 / l_c(x0)"``.
+    Nc : int
+        Theorem 1's minimum control horizon from ``L`` (:func:`nc_formula`).
+    Nc_simulated : int
+        The smallest horizon ``i <= N_max`` with ``delta * omega(i) < 1``; ``-1`` when no horizon up
+        to ``N_max`` meets it (raise ``N_max``, or the condition does not hold for this problem).
+    x0 : list of float
+        Initial state of the design runs.
+    fallbacks : int
+        Steps over all runs whose status was not ``"ok"`` (they do not enter ``L_i`` or ``omega``).
+    diverged : list of int
+        Horizons whose closed loop diverged (non-finite step or ``|x| > 1e3``); their run stops there.
+    """
 
     controller: str
     horizons: list            # i = 0..N_max
@@ -114,7 +144,24 @@ class ControlDesign:
 
 @dataclass
 class EstimationDesign:
-    """Result of :func:`estimation_horizon`."""
+    """Result of :func:`estimation_horizon`.
+
+    Attributes
+    ----------
+    controller : str
+        ``"simultaneous"`` or ``"independent"``.
+    K_min : float
+        Smallest equivalent controller gain ``-u_k / x_k|k`` on the ``arrival="fixed"`` run (samples
+        with ``|x_k|k| >= x_tol``).
+    g, a : float
+        The formula's ``g = 3 x0_max^3`` and the model's ``a``.
+    rows : list of dict
+        One per arrival weight: ``source`` (which arrival cost and where on the run), ``P``,
+        ``P_inv`` and ``Ne``, the formula's minimum (``-1`` when ``K_min <= 0``).
+    bound : dict
+        For the fixed-P row: ``k`` (samples), ``bound`` (the error bound) and ``error`` (the
+        realised ``|x - x_hat|``).
+    """
 
     controller: str
     K_min: float
@@ -131,7 +178,27 @@ def _sigma(problem, x):
 
 
 def paper_setup(example, constraints="S01"):
-    """``(problem factory, x0 candidates, x_prior, w, v)`` of the paper's examples."""
+    """The design set-up of the paper's examples.
+
+    Parameters
+    ----------
+    example : {"cubic", "vdp"}
+        Example 1 (scalar cubic) or example 2 (van der Pol).
+    constraints : {"S01", "S02"}
+        Constraint set of example 1 (ignored for ``"vdp"``).
+
+    Returns
+    -------
+    make : callable
+        ``make(Nc, Ne=..., **overrides) -> Problem``, the example's problem with control horizon
+        ``Nc`` (and the other :class:`~rtmhempc.problem.Problem` arguments overridden).
+    candidates : list of ndarray
+        Initial states among which the design picks the one with the largest control cost.
+    x_prior : ndarray
+        Prior of the initial state.
+    w, v : callable
+        Process and output noise generators ``(rng, n) -> ndarray``.
+    """
     if example == "cubic":
         lim = (0.0, 0.01) if constraints == "S01" else (0.0, 0.1)
         sd = 0.02 if constraints == "S01" else 0.2
@@ -169,7 +236,44 @@ def control_horizon(make, x0, x_prior, controller="simultaneous", N_max=30, step
                     v=None, seed=0, delta=1.0, delta_w=None, Qwc=None, w_max=None, rel_floor=1e-2):
     """L_i, omega(i) and Theorem 1's N_c by simulation (see the module docstring).
 
-    ``make(Nc)`` returns the problem with control horizon ``Nc``.
+    Parameters
+    ----------
+    make : callable
+        ``make(Nc) -> Problem``: the problem with control horizon ``Nc`` and every other argument
+        fixed (called for ``Nc = 1..N_max``).
+    x0, x_prior : array_like (nx,)
+        True initial state of every run and the controller's prior.
+    controller : {"simultaneous", "independent"}
+        Which controller runs the loops (each step's QP iterated to convergence, ``SQP``).
+    N_max : int
+        Largest control horizon tried.
+    steps : int
+        Samples per closed-loop run.
+    w, v : callable, optional
+        Process and output noise generators ``(rng, n) -> ndarray``; none by default.
+    seed : int
+        Seed of the noise (the same for every horizon).
+    delta : float
+        Theorem 1's ``delta``.
+    delta_w : float, optional
+        ``Delta^w_c`` in ``[0, 1)``; default 0.1 (the paper's), or computed from ``Qwc`` and
+        ``w_max`` when both are given.
+    Qwc, w_max : float or array_like, optional
+        Disturbance weight and bound for computing ``delta_w``.
+    rel_floor : float
+        Samples whose ``sigma(x_k|k)`` is below ``rel_floor`` times its first value (estimate at the
+        set point) do not enter ``L_i`` and ``omega``.
+
+    Returns
+    -------
+    ControlDesign
+        ``Nc_simulated`` is the smallest horizon with ``delta * omega < 1``, or ``-1`` when none up to
+        ``N_max`` has it; ``Nc`` is the formula's horizon.
+
+    Raises
+    ------
+    ValueError
+        When ``Delta^w_c >= 1`` (Assumption 5 fails).
     """
     p0 = make(1)
     lam = float(np.linalg.eigvalsh(p0.Qc).min())
@@ -229,7 +333,43 @@ def control_horizon(make, x0, x_prior, controller="simultaneous", N_max=30, step
 
 def estimation_horizon(make, x0, x_prior, controller="simultaneous", Nc=10, Ne=30, steps=60,
                        w=None, v=None, seed=0, a=1.0, x0_max=0.8, x_tol=0.05, theta=1.0, mu=0.05):
-    """Example 1's N_e with P0 and with the P the EKF / adaptive arrival costs reach."""
+    """Example 1's N_e with P0 and with the P the EKF / adaptive arrival costs reach.
+
+    Parameters
+    ----------
+    make : callable
+        ``make(Nc, Ne=Ne, arrival=source) -> Problem`` with ``source`` in ``"fixed"``, ``"ekf"``,
+        ``"adaptive"``; the model must be scalar (the formula is example 1's).
+    x0, x_prior : array_like (1,)
+        True initial state and prior.
+    controller : {"simultaneous", "independent"}
+        Which controller runs the loops.
+    Nc, Ne : int
+        Horizons of the runs.
+    steps : int
+        Samples per run.
+    w, v : callable, optional
+        Process and output noise generators ``(rng, n) -> ndarray``.
+    seed : int
+        Noise seed.
+    a : float
+        The cubic's coefficient in ``dx/dt = a x^3 + u``.
+    x0_max : float
+        Largest initial state, for ``g = 3 x0_max^3``.
+    x_tol : float
+        Samples with ``|x_k|k| < x_tol`` do not enter ``K_min`` (0/0 near the origin).
+    theta, mu : float
+        Constants of the error bound.
+
+    Returns
+    -------
+    EstimationDesign
+
+    Raises
+    ------
+    ValueError
+        When the model is not scalar.
+    """
     g = 3 * x0_max ** 3
     rows, K_min, bound = [], np.inf, {}
     for source in ("fixed", "ekf", "adaptive"):
@@ -282,7 +422,15 @@ def estimation_horizon(make, x0, x_prior, controller="simultaneous", Nc=10, Ne=3
 def design_example(example="cubic", constraints="S01", N_max=30, steps=20, est_steps=60, Ne=None,
                    Nc=10, seed=0, delta=1.0, delta_w=None, Qwc=None, w_max=None, out=None,
                    progress=False):
-    """Both controllers' control design (and example 1's estimation design); plots to ``out``."""
+    """Both controllers' control design (and example 1's estimation design); plots to ``out``.
+
+    Returns
+    -------
+    dict
+        ``example``, ``constraints``, ``control`` (controller name -> :class:`ControlDesign` as a
+        dict), ``estimation`` (the same with :class:`EstimationDesign`, cubic only) and, with
+        ``out``, ``plots`` (PNG paths). :func:`table` prints it, :func:`save_json` saves it.
+    """
     make, cands, prior, w, v = paper_setup(example, constraints)
     res = {"example": example, "constraints": constraints if example == "cubic" else None,
            "control": {}, "estimation": {}}
@@ -361,5 +509,6 @@ def plot(res, out):
 
 
 def save_json(res, path):
+    """Write the result of :func:`design_example` as JSON."""
     with open(path, "w") as fh:
         json.dump(res, fh, indent=1, sort_keys=True, default=float)

@@ -10,7 +10,7 @@ Sample time (the paper does not state one): ``Ts = 0.1 s`` for both. The van
 der Pol oscillator linearised at the origin has a pair of poles at about
 2 rad/s (period ~3.1 s), so 0.1 s gives ~30 samples per period; the scalar
 cubic system is slow near the origin and 0.1 s keeps one RK4 step accurate
-on |x| <= 0.8. Both are continuous models discretised by one RK4 step.
+on ``|x| <= 0.8``. Both are continuous models discretised by one RK4 step.
 """
 from __future__ import annotations
 
@@ -28,8 +28,8 @@ __all__ = ["cubic_model", "cubic_problem", "van_der_pol_model", "van_der_pol_pro
 #: phi used by the paper for Ne = 2, 5, 10, 20 in example 2.
 PAPER_PHI = {2: 0.95, 5: 0.95, 10: 0.85, 20: 0.65}
 
-#: Constraint sets of example 1: S01 (|x| <= 0.8, |u| <= 2.5) and S02
-#: (|u| <= 0.6, |w_hat| <= 0.4, |v_hat| <= 0.8).
+#: Constraint sets of example 1: S01 (``|x| <= 0.8``, ``|u| <= 2.5``) and S02
+#: (``|u| <= 0.6``, ``|w_hat| <= 0.4``, ``|v_hat| <= 0.8``).
 CUBIC_SETS = {
     "S01": dict(x_bounds=(-0.8, 0.8), u_bounds=(-2.5, 2.5)),
     "S02": dict(u_bounds=(-0.6, 0.6), w_bounds=(-0.4, 0.4), v_bounds=(-0.8, 0.8)),
@@ -64,7 +64,7 @@ def van_der_pol_model(eps=1.0, Ts=0.1):
 
 def van_der_pol_problem(eps=1.0, Ne=10, Nc=10, phi=None, Ts=0.1, **overrides):
     """Example 2's problem: P0 = 1e5, Qe = 50 I, Re = 150, Qc = 200 I, S = Qc, Rc = 1e-2,
-    |x_i| <= 5, |u| <= 5, |du| <= 2; ``phi`` defaults to the paper's value for ``Ne``
+    ``|x_i| <= 5``, ``|u| <= 5``, ``|du| <= 2``; ``phi`` defaults to the paper's value for ``Ne``
     (0.85 when Ne is not one of 2, 5, 10, 20)."""
     if phi is None:
         phi = PAPER_PHI.get(Ne, 0.85)

@@ -1,4 +1,4 @@
-"""The full nonlinear problem (DESIGN §2) with CasADi + IPOPT.
+"""The full nonlinear problem (docs/formulation.md) with CasADi + IPOPT.
 
 The reference for the LTV-QP and what a user would otherwise pick. One NLP
 is built per backward-window length (``min(k, Ne)`` grows only during the

@@ -1,4 +1,4 @@
-"""The simultaneous MHE-MPC problem: horizons, weights, bounds (DESIGN §2).
+"""The simultaneous MHE-MPC problem: horizons, weights, bounds (docs/formulation.md).
 
 Everything is validated here, once; the controllers and the code generator
 trust a ``Problem``.
@@ -193,7 +193,7 @@ def check_qwc(problem):
 
 
 class Problem:
-    """Simultaneous MHE-MPC problem at every sample (DESIGN §2).
+    """Simultaneous MHE-MPC problem at every sample (docs/formulation.md).
 
     ``Psi = phi * Psi_E + (1 - phi) * Psi_C`` with the arrival cost
     ``||x_{k-Ne} - xbar||^2_{P^-1}``, process noise ``||w||^2_Qe`` and output
@@ -225,11 +225,11 @@ class Problem:
     x_ref, u_ref : array_like, optional
         Set point (default zero).
     disturbance : {"none", "worst_case"}
-        Treatment of the future disturbances (DESIGN §4).
+        Treatment of the future disturbances (docs/worst-case.md).
     Qwc : float or array_like, optional
         Weight of the maximised future disturbances (``"worst_case"`` only).
     arrival : {"fixed", "ekf", "adaptive"}
-        Arrival-cost update (DESIGN §5).
+        Arrival-cost update (docs/arrival-cost.md).
     nominal_bounds : (lower, upper), optional
         Box the nominal rollout (the linearisation point) is held in; it
         constrains nothing in the QP. Default: ``x_bounds``, else +-1e6. Give

@@ -39,7 +39,7 @@ estimate as far as the W box allows). The violation reported in
 The pattern of the softened QP is fixed too (the hard pattern, the slack
 columns and the slack rows; in the cost the hard H plus the coupling of the V
 slacks, ``SoftCondenser.P_mask``); it has its own OSQP workspace, set up the first
-time a step needs it and only ``update()``d afterwards.
+time a step needs it and only updated (``update()``) afterwards.
 """
 from __future__ import annotations
 

@@ -1,9 +1,9 @@
-"""Validation harness: the LTV-QP against the full NLP (DESIGN §3).
+"""Validation harness: the LTV-QP against the full NLP (docs/ltv-qp.md).
 
 Two parts. *Per step*: the simultaneous LTV controller drives the plant and an
 NLPController shadows it on the same measurements and the same applied
-inputs, so both solve the same problem at every sample; we record |du|,
-|dx_hat|, the relative gap of the true (nonlinear) objective of the LTV
+inputs, so both solve the same problem at every sample; it records ``|du|``,
+``|dx_hat|``, the relative gap of the true (nonlinear) objective of the LTV
 solution against the NLP's, and the constraint violation of the LTV
 solution's nonlinear rollout. *Closed loop*: simultaneous, independent and
 NLP controllers each run the same noise realisation; trajectories, MSE and

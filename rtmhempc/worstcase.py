@@ -1,11 +1,11 @@
-"""The max over future disturbances (DESIGN §4): ``disturbance="worst_case"``.
+"""The max over future disturbances (docs/worst-case.md): ``disturbance="worst_case"``.
 
 On the control window the paper maximises ``Psi_C`` over the future
 disturbances ``w_0..w_{Nc-1}`` with the penalty ``-||w||^2_Qwc``. In the LTV
 approximation the control states are affine in them,
 ``x = M z + Gamma_w w + m`` (``x_{i+1} = A_i x_i + B_i u_i + w_i``), so with
 ``e = JC z - rC`` (the control residual at ``w = 0``) and ``G`` the rows of
-``Gamma_w`` weighted like ``JC``,
+``Gamma_w`` weighted like ``JC``::
 
     Psi_C(z, w) = |e + G w|^2 - w' Qwc_blk w = e'e + 2 e'G w - w' H_w w,
     H_w = Qwc_blk - Gamma_w' Qbar Gamma_w     (Qbar = blkdiag(Qc, ..., Qc, S)).

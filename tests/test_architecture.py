@@ -32,11 +32,11 @@ def _resolve(node, module, is_pkg, known):
     else:
         target = node.module or ""
     out = set()
-    if target in known:
-        out.add(target)
-    for a in node.names:           # ``from . import design`` names a module
+    for a in node.names:           # ``from . import design`` names a module, not the package
         if f"{target}.{a.name}" in known:
             out.add(f"{target}.{a.name}")
+        elif target in known:
+            out.add(target)
     return out
 
 
@@ -49,9 +49,7 @@ def import_graph():
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
             if isinstance(node, (ast.Import, ast.ImportFrom)):
                 deps |= _resolve(node, mod, path.name == "__init__.py", files)
-        # a subpackage's modules import their own __init__ implicitly; the package root is
-        # the public facade that re-exports everything, so an edge to it is not a layer edge
-        graph[mod] = deps - {mod, "rtmhempc"}
+        graph[mod] = deps - {mod}
     return graph
 
 
@@ -104,3 +102,9 @@ def test_core_layers_import_only_downwards():
         above = {f"rtmhempc.{m}" for m in CORE[i + 1:]}
         bad = g[f"rtmhempc.{low}"] & above
         assert not bad, f"rtmhempc.{low} imports {sorted(bad)}, which lie above it"
+
+
+def test_package_root_is_only_a_facade():
+    g = import_graph()
+    users = sorted(m for m, deps in g.items() if "rtmhempc" in deps)
+    assert not users, f"{users} import the package root; import the module that owns the name"

@@ -311,7 +311,7 @@ def ne_minima(records, pair):
                        g=g_constant(max(abs(x) for x in X0_PAIR)), Ne_min=ne_minimum(K),
                        source="rtmhempc.sims.example1.ne_minimum")
             if design is not None and K:
-                # the colleague's formula with its g = 3 x0max^3 (x0max = 0.8), same K
+                # rtmhempc.design's formula with its g = 3 x0max^3 (x0max = 0.8), same K
                 row["Ne_min_design"] = design.ne_formula(1.0 / P0, QE, RE, A, 3 * 0.8 ** 3, K)
             rows.append(row)
     return rows
@@ -319,7 +319,7 @@ def ne_minima(records, pair):
 
 def _design_module():
     try:
-        from rtmhempc import design  # noqa: F401  (colleague's module, used when present)
+        from rtmhempc import design  # noqa: F401
         return design
     except ImportError:
         return None

@@ -1,4 +1,4 @@
-/* Minimal ARM semihosting helpers (usable without newlib, e.g. in fault handlers). */
+/* Minimal ARM semihosting calls (usable without newlib, e.g. in fault handlers). */
 #ifndef RT_SEMIHOST_H
 #define RT_SEMIHOST_H
 
