@@ -27,7 +27,6 @@ from pathlib import Path
 for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
-import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,28 +39,20 @@ TS, NE, NC = 0.05, 10, 15
 QC = np.diag([10.0, 40.0, 0.5, 0.5])
 X0 = np.array([0.0, 0.2, 0.0, 0.0])        # a 0.2 rad tilt; the estimator starts at rest upright
 NOISE = 0.005                              # U(-0.005, 0.005) on both outputs (m, rad)
-
-
-def cart_pole_model(Ts=TS, m_cart=1.0, m_pole=0.1, half_length=0.5, g=9.81):
-    """Cart-pole, pole angle from the upright: x = (p, theta, dp, dtheta), u = force, y = (p, theta)."""
-    mt = m_cart + m_pole
-
-    def f(x, u):
-        s, c = ca.sin(x[1]), ca.cos(x[1])
-        a = (u[0] + m_pole * half_length * x[3] ** 2 * s) / mt
-        ddth = (g * s - c * a) / (half_length * (4.0 / 3.0 - m_pole * c ** 2 / mt))
-        return [x[2], x[3], a - m_pole * half_length * ddth * c / mt, ddth]
-
-    return rm.Model(f, lambda x: [x[0], x[1]], 4, 1, 2, Ts=Ts, name="cart_pole")
+SOLVER = None                              # the controllers' default QP solver unless --solver
 
 
 def cart_pole_problem(Qe=1e3, Re=1e3, phi=0.85, Nc=NC, Ne=NE, **kw):
-    """The cart-pole regulated to the upright; Qc = diag(10, 40, 0.5, 0.5), Rc = 0.05, S by DARE."""
+    """``rm.examples.cart_pole_model`` regulated to the upright with the weights of this page.
+
+    Qc = diag(10, 40, 0.5, 0.5), Rc = 0.05, S by DARE, P0 = 1 and the estimation weights given
+    (``rm.examples.cart_pole_problem`` has the same bounds and control weights, Qe = Re = 1e5).
+    """
     args = dict(P0=1.0, Qe=Qe, Re=Re, Qc=QC, Rc=0.05, S="dare",
                 x_bounds=([-1.5, -0.6, -3.0, -6.0], [1.5, 0.6, 3.0, 6.0]),
                 u_bounds=(-10.0, 10.0), du_bounds=(-4.0, 4.0))
     args.update(kw)
-    return rm.Problem(cart_pole_model(), Ne, Nc, phi, **args)
+    return rm.Problem(rm.examples.cart_pole_model(TS), Ne, Nc, phi, **args)
 
 
 def _record_hessians(ctrl):
@@ -83,7 +74,7 @@ def _record_hessians(ctrl):
 def run_case(name, problem, controller, steps, seed=0):
     """One closed loop; the figures the tuning page quotes."""
     cls = {"simultaneous": rm.SimultaneousController, "independent": rm.IndependentController}[controller]
-    ctrl = cls(problem, x_prior=np.zeros(4))
+    ctrl = cls(problem, x_prior=np.zeros(4), **({"solver": SOLVER} if SOLVER else {}))
     conds = _record_hessians(ctrl)
     t0 = time.perf_counter()
     r = rm.closed_loop(ctrl, X0, steps, v=rm.sim.uniform_noise(-NOISE, NOISE), seed=seed)
@@ -168,12 +159,17 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="short runs (smoke test)")
     ap.add_argument("--json", help="write all figures to this file")
+    ap.add_argument("--solver", help="QP solver of the closed loops (default: the controllers' default)")
     a = ap.parse_args(argv)
+    global SOLVER
+    SOLVER = a.solver
     steps = 20 if a.quick else 150
-    res = {"weights": weights(steps), "windows": windows(steps), "substeps": substeps()}
+    import inspect
+    solver = a.solver or inspect.signature(rm.SimultaneousController).parameters["solver"].default
+    res = {"solver": solver, "weights": weights(steps), "windows": windows(steps), "substeps": substeps()}
     res["horizons"] = horizons(3 if a.quick else 30, 5 if a.quick else 20)
     print("1. weights: cart-pole, Ts = 0.05 s, Ne = 10, Nc = 15, x0 = (0, 0.2, 0, 0), prior 0,"
-          f" {steps} samples, output noise U(+-{NOISE})")
+          f" {steps} samples, output noise U(+-{NOISE}), QP solver {solver}")
     _print_weights(res["weights"])
     print("\n   estimation window (Qe = Re = 1e5, phi = 0.85, simultaneous)")
     _print_weights(res["windows"])

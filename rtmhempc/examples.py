@@ -114,7 +114,7 @@ def cart_pole_model(Ts=0.05, substeps=1, m_cart=1.0, m_pole=0.1, half_length=0.5
     return Model(f, lambda x: [x[0], x[1]], 4, 1, 2, Ts=Ts, substeps=substeps, name="cart_pole")
 
 
-#: True initial state of the cart-pole's benchmark loop: a 0.2 rad tilt (the |dF| bound
+#: True initial state of the cart-pole's benchmark loop: a 0.2 rad tilt (the ``|dF|`` bound
 #: is active in the first steps).
 CART_POLE_X0 = (0.0, 0.2, 0.0, 0.0)
 

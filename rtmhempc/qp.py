@@ -230,7 +230,7 @@ DAQP_ACTIVE, DAQP_LOWER, DAQP_IMMUTABLE = 1, 2, 4
 class DAQPBackend:
     """Persistent DAQP workspace (dense dual active-set solver) for the condensed QP.
 
-    Set up once, then ``update()``d with each step's data. The QP DAQP sees:
+    Set up once, then updated (``update()``) with each step's data. The QP DAQP sees:
 
     * every variable has a *simple bound* (DAQP's ``ms = n``): the rows that
       :meth:`Condenser.bound_rows` names (pin, box of ``x_{k-ne}``, W, U),

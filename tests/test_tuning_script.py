@@ -19,7 +19,7 @@ def test_quick_run_writes_every_part(tmp_path, capsys):
     out = tmp_path / "tuning.json"
     res = _load().main(["--quick", "--json", str(out)])
     saved = json.loads(out.read_text())
-    assert set(saved) == {"weights", "windows", "substeps", "horizons"}
+    assert set(saved) == {"solver", "weights", "windows", "substeps", "horizons"}
     assert "1. weights" in capsys.readouterr().out
     # the same cases as the page: both controllers at both weight levels, phi and Qe sweeps, Ne sweep
     cases = {(r["case"], r["controller"], r["phi"]) for r in res["weights"]}
