@@ -104,7 +104,10 @@ def test_core_layers_import_only_downwards():
         assert not bad, f"rtmhempc.{low} imports {sorted(bad)}, which lie above it"
 
 
-def test_package_root_is_only_a_facade():
+
+def test_library_modules_do_not_import_the_package_root():
+    """The root re-exports the library; a module below it that imports it closes a circle."""
     g = import_graph()
-    users = sorted(m for m, deps in g.items() if "rtmhempc" in deps)
+    below_root = set(g["rtmhempc"])
+    users = sorted(m for m in below_root if "rtmhempc" in g[m])
     assert not users, f"{users} import the package root; import the module that owns the name"

@@ -3,7 +3,7 @@
 eps = 1, Ne = Nc = 10 (phi = 0.85, the paper's for Ne = 10), 100 samples, the same noise
 realisation for every run (seed 0): w ~ U(0, 0.25) (rate, x Ts per sample), v ~ U(0, 0.025),
 x0 = [1.5, -1], prior 0. worst_case: Qwc = 3e4 (the concavity minimum at the origin is
-about 1.82e4 for this problem) and the W box |w_hat| <= 0.05 (it also bounds the past w_hat).
+about 1.82e4 for this problem) and the W box ``|w_hat| <= 0.05`` (it also bounds the past w_hat).
 
     python -m rtmhempc.sims.worstcase_arrival_mse [--steps 100] [--json out.json]
 """
