@@ -291,7 +291,14 @@ def peer_rows(p, steps, rows, c_default, args, repeats=PEER_REPEATS):
             res = acados_peer.unavailable(str(exc))
         else:
             res = acados_peer.run(spec, venv=args.acados_venv)
-    return dict(ours=ours, acados=res, repeats=repeats)
+    same = None
+    if res["mhe_mpc"].get("available"):   # the same scheme in Python: how close are the inputs?
+        cl = rm.closed_loop(rm.IndependentController(p, PRIOR), X0, steps, w=NOISE[0], v=NOISE[1],
+                            seed=0)
+        same = dict(u=float(np.abs(np.array(res["mhe_mpc"]["u"]) - cl.u).max()),
+                    x_hat=float(np.abs(np.array(res["mhe_mpc"]["x_hat"]) - cl.x_hat).max()),
+                    mse=cl.mse)
+    return dict(ours=ours, acados=res, repeats=repeats, same=same)
 
 
 def md_peer(md, peer, steps):
@@ -316,6 +323,11 @@ def md_peer(md, peer, steps):
         md(acados_peer.format_row(f"ours: {n} (MHE + MPC in one QP)", r, ref))
     for ln in acados_peer.rows_markdown(res, ref):
         md(ln)
+    if peer["same"]:
+        d = peer["same"]
+        md(f"\nThe same scheme in Python (`IndependentController`, same loop) has MSE {d['mse']:.4f}; "
+           f"acados' MHE + MPC applies the same inputs to {d['u']:.1e} (max |u| difference) and "
+           f"estimates the same states to {d['x_hat']:.1e}.")
     opts = res.get("options")
     if opts:
         md("\nacados options: " + ", ".join(f"`{k}={v}`" for k, v in opts.items() if v is not None)
