@@ -130,14 +130,18 @@ class CVXPYBackend:
         return QPResult(np.asarray(z.value), y, "solved", 0, dt)
 
 
-def closed_loop_times(make, steps, warm=True, x0=X0, noise=NOISE, repeats=1):
+#: timed runs of every (deterministic) closed loop; each step keeps its shortest time
+REPEATS = 3
+
+
+def closed_loop_times(make, steps, warm=True, x0=X0, noise=NOISE, repeats=REPEATS):
     """Per-step times of ``make()``'s controller in a closed loop (default: vdp's).
 
     An untimed warm-up of ``Ne + 2`` steps (every window length compiled once) and a
-    ``reset()`` come first, so the timed steps hold no one-off costs. With
-    ``repeats > 1`` the same (deterministic) loop runs that often after a reset and
-    each step keeps its shortest time: what is left of a maximum is the step's
-    own cost, not a preemption by another process.
+    ``reset()`` come first, so the timed steps hold no one-off costs. The same
+    (deterministic) loop then runs ``repeats`` times, each after a reset, and each
+    step keeps its shortest time: what is left of a maximum is the step's own
+    cost, not a preemption by another process.
     """
     ctrl = make()
     w, v = noise
@@ -250,7 +254,7 @@ def build_c(p, args, x_prior, tag="bench"):
     return codegen.generate(p, os.path.join(d, "gen"), x_prior=x_prior, **kw).build()
 
 
-def c_controllers(p, steps, variants, repeats=1):
+def c_controllers(p, steps, variants):
     out = {}
     for name, args in variants.items():
         try:
@@ -259,18 +263,15 @@ def c_controllers(p, steps, variants, repeats=1):
             print(f"  {name} unavailable: {exc}")
             out[name] = dict(unavailable=f"{type(exc).__name__}: {exc}")
             continue
-        r = closed_loop_times(lambda c=c: c, steps, repeats=repeats)
+        r = closed_loop_times(lambda c=c: c, steps)
         out[name] = dict(step=r["solve"], iters=r["iters"], mse=r["mse"], wrapped=r["step"],
                          fallbacks=r["fallbacks"], not_ok=r["not_ok"], ctrl=c)
     return out
 
 
-PEER_REPEATS = 3
-
-
-def peer_rows(p, steps, rows, c_default, args, repeats=PEER_REPEATS):
-    """Our generated C (default solver and OSQP, double) and acados on the vdp loop, each
-    step's shortest time over ``repeats`` identical runs."""
+def peer_rows(p, steps, rows, c_default, args, repeats=REPEATS):
+    """acados on the vdp loop next to our generated C (default solver and OSQP, double; from
+    section 1's ``rows``), each step's shortest time over ``repeats`` identical runs."""
     ours = {}
     for s_ in dict.fromkeys([c_default, "osqp"]):
         name = f"generated C (double), {s_} (default)" if s_ == c_default else \
@@ -278,10 +279,9 @@ def peer_rows(p, steps, rows, c_default, args, repeats=PEER_REPEATS):
         r = rows.get(name)
         if r is None or "unavailable" in r:
             continue
-        t = closed_loop_times(lambda c=r["ctrl"]: c, steps, repeats=repeats)
-        ours[name] = dict(med=float(np.median(t["solve"])), max=float(t["solve"].max()),
-                          wall_med=float(np.median(t["step"])), it_med=float(np.median(t["iters"])),
-                          it_max=int(t["iters"].max()), bad=t["not_ok"], mse=t["mse"])
+        ours[name] = dict(med=float(np.median(r["step"])), max=float(r["step"].max()),
+                          wall_med=float(np.median(r["wrapped"])), it_med=float(np.median(r["iters"])),
+                          it_max=int(r["iters"].max()), bad=r["not_ok"], mse=r["mse"])
     if args.no_acados:
         res = acados_peer.unavailable("not run (--no-acados)")
     else:
@@ -313,9 +313,9 @@ def md_peer(md, peer, steps):
        "is an MHE over Ne = 10 stages (the w of x+ = F(x, u) + w as its controls) and then the "
        "MPC from its estimate, the scheme of `IndependentController`; \"MPC alone\" is fed the "
        "true state. acados times are its `time_tot` (C, inside `solve()`); ours are the C "
-       f"`step()` call alone. Each step keeps its shortest time over {peer['repeats']} identical "
-       "runs of the (deterministic) loop, on both sides, so a maximum is a step's own cost and "
-       "not a preemption by another process. The ratio columns divide each row by our C step.\n")
+       f"`step()` call alone (section 1's rows). Each step keeps its shortest time over "
+       f"{peer['repeats']} identical runs of the loop, on both sides. The ratio columns divide "
+       "each row by our C step.\n")
     ref = {n.replace("generated C (double), ", "our C "): (r["med"], r["max"]) for n, r in ours.items()}
     for ln in acados_peer.header_markdown(ref):
         md(ln)
@@ -338,14 +338,14 @@ def md_peer(md, peer, steps):
         md("")
 
 
-def case_rows(label, fn_name, vnoise, nsteps, solvers, py_default, c_solvers, c_default, quick):
-    """Python (each solver), generated C (double, each solver) and NLPController on one of
-    rtmhempc.examples' benchmark cases; ``missing`` when the case is not in this version."""
+def case_rows(label, fn_name, vnoise, nsteps, solvers, py_default, c_solvers, c_default, args):
+    """Python (each solver), generated C (double, each solver), NLPController and acados on one
+    of rtmhempc.examples' benchmark cases; ``missing`` when the case is not in this version."""
     fn = getattr(rm.examples, fn_name, None)
     if fn is None:
         return dict(missing=f"`rtmhempc.examples.{fn_name}` is not in this version")
     p, x0, xp = fn()
-    steps = nsteps // 2 if quick else nsteps
+    steps = nsteps // 2 if args.quick else nsteps
     kw = dict(x0=x0, noise=(None, vnoise))
     out = {}
     for s_ in solvers:
@@ -366,7 +366,15 @@ def case_rows(label, fn_name, vnoise, nsteps, solvers, py_default, c_solvers, c_
         r["step"] = r["solve"]          # the C call alone, as in section 1
         out[name] = r
     out["NLPController (IPOPT)"] = closed_loop_times(lambda: rm.NLPController(p, xp), steps, **kw)
-    return dict(rows=out, steps=steps, problem=p)
+    if args.no_acados:
+        return dict(rows=out, steps=steps, problem=p, acados={})
+    try:
+        spec = acados_peer.problem_spec(p, x0, xp, steps, (None, vnoise), repeats=REPEATS)
+    except ValueError as exc:
+        peer = acados_peer.unavailable(str(exc))
+    else:
+        peer = acados_peer.run(spec, venv=args.acados_venv)
+    return dict(rows=out, steps=steps, problem=p, acados=peer)
 
 
 def md_cases(md, cases):
@@ -375,7 +383,8 @@ def md_cases(md, cases):
     md("Each case's `(problem, x0, x_prior)` from `rtmhempc.examples.<name>_case()`, output noise "
        "as the case documents, no process noise; generated C: the C `step()` call alone. "
        "\"fallbacks\": steps that applied the shifted previous plan; \"not ok\": fallback or "
-       "softened.\n")
+       "softened (acados: status != 0). acados as in section 4 (its `time_tot`; iterations are "
+       "HPIPM's, summed over MHE and MPC).\n")
     for label, c in cases.items():
         if "missing" in c:
             md(f"**{label}:** not measured: {c['missing']}.\n")
@@ -395,6 +404,16 @@ def md_cases(md, cases):
             md(f"| {n} | {med * 1e3:.3f} | {mx * 1e3:.3f} | {np.median(r['iters']):.0f} | "
                f"{r['iters'].max()} | {r['fallbacks']} | {r['not_ok']} | {nlp / med:.1f}x | "
                f"{r['mse']:.4g} |")
+        for mode, res in c["acados"].items():
+            label_ = acados_peer.MODES.get(mode)
+            if label_ is None:
+                continue
+            if not res.get("available"):
+                md(f"| {label_} | unavailable: {res['reason']} | | | | | | | |")
+                continue
+            st = acados_peer.row_stats(res)
+            md(f"| {label_} | {st['med'] * 1e3:.3f} | {st['max'] * 1e3:.3f} | {st['it_med']:.0f} | "
+               f"{st['it_max']} | - | {st['bad']} | {nlp / st['med']:.1f}x | {st['mse']:.4g} |")
         md("")
 
 
@@ -572,7 +591,7 @@ def main(argv=None):
     peer = peer_rows(p, steps, rows, c_default, args)
 
     print("[5/6] cart-pole and rotating masses")
-    cases = {label: case_rows(label, *spec, solvers, py_default, c_solvers, c_default, args.quick)
+    cases = {label: case_rows(label, *spec, solvers, py_default, c_solvers, c_default, args)
              for label, spec in CASES.items()}
 
     print("[6/6] report")
@@ -583,8 +602,11 @@ def main(argv=None):
        f"{platform.processor() or platform.machine()} ({os.cpu_count()} cores), Python "
        f"{platform.python_version()}, {time.strftime('%Y-%m-%d')}. Times are wall-clock "
        f"`perf_counter` per step, BLAS single-threaded "
-       f"(OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}); other processes were running on the machine, so maxima "
-       f"are noisy (medians are the figures to compare).\n")
+       f"(OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}). Every closed loop "
+       f"runs once untimed (warm-up), then {REPEATS} times from the same start with the same "
+       "noise (the loop is deterministic), and each step keeps its shortest time: other "
+       "processes were running on the machine, and what is left of a maximum is the step's own "
+       "cost rather than a preemption (maxima stay the noisier figures; medians compare best).\n")
     md(f"## 1. Per-step time, van der Pol closed loop (Ne = Nc = 10, Ts = 0.1 s, {steps} steps)\n")
     md("| controller | median [ms] | max [ms] | median iters | NLP / this (median) | "
        "this / lower bound | closed-loop MSE |")
@@ -617,7 +639,7 @@ def main(argv=None):
         rc = nlp_med / np.median(r["step"])
         musts.append(f"{n} vs NLPController: {rc:.1f}x (must be >= {need}x: "
                      f"{'met' if rc >= need else 'NOT met'})")
-    md("**Requirements (median per step, one run):** " + "; ".join(musts) + ".\n")
+    md("**Requirements (median per step):** " + "; ".join(musts) + ".\n")
     md("The lower bound (section 2) is measured in NumPy; a generated-C step that takes the "
        "shortcut *is* that bound's arithmetic in C (condensing, one Cholesky factorisation and "
        "solve of H, plus one product with A for the bound check), which is why it is below it.\n")
