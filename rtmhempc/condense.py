@@ -26,6 +26,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .problem import psd_sqrt
+from .reference import Reference
 
 __all__ = ["Condenser", "CondensedQP", "INF"]
 
@@ -50,6 +51,7 @@ class CondensedQP:
     ne: int
     zbar: np.ndarray
     Aj: np.ndarray = None  # (nodes-1, nx, nx) stage Jacobians dF/dx of the nominal (for extensions)
+    LC: np.ndarray = None  # (Nc+1, nx, nx) state weights' square roots of JC's first rows (NaN refs off)
 
     def scaled(self, d):
         """The same QP in the variables ``z~ = z / d`` (``d`` pads with ones past ``len(d)``).
@@ -62,7 +64,7 @@ class CondensedQP:
         dz = d[:self.M.shape[2]]
         return CondensedQP(self.H * d[:, None] * d[None, :], self.g * d, self.A * d[None, :],
                            self.l, self.u, self.M * dz, self.m, self.JE * dz, self.rE,
-                           self.JC * dz, self.rC, self.ne, self.zbar / d, self.Aj)
+                           self.JC * dz, self.rC, self.ne, self.zbar / d, self.Aj, self.LC)
 
     def states(self, z):
         """Predicted states ``x_n = M_n z + m_n`` of all window nodes (nodes x nx)."""
@@ -189,11 +191,25 @@ class Condenser(FixedPattern):
         self._Ju = np.zeros((Nc * nu, self.nz))
         for i in range(Nc):
             self._Ju[i * nu:(i + 1) * nu, self.iu0 + i * nu:self.iu0 + (i + 1) * nu] = self.LRc
-        self._ru = np.tile(self.LRc @ problem.u_ref, Nc)
         # what _hessian adds per block: L'L of the block residuals, and thin factors of Qc, S
         self._QeQe, self._RcRc = self.LQe.T @ self.LQe, self.LRc.T @ self.LRc
-        self._gu = np.tile(self.LRc.T @ (self.LRc @ problem.u_ref), Nc)
         self._thin = (thin_factor(problem.Qc), thin_factor(problem.S))
+        self._JR = None            # input-rate rows LRd (u_i - u_{i-1}), Problem(Rd=...)
+        if problem.Rd is not None and Nc:
+            self.LRd = psd_sqrt(problem.Rd)
+            self._JR = np.zeros((Nc * nu, self.nz))
+            for i in range(Nc):
+                c = self.iu0 + i * nu
+                self._JR[i * nu:(i + 1) * nu, c:c + nu] = self.LRd
+                if i:
+                    self._JR[i * nu:(i + 1) * nu, c - nu:c] = -self.LRd
+        # per-node factors of the state weights (Qc on nodes 0..Nc-1, S on Nc), columns of
+        # unweighted (NaN) references zeroed per step
+        self._LC_full = np.stack([self.LQc] * Nc + [self.LS]) if Nc else np.zeros((0, nx, nx))
+        Tq, Ts = self._thin
+        self._TC_full = [Tq] * Nc + [Ts]
+        self._LC_cache = {}
+        self.reference0 = Reference(problem) if Nc else None
         # compile every window length's CasADi function now, not in the first Ne steps
         for ne in range(Ne + 1):
             problem.model.window(ne + Nc, 0 if role == "control" else ne + 1, self._sens(ne))
@@ -256,7 +272,7 @@ class Condenser(FixedPattern):
 
     # -- per step --------------------------------------------------------------
     def build(self, ne, x0bar, wbar, ubar, Y, U_applied, prior, P_inv, u_prev, x_pin=None,
-              Y_mask=None):
+              Y_mask=None, ref=None):
         """Linearise along the nominal trajectory and condense.
 
         Parameters
@@ -270,6 +286,8 @@ class Condenser(FixedPattern):
         u_prev : (nu,) last applied input (for dU); x_pin : (nx,) for role "control".
         Y_mask : (ne+1, ny) bool, optional
             False where a measurement is missing: its residual and V rows are off.
+        ref : Reference, optional
+            References of the control window (default: the problem's set point).
         """
         nx, nu, ny, Ne, Nc, nz = self.nx, self.nu, self.ny, self.Ne, self.Nc, self.nz
         mdl = self.problem.model
@@ -322,23 +340,45 @@ class Condenser(FixedPattern):
             rE = np.concatenate([rp, np.zeros(ne * nx), rv])
             est = (LPLP, LP.T @ rp, Jv, rv)
         if self.role != "estimation":
+            ref = self.reference0 if ref is None else ref
             Mc, mc = M[ne:], m[ne:]                           # control nodes 0..Nc
-            ex = self.problem.x_ref - mc                      # (Nc+1, nx)
-            Jx = (self.LQc @ Mc[:Nc]).reshape(-1, nz)
-            rx = (ex[:Nc] @ self.LQc.T).reshape(-1)
-            JS = self.LS @ Mc[Nc]
-            rS = self.LS @ ex[Nc]
-            JC = np.vstack([Jx, JS, self._Ju])
-            rC = np.concatenate([rx, rS, self._ru])
-            # the same rows through the thin factors (no rows of zero weight) for H and g
-            Tq, Ts = self._thin
-            Jt = np.concatenate([(Tq @ Mc[:Nc]).reshape(-1, nz), Ts @ Mc[Nc]])
-            rt = np.concatenate([(ex[:Nc] @ Tq.T).reshape(-1), Ts @ ex[Nc]])
-            ctl = (Jt, rt)
+            LC, TC = self._state_sqrt(ref)
+            ex = ref.x_filled - mc                            # (Nc+1, nx)
+            Jx = np.einsum("nab,nbz->naz", LC, Mc).reshape(-1, nz)
+            rx = np.einsum("nab,nb->na", LC, ex).reshape(-1)
+            ru = (ref.u @ self.LRc.T).reshape(-1)             # read every step: u_ref may change
+            J, r = [Jx, self._Ju], [rx, ru]
+            # the same state rows through the thin factors (no rows of zero weight) for H and g
+            Jt = np.concatenate([T @ Mc[i] for i, T in enumerate(TC)])
+            rt = np.concatenate([T @ ex[i] for i, T in enumerate(TC)])
+            if self._JR is not None:                          # rate rows, u_{-1} = u_prev
+                rR = np.concatenate([self.LRd @ u_prev, np.zeros((Nc - 1) * nu)])
+                J.append(self._JR)
+                r.append(rR)
+                Jt = np.concatenate([Jt, self._JR])
+                rt = np.concatenate([rt, rR])
+            JC = np.vstack(J)
+            rC = np.concatenate(r)
+            ctl = (Jt, rt, (ref.u @ self._RcRc).reshape(-1))
         H, g = self._hessian(ne, est, ctl)
 
         A, lo, up = self._constraints(ne, M, m, CM, rho, u_prev, x_pin, Y_mask)
-        return CondensedQP(H, g, A, lo, up, M, m, JE, rE, JC, rC, ne, zbar, Aj)
+        return CondensedQP(H, g, A, lo, up, M, m, JE, rE, JC, rC, ne, zbar, Aj,
+                           LC if self.role != "estimation" else None)
+
+    def _state_sqrt(self, ref):
+        """``(LC, TC)``: per node, the square root (nx, nx) and the thin factor of Qc (S at
+        node Nc) with the columns of unweighted (NaN) references zeroed."""
+        w = ref.weighted
+        if w.all():
+            return self._LC_full, self._TC_full
+        key = w.tobytes()
+        if key not in self._LC_cache:
+            if len(self._LC_cache) > 64:
+                self._LC_cache.clear()
+            self._LC_cache[key] = (self._LC_full * w[:, None, :],
+                                   [T * w[i][None, :] for i, T in enumerate(self._TC_full)])
+        return self._LC_cache[key]
 
     def _hessian(self, ne, est, ctl):
         """``H = 2 sum wt J'J``, ``g = -2 sum wt J'r`` over the residual blocks, block by block.
@@ -368,13 +408,13 @@ class Condenser(FixedPattern):
             g[:ce] -= wt * (Jv.T @ rv)
         if phi < 1 and ctl is not None:
             wt = 2 * (1 - phi)
-            Jt, rt = ctl
+            Jt, rt, gu = ctl
             H += wt * (Jt.T @ Jt)
             g -= wt * (Jt.T @ rt)
             b = slice(self.iu0, nz)
             r = np.arange(Nc)
             H[b, b].reshape(Nc, nu, Nc, nu)[r, :, r, :] += wt * self._RcRc
-            g[b] -= wt * self._gu
+            g[b] -= wt * gu
         pad = np.arange(self.iw0 + ne * nx, self.iu0)           # padded w: decoupled, at zero
         H[pad, pad] += 1.0
         return H, g

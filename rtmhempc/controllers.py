@@ -13,6 +13,7 @@ import numpy as np
 
 from .condense import INF
 from .qp import make_backend
+from .reference import Reference
 from .worstcase import make_condenser
 
 __all__ = ["StepInfo", "SimultaneousController", "IndependentController", "check_measurement",
@@ -224,8 +225,11 @@ class _LTVSolver:
         return (z[:c.nx], z[c.iw0:c.iw0 + ne * c.nx].reshape(ne, c.nx),
                 z[c.iu0:].reshape(c.Nc, c.nu))
 
-    def solve(self, ne, Y, mask, U, prior, P_inv, u_prev, x_pin=None):
-        """SQP loop (one QP by default). Returns (z, qp, result, n_qp, iterations)."""
+    def solve(self, ne, Y, mask, U, prior, P_inv, u_prev, x_pin=None, ref=None):
+        """SQP loop (one QP by default). Returns (z, qp, result, n_qp, iterations).
+
+        ``ref``: the control window's references (``Reference``; None: the problem's).
+        """
         c = self.cond
         if x_pin is not None:
             self.x0bar = x_pin.copy()
@@ -238,7 +242,7 @@ class _LTVSolver:
         self.inaccurate = False
         x0bar, wbar, ubar = self.x0bar, self.wbar, self.ubar
         for it in range(self.sqp_iterations):
-            qp = c.build(ne, x0bar, wbar, ubar, Y, U, prior, P_inv, u_prev, x_pin, mask)
+            qp = c.build(ne, x0bar, wbar, ubar, Y, U, prior, P_inv, u_prev, x_pin, mask, ref=ref)
             if not _finite_qp(qp):   # overflowed linearisation: never hand it to the solver
                 from .qp import QPResult
                 res = QPResult(np.zeros(len(qp.g)), np.zeros(len(qp.l)), "nonfinite", 0, 0.0)
@@ -334,7 +338,22 @@ class _Base:
         self.problem = problem
         self.model = problem.model
         self.window = _Window(problem, x_prior, u_prev)
+        self.reference = Reference(problem)
         self.last = None
+
+    def _updated_reference(self, x_ref, u_ref):
+        """The references for this step (validated; ``self.reference`` is not changed)."""
+        return self.reference.updated(x_ref, u_ref)
+
+    @property
+    def x_ref(self):
+        """Current state reference ``(Nc + 1, nx)`` over ``k..k+Nc`` (NaN: not weighted)."""
+        return np.array(self.reference.x)
+
+    @property
+    def u_ref(self):
+        """Current input reference ``(Nc, nu)`` over ``k..k+Nc-1``."""
+        return np.array(self.reference.u)
 
     def _arrival_step(self, x_first, u_first):
         """Next arrival weight (docs/arrival-cost.md); nothing for ``arrival="fixed"``."""
@@ -445,20 +464,36 @@ class SimultaneousController(_Base):
         w = self.window
         w.reset(w.x_prior0 if x_prior is None else x_prior, w.u_prev0 if u_prev is None else u_prev)
         self.solver.reset(w.prior, self._clip_input(w.u_last, w.u_last))
+        self.reference = Reference(self.problem)
         self._x_hat = w.prior.copy()
         self._plan = self.solver.ubar.copy()
         self.last = None
 
-    def step(self, y, u_applied=None):
+    def step(self, y, u_applied=None, *, x_ref=None, u_ref=None):
         """Push ``y_k`` and return ``u_k`` (nu,).
 
-        ``u_applied``, when given, is the input really applied at k-1 (if it
-        differed from the one this controller returned).
+        Parameters
+        ----------
+        y : array_like (ny,)
+            Measurement ``y_k`` (non-finite entries: missing).
+        u_applied : array_like (nu,), optional
+            The input really applied at k-1 (if it differed from the one this
+            controller returned).
+        x_ref : array_like (nx,) or (Nc + 1, nx), optional
+            New state reference (set point or trajectory over ``k..k+Nc``;
+            NaN: that state not weighted). Held until changed.
+        u_ref : array_like (nu,) or (Nc, nu), optional
+            New input reference over ``k..k+Nc-1``. Held until changed.
+
+        A refused argument (``TypeError``/``ValueError`` naming it) leaves the
+        controller unchanged.
         """
+        ref = self._updated_reference(x_ref, u_ref)
         t0, ne, faults = self._begin(y, u_applied)
+        self.reference = ref
         w, s = self.window, self.solver
         Y, mask, U = w.data()
-        z, qp, res, nqp, iters, st = s.solve(ne, Y, mask, U, w.prior, w.P_inv, w.u_last)
+        z, qp, res, nqp, iters, st = s.solve(ne, Y, mask, U, w.prior, w.P_inv, w.u_last, ref=ref)
         ne_next = min(w.k + 1, w.Ne)
         qp_status = res.status
         if z is None:   # QP failed: apply the shifted previous plan, keep the loop alive
@@ -522,13 +557,16 @@ class IndependentController(_Base):
         u0 = self._clip_input(w.u_last, w.u_last)
         self.mhe.reset(w.prior, u0)
         self.mpc.reset(w.prior, u0)
+        self.reference = Reference(self.problem)
         self._x_hat = w.prior.copy()
         self._plan = self.mpc.ubar.copy()
         self.last = None
 
-    def step(self, y, u_applied=None):
+    def step(self, y, u_applied=None, *, x_ref=None, u_ref=None):
         """Push ``y_k`` and return ``u_k`` (nu,); see :meth:`SimultaneousController.step`."""
+        ref = self._updated_reference(x_ref, u_ref)
         t0, ne, faults = self._begin(y, u_applied)
+        self.reference = ref
         w = self.window
         Y, mask, U = w.data()
         ne_next = min(w.k + 1, w.Ne)
@@ -543,7 +581,7 @@ class IndependentController(_Base):
             self._arrival_step(Xe[0], U[0] if ne else w.u_last)
             w.prior = Xe[1].copy()
         zc, qc, rc, n2, it2, st2 = self.mpc.solve(0, Y[:0], mask[:0], U[:0], x_hat, w.P_inv,
-                                                  w.u_last, x_pin=x_hat)
+                                                  w.u_last, x_pin=x_hat, ref=ref)
         mpc = self.mpc
         if zc is None:
             faults.append(f"mpc_{rc.status}")

@@ -14,6 +14,7 @@ import casadi as ca
 import numpy as np
 
 from .controllers import _Base
+from .reference import Reference
 
 __all__ = ["NLPController", "IPOPT_DEFAULTS", "make_controller", "METHODS"]
 
@@ -38,6 +39,9 @@ class _WindowNLP:
         mask = ca.SX.sym("mask", ny, ne + 1)
         Ua = ca.SX.sym("Ua", nu, ne)
         up = ca.SX.sym("up", nu)
+        Xr = ca.SX.sym("Xr", nx, Nc + 1)      # state reference (NaN entries passed as 0 ...)
+        Xw = ca.SX.sym("Xw", nx, Nc + 1)      # ... with weight mask 0)
+        Ur = ca.SX.sym("Ur", nu, Nc)
         e0 = X[:, 0] - prior
         psiE = ca.dot(e0, ca.mtimes(Pinv, e0))
         g, lbg, ubg = [], [], []
@@ -51,11 +55,17 @@ class _WindowNLP:
             V.append(r)
         psiC = 0
         for i in range(Nc):
-            ex, eu = X[:, ne + i] - p.x_ref, U[:, i] - p.u_ref
+            ex, eu = Xw[:, i] * (X[:, ne + i] - Xr[:, i]), U[:, i] - Ur[:, i]
             psiC += ca.dot(ex, ca.mtimes(p.Qc, ex)) + ca.dot(eu, ca.mtimes(p.Rc, eu))
             g.append(X[:, ne + i + 1] - mdl.F(X[:, ne + i], U[:, i]))
-        eN = X[:, N] - p.x_ref
+        eN = Xw[:, Nc] * (X[:, N] - Xr[:, Nc])
         psiC += ca.dot(eN, ca.mtimes(p.S, eN))
+        rate = 0
+        if p.Rd is not None:                      # input-rate weight, u_{-1} = last applied input
+            for i in range(Nc):
+                d = U[:, i] - (U[:, i - 1] if i else up)
+                rate += ca.dot(d, ca.mtimes(p.Rd, d))
+        psiC += rate
         n_dyn = N * nx
         lbg, ubg = [np.zeros(n_dyn)], [np.zeros(n_dyn)]
         self.v_rows = None
@@ -73,15 +83,16 @@ class _WindowNLP:
         extra, self.n_extra, self.n_wc = ca.SX(0, 1), 0, 0
         if p.disturbance == "worst_case":         # inner max by its KKT conditions (worstcase.py)
             from .worstcase import nlp_worst_case
-            wc = nlp_worst_case(p, X[:, ne], U)
-            psiC, extra = wc["psiC"], wc["vars"]
+            wc = nlp_worst_case(p, X[:, ne], U, Xr, Xw, Ur)
+            psiC, extra = wc["psiC"] + rate, wc["vars"]
             self.n_extra, self.n_wc = extra.numel(), nx * Nc
             g += wc["g"]
             lbg.append(wc["lbg"])
             ubg.append(wc["ubg"])
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         dec = ca.vertcat(ca.vec(X), ca.vec(W), ca.vec(U), extra)
-        par = ca.vertcat(prior, ca.vec(Pinv), ca.vec(Y), ca.vec(mask), ca.vec(Ua), up)
+        par = ca.vertcat(prior, ca.vec(Pinv), ca.vec(Y), ca.vec(mask), ca.vec(Ua), up,
+                         ca.vec(Xr), ca.vec(Xw), ca.vec(Ur))
         f = p.phi * psiE + (1 - p.phi) * psiC
         opts = {"ipopt": dict(ipopt_options), "print_time": False, "error_on_fail": False}
         self.solver = ca.nlpsol(f"mhempc_nlp{ne}", "ipopt",
@@ -163,6 +174,7 @@ class NLPController(_Base):
         w = self.window
         w.reset(w.x_prior0 if x_prior is None else x_prior, w.u_prev0 if u_prev is None else u_prev)
         Nc = self.problem.Nc
+        self.reference = Reference(self.problem)
         self._guess = None
         self._extra = None
         self._x_hat = w.prior.copy()
@@ -190,15 +202,19 @@ class NLPController(_Base):
             En[:nlp.n_wc] = np.vstack([wc[1:], np.zeros((1, nx))]).ravel()
         return np.concatenate([Xn.ravel(), Wn.ravel(), Un.ravel(), En])
 
-    def step(self, y, u_applied=None):
-        """Push ``y_k`` and return ``u_k`` (nu,)."""
+    def step(self, y, u_applied=None, *, x_ref=None, u_ref=None):
+        """Push ``y_k`` and return ``u_k`` (nu,); see :meth:`SimultaneousController.step`."""
+        ref = self._updated_reference(x_ref, u_ref)
         t0, ne, faults = self._begin(y, u_applied)
+        self.reference = ref
         w = self.window
         nlp = self._nlp(ne)
         Y, mask, Ua = w.data()
         par = np.concatenate([w.prior, w.P_inv.ravel(order="F"),
                               np.where(mask, Y, 0.0).T.ravel(order="F"),
-                              mask.astype(float).T.ravel(order="F"), Ua.T.ravel(order="F"), w.u_last])
+                              mask.astype(float).T.ravel(order="F"), Ua.T.ravel(order="F"), w.u_last,
+                              ref.x_filled.ravel(), ref.weighted.astype(float).ravel(),
+                              ref.u.ravel()])
         lbg, ubg = nlp.lbg.copy(), nlp.ubg.copy()
         if nlp.v_rows is not None and not mask.all():
             s = nlp.v_rows[0]

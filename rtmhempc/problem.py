@@ -98,6 +98,16 @@ def _scale(name, value, n):
     return v
 
 
+def _reference_point(value, n):
+    """``x_ref``: finite or NaN (NaN = that state is not weighted)."""
+    if value is None:
+        return np.zeros(n)
+    v = _array("x_ref", value, n)
+    if np.any(np.isinf(v)):
+        raise ValueError("x_ref must be finite or NaN (NaN: state not weighted)")
+    return v
+
+
 def _bounds(name, value, n):
     if value is None:
         return None
@@ -162,7 +172,7 @@ def concavity(problem, A_list=None):
     m = problem.model
     nx, Nc = m.nx, problem.Nc
     if A_list is None:
-        A = np.asarray(m.F_x(problem.x_ref, problem.u_ref))
+        A = np.asarray(m.F_x(problem.x_ref_point, problem.u_ref))
         A_list = [A] * Nc
     Gam = gamma_w(A_list, nx)
     G = _weighted_rows(Gam, psd_sqrt(problem.Qc), psd_sqrt(problem.S), m.nu)
@@ -223,7 +233,12 @@ class Problem:
         Boxes on the states (both windows), inputs, input increments, estimated
         process noise, estimated output noise and the terminal state.
     x_ref, u_ref : array_like, optional
-        Set point (default zero).
+        Initial set point (default zero); a controller's ``step(..., x_ref=,
+        u_ref=)`` changes it at run time (see :mod:`rtmhempc.reference`).
+        NaN in ``x_ref``: that state is not weighted.
+    Rd : float or array_like, optional
+        Input-rate weight (nu): ``sum_j ||u_j - u_{j-1}||^2_Rd`` in Psi_C over
+        the control window, ``u_{-1}`` the last applied input. Default none.
     disturbance : {"none", "worst_case"}
         Treatment of the future disturbances (docs/worst-case.md).
     Qwc : float or array_like, optional
@@ -249,7 +264,7 @@ class Problem:
                  x_bounds=None, u_bounds=None, du_bounds=None, w_bounds=None, v_bounds=None,
                  x_ref=None, u_ref=None, disturbance="none", Qwc=None, arrival="fixed",
                  terminal_bounds=None, arrival_options=None, nominal_bounds=None,
-                 x_scale=None, u_scale=None):
+                 x_scale=None, u_scale=None, Rd=None):
         if not isinstance(model, Model):
             raise TypeError(f"model must be an rtmhempc.Model, got {type(model).__name__}")
         self.model = model
@@ -266,8 +281,9 @@ class Problem:
         self.Re = _weight("Re", Re, ny)
         self.Qc = _weight("Qc", Qc, nx)
         self.Rc = _weight("Rc", Rc, nu)
-        self.x_ref = _vector("x_ref", x_ref, nx)
+        self.x_ref = _reference_point(x_ref, nx)
         self.u_ref = _vector("u_ref", u_ref, nu)
+        self.Rd = None if Rd is None else _weight("Rd", Rd, nu)
         self.x_bounds = _bounds("x_bounds", x_bounds, nx)
         self.u_bounds = _bounds("u_bounds", u_bounds, nu)
         self.du_bounds = _bounds("du_bounds", du_bounds, nu)
@@ -279,7 +295,7 @@ class Problem:
         self.u_scale = _scale("u_scale", u_scale, nu)
         for nm, b in (("x_ref", self.x_bounds), ("u_ref", self.u_bounds)):
             ref = self.x_ref if nm == "x_ref" else self.u_ref
-            if b is not None and not b.contains(ref):
+            if b is not None and not b.contains(np.where(np.isnan(ref), b.lower, ref)):
                 raise ValueError(f"{nm} lies outside its bounds {b}")
         if isinstance(S, str):
             if S != "dare":
@@ -314,6 +330,11 @@ class Problem:
             self.arrival_options = _arrival_options(self, arrival, arrival_options)
         self.P0_inv = np.linalg.inv(self.P0)
 
+    @property
+    def x_ref_point(self):
+        """``x_ref`` with its unweighted (NaN) entries at zero: the linearisation point."""
+        return np.where(np.isnan(self.x_ref), 0.0, self.x_ref)
+
     def state_box(self):
         """``(lo, hi)`` that nominal rollouts are held in: ``nominal_bounds``, else the
         state bounds, else +-1e6.
@@ -330,8 +351,8 @@ class Problem:
         import control
 
         m = self.model
-        A = np.asarray(m.F_x(self.x_ref, self.u_ref))
-        B = np.asarray(m.F_u(self.x_ref, self.u_ref))
+        A = np.asarray(m.F_x(self.x_ref_point, self.u_ref))
+        B = np.asarray(m.F_u(self.x_ref_point, self.u_ref))
         try:
             S, _, _ = control.dare(A, B, self.Qc, self.Rc)
         except Exception as exc:
@@ -349,7 +370,7 @@ class Problem:
                     arrival=self.arrival, terminal_bounds=self.terminal_bounds,
                     arrival_options=self.arrival_options or None,
                     nominal_bounds=self.nominal_bounds, x_scale=self.x_scale,
-                    u_scale=self.u_scale)
+                    u_scale=self.u_scale, Rd=self.Rd)
         args.update(changes)
         return Problem(**args)
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["ClosedLoop", "closed_loop", "uniform_noise"]
+__all__ = ["ClosedLoop", "closed_loop", "uniform_noise", "reference_at"]
 
 
 @dataclass
@@ -25,11 +25,27 @@ class ClosedLoop:
     u: np.ndarray        # (steps, nu) applied inputs
     x_hat: np.ndarray    # (steps, nx) estimates x_{k|k}
     info: list = field(default_factory=list)
+    x_ref: np.ndarray = None   # (steps, nx) state reference in force at sample k (NaN: unweighted)
 
     @property
     def mse(self):
         """Mean over samples and states of ``|x|^2`` (regulation to zero)."""
         return float(np.mean(self.x[1:] ** 2))
+
+    @property
+    def reference_error(self):
+        """``x_k - x_ref`` per sample (steps, nx); NaN where a state is not weighted.
+
+        The reference is the one in force at sample k (node k of the control
+        window); zero when the run had none.
+        """
+        ref = np.zeros_like(self.x[:-1]) if self.x_ref is None else self.x_ref
+        return self.x[:-1] - ref
+
+    @property
+    def tracking_mse(self):
+        """Mean of ``|x_k - x_ref|^2`` over samples and weighted states."""
+        return float(np.nanmean(self.reference_error ** 2))
 
     @property
     def estimation_mse(self):
@@ -45,7 +61,20 @@ def uniform_noise(low, high):
     return lambda rng, n: rng.uniform(low, high, n)
 
 
-def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progress=False):
+def reference_at(references, k):
+    """``step()`` keyword arguments of sample ``k`` from a reference schedule.
+
+    ``references`` is None, a mapping ``{k: {"x_ref": ..., "u_ref": ...}}``
+    (a reference holds until the next entry) or a callable ``k -> dict``.
+    """
+    if references is None:
+        return {}
+    kw = references(k) if callable(references) else references.get(k)
+    return dict(kw or {})
+
+
+def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progress=False,
+                references=None):
     """Run ``steps`` samples of ``controller`` on ``plant`` from the true state ``x0``.
 
     Parameters
@@ -61,6 +90,9 @@ def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progr
         Plant model (default: the controller's model).
     progress : bool
         Show a progress bar.
+    references : dict or callable, optional
+        Reference schedule (see :func:`reference_at`): ``x_ref``/``u_ref``
+        passed to ``controller.step`` at the samples it names.
     """
     model = plant if plant is not None else controller.model
     rng = np.random.default_rng(seed)
@@ -69,6 +101,7 @@ def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progr
     X = np.zeros((steps + 1, nx)); X[0] = np.asarray(x0, float)
     Y = np.zeros((steps, ny)); U = np.zeros((steps, nu)); XH = np.zeros((steps, nx))
     info = []
+    XR = np.zeros((steps, nx))
     it = range(steps)
     if progress:
         from tqdm import tqdm
@@ -76,9 +109,10 @@ def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progr
     for k in it:
         vk = v(rng, ny) if v is not None else np.zeros(ny)
         Y[k] = np.asarray(model.h(X[k])).reshape(-1) + vk
-        U[k] = controller.step(Y[k])
+        U[k] = controller.step(Y[k], **reference_at(references, k))
         XH[k] = controller.x_hat
+        XR[k] = controller.x_ref[0] if hasattr(controller, "x_ref") else 0.0
         info.append(controller.last)
         wk = w(rng, nx) if w is not None else np.zeros(nx)
         X[k + 1] = np.asarray(model.F(X[k], U[k])).reshape(-1) + scale * wk
-    return ClosedLoop(np.arange(steps + 1) * model.Ts, X, Y, U, XH, info)
+    return ClosedLoop(np.arange(steps + 1) * model.Ts, X, Y, U, XH, info, XR)

@@ -18,7 +18,7 @@ import numpy as np
 
 from .controllers import IndependentController, SimultaneousController
 from .nlp import NLPController
-from .sim import closed_loop
+from .sim import closed_loop, reference_at
 
 __all__ = ["validate", "ValidationReport"]
 
@@ -44,7 +44,7 @@ class ValidationReport:
         for name, r in self.closed.items():
             t = r.step_times
             out["closed_loop"][name] = {
-                "mse": r.mse, "estimation_mse": r.estimation_mse,
+                "mse": r.mse, "tracking_mse": r.tracking_mse, "estimation_mse": r.estimation_mse,
                 "step_time_median_s": float(np.median(t)), "step_time_max_s": float(np.max(t)),
                 "fallbacks": int(sum(i.status != "ok" for i in r.info)),
                 "max_state_violation": float(self.settings["x_violation"](r.x)),
@@ -111,7 +111,8 @@ def _violation_fn(problem):
 
 
 def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterations=1,
-             solver_options=None, ipopt_options=None, progress=False, solver="daqp"):
+             solver_options=None, ipopt_options=None, progress=False, solver="daqp",
+             references=None):
     """Run the LTV-QP against the NLP, per step and in closed loop.
 
     Parameters
@@ -129,6 +130,9 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
     solver, solver_options : str, dict, optional
         QP solver of the LTV controller and its settings (see
         :class:`~rtmhempc.SimultaneousController`).
+    references : dict or callable, optional
+        Reference schedule given to every controller (see
+        :func:`rtmhempc.sim.reference_at`).
 
     Returns
     -------
@@ -148,10 +152,11 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
     if progress:
         from tqdm import tqdm
         it = tqdm(it, desc="validate (per step)", leave=False)
-    for _ in it:
+    for k in it:
         y = np.asarray(mdl.h(x)).reshape(-1) + (v(rng, mdl.ny) if v else 0.0)
-        u = ltv.step(y)
-        un = nlp.step(y, u_applied=u_prev)
+        kw = reference_at(references, k)
+        u = ltv.step(y, **kw)
+        un = nlp.step(y, u_applied=u_prev, **kw)
         du.append(float(np.max(np.abs(u - un))))
         dx.append(float(np.max(np.abs(ltv.x_hat - nlp.x_hat))))
         ne, x0h, W, U = ltv.solution
@@ -174,7 +179,7 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
                                                                     solver_options=solver_options)),
                         ("nlp", NLPController, dict(ipopt_options=ipopt_options))):
         closed[name] = closed_loop(C(problem, x_prior, **kw), x0, steps, w=w, v=v, seed=seed,
-                                   progress=progress)
+                                   progress=progress, references=references)
     settings = dict(model=mdl.name, Ne=problem.Ne, Nc=problem.Nc, phi=problem.phi, steps=steps,
                     seed=seed, sqp_iterations=sqp_iterations, x0=list(map(float, x0)),
                     x_prior=list(map(float, x_prior)), x_violation=xviol)

@@ -41,7 +41,7 @@ import numpy as np
 
 from .condense import INF, Condenser, CondensedQP, FixedPattern
 # the concavity condition is part of validating a Problem, so it lives below this module
-from .problem import CONCAVITY_TOL, _weighted_rows, check_qwc, concavity, gamma_w, psd_sqrt
+from .problem import CONCAVITY_TOL, check_qwc, concavity, gamma_w, psd_sqrt
 
 __all__ = ["WorstCaseCondenser", "WorstCaseQP", "make_condenser", "concavity", "gamma_w", "check_qwc",
            "inner_max", "nlp_worst_case"]
@@ -202,7 +202,10 @@ class WorstCaseCondenser(FixedPattern):
         """``(H_w, G, concave)`` at the QP's own linearisation."""
         ne, Nc = qp.ne, self.Nc
         Gam = gamma_w(list(qp.Aj[ne:ne + Nc]), self.nx)
-        G = _weighted_rows(Gam, self.LQc, self.LS, self.nu)
+        # G: the w-columns of JC's rows, weighted like them (LC drops unweighted references);
+        # the input and input-rate rows do not depend on w
+        Gx = np.einsum("nab,nbw->naw", qp.LC, Gam).reshape(-1, self.nw)
+        G = np.vstack([Gx, np.zeros((qp.JC.shape[0] - Gx.shape[0], self.nw))])
         Hw = self.Qblk - G.T @ G
         Hw = 0.5 * (Hw + Hw.T)
         concave = float(np.linalg.eigvalsh(Hw).min()) > CONCAVITY_TOL * self.scale
@@ -290,7 +293,7 @@ class WorstCaseCondenser(FixedPattern):
 
 
 # -- the NLP (CasADi) -----------------------------------------------------------------------
-def nlp_worst_case(problem, xk, U, tau=1e-10):
+def nlp_worst_case(problem, xk, U, Xr=None, Xw=None, Ur=None, tau=1e-10):
     """Worst-case terms of the full NLP on the control window.
 
     The inner max is replaced by its first-order (KKT) conditions, exact when
@@ -299,18 +302,24 @@ def nlp_worst_case(problem, xk, U, tau=1e-10):
     ``lam * slack <= tau``. The worst-case states are a single-shooting
     rollout from ``xk`` (the nominal multiple-shooting states keep the
     constraints). Returns a dict with ``psiC``, ``vars``, ``g``, ``lbg``,
-    ``ubg``, ``lbx``, ``ubx``.
+    ``ubg``, ``lbx``, ``ubx``. ``Xr``, ``Xw`` (nx x Nc+1) and ``Ur`` (nu x Nc)
+    are the references and the state weight mask (default: the problem's set
+    point, every state weighted).
     """
     p, mdl = problem, problem.model
     nx, Nc = mdl.nx, p.Nc
+    if Xr is None:
+        Xr = ca.DM(np.tile(p.x_ref_point[:, None], (1, Nc + 1)))
+        Xw = ca.DM(np.tile(np.isfinite(p.x_ref).astype(float)[:, None], (1, Nc + 1)))
+        Ur = ca.DM(np.tile(p.u_ref[:, None], (1, Nc)))
     Wc = ca.SX.sym("Wc", nx, Nc)
     xw, psi = xk, 0
     for i in range(Nc):
-        ex, eu = xw - p.x_ref, U[:, i] - p.u_ref
+        ex, eu = Xw[:, i] * (xw - Xr[:, i]), U[:, i] - Ur[:, i]
         psi += ca.dot(ex, ca.mtimes(p.Qc, ex)) + ca.dot(eu, ca.mtimes(p.Rc, eu)) \
             - ca.dot(Wc[:, i], ca.mtimes(p.Qwc, Wc[:, i]))
         xw = mdl.F(xw, U[:, i]) + Wc[:, i]
-    eN = xw - p.x_ref
+    eN = Xw[:, Nc] * (xw - Xr[:, Nc])
     psi += ca.dot(eN, ca.mtimes(p.S, eN))
     w = ca.vec(Wc)
     grad = ca.gradient(psi, w)
