@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .controllers import StepInfo, check_measurement, _vector_arg
+from .reference import Reference
 
 __all__ = ["compile_objects", "build_shared", "CController", "BuildError", "FAULT_BITS"]
 
@@ -107,6 +108,7 @@ class CController:
                 "last_iterations": (ctypes.c_int, []), "last_status": (ctypes.c_int, []),
                 "last_qp_status": (ctypes.c_int, []), "last_faults": (ctypes.c_int, []),
                 "last_costs": (None, [R]), "sample": (ctypes.c_int, []),
+                "set_reference": (ctypes.c_int, [R, R]), "x_ref": (R, []), "u_ref": (R, []),
                 "status_message": (ctypes.c_char_p, [ctypes.c_int])}
         for name, (res, args) in sigs.items():
             fn = getattr(L, p + name)
@@ -117,6 +119,7 @@ class CController:
         self._u = np.zeros(m.nu, self._dtype)
         self._ua = np.zeros(m.nu, self._dtype)
         self._psi = np.zeros(2, self._dtype)
+        self._x_w = np.isfinite(self.problem.x_ref)
         self.x_prior0 = _vector_arg("x_prior", gen.x_prior if x_prior is None else x_prior, m.nx)
         self.u_prev0 = np.zeros(m.nu) if u_prev is None else _vector_arg("u_prev", u_prev, m.nu)
         self.reset()
@@ -161,11 +164,46 @@ class CController:
         nu = self.model.nu
         return self._read("plan", self.problem.Nc * nu).reshape(-1, nu)
 
-    def step(self, y, u_applied=None):
+    @property
+    def x_ref(self):
+        """Current state reference ``(Nc + 1, nx)`` (NaN on the states the code does not weight)."""
+        nx = self.model.nx
+        x = self._read("x_ref", (self.problem.Nc + 1) * nx).reshape(-1, nx)
+        return np.where(self._x_w, x, np.nan)
+
+    @property
+    def u_ref(self):
+        """Current input reference ``(Nc, nu)``."""
+        nu = self.model.nu
+        return self._read("u_ref", self.problem.Nc * nu).reshape(-1, nu)
+
+    def _set_reference(self, x_ref, u_ref):
+        """Validate as the Python controllers, then ``<prefix>set_reference`` (full trajectories)."""
+        if x_ref is None and u_ref is None:
+            return
+        ref = Reference(self.problem, self.x_ref, self.u_ref).updated(x_ref, u_ref)
+        xr = None
+        if x_ref is not None:
+            w = ref.weighted
+            if not np.array_equal(w, np.broadcast_to(self._x_w, w.shape)):
+                raise ValueError("x_ref: the generated code weights the states whose x_ref was not "
+                                 f"NaN at generation ({self._x_w.tolist()}); NaN elsewhere, or a "
+                                 "value there, needs a regenerated controller")
+            xr = np.ascontiguousarray(ref.x_filled, self._dtype)
+        ur = None if u_ref is None else np.ascontiguousarray(ref.u, self._dtype)
+        st = self._f["set_reference"](None if xr is None else self._ptr(xr),
+                                      None if ur is None else self._ptr(ur))
+        if st != 0:
+            raise ValueError(f"x_ref/u_ref refused by the generated code: {self.status_message(st)}")
+
+    def step(self, y, u_applied=None, *, x_ref=None, u_ref=None):
         """Push ``y_k`` and return ``u_k`` (nu,); non-finite entries are missing.
 
         ``u_applied``, when given, is the input really applied at k-1 (the
-        estimation window uses it), as in the Python controllers.
+        estimation window uses it), as in the Python controllers. ``x_ref``,
+        ``u_ref``: new references (as :meth:`SimultaneousController.step`),
+        through ``<prefix>set_reference``; NaN in ``x_ref`` only on the states
+        whose generation-time ``x_ref`` was NaN.
         """
         t0 = time.perf_counter()
         y, mask = check_measurement(y, self.model.ny)
@@ -175,6 +213,7 @@ class CController:
             if not np.all(np.isfinite(ua)):
                 raise ValueError("u_applied must be finite")
             self._ua[:] = ua
+        self._set_reference(x_ref, u_ref)   # last check: a refused y/u_applied changes nothing
         self._y[:] = y
         k = self._f["sample"]()
         t1 = time.perf_counter()

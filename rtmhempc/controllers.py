@@ -460,11 +460,13 @@ class SimultaneousController(_Base):
         self.reset()
 
     def reset(self, x_prior=None, u_prev=None):
-        """Start again from sample 0, with a new prior and ``u_{-1}`` (default: the initial ones)."""
+        """Start again from sample 0, with a new prior and ``u_{-1}`` (default: the initial ones).
+
+        The references (``x_ref``, ``u_ref``) are kept: they hold until changed.
+        """
         w = self.window
         w.reset(w.x_prior0 if x_prior is None else x_prior, w.u_prev0 if u_prev is None else u_prev)
         self.solver.reset(w.prior, self._clip_input(w.u_last, w.u_last))
-        self.reference = Reference(self.problem)
         self._x_hat = w.prior.copy()
         self._plan = self.solver.ubar.copy()
         self.last = None
@@ -551,13 +553,15 @@ class IndependentController(_Base):
         self.reset()
 
     def reset(self, x_prior=None, u_prev=None):
-        """Start again from sample 0, with a new prior and ``u_{-1}`` (default: the initial ones)."""
+        """Start again from sample 0, with a new prior and ``u_{-1}`` (default: the initial ones).
+
+        The references (``x_ref``, ``u_ref``) are kept: they hold until changed.
+        """
         w = self.window
         w.reset(w.x_prior0 if x_prior is None else x_prior, w.u_prev0 if u_prev is None else u_prev)
         u0 = self._clip_input(w.u_last, w.u_last)
         self.mhe.reset(w.prior, u0)
         self.mpc.reset(w.prior, u0)
-        self.reference = Reference(self.problem)
         self._x_hat = w.prior.copy()
         self._plan = self.mpc.ubar.copy()
         self.last = None

@@ -14,7 +14,6 @@ import casadi as ca
 import numpy as np
 
 from .controllers import _Base
-from .reference import Reference
 
 __all__ = ["NLPController", "IPOPT_DEFAULTS", "make_controller", "METHODS"]
 
@@ -170,11 +169,13 @@ class NLPController(_Base):
         return self._nlps[ne]
 
     def reset(self, x_prior=None, u_prev=None):
-        """Start again from sample 0, with a new prior and ``u_{-1}`` (default: the initial ones)."""
+        """Start again from sample 0, with a new prior and ``u_{-1}`` (default: the initial ones).
+
+        The references (``x_ref``, ``u_ref``) are kept: they hold until changed.
+        """
         w = self.window
         w.reset(w.x_prior0 if x_prior is None else x_prior, w.u_prev0 if u_prev is None else u_prev)
         Nc = self.problem.Nc
-        self.reference = Reference(self.problem)
         self._guess = None
         self._extra = None
         self._x_hat = w.prior.copy()

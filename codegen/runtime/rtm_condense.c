@@ -187,13 +187,15 @@ static void cost(RTM(qp_t) *qp, int ne, const real *prior)
         for (int i = 0; i <= NC; ++i) {
             const int n = ne + i;
             const real *L = i < NC ? RTM(d_LQc) : RTM(d_LS);
-            for (int c = 0; c < NX; ++c) t[c] = RTM(d_x_ref)[c] - qp->m[n * NX + c];
+            for (int c = 0; c < NX; ++c) t[c] = RTM(ref_x)[i * NX + c] - qp->m[n * NX + c];
             mat_rows(J, L, &qp->M[n * NX * NZ], NX, col_end(n, ne));
             mat_vec(r, L, t, NX);
             add_rows(H, g, J, r, NX, col_end(n, ne), wt);
         }
-        mat_vec(r, RTM(d_LRc), RTM(d_u_ref), NU);
-        for (int i = 0; i < NC; ++i) add_block(H, g, IU0 + i * NU, RTM(d_LRc), r, NU, wt);
+        for (int i = 0; i < NC; ++i) {     /* u_ref read every step: it changes at run time */
+            mat_vec(r, RTM(d_LRc), &RTM(ref_u)[i * NU], NU);
+            add_block(H, g, IU0 + i * NU, RTM(d_LRc), r, NU, wt);
+        }
     }
     for (int j = ne; j < NE; ++j)          /* padded w: decoupled, at zero */
         for (int i = 0; i < NX; ++i) H[(IW0 + j * NX + i) * (NZ + 1)] += 1;
@@ -329,11 +331,11 @@ void RTM(costs)(const RTM(qp_t) *qp, const real *z, const real *X, const real *p
         pe += sqnorm_L(RTM(d_LRe), e, NY);
     }
     for (int i = 0; i <= NC; ++i) {
-        for (int c = 0; c < NX; ++c) e[c] = X[(ne + i) * NX + c] - RTM(d_x_ref)[c];
+        for (int c = 0; c < NX; ++c) e[c] = X[(ne + i) * NX + c] - RTM(ref_x)[i * NX + c];
         pc += sqnorm_L(i < NC ? RTM(d_LQc) : RTM(d_LS), e, NX);
     }
     for (int i = 0; i < NC; ++i) {
-        for (int c = 0; c < NU; ++c) e[c] = z[IU0 + i * NU + c] - RTM(d_u_ref)[c];
+        for (int c = 0; c < NU; ++c) e[c] = z[IU0 + i * NU + c] - RTM(ref_u)[i * NU + c];
         pc += sqnorm_L(RTM(d_LRc), e, NU);
     }
     psi[0] = pe;

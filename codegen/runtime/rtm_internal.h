@@ -75,8 +75,10 @@ extern const real RTM(d_LRe)[RTM_NY * RTM_NY];
 extern const real RTM(d_LQc)[RTM_NX * RTM_NX];
 extern const real RTM(d_LRc)[RTM_NU * RTM_NU];
 extern const real RTM(d_LS)[RTM_NX * RTM_NX];
-extern const real RTM(d_x_ref)[RTM_NX];
+extern const real RTM(d_x_ref)[RTM_NX];   /* initial set point (unweighted states: 0) */
 extern const real RTM(d_u_ref)[RTM_NU];
+extern const real RTM(d_x_lo)[RTM_NX], RTM(d_x_up)[RTM_NX];   /* x_bounds, +-RTM_INF when absent */
+extern const int32_t RTM(d_x_w)[RTM_NX];         /* 1: state weighted (x_ref not NaN at generation) */
 extern const real RTM(d_box_lo)[RTM_NX], RTM(d_box_hi)[RTM_NX];   /* nominal rollout box */
 extern const real RTM(d_u_lo)[RTM_NU], RTM(d_u_up)[RTM_NU];     /* +-RTM_INF when absent */
 extern const real RTM(d_du_lo)[RTM_NU], RTM(d_du_up)[RTM_NU];
@@ -98,6 +100,10 @@ extern OSQPSolver RTM(qp_solver);
 extern const real RTM(d_s_rate)[RTM_NSBUF];    /* L1 rate of slack pair k */
 extern OSQPSolver RTM(sqp_solver);              /* osqp/<prefix>sqp_workspace.c */
 #endif
+
+/* ---- references of the control window, in RAM (<prefix>data.c; set by rtm_reference.c) ---- */
+extern real RTM(ref_x)[(RTM_NC + 1) * RTM_NX];   /* x_ref of nodes k..k+Nc, row-major */
+extern real RTM(ref_u)[RTM_NC * RTM_NU];         /* u_ref of inputs k..k+Nc-1 */
 
 /* ---- condensed QP of one step (rtm_condense.c) ---- */
 typedef struct {
