@@ -16,7 +16,8 @@
    raw and Jacobi-scaled, on the unstable long-horizon cases.
 3. The closed-loop effect of 2 on those cases: the same loops (same seeds)
    with the transformed QP solved by DAQP (the U box becomes general rows),
-   against the default controller.
+   against the default controller and against ``solver="osqp"``. "non-ok
+   steps" counts steps whose status is not "ok" (fallback or softened).
 
 Prints the tables and, with ``--md``, writes them into the page between the
 ``<!-- conditioning:begin -->`` / ``<!-- conditioning:end -->`` markers.
@@ -258,10 +259,11 @@ def regulated(r, steps):
 
 
 def VARIANTS(problem):  # noqa: N802 (a table, computed per problem)
-    """(label, K) of the closed-loop comparison: K None is the default controller."""
-    return (("default (DAQP)", None),
-            ("pre-stabilised, K = LQR at the origin", lqr_gain(problem)),
-            ("pre-stabilised, K_i = TV-LQR along the nominal", "riccati"))
+    """(label, K, solver) of the closed-loop comparison: K None is the plain condensing."""
+    return (("default (DAQP)", None, "daqp"),
+            ("solver='osqp'", None, "osqp"),
+            ("pre-stabilised, K = LQR at the origin (DAQP)", lqr_gain(problem), "daqp"),
+            ("pre-stabilised, K_i = TV-LQR along the nominal (DAQP)", "riccati", "daqp"))
 
 
 def closed_loop_effect(seeds, steps_s02, steps_vdp):
@@ -269,11 +271,11 @@ def closed_loop_effect(seeds, steps_s02, steps_vdp):
     for name in LONG:
         p, x0, xp, w, v = cases()[name]
         steps = steps_s02 if name.startswith("cubic") else steps_vdp
-        for variant, K in VARIANTS(p):
+        for variant, K, solver in VARIANTS(p):
             res = []
             t0 = time.perf_counter()
             for seed in range(seeds):
-                ctrl = rm.SimultaneousController(p, xp)
+                ctrl = rm.SimultaneousController(p, xp, solver=solver)
                 if K is not None:
                     ctrl.solver.backend = PrestabilisedBackend(ctrl.solver.cond, K)
                     ctrl.reset()
@@ -321,7 +323,7 @@ def format_cond(rows):
 
 def format_effect(rows):
     lines = ["| case | variant | runs x steps | regulated (S02 criterion) | diverged | median MSE | "
-             "fallback steps | QP iterations / step |", "|---|---|---|---|---|---|---|---|"]
+             "non-ok steps | QP iterations / step |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         reg = "" if r["regulated"] is None else f"{r['regulated']}/{r['runs']}"
         lines.append(f"| {r['case']} | {r['variant']} | {r['runs']} x {r['steps']} | {reg} | "
