@@ -246,6 +246,13 @@ def c_variants(c_solvers, default):
     return v
 
 
+def reason(exc, limit=160):
+    """A short one-line why of an exception, for a row that says "unavailable"."""
+    msg = " ".join(str(exc).split())
+    msg = msg if len(msg) <= limit else msg[:limit - 3] + "..."
+    return f"{type(exc).__name__}: {msg}"
+
+
 def build_c(p, args, x_prior, tag="bench"):
     """Generate and compile one C variant of ``p`` (``args`` as in :func:`c_variants`)."""
     from rtmhempc import codegen
@@ -260,8 +267,8 @@ def c_controllers(p, steps, variants):
         try:
             c = build_c(p, args, PRIOR)
         except Exception as exc:   # no compiler, solver not in codegen yet...: report, not crash
-            print(f"  {name} unavailable: {exc}")
-            out[name] = dict(unavailable=f"{type(exc).__name__}: {exc}")
+            print(f"  {name} unavailable: {reason(exc, 400)}")
+            out[name] = dict(unavailable=reason(exc))
             continue
         r = closed_loop_times(lambda c=c: c, steps)
         out[name] = dict(step=r["solve"], iters=r["iters"], mse=r["mse"], wrapped=r["step"],
@@ -359,8 +366,8 @@ def case_rows(label, fn_name, vnoise, nsteps, solvers, py_default, c_solvers, c_
             c = build_c(p, dict(precision="double", qp_solver=None if s_ == c_default else s_), xp,
                         tag=fn_name)
         except Exception as exc:
-            print(f"  {label}: {name} unavailable: {exc}")
-            out[name] = dict(unavailable=f"{type(exc).__name__}: {exc}")
+            print(f"  {label}: {name} unavailable: {reason(exc, 400)}")
+            out[name] = dict(unavailable=reason(exc))
             continue
         r = closed_loop_times(lambda c=c: c, steps, **kw)
         r["step"] = r["solve"]          # the C call alone, as in section 1
