@@ -253,10 +253,19 @@ def reason(exc, limit=160):
     return f"{type(exc).__name__}: {msg}"
 
 
+#: where a run's generated C goes (one temporary folder, removed at the end of the run)
+BUILD_ROOT = None
+
+
+def build_dir(tag):
+    """A new folder for one build, under :data:`BUILD_ROOT`."""
+    return tempfile.mkdtemp(prefix=f"rtm_{tag}_", dir=BUILD_ROOT)
+
+
 def build_c(p, args, x_prior, tag="bench"):
     """Generate and compile one C variant of ``p`` (``args`` as in :func:`c_variants`)."""
     from rtmhempc import codegen
-    d = tempfile.mkdtemp(prefix=f"rtm_{tag}_{args['precision']}_")
+    d = build_dir(f"{tag}_{args['precision']}")
     kw = supported_kwargs(codegen.generate, **args)
     return codegen.generate(p, os.path.join(d, "gen"), x_prior=x_prior, **kw).build()
 
@@ -438,7 +447,8 @@ def _c_counts(p, steps, Y, xp, args):
     from rtmhempc import budget
     kw = supported_kwargs(budget.measure, qp_solver=args.get("qp_solver"),
                           solver_options=args.get("solver_options"), linsys=args.get("linsys"))
-    r = budget.measure(p, "host", steps=steps, precision="double", Y=Y, x_prior=xp, **kw)
+    r = budget.measure(p, "host", steps=steps, precision="double", Y=Y, x_prior=xp,
+                       build_dir=build_dir("budget"), **kw)
     ins, its = np.asarray(r["instructions"]), np.asarray(r["iterations"])
     return dict(ins=ins, iters=its, b=budget.fit_counts(ins, its)["b"], build_dir=r["build_dir"])
 
@@ -505,6 +515,12 @@ def main(argv=None):
     ap.add_argument("--acados-venv", default=None,
                     help=f"the acados venv (default {acados_peer.venv_dir()})")
     args = ap.parse_args(argv)
+    global BUILD_ROOT
+    with tempfile.TemporaryDirectory(prefix="rtm_bench_") as BUILD_ROOT:
+        return _run(args, py_default, c_default)
+
+
+def _run(args, py_default, c_default):
     warnings.simplefilter("ignore")
     solvers = solver_list(args.solvers, py_default)
     c_solvers = solver_list(args.c_solvers, c_default)
