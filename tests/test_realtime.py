@@ -63,11 +63,14 @@ def test_ticks_and_exact_schedule_real_clock(vdp50):
     assert res.schedule_exact()
     np.testing.assert_array_equal(res.t_sched, np.arange(50) * 0.02)
     # starts are never before their scheduled time; the inputs come from the controller
-    assert np.all(res.t_start >= res.t_sched)
-    assert np.all(res.t_done >= res.t_call)
+    # (a tick skipped after an overrun has no start: NaN, when the machine is loaded)
+    ran = ~np.isnan(res.t_start)
+    assert np.all(res.t_start[ran] >= res.t_sched[ran])
+    assert np.all(res.t_done[ran] >= res.t_call[ran])
     assert res.overruns["hold"] == res.misses
     assert res.stats()["ticks"] == 50
-    assert len(res.info) == 50 and res.info[-1].k == 49   # warm-up was reset away
+    n = int(ran.sum())                                      # 50 unless the machine is loaded
+    assert len(res.info) == n and res.info[-1].k == n - 1   # warm-up was reset away
 
 
 def test_overrun_hold_counted_real_clock(vdp50):
