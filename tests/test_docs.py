@@ -70,3 +70,11 @@ def test_docs_and_docstrings_do_not_narrate_the_work():
     hits = [f"{f.relative_to(ROOT)}:{i}: {line}" for f in files
             for i, line in find_narration(f.read_text(errors="replace"))]
     assert not hits, "narration of the work (describe the product; cite commits):\n" + "\n".join(hits)
+
+
+def test_every_docs_page_is_in_the_site_index():
+    """sphinx-build -W refuses a page outside every toctree; say so before CI does."""
+    index = (ROOT / "docs" / "index.md").read_text()
+    listed = set(re.findall(r"^([\w-]+)$", index, re.MULTILINE))
+    pages = {p.stem for p in (ROOT / "docs").glob("*.md")} - {"index"}
+    assert pages <= listed, f"add {sorted(pages - listed)} to a toctree in docs/index.md"
