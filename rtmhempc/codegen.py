@@ -495,6 +495,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys):
         f"#define RTM_PROF {max(_row_profile(cond)[4], 1)}",
         f"#define RTM_UNCONSTRAINED_FIRST {1 if opts.get('unconstrained_first', True) else 0}",
         f"#define RTM_HAS_U {has(problem.u_bounds)}", f"#define RTM_HAS_DU {has(problem.du_bounds)}",
+        f"#define RTM_HAS_RD {0 if problem.Rd is None else 1}",
         f"#define RTM_STAGE {prefix}stage",
         f"#define RTM_STAGE_SZ_ARG {prefix}stage_SZ_ARG", f"#define RTM_STAGE_SZ_RES {prefix}stage_SZ_RES",
         f"#define RTM_STAGE_SZ_IW {prefix}stage_SZ_IW", f"#define RTM_STAGE_SZ_W {prefix}stage_SZ_W",
@@ -647,6 +648,9 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense"):
     for nm, M in (("LQe", cond.LQe), ("LRe", cond.LRe), ("LQc", cond.LQc * x_w[None, :]),
                   ("LRc", cond.LRc), ("LS", cond.LS * x_w[None, :])):
         arr(nm, np.asarray(M).ravel())
+    Rd = np.zeros((nu, nu)) if problem.Rd is None else problem.Rd
+    arr("Rd", Rd.ravel())
+    arr("LRd", psd_sqrt(Rd).ravel())
     arr("x_ref", problem.x_ref_point)
     arr("u_ref", problem.u_ref)
     arr("x_w", x_w.astype(int), "i")

@@ -23,7 +23,7 @@ from .problem import Problem
 __all__ = ["cubic_model", "cubic_problem", "van_der_pol_model", "van_der_pol_problem",
            "PAPER_PHI", "CUBIC_SETS", "cart_pole_model", "cart_pole_problem", "cart_pole_case",
            "rotating_masses_model", "rotating_masses_problem", "rotating_masses_case",
-           "CART_POLE_X0", "ROTATING_MASSES_X0"]
+           "CART_POLE_X0", "ROTATING_MASSES_X0", "cstr_model", "cstr_problem", "CSTR_X0", "CSTR_U0"]
 
 #: phi used by the paper for Ne = 2, 5, 10, 20 in example 2.
 PAPER_PHI = {2: 0.95, 5: 0.95, 10: 0.85, 20: 0.65}
@@ -290,3 +290,56 @@ def rotating_masses_case(**overrides):
         Prior of the estimator.
     """
     return rotating_masses_problem(**overrides), np.array(ROTATING_MASSES_X0), np.zeros(8)
+
+
+#: CSTR start (scaled: C_a, C_b mol/l, T_R / 100 degC, T_K / 100 degC) and u_{-1} (F / 100 h^-1,
+#: Q_dot / 1e4 kJ/h): do-mpc's initial state and input
+CSTR_X0 = np.array([0.8, 0.5, 1.3414, 1.30])
+CSTR_U0 = np.array([0.3, -0.6])
+
+
+def cstr_model(Ts=0.005, substeps=2):
+    """do-mpc's CSTR (examples/CSTR), scaled: two inputs, four states, three outputs.
+
+    States ``(C_a, C_b, T_R / 100, T_K / 100)`` (mol/l, mol/l, degC / 100), inputs
+    ``(F / 100, Q_dot / 1e4)`` (feed rate in h^-1, jacket heat in kJ/h), outputs
+    ``(C_b, T_R / 100, T_K / 100)``; the uncertain parameters alpha = beta = 1
+    (nominal). ``Ts = 0.005 h`` as do-mpc; two RK4 substeps (the jacket's time
+    constant is ~0.012 h). The scaling keeps every variable O(1) for the QP.
+    """
+    k0_ab, k0_bc, k0_ad = 1.287e12, 1.287e12, 9.043e9
+    e_ab, e_bc, e_ad = 9758.3, 9758.3, 8560.0
+    h_ab, h_bc, h_ad = 4.2, -11.0, -41.85
+    rho, cp, cp_k, a_r, v_r, m_k, t_in, k_w = 0.9342, 3.01, 2.0, 0.215, 10.01, 5.0, 130.0, 4032.0
+    c_a0 = (5.7 + 4.5) / 2.0
+
+    def f(x, u):
+        ca_, cb, tr, tk = x[0], x[1], 100 * x[2], 100 * x[3]
+        F, Q = 100 * u[0], 1e4 * u[1]
+        k1 = k0_ab * ca.exp(-e_ab / (tr + 273.15))
+        k2 = k0_bc * ca.exp(-e_bc / (tr + 273.15))
+        k3 = k0_ad * ca.exp(-e_ad / (tr + 273.15))
+        dca = F * (c_a0 - ca_) - k1 * ca_ - k3 * ca_ ** 2
+        dcb = -F * cb + k1 * ca_ - k2 * cb
+        dtr = ((k1 * ca_ * h_ab + k2 * cb * h_bc + k3 * ca_ ** 2 * h_ad) / (-rho * cp)
+               + F * (t_in - tr) + k_w * a_r * (tk - tr) / (rho * cp * v_r))
+        dtk = (Q + k_w * a_r * (tr - tk)) / (m_k * cp_k)
+        return [dca, dcb, dtr / 100, dtk / 100]
+
+    return Model(f, lambda x: [x[1], x[2], x[3]], 4, 2, 3, Ts=Ts, substeps=substeps, name="cstr")
+
+
+def cstr_problem(Ne=10, Nc=20, phi=0.5, **overrides):
+    """The scaled CSTR regulating ``C_b`` to 0.6 mol/l (do-mpc's set point).
+
+    Only ``C_b`` is weighted: ``x_ref = (NaN, 0.6, NaN, NaN)`` (the other states
+    need no reference); ``Qc = S = 100`` on it, ``Rc = 1e-3`` towards
+    ``u_ref = (0.3, -0.6)``; do-mpc's state and input boxes; ``Rd`` none
+    (pass ``Rd=...`` for the input-rate weight).
+    """
+    args = dict(P0=1.0, Qe=1e3, Re=1e4, Qc=[0.0, 100.0, 0.0, 0.0], Rc=1e-3, S=[0.0, 100.0, 0.0, 0.0],
+                x_bounds=([0.1, 0.1, 0.5, 0.5], [2.0, 2.0, 1.8, 1.8]),
+                u_bounds=([0.05, -0.85], [1.0, 0.0]), x_ref=[np.nan, 0.6, np.nan, np.nan],
+                u_ref=CSTR_U0)
+    args.update(overrides)
+    return Problem(cstr_model(), Ne, Nc, phi, **args)

@@ -63,6 +63,8 @@ SOFT_BLOCKS = ("x_est", "x_ctl", "x_term", "v")
 
 def _max_weight(problem):
     mats = [problem.P0_inv, problem.Qe, problem.Re, problem.Qc, problem.Rc, problem.S]
+    if problem.Rd is not None:
+        mats.append(problem.Rd)
     return max(float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T)))) for M in mats)
 
 

@@ -65,6 +65,29 @@ static void mat_vec(real *out, const real *L, const real *v, int n)
     }
 }
 
+#if RTM_HAS_RD
+/* input rate sum_i |LRd (u_i - u_{i-1})|^2 (u_{-1} = u_prev) as H, g blocks: Rd on the diagonal
+ * blocks (twice but for the last), -Rd on the upper off-diagonal ones, g_0 -= wt Rd u_prev */
+static void add_rate(real *H, real *g, const real *u_prev, real wt)
+{
+    const real *Rd = RTM(d_Rd);
+    for (int i = 0; i < NC; ++i) {
+        const int c = IU0 + i * NU;
+        const real dw = i + 1 < NC ? 2 * wt : wt;
+        for (int a = 0; a < NU; ++a) {
+            for (int b = a; b < NU; ++b) H[(c + a) * NZ + c + b] += dw * Rd[a * NU + b];
+            if (i + 1 < NC)
+                for (int b = 0; b < NU; ++b) H[(c + a) * NZ + c + NU + b] -= wt * Rd[a * NU + b];
+        }
+    }
+    for (int a = 0; a < NU; ++a) {
+        real s = 0;
+        for (int b = 0; b < NU; ++b) s += Rd[a * NU + b] * u_prev[b];
+        g[IU0 + a] -= wt * s;
+    }
+}
+#endif
+
 static real clampinf(real v)
 {
     if (v > (real)OSQP_INFTY) return (real)OSQP_INFTY;
@@ -196,6 +219,9 @@ static void cost(RTM(qp_t) *qp, int ne, const real *prior)
             mat_vec(r, RTM(d_LRc), &RTM(ref_u)[i * NU], NU);
             add_block(H, g, IU0 + i * NU, RTM(d_LRc), r, NU, wt);
         }
+#if RTM_HAS_RD
+        add_rate(H, g, qp->u_prev, wt);
+#endif
     }
     for (int j = ne; j < NE; ++j)          /* padded w: decoupled, at zero */
         for (int i = 0; i < NX; ++i) H[(IW0 + j * NX + i) * (NZ + 1)] += 1;
@@ -275,6 +301,7 @@ void RTM(condense)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, c
 {
     real x0c[NX];
     qp->ne = ne;
+    for (int i = 0; i < NU; ++i) qp->u_prev[i] = u_prev[i];   /* the rate term's u_{-1} */
     for (int i = 0; i < NX; ++i) {          /* nominal first node clipped to the box */
         real v = x0bar[i];
         v = v < RTM(d_box_lo)[i] ? RTM(d_box_lo)[i] : v;
@@ -338,6 +365,13 @@ void RTM(costs)(const RTM(qp_t) *qp, const real *z, const real *X, const real *p
         for (int c = 0; c < NU; ++c) e[c] = z[IU0 + i * NU + c] - RTM(ref_u)[i * NU + c];
         pc += sqnorm_L(RTM(d_LRc), e, NU);
     }
+#if RTM_HAS_RD
+    for (int i = 0; i < NC; ++i) {
+        for (int c = 0; c < NU; ++c)
+            e[c] = z[IU0 + i * NU + c] - (i ? z[IU0 + (i - 1) * NU + c] : qp->u_prev[c]);
+        pc += sqnorm_L(RTM(d_LRd), e, NU);
+    }
+#endif
     psi[0] = pe;
     psi[1] = pc;
 }

@@ -75,6 +75,7 @@ extern const real RTM(d_LRe)[RTM_NY * RTM_NY];
 extern const real RTM(d_LQc)[RTM_NX * RTM_NX];
 extern const real RTM(d_LRc)[RTM_NU * RTM_NU];
 extern const real RTM(d_LS)[RTM_NX * RTM_NX];
+extern const real RTM(d_Rd)[RTM_NU * RTM_NU], RTM(d_LRd)[RTM_NU * RTM_NU];   /* input rate (zero: none) */
 extern const real RTM(d_x_ref)[RTM_NX];   /* initial set point (unweighted states: 0) */
 extern const real RTM(d_u_ref)[RTM_NU];
 extern const real RTM(d_x_lo)[RTM_NX], RTM(d_x_up)[RTM_NX];   /* x_bounds, +-RTM_INF when absent */
@@ -114,6 +115,7 @@ typedef struct {
     real CM[(RTM_NE + 1) * RTM_NY * RTM_NZ]; /* C_j M_j (masked) */
     real rho[(RTM_NE + 1) * RTM_NY];
     unsigned char mask[(RTM_NE + 1) * RTM_NY];
+    real u_prev[RTM_NU];                     /* u_{-1} of the input-rate term */
     real zbar[RTM_NZ];
     real H[RTM_NZ * RTM_NZ];                 /* upper triangle used */
     real g[RTM_NZ];
