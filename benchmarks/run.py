@@ -458,7 +458,8 @@ def c_instructions(p, steps, variants):
     from rtmhempc import budget
     if not _have_valgrind():
         return {}
-    Y, xp = budget.replay_measurements(p, steps, x0=X0, x_prior=PRIOR)
+    rp = budget.replay_measurements(p, steps, x0=X0, x_prior=PRIOR, noise=NOISE)
+    Y, xp = rp.y, rp.x_prior
     out = {}
     for name, args in variants.items():
         if args["precision"] != "double":
@@ -489,7 +490,9 @@ def c_scaling(Ns, steps, osqp_arg=None):
     for N in Ns:
         pN = rm.examples.van_der_pol_problem(Ne=N, Nc=N)
         opts = {"unconstrained_first": False}
-        Y, xp = budget.replay_measurements(pN, steps, solver_options=opts)
+        rp = budget.replay_measurements(pN, steps, x0=X0, x_prior=PRIOR, noise=NOISE,
+                                        solver_options=opts)
+        Y, xp = rp.y, rp.x_prior
         row = dict(N=2 * N)
         for linsys in ("qdldl", "dense"):
             c = _c_counts(pN, steps, Y, xp, dict(qp_solver=osqp_arg, solver_options=opts,

@@ -110,10 +110,11 @@ class BudgetReport:
     problem: dict = field(default_factory=dict)
     horizons: list = field(default_factory=list)
     nonok_steps: int = -1      # steps whose C status was not ok (e.g. fallback at the cap); -1 unknown
+    refused: str = ""          # why the verdict is refused (the replay left the bounds / diverged)
 
     def table(self):
         lo, hi = self.cpi
-        ok = "PASS" if self.passed else "FAIL"
+        ok = "PASS" if self.passed else ("REFUSED" if self.refused else "FAIL")
         lines = [
             f"budget check: {self.target} ({self.precision}) at {self.clock / 1e6:g} MHz, "
             f"budget {self.budget * 1e3:.4g} ms, CPI {lo}-{hi} (verdict at {hi})",
@@ -130,6 +131,8 @@ class BudgetReport:
             f"  largest max_iter that fits: {self.suggested_max_iter} (zero margin: re-check at "
             f"the chosen cap, capped steps change the replay)",
         ]
+        if self.refused:
+            lines.append(f"  verdict refused: {self.refused}")
         if self.nonok_steps >= 0:
             lines.insert(3, f"  steps with a non-ok C status (fallback after the cap etc.): "
                             f"{self.nonok_steps}")
@@ -239,23 +242,45 @@ int main(void)
 """
 
 
-def replay_measurements(problem, steps=60, x0=None, x_prior=None, seed=0, noise=True,
-                        solver_options=None):
-    """Measurements of a Python closed loop to replay (exercising active constraints).
+def replay_measurements(problem, steps=60, x0=None, x_prior=None, seed=0, noise=None,
+                        solver_options=None, measurements=None, warn=True):
+    """Measurements to replay on the generated step, with the Python reference.
 
-    The default ``x0`` is the examples' (1.5, -1) for van der Pol (``u`` hits
-    its bound and the rate limit in the first samples) and 0.5 otherwise.
+    Parameters
+    ----------
+    problem : Problem
+    steps : int
+        Samples of the recorded closed loop (ignored with ``measurements``).
+    x0 : array_like (nx,), optional
+        True initial state of the recorded loop (default: ``x_prior``). Start it where the
+        constraints become active to measure the worst steps (the examples use
+        (1.5, -1) for van der Pol, 0.5 for the cubic system).
+    x_prior : array_like (nx,), optional
+        Prior of the controllers (default zeros).
+    seed : int
+    noise : (w, v), optional
+        Process and output noise generators ``(rng, n) -> ndarray`` (default none).
+    solver_options : dict, optional
+        Settings of the Python reference (the generated code's).
+    measurements : array_like (steps, ny) or str/Path, optional
+        The user's own measurements (``.npy``/``.csv``) instead of a recorded loop.
+    warn : bool
+        ``RuntimeWarning`` when the loop (or, for measurements, the estimate) leaves the
+        state bounds or diverges.
+
+    Returns
+    -------
+    rtmhempc.codegen_target.Replay
+        ``y``, ``x_prior``, the reference ``u`` and the flags ``ok``, ``left_bounds``,
+        ``diverged``, ``warnings``.
     """
-    from .codegen_target import record_closed_loop
-    from .sim import uniform_noise
+    from .codegen_target import record_closed_loop, reference_on_measurements
 
-    nx = problem.model.nx
-    x0 = ([1.5, -1.0] if nx == 2 else [0.5] * nx) if x0 is None else x0
-    x_prior = np.zeros(nx) if x_prior is None else x_prior
-    nz = (uniform_noise(0.0, 0.25), uniform_noise(0.0, 0.025)) if noise else None
-    cl = record_closed_loop(problem, x0, x_prior, steps, solver_options=solver_options, seed=seed,
-                            noise=nz)
-    return cl.y, np.asarray(x_prior, float)
+    if measurements is not None:
+        return reference_on_measurements(problem, measurements, x_prior,
+                                         solver_options=solver_options, warn=warn)
+    return record_closed_loop(problem, x0, x_prior, steps, solver_options=solver_options,
+                              seed=seed, noise=noise, warn=warn)
 
 
 def _parse(out, m4):
@@ -351,16 +376,19 @@ def _m4_counts(gen, build, Y, x_prior):
 
 
 def measure(problem, target="host", max_iter=500, steps=60, precision=None, build_dir=None,
-            solver_options=None, Y=None, x_prior=None, linsys="dense"):
+            solver_options=None, Y=None, x_prior=None, linsys="dense", x0=None, noise=None,
+            seed=0):
     """Per-step instruction counts and OSQP iterations of the generated step of ``problem``.
 
     ``solver_options`` (e.g. ``unconstrained_first``) and ``linsys`` go to
     :func:`rtmhempc.codegen.generate` (the replayed Python loop gets the same options).
+    ``Y`` (array (steps, ny), or a ``Replay``) is replayed as given; otherwise
+    :func:`replay_measurements` records a loop from ``x0``, ``x_prior``, ``noise``, ``seed``.
 
     Returns
     -------
     dict with ``instructions``, ``iterations``, ``status`` (arrays), ``method``
-    (the exact command) and ``precision``.
+    (the exact command), ``precision`` and ``replay`` (the Replay, or None for a plain ``Y``).
     """
     from . import codegen
 
@@ -372,11 +400,17 @@ def measure(problem, target="host", max_iter=500, steps=60, precision=None, buil
     opts["max_iter"] = int(max_iter)
     build = Path(build_dir) if build_dir else Path(tempfile.mkdtemp(prefix="rtmhempc_budget_"))
     build.mkdir(parents=True, exist_ok=True)
+    from .codegen_target import Replay
+
+    replay = None
     if Y is None:
-        Y, x_prior = replay_measurements(problem, steps, solver_options=opts)
+        Y = replay_measurements(problem, steps, x0=x0, x_prior=x_prior, seed=seed, noise=noise,
+                                solver_options=opts)
+    if isinstance(Y, Replay):
+        replay, Y, x_prior = Y, Y.y, Y.x_prior if x_prior is None else x_prior
     x_prior = np.zeros(problem.model.nx) if x_prior is None else x_prior
     gen = codegen.generate(problem, build / "gen", precision=precision, solver_options=opts,
-                           x_prior=x_prior, target=target, linsys=linsys)
+                           x_prior=x_prior, target=target, linsys=linsys, verbose=False)
     if target == "host":
         ins, its, st, cmd = _host_counts(gen, build, Y, x_prior, gen.prefix)
         method = (f"callgrind Ir per call of {gen.prefix}step (toggle-collect + dump-after), "
@@ -387,37 +421,62 @@ def measure(problem, target="host", max_iter=500, steps=60, precision=None, buil
                   f"{gen.prefix}step, arm-none-eabi-gcc -O2 -mfpu=fpv4-sp-d16, {precision}")
     method += f"; linsys={linsys}, unconstrained_first={opts['unconstrained_first']}"
     return dict(instructions=ins, iterations=its, status=st, method=method, precision=precision,
-                build_dir=str(build))
+                build_dir=str(build), replay=replay)
 
 
 def check(problem, target="host", clock=None, budget=0.01, max_iter=500, steps=60, cpi=None,
           precision=None, build_dir=None, horizons=(), problem_factory=None,
-          solver_options=None, linsys="dense"):
+          solver_options=None, linsys="dense", x0=None, x_prior=None, measurements=None,
+          noise=None, seed=0):
     """Measure and judge: :func:`measure` then :func:`verdict`.
 
     ``horizons`` (with ``problem_factory(N) -> Problem``) repeats the
     measurement for ``Ne = Nc = N`` and reports which horizons fit.
+    The replay is :func:`replay_measurements` (``x0``, ``x_prior``, ``noise``, ``seed``, or
+    the user's ``measurements``): when it leaves the state bounds or diverges, the verdict
+    is refused (``passed`` False, ``refused`` says why) since such steps say nothing about
+    the controller in operation.
     """
     m = CPI_MODELS.get(target)
     if m is None:
         raise ValueError(f"target must be one of {sorted(CPI_MODELS)}, got {target!r}")
     clock = m["clock"] if clock is None else clock
     cpi = m["cpi"] if cpi is None else cpi
+    replay = _check_replay(problem, steps, x0, x_prior, seed, noise, solver_options, precision,
+                           target, max_iter, measurements)
     r = measure(problem, target, max_iter, steps, precision, build_dir, solver_options,
-                linsys=linsys)
+                Y=replay, linsys=linsys)
     rep = verdict(r["instructions"], r["iterations"], clock, budget, max_iter, cpi, target,
                   r["method"], r["precision"],
                   dict(model=problem.model.name, Ne=problem.Ne, Nc=problem.Nc))
     rep.nonok_steps = int(np.sum(np.asarray(r["status"]) != 0))
+    if not replay.ok:
+        rep.passed, rep.refused = False, "; ".join(replay.warnings)
     for N in horizons:
         pN = problem_factory(N)
+        rpN = replay if measurements is not None else \
+            _check_replay(pN, steps, x0, x_prior, seed, noise, solver_options, precision, target,
+                          max_iter, None)
         rN = measure(pN, target, max_iter, steps, precision, solver_options=solver_options,
-                     linsys=linsys)
+                     linsys=linsys, Y=rpN)
         vN = verdict(rN["instructions"], rN["iterations"], clock, budget, max_iter, cpi, target)
+        vN.passed = vN.passed and rpN.ok
         rep.horizons.append(dict(N=N, a_worst=vN.a_worst, b=vN.b, time_bound=vN.time_bound,
                                  passed=vN.passed, suggested_max_iter=vN.suggested_max_iter,
                                  instructions_max=vN.instructions_max))
     return rep
+
+
+def _check_replay(problem, steps, x0, x_prior, seed, noise, solver_options, precision, target,
+                  max_iter, measurements):
+    """The replay of :func:`check`, recorded with the options :func:`measure` generates."""
+    from . import codegen
+
+    opts = codegen.codegen_defaults(precision or CPI_MODELS[target]["precision"])
+    opts.update(solver_options or {})
+    opts["max_iter"] = int(max_iter)
+    return replay_measurements(problem, steps, x0=x0, x_prior=x_prior, seed=seed, noise=noise,
+                               solver_options=opts, measurements=measurements)
 
 
 def save_json(report, path):

@@ -13,12 +13,61 @@ import sys
 __all__ = ["main"]
 
 
-def _vdp_setup(args):
+def _problem_args(sp, measurements=False):
+    """``--problem FILE.py:FUNC``, ``--x0``, ``--x-prior`` (and ``--measurements``)."""
+    sp.add_argument("--problem", default=None, metavar="FILE.py:FUNC",
+                    help="your own problem: FUNC() returns a Problem or (problem, x0, x_prior); "
+                         "replaces --example (its --Ne/--Nc/--eps/--phi do not apply)")
+    sp.add_argument("--x0", type=float, nargs="+", default=None,
+                    help="true initial state (default: FUNC's x0, else x_prior; examples: theirs)")
+    sp.add_argument("--x-prior", "--prior", dest="x_prior", type=float, nargs="+", default=None,
+                    help="prior of the estimator (default: FUNC's x_prior, else zeros)")
+    if measurements:
+        sp.add_argument("--measurements", default=None, metavar="FILE",
+                        help=".npy or .csv, one row of ny outputs per sample: replay these "
+                             "instead of a recorded closed loop (with --problem or --example)")
+
+
+class _Setup:
+    """Problem, true x0, prior, noise (w, v) and horizon factory of a command's run."""
+
+    def __init__(self, problem, x0, x_prior, w=None, v=None, factory=None, label=""):
+        self.problem, self.x0, self.x_prior, self.w, self.v = problem, x0, x_prior, w, v
+        self.factory = factory or (lambda N: problem.replace(Ne=N, Nc=N))
+        self.label = label
+
+
+def _setup(args, example=None):
+    """The run's problem: ``--problem`` or the example's (``example(args) -> _Setup``)."""
+    import numpy as np
+    from .problem_file import load_problem, state_vector
+
+    if getattr(args, "problem", None):
+        spec = load_problem(args.problem)
+        p = spec.problem
+        nx = p.model.nx
+        prior = state_vector("--x-prior", args.x_prior, nx)
+        prior = (spec.x_prior if spec.x_prior is not None else np.zeros(nx)) if prior is None \
+            else prior
+        x0 = state_vector("--x0", args.x0, nx)
+        x0 = (spec.x0 if spec.x0 is not None else prior.copy()) if x0 is None else x0
+        return _Setup(p, x0, prior, label=f"{args.problem} ({p.model.name})")
+    st = example(args)
+    nx = st.problem.model.nx
+    if args.x0 is not None:
+        st.x0 = state_vector("--x0", args.x0, nx)
+    if args.x_prior is not None:
+        st.x_prior = state_vector("--x-prior", args.x_prior, nx)
+    return st
+
+
+def _vdp(args):
     from . import examples
     from .sim import uniform_noise
 
     p = examples.van_der_pol_problem(eps=args.eps, Ne=args.Ne, Nc=args.Nc, phi=args.phi)
-    return p, uniform_noise(0.0, 0.25), uniform_noise(0.0, 0.025)
+    return _Setup(p, [1.5, -1.0], [0.0, 0.0], uniform_noise(0.0, 0.25), uniform_noise(0.0, 0.025),
+                  label=f"van der Pol, eps={args.eps}")
 
 
 def _common(sp, steps=100):
@@ -28,19 +77,24 @@ def _common(sp, steps=100):
     sp.add_argument("--phi", type=float, default=None, help="phi (default: the paper's for Ne)")
     sp.add_argument("--steps", type=int, default=steps, help=f"samples (default {steps})")
     sp.add_argument("--seed", type=int, default=0)
-    sp.add_argument("--x0", type=float, nargs="+", default=[1.5, -1.0], help="true initial state")
-    sp.add_argument("--prior", type=float, nargs="+", default=[0.0, 0.0], help="prior of x0")
+    _problem_args(sp)
     sp.add_argument("--out", default="out", help="directory for PNG/JSON (default ./out)")
     sp.add_argument("--json", default=None, help="write the JSON report to this file")
+
+
+def _noise_text(st):
+    return "w~U(0,0.25), v~U(0,0.025)" if st.w is not None else "no noise"
 
 
 def _run_demo(args):
     from .validate import validate
 
-    p, w, v = _vdp_setup(args)
-    print(f"van der Pol, eps={args.eps}, Ne={p.Ne}, Nc={p.Nc}, phi={p.phi}, Ts={p.model.Ts}s, "
-          f"{args.steps} samples; x0={args.x0}, prior={args.prior}; w~U(0,0.25), v~U(0,0.025)")
-    rep = validate(p, args.x0, args.prior, steps=args.steps, seed=args.seed, w=w, v=v, progress=True)
+    st = _setup(args, _vdp)
+    p = st.problem
+    print(f"{st.label}, Ne={p.Ne}, Nc={p.Nc}, phi={p.phi}, Ts={p.model.Ts}s, "
+          f"{args.steps} samples; x0={list(st.x0)}, prior={list(st.x_prior)}; {_noise_text(st)}")
+    rep = validate(p, st.x0, st.x_prior, steps=args.steps, seed=args.seed, w=st.w, v=st.v,
+                   progress=True)
     return _validation_report(rep, args, "demo.png")
 
 
@@ -69,24 +123,26 @@ def _add_demo(sub):
     sp.set_defaults(func=_run_demo)
 
 
-def _run_validate(args):
+def _validate_example(args):
     from . import examples
     from .sim import uniform_noise
-    from .validate import validate
 
     if args.example == "vdp":
-        p, w, v = _vdp_setup(args)
-        x0, prior = args.x0, args.prior
-    else:
-        p = examples.cubic_problem(args.constraints, Ne=args.Ne, Nc=args.Nc,
-                                   phi=0.5 if args.phi is None else args.phi)
-        lim = (0.0, 0.01) if args.constraints == "S01" else (0.0, 0.1)
-        sd = 0.02 if args.constraints == "S01" else 0.2
-        w = uniform_noise(*lim)
-        v = lambda rng, n: rng.normal(0.0, sd, n)  # noqa: E731
-        x0, prior = args.x0[:1] if len(args.x0) != 1 else args.x0, args.prior[:1]
-    rep = validate(p, x0, prior, steps=args.steps, seed=args.seed, w=w, v=v,
-                   sqp_iterations=args.sqp_iterations, progress=True)
+        return _vdp(args)
+    p = examples.cubic_problem(args.constraints, Ne=args.Ne, Nc=args.Nc,
+                               phi=0.5 if args.phi is None else args.phi)
+    lim = (0.0, 0.01) if args.constraints == "S01" else (0.0, 0.1)
+    sd = 0.02 if args.constraints == "S01" else 0.2
+    v = lambda rng, n: rng.normal(0.0, sd, n)  # noqa: E731
+    return _Setup(p, [0.5], [0.0], uniform_noise(*lim), v, label=f"cubic {args.constraints}")
+
+
+def _run_validate(args):
+    from .validate import validate
+
+    st = _setup(args, _validate_example)
+    rep = validate(st.problem, st.x0, st.x_prior, steps=args.steps, seed=args.seed, w=st.w,
+                   v=st.v, sqp_iterations=args.sqp_iterations, progress=True)
     return _validation_report(rep, args, "validate.png")
 
 
@@ -121,7 +177,8 @@ def _make_controller(kind, problem, prior, build_dir=None):
     from . import codegen
 
     out = build_dir or tempfile.mkdtemp(prefix="rtmhempc_rt_")
-    gen = codegen.generate(problem, os.path.join(out, "gen"), precision="double", x_prior=prior)
+    gen = codegen.generate(problem, os.path.join(out, "gen"), precision="double", x_prior=prior,
+                           verbose=False)
     return gen.build()
 
 
@@ -129,19 +186,34 @@ def _run_realtime(args):
     import warnings
     from . import realtime
 
-    p, x0, prior, w, v = _example_setup(args.example, args.rate, args.Ne, args.Nc)
-    ctrl = _make_controller(args.controller, p, prior)
-    print(f"{args.example}: {type(ctrl).__name__}, Ne={p.Ne}, Nc={p.Nc}, Ts={p.model.Ts:g} s, "
-          f"{args.rate:g} Hz for {args.duration:g} s, latency {args.latency:g} s, "
+    if args.problem:
+        st = _setup(args)
+        rate = args.rate or 1.0 / st.problem.model.Ts
+        name = st.problem.model.name
+    else:
+        rate = args.rate or 100.0
+
+        def example(a):
+            p, x0, prior, w, v = _example_setup(a.example, rate, a.Ne, a.Nc)
+            return _Setup(p, x0, prior, w, v)
+        st = _setup(args, example)
+        name = args.example
+    p = st.problem
+    duration = args.duration if args.steps is None else args.steps / rate
+    if args.noise and st.w is None:
+        raise ValueError("--noise: a --problem file has no noise model (the examples' only)")
+    ctrl = _make_controller(args.controller, p, st.x_prior)
+    print(f"{name}: {type(ctrl).__name__}, Ne={p.Ne}, Nc={p.Nc}, Ts={p.model.Ts:g} s, "
+          f"{rate:g} Hz for {duration:g} s, latency {args.latency:g} s, "
           f"overrun policy {args.overrun}")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = realtime.run(ctrl, x0=x0, rate=args.rate, duration=args.duration, latency=args.latency,
-                           overrun=args.overrun, w=w if args.noise else None,
-                           v=v if args.noise else None, seed=args.seed, live=args.live,
+        res = realtime.run(ctrl, x0=st.x0, rate=rate, duration=duration, latency=args.latency,
+                           overrun=args.overrun, w=st.w if args.noise else None,
+                           v=st.v if args.noise else None, seed=args.seed, live=args.live,
                            pause_gc=not args.keep_gc)
     os.makedirs(args.out, exist_ok=True)
-    png = res.plot(os.path.join(args.out, f"realtime_{args.example}_{args.controller}.png"))
+    png = res.plot(os.path.join(args.out, f"realtime_{name}_{args.controller}.png"))
     return _report(res.table(), [png], args, res.save_json)
 
 
@@ -149,9 +221,13 @@ def _add_realtime(sub):
     sp = sub.add_parser("realtime", help="fixed-rate controller against a wall-clock plant: "
                                          "compute time, jitter, deadline misses")
     sp.add_argument("--example", choices=["vdp", "cubic"], default="vdp")
-    sp.add_argument("--rate", type=float, default=100.0,
-                    help="controller rate in Hz; the example is sampled at 1/rate (default 100)")
+    sp.add_argument("--rate", type=float, default=None,
+                    help="controller rate in Hz; an example is sampled at 1/rate (default 100; "
+                         "--problem: 1/Ts of its model)")
     sp.add_argument("--duration", type=float, default=5.0, help="seconds (default 5)")
+    sp.add_argument("--steps", type=int, default=None,
+                    help="ticks instead of --duration (duration = steps / rate)")
+    _problem_args(sp)
     sp.add_argument("--latency", type=float, default=0.0,
                     help="fixed actuation latency in s (0: apply when computed, deadline = period)")
     sp.add_argument("--overrun", choices=["hold", "plan"], default="hold",
@@ -215,22 +291,60 @@ def _add_codegen(sub):
     sp.add_argument("--steps", type=int, default=120, help="closed-loop steps (default 120)")
     sp.add_argument("--nlp-steps", type=int, default=0,
                     help="host: also time this many NLPController steps (default 0)")
+    sp.add_argument("--flash", type=int, default=None, metavar="BYTES",
+                    help="flash budget: warn (before compiling) when the estimate exceeds it")
+    sp.add_argument("--ram", type=int, default=None, metavar="BYTES",
+                    help="RAM budget (.data + .bss): warn when the estimate exceeds it")
+    _problem_args(sp, measurements=True)
     _solver_variant_args(sp)
 
     def _run(args):
-        from .codegen_report import run_codegen
-        return run_codegen(args)
+        from .codegen_report import example_problem, run_codegen
+
+        st = _setup(args, lambda a: _Setup(*example_problem(a.example, a.Ne, a.Nc)))
+        return run_codegen(args, st.problem, st.x0, st.x_prior)
 
     sp.set_defaults(func=_run)
+
+
+def _design_problem(args):
+    """Theorem 1's N_c for both controllers on a ``--problem`` (from its x0; no N_e design,
+    that formula is example 1's)."""
+    from dataclasses import asdict
+    from . import design
+
+    st = _setup(args)
+    p = st.problem
+    if not design._sigma(p, st.x0) > 0:
+        raise ValueError("design --problem needs an initial state away from x_ref: --x0 or a "
+                         "FUNC returning (problem, x0, x_prior)")
+    Ne = p.Ne if args.Ne is None else args.Ne
+    make = lambda Nc, **kw: p.replace(Nc=Nc, Ne=Ne, **kw)  # noqa: E731
+    res = {"example": p.model.name, "constraints": None, "control": {}, "estimation": {},
+           "problem": args.problem}
+    for name in design.CONTROLLERS:
+        cd = design.control_horizon(make, st.x0, st.x_prior, name, N_max=args.N_max,
+                                    steps=args.steps, seed=args.seed, delta=args.delta,
+                                    delta_w=args.delta_w, Qwc=args.qwc, w_max=args.w_max)
+        res["control"][name] = asdict(cd)
+    res["plots"] = design.plot(res, args.out)
+    return res
 
 
 def _run_design(args):
     from . import design
 
-    res = design.design_example(args.example, args.constraints, N_max=args.N_max, steps=args.steps,
-                                est_steps=args.est_steps, Ne=args.Ne, Nc=args.Nc, seed=args.seed,
-                                delta=args.delta, delta_w=args.delta_w, Qwc=args.qwc,
-                                w_max=args.w_max, out=args.out)
+    if args.problem:
+        res = _design_problem(args)
+    else:
+        if args.x0 is not None or args.x_prior is not None:
+            raise ValueError("--x0/--x-prior apply to --problem; the examples' design searches "
+                             "its own initial states")
+        res = design.design_example(args.example, args.constraints, N_max=args.N_max,
+                                    steps=args.steps, est_steps=args.est_steps, Ne=args.Ne,
+                                    Nc=args.Nc, seed=args.seed, delta=args.delta,
+                                    delta_w=args.delta_w, Qwc=args.qwc, w_max=args.w_max,
+                                    out=args.out)
     return _report(design.table(res), res.get("plots", []), args,
                    lambda path: design.save_json(res, path))
 
@@ -251,26 +365,41 @@ def _add_design(sub):
     sp.add_argument("--qwc", type=float, default=None, help="Qwc for computing Delta^w_c")
     sp.add_argument("--w-max", dest="w_max", type=float, default=None, help="|w| bound for Delta^w_c")
     sp.add_argument("--seed", type=int, default=0)
+    _problem_args(sp)
     sp.add_argument("--out", default="out", help="directory for the PNGs (default ./out)")
     sp.add_argument("--json", default=None, help="write the numbers to this JSON file")
     sp.set_defaults(func=_run_design)
 
 
-def _run_budget(args):
-    from . import budget, examples
+def _budget_example(args):
+    """The examples' replay: van der Pol from (1.5, -1), the cubic system from 0.5, with noise."""
+    from . import examples
+    from .sim import uniform_noise
 
     if args.example == "vdp":
-        fac = lambda N: examples.van_der_pol_problem(Ne=N, Nc=N)  # noqa: E731
-        p = examples.van_der_pol_problem(Ne=args.Ne, Nc=args.Nc)
-    else:
-        fac = lambda N: examples.cubic_problem("S01", Ne=N, Nc=N)  # noqa: E731
-        p = examples.cubic_problem("S01", Ne=args.Ne, Nc=args.Nc)
+        return _Setup(examples.van_der_pol_problem(Ne=args.Ne, Nc=args.Nc), [1.5, -1.0],
+                      [0.0, 0.0], uniform_noise(0.0, 0.25), uniform_noise(0.0, 0.025),
+                      factory=lambda N: examples.van_der_pol_problem(Ne=N, Nc=N))
+    return _Setup(examples.cubic_problem("S01", Ne=args.Ne, Nc=args.Nc), [0.5], [0.0],
+                  uniform_noise(0.0, 0.01), lambda rng, n: rng.normal(0.0, 0.02, n),
+                  factory=lambda N: examples.cubic_problem("S01", Ne=N, Nc=N))
+
+
+def _run_budget(args):
+    import numpy as np
+    from . import budget
+
+    st = _setup(args, _budget_example)
+    p = st.problem
     bud = p.model.Ts if args.budget is None else args.budget
     rep = budget.check(p, args.target, clock=args.clock, budget=bud, max_iter=args.max_iter,
                        steps=args.steps, precision=args.precision, build_dir=args.build_dir,
-                       horizons=args.horizons or (), problem_factory=fac,
+                       horizons=args.horizons or (), problem_factory=st.factory,
                        cpi=tuple(args.cpi) if args.cpi else None, linsys=args.linsys,
-                       solver_options={"unconstrained_first": not args.osqp_every_step})
+                       solver_options={"unconstrained_first": not args.osqp_every_step},
+                       x0=np.asarray(st.x0, float), x_prior=np.asarray(st.x_prior, float),
+                       noise=(st.w, st.v) if st.w is not None else None,
+                       measurements=args.measurements)
     print(rep.table())
     if args.json:
         budget.save_json(rep, args.json)
@@ -286,7 +415,7 @@ def _add_budget(sub):
     sp.add_argument("--clock", type=float, default=None,
                     help="core clock in Hz (default 3e9 host, 168e6 cortex-m4)")
     sp.add_argument("--budget", type=float, default=None,
-                    help="seconds per step (default: the example's Ts)")
+                    help="seconds per step (default: the model's Ts)")
     sp.add_argument("--max-iter", type=int, default=500, help="OSQP iteration cap (default 500)")
     sp.add_argument("--cpi", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                     help="cycles per instruction, optimistic and worst (verdict uses HI)")
@@ -299,6 +428,7 @@ def _add_budget(sub):
                     help="also measure Ne=Nc=N for these N and say which fit")
     sp.add_argument("--build-dir", default=None)
     sp.add_argument("--json", default=None)
+    _problem_args(sp, measurements=True)
     _solver_variant_args(sp)
     sp.set_defaults(func=_run_budget)
 

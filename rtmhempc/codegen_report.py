@@ -86,43 +86,96 @@ def _stats(t):
                 n=int(len(t)))
 
 
-def run_codegen(args):
-    """The ``rtmhempc codegen`` command (see ``cli._add_codegen``)."""
+def measurement_run(problem, cctrl, replay):
+    """Python reference and C on recorded measurements: report entries (gap, C step times)."""
+    cctrl.reset(replay.x_prior, np.zeros(problem.model.nu))
+    Uc, tc = [], []
+    for y in replay.y:
+        t0 = time.perf_counter()
+        Uc.append(cctrl.step(y))
+        tc.append(time.perf_counter() - t0)
+    return dict(c_step_s=_stats(np.array(tc)),
+                max_abs_u_diff=float(np.max(np.abs(np.array(Uc) - replay.u))))
+
+
+def _replay_summary(replay):
+    for w in replay.warnings:
+        print(f"warning: {w}")
+    return dict(replay_ok=replay.ok, replay_left_bounds=replay.left_bounds,
+                replay_diverged=replay.diverged, replay_warnings=list(replay.warnings))
+
+
+def run_codegen(args, p=None, x0=None, x_prior=None):
+    """The ``rtmhempc codegen`` command (see ``cli._add_codegen``).
+
+    ``p, x0, x_prior``: the problem to generate (default: ``--example``'s).
+    """
+    import warnings
+
     from . import codegen
     from . import codegen_target as ct
 
-    p, x0, x_prior = example_problem(args.example, args.Ne, args.Nc)
+    if p is None:
+        p, x0, x_prior = example_problem(args.example, args.Ne, args.Nc)
+    meas = getattr(args, "measurements", None)
+    name = getattr(args, "problem", None) or args.example
     out = Path(args.out)
-    prefix = f"{args.example}_"
-    gen = codegen.generate(p, out / "gen", precision=args.precision, prefix=prefix,
-                           x_prior=x_prior, target=args.target, linsys=args.linsys,
-                           solver_options={"unconstrained_first": not args.osqp_every_step})
+    prefix = f"{p.model.name}_" if getattr(args, "problem", None) else f"{args.example}_"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", codegen.MemoryBudgetWarning)
+        gen = codegen.generate(p, out / "gen", precision=args.precision, prefix=prefix,
+                               x_prior=x_prior, target=args.target, linsys=args.linsys,
+                               solver_options={"unconstrained_first": not args.osqp_every_step},
+                               flash=getattr(args, "flash", None), ram=getattr(args, "ram", None))
+    over = [str(w.message) for w in caught if issubclass(w.category, codegen.MemoryBudgetWarning)]
+    for w in caught:
+        if not issubclass(w.category, codegen.MemoryBudgetWarning):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     ref_opts = dict(gen.solver_options)        # the Python (double) reference uses the same
-    report = dict(example=args.example, precision=args.precision, target=args.target,
+    report = dict(example=name, precision=args.precision, target=args.target,
                   Ne=p.Ne, Nc=p.Nc, dims=gen.dims, prefix=prefix, out=str(gen.out_dir),
                   soften=gen.soften, linsys=gen.linsys,
                   solver_options={k: gen.solver_options[k] for k in sorted(gen.solver_options)})
     print(f"generated {gen.out_dir} ({args.precision}, prefix {prefix}, nz={gen.dims['nz']}, "
           f"m={gen.dims['m']})")
+    if gen.sizes is not None:
+        report["size_estimate"] = gen.sizes.to_dict()
+    for msg in over:
+        print(f"warning: {msg}")
+    report["over_budget"] = over
+    replay = None
+    if meas is not None:
+        replay = ct.reference_on_measurements(p, meas, x_prior, solver_options=ref_opts,
+                                              warn=False)
+        report.update(measurements=str(meas), steps=replay.steps, **_replay_summary(replay))
     if args.target == "host":
         c = gen.build(out / "build")
         print(f"built {c.lib_path}")
-        t = timing(p, c, x0, x_prior, args.steps, gen.solver_options, args.nlp_steps)
-        report.update(steps=args.steps, **t)
-        print(f"max |u_C - u_Python| over {args.steps} steps: {t['max_abs_u_diff']:.3g}")
-        line = f"per-step median: C {t['c_step_s']['median'] * 1e3:.3f} ms, " \
-               f"Python LTV-QP {t['python_ltv_step_s']['median'] * 1e3:.3f} ms"
-        if "nlp_step_s" in t:
-            line += f", NLP {t['nlp_step_s']['median'] * 1e3:.3f} ms"
-        print(line)
+        if replay is not None:
+            t = measurement_run(p, c, replay)
+            report.update(**t)
+            print(f"max |u_C - u_Python| over the {replay.steps} measurements: "
+                  f"{t['max_abs_u_diff']:.3g}; C step median {t['c_step_s']['median'] * 1e3:.3f} ms")
+        else:
+            t = timing(p, c, x0, x_prior, args.steps, gen.solver_options, args.nlp_steps)
+            report.update(steps=args.steps, **t)
+            print(f"max |u_C - u_Python| over {args.steps} steps: {t['max_abs_u_diff']:.3g}")
+            line = f"per-step median: C {t['c_step_s']['median'] * 1e3:.3f} ms, " \
+                   f"Python LTV-QP {t['python_ltv_step_s']['median'] * 1e3:.3f} ms"
+            if "nlp_step_s" in t:
+                line += f", NLP {t['nlp_step_s']['median'] * 1e3:.3f} ms"
+            print(line)
     else:
-        cl = ct.record_closed_loop(p, x0, x_prior, args.steps, solver_options=ref_opts)
-        res = ct.build_cortex_m4(gen, out / "m4", cl.y)
+        if replay is None:
+            replay = ct.record_closed_loop(p, x0, x_prior, args.steps, solver_options=ref_opts,
+                                           warn=False)
+            report.update(**_replay_summary(replay))
+        res = ct.build_cortex_m4(gen, out / "m4", replay)
         print(f"firmware {res.elf}: flash {res.flash_bytes} B, .data {res.data_bytes} B, "
               f".bss {res.bss_bytes} B")
         if args.qemu:
-            ct.run_cortex_m4(res, p.model.nu, args.precision)
-            rep = res.report(cl.u)
+            ct.run_cortex_m4(res)
+            rep = res.report(replay.u)
             print(f"QEMU: {rep['steps']} steps, max |u_M4 - u_Python(double)| "
                   f"{rep['max_abs_u_diff']:.3g}, stack {res.stack_bytes} B, RAM {res.ram_bytes} B, "
                   f"instructions/step max {rep['instructions_per_step_max']} "
@@ -130,6 +183,7 @@ def run_codegen(args):
         else:
             rep = res.report()
         report.update(rep)
+        report["sections"] = {k: v for k, v in res.sections.items() if not k.startswith(".debug")}
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=1, sort_keys=True) + "\n")
         print(f"json: {args.json}")

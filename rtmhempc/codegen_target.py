@@ -6,6 +6,13 @@ the instructions retired per step, and ends with the stack high-water mark;
 ``run_cortex_m4`` parses that and compares the inputs with a reference.
 Reuses ``codegen/targets/cortex-m4`` (startup, linker script, semihosting,
 ``rt_insn_counter`` under ``-icount shift=6``, stack painting).
+
+Public API (docs/codegen.md): :func:`record_closed_loop` (a Python closed
+loop to replay, checked against the state bounds) or
+:func:`reference_on_measurements` (the user's own measurements), both
+giving a :class:`Replay`; :func:`build_cortex_m4` / :func:`run_cortex_m4`
+(or :func:`replay_cortex_m4`, both in one call) giving an :class:`M4Result`;
+:func:`load_measurements` reads a ``.npy``/``.csv`` file.
 """
 from __future__ import annotations
 
@@ -13,6 +20,7 @@ from __future__ import annotations
 import shutil
 import struct
 import subprocess
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,8 +29,13 @@ import numpy as np
 from .codegen import CODEGEN_DIR, PROJECT_CFLAGS, _carray, _fmt
 from .codegen_binding import BuildError, compile_objects, run
 
-__all__ = ["TARGET_DIR", "M4_ARCH", "build_cortex_m4", "run_cortex_m4", "M4Result",
-           "require_arm_toolchain"]
+__all__ = ["TARGET_DIR", "M4_ARCH", "build_cortex_m4", "run_cortex_m4", "replay_cortex_m4",
+           "M4Result", "Replay", "record_closed_loop", "reference_on_measurements",
+           "load_measurements", "trajectory_faults", "require_arm_toolchain"]
+
+#: a replayed trajectory "diverges" when some |x_i| exceeds this factor times
+#: max(1, |x0|, |x_ref|, |x_prior|) (or is not finite)
+DIVERGENCE_FACTOR = 10.0
 
 TARGET_DIR = CODEGEN_DIR / "targets" / "cortex-m4"
 M4_ARCH = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
@@ -45,7 +58,22 @@ def require_arm_toolchain():
 
 @dataclass
 class M4Result:
-    """Sizes and the replay run of one firmware."""
+    """Sizes and the replay run of one firmware.
+
+    Attributes
+    ----------
+    elf : Path
+    flash_bytes, data_bytes, bss_bytes : int
+        From ``arm-none-eabi-size -A`` (flash = code, rodata and the .data image).
+    stack_bytes : int
+        Worst stack measured by stack painting (after :func:`run_cortex_m4`).
+    u, status, instructions : ndarray or None
+        Per replayed step: input (steps, nu), C status, instructions retired.
+    sections : dict
+        Every section's size.
+    nu : int
+    precision : str
+    """
 
     elf: Path
     flash_bytes: int
@@ -56,6 +84,8 @@ class M4Result:
     status: np.ndarray = None
     instructions: np.ndarray = None
     sections: dict = field(default_factory=dict)
+    nu: int = 0
+    precision: str = ""
 
     @property
     def ram_bytes(self):
@@ -93,8 +123,37 @@ def _write_replay(gen, path, Y, x_prior):
 
 
 def build_cortex_m4(gen, build_dir, Y, x_prior=None, opt="-O2", jobs=2):
-    """Cross-compile the replay firmware of ``gen`` for measurements ``Y`` (steps x ny)."""
+    """Cross-compile the replay firmware of ``gen`` for measurements ``Y``.
+
+    Parameters
+    ----------
+    gen : GeneratedCode
+    build_dir : str or Path
+        Objects, ELF and map file go here.
+    Y : array_like (steps, ny) or Replay
+        Measurements embedded in the firmware as a const array (NaN = missing).
+    x_prior : array_like (nx,), optional
+        Prior passed to ``init`` (default: ``Y.x_prior`` of a Replay, else ``gen.x_prior``).
+    opt : str
+        Optimisation flag of arm-none-eabi-gcc.
+    jobs : int
+        Parallel compiles.
+
+    Returns
+    -------
+    M4Result
+        Sizes of the ELF; run it with :func:`run_cortex_m4`.
+    """
     require_arm_toolchain()
+    if isinstance(Y, Replay):
+        x_prior = Y.x_prior if x_prior is None else x_prior
+        Y = Y.y
+    Y = np.asarray(Y, float)
+    if Y.ndim == 1 and gen.dims["ny"] == 1:
+        Y = Y[:, None]
+    if Y.ndim != 2 or Y.shape[1] != gen.dims["ny"] or len(Y) == 0:
+        raise ValueError(f"Y must be (steps, ny={gen.dims['ny']}) with steps >= 1, "
+                         f"got shape {Y.shape}")
     build_dir = Path(build_dir)
     build_dir.mkdir(parents=True, exist_ok=True)
     x_prior = gen.x_prior if x_prior is None else x_prior
@@ -116,7 +175,9 @@ def build_cortex_m4(gen, build_dir, Y, x_prior=None, opt="-O2", jobs=2):
     run(["arm-none-eabi-gcc", *M4_ARCH, "--specs=rdimon.specs", "-nostartfiles",
          "-T", TARGET_DIR / "mps2_an386.ld", "-Wl,--gc-sections",
          f"-Wl,-Map={build_dir / (gen.prefix + 'replay.map')}", *objs, "-lm", "-o", elf])
-    return sizes(elf)
+    res = sizes(elf)
+    res.nu, res.precision = gen.dims["nu"], gen.precision
+    return res
 
 
 def sizes(elf):
@@ -131,9 +192,29 @@ def sizes(elf):
     return M4Result(Path(elf), flash, sec.get(".data", 0), sec.get(".bss", 0), sections=sec)
 
 
-def run_cortex_m4(res, nu, precision, timeout=300):
-    """Run the replay firmware under QEMU; fills ``res.u``, ``instructions``, ``stack_bytes``."""
+def run_cortex_m4(res, nu=None, precision=None, timeout=300):
+    """Run the replay firmware under QEMU (``mps2-an386``, ``-icount shift=6``).
+
+    Parameters
+    ----------
+    res : M4Result
+        From :func:`build_cortex_m4`; filled in place.
+    nu, precision : optional
+        Default: those ``res`` was built for.
+    timeout : float
+        Seconds before QEMU is stopped.
+
+    Returns
+    -------
+    M4Result
+        ``res`` with ``u``, ``status``, ``instructions`` and ``stack_bytes``.
+    """
     require_arm_toolchain()
+    nu = res.nu if nu is None else nu
+    precision = res.precision if precision is None else precision
+    if not nu or precision not in ("double", "float"):
+        raise ValueError("run_cortex_m4 needs nu and precision (give them, or build with "
+                         "build_cortex_m4)")
     log = Path(str(res.elf) + ".out")
     if log.exists():
         log.unlink()
@@ -176,15 +257,255 @@ def run_cortex_m4(res, nu, precision, timeout=300):
     return res
 
 
-def record_closed_loop(problem, x0, x_prior, steps, solver_options=None, seed=0, noise=None):
-    """Python SimultaneousController closed loop: (Y, U) to replay and compare with."""
+def replay_cortex_m4(gen, replay, build_dir, timeout=300):
+    """Build the firmware for ``replay`` and run it under QEMU.
+
+    Parameters
+    ----------
+    gen : GeneratedCode
+    replay : Replay or array_like (steps, ny)
+        Measurements (a :class:`Replay` also gives the prior and the Python inputs).
+    build_dir : str or Path
+    timeout : float
+
+    Returns
+    -------
+    M4Result
+        ``report(replay.u)`` gives the gap to the Python reference.
+    """
+    res = build_cortex_m4(gen, build_dir, replay)
+    return run_cortex_m4(res, timeout=timeout)
+
+
+@dataclass
+class Replay:
+    """Measurements to replay on generated code, with the Python reference inputs.
+
+    Attributes
+    ----------
+    y : ndarray (steps, ny)
+        Measurements, one row per sample.
+    u : ndarray (steps, nu)
+        Inputs of the Python ``SimultaneousController`` on ``y``.
+    x_prior : ndarray (nx,)
+        Prior the controllers start from.
+    x : ndarray (steps + 1, nx) or None
+        True states of a recorded closed loop (None for the user's measurements).
+    x_hat : ndarray (steps, nx)
+        Python estimates.
+    x0 : ndarray (nx,) or None
+        True initial state of a recorded closed loop.
+    left_bounds, diverged : bool
+        The states (or, for measurements, the estimates) left the state bounds / grew
+        beyond ``DIVERGENCE_FACTOR`` x their scale or became non-finite.
+    warnings : list of str
+        What was found (also issued as ``RuntimeWarning``).
+    """
+
+    y: np.ndarray
+    u: np.ndarray
+    x_prior: np.ndarray
+    x: np.ndarray = None
+    x_hat: np.ndarray = None
+    x0: np.ndarray = None
+    left_bounds: bool = False
+    diverged: bool = False
+    warnings: list = field(default_factory=list)
+
+    @property
+    def steps(self):
+        return len(self.y)
+
+    @property
+    def ok(self):
+        """Neither left the state bounds nor diverged."""
+        return not (self.left_bounds or self.diverged)
+
+
+def trajectory_faults(problem, X, scale_from=(), what="state"):
+    """Check a trajectory against the state bounds and for divergence.
+
+    Parameters
+    ----------
+    problem : Problem
+    X : array_like (n, nx)
+    scale_from : sequence of array_like
+        Vectors (x0, prior) whose size sets the divergence scale with ``x_ref``.
+    what : str
+        Name used in the messages ("state", "estimate").
+
+    Returns
+    -------
+    left_bounds : bool
+    diverged : bool
+    messages : list of str
+    """
+    X = np.atleast_2d(np.asarray(X, float))
+    msgs, left, div = [], False, False
+    bad = ~np.all(np.isfinite(X), axis=1)
+    if bad.any():
+        div = True
+        msgs.append(f"the replayed {what} is not finite from sample {int(np.argmax(bad))} on")
+    Xf = X[~bad]
+    xb = problem.x_bounds
+    if xb is not None and len(Xf):
+        tol = 1e-6 * (1.0 + np.where(np.isfinite(xb.lower), np.abs(xb.lower), 0.0))
+        over = np.maximum(xb.lower - tol - Xf, Xf - xb.upper - tol)
+        if np.any(over > 0):
+            left = True
+            k, i = np.unravel_index(int(np.argmax(over)), over.shape)
+            first = int(np.argmax(np.any(over > 0, axis=1)))
+            msgs.append(f"the replayed {what} leaves the state bounds (first at sample {first}; "
+                        f"worst x[{i}] = {Xf[k, i]:.4g} at sample {k}, bounds "
+                        f"[{xb.lower[i]:.4g}, {xb.upper[i]:.4g}])")
+    ref = [np.abs(np.asarray(v, float)).max(initial=0.0) for v in (problem.x_ref, *scale_from)
+           if v is not None]
+    lim = DIVERGENCE_FACTOR * max([1.0] + ref)
+    if len(Xf) and np.abs(Xf).max() > lim:
+        div = True
+        msgs.append(f"the replayed {what} diverges: max |x| = {np.abs(Xf).max():.4g} > {lim:.4g} "
+                    f"({DIVERGENCE_FACTOR:g} x max(1, |x0|, |x_prior|, |x_ref|))")
+    return left, div, msgs
+
+
+def _finish(rep, problem, X, scale_from, what, warn):
+    rep.left_bounds, rep.diverged, rep.warnings = trajectory_faults(problem, X, scale_from, what)
+    if warn:
+        for m in rep.warnings:
+            warnings.warn(m + ": results of this replay do not describe the controller in "
+                          "operation (choose x0/x_prior/noise or measurements it regulates)",
+                          RuntimeWarning, stacklevel=3)
+    return rep
+
+
+def _reference(problem, x_prior, solver_options, solver):
     from .controllers import SimultaneousController
+
+    nx = problem.model.nx
+    x_prior = np.zeros(nx) if x_prior is None else _vec("x_prior", x_prior, nx)
+    return SimultaneousController(problem, x_prior, solver=solver,
+                                  solver_options=solver_options), x_prior
+
+
+def _vec(name, v, n):
+    a = np.asarray(v, float).ravel()
+    if a.shape != (n,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be {n} finite numbers, got {v!r}")
+    return a
+
+
+def record_closed_loop(problem, x0=None, x_prior=None, steps=60, solver_options=None, seed=0,
+                       noise=None, solver="osqp", warn=True):
+    """A Python ``SimultaneousController`` closed loop whose measurements are replayed.
+
+    Parameters
+    ----------
+    problem : Problem
+    x0 : array_like (nx,), optional
+        True initial state (default: ``x_prior``).
+    x_prior : array_like (nx,), optional
+        Prior of the controller (default zeros).
+    steps : int
+    solver_options : dict, optional
+        Settings of the reference solver (use the generated code's ``solver_options``).
+    seed : int
+        Seed of the noise.
+    noise : (w, v), optional
+        Process and output noise generators ``(rng, n) -> ndarray`` (default none).
+    solver : str
+        Reference QP solver (``"osqp"``: what the generated C runs).
+    warn : bool
+        Issue a ``RuntimeWarning`` when the loop leaves the state bounds or diverges.
+
+    Returns
+    -------
+    Replay
+    """
     from .sim import closed_loop
 
-    ctrl = SimultaneousController(problem, x_prior, solver="osqp", solver_options=solver_options)
+    if isinstance(steps, bool) or int(steps) != steps or steps < 1:
+        raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
+    ctrl, x_prior = _reference(problem, x_prior, solver_options, solver)
+    x0 = x_prior.copy() if x0 is None else _vec("x0", x0, problem.model.nx)
     w, v = noise if noise is not None else (None, None)
-    cl = closed_loop(ctrl, x0, steps, w=w, v=v, seed=seed)
-    return cl
+    cl = closed_loop(ctrl, x0, int(steps), w=w, v=v, seed=seed)
+    rep = Replay(cl.y, cl.u, x_prior, x=cl.x, x_hat=cl.x_hat, x0=x0)
+    return _finish(rep, problem, cl.x, (x0, x_prior), "state", warn)
 
 
+def reference_on_measurements(problem, measurements, x_prior=None, solver_options=None,
+                              solver="osqp", warn=True):
+    """The Python ``SimultaneousController`` on recorded measurements (no plant).
 
+    Parameters
+    ----------
+    problem : Problem
+    measurements : array_like (steps, ny) or str/Path
+        One row per sample (a ``.npy``/``.csv`` file is read with :func:`load_measurements`).
+    x_prior : array_like (nx,), optional
+        Default zeros.
+    solver_options, solver, warn
+        As :func:`record_closed_loop` (the estimates are checked).
+
+    Returns
+    -------
+    Replay
+        ``x`` is None; ``u`` and ``x_hat`` are the controller's.
+    """
+    if isinstance(measurements, (str, Path)):
+        Y = load_measurements(measurements, problem.model.ny)
+    else:
+        Y = _as_rows(measurements, problem.model.ny, "measurements")
+    ctrl, x_prior = _reference(problem, x_prior, solver_options, solver)
+    U, XH = [], []
+    for y in Y:
+        U.append(np.asarray(ctrl.step(y), float))
+        XH.append(np.asarray(ctrl.x_hat, float))
+    rep = Replay(Y, np.array(U), x_prior, x_hat=np.array(XH))
+    return _finish(rep, problem, rep.x_hat, (x_prior,), "estimate", warn)
+
+
+def _as_rows(Y, ny, name):
+    Y = np.asarray(Y, float)
+    if Y.ndim == 1 and ny == 1:
+        Y = Y[:, None]
+    if Y.ndim != 2 or Y.shape[1] != ny or len(Y) == 0:
+        raise ValueError(f"{name} must hold one row of ny={ny} values per sample, got shape "
+                         f"{Y.shape}")
+    return Y
+
+
+def load_measurements(path, ny):
+    """Read measurements, one row per sample, from a ``.npy`` or ``.csv`` file.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.npy`` (array (steps, ny), or (steps,) when ny = 1) or ``.csv`` (comma separated,
+        ``#`` comments; a header line of names is skipped; ``nan`` marks a missing value).
+    ny : int
+        Outputs of the model.
+
+    Returns
+    -------
+    ndarray (steps, ny)
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"measurements file {str(path)!r} does not exist")
+    if path.suffix == ".npy":
+        Y = np.load(path, allow_pickle=False)
+    elif path.suffix in (".csv", ".txt"):
+        lines = [ln for ln in path.read_text().splitlines() if ln.strip() and
+                 not ln.lstrip().startswith("#")]
+        try:
+            float(lines[0].split(",")[0])
+        except (ValueError, IndexError):
+            lines = lines[1:]                                   # header of names
+        try:
+            Y = np.array([[float(c) for c in ln.split(",")] for ln in lines], float)
+        except ValueError as exc:
+            raise ValueError(f"measurements file {str(path)!r}: {exc}") from None
+    else:
+        raise ValueError(f"measurements file must be .npy or .csv, got {str(path)!r}")
+    return _as_rows(Y, ny, f"measurements in {str(path)!r}")

@@ -48,10 +48,17 @@ def vdp():
     return rm.examples.van_der_pol_problem(Ne=10, Nc=10)
 
 
+#: the example's replay: from x0 = (1.5, -1) u hits its bound and the rate limit
+VDP_REPLAY = dict(x0=[1.5, -1.0], x_prior=[0.0, 0.0],
+                  noise=(rm.sim.uniform_noise(0.0, 0.25), rm.sim.uniform_noise(0.0, 0.025)))
+
+
 def test_host_counts_deterministic_and_within_budget(vdp, tmp_path):
-    Y, xp = budget.replay_measurements(vdp, steps=25)
-    r1 = budget.measure(vdp, "host", max_iter=500, Y=Y, x_prior=xp, build_dir=tmp_path / "a")
-    r2 = budget.measure(vdp, "host", max_iter=500, Y=Y, x_prior=xp, build_dir=tmp_path / "b")
+    rp = budget.replay_measurements(vdp, steps=25, **VDP_REPLAY)
+    assert rp.ok and rp.y.shape == (25, 1) and rp.u.shape == (25, 1) and not rp.warnings
+    r1 = budget.measure(vdp, "host", max_iter=500, Y=rp.y, x_prior=rp.x_prior,
+                        build_dir=tmp_path / "a")
+    r2 = budget.measure(vdp, "host", max_iter=500, Y=rp, build_dir=tmp_path / "b")
     np.testing.assert_array_equal(r1["instructions"], r2["instructions"])
     np.testing.assert_array_equal(r1["iterations"], r2["iterations"])
     assert len(r1["instructions"]) == 25
@@ -67,7 +74,7 @@ def test_host_counts_deterministic_and_within_budget(vdp, tmp_path):
 def test_cortex_m4_counts_against_168mhz_budget(vdp, tmp_path):
     # stated budget: Ts = 0.1 s on a 168 MHz Cortex-M4F at CPI 1.5 -> 11.2e6 instructions
     rep = budget.check(vdp, "cortex-m4", clock=168e6, budget=0.1, max_iter=200, steps=40,
-                       build_dir=tmp_path)
+                       build_dir=tmp_path, **VDP_REPLAY)
     assert rep.precision == "float"
     assert rep.instructions_max <= 11.2e6
     assert rep.passed and rep.suggested_max_iter >= 200

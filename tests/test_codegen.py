@@ -218,6 +218,11 @@ def test_m4_float_fits_budget(m4_vdp_float):
     assert res.flash_bytes <= 72 * 1024, res.sections
     assert res.ram_bytes <= 64 * 1024, (res.data_bytes, res.bss_bytes, res.stack_bytes)
     assert 0 < res.stack_bytes < 8192
+    # the size estimate printed before compiling, against arm-none-eabi-size of this firmware
+    # (measured -0.7 % flash, +0.1 % RAM; docs/codegen.md)
+    est = g.sizes
+    assert abs(est.flash_bytes - res.flash_bytes) < 0.05 * res.flash_bytes, (est, res.sections)
+    assert abs(est.ram_bytes - (res.data_bytes + res.bss_bytes)) < 0.02 * res.ram_bytes
     for o in sorted((g.out_dir.parent / "m4" / "obj").glob("*.o")):
         und = set(run(["arm-none-eabi-nm", "-u", o]).split())
         assert not (und & ALLOCATORS), o.name
