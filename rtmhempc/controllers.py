@@ -6,6 +6,8 @@ an MPC (phi = 0) started at the MHE's estimate, through the same machinery.
 """
 from __future__ import annotations
 
+import functools
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -14,6 +16,7 @@ import numpy as np
 from .condense import INF
 from .qp import make_backend
 from .reference import Reference
+from .sanity import check_start, describe_nonfinite
 from .worstcase import make_condenser
 
 __all__ = ["StepInfo", "SimultaneousController", "IndependentController", "check_measurement",
@@ -149,6 +152,11 @@ class _Window:
         u_prev = np.zeros(self.nu) if u_prev is None else _vector_arg("u_prev", u_prev, self.nu)
         if not np.all(np.isfinite(u_prev)):
             raise ValueError("u_prev must be finite")
+        ub = self.problem.u_bounds
+        if ub is not None and not ub.contains(u_prev):
+            raise ValueError(f"u_prev {u_prev.tolist()} (default: zeros) lies outside u_bounds {ub}: "
+                             "no input the controller may apply; pass the input applied before the "
+                             "start, inside U")
         self.x_prior0, self.u_prev0 = x_prior.copy(), u_prev.copy()   # what reset() returns to
         self.k = 0
         self.Y, self.mask, self.U = [], [], []
@@ -188,12 +196,48 @@ def _finite_qp(qp):
     return bool((np.maximum(qp.l, -INF) <= np.minimum(qp.u, INF)).all())
 
 
+#: smallest eigenvalue / largest of the condensed Hessian (free variables) that is accepted
+DEFINITE_TOL = 1e-13
+
+
+def _hard_part(qp, cond):
+    """The plain condensed QP inside a worst-case one (its dual variables have no Hessian)."""
+    n, m = getattr(cond, "nzb", len(qp.g)), getattr(cond, "mb", len(qp.l))
+    if n == len(qp.g):
+        return qp
+    from types import SimpleNamespace
+    return SimpleNamespace(H=qp.H[:n, :n], g=qp.g[:n], A=qp.A[:m, :n], l=qp.l[:m], u=qp.u[:m])
+
+
+def check_definite(qp, role):
+    """Refuse a condensed Hessian that is singular (to double precision) on the variables the
+    equality rows leave free: some direction has no cost (e.g. ``Rc = 0`` with nothing else on
+    the inputs, or weights 1e300 next to 1e-2), so the QP's solution is not unique."""
+    n = len(qp.g)
+    fixed = np.zeros(n, bool)
+    for r in np.flatnonzero(qp.l == qp.u):   # rows that pin one variable (the MPC's x_k)
+        nzc = np.flatnonzero(qp.A[r])
+        if len(nzc) == 1:
+            fixed[nzc] = True
+    H = qp.H[np.ix_(~fixed, ~fixed)]
+    if not H.size:
+        return
+    eig = np.linalg.eigvalsh(0.5 * (H + H.T))
+    if eig.min() <= DEFINITE_TOL * max(abs(eig.max()), 1e-300):
+        raise ValueError(f"the condensed Hessian of the first QP ({role}) is singular: smallest "
+                         f"eigenvalue {eig.min():.3g} against largest {eig.max():.3g}; some decision "
+                         "variable has no (or a negligible) cost, e.g. Rc = 0 with nothing else "
+                         "weighting the inputs, phi = 1 in the simultaneous problem, or weights "
+                         "spanning more than 1e13. Give every input and state a positive weight "
+                         "within a few decades of the others")
+
+
 class _LTVSolver:
     """One condenser + one QP workspace + the nominal (shifted) solution."""
 
     def __init__(self, problem, role, solver, options, sqp_iterations, sqp_tol):
         self.cond = make_condenser(problem, role)
-        self.backend = make_backend(self.cond, solver, options)
+        self.backend = make_backend(self.cond, solver, options)   # validates the options now
         self.sqp_iterations, self.sqp_tol = sqp_iterations, sqp_tol
         c = self.cond
         self.nx, self.nu = c.nx, c.nu
@@ -203,19 +247,38 @@ class _LTVSolver:
         self.repaired = False     # the last advance() had to repair a non-finite nominal
         zs = getattr(self.cond, "base", self.cond).zscale
         self.zscale = None if np.all(zs == 1.0) else zs
+        self.relinearised = False  # the last solve re-linearised at the last good nominal
+        self._used = False
 
     def reset(self, x0bar, ubar):
+        c = self.cond
+        if self._used:
+            # new workspaces: a solver's internal state (OSQP's step size and the rounding of
+            # its rescaled data, the softened workspace) would otherwise make a restarted run
+            # differ from a fresh controller's
+            self.backend = make_backend(c, *self._solver_args)
+            self.soft = None
+        self._used = True
+        reset_state = getattr(c, "reset_state", None)
+        if reset_state is not None:
+            reset_state()
         self.x0bar = x0bar.copy()
         self.wbar = np.zeros((0, self.nx))
-        self.ubar = np.tile(ubar, (self.cond.Nc, 1))
+        self.ubar = np.tile(ubar, (c.Nc, 1))
+        self.good = (self.x0bar.copy(), self.ubar.copy())   # last nominal with a finite QP
         self.y_prev, self.ne_prev = None, None
         self.backend.reset()
+        # the k = 0 QP (zero measurements): refuse a start the QP cannot be built at, and set
+        # the workspaces up now, not in the first step
+        qp = c.build(0, self.x0bar, self.wbar, self.ubar, np.zeros((1, c.ny)), np.zeros((0, c.nu)),
+                     self.x0bar, c.problem.P0_inv, self.ubar[0] if c.Nc else np.zeros(c.nu),
+                     self.x0bar if c.pin else None)
+        if not _finite_qp(qp):
+            raise ValueError(f"the first QP ({c.role}) is not finite at x_prior={x0bar.tolist()}: "
+                             f"{describe_nonfinite(qp)}; start from a prior where the model is "
+                             "differentiable and its rollout over the horizon stays finite")
+        check_definite(_hard_part(qp, c), c.role)
         if getattr(self.backend, "solver", True) is None:
-            # set the workspace up now (k = 0 data with zero measurements), not in the first step
-            c = self.cond
-            qp = c.build(0, self.x0bar, self.wbar, self.ubar, np.zeros((1, c.ny)), np.zeros((0, c.nu)),
-                         self.x0bar, c.problem.P0_inv, self.ubar[0] if c.Nc else np.zeros(c.nu),
-                         self.x0bar if c.pin else None)
             self.backend.prepare(qp)
             sc, backend = self._soft_solver()   # the softened QP's workspace too: no set-up mid-run
             backend.prepare(sc.soften(qp))
@@ -241,9 +304,23 @@ class _LTVSolver:
         self.softened = None
         self.inaccurate = False
         x0bar, wbar, ubar = self.x0bar, self.wbar, self.ubar
+        self.relinearised = False
         for it in range(self.sqp_iterations):
             qp = c.build(ne, x0bar, wbar, ubar, Y, U, prior, P_inv, u_prev, x_pin, mask, ref=ref)
-            if not _finite_qp(qp):   # overflowed linearisation: never hand it to the solver
+            finite = _finite_qp(qp)
+            if not finite and it == 0:
+                # the nominal may sit where the model is not differentiable (a repaired estimate
+                # clipped onto sqrt(0)): linearise at the last nominal that gave a finite QP
+                # instead; recovery must not depend on the repaired point being differentiable
+                gx, gu = self.good
+                qp2 = c.build(ne, gx, np.zeros_like(wbar), gu, Y, U, prior, P_inv, u_prev, x_pin,
+                              mask, ref=ref)
+                if _finite_qp(qp2):
+                    qp, x0bar, wbar, ubar = qp2, gx, np.zeros_like(wbar), gu
+                    finite = self.relinearised = True
+            if finite and it == 0:
+                self.good = (np.clip(x0bar, c.box_lo, c.box_hi), np.asarray(ubar).copy())
+            if not finite:   # overflowed linearisation: never hand it to the solver
                 from .qp import QPResult
                 res = QPResult(np.zeros(len(qp.g)), np.zeros(len(qp.l)), "nonfinite", 0, 0.0)
                 return None, qp, res, it + 1, iters, solve_time
@@ -321,8 +398,41 @@ class _LTVSolver:
         return X
 
 
+def _rebuild(cls, args):
+    """Unpickling a controller: a fresh one from the same constructor arguments."""
+    return cls(**args)
+
+
+def transactional(method):
+    """``step``/``reset`` as a transaction: an exception inside (a refused argument, a
+    KeyboardInterrupt) leaves the controller exactly as it was; a call entered while another
+    runs on the same controller (another thread) raises ``RuntimeError``."""
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        if not self._lock.acquire(blocking=False):
+            raise RuntimeError(f"{type(self).__name__}.{method.__name__}() called while another "
+                               "step()/reset() of the same controller runs (from another thread?). "
+                               "A controller is not shared between threads: use one per thread, or "
+                               "serialise the calls with a lock (docs/reliability.md)")
+        try:
+            saved = self._save()
+            try:
+                return method(self, *args, **kwargs)
+            except BaseException:   # KeyboardInterrupt too: nothing half done stays behind
+                self._restore(saved)
+                raise
+        finally:
+            self._lock.release()
+    return wrapper
+
+
 class _Base:
-    """Common API: ``step(y)``, ``x_hat``, ``plan``, ``last``, ``reset()``."""
+    """Common API: ``step(y)``, ``x_hat``, ``plan``, ``last``, ``reset()``.
+
+    ``step`` and ``reset`` are transactions (:func:`transactional`). One controller serves one
+    thread at a time. A controller pickles (and deep-copies) as its constructor arguments,
+    before its first step; a running one refuses with a ``TypeError``.
+    """
 
     def _init_common(self, problem, x_prior, u_prev, sqp_iterations, sqp_tol):
         from .problem import Problem
@@ -332,6 +442,9 @@ class _Base:
         if isinstance(sqp_iterations, bool) or not isinstance(sqp_iterations, (int, np.integer)) \
                 or sqp_iterations < 1:
             raise ValueError(f"sqp_iterations must be an integer >= 1, got {sqp_iterations!r}")
+        if isinstance(sqp_tol, (bool, np.bool_)) or not isinstance(sqp_tol, (int, float, np.integer,
+                                                                             np.floating)):
+            raise TypeError(f"sqp_tol must be a number >= 0, got {type(sqp_tol).__name__} {sqp_tol!r}")
         if not np.isfinite(sqp_tol) or sqp_tol < 0:
             raise ValueError(f"sqp_tol must be >= 0, got {sqp_tol!r}")
         limit_blas_threads()
@@ -340,6 +453,36 @@ class _Base:
         self.window = _Window(problem, x_prior, u_prev)
         self.reference = Reference(problem)
         self.last = None
+        self._lock = threading.Lock()
+        w = self.window
+        check_start(problem.model, w.prior, self._clip_input(w.u_last, w.u_last))
+
+    # -- transactions, pickling ---------------------------------------------------------
+    def _state_objects(self):
+        objs = [self, self.window]
+        for v in list(vars(self).values()):
+            if isinstance(v, _LTVSolver):
+                objs += [v, v.cond] + ([v.cond.base] if hasattr(v.cond, "base") else [])
+        return objs
+
+    def _save(self):
+        """What a step may rebind (lists copied: the window appends to them)."""
+        return [(o, {k: list(v) if isinstance(v, list) else v for k, v in vars(o).items()})
+                for o in self._state_objects()]
+
+    @staticmethod
+    def _restore(saved):
+        for o, d in saved:
+            o.__dict__.clear()
+            o.__dict__.update(d)
+
+    def __reduce__(self):
+        if self.window.k:
+            raise TypeError(f"a running {type(self).__name__} (k = {self.window.k}) cannot be pickled "
+                            "or copied: its solver workspace is not picklable. Pickle its Problem "
+                            "and build the controller inside the worker (or pickle it before its "
+                            "first step: it is rebuilt from its constructor arguments)")
+        return (_rebuild, (type(self), dict(self._ctor)))
 
     def _updated_reference(self, x_ref, u_ref):
         """The references for this step (validated; ``self.reference`` is not changed)."""
@@ -455,14 +598,18 @@ class SimultaneousController(_Base):
 
     def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="daqp",
                  solver_options=None, u_prev=None):
+        self._ctor = dict(problem=problem, x_prior=x_prior, sqp_iterations=sqp_iterations,
+                          sqp_tol=sqp_tol, solver=solver, solver_options=solver_options, u_prev=u_prev)
         self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
         self.solver = _LTVSolver(problem, "simultaneous", solver, solver_options, sqp_iterations, sqp_tol)
         self.reset()
 
+    @transactional
     def reset(self, x_prior=None, u_prev=None):
         """Start again from sample 0, with a new prior and ``u_{-1}`` (default: the initial ones).
 
-        The references (``x_ref``, ``u_ref``) are kept: they hold until changed.
+        The references (``x_ref``, ``u_ref``) are kept: they hold until changed. The outputs
+        after a reset equal a fresh controller's bit for bit; a refused argument changes nothing.
         """
         w = self.window
         w.reset(w.x_prior0 if x_prior is None else x_prior, w.u_prev0 if u_prev is None else u_prev)
@@ -471,6 +618,7 @@ class SimultaneousController(_Base):
         self._plan = self.solver.ubar.copy()
         self.last = None
 
+    @transactional
     def step(self, y, u_applied=None, *, x_ref=None, u_ref=None):
         """Push ``y_k`` and return ``u_k`` (nu,).
 
@@ -516,6 +664,8 @@ class SimultaneousController(_Base):
             faults.append("qp_inaccurate")
         self.solution = (ne, *s.split(z, ne))   # (ne, x_{k-ne}, w, plan) for validation
         faults.extend(s.cond.step_faults)
+        if s.relinearised:
+            faults.append("relinearised")
         if self.problem.disturbance == "worst_case":
             self._worst_case_w = getattr(qp, "wc_w", None) if status == "ok" else None
         X = s.advance(z, qp, res, ne, w.shift, ne_next)
@@ -547,15 +697,19 @@ class IndependentController(_Base):
 
     def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="daqp",
                  solver_options=None, u_prev=None):
+        self._ctor = dict(problem=problem, x_prior=x_prior, sqp_iterations=sqp_iterations,
+                          sqp_tol=sqp_tol, solver=solver, solver_options=solver_options, u_prev=u_prev)
         self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
         self.mhe = _LTVSolver(problem, "estimation", solver, solver_options, sqp_iterations, sqp_tol)
         self.mpc = _LTVSolver(problem, "control", solver, solver_options, sqp_iterations, sqp_tol)
         self.reset()
 
+    @transactional
     def reset(self, x_prior=None, u_prev=None):
         """Start again from sample 0, with a new prior and ``u_{-1}`` (default: the initial ones).
 
-        The references (``x_ref``, ``u_ref``) are kept: they hold until changed.
+        The references (``x_ref``, ``u_ref``) are kept: they hold until changed. The outputs
+        after a reset equal a fresh controller's bit for bit; a refused argument changes nothing.
         """
         w = self.window
         w.reset(w.x_prior0 if x_prior is None else x_prior, w.u_prev0 if u_prev is None else u_prev)
@@ -566,6 +720,7 @@ class IndependentController(_Base):
         self._plan = self.mpc.ubar.copy()
         self.last = None
 
+    @transactional
     def step(self, y, u_applied=None, *, x_ref=None, u_ref=None):
         """Push ``y_k`` and return ``u_k`` (nu,); see :meth:`SimultaneousController.step`."""
         ref = self._updated_reference(x_ref, u_ref)
@@ -579,9 +734,10 @@ class IndependentController(_Base):
         if ze is None:
             faults.append(f"mhe_{re.status}")
             ze, re, status, qp_status = qe.zbar, None, "fallback", "failed"
-        Xe = self.mhe.advance(ze, qe, re, ne, w.shift, ne_next)
+        window = self.problem.Ne > 0   # Ne = 0: the MHE's next prior is a prediction (below)
+        Xe = self.mhe.advance(ze, qe, re, ne, w.shift if window else 0, ne_next)
         x_hat = Xe[ne].copy()
-        if w.shift:
+        if w.shift and window:
             self._arrival_step(Xe[0], U[0] if ne else w.u_last)
             w.prior = Xe[1].copy()
         zc, qc, rc, n2, it2, st2 = self.mpc.solve(0, Y[:0], mask[:0], U[:0], x_hat, w.P_inv,
@@ -594,6 +750,19 @@ class IndependentController(_Base):
         else:
             u = self._clip_input(zc[mpc.cond.iu0:mpc.cond.iu0 + mpc.nu], w.u_last)
         faults.extend(mpc.cond.step_faults)
+        for tag, sv in (("mhe", self.mhe), ("mpc", mpc)):
+            if sv.relinearised:
+                faults.append(f"{tag}_relinearised")
+        if not window:
+            # no backward window: x_{k+1|k} = F(x_hat, u_k) is the next prior and MHE nominal
+            # (what X[1] of the simultaneous problem is); the arrival step uses u_k too
+            self._arrival_step(x_hat, u)
+            pred = np.asarray(self.model.F(x_hat, u), float).reshape(-1)
+            c = self.mhe.cond
+            pred = np.clip(np.nan_to_num(pred, nan=0.0, posinf=c.box_hi.max(), neginf=c.box_lo.min()),
+                           c.box_lo, c.box_hi)
+            w.prior = pred.copy()
+            self.mhe.x0bar = pred
         if self.problem.disturbance == "worst_case":
             self._worst_case_w = getattr(qc, "wc_w", None) if rc is not None else None
         costs = (qe.costs(ze)[0], qc.costs(zc)[1]) if status == "ok" else (np.nan, np.nan)

@@ -112,9 +112,14 @@ class Model:
             raise ValueError(f"h returns shape {hx.shape}, expected ({self.ny}, 1) for ny={self.ny}")
         if ca.depends_on(hx, u):
             raise ValueError("h must depend on x only")
+        self._derive(x, u, fx, hx)
+
+    def _derive(self, x, u, fx, hx):
+        """Everything built from the symbolic ``f`` and ``h`` (also after unpickling)."""
         self.f_expr = fx
         self._f = ca.Function("f", [x, u], [fx])
-        if continuous:
+        self.f_x = ca.Function("f_x", [x, u], [ca.jacobian(fx, x)], ["x", "u"], ["Ac"])
+        if self.continuous:
             xn = self._rk4(x, u)
         else:
             xn = fx
@@ -126,6 +131,20 @@ class Model:
         self.F_u = ca.Function("F_u", [x, u], [ca.jacobian(xn, u)], ["x", "u"], ["B"])
         self.h_x = ca.Function("h_x", [x], [ca.jacobian(hx, x)], ["x"], ["C"])
         self._traj_cache = {}
+
+    # -- pickling: CasADi Functions pickle, bare SX expressions and the compiled caches do not
+    _PLAIN = ("nx", "nu", "ny", "Ts", "continuous", "substeps", "name")
+
+    def __getstate__(self):
+        fh = ca.Function("fh", [self.x_sym, self.u_sym], [self.f_expr, self.h_expr])
+        return {"fh": fh, **{k: getattr(self, k) for k in self._PLAIN}}
+
+    def __setstate__(self, state):
+        for k in self._PLAIN:
+            setattr(self, k, state[k])
+        x, u = ca.SX.sym("x", self.nx), ca.SX.sym("u", self.nu)
+        fx, hx = state["fh"](x, u)
+        self._derive(x, u, fx, hx)
 
     def _call_user(self, name, fn, *args):
         try:

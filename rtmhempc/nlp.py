@@ -13,7 +13,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from .controllers import _Base
+from .controllers import _Base, transactional
 
 __all__ = ["NLPController", "IPOPT_DEFAULTS", "make_controller", "METHODS"]
 
@@ -157,6 +157,7 @@ class NLPController(_Base):
     """
 
     def __init__(self, problem, x_prior, ipopt_options=None, u_prev=None):
+        self._ctor = dict(problem=problem, x_prior=x_prior, ipopt_options=ipopt_options, u_prev=u_prev)
         self._init_common(problem, x_prior, u_prev, 1, 0.0)
         self.ipopt_options = dict(IPOPT_DEFAULTS)
         self.ipopt_options.update(ipopt_options or {})
@@ -168,6 +169,7 @@ class NLPController(_Base):
     def _nlp(self, ne):
         return self._nlps[ne]
 
+    @transactional
     def reset(self, x_prior=None, u_prev=None):
         """Start again from sample 0, with a new prior and ``u_{-1}`` (default: the initial ones).
 
@@ -203,6 +205,7 @@ class NLPController(_Base):
             En[:nlp.n_wc] = np.vstack([wc[1:], np.zeros((1, nx))]).ravel()
         return np.concatenate([Xn.ravel(), Wn.ravel(), Un.ravel(), En])
 
+    @transactional
     def step(self, y, u_applied=None, *, x_ref=None, u_ref=None):
         """Push ``y_k`` and return ``u_k`` (nu,); see :meth:`SimultaneousController.step`."""
         ref = self._updated_reference(x_ref, u_ref)

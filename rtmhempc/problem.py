@@ -14,6 +14,8 @@ from .model import Model, _positive_int
 __all__ = ["Problem", "Bounds"]
 
 DISTURBANCE_MODES = ("none", "worst_case")
+#: largest weight entry accepted (a residual of 1e5 squared times it stays below 1e308)
+MAX_WEIGHT = 1e150
 ARRIVAL_MODES = ("fixed", "ekf", "adaptive")
 
 
@@ -57,6 +59,10 @@ def _weight(name, value, n, definite=False):
         raise ValueError(f"{name} has shape {M.shape}, expected ({n}, {n})")
     if not np.all(np.isfinite(M)):
         raise ValueError(f"{name} must be finite")
+    if np.abs(M).max(initial=0.0) > MAX_WEIGHT:
+        raise ValueError(f"{name} has entries up to {np.abs(M).max():.3g}: beyond {MAX_WEIGHT:.0e} "
+                         "the condensed QP (weights times squared residuals) overflows double "
+                         "precision; rescale the weights")
     if not np.allclose(M, M.T, rtol=1e-10, atol=1e-12 * max(1.0, np.abs(M).max())):
         raise ValueError(f"{name} must be symmetric")
     M = 0.5 * (M + M.T)
@@ -185,7 +191,13 @@ def check_qwc(problem):
 
     The message gives the smallest factor ``c`` such that ``c * Qwc`` works.
     """
-    Hw, G, Qblk = concavity(problem)
+    with np.errstate(all="ignore"):
+        Hw, G, Qblk = concavity(problem)
+    if not np.isfinite(Hw).all():
+        raise ValueError("disturbance='worst_case': the model's Jacobian dF/dx at the reference "
+                         f"(x_ref={problem.x_ref.tolist()}, u_ref={problem.u_ref.tolist()}) is not "
+                         "finite, so the concavity of the inner max cannot be checked there; "
+                         "choose a reference where the model is differentiable")
     emin = float(np.linalg.eigvalsh(Hw).min())
     scale = max(1.0, float(np.abs(np.linalg.eigvalsh(Qblk)).max()))
     if emin > CONCAVITY_TOL * scale:
@@ -287,6 +299,10 @@ class Problem:
         self.x_bounds = _bounds("x_bounds", x_bounds, nx)
         self.u_bounds = _bounds("u_bounds", u_bounds, nu)
         self.du_bounds = _bounds("du_bounds", du_bounds, nu)
+        if self.du_bounds is not None and not self.du_bounds.contains(np.zeros(nu)):
+            raise ValueError(f"du_bounds {self.du_bounds} exclude 0: the input could never be held "
+                             "constant (every step would have to move it), so no plan is feasible "
+                             "for long; a rate box must contain 0")
         self.w_bounds = _bounds("w_bounds", w_bounds, nx)
         self.v_bounds = _bounds("v_bounds", v_bounds, ny)
         self.terminal_bounds = _bounds("terminal_bounds", terminal_bounds, nx)

@@ -84,6 +84,29 @@ _OSQP_STATUS = {"solved": "solved", "solved inaccurate": "solved_inaccurate",
                 "dual infeasible inaccurate": "infeasible", "run time limit reached": "max_iter_reached"}
 
 
+#: OSQP's numeric settings and the range each must lie in (OSQP's own checks, named)
+_OSQP_RANGES = {"eps_abs": (0.0, False), "eps_rel": (0.0, False), "eps_prim_inf": (0.0, True),
+                "eps_dual_inf": (0.0, True), "rho": (0.0, True), "sigma": (0.0, True),
+                "max_iter": (1, False), "alpha": (0.0, True), "scaling": (0, False),
+                "time_limit": (0.0, False), "check_termination": (0, False),
+                "adaptive_rho_interval": (0, False), "adaptive_rho_tolerance": (1.0, False)}
+
+
+def _check_osqp_settings(options):
+    """ValueError naming the setting when a numeric OSQP setting is out of range (OSQP itself
+    only raises ``OSQPException: 2`` for the whole settings struct)."""
+    for key, (lo, strict) in _OSQP_RANGES.items():
+        if key not in options:
+            continue
+        v = options[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                or not np.isfinite(v) or (v <= lo if strict else v < lo):
+            raise ValueError(f"solver_options: {key} must be a number {'>' if strict else '>='} "
+                             f"{lo}, got {v!r}")
+    if "alpha" in options and not options["alpha"] < 2:
+        raise ValueError(f"solver_options: alpha must lie in (0, 2), got {options['alpha']!r}")
+
+
 class OSQPBackend:
     """Persistent OSQP workspace with the condenser's fixed pattern.
 
@@ -113,11 +136,15 @@ class OSQPBackend:
     def prepare(self, qp):
         """Set the workspace up on a representative QP (any QP of the pattern)."""
         P, A = self.condenser.csc(qp)
+        _check_osqp_settings(self.options)
         self.solver = self._osqp.OSQP()
         try:
             self.solver.setup(P, qp.g, A, qp.l, qp.u, **self.options)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"solver_options: {exc}") from exc
+        except self._osqp.OSQPException as exc:   # OSQP refused the settings or the data
+            raise ValueError(f"solver_options / first QP refused by OSQP's setup ({exc!r}); "
+                             f"settings {self.options}") from exc
 
     def solve(self, qp, x0=None, y0=None):
         t0 = time.perf_counter()

@@ -138,7 +138,8 @@ class WorstCaseCondenser(FixedPattern):
             raise ValueError("the estimation role has no control window to maximise over")
         self.base = base = Condenser(problem, role)
         self.problem, self.role = problem, role
-        for a in ("nx", "nu", "ny", "Ne", "Nc", "phi", "pin", "iw0", "iu0", "LQc", "LS"):
+        for a in ("nx", "nu", "ny", "Ne", "Nc", "phi", "pin", "iw0", "iu0", "LQc", "LS",
+                  "box_lo", "box_hi"):
             setattr(self, a, getattr(base, a))
         nx, Nc = self.nx, self.Nc
         self.nw = Nc * nx
@@ -189,6 +190,12 @@ class WorstCaseCondenser(FixedPattern):
 
     # -- the pattern interface used by the back ends (csc, values) come from FixedPattern
 
+    def reset_state(self):
+        """Forget the previous solve (warm start of the maximiser): a restarted run is fresh."""
+        self.worst_case_w = np.zeros((self.Nc, self.nx))
+        self.step_faults = ()
+        self._x_last = None
+
     def bound_rows(self, n, m):
         """The base QP's simple-bound rows (its rows and columns come first)."""
         return self.base.bound_rows(self.nzb, self.mb)
@@ -199,15 +206,19 @@ class WorstCaseCondenser(FixedPattern):
 
     # -- per step -------------------------------------------------------------------
     def linearised(self, qp):
-        """``(H_w, G, concave)`` at the QP's own linearisation."""
+        """``(H_w, G, concave)`` at the QP's own linearisation; ``concave`` is None when the
+        linearisation is not finite (the step then falls back as "qp_nonfinite")."""
         ne, Nc = qp.ne, self.Nc
         Gam = gamma_w(list(qp.Aj[ne:ne + Nc]), self.nx)
         # G: the w-columns of JC's rows, weighted like them (LC drops unweighted references);
         # the input and input-rate rows do not depend on w
         Gx = np.einsum("nab,nbw->naw", qp.LC, Gam).reshape(-1, self.nw)
         G = np.vstack([Gx, np.zeros((qp.JC.shape[0] - Gx.shape[0], self.nw))])
-        Hw = self.Qblk - G.T @ G
+        with np.errstate(all="ignore"):
+            Hw = self.Qblk - G.T @ G
         Hw = 0.5 * (Hw + Hw.T)
+        if not np.isfinite(Hw).all():   # eigvalsh would raise: no concavity to speak of
+            return Hw, G, None
         concave = float(np.linalg.eigvalsh(Hw).min()) > CONCAVITY_TOL * self.scale
         return Hw, G, concave
 
@@ -215,8 +226,10 @@ class WorstCaseCondenser(FixedPattern):
         qp = self.base.build(ne, *args, **kwargs)
         Hw, G, concave = self.linearised(qp)
         c = 1.0 - self.phi
-        active = concave and c > 0
-        self.step_faults = () if concave else ("worst_case_nonconcave",)
+        active = bool(concave) and c > 0
+        # a non-finite linearisation (concave None) is no concavity fault: the base QP's
+        # H is non-finite too (its M holds the same Jacobians) and _finite_qp refuses it
+        self.step_faults = () if concave or concave is None else ("worst_case_nonconcave",)
         JC, rC = qp.JC, qp.rC
         nx, Nc = self.nx, self.Nc
         if not self.box:
