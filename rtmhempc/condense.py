@@ -207,7 +207,7 @@ class Condenser(FixedPattern):
         # unweighted (NaN) references zeroed per step
         self._LC_full = np.stack([self.LQc] * Nc + [self.LS]) if Nc else np.zeros((0, nx, nx))
         Tq, Ts = self._thin
-        self._TC_full = [Tq] * Nc + [Ts]
+        self._TC_full = (np.stack([Tq] * Nc) if Nc else np.zeros((0,) + Tq.shape), Ts)
         self._LC_cache = {}
         self.reference0 = Reference(problem) if Nc else None
         # compile every window length's CasADi function now, not in the first Ne steps
@@ -344,13 +344,14 @@ class Condenser(FixedPattern):
             Mc, mc = M[ne:], m[ne:]                           # control nodes 0..Nc
             LC, TC = self._state_sqrt(ref)
             ex = ref.x_filled - mc                            # (Nc+1, nx)
-            Jx = np.einsum("nab,nbz->naz", LC, Mc).reshape(-1, nz)
-            rx = np.einsum("nab,nb->na", LC, ex).reshape(-1)
+            Jx = (LC @ Mc).reshape(-1, nz)                    # batched matmul: einsum is 5x slower
+            rx = (LC @ ex[:, :, None]).reshape(-1)
             ru = (ref.u @ self.LRc.T).reshape(-1)             # read every step: u_ref may change
             J, r = [Jx, self._Ju], [rx, ru]
             # the same state rows through the thin factors (no rows of zero weight) for H and g
-            Jt = np.concatenate([T @ Mc[i] for i, T in enumerate(TC)])
-            rt = np.concatenate([T @ ex[i] for i, T in enumerate(TC)])
+            Tq, Ts = TC
+            Jt = np.concatenate([(Tq @ Mc[:Nc]).reshape(-1, nz), Ts @ Mc[Nc]])
+            rt = np.concatenate([(Tq @ ex[:Nc, :, None]).reshape(-1), Ts @ ex[Nc]])
             if self._JR is not None:                          # rate rows, u_{-1} = u_prev
                 rR = np.concatenate([self.LRd @ u_prev, np.zeros((Nc - 1) * nu)])
                 J.append(self._JR)
@@ -367,8 +368,9 @@ class Condenser(FixedPattern):
                            LC if self.role != "estimation" else None)
 
     def _state_sqrt(self, ref):
-        """``(LC, TC)``: per node, the square root (nx, nx) and the thin factor of Qc (S at
-        node Nc) with the columns of unweighted (NaN) references zeroed."""
+        """``(LC, (TQ, TS))``: per node, the square root (nx, nx), and the thin factors of Qc
+        (stacked for nodes 0..Nc-1) and of S (node Nc), with the columns of unweighted (NaN)
+        references zeroed."""
         w = ref.weighted
         if w.all():
             return self._LC_full, self._TC_full
@@ -376,8 +378,9 @@ class Condenser(FixedPattern):
         if key not in self._LC_cache:
             if len(self._LC_cache) > 64:
                 self._LC_cache.clear()
+            Tq, Ts = self._TC_full
             self._LC_cache[key] = (self._LC_full * w[:, None, :],
-                                   [T * w[i][None, :] for i, T in enumerate(self._TC_full)])
+                                   (Tq * w[:-1, None, :], Ts * w[-1][None, :]))
         return self._LC_cache[key]
 
     def _hessian(self, ne, est, ctl):
