@@ -33,6 +33,7 @@ import numpy as np
 from .codegen_size import MemoryBudgetWarning, check_budget, report_sizes
 from .condense import INF, Condenser
 from .problem import Problem, psd_sqrt
+from .codegen_modes import RUNTIME_FILES as MODE_FILES, check_modes, data_parts, write_modes_header
 from .qp import OSQP_DEFAULTS, _pop_unconstrained_first
 
 __all__ = ["generate", "GeneratedCode", "MemoryBudgetWarning", "CODEGEN_DIR", "RUNTIME_DIR",
@@ -71,7 +72,7 @@ SOFTEN_DEFAULT = {"host": True, "cortex-m4": False}
 
 ROW_KINDS = {"x_est": 0, "x_ctl": 1, "x_term": 2, "v": 3, "w": 4, "u": 5, "du": 6}
 RUNTIME_FILES = ("rtm_internal.h", "rtm_condense.c", "rtm_step.c", "rtm_linsys.h", "rtm_linsys.c",
-                 "rtm_reference.c", "float_math.h")
+                 "rtm_reference.c", "float_math.h") + MODE_FILES
 #: linear-system solvers of the hard QP's OSQP workspace (``generate(linsys=...)``)
 LINSYS = ("dense", "qdldl")
 
@@ -165,6 +166,7 @@ class GeneratedCode:
         o = self.out_dir
         return [o / "runtime" / "rtm_condense.c", o / "runtime" / "rtm_step.c",
                 o / "runtime" / "rtm_linsys.c", o / "runtime" / "rtm_reference.c",
+                *(o / "runtime" / f for f in MODE_FILES),
                 o / f"{self.prefix}data.c"]
 
     @property
@@ -219,12 +221,7 @@ def _check(problem, precision, prefix, sqp_iterations, disturbance, arrival):
     if sqp_iterations != 1:
         raise ValueError(f"sqp_iterations={sqp_iterations!r}: generated code does one QP per "
                          "step (sqp_iterations=1)")
-    d = problem.disturbance if disturbance is None else disturbance
-    if d != "none":
-        raise ValueError(f"disturbance={d!r}: generated code supports disturbance='none' only")
-    a = problem.arrival if arrival is None else arrival
-    if a != "fixed":
-        raise ValueError(f"arrival={a!r}: generated code supports arrival='fixed' only")
+    check_modes(problem, disturbance, arrival)
     if not isinstance(prefix, str) or not prefix.isidentifier() or not prefix.endswith("_"):
         raise ValueError(f"prefix must be a C identifier ending in '_', got {prefix!r}")
     if prefix.lower() != prefix:
@@ -341,6 +338,7 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     _write_config(out, problem, cond, prefix, precision, dims, opts, linsys)
     _write_public_header(out, prefix, precision, dims)
     _write_data(out, problem, cond, prefix, precision, sc, linsys)
+    write_modes_header(out, problem, prefix, precision)
     _write_build_files(out, prefix, precision)
     meta = dict(prefix=prefix, precision=precision, dims=dims,
                 solver_options={k: opts[k] for k in sorted(opts)}, model=mdl.name,
@@ -552,7 +550,8 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys):
     (out / f"{prefix}config.h").write_text("\n".join(lines))
     (out / "rtm_config.h").write_text(
         "/* Generated: the runtime includes this; it selects this controller's config. */\n"
-        f'#include "{prefix}config.h"\n')
+        f'#include "{prefix}config.h"\n'
+        f'#include "{prefix}modes.h"\n')
 
 
 def _write_public_header(out, prefix, precision, dims):
@@ -606,6 +605,8 @@ enum {{
 #define {P}FAULT_QP_NONFINITE 16           /* "qp_nonfinite" */
 #define {P}FAULT_SOFTENED 32               /* "softened" */
 #define {P}FAULT_NOMINAL_NONFINITE 64      /* "nominal_nonfinite": nominal repaired */
+#define {P}FAULT_WORST_CASE_NONCONCAVE 256 /* "worst_case_nonconcave": H_w not > 0, w = 0 */
+#define {P}FAULT_ARRIVAL_NONFINITE 512     /* "arrival_nonfinite": arrival weight kept */
 
 /* Start at sample 0 with prior x_prior (nx) and u_{{-1}} = u_prev (nu); NULL = zeros. Every later
  * output equals a fresh instance's bit for bit. BAD_ARGUMENT (nothing done) for a non-finite
@@ -634,6 +635,13 @@ int {p}last_iterations(void);           /* OSQP iterations of the last step */
 {p}status {p}last_status(void);
 int {p}last_qp_status(void);
 int {p}last_faults(void);
+/* arrival weight P^-1 of x_{{k-Ne}} used by the next step (nx x nx, row-major); constant
+ * P0^-1 unless arrival="ekf"/"adaptive" */
+void {p}arrival_weight({p}real *P_inv);
+/* maximising future disturbances w_{{k..k+Nc-1|k}} of the last step (Nc x nx, row-major);
+ * zeros unless disturbance="worst_case" (and after a step that lost concavity, softened or
+ * fell back) */
+const {p}real *{p}worst_case_w(void);
 void {p}last_costs({p}real *psi);      /* (Psi_E, Psi_C) of the LTV model; NaN after a fallback */
 {p}real {p}last_violation(void);       /* sum of the slacks of a SOFTENED step, else 0 */
 int {p}sample(void);                    /* k of the next step; saturates at INT_MAX, never wraps */
@@ -728,10 +736,12 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense"):
     arr("dual_map", np.concatenate(maps) if cond.m_rows else [], "i")
     if sc is not None:
         arr("s_rate", sc.rates[:sc.ns])          # L1 rate of slack pair k (row k)
+    parts += data_parts(problem, prefix, precision)
     (out / f"{prefix}data.c").write_text("\n".join(parts))
 
 
 def _write_build_files(out, prefix, precision):
+    mode_src = " ".join(f"runtime/{f}" for f in MODE_FILES)
     fsrc = "-include runtime/float_math.h -fsingle-precision-constant" if precision == "float" else ""
     fall = "-fsingle-precision-constant" if precision == "float" else ""
     mk = f"""# Generated by rtmhempc.codegen: host build of the {prefix} controller.
@@ -745,7 +755,7 @@ CASADIW := {' '.join(CASADI_CFLAGS)} {fsrc}
 COMMON  := $(OPT) -fPIC {fall} $(INC)
 BUILD   ?= build
 
-PROJ  := runtime/rtm_condense.c runtime/rtm_step.c runtime/rtm_linsys.c {prefix}data.c
+PROJ  := runtime/rtm_condense.c runtime/rtm_step.c runtime/rtm_linsys.c {mode_src} {prefix}data.c
 MODEL := {prefix}model.c
 QP    := $(wildcard osqp/{prefix}*qp_workspace.c) $(wildcard osqp/src/*.c)
 OBJS  := $(addprefix $(BUILD)/,$(PROJ:.c=.o) $(MODEL:.c=.o) $(QP:.c=.o))
@@ -782,7 +792,7 @@ set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 file(GLOB OSQP_SRC ${{CMAKE_CURRENT_SOURCE_DIR}}/osqp/src/*.c)
 file(GLOB WS_SRC ${{CMAKE_CURRENT_SOURCE_DIR}}/osqp/{prefix}*qp_workspace.c)
 set(QP_SRC ${{WS_SRC}} ${{OSQP_SRC}})
-set(PROJ_SRC runtime/rtm_condense.c runtime/rtm_step.c runtime/rtm_linsys.c {prefix}data.c)
+set(PROJ_SRC runtime/rtm_condense.c runtime/rtm_step.c runtime/rtm_linsys.c {mode_src} {prefix}data.c)
 add_library({prefix}ctrl STATIC ${{PROJ_SRC}} {prefix}model.c ${{QP_SRC}})
 target_include_directories({prefix}ctrl PUBLIC . runtime osqp osqp/inc/public osqp/inc/private)
 target_compile_options({prefix}ctrl PRIVATE {fall})

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .codegen_modes import FAULT_BITS as MODE_FAULT_BITS
 from .controllers import StepInfo, check_measurement, _vector_arg
 from .reference import Reference
 
@@ -27,7 +28,7 @@ _STATUS = ("ok", "fallback", "bad_argument", "softened")
 #: fault bits of <prefix>last_faults() -> StepInfo.faults names (Python's, in its order)
 FAULT_BITS = ((1, "measurement_nonfinite"), (2, "qp_infeasible"), (4, "qp_failed"),
               (8, "qp_max_iter_reached"), (16, "qp_nonfinite"), (32, "softened"),
-              (64, "nominal_nonfinite"))
+              (64, "nominal_nonfinite")) + MODE_FAULT_BITS
 
 
 class BuildError(RuntimeError):
@@ -109,7 +110,8 @@ class CController:
                 "last_qp_status": (ctypes.c_int, []), "last_faults": (ctypes.c_int, []),
                 "last_costs": (None, [R]), "sample": (ctypes.c_int, []),
                 "set_reference": (ctypes.c_int, [R, R]), "x_ref": (R, []), "u_ref": (R, []),
-                "status_message": (ctypes.c_char_p, [ctypes.c_int])}
+                "status_message": (ctypes.c_char_p, [ctypes.c_int]),
+                "arrival_weight": (None, [R]), "worst_case_w": (R, [])}
         for name, (res, args) in sigs.items():
             fn = getattr(L, p + name)
             fn.restype, fn.argtypes = res, args
@@ -157,6 +159,20 @@ class CController:
     def x_hat(self):
         """Current estimate ``x_{k|k}``."""
         return self._read("x_hat", self.model.nx)
+
+    @property
+    def worst_case_w(self):
+        """Maximising future disturbances of the last step (Nc x nx), as the Python controllers."""
+        nx = self.model.nx
+        return self._read("worst_case_w", self.problem.Nc * nx).reshape(-1, nx)
+
+    @property
+    def arrival_weight(self):
+        """Arrival weight ``P^-1`` the next step uses (nx x nx); Python's ``window.P_inv``."""
+        nx = self.model.nx
+        out = np.zeros(nx * nx, self._dtype)
+        self._f["arrival_weight"](self._ptr(out))
+        return out.astype(float).reshape(nx, nx)
 
     @property
     def plan(self):

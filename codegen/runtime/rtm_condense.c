@@ -122,6 +122,10 @@ static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, 
         res[1] = Aj;
         res[2] = Bj;
         RTM_STAGE(arg, res, iw, w, 0);
+#if RTM_WORST_CASE                           /* the maximiser needs the control stages' A */
+        if (n >= ne)
+            for (int i = 0; i < NX * NX; ++i) qp->Ac[(n - ne) * NX * NX + i] = Aj[i];
+#endif
         const real *Mn = &qp->M[n * NX * NZ];
         real *Mn1 = &qp->M[(n + 1) * NX * NZ];
         const int ce = col_end(n, ne);
@@ -195,8 +199,8 @@ static void cost(RTM(qp_t) *qp, int ne, const real *prior)
     for (int i = 0; i < NZ; ++i) g[i] = 0;
     if (RTM_PHI > 0) {
         const real wt = 2 * phi;
-        mat_vec(r, RTM(d_LP), prior, NX);
-        add_block(H, g, 0, RTM(d_LP), r, NX, wt);
+        mat_vec(r, RTM_LP, prior, NX);
+        add_block(H, g, 0, RTM_LP, r, NX, wt);
         for (int i = 0; i < NX; ++i) r[i] = 0;
         for (int j = 0; j < ne; ++j) add_block(H, g, IW0 + j * NX, RTM(d_LQe), r, NX, wt);
         for (int j = 0; j <= ne; ++j) {
@@ -346,7 +350,7 @@ void RTM(costs)(const RTM(qp_t) *qp, const real *z, const real *X, const real *p
     real e[NX > NY ? (NX > NU ? NX : NU) : (NY > NU ? NY : NU)];
     real pe = 0, pc = 0;
     for (int i = 0; i < NX; ++i) e[i] = z[i] - prior[i];
-    pe += sqnorm_L(RTM(d_LP), e, NX);
+    pe += sqnorm_L(RTM_LP, e, NX);
     for (int j = 0; j < ne; ++j) pe += sqnorm_L(RTM(d_LQe), &z[IW0 + j * NX], NX);
     for (int j = 0; j <= ne; ++j) {
         for (int i = 0; i < NY; ++i) {

@@ -25,8 +25,10 @@ enum { RTM_ROW_XE = 0, RTM_ROW_XC, RTM_ROW_XT, RTM_ROW_V, RTM_ROW_W, RTM_ROW_U, 
 
 #if RTM_USE_FLOAT
 #define RTM_SQRT sqrtf
+#define RTM_FABS fabsf
 #else
 #define RTM_SQRT sqrt
+#define RTM_FABS fabs
 #endif
 
 /* Dense kernels of the runtime's inner loops, unrolled by four: the loop overhead of the
@@ -93,6 +95,21 @@ extern const int32_t RTM(d_A_c0)[RTM_MBUF], RTM(d_A_c1)[RTM_MBUF], RTM(d_A_off)[
 extern const int32_t RTM(d_A_pos)[RTM_NNZA_BUF];
 extern const int32_t RTM(d_dual_map)[(RTM_NE + 1) * RTM_MBUF];
 
+/* ---- arrival cost (rtm_arrival.c): the weight P^-1 = LP' LP read by the condensing ---- */
+#if RTM_ARRIVAL
+extern const real RTM(d_P0)[RTM_NX * RTM_NX];    /* P0 = (P0^-1)^-1 */
+extern const real RTM(d_Qinv)[RTM_NX * RTM_NX];  /* Qe^-1, Re^-1: the EKF's covariances */
+extern const real RTM(d_Rinv)[RTM_NY * RTM_NY];
+extern real RTM(arrival_L)[RTM_NX * RTM_NX];     /* in RAM, updated when the window moves */
+#define RTM_LP RTM(arrival_L)
+/* One EKF (or adaptive) step at the smoothed first node; returns fault bits (0 when done). */
+int RTM(arrival_update)(const real *x_first, const real *u_first, const real *prior,
+                        const real *y, const unsigned char *mask);
+#else
+#define RTM_LP RTM(d_LP)
+#endif
+void RTM(arrival_init)(void);
+
 /* ---- OSQP workspace (osqp/<prefix>qp_workspace.c) ---- */
 extern OSQPSolver RTM(qp_solver);
 
@@ -122,6 +139,9 @@ typedef struct {
     real Px[RTM_NNZP];
     real Ax[RTM_NNZA_BUF];
     real l[RTM_MBUF], u[RTM_MBUF];
+#if RTM_WORST_CASE
+    real Ac[RTM_NC * RTM_NX * RTM_NX];       /* dF/dx of the control stages (column-major) */
+#endif
 } RTM(qp_t);
 
 /* Linearise along the nominal (x0bar, wbar, ubar) and condense (Condenser.build). */
@@ -132,5 +152,15 @@ void RTM(condense)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, c
 void RTM(states)(const RTM(qp_t) *qp, const real *z, real *X);
 /* (Psi_E, Psi_C) of the LTV model at z, given the states X at z. */
 void RTM(costs)(const RTM(qp_t) *qp, const real *z, const real *X, const real *prior, real *psi);
+
+#if RTM_WORST_CASE
+/* ---- worst-case disturbances (rtm_worstcase.c) ---- */
+extern const real RTM(d_Qwc)[RTM_NX * RTM_NX];
+/* Add the closed-form maximiser to qp's H, g, Px; returns fault bits. */
+int RTM(worst_case_build)(RTM(qp_t) *qp);
+/* After the solve: w*(z) when solved, Psi_C += its terms; the accessor reports w if report. */
+void RTM(worst_case_finish)(const RTM(qp_t) *qp, const real *z, const real *X, int solved,
+                            int report, real *psi);
+#endif
 
 #endif

@@ -150,6 +150,7 @@ RTM(status) RTM(init)(const real *x_prior, const real *u_prev)
     S.costs[0] = S.costs[1] = 0;
     S.violation = 0;
     S.initialised = 1;
+    RTM(arrival_init)();                   /* P = P0 (rtm_arrival.c) */
     /* back to the initial step size so that a restarted run repeats the first one */
     (void)osqp_update_rho(&RTM(qp_solver), (OSQPFloat)RTM_RHO0);
 #if RTM_SOFTEN
@@ -413,6 +414,9 @@ RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
     }
 
     RTM(condense)(&QP, ne, S.x0bar, S.wbar, S.ubar, S.Y, S.mask, S.U, S.prior, S.u_last);
+#if RTM_WORST_CASE                         /* the maximised disturbances: H and g change */
+    S.faults |= RTM(worst_case_build)(&QP);
+#endif
     S.iterations = 0;
     if (!finite_qp()) {                    /* overflowed linearisation: never hand it to OSQP */
         S.qp_status = RTM_QP_NONFINITE;
@@ -469,6 +473,9 @@ RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
     } else {
         S.costs[0] = S.costs[1] = (real)NAN;
     }
+#if RTM_WORST_CASE                         /* w*(z); reported as Python for status OK only */
+    RTM(worst_case_finish)(&QP, S.z, S.Xs, ok, ok && !softened, S.costs);
+#endif
     repair_nominal(ne + NC + 1);
 
     /* shift into the next nominal */
@@ -484,8 +491,12 @@ RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
         for (int i = 0; i < NU; ++i) S.ubar[j * NU + i] = S.z[IU0 + src * NU + i];
     }
     S.ne_prev = ne;
-    if (shift)
+    if (shift) {
+#if RTM_ARRIVAL                            /* next arrival weight, from the smoothed first node */
+        S.faults |= RTM(arrival_update)(S.Xs, ne ? S.U : u, S.prior, S.Y, S.mask);
+#endif
         for (int i = 0; i < NX; ++i) S.prior[i] = S.Xs[NX + i];
+    }
     for (int i = 0; i < NC * NU; ++i) S.plan[i] = S.z[IU0 + i];
     for (int i = 0; i < NX; ++i) S.x_hat[i] = S.Xs[ne * NX + i];
     for (int i = 0; i < NU; ++i) S.u_last[i] = u[i];

@@ -1,0 +1,194 @@
+/*
+ * rtm_worstcase.c -- the max over the future disturbances in C (disturbance="worst_case",
+ * no W box; RTM_WORST_CASE 1): WorstCaseCondenser.build of rtmhempc/worstcase.py.
+ *
+ * On the control window the states are affine in w_0..w_{Nc-1}: x_i = M_i z + m_i + Gam_i w
+ * (x_{i+1} = A_i x_i + B_i u_i + w_i, A_i the control stages' Jacobians kept by the
+ * condensing in qp->Ac). With G the w-columns of the weighted control rows (LQc Gam_i, LS Gam_Nc)
+ *
+ *     H_w = Qwc_blk - G'G,   E = G' JC,   e0 = G' rC        (only the state rows of JC count)
+ *
+ * the inner max is strictly concave iff H_w > 0, checked every step as Cholesky of
+ * H_w - tau I (tau = CONCAVITY_TOL * max(1, |eig(Qwc)|), Python's eigenvalue test). Then, with
+ * H_w = R R', F = R^-1 E and f0 = R^-1 e0 (c = 1 - phi):
+ *
+ *     H += 2c F'F,   g -= 2c F' f0,   w*(z) = R^-T (F z - f0).
+ *
+ * A step that loses concavity keeps H and g (w = 0) and reports
+ * RTM_FAULT_WORST_CASE_NONCONCAVE. Static storage only; no allocation, no recursion.
+ */
+#include <math.h>
+#include "rtm_internal.h"
+
+#if RTM_WORST_CASE
+#define NW RTM_NW
+
+static struct {
+    real G[(NC + 1) * NX * NW];    /* weighted rows, node-major: row (i, a) */
+    real R[NW * NW];               /* lower Cholesky factor of H_w */
+    real F[NW * NZ];               /* R^-1 E */
+    real f0[NW];                   /* R^-1 e0 */
+    real w[NW];                    /* worst case of the last step (accessor) */
+    int active;                    /* the maximiser is in this step's QP */
+} W;
+
+/* lower Cholesky L L' = A - shift I (n x n, row-major); 0 when not positive definite */
+static int chol_shift(const real *A, real shift, real *L, int n)
+{
+    for (int i = 0; i < n; ++i)
+        for (int j = 0; j <= i; ++j) {
+            real s = A[i * n + j] - (i == j ? shift : 0);
+            for (int k = 0; k < j; ++k) s -= L[i * n + k] * L[j * n + k];
+            if (i == j) {
+                if (!(s > 0)) return 0;
+                L[i * n + i] = RTM_SQRT(s);
+            } else {
+                L[i * n + j] = s / L[j * n + j];
+            }
+        }
+    return 1;
+}
+
+/* x := R^-1 x (forward) for a column x of stride ld */
+static void forward(const real *R, real *x, int ld)
+{
+    for (int i = 0; i < NW; ++i) {
+        real s = x[i * ld];
+        for (int k = 0; k < i; ++k) s -= R[i * NW + k] * x[k * ld];
+        x[i * ld] = s / R[i * NW + i];
+    }
+}
+
+/* L_i of control node i (0..Nc): LQc, LS at the terminal node */
+static const real *weight_sqrt(int i) { return i < NC ? RTM(d_LQc) : RTM(d_LS); }
+
+int RTM(worst_case_build)(RTM(qp_t) *qp)
+{
+    static real Gam[(NC + 1) * NX * NW];
+    real Hw[NW * NW];
+    const int ne = qp->ne;
+    const real c2 = (real)(2 * (1 - RTM_PHI));
+    int concave;
+
+    W.active = 0;
+    /* Gam_0 = 0, Gam_{i+1} = A_i Gam_i + [I at w_i] (qp->Ac column-major) */
+    for (int i = 0; i < NX * NW; ++i) Gam[i] = 0;
+    for (int i = 0; i < NC; ++i) {
+        const real *A = &qp->Ac[i * NX * NX];
+        const real *Gi = &Gam[i * NX * NW];
+        real *Gn = &Gam[(i + 1) * NX * NW];
+        for (int a = 0; a < NX; ++a)
+            for (int col = 0; col < NW; ++col) {
+                real s = 0;
+                if (col < i * NX)
+                    for (int k = 0; k < NX; ++k) s += A[a + k * NX] * Gi[k * NW + col];
+                Gn[a * NW + col] = s + (col == i * NX + a ? 1 : 0);
+            }
+    }
+    for (int i = 0; i <= NC; ++i) {                /* G_i = L_i Gam_i */
+        const real *L = weight_sqrt(i);
+        for (int a = 0; a < NX; ++a)
+            for (int col = 0; col < NW; ++col) {
+                real s = 0;
+                for (int k = 0; k < NX; ++k) s += L[a * NX + k] * Gam[(i * NX + k) * NW + col];
+                W.G[(i * NX + a) * NW + col] = s;
+            }
+    }
+    for (int p = 0; p < NW; ++p)                   /* H_w = Qwc_blk - G'G */
+        for (int q = 0; q <= p; ++q) {
+            real s = 0;
+            for (int r = 0; r < (NC + 1) * NX; ++r) s += W.G[r * NW + p] * W.G[r * NW + q];
+            if (p / NX == q / NX) s = RTM(d_Qwc)[(p % NX) * NX + q % NX] - s;
+            else s = -s;
+            Hw[p * NW + q] = Hw[q * NW + p] = s;
+        }
+    concave = chol_shift(Hw, (real)RTM_WC_TAU, W.R, NW);
+    if (!concave) return RTM_FAULT_WORST_CASE_NONCONCAVE;
+    if (!(RTM_PHI < 1)) return 0;
+    if (!chol_shift(Hw, 0, W.R, NW)) return RTM_FAULT_WORST_CASE_NONCONCAVE;
+    /* E = sum_i G_i' L_i M_{ne+i}, e0 = sum_i G_i' L_i (x_ref - m_{ne+i}) */
+    for (int i = 0; i < NW * NZ; ++i) W.F[i] = 0;
+    for (int i = 0; i < NW; ++i) W.f0[i] = 0;
+    for (int i = 0; i <= NC; ++i) {
+        const real *L = weight_sqrt(i);
+        const int n = ne + i;
+        for (int a = 0; a < NX; ++a) {
+            real Jrow[NZ], r = 0;
+            for (int col = 0; col < NZ; ++col) Jrow[col] = 0;
+            for (int k = 0; k < NX; ++k) {
+                const real lk = L[a * NX + k];
+                if (lk == 0) continue;
+                for (int col = 0; col < NZ; ++col) Jrow[col] += lk * qp->M[(n * NX + k) * NZ + col];
+                r += lk * (RTM(d_x_ref)[k] - qp->m[n * NX + k]);
+            }
+            for (int p = 0; p < NW; ++p) {
+                const real gp = W.G[(i * NX + a) * NW + p];
+                if (gp == 0) continue;
+                for (int col = 0; col < NZ; ++col) W.F[p * NZ + col] += gp * Jrow[col];
+                W.f0[p] += gp * r;
+            }
+        }
+    }
+    for (int col = 0; col < NZ; ++col) forward(W.R, &W.F[col], NZ);
+    forward(W.R, W.f0, 1);
+    for (int p = 0; p < NW; ++p) {                 /* H += 2c F'F (upper), g -= 2c F' f0 */
+        const real *Fp = &W.F[p * NZ];
+        for (int a = 0; a < NZ; ++a) qp->g[a] -= c2 * W.f0[p] * Fp[a];
+        for (int a = 0; a < NZ; ++a)
+            if (Fp[a] != 0)
+                for (int b = a; b < NZ; ++b) qp->H[a * NZ + b] += c2 * Fp[a] * Fp[b];
+    }
+    for (int col = 0, p = 0; col < NZ; ++col)      /* triu(H) in CSC order, as the condensing */
+        for (int a = 0; a <= col; ++a) qp->Px[p++] = qp->H[a * NZ + col];
+    W.active = 1;
+    return 0;
+}
+
+void RTM(worst_case_finish)(const RTM(qp_t) *qp, const real *z, const real *X, int solved,
+                            int report, real *psi)
+{
+    real w[NW];
+    for (int p = 0; p < NW; ++p) w[p] = 0;
+    if (solved && W.active) {
+        for (int p = 0; p < NW; ++p) {
+            real s = -W.f0[p];
+            for (int col = 0; col < NZ; ++col) s += W.F[p * NZ + col] * z[col];
+            w[p] = s;
+        }
+        for (int i = NW - 1; i >= 0; --i) {        /* w := R^-T w */
+            real s = w[i];
+            for (int k = i + 1; k < NW; ++k) s -= W.R[k * NW + i] * w[k];
+            w[i] = s / W.R[i * NW + i];
+        }
+        /* Psi_C = |eC + G w|^2 - w' Qwc_blk w (WorstCaseQP.costs): the state rows change */
+        {
+            real d = 0;
+            for (int i = 0; i <= NC; ++i) {
+                const real *L = weight_sqrt(i);
+                for (int a = 0; a < NX; ++a) {
+                    real e = 0;
+                    real gw = 0;
+                    for (int p = 0; p < NW; ++p) gw += W.G[(i * NX + a) * NW + p] * w[p];
+                    for (int k = 0; k < NX; ++k)
+                        e += L[a * NX + k] * (X[(qp->ne + i) * NX + k] - RTM(d_x_ref)[k]);
+                    d += (2 * e + gw) * gw;
+                }
+            }
+            for (int j = 0; j < NC; ++j)
+                for (int a = 0; a < NX; ++a)
+                    for (int b = 0; b < NX; ++b)
+                        d -= w[j * NX + a] * RTM(d_Qwc)[a * NX + b] * w[j * NX + b];
+            psi[1] += d;
+        }
+    }
+    for (int p = 0; p < NW; ++p) W.w[p] = report ? w[p] : 0;
+}
+
+const real *RTM(worst_case_w)(void) { return W.w; }
+
+#else   /* disturbance="none": no maximiser */
+
+static const real zeros[RTM_NC * RTM_NX > 0 ? RTM_NC * RTM_NX : 1];
+const real *RTM(worst_case_w)(void) { return zeros; }
+
+#endif

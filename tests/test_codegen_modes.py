@@ -1,0 +1,160 @@
+"""Generated C of the problem modes vs the Python controllers (issue 14 items 1, 2).
+
+arrival="ekf" / "adaptive" (runtime/rtm_arrival.c) and disturbance="worst_case" without a W
+box (runtime/rtm_worstcase.c). The Python SimultaneousController with OSQP and the same
+settings is the reference. Tolerances: double C = Python to 1e-6 in u, x_hat, the arrival
+weight (relative) and the worst-case w over 200 closed-loop steps; float C within 5e-2 of the
+double Python inputs and regulating. The Cortex-M4F test FAILS (never skips) without the arm
+toolchain and QEMU.
+"""
+import shutil
+
+import numpy as np
+import pytest
+
+import rtmhempc as rm
+from rtmhempc import codegen_target as ct
+from rtmhempc.codegen_binding import run
+from rtmhempc.worstcase import concavity
+
+from test_codegen import ALLOCATORS, TIGHT, three_state_problem
+
+CASES = {
+    "vdp": (lambda **kw: rm.examples.van_der_pol_problem(Ne=10, Nc=10, **kw), [1.5, -1.0], 0.01),
+    "tri": (lambda **kw: three_state_problem().replace(**kw), [1.0, -0.5, 0.3], 0.005),
+}
+#: a confident, wrong prior (x_prior = 0): the adaptive law forgets (lambda < 1) early on
+ARRIVAL = {"vdp": dict(P0=1e-2), "tri": dict(P0=1e-2)}
+
+
+def _worst_case_kw(make):
+    """Qwc at twice the concavity bound at the reference (a margin for the other linearisations)."""
+    Hw, G, Qblk = concavity(make(disturbance="worst_case", Qwc=1e9))
+    return dict(disturbance="worst_case", Qwc=2.0 * np.linalg.eigvalsh(G.T @ G).max())
+
+
+def _pair(p, c, x0, steps, opts, noise):
+    """Python (OSQP) and C side by side on the Python trajectory: max differences and infos."""
+    m = p.model
+    py = rm.SimultaneousController(p, np.zeros(m.nx), solver="osqp", solver_options=opts)
+    c.reset(np.zeros(m.nx), np.zeros(m.nu))
+    rng = np.random.default_rng(0)
+    x = np.asarray(x0, float)
+    d = dict(u=0.0, x_hat=0.0, P_inv=0.0, w=0.0, cost=0.0, P_moved=0.0)
+    infos, lam, wmax, Uc = [], [], 0.0, []
+    for _ in range(steps):
+        y = np.asarray(m.h(x), float).reshape(-1) + noise * rng.standard_normal(m.ny)
+        up, uc = py.step(y), c.step(y)
+        Pp = py.window.P_inv
+        d["u"] = max(d["u"], np.abs(up - uc).max())
+        d["x_hat"] = max(d["x_hat"], np.abs(py.x_hat - c.x_hat).max())
+        d["P_inv"] = max(d["P_inv"], np.abs(Pp - c.arrival_weight).max() / np.abs(Pp).max())
+        d["P_moved"] = max(d["P_moved"], np.abs(c.arrival_weight - p.P0_inv).max())
+        d["w"] = max(d["w"], np.abs(py.worst_case_w - c.worst_case_w).max())
+        d["cost"] = max(d["cost"], abs(py.last.cost_control - c.last.cost_control)
+                        / max(1.0, abs(py.last.cost_control)))
+        wmax = max(wmax, np.abs(c.worst_case_w).max())
+        lam.append(getattr(py, "arrival_info", {}).get("lambda", 1.0))
+        infos.append((py.last, c.last))
+        Uc.append(uc)
+        x = np.asarray(m.F(x, up), float).reshape(-1)
+    return d, infos, min(lam), wmax, np.array(Uc)
+
+
+def _modes(name, mode):
+    make = CASES[name][0]
+    if mode == "worst_case":
+        return _worst_case_kw(make)
+    return dict(arrival=mode, **ARRIVAL[name])
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+@pytest.mark.parametrize("mode", ["ekf", "adaptive", "worst_case"])
+def test_double_matches_python_1e6(tmp_path, name, mode):
+    make, x0, noise = CASES[name]
+    p = make(**_modes(name, mode))
+    g = rm.codegen.generate(p, tmp_path / "gen", precision="double", prefix=f"{name}_",
+                            solver_options=TIGHT)
+    d, infos, lam, wmax, _ = _pair(p, g.build(), x0, 200, TIGHT, noise)
+    assert d["u"] <= 1e-6 and d["x_hat"] <= 1e-6, d
+    assert d["P_inv"] <= 1e-6 and d["w"] <= 1e-6 and d["cost"] <= 1e-6, d
+    assert all(a.status == b.status == "ok" for a, b in infos)
+    assert all(set(b.faults) <= set(a.faults) for a, b in infos)
+    if mode == "adaptive":
+        assert lam < 1.0                       # the forgetting factor was exercised
+    if mode == "worst_case":
+        assert wmax > 1e-4                     # the maximiser is not trivially zero
+    else:                                      # the weight moved away from P0^-1
+        assert d["P_moved"] > 1e-2 * np.abs(p.P0_inv).max(), d
+
+
+@pytest.mark.parametrize("mode", ["adaptive", "worst_case"])
+def test_float_tracks_python_and_regulates(tmp_path, mode):
+    make, x0, noise = CASES["vdp"]
+    p = make(**_modes("vdp", mode))
+    g = rm.codegen.generate(p, tmp_path / "gen", precision="float", prefix="vdpf_")
+    c = g.build()
+    d, infos, _, _, _ = _pair(p, c, x0, 200, rm.codegen.codegen_defaults("double"), noise)
+    assert d["u"] <= 5e-2, d
+    assert all(b.status == "ok" for _, b in infos)
+    c.reset([0.0, 0.0], [0.0])
+    cl = rm.closed_loop(c, x0, 150)
+    assert np.all(np.abs(cl.x[-20:]) < 0.05)
+
+
+def test_lost_concavity_is_reported_like_python(tmp_path):
+    # cubic: Qwc barely above the bound at the origin loses concavity away from it
+    base = rm.examples.cubic_problem("S01", Ne=3, Nc=5)
+    Hw, G, Qblk = concavity(base.replace(disturbance="worst_case", Qwc=1e6))
+    p = base.replace(disturbance="worst_case", Qwc=1.01 * np.linalg.eigvalsh(G.T @ G).max())
+    g = rm.codegen.generate(p, tmp_path / "gen", prefix="cub_", solver_options=TIGHT)
+    c = g.build()
+    py = rm.SimultaneousController(p, [0.7], solver="osqp", solver_options=TIGHT)
+    c.reset([0.7], [0.0])
+    lost = 0
+    for y in (0.7, 0.6, 0.5, 0.3, 0.1, 0.05):
+        up, uc = py.step([y]), c.step([y])
+        assert np.abs(up - uc).max() <= 1e-6
+        a, b = "worst_case_nonconcave" in py.last.faults, "worst_case_nonconcave" in c.last.faults
+        assert a == b
+        lost += b
+        if b:                                    # solved without the maximiser: w = 0
+            assert np.all(c.worst_case_w == 0)
+    assert lost >= 1
+
+
+def test_mode_arguments_are_checked(tmp_path):
+    p = rm.examples.van_der_pol_problem(Ne=3, Nc=3)
+    with pytest.raises(ValueError, match="arrival='ekf' differs from the problem's"):
+        rm.codegen.generate(p, tmp_path, arrival="ekf")
+    with pytest.raises(ValueError, match="disturbance='worst_case' differs"):
+        rm.codegen.generate(p, tmp_path, disturbance="worst_case")
+    pw = rm.examples.van_der_pol_problem(Ne=3, Nc=3, disturbance="worst_case", Qwc=3e4,
+                                         w_bounds=(-0.05, 0.05))
+    with pytest.raises(ValueError, match="W box"):
+        rm.codegen.generate(pw, tmp_path)
+    pa = rm.examples.van_der_pol_problem(Ne=3, Nc=3, arrival="ekf")
+    g = rm.codegen.generate(pa, tmp_path / "a", arrival="ekf")     # same as the problem's: fine
+    assert "#define RTM_ARRIVAL 1" in (g.out_dir / f"{g.prefix}modes.h").read_text()
+
+
+def test_m4_float_worst_case_adaptive_under_qemu(tmp_path):
+    """Both modes in one Cortex-M4F firmware: builds without soft double, runs as Python."""
+    if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
+        pytest.fail("arm-none-eabi-gcc and qemu-system-arm are required for the Cortex-M4 "
+                    "tests (apt: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
+    make, x0, _ = CASES["vdp"]
+    p = make(arrival="adaptive", **ARRIVAL["vdp"], **_worst_case_kw(make))
+    g = rm.codegen.generate(p, tmp_path / "gen", precision="float", prefix="vdp_",
+                            target="cortex-m4")
+    cl = ct.record_closed_loop(p, x0, [0.0, 0.0], 100,
+                               solver_options=rm.codegen.codegen_defaults("double"))
+    res = ct.build_cortex_m4(g, tmp_path / "m4", cl.y)
+    ct.run_cortex_m4(res, 1, "float")
+    rep = res.report(cl.u)
+    assert rep["steps"] == 100 and rep["fallback_steps"] == 0, rep
+    assert rep["max_abs_u_diff"] <= 5e-2, rep
+    for o in sorted((tmp_path / "m4" / "obj").glob("*.o")):
+        und = set(run(["arm-none-eabi-nm", "-u", o]).split())
+        assert not (und & ALLOCATORS), o.name
+        assert not any(s.startswith("__aeabi_d") for s in und), f"soft double in {o.name}"
