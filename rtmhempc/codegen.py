@@ -338,7 +338,7 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     _write_config(out, problem, cond, prefix, precision, dims, opts, linsys)
     _write_public_header(out, prefix, precision, dims)
     _write_data(out, problem, cond, prefix, precision, sc, linsys)
-    write_modes_header(out, problem, prefix, precision)
+    write_modes_header(out, problem, prefix, _fmt(precision))
     _write_build_files(out, prefix, precision)
     meta = dict(prefix=prefix, precision=precision, dims=dims,
                 solver_options={k: opts[k] for k in sorted(opts)}, model=mdl.name,
@@ -736,7 +736,7 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense"):
     arr("dual_map", np.concatenate(maps) if cond.m_rows else [], "i")
     if sc is not None:
         arr("s_rate", sc.rates[:sc.ns])          # L1 rate of slack pair k (row k)
-    parts += data_parts(problem, prefix, precision)
+    parts += data_parts(problem, prefix, fr, _carray)
     (out / f"{prefix}data.c").write_text("\n".join(parts))
 
 

@@ -45,17 +45,11 @@ def check_modes(problem, disturbance, arrival):
                          "is not generated; drop w_bounds for the closed form")
 
 
-def _fmt_real(precision):
-    from .codegen import repr_float
+def write_modes_header(out, problem, prefix, fr):
+    """``<prefix>modes.h``: RTM_ARRIVAL / RTM_WORST_CASE and their constants.
 
-    if precision == "double":
-        return lambda v: repr_float(v, 17)
-    return lambda v: repr_float(v, 9) + "f"
-
-
-def write_modes_header(out, problem, prefix, precision):
-    """``<prefix>modes.h``: RTM_ARRIVAL / RTM_WORST_CASE and their constants."""
-    fr = _fmt_real(precision)
+    ``fr`` formats a real constant as a C literal of the controller's precision.
+    """
     P = prefix.upper()
     opt = problem.arrival_options or {}
     wc = problem.disturbance == "worst_case"
@@ -82,15 +76,15 @@ def write_modes_header(out, problem, prefix, precision):
     (out / f"{prefix}modes.h").write_text("\n".join(lines))
 
 
-def data_parts(problem, prefix, precision):
-    """C definitions of the modes' constant arrays (appended to ``<prefix>data.c``)."""
-    from .codegen import _carray
+def data_parts(problem, prefix, fr, carray):
+    """C definitions of the modes' constant arrays (appended to ``<prefix>data.c``).
 
-    fr = _fmt_real(precision)
+    ``carray(ctype, name, values, fmt)`` writes one constant array, ``fr`` a real literal.
+    """
     parts = []
 
     def arr(name, M):
-        parts.append(_carray("real", f"{prefix}d_{name}", np.asarray(M, float).ravel(), fr))
+        parts.append(carray("real", f"{prefix}d_{name}", np.asarray(M, float).ravel(), fr))
 
     if problem.arrival != "fixed":
         sym = lambda M: 0.5 * (M + M.T)  # noqa: E731
