@@ -1,8 +1,9 @@
 """Generate a self-contained C99 controller for a Problem (docs/codegen.md).
 
 ``generate(problem, out_dir)`` writes a C tree that performs the whole
-:class:`~rtmhempc.SimultaneousController` step (``sqp_iterations=1``,
-``disturbance="none"``, ``arrival="fixed"``):
+:class:`~rtmhempc.SimultaneousController` step (``sqp_iterations=1``; every
+arrival mode; ``disturbance="none"`` or ``"worst_case"`` without a W box, see
+:mod:`rtmhempc.codegen_modes`):
 
 * the model's stage function (RK4 rollout + Jacobians) and output map with
   Jacobian, from CasADi's C code generator (``<prefix>model.c``);
@@ -254,7 +255,9 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     sqp_iterations : int
         Must be 1 (one QP per step); other values are refused.
     disturbance, arrival : str, optional
-        Must be ``"none"`` / ``"fixed"`` (default: the problem's, checked).
+        Default: the problem's; when given they must equal it
+        (:func:`rtmhempc.codegen_modes.check_modes`). ``"worst_case"`` with a W
+        box is refused.
     soften : bool, optional
         Also generate the softened QP (:mod:`rtmhempc.soft`, its own OSQP
         workspace ``<prefix>sqp_``): when the hard QP is infeasible or fails
