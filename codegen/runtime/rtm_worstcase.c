@@ -10,7 +10,7 @@
  *
  * the inner max is strictly concave iff H_w > 0, checked every step as Cholesky of
  * H_w - tau I (tau = CONCAVITY_TOL * max(1, |eig(Qwc)|), Python's eigenvalue test). Then, with
- * H_w = R R', F = R^-1 E and f0 = R^-1 e0 (c = 1 - phi):
+ * H_w = R R', F = R^-1 E and f0 = R^-1 e0 (c = 1 - phi; x_ref: the run-time reference RTM(ref_x)):
  *
  *     H += 2c F'F,   g -= 2c F' f0,   w*(z) = R^-T (F z - f0).
  *
@@ -119,7 +119,7 @@ int RTM(worst_case_build)(RTM(qp_t) *qp)
                 const real lk = L[a * NX + k];
                 if (lk == 0) continue;
                 for (int col = 0; col < NZ; ++col) Jrow[col] += lk * qp->M[(n * NX + k) * NZ + col];
-                r += lk * (RTM(d_x_ref)[k] - qp->m[n * NX + k]);
+                r += lk * (RTM(ref_x)[i * NX + k] - qp->m[n * NX + k]);
             }
             for (int p = 0; p < NW; ++p) {
                 const real gp = W.G[(i * NX + a) * NW + p];
@@ -170,7 +170,7 @@ void RTM(worst_case_finish)(const RTM(qp_t) *qp, const real *z, const real *X, i
                     real gw = 0;
                     for (int p = 0; p < NW; ++p) gw += W.G[(i * NX + a) * NW + p] * w[p];
                     for (int k = 0; k < NX; ++k)
-                        e += L[a * NX + k] * (X[(qp->ne + i) * NX + k] - RTM(d_x_ref)[k]);
+                        e += L[a * NX + k] * (X[(qp->ne + i) * NX + k] - RTM(ref_x)[i * NX + k]);
                     d += (2 * e + gw) * gw;
                 }
             }
