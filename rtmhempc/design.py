@@ -171,9 +171,14 @@ class EstimationDesign:
     bound: dict = field(default_factory=dict)   # k, bound, error (for the fixed-P row)
 
 
+def _ref_error(problem, x):
+    """``x - x_ref`` with the unweighted (NaN reference) states at zero."""
+    return np.where(np.isnan(problem.x_ref), 0.0, np.asarray(x, float) - problem.x_ref)
+
+
 def _sigma(problem, x):
     lam = float(np.linalg.eigvalsh(problem.Qc).min())
-    e = np.asarray(x, float) - problem.x_ref
+    e = _ref_error(problem, x)
     return lam * float(e @ e)
 
 
@@ -302,7 +307,7 @@ def control_horizon(make, x0, x_prior, controller="simultaneous", N_max=30, step
             xh = ctrl.x_hat
             s = _sigma(p, xh)
             s0 = s if s0 is None else s0
-            e = xh - p.x_ref
+            e = _ref_error(p, xh)
             lc = float(e @ p.Qc @ e + (u - p.u_ref) @ p.Rc @ (u - p.u_ref))
             if k == 0 and N == 1 and delta_w is None and Qwc is not None and w_max is not None:
                 wm = np.broadcast_to(np.asarray(w_max, float), (p.model.nx,))
@@ -310,7 +315,7 @@ def control_horizon(make, x0, x_prior, controller="simultaneous", N_max=30, step
                 dw, dw_src = float(wm @ Qw @ wm) / lc, "Qwc w_max^2 / l_c(x0)"
             if s >= rel_floor * s0 and lc > 0 and info.status == "ok":
                 Ls.append(info.cost_control / s)
-                Xi = p.model.simulate(xh, ctrl.plan)[-1] - p.x_ref
+                Xi = _ref_error(p, p.model.simulate(xh, ctrl.plan)[-1])
                 om.append(float(Xi @ p.S @ Xi) / lc)
             wk = w(rng, p.model.nx) if w is not None else 0.0
             x = np.asarray(p.model.F(x, u)).reshape(-1) + scale * wk
