@@ -295,14 +295,24 @@ def _add_codegen(sub):
                     help="flash budget: warn (before compiling) when the estimate exceeds it")
     sp.add_argument("--ram", type=int, default=None, metavar="BYTES",
                     help="RAM budget (.data + .bss): warn when the estimate exceeds it")
+    sp.add_argument("--arrival", choices=["fixed", "ekf", "adaptive"], default=None,
+                    help="arrival cost of the generated controller (default: the problem's)")
+    sp.add_argument("--disturbance", choices=["none", "worst_case"], default=None,
+                    help="future disturbances: worst_case maximises them in closed form "
+                         "(no W box; default: the problem's)")
+    sp.add_argument("--qwc", type=float, default=None, metavar="Q",
+                    help="worst_case: Qwc = Q I (default: the problem's, else twice the "
+                         "smallest value concave at the reference)")
     _problem_args(sp, measurements=True)
     _solver_variant_args(sp)
 
     def _run(args):
+        from .codegen_modes import with_modes
         from .codegen_report import example_problem, run_codegen
 
         st = _setup(args, lambda a: _Setup(*example_problem(a.example, a.Ne, a.Nc)))
-        return run_codegen(args, st.problem, st.x0, st.x_prior)
+        p = with_modes(st.problem, args.arrival, args.disturbance, args.qwc)
+        return run_codegen(args, p, st.x0, st.x_prior)
 
     sp.set_defaults(func=_run)
 

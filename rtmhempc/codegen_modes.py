@@ -18,7 +18,11 @@ from .condense import INF
 from .problem import CONCAVITY_TOL
 
 __all__ = ["ARRIVAL_CODES", "FAULT_BITS", "check_modes", "write_modes_header", "data_parts",
-           "RUNTIME_FILES"]
+           "RUNTIME_FILES", "with_modes", "QWC_MARGIN"]
+
+#: ``with_modes`` default Qwc: this factor times the smallest Qwc (a multiple of the identity)
+#: that keeps the inner max concave at the reference linearisation
+QWC_MARGIN = 2.0
 
 #: RTM_ARRIVAL of each ``Problem.arrival``
 ARRIVAL_CODES = {"fixed": 0, "ekf": 1, "adaptive": 2}
@@ -94,3 +98,29 @@ def data_parts(problem, prefix, fr, carray):
     if problem.disturbance == "worst_case":
         arr("Qwc", problem.Qwc)
     return parts
+
+
+def with_modes(problem, arrival=None, disturbance=None, Qwc=None):
+    """``problem`` with other modes (the ``rtmhempc codegen`` flags); None keeps the problem's.
+
+    ``disturbance="worst_case"`` without ``Qwc`` (and without one on the problem) takes
+    ``QWC_MARGIN`` times the smallest ``c I`` that keeps the maximisation concave at the
+    reference linearisation. ``Qwc`` alone applies to a worst-case problem.
+    """
+    from .problem import concavity
+
+    kw = {}
+    if arrival is not None and arrival != problem.arrival:
+        kw["arrival"] = arrival
+    d = problem.disturbance if disturbance is None else disturbance
+    if d == "none":
+        if Qwc is not None:
+            raise ValueError("Qwc is only used with disturbance='worst_case'")
+        if problem.disturbance != "none":
+            kw.update(disturbance="none", Qwc=None)
+    else:
+        if Qwc is None and problem.Qwc is None:
+            _, G, _ = concavity(problem.replace(disturbance="worst_case", Qwc=1e12))
+            Qwc = QWC_MARGIN * max(float(np.linalg.eigvalsh(G.T @ G).max()), 1e-12)
+        kw.update(disturbance="worst_case", Qwc=problem.Qwc if Qwc is None else Qwc)
+    return problem.replace(**kw) if kw else problem

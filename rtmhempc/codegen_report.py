@@ -134,10 +134,11 @@ def run_codegen(args, p=None, x0=None, x_prior=None):
     ref_opts = dict(gen.solver_options)        # the Python (double) reference uses the same
     report = dict(example=name, precision=args.precision, target=args.target,
                   Ne=p.Ne, Nc=p.Nc, dims=gen.dims, prefix=prefix, out=str(gen.out_dir),
-                  soften=gen.soften, linsys=gen.linsys,
+                  soften=gen.soften, linsys=gen.linsys, arrival=p.arrival,
+                  disturbance=p.disturbance,
                   solver_options={k: gen.solver_options[k] for k in sorted(gen.solver_options)})
     print(f"generated {gen.out_dir} ({args.precision}, prefix {prefix}, nz={gen.dims['nz']}, "
-          f"m={gen.dims['m']})")
+          f"m={gen.dims['m']}, arrival={p.arrival}, disturbance={p.disturbance})")
     if gen.sizes is not None:
         report["size_estimate"] = gen.sizes.to_dict()
     for msg in over:

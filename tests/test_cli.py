@@ -32,3 +32,16 @@ def test_codegen_host_report(tmp_path):
                  "--steps", "30", "--json", str(rep), "--out", str(tmp_path / "gen")]) == 0
     d = json.loads(rep.read_text())
     assert d["max_abs_u_diff"] < 1e-6 and d["steps"] == 30
+
+
+def test_codegen_modes_flags(tmp_path, capsys):
+    rep = tmp_path / "m.json"
+    assert main(["codegen", "--example", "vdp", "--Ne", "5", "--Nc", "5", "--arrival", "adaptive",
+                 "--disturbance", "worst_case", "--steps", "40", "--json", str(rep),
+                 "--out", str(tmp_path / "gen")]) == 0
+    d = json.loads(rep.read_text())
+    assert d["arrival"] == "adaptive" and d["disturbance"] == "worst_case"
+    assert d["max_abs_u_diff"] < 1e-6 and d["steps"] == 40
+    assert "disturbance=worst_case" in capsys.readouterr().out
+    header = (tmp_path / "gen" / "gen" / "vdp_modes.h").read_text()
+    assert "#define RTM_ARRIVAL 2" in header and "#define RTM_WORST_CASE 1" in header

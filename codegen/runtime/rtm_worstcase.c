@@ -24,6 +24,7 @@
 #define NW RTM_NW
 
 static struct {
+    real Gam[(NC + 1) * NX * NW];  /* d x_i / d w of the control nodes, node-major */
     real G[(NC + 1) * NX * NW];    /* weighted rows, node-major: row (i, a) */
     real R[NW * NW];               /* lower Cholesky factor of H_w */
     real F[NW * NZ];               /* R^-1 E */
@@ -64,7 +65,7 @@ static const real *weight_sqrt(int i) { return i < NC ? RTM(d_LQc) : RTM(d_LS); 
 
 int RTM(worst_case_build)(RTM(qp_t) *qp)
 {
-    static real Gam[(NC + 1) * NX * NW];
+    real *Gam = W.Gam;
     real Hw[NW * NW];
     const int ne = qp->ne;
     const real c2 = (real)(2 * (1 - RTM_PHI));
