@@ -78,8 +78,21 @@ def _common(sp, steps=100):
     sp.add_argument("--steps", type=int, default=steps, help=f"samples (default {steps})")
     sp.add_argument("--seed", type=int, default=0)
     _problem_args(sp)
+    sp.add_argument("--reference", default=None, metavar="FILE.json",
+                    help='reference schedule {"<sample>": {"x_ref": [...], "u_ref": [...]}}, each '
+                         "entry held until the next; null in x_ref = state not weighted "
+                         "(docs/tracking.md)")
     sp.add_argument("--out", default="out", help="directory for PNG/JSON (default ./out)")
     sp.add_argument("--json", default=None, help="write the JSON report to this file")
+
+
+def _schedule(args, problem):
+    """``--reference FILE.json`` as a schedule for ``closed_loop``/``validate`` (or None)."""
+    if not getattr(args, "reference", None):
+        return None
+    from .reference import load_schedule
+
+    return load_schedule(args.reference, problem)
 
 
 def _noise_text(st):
@@ -94,7 +107,7 @@ def _run_demo(args):
     print(f"{st.label}, Ne={p.Ne}, Nc={p.Nc}, phi={p.phi}, Ts={p.model.Ts}s, "
           f"{args.steps} samples; x0={list(st.x0)}, prior={list(st.x_prior)}; {_noise_text(st)}")
     rep = validate(p, st.x0, st.x_prior, steps=args.steps, seed=args.seed, w=st.w, v=st.v,
-                   progress=True)
+                   progress=True, references=_schedule(args, p))
     return _validation_report(rep, args, "demo.png")
 
 
@@ -142,7 +155,8 @@ def _run_validate(args):
 
     st = _setup(args, _validate_example)
     rep = validate(st.problem, st.x0, st.x_prior, steps=args.steps, seed=args.seed, w=st.w,
-                   v=st.v, sqp_iterations=args.sqp_iterations, progress=True)
+                   v=st.v, sqp_iterations=args.sqp_iterations, progress=True,
+                   references=_schedule(args, st.problem))
     return _validation_report(rep, args, "validate.png")
 
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["Reference"]
+__all__ = ["Reference", "load_schedule"]
 
 
 def _trajectory(name, value, rows, n, allow_nan):
@@ -107,3 +107,43 @@ class Reference:
     def x_filled(self):
         """``x`` with the unweighted (NaN) entries set to zero."""
         return np.where(np.isfinite(self.x), self.x, 0.0)
+
+
+def load_schedule(path, problem):
+    """A reference schedule from a JSON file, checked against ``problem``.
+
+    The file maps sample indices to ``step()`` references, each holding until
+    the next entry: ``{"0": {"x_ref": [0, 0.5], "u_ref": [1.0]}, "100": ...}``;
+    ``null`` in ``x_ref`` is NaN (that state not weighted). Returns
+    ``{k: {"x_ref": ..., "u_ref": ...}}`` for :func:`rtmhempc.closed_loop`;
+    a malformed file raises ``ValueError`` naming the sample and argument.
+    """
+    import json
+
+    try:
+        with open(path) as fh:
+            raw = json.load(fh)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"reference schedule {path}: {exc}") from None
+    if not isinstance(raw, dict):
+        raise ValueError(f"reference schedule {path}: expected an object of sample -> references")
+    out, ref = {}, Reference(problem)
+    for key in sorted(raw, key=lambda s: int(s) if str(s).lstrip("-").isdigit() else 0):
+        try:
+            k = int(key)
+        except ValueError:
+            raise ValueError(f"reference schedule {path}: sample {key!r} is not an integer") from None
+        entry = raw[key]
+        if k < 0 or not isinstance(entry, dict) or not entry or set(entry) - {"x_ref", "u_ref"}:
+            raise ValueError(f"reference schedule {path}: sample {key!r} needs a sample >= 0 and "
+                             f"an object with x_ref and/or u_ref")
+        kw = {}
+        for name, val in entry.items():
+            a = np.array(val, dtype=object)
+            kw[name] = np.where(a == None, np.nan, a).astype(float)  # noqa: E711 (JSON null)
+        try:
+            ref = ref.updated(**kw)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"reference schedule {path}, sample {k}: {exc}") from None
+        out[k] = kw
+    return out

@@ -67,9 +67,10 @@ class ValidationReport:
         for k, v in s["per_step"].items():
             lines.append(f"{k:<16}{v['median']:>12.3g}{v['max']:>12.3g}")
         lines += ["", "closed loop (same noise realisation)",
-                  f"{'method':<14}{'MSE':>10}{'est. MSE':>10}{'median ms':>11}{'max ms':>9}{'fallb.':>7}{'x viol.':>9}"]
+                  f"{'method':<14}{'MSE':>10}{'ref. MSE':>10}{'est. MSE':>10}{'median ms':>11}"
+                  f"{'max ms':>9}{'fallb.':>7}{'x viol.':>9}"]
         for n, v in s["closed_loop"].items():
-            lines.append(f"{n:<14}{v['mse']:>10.4g}{v['estimation_mse']:>10.3g}"
+            lines.append(f"{n:<14}{v['mse']:>10.4g}{v['tracking_mse']:>10.4g}{v['estimation_mse']:>10.3g}"
                          f"{1e3 * v['step_time_median_s']:>11.3f}{1e3 * v['step_time_max_s']:>9.2f}"
                          f"{v['fallbacks']:>7d}{v['max_state_violation']:>9.2g}")
         return "\n".join(lines)
@@ -87,6 +88,10 @@ class ValidationReport:
                 ax[i].set_ylabel(f"x{i + 1}")
             ax[nx].step(r.t[:-1], r.u[:, 0], where="post", label=n)
             ax[nx + 1].semilogy(1e3 * r.step_times, label=n)
+        r = next(iter(self.closed.values()), None)
+        if r is not None and r.x_ref is not None and np.any(np.nan_to_num(r.x_ref) != 0):
+            for i in range(nx):      # the reference in force at each sample (NaN: not drawn)
+                ax[i].step(r.t[:-1], r.x_ref[:, i], "k--", where="post", lw=0.8, label="x_ref")
         ax[nx].set_ylabel("u")
         ax[nx + 1].set_ylabel("step time [ms]")
         ax[nx + 2].semilogy(np.maximum(self.du, 1e-16), label="|u_LTV - u_NLP|")

@@ -160,3 +160,27 @@ def test_validate_with_a_reference_schedule():
     for name, r in rep.closed.items():
         np.testing.assert_array_equal(r.x_ref[[0, 15, 30], 1], [0.0, 0.4, -0.4])
         assert s["closed_loop"][name]["tracking_mse"] == np.mean((r.x[:-1] - r.x_ref) ** 2)
+
+
+def test_cli_validate_with_a_reference_schedule(tmp_path):
+    import json
+
+    from rtmhempc.cli import main
+
+    sched = tmp_path / "ref.json"
+    sched.write_text(json.dumps({"0": {"x_ref": [None, 0.0]}, "10": {"x_ref": [0, 0.4], "u_ref": [0.8]}}))
+    rep = tmp_path / "rep.json"
+    assert main(["validate", "--Ne", "4", "--Nc", "6", "--steps", "20", "--reference", str(sched),
+                 "--out", str(tmp_path), "--json", str(rep)]) == 0
+    d = json.loads(rep.read_text())
+    for name in ("simultaneous", "independent", "nlp"):
+        assert np.isfinite(d["closed_loop"][name]["tracking_mse"])
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"3": {"u_ref": [9.0]}}))
+    assert main(["validate", "--steps", "5", "--reference", str(bad), "--out", str(tmp_path)]) == 2
+    bad.write_text(json.dumps({"x": {"u_ref": [0.0]}}))
+    with pytest.raises(ValueError, match="sample 'x' is not an integer"):
+        rm.reference.load_schedule(bad, rm.examples.van_der_pol_problem())
+    bad.write_text(json.dumps({"2": {"u_ref": [9.0]}}))
+    with pytest.raises(ValueError, match=r"sample 2: u_ref\[0, 0\] = 9.0 lies outside"):
+        rm.reference.load_schedule(bad, rm.examples.van_der_pol_problem())
