@@ -1,12 +1,14 @@
 """Generated C of the problem modes vs the Python controllers (issue 14 items 1, 2).
 
 arrival="ekf" / "adaptive" (runtime/rtm_arrival.c) and disturbance="worst_case" without a W
-box (runtime/rtm_worstcase.c). The Python SimultaneousController with OSQP and the same
-settings is the reference. Tolerances: double C = Python to 1e-6 in u, x_hat, the arrival
+box (runtime/rtm_worstcase.c). The reference is the Python SimultaneousController with the
+generated code's QP solver and settings (``gen.solver_options``; OSQP at eps 1e-9 when the C
+solves with OSQP). Tolerances: double C = Python to 1e-6 in u, x_hat, the arrival
 weight (relative) and the worst-case w over 200 closed-loop steps; float C within 5e-2 of the
 double Python inputs and regulating. The Cortex-M4F test FAILS (never skips) without the arm
 toolchain and QEMU.
 """
+import inspect
 import shutil
 
 import numpy as np
@@ -27,16 +29,31 @@ CASES = {
 ARRIVAL = {"vdp": dict(P0=1e-2), "tri": dict(P0=1e-2)}
 
 
+def _generate(p, out, **kw):
+    """``generate`` with its default QP solver; tight settings when that solver is OSQP."""
+    daqp = "qp_solver" in inspect.signature(rm.codegen.generate).parameters \
+        and inspect.signature(rm.codegen.generate).parameters["qp_solver"].default == "daqp"
+    if not daqp and kw.get("precision", "double") == "double":
+        kw["solver_options"] = TIGHT
+    return rm.codegen.generate(p, out, **kw)
+
+
+def _solver(g):
+    """The Python solver that matches the generated code's."""
+    return getattr(g, "qp_solver", "osqp")
+
+
 def _worst_case_kw(make):
     """Qwc at twice the concavity bound at the reference (a margin for the other linearisations)."""
     Hw, G, Qblk = concavity(make(disturbance="worst_case", Qwc=1e9))
     return dict(disturbance="worst_case", Qwc=2.0 * np.linalg.eigvalsh(G.T @ G).max())
 
 
-def _pair(p, c, x0, steps, opts, noise):
-    """Python (OSQP) and C side by side on the Python trajectory: max differences and infos."""
-    m = p.model
-    py = rm.SimultaneousController(p, np.zeros(m.nx), solver="osqp", solver_options=opts)
+def _pair(p, c, x0, steps, noise):
+    """Python and C side by side on the Python trajectory: max differences and infos."""
+    m, g = p.model, c.generated
+    py = rm.SimultaneousController(p, np.zeros(m.nx), solver=_solver(g),
+                                   solver_options=g.solver_options)
     c.reset(np.zeros(m.nx), np.zeros(m.nu))
     rng = np.random.default_rng(0)
     x = np.asarray(x0, float)
@@ -73,9 +90,8 @@ def _modes(name, mode):
 def test_double_matches_python_1e6(tmp_path, name, mode):
     make, x0, noise = CASES[name]
     p = make(**_modes(name, mode))
-    g = rm.codegen.generate(p, tmp_path / "gen", precision="double", prefix=f"{name}_",
-                            solver_options=TIGHT)
-    d, infos, lam, wmax, _ = _pair(p, g.build(), x0, 200, TIGHT, noise)
+    g = _generate(p, tmp_path / "gen", precision="double", prefix=f"{name}_")
+    d, infos, lam, wmax, _ = _pair(p, g.build(), x0, 200, noise)
     assert d["u"] <= 1e-6 and d["x_hat"] <= 1e-6, d
     assert d["P_inv"] <= 1e-6 and d["w"] <= 1e-6 and d["cost"] <= 1e-6, d
     assert all(a.status == b.status == "ok" for a, b in infos)
@@ -92,9 +108,9 @@ def test_double_matches_python_1e6(tmp_path, name, mode):
 def test_float_tracks_python_and_regulates(tmp_path, mode):
     make, x0, noise = CASES["vdp"]
     p = make(**_modes("vdp", mode))
-    g = rm.codegen.generate(p, tmp_path / "gen", precision="float", prefix="vdpf_")
+    g = _generate(p, tmp_path / "gen", precision="float", prefix="vdpf_")
     c = g.build()
-    d, infos, _, _, _ = _pair(p, c, x0, 200, rm.codegen.codegen_defaults("double"), noise)
+    d, infos, _, _, _ = _pair(p, c, x0, 200, noise)
     assert d["u"] <= 5e-2, d
     assert all(b.status == "ok" for _, b in infos)
     c.reset([0.0, 0.0], [0.0])
@@ -107,9 +123,9 @@ def test_lost_concavity_is_reported_like_python(tmp_path):
     base = rm.examples.cubic_problem("S01", Ne=3, Nc=5)
     Hw, G, Qblk = concavity(base.replace(disturbance="worst_case", Qwc=1e6))
     p = base.replace(disturbance="worst_case", Qwc=1.01 * np.linalg.eigvalsh(G.T @ G).max())
-    g = rm.codegen.generate(p, tmp_path / "gen", prefix="cub_", solver_options=TIGHT)
+    g = _generate(p, tmp_path / "gen", prefix="cub_")
     c = g.build()
-    py = rm.SimultaneousController(p, [0.7], solver="osqp", solver_options=TIGHT)
+    py = rm.SimultaneousController(p, [0.7], solver=_solver(g), solver_options=g.solver_options)
     c.reset([0.7], [0.0])
     lost = 0
     for y in (0.7, 0.6, 0.5, 0.3, 0.1, 0.05):
@@ -145,10 +161,10 @@ def test_m4_float_worst_case_adaptive_under_qemu(tmp_path):
                     "tests (apt: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
     make, x0, _ = CASES["vdp"]
     p = make(arrival="adaptive", **ARRIVAL["vdp"], **_worst_case_kw(make))
-    g = rm.codegen.generate(p, tmp_path / "gen", precision="float", prefix="vdp_",
-                            target="cortex-m4")
-    cl = ct.record_closed_loop(p, x0, [0.0, 0.0], 100,
-                               solver_options=rm.codegen.codegen_defaults("double"))
+    g = _generate(p, tmp_path / "gen", precision="float", prefix="vdp_", target="cortex-m4")
+    kw = {"solver": _solver(g)} if "solver" in inspect.signature(ct.record_closed_loop).parameters \
+        else {}
+    cl = ct.record_closed_loop(p, x0, [0.0, 0.0], 100, solver_options=g.solver_options, **kw)
     res = ct.build_cortex_m4(g, tmp_path / "m4", cl.y)
     ct.run_cortex_m4(res, 1, "float")
     rep = res.report(cl.u)
@@ -158,3 +174,37 @@ def test_m4_float_worst_case_adaptive_under_qemu(tmp_path):
         und = set(run(["arm-none-eabi-nm", "-u", o]).split())
         assert not (und & ALLOCATORS), o.name
         assert not any(s.startswith("__aeabi_d") for s in und), f"soft double in {o.name}"
+
+
+def test_masked_measurements_and_reference_change(tmp_path):
+    """tri with both modes and Rd: channels missing at the window start (the EKF update on the
+    finite rows only, or skipped) and a run-time reference step, C = Python."""
+    make, x0, noise = CASES["tri"]
+    p = make(arrival="adaptive", Rd=0.5, **ARRIVAL["tri"], **_worst_case_kw(make))
+    g = _generate(p, tmp_path / "gen", prefix="trm_")
+    c = g.build()
+    m = p.model
+    py = rm.SimultaneousController(p, np.zeros(m.nx), solver=_solver(g),
+                                   solver_options=g.solver_options)
+    c.reset(np.zeros(m.nx), np.zeros(m.nu))
+    rng = np.random.default_rng(1)
+    x = np.asarray(x0, float)
+    du = dx = dP = dw = 0.0
+    for k in range(80):
+        y = np.asarray(m.h(x), float).reshape(-1) + noise * rng.standard_normal(m.ny)
+        if k in (3, 4, 20):
+            y[0] = np.nan                      # one channel missing
+        if k == 9:
+            y[:] = np.nan                      # all missing: no measurement update
+        ref = dict(x_ref=[0.3, 0.0, 0.0]) if k == 40 else {}
+        up, uc = py.step(y, **ref), c.step(y, **ref)
+        du = max(du, np.abs(up - uc).max())
+        dx = max(dx, np.abs(py.x_hat - c.x_hat).max())
+        dP = max(dP, np.abs(py.window.P_inv - c.arrival_weight).max()
+                 / np.abs(py.window.P_inv).max())
+        dw = max(dw, np.abs(py.worst_case_w - c.worst_case_w).max())
+        assert py.last.status == c.last.status == "ok"
+        assert ("measurement_nonfinite" in c.last.faults) == (k in (3, 4, 9, 20))
+        x = np.asarray(m.F(x, up), float).reshape(-1)
+    assert max(du, dx, dP, dw) <= 1e-6, (du, dx, dP, dw)
+    assert x[0] > 0.1                              # moved towards the new reference (0.3)
