@@ -398,6 +398,11 @@ class _LTVSolver:
         return X
 
 
+def _arguments(local_vars):
+    """A constructor's arguments (its ``locals()`` on entry), kept for pickling."""
+    return {k: v for k, v in local_vars.items() if k not in ("self", "__class__")}
+
+
 def _rebuild(cls, args):
     """Unpickling a controller: a fresh one from the same constructor arguments."""
     return cls(**args)
@@ -598,8 +603,7 @@ class SimultaneousController(_Base):
 
     def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="daqp",
                  solver_options=None, u_prev=None):
-        self._ctor = dict(problem=problem, x_prior=x_prior, sqp_iterations=sqp_iterations,
-                          sqp_tol=sqp_tol, solver=solver, solver_options=solver_options, u_prev=u_prev)
+        self._ctor = _arguments(locals())
         self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
         self.solver = _LTVSolver(problem, "simultaneous", solver, solver_options, sqp_iterations, sqp_tol)
         self.reset()
@@ -697,8 +701,7 @@ class IndependentController(_Base):
 
     def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="daqp",
                  solver_options=None, u_prev=None):
-        self._ctor = dict(problem=problem, x_prior=x_prior, sqp_iterations=sqp_iterations,
-                          sqp_tol=sqp_tol, solver=solver, solver_options=solver_options, u_prev=u_prev)
+        self._ctor = _arguments(locals())
         self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
         self.mhe = _LTVSolver(problem, "estimation", solver, solver_options, sqp_iterations, sqp_tol)
         self.mpc = _LTVSolver(problem, "control", solver, solver_options, sqp_iterations, sqp_tol)
@@ -706,11 +709,7 @@ class IndependentController(_Base):
 
     @transactional
     def reset(self, x_prior=None, u_prev=None):
-        """Start again from sample 0, with a new prior and ``u_{-1}`` (default: the initial ones).
-
-        The references (``x_ref``, ``u_ref``) are kept: they hold until changed. The outputs
-        after a reset equal a fresh controller's bit for bit; a refused argument changes nothing.
-        """
+        """Start again from sample 0; see :meth:`SimultaneousController.reset`."""
         w = self.window
         w.reset(w.x_prior0 if x_prior is None else x_prior, w.u_prev0 if u_prev is None else u_prev)
         u0 = self._clip_input(w.u_last, w.u_last)

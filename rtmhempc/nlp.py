@@ -13,7 +13,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from .controllers import _Base, transactional
+from .controllers import _Base, _arguments, transactional
 
 __all__ = ["NLPController", "IPOPT_DEFAULTS", "make_controller", "METHODS"]
 
@@ -157,7 +157,7 @@ class NLPController(_Base):
     """
 
     def __init__(self, problem, x_prior, ipopt_options=None, u_prev=None):
-        self._ctor = dict(problem=problem, x_prior=x_prior, ipopt_options=ipopt_options, u_prev=u_prev)
+        self._ctor = _arguments(locals())
         self._init_common(problem, x_prior, u_prev, 1, 0.0)
         self.ipopt_options = dict(IPOPT_DEFAULTS)
         self.ipopt_options.update(ipopt_options or {})

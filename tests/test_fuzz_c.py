@@ -1,7 +1,10 @@
 """C robustness (issue #7): libFuzzer + ASan/UBSan on step(), valgrind memcheck on a closed loop.
 
 Must run in CI: missing clang (with libFuzzer) or valgrind is a failure with a
-clear message, not a skip. ``RTM_FUZZ_SECONDS`` sets the fuzzing time (30 s).
+clear message, not a skip. ``RTM_FUZZ_SECONDS`` sets the fuzzing time (30 s);
+``RTM_FUZZ_RUNS`` instead runs that many executions (the documented long run,
+docs/reliability.md), ``RTM_FUZZ_NE``/``RTM_FUZZ_NC``/``RTM_FUZZ_STEPS`` the horizons
+and the steps per input (4, 5, 12), ``RTM_FUZZ_MAX_ITER`` OSQP's cap on both workspaces (300).
 """
 import os
 import re
@@ -17,6 +20,10 @@ from rtmhempc.codegen_binding import compile_objects
 
 HARNESS = CODEGEN_DIR / "fuzz" / "fuzz_step.c"   # shipped with the package
 FUZZ_SECONDS = int(os.environ.get("RTM_FUZZ_SECONDS", "30"))
+FUZZ_RUNS = int(os.environ.get("RTM_FUZZ_RUNS", "0"))
+FUZZ_NE, FUZZ_NC = int(os.environ.get("RTM_FUZZ_NE", "4")), int(os.environ.get("RTM_FUZZ_NC", "5"))
+FUZZ_STEPS = int(os.environ.get("RTM_FUZZ_STEPS", "12"))
+FUZZ_MAX_ITER = int(os.environ.get("RTM_FUZZ_MAX_ITER", "300"))
 
 
 def need(tool):
@@ -38,13 +45,13 @@ def bound_defines(p):
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory):
     # a V box: outliers make the hard QP infeasible and exercise the softened QP
-    p = rm.examples.van_der_pol_problem(Ne=4, Nc=5, v_bounds=(-0.5, 0.5))
+    p = rm.examples.van_der_pol_problem(Ne=FUZZ_NE, Nc=FUZZ_NC, v_bounds=(-0.5, 0.5))
     out = tmp_path_factory.mktemp("fz")
     # a low iteration cap (hard and softened) keeps the sanitised fuzz target fast and
     # exercises the fallback
     gen = rm.codegen.generate(p, out / "gen", precision="double", prefix="fz_",
-                              solver_options=dict(max_iter=300),
-                              soft_solver_options=dict(max_iter=300))
+                              solver_options=dict(max_iter=FUZZ_MAX_ITER),
+                              soft_solver_options=dict(max_iter=FUZZ_MAX_ITER))
     assert gen.soften
     return p, gen, out
 
@@ -72,7 +79,7 @@ def test_libfuzzer_step(generated):
     exe = out / "fuzz_step"
     inc = [f"-I{d}" for d in gen.include_dirs]
     r = subprocess.run([clang, "-g", "-O1", "-fsanitize=fuzzer,address,undefined",
-                        "-fno-sanitize-recover=undefined", "-DFUZZ_MAX_STEPS=12", "-DFUZZ_CHECK_XHAT", *bound_defines(p), *inc,
+                        "-fno-sanitize-recover=undefined", f"-DFUZZ_MAX_STEPS={FUZZ_STEPS}", "-DFUZZ_CHECK_XHAT", *bound_defines(p), *inc,
                         str(HARNESS), *objs, "-lm", "-o", str(exe)], capture_output=True, text=True)
     if r.returncode:
         pytest.fail(f"clang -fsanitize=fuzzer build failed (is libclang-rt installed?):\n{r.stderr}")
@@ -82,15 +89,21 @@ def test_libfuzzer_step(generated):
     (corpus / "normal").write_bytes(bytes([9, 1, 2, 3, 4, 5, 6, 7, 8]) * 40)
     env = dict(os.environ, UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1",
                ASAN_OPTIONS="detect_leaks=1:abort_on_error=1")
-    r = subprocess.run([str(exe), f"-max_total_time={FUZZ_SECONDS}", "-max_len=2048",
+    limit = [f"-runs={FUZZ_RUNS}"] if FUZZ_RUNS else [f"-max_total_time={FUZZ_SECONDS}"]
+    r = subprocess.run([str(exe), *limit, "-max_len=2048",
                         "-rss_limit_mb=2048", f"-artifact_prefix={out}/", str(corpus)],
-                       capture_output=True, text=True, env=env, timeout=FUZZ_SECONDS + 120)
+                       capture_output=True, text=True, env=env,
+                       timeout=None if FUZZ_RUNS else FUZZ_SECONDS + 120)
     log = r.stderr
     m = re.findall(r"#(\d+)\s+DONE", log) or re.findall(r"#(\d+)", log)
     execs = int(m[-1]) if m else 0
-    print(f"libFuzzer: {execs} executions in {FUZZ_SECONDS} s, exit {r.returncode}")
+    secs = re.findall(r"Done (\d+) runs in (\d+) second", log)
+    print(f"libFuzzer: {execs} executions ({secs[-1][1] + ' s' if secs else f'{FUZZ_SECONDS} s'}), "
+          f"Ne={FUZZ_NE} Nc={FUZZ_NC} steps<={FUZZ_STEPS}, exit {r.returncode}")
     assert r.returncode == 0, f"libFuzzer finding (exit {r.returncode}):\n{log[-4000:]}"
     assert execs > 100, f"too few libFuzzer executions:\n{log[-2000:]}"
+    if FUZZ_RUNS:
+        assert execs >= FUZZ_RUNS, f"stopped after {execs} of {FUZZ_RUNS} executions"
 
 
 def test_valgrind_closed_loop(generated):

@@ -69,3 +69,54 @@ def test_step_arbitrary_measurements(seq, which):
         assert -5 - 1e-9 <= u[0] <= 5 + 1e-9 and abs(u[0] - u_prev[0]) <= 2 + 1e-9
         assert CTRL.last.status in ("ok", "softened", "fallback")
         u_prev = u
+
+
+# Problems drawn too (issue 12): with and without state bounds, Ne = 0, worst_case / ekf /
+# adaptive, both controllers; each drawn problem runs a short arbitrary measurement sequence,
+# and a refused call or a reset must leave no trace (reset == fresh, bit for bit).
+_BUILT = {}
+
+
+def _controller(cls, x_box, Ne, disturbance, arrival, w_box):
+    key = (cls.__name__, x_box, Ne, disturbance, arrival, w_box)
+    if key not in _BUILT:
+        kw = dict(Ne=Ne, Nc=3, arrival=arrival)
+        if not x_box:
+            kw["x_bounds"] = None
+        if disturbance == "worst_case":
+            kw.update(disturbance="worst_case", Qwc=3e4)
+            if w_box:
+                kw["w_bounds"] = (-0.05, 0.05)
+        p = rm.examples.van_der_pol_problem(**kw)
+        _BUILT[key] = (p, cls(p, [0.0, 0.0]))
+    return _BUILT[key]
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
+@given(cls=st.sampled_from([rm.SimultaneousController, rm.IndependentController]),
+       x_box=st.booleans(), Ne=st.sampled_from([0, 1, 3]),
+       disturbance=st.sampled_from(["none", "worst_case"]),
+       arrival=st.sampled_from(["fixed", "ekf", "adaptive"]), w_box=st.booleans(),
+       seq=st.lists(st.one_of(floats, st.floats(-3, 3)), min_size=1, max_size=6))
+def test_drawn_problems_step_and_reset(cls, x_box, Ne, disturbance, arrival, w_box, seq):
+    p, c = _controller(cls, x_box, Ne, disturbance, arrival, w_box)
+
+    def run():
+        out, u_prev = [], np.zeros(1)
+        for y in seq:
+            k = c.window.k
+            with pytest.raises(ValueError):
+                c.step([y], u_applied=[np.nan])    # refused: nothing changes
+            assert c.window.k == k
+            u = c.step([y])
+            assert u.shape == (1,) and np.all(np.isfinite(u)) and np.all(np.isfinite(c.x_hat))
+            assert -5 - 1e-9 <= u[0] <= 5 + 1e-9 and abs(u[0] - u_prev[0]) <= 2 + 1e-9
+            assert c.last.status in ("ok", "softened", "fallback")
+            out.append(np.r_[u, c.x_hat])
+            u_prev = u
+        return np.array(out)
+
+    c.reset()
+    first = run()
+    c.reset()
+    assert run().tobytes() == first.tobytes()
