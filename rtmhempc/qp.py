@@ -348,7 +348,7 @@ class DAQPBackend:
             self.prepare(qp)
         H, f, A, up, lo, d, div = self._data(qp)
         sense = np.zeros(len(up), np.int32)
-        if y0 is not None:
+        if y0 is not None and len(y0):   # a QP without rows (an MHE with no bounds) has no duals
             yc = np.where(self.cons >= 0, y0[np.maximum(self.cons, 0)], 0.0)
             sense[yc > 0] = DAQP_ACTIVE
             sense[yc < 0] = DAQP_ACTIVE | DAQP_LOWER

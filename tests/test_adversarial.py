@@ -317,3 +317,13 @@ def test_pickle_and_deepcopy(cls):
     p2 = pickle.loads(pickle.dumps(p))           # the Problem (and its Model) pickle
     np.testing.assert_allclose(np.asarray(p2.model.F([1.0, 2.0], [0.5])),
                                np.asarray(p.model.F([1.0, 2.0], [0.5])), rtol=0, atol=0)
+
+
+def test_independent_mhe_without_rows_daqp():
+    """Found by the drawn property tests: an MHE QP without constraint rows (no state, W or V
+    bounds) made DAQP's dual warm start index an empty dual vector (IndexError at step 1)."""
+    p = vdp(Ne=1, Nc=3, x_bounds=None)
+    c = rm.IndependentController(p, [0.0, 0.0])
+    for y in (18.0, 0.0, 0.1):
+        u = c.step([y])
+        assert np.all(np.isfinite(u)) and c.last.status in ("ok", "softened")
