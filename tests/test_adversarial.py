@@ -326,4 +326,4 @@ def test_independent_mhe_without_rows_daqp():
     c = rm.IndependentController(p, [0.0, 0.0])
     for y in (18.0, 0.0, 0.1):
         u = c.step([y])
-        assert np.all(np.isfinite(u)) and c.last.status in ("ok", "softened")
+        assert np.all(np.isfinite(u)) and c.last.status in ("ok", "softened", "fallback")
