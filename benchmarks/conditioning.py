@@ -276,11 +276,13 @@ def closed_loop_effect(seeds, steps_s02, steps_vdp):
             t0 = time.perf_counter()
             for seed in range(seeds):
                 ctrl = rm.SimultaneousController(p, xp, solver=solver)
-                if K is not None:
+                if K is not None:   # after construction: reset() would build a new back end
                     ctrl.solver.backend = PrestabilisedBackend(ctrl.solver.cond, K)
-                    ctrl.reset()
                 r = run_loop(ctrl, x0, steps, w, v, np.random.default_rng(seed),
                              diverge_at=2.0 if name.startswith("cubic") else 1e3)
+                if K is not None and not (isinstance(ctrl.solver.backend, PrestabilisedBackend)
+                                          and ctrl.solver.backend.conds):
+                    raise RuntimeError("the pre-stabilised back end was not used")
                 X = r["x"][1:]
                 X = X[np.all(np.isfinite(X), axis=1)]
                 res.append(dict(reg=regulated(r, steps) if name.startswith("cubic") else None,

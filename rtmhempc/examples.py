@@ -238,9 +238,9 @@ def rotating_masses_problem(Ne=10, Nc=20, phi=0.5, Ts=0.1, substeps=10, **overri
     do-mpc's example bounds the disc angles and the motor set points,
     ``|phi_i| <= 2 pi`` and ``|u_i| <= 2 pi``; its cost is
     ``phi_1^2 + phi_2^2 + phi_3^2`` per stage and at the end (here
-    ``Qc = S = diag(1, 1, 1, 0, ...)``) plus ``1e-2`` on input moves, which
-    becomes ``Rc = 1e-2`` on the inputs (the set points rest at zero). The
-    estimator measures the disc angles: ``Re = 1e4``, ``Qe = 1e4``, ``P0 = 10``.
+    ``Qc = S = diag(1, 1, 1, 0, ...)``) plus ``1e-2`` on input moves (its
+    ``rterm``: ``Rd = 1e-2``, ``Rc = 0``). The estimator measures the disc
+    angles: ``Re = 1e4``, ``Qe = 1e4``, ``P0 = 10``.
 
     Parameters
     ----------
@@ -261,7 +261,7 @@ def rotating_masses_problem(Ne=10, Nc=20, phi=0.5, Ts=0.1, substeps=10, **overri
     """
     two_pi = 2 * np.pi
     inf = np.inf
-    args = dict(P0=10.0, Qe=1e4, Re=1e4, Qc=np.diag([1.0] * 3 + [0.0] * 5), Rc=1e-2,
+    args = dict(P0=10.0, Qe=1e4, Re=1e4, Qc=np.diag([1.0] * 3 + [0.0] * 5), Rc=0.0, Rd=1e-2,
                 S=np.diag([1.0] * 3 + [0.0] * 5),
                 x_bounds=([-two_pi] * 3 + [-inf] * 5, [two_pi] * 3 + [inf] * 5),
                 u_bounds=(-two_pi, two_pi))
@@ -274,20 +274,9 @@ def rotating_masses_case(**overrides):
 
     The true state starts at do-mpc's :data:`ROTATING_MASSES_X0`, the
     estimator at rest at zero; the loop adds output noise of
-    ``U(-0.01, 0.01)`` rad and no process noise.
-
-    Parameters
-    ----------
-    **overrides
-        Passed to :func:`rotating_masses_problem`.
-
-    Returns
-    -------
-    problem : Problem
-    x0 : ndarray (8,)
-        True initial state.
-    x_prior : ndarray (8,)
-        Prior of the estimator.
+    ``U(-0.01, 0.01)`` rad and no process noise. Keyword ``overrides`` go to
+    :func:`rotating_masses_problem`; the tuple is laid out as
+    :func:`cart_pole_case`'s, with 8-vectors.
     """
     return rotating_masses_problem(**overrides), np.array(ROTATING_MASSES_X0), np.zeros(8)
 

@@ -68,6 +68,8 @@ def test_overrides_reach_the_problem():
     assert p.Nc == 7 and p.Rc[0, 0] == 0.5 and p.Ne == 10
     p = rm.examples.rotating_masses_problem(Ne=4, u_bounds=(-1, 1))
     assert p.Ne == 4 and p.u_bounds.upper.tolist() == [1, 1] and p.Nc == 20
+    # do-mpc's rterm: a weight on input moves, none on the inputs themselves
+    assert np.all(p.Rc == 0) and np.allclose(p.Rd, 1e-2 * np.eye(2))
 
 
 @pytest.mark.parametrize("solver", [None, "osqp", "daqp"])
