@@ -104,18 +104,25 @@ def test_double_matches_python_1e6(tmp_path, name, mode):
         assert d["P_moved"] > 1e-2 * np.abs(p.P0_inv).max(), d
 
 
-@pytest.mark.parametrize("mode", ["adaptive", "worst_case"])
-def test_float_tracks_python_and_regulates(tmp_path, mode):
-    make, x0, noise = CASES["vdp"]
-    p = make(**_modes("vdp", mode))
-    g = _generate(p, tmp_path / "gen", precision="float", prefix="vdpf_")
+@pytest.mark.parametrize("name,mode", [("vdp", "adaptive"), ("vdp", "worst_case"),
+                                       ("tri", "ekf"), ("tri", "worst_case")])
+def test_float_tracks_python_and_regulates(tmp_path, name, mode):
+    make, x0, noise = CASES[name]
+    p = make(**_modes(name, mode))
+    g = _generate(p, tmp_path / "gen", precision="float", prefix=f"{name}f_")
     c = g.build()
     d, infos, _, _, _ = _pair(p, c, x0, 200, noise)
     assert d["u"] <= 5e-2, d
     assert all(b.status == "ok" for _, b in infos)
-    c.reset([0.0, 0.0], [0.0])
+    c.reset(np.zeros(p.model.nx), np.zeros(p.model.nu))
     cl = rm.closed_loop(c, x0, 150)
-    assert np.all(np.abs(cl.x[-20:]) < 0.05)
+    py = rm.SimultaneousController(p, np.zeros(p.model.nx), solver=_solver(g),
+                                   solver_options=g.solver_options)
+    ref = rm.closed_loop(py, x0, 150)
+    # regulates as the double Python loop does (vdp to the origin; tri settles at 0.07 with
+    # its weights, the float loop within 1e-2 of it)
+    assert np.all(np.abs(cl.x[-20:] - ref.x[-20:]) < 1e-2)
+    assert np.all(np.abs(cl.x[-20:]) < (0.05 if name == "vdp" else 0.1))
 
 
 def test_lost_concavity_is_reported_like_python(tmp_path):
