@@ -291,6 +291,30 @@ def _solver_variant_args(sp):
                     help="call OSQP on every step (no unconstrained-minimiser shortcut)")
 
 
+def _mode_args(sp):
+    """``--arrival``, ``--disturbance``, ``--qwc``: the generated controller's problem modes."""
+    sp.add_argument("--arrival", choices=["fixed", "ekf", "adaptive"], default=None,
+                    help="arrival cost of the generated controller (default: the problem's)")
+    sp.add_argument("--disturbance", choices=["none", "worst_case"], default=None,
+                    help="future disturbances: worst_case maximises them in closed form "
+                         "(no W box; default: the problem's)")
+    sp.add_argument("--qwc", type=float, default=None, metavar="Q",
+                    help="worst_case: Qwc = Q I (default: the problem's, else twice the "
+                         "smallest value concave at the reference)")
+
+
+def _with_modes(st, args):
+    """The setup with the ``_mode_args`` applied (to its problem and its horizon factory)."""
+    from .codegen_modes import with_modes
+
+    modes = (args.arrival, args.disturbance, args.qwc)
+    if modes == (None, None, None):
+        return st
+    factory = st.factory
+    return _Setup(with_modes(st.problem, *modes), st.x0, st.x_prior, st.w, st.v,
+                  factory=lambda N: with_modes(factory(N), *modes), label=st.label)
+
+
 def _add_codegen(sub):
     sp = sub.add_parser("codegen", help="generate the C controller, build it for host or "
                         "Cortex-M4F (QEMU) and compare with Python")
@@ -309,24 +333,16 @@ def _add_codegen(sub):
                     help="flash budget: warn (before compiling) when the estimate exceeds it")
     sp.add_argument("--ram", type=int, default=None, metavar="BYTES",
                     help="RAM budget (.data + .bss): warn when the estimate exceeds it")
-    sp.add_argument("--arrival", choices=["fixed", "ekf", "adaptive"], default=None,
-                    help="arrival cost of the generated controller (default: the problem's)")
-    sp.add_argument("--disturbance", choices=["none", "worst_case"], default=None,
-                    help="future disturbances: worst_case maximises them in closed form "
-                         "(no W box; default: the problem's)")
-    sp.add_argument("--qwc", type=float, default=None, metavar="Q",
-                    help="worst_case: Qwc = Q I (default: the problem's, else twice the "
-                         "smallest value concave at the reference)")
+    _mode_args(sp)
     _problem_args(sp, measurements=True)
     _solver_variant_args(sp)
 
     def _run(args):
-        from .codegen_modes import with_modes
         from .codegen_report import example_problem, run_codegen
 
-        st = _setup(args, lambda a: _Setup(*example_problem(a.example, a.Ne, a.Nc)))
-        p = with_modes(st.problem, args.arrival, args.disturbance, args.qwc)
-        return run_codegen(args, p, st.x0, st.x_prior)
+        st = _with_modes(_setup(args, lambda a: _Setup(*example_problem(a.example, a.Ne, a.Nc))),
+                         args)
+        return run_codegen(args, st.problem, st.x0, st.x_prior)
 
     sp.set_defaults(func=_run)
 
@@ -413,7 +429,7 @@ def _run_budget(args):
     import numpy as np
     from . import budget
 
-    st = _setup(args, _budget_example)
+    st = _with_modes(_setup(args, _budget_example), args)
     p = st.problem
     bud = p.model.Ts if args.budget is None else args.budget
     rep = budget.check(p, args.target, clock=args.clock, budget=bud, max_iter=args.max_iter,
@@ -452,6 +468,7 @@ def _add_budget(sub):
                     help="also measure Ne=Nc=N for these N and say which fit")
     sp.add_argument("--build-dir", default=None)
     sp.add_argument("--json", default=None)
+    _mode_args(sp)
     _problem_args(sp, measurements=True)
     _solver_variant_args(sp)
     sp.set_defaults(func=_run_budget)

@@ -45,3 +45,12 @@ def test_codegen_modes_flags(tmp_path, capsys):
     assert "disturbance=worst_case" in capsys.readouterr().out
     header = (tmp_path / "gen" / "gen" / "vdp_modes.h").read_text()
     assert "#define RTM_ARRIVAL 2" in header and "#define RTM_WORST_CASE 1" in header
+
+
+def test_budget_modes_flags(tmp_path):
+    """The budget tool measures the controller with the given modes (callgrind replay)."""
+    assert main(["budget", "--example", "vdp", "--Ne", "5", "--Nc", "5", "--arrival", "ekf",
+                 "--disturbance", "worst_case", "--steps", "10",
+                 "--build-dir", str(tmp_path)]) == 0
+    header = next(tmp_path.rglob("*modes.h")).read_text()
+    assert "#define RTM_ARRIVAL 1" in header and "#define RTM_WORST_CASE 1" in header
