@@ -8,7 +8,10 @@ closed loop from do-mpc's initial state with output noise U(-0.01, 0.01):
 median and max of the whole ``step()`` of SimultaneousController for each
 QP solver, of ``Condenser.build`` alone inside those steps, and of
 NLPController (IPOPT), all in the same run; then the ratio of the medians.
-Each controller first runs an untimed warm-up loop and is reset.
+Each controller first runs an untimed warm-up loop and is reset; the loop is
+then run ``--repeat`` times (identical: same seed, reset between) and each
+step keeps its shortest time, which filters out what other processes on a
+shared machine add.
 """
 from __future__ import annotations
 
@@ -31,8 +34,17 @@ from rtmhempc.sim import uniform_noise  # noqa: E402
 NOISE = uniform_noise(-0.01, 0.01)
 
 
-def timed_loop(ctrl, x0, steps, cond=None):
-    """Step times of ``ctrl`` (and of ``cond.build`` when given) over the benchmark loop."""
+def timed_loop(ctrl, x0, steps, cond=None, repeat=1):
+    """Per-step shortest times of ``ctrl`` (and of ``cond.build``) over ``repeat`` identical loops."""
+    runs = [_timed_once(ctrl, x0, steps, cond) for _ in range(repeat)]
+    out = dict(runs[0])
+    out["step"] = np.min([r["step"] for r in runs], axis=0)
+    if cond is not None:
+        out["build"] = np.min([r["build"] for r in runs], axis=0)
+    return out
+
+
+def _timed_once(ctrl, x0, steps, cond=None):
     rm.closed_loop(ctrl, x0, 12, v=NOISE, seed=1)        # warm-up: every window length compiled
     ctrl.reset()
     builds = []
@@ -58,16 +70,19 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--solvers", default="osqp,daqp")
+    ap.add_argument("--repeat", type=int, default=3, help="identical loops; each step keeps its minimum")
     args = ap.parse_args(argv)
     problem, x0, x_prior = rm.examples.rotating_masses_case()
     rows = []
     for solver in args.solvers.split(","):
         ctrl = rm.SimultaneousController(problem, x_prior, solver=solver)
         rows.append((f"SimultaneousController ({solver})",
-                     timed_loop(ctrl, x0, args.steps, ctrl.solver.cond)))
-    rows.append(("NLPController (IPOPT)", timed_loop(rm.NLPController(problem, x_prior), x0, args.steps)))
+                     timed_loop(ctrl, x0, args.steps, ctrl.solver.cond, args.repeat)))
+    rows.append(("NLPController (IPOPT)", timed_loop(rm.NLPController(problem, x_prior), x0,
+                                                     args.steps, repeat=args.repeat)))
     nlp = np.median(rows[-1][1]["step"])
-    print(f"rotating masses (nx 8, nu 2, ny 3, substeps 10, Ne 10, Nc 20), {args.steps} steps, one run")
+    print(f"rotating masses (nx 8, nu 2, ny 3, substeps 10, Ne 10, Nc 20), {args.steps} steps, "
+          f"one run, per step the shortest of {args.repeat} identical loops")
     print(f"{'controller':34s} {'step med':>9s} {'step max':>9s} {'build med':>9s} {'build max':>9s} "
           f"{'NLP/step':>8s} {'iters med/max':>13s} {'fallbacks':>9s} {'MSE':>8s}")
     for name, r in rows:
