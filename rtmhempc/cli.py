@@ -274,6 +274,8 @@ def _add_sim(sub):
     sp.add_argument("--steps", type=int, default=None, help="samples per run (default per example)")
     sp.add_argument("--nlp-runs", type=int, default=None, help="example2: runs of the NLP row")
     sp.add_argument("--seed", type=int, default=0, help="base seed of the sweep")
+    sp.add_argument("--solver", choices=["daqp", "osqp"], default=None,
+                    help="QP solver of the LTV controllers (default: theirs, daqp)")
     sp.add_argument("--grid", default=None, help=argparse.SUPPRESS)   # tests: reduced grid (JSON)
     sp.add_argument("--no-progress", action="store_true", help="no progress bar")
 

@@ -26,7 +26,8 @@ def run_sim(args):
         grid = {"design_n_max": cfg["design_n_max"], **grid}
     out = args.out or os.path.join("out", args.example)
     common = dict(seed=args.seed, out=out, json_path=args.json, workers=args.workers,
-                  scheduler=args.scheduler, progress=not args.no_progress, grid=grid or None)
+                  scheduler=args.scheduler, progress=not args.no_progress, grid=grid or None,
+                  solver=args.solver)
     t0 = time.perf_counter()
     if args.example == "example2":
         from . import example2

@@ -35,7 +35,7 @@ import numpy as np
 
 import rtmhempc as rm
 
-from .loop import make_controller, run_loop, timing_summary
+from .loop import run_loop, task_controller, timing_summary
 from .runner import run_seed, run_sweep, save_json, save_records
 
 __all__ = ["build_tasks", "run_task", "regulation_shares", "ne_minimum", "iioss_bound",
@@ -116,7 +116,7 @@ def run_task(task):
     w, v = _noises(sets)
     extra = {} if task.get("x_box") is None else dict(x_bounds=tuple(task["x_box"]))
     p = rm.examples.cubic_problem(sets, Ne=task["Ne"], Nc=task["Nc"], phi=task["phi"], a=A, **extra)
-    ctrl = make_controller(task["method"], p, [task["prior"]])
+    ctrl = task_controller(task, p, [task["prior"]])
     r = run_loop(ctrl, [task["x0"]], int(task["steps"]), w, v, rng, diverge_at=DIVERGE_AT,
                  plan_states=(kind == "omega"))
     x = r["x"][:, 0]
@@ -422,18 +422,21 @@ def plot_omega(curves, path):
 
 def main(runs=100, mc_steps=MC_STEPS, pair_steps=PAIR_STEPS, omega_steps=OMEGA_STEPS, seed=0,
          out="out/example1", json_path=None, workers=None, scheduler=None, progress=True,
-         grid=None):
-    """Run example 1; write records (JSON + CSV), plots, summary; return the summary."""
+         grid=None, solver=None):
+    """Run example 1; write records (JSON + CSV), plots, summary; return the summary.
+
+    ``solver`` names the LTV controllers' QP solver (default: theirs, DAQP)."""
     kw = dict(mc_steps=mc_steps, pair_steps=pair_steps, omega_steps=omega_steps, seed=seed)
     kw.update(grid or {})
-    tasks = build_tasks(runs, **kw)
+    tasks = [dict(t, solver=solver) for t in build_tasks(runs, **kw)]
     records = run_sweep(run_task, tasks, workers=workers, scheduler=scheduler, progress=progress,
                         desc="example1")
     records.sort(key=lambda r: (r["kind"], r["set"], r["method"], r.get("Nc", 0), r.get("run", 0)))
     os.makedirs(out, exist_ok=True)
     save_records(records, os.path.join(out, "records.json"), os.path.join(out, "records.csv"))
     config = dict(runs=runs, mc_steps=mc_steps, pair_steps=pair_steps, omega_steps=omega_steps,
-                  seed=seed, Ts=0.1, Ne=NE, reg_rms=REG_RMS, diverge_at=DIVERGE_AT)
+                  seed=seed, Ts=0.1, Ne=NE, reg_rms=REG_RMS, diverge_at=DIVERGE_AT,
+                  solver=solver or "default")
     return summarize(records, out, json_path, config)
 
 

@@ -22,7 +22,7 @@ import numpy as np
 
 import rtmhempc as rm
 
-from .loop import run_loop, timing_summary, make_controller
+from .loop import run_loop, task_controller, timing_summary
 from .runner import run_seed, run_sweep, save_records
 
 __all__ = ["EPS", "NE", "NC", "STEPS", "X0_HALF_WIDTH", "build_tasks", "run_task", "aggregate",
@@ -56,7 +56,7 @@ def run_task(task):
         x0 = np.zeros(2)
     p = rm.examples.van_der_pol_problem(eps=task["eps"], Ne=task["Ne"], Nc=task["Nc"],
                                         phi=task["phi"])
-    ctrl = make_controller(task["method"], p, np.zeros(2))
+    ctrl = task_controller(task, p, np.zeros(2))
     r = run_loop(ctrl, x0, int(task["steps"]), _w, _v, rng)
     X = r["x"][1:]
     ok = np.all(np.isfinite(X), axis=1)
@@ -267,12 +267,15 @@ def plot_times(records, path):
 # ---------------------------------------------------------------------- main
 
 def main(runs=100, steps=STEPS, nlp_runs=20, seed=0, out="out/example2", json_path=None,
-         workers=None, scheduler=None, progress=True, grid=None):
-    """Run the sweep, write records (JSON + CSV), cells, plots; return the summary."""
+         workers=None, scheduler=None, progress=True, grid=None, solver=None):
+    """Run the sweep, write records (JSON + CSV), cells, plots; return the summary.
+
+    ``solver`` names the LTV controllers' QP solver (default: theirs, DAQP)."""
     import json
 
     grid = grid or {}
-    tasks = build_tasks(runs, steps, seed=seed, nlp_runs=nlp_runs, **grid)
+    tasks = [dict(t, solver=solver) for t in build_tasks(runs, steps, seed=seed, nlp_runs=nlp_runs,
+                                                         **grid)]
     records = run_sweep(run_task, tasks, workers=workers, scheduler=scheduler, progress=progress,
                         desc="example2")
     records.sort(key=lambda r: (r["eps"], r["Ne"], r["Nc"], r["method"], r["run"]))
@@ -297,7 +300,7 @@ def main(runs=100, steps=STEPS, nlp_runs=20, seed=0, out="out/example2", json_pa
     with open(os.path.join(out, "summary.json"), "w") as fh:
         json.dump(dict(config=dict(runs=runs, steps=steps, nlp_runs=nlp_runs, seed=seed,
                                    Ts=0.1, x0=f"U(-{X0_HALF_WIDTH},{X0_HALF_WIDTH})^2",
-                                   prior=[0, 0]),
+                                   prior=[0, 0], solver=solver or "default"),
                        compare=compare(cells),
                        paired_wins={f"{k}": v for k, v in paired_wins(records).items()},
                        step_time_ms_Ne10_Nc10=times), fh, indent=1, default=float)

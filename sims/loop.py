@@ -22,9 +22,15 @@ import numpy as np
 
 from rtmhempc.nlp import METHODS, make_controller   # noqa: F401  (re-exported for the examples)
 
-__all__ = ["METHODS", "make_controller", "run_loop"]
+__all__ = ["METHODS", "make_controller", "task_controller", "run_loop"]
 
 
+def task_controller(task, problem, x_prior):
+    """The task's controller; ``task["solver"]`` (if set) is the LTV controllers' QP solver."""
+    opts = {}
+    if task.get("solver") and task["method"] != "nlp":
+        opts["solver"] = task["solver"]
+    return make_controller(task["method"], problem, x_prior, **opts)
 
 
 def run_loop(ctrl, x0, steps, w, v, rng, diverge_at=np.inf, plan_states=False):
