@@ -34,7 +34,8 @@ import numpy as np
 from .codegen_size import MemoryBudgetWarning, check_budget, report_sizes
 from .condense import INF, Condenser
 from .problem import Problem, psd_sqrt
-from .codegen_modes import RUNTIME_FILES as MODE_FILES, check_modes, data_parts, write_modes_header
+from .codegen_modes import (RUNTIME_FILES as MODE_FILES, check_modes, condenser, data_parts,
+                            extra_rows, has_w_box, write_modes_header)
 from .qp import OSQP_DEFAULTS, _pop_unconstrained_first
 
 __all__ = ["generate", "GeneratedCode", "MemoryBudgetWarning", "CODEGEN_DIR", "RUNTIME_DIR",
@@ -299,6 +300,15 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     if linsys not in LINSYS:
         raise ValueError(f"linsys must be one of {LINSYS}, got {linsys!r}")
     opts = codegen_defaults(precision)
+    cond = condenser(problem)
+    opts.update(getattr(cond, "osqp_defaults", {}))     # as qp.OSQPBackend: a QP family's needs
+    if has_w_box(problem):
+        # the dualised QP's rows are not contiguous column ranges (rtm_linsys.c) and it has no
+        # softened form: QDLDL, no softening
+        if soften:
+            raise ValueError("soften=True: the worst case with a W box is generated without "
+                             "the softened QP")
+        linsys, soften = "qdldl", False
     if solver_options:
         if not isinstance(solver_options, dict):
             raise TypeError("solver_options must be a dict of OSQP settings")
@@ -315,7 +325,6 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     soften = SOFTEN_DEFAULT[target] if soften is None else soften
     if not isinstance(soften, bool):
         raise TypeError(f"soften must be True or False, got {soften!r}")
-    cond = Condenser(problem, "simultaneous")
     qp0 = _representative_qp(cond, problem, x_prior)
     _write_osqp(cond, qp0, opts, out / "osqp", prefix, precision)
     if linsys == "dense":
@@ -341,7 +350,7 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     _write_config(out, problem, cond, prefix, precision, dims, opts, linsys)
     _write_public_header(out, prefix, precision, dims)
     _write_data(out, problem, cond, prefix, precision, sc, linsys)
-    write_modes_header(out, problem, prefix, _fmt(precision))
+    write_modes_header(out, problem, prefix, _fmt(precision), cond)
     _write_build_files(out, prefix, precision)
     meta = dict(prefix=prefix, precision=precision, dims=dims,
                 solver_options={k: opts[k] for k in sorted(opts)}, model=mdl.name,
@@ -718,12 +727,16 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense"):
     rows("w", range(Ne), cond.wi, cond.wlo, cond.wup, lambda n, c: cond.iw0 + n * nx + c)
     rows("u", range(Nc), cond.ui, cond.ulo, cond.uup, lambda n, c: cond.iu0 + n * nu + c)
     rows("du", range(Nc), cond.di, cond.dlo, cond.dup, lambda n, c: cond.iu0 + n * nu + c)
+    mb = len(kinds)                               # the base QP's rows; then the modes' rows
+    for k, n, c, col, lv, uv in extra_rows(cond):
+        kinds.append(k); nodes.append(n); comps.append(c); cols.append(col)
+        lo.append(lv); up.append(uv)
     if len(kinds) != cond.m_rows:
         raise RuntimeError(f"row descriptors ({len(kinds)}) disagree with the condenser "
                            f"({cond.m_rows} rows)")
     # static rows must match the condenser's A_static
     s = cond.static_start
-    for r in range(s, cond.m_rows):
+    for r in range(s, mb):
         ref = cond.A_static[r - s]
         nzc = np.flatnonzero(ref)
         if cols[r] not in nzc or not np.all(ref[nzc] == np.where(nzc == cols[r], 1.0, -1.0)):

@@ -18,7 +18,8 @@ from .condense import INF
 from .problem import CONCAVITY_TOL
 
 __all__ = ["ARRIVAL_CODES", "FAULT_BITS", "check_modes", "write_modes_header", "data_parts",
-           "RUNTIME_FILES", "with_modes", "QWC_MARGIN"]
+           "RUNTIME_FILES", "with_modes", "QWC_MARGIN", "has_w_box", "condenser", "extra_rows",
+           "CondenserView", "BOX_ROW_KINDS"]
 
 #: ``with_modes`` default Qwc: this factor times the smallest Qwc (a multiple of the identity)
 #: that keeps the inner max concave at the reference linearisation
@@ -32,27 +33,72 @@ FAULT_BITS = ((256, "worst_case_nonconcave"), (512, "arrival_nonfinite"))
 RUNTIME_FILES = ("rtm_arrival.c", "rtm_worstcase.c")
 
 
+#: row kinds of the dualised worst-case QP (after codegen.ROW_KINDS): stationarity, the
+#: multipliers' signs, the W box on the maximiser
+BOX_ROW_KINDS = {"wc_eq": 7, "wc_lam": 8, "wc_box": 9}
+
+
+def has_w_box(problem):
+    """The worst case with a W box: the dualised QP in (z, w, lam+, lam-)."""
+    return problem.disturbance == "worst_case" and problem.w_bounds is not None
+
+
 def check_modes(problem, disturbance, arrival):
     """Validate the ``disturbance`` / ``arrival`` arguments of ``generate``.
 
     They default to the problem's and must equal them when given (the Python
-    reference controllers read them from the problem). The worst case with a
-    W box (the dualised QP) is not generated.
+    reference controllers read them from the problem).
     """
     for name, given, own in (("disturbance", disturbance, problem.disturbance),
                              ("arrival", arrival, problem.arrival)):
         if given is not None and given != own:
             raise ValueError(f"{name}={given!r} differs from the problem's {name}={own!r}: "
                              f"set it on the Problem (generate follows the problem)")
-    if problem.disturbance == "worst_case" and problem.w_bounds is not None:
-        raise ValueError("disturbance='worst_case' with w_bounds (the dualised QP with a W box) "
-                         "is not generated; drop w_bounds for the closed form")
 
 
-def write_modes_header(out, problem, prefix, fr):
+class CondenserView:
+    """The dualised worst-case condenser as ``generate`` reads a condenser.
+
+    Pattern, sizes and dual maps are the extended QP's (``WorstCaseCondenser``);
+    everything else (weights, bound rows, boxes) the base condenser's.
+    """
+
+    def __init__(self, wcc):
+        self._wc = wcc
+
+    def __getattr__(self, name):
+        wc = self.__dict__["_wc"]
+        return getattr(wc, name) if hasattr(wc, name) else getattr(wc.base, name)
+
+
+def condenser(problem):
+    """The condenser ``generate`` lays the QP out with (a :class:`CondenserView` for a W box)."""
+    from .condense import Condenser
+
+    if has_w_box(problem):
+        from .worstcase import WorstCaseCondenser
+
+        return CondenserView(WorstCaseCondenser(problem))
+    return Condenser(problem, "simultaneous")
+
+
+def extra_rows(cond):
+    """Row descriptors ``(kind, node, comp, col, lo, up)`` after the base rows (W box only)."""
+    if not isinstance(cond, CondenserView):
+        return []
+    out = [(BOX_ROW_KINDS["wc_eq"], -1, p, -1, 0.0, 0.0) for p in range(cond.nw)]
+    nl = len(cond.ip) + len(cond.im)
+    out += [(BOX_ROW_KINDS["wc_lam"], -1, j, cond.ilp + j, 0.0, INF) for j in range(nl)]
+    out += [(BOX_ROW_KINDS["wc_box"], -1, int(c), cond.iw + int(c), lo, up)
+            for c, lo, up in zip(cond.ib, cond.blo, cond.bup)]
+    return out
+
+
+def write_modes_header(out, problem, prefix, fr, cond=None):
     """``<prefix>modes.h``: RTM_ARRIVAL / RTM_WORST_CASE and their constants.
 
-    ``fr`` formats a real constant as a C literal of the controller's precision.
+    ``fr`` formats a real constant as a C literal of the controller's precision; ``cond``
+    the condenser of :func:`condenser` (the W box's layout).
     """
     P = prefix.upper()
     opt = problem.arrival_options or {}
@@ -73,7 +119,16 @@ def write_modes_header(out, problem, prefix, fr):
         scale = max(1.0, float(np.abs(np.linalg.eigvalsh(problem.Qwc)).max()))
         nw = problem.Nc * problem.model.nx
         lines += [f"#define RTM_NW {nw}", f"#define RTM_NWBUF {max(nw, 1)}",
-                  f"#define RTM_WC_TAU {fr(CONCAVITY_TOL * scale)}   /* H_w > tau I: concave */"]
+                  f"#define RTM_WC_TAU {fr(CONCAVITY_TOL * scale)}   /* H_w > tau I: concave */",
+                  f"#define RTM_WC_BOX {1 if has_w_box(problem) else 0}"]
+        if cond is not None and isinstance(cond, CondenserView):
+            lines += [f"#define RTM_NZB {cond.nzb}   /* z of the base QP; then w, lam+, lam- */",
+                      f"#define RTM_WC_IW {cond.iw}", f"#define RTM_WC_ILP {cond.ilp}",
+                      f"#define RTM_WC_ILM {cond.ilm}", f"#define RTM_WC_NPL {len(cond.ip)}",
+                      f"#define RTM_WC_NMI {len(cond.im)}", f"#define RTM_WC_REQ {cond.r_eq}",
+                      f"#define RTM_WC_RLAM {cond.r_lam}"]
+        for k, v in BOX_ROW_KINDS.items():
+            lines.append(f"#define RTM_ROW_{k.upper()} {v}")
     else:
         lines += ["#define RTM_NWBUF 1"]
     lines += ["", f"#endif /* {P}MODES_H */", ""]
@@ -97,6 +152,16 @@ def data_parts(problem, prefix, fr, carray):
         arr("Rinv", np.linalg.inv(problem.Re))
     if problem.disturbance == "worst_case":
         arr("Qwc", problem.Qwc)
+    if has_w_box(problem):
+        wb, Nc = problem.w_bounds, problem.Nc
+        lo = np.where(np.isfinite(wb.lower), wb.lower, -INF)
+        up = np.where(np.isfinite(wb.upper), wb.upper, INF)
+        arr("wc_lo", np.tile(lo, Nc))              # the maximiser's box (clip, g of lam)
+        arr("wc_up", np.tile(up, Nc))
+        ip = np.flatnonzero(np.isfinite(np.tile(wb.upper, Nc)))
+        im = np.flatnonzero(np.isfinite(np.tile(wb.lower, Nc)))
+        parts.append(carray("int32_t", f"{prefix}d_wc_ip", ip, lambda v: str(int(v))))
+        parts.append(carray("int32_t", f"{prefix}d_wc_im", im, lambda v: str(int(v))))
     return parts
 
 

@@ -1,7 +1,7 @@
 """Generated C of the problem modes vs the Python controllers (issue 14 items 1, 2).
 
-arrival="ekf" / "adaptive" (runtime/rtm_arrival.c) and disturbance="worst_case" without a W
-box (runtime/rtm_worstcase.c). The reference is the Python SimultaneousController with the
+arrival="ekf" / "adaptive" (runtime/rtm_arrival.c) and disturbance="worst_case" without and
+with a W box (runtime/rtm_worstcase.c). The reference is the Python SimultaneousController with the
 generated code's QP solver and settings (``gen.solver_options``; OSQP at eps 1e-9 when the C
 solves with OSQP). Tolerances: double C = Python to 1e-6 in u, x_hat, the arrival
 weight (relative) and the worst-case w over 200 closed-loop steps; float C within 5e-2 of the
@@ -152,10 +152,6 @@ def test_mode_arguments_are_checked(tmp_path):
         rm.codegen.generate(p, tmp_path, arrival="ekf")
     with pytest.raises(ValueError, match="disturbance='worst_case' differs"):
         rm.codegen.generate(p, tmp_path, disturbance="worst_case")
-    pw = rm.examples.van_der_pol_problem(Ne=3, Nc=3, disturbance="worst_case", Qwc=3e4,
-                                         w_bounds=(-0.05, 0.05))
-    with pytest.raises(ValueError, match="W box"):
-        rm.codegen.generate(pw, tmp_path)
     pa = rm.examples.van_der_pol_problem(Ne=3, Nc=3, arrival="ekf")
     g = rm.codegen.generate(pa, tmp_path / "a", arrival="ekf")     # same as the problem's: fine
     assert "#define RTM_ARRIVAL 1" in (g.out_dir / f"{g.prefix}modes.h").read_text()
@@ -215,3 +211,47 @@ def test_masked_measurements_and_reference_change(tmp_path):
         x = np.asarray(m.F(x, up), float).reshape(-1)
     assert max(du, dx, dP, dw) <= 1e-6, (du, dx, dP, dw)
     assert x[0] > 0.1                              # moved towards the new reference (0.3)
+
+
+#: W boxes that bind on the closed loops of CASES (the maximiser reaches them)
+W_BOX = {"vdp": (-0.004, 0.004), "tri": (-0.04, 0.04)}
+#: OSQP settings of the W-box tests: the dualised QP is badly scaled for OSQP at eps 1e-9
+#: (vdp: most solves at the cap), so vdp runs the generated defaults (eps 1e-6, cap 500)
+BOX_OPTS = {"vdp": None, "tri": TIGHT}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_w_box_double_matches_python_1e6(tmp_path, name):
+    make, x0, noise = CASES[name]
+    p = make(w_bounds=W_BOX[name], **_worst_case_kw(make))
+    g = rm.codegen.generate(p, tmp_path / "gen", prefix=f"{name}_", solver_options=BOX_OPTS[name])
+    assert g.linsys == "qdldl" and not g.soften            # forced for the dualised QP
+    assert g.solver_options["scaling"] == 10               # WorstCaseCondenser.osqp_defaults
+    d, infos, _, wmax, _ = _pair(p, g.build(), x0, 200, noise)
+    assert d["u"] <= 1e-6 and d["x_hat"] <= 1e-6 and d["w"] <= 1e-6 and d["cost"] <= 1e-6, d
+    assert np.isclose(wmax, W_BOX[name][1], rtol=1e-6)    # the box binds
+    assert all(a.status == b.status == "ok" for a, b in infos)
+    assert [a.iterations for a, _ in infos] == [b.iterations for _, b in infos]
+
+
+def test_w_box_float_tracks_python_and_regulates(tmp_path):
+    # float OSQP on the dualised QP: eps 1e-6 stops at the cap; 3e-5 gives 4.8e-2 (measured)
+    make, x0, noise = CASES["vdp"]
+    p = make(w_bounds=W_BOX["vdp"], **_worst_case_kw(make))
+    opts = dict(eps_abs=3e-5, eps_rel=3e-5)
+    g = rm.codegen.generate(p, tmp_path / "gen", precision="float", prefix="vbf_",
+                            solver_options=opts)
+    c = g.build()
+    d, infos, _, _, _ = _pair(p, c, x0, 200, noise)
+    assert d["u"] <= 5e-2, d
+    assert all(b.status == "ok" for _, b in infos)
+    c.reset([0.0, 0.0], [0.0])
+    cl = rm.closed_loop(c, x0, 150)
+    assert np.all(np.abs(cl.x[-20:]) < 0.05)
+
+
+def test_w_box_refuses_soften(tmp_path):
+    p = rm.examples.van_der_pol_problem(Ne=3, Nc=3, disturbance="worst_case", Qwc=3e4,
+                                        w_bounds=(-0.05, 0.05))
+    with pytest.raises(ValueError, match="soften=True"):
+        rm.codegen.generate(p, tmp_path, soften=True)

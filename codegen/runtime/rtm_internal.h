@@ -136,7 +136,7 @@ typedef struct {
     real zbar[RTM_NZ];
     real H[RTM_NZ * RTM_NZ];                 /* upper triangle used */
     real g[RTM_NZ];
-    real Px[RTM_NNZP];
+    real Px[RTM_NZ * (RTM_NZ + 1) / 2];       /* triu(H), CSC: the pattern is its prefix */
     real Ax[RTM_NNZA_BUF];
     real l[RTM_MBUF], u[RTM_MBUF];
 #if RTM_WORST_CASE
@@ -153,9 +153,14 @@ void RTM(states)(const RTM(qp_t) *qp, const real *z, real *X);
 /* (Psi_E, Psi_C) of the LTV model at z, given the states X at z. */
 void RTM(costs)(const RTM(qp_t) *qp, const real *z, const real *X, const real *prior, real *psi);
 
+void RTM(worst_case_init)(void);
 #if RTM_WORST_CASE
 /* ---- worst-case disturbances (rtm_worstcase.c) ---- */
 extern const real RTM(d_Qwc)[RTM_NX * RTM_NX];
+#if RTM_WC_BOX
+extern const real RTM(d_wc_lo)[RTM_NW], RTM(d_wc_up)[RTM_NW];   /* the maximiser's box */
+extern const int32_t RTM(d_wc_ip)[], RTM(d_wc_im)[];   /* w with an upper/lower side */
+#endif
 /* Add the closed-form maximiser to qp's H, g, Px; returns fault bits. */
 int RTM(worst_case_build)(RTM(qp_t) *qp);
 /* After the solve: w*(z) when solved, Psi_C += its terms; the accessor reports w if report. */

@@ -151,6 +151,7 @@ RTM(status) RTM(init)(const real *x_prior, const real *u_prev)
     S.violation = 0;
     S.initialised = 1;
     RTM(arrival_init)();                   /* P = P0 (rtm_arrival.c) */
+    RTM(worst_case_init)();
     /* back to the initial step size so that a restarted run repeats the first one */
     (void)osqp_update_rho(&RTM(qp_solver), (OSQPFloat)RTM_RHO0);
 #if RTM_SOFTEN

@@ -22,6 +22,10 @@
 
 #if RTM_WORST_CASE
 #define NW RTM_NW
+#ifndef RTM_NZB
+#define RTM_NZB RTM_NZ                /* closed form: the QP keeps its size */
+#endif
+#define NZB RTM_NZB
 
 static struct {
     real Gam[(NC + 1) * NX * NW];  /* d x_i / d w of the control nodes, node-major */
@@ -31,6 +35,10 @@ static struct {
     real f0[NW];                   /* R^-1 e0 */
     real w[NW];                    /* worst case of the last step (accessor) */
     int active;                    /* the maximiser is in this step's QP */
+#if RTM_WC_BOX
+    real last[NW];                 /* w of the last solved dual QP (its warm start) */
+#endif
+    int have_last;
 } W;
 
 /* lower Cholesky L L' = A - shift I (n x n, row-major); 0 when not positive definite */
@@ -50,28 +58,13 @@ static int chol_shift(const real *A, real shift, real *L, int n)
     return 1;
 }
 
-/* x := R^-1 x (forward) for a column x of stride ld */
-static void forward(const real *R, real *x, int ld)
-{
-    for (int i = 0; i < NW; ++i) {
-        real s = x[i * ld];
-        for (int k = 0; k < i; ++k) s -= R[i * NW + k] * x[k * ld];
-        x[i * ld] = s / R[i * NW + i];
-    }
-}
-
 /* L_i of control node i (0..Nc): LQc, LS at the terminal node */
 static const real *weight_sqrt(int i) { return i < NC ? RTM(d_LQc) : RTM(d_LS); }
 
-int RTM(worst_case_build)(RTM(qp_t) *qp)
+/* Gam, G = L Gam, H_w = Qwc_blk - G'G of this step; 1 when H_w - tau I > 0 (W.R its factor) */
+static int linearised(const RTM(qp_t) *qp, real *Hw)
 {
     real *Gam = W.Gam;
-    real Hw[NW * NW];
-    const int ne = qp->ne;
-    const real c2 = (real)(2 * (1 - RTM_PHI));
-    int concave;
-
-    W.active = 0;
     /* Gam_0 = 0, Gam_{i+1} = A_i Gam_i + [I at w_i] (qp->Ac column-major) */
     for (int i = 0; i < NX * NW; ++i) Gam[i] = 0;
     for (int i = 0; i < NC; ++i) {
@@ -103,33 +96,116 @@ int RTM(worst_case_build)(RTM(qp_t) *qp)
             else s = -s;
             Hw[p * NW + q] = Hw[q * NW + p] = s;
         }
-    concave = chol_shift(Hw, (real)RTM_WC_TAU, W.R, NW);
-    if (!concave) return RTM_FAULT_WORST_CASE_NONCONCAVE;
-    if (!(RTM_PHI < 1)) return 0;
-    if (!chol_shift(Hw, 0, W.R, NW)) return RTM_FAULT_WORST_CASE_NONCONCAVE;
-    /* E = sum_i G_i' L_i M_{ne+i}, e0 = sum_i G_i' L_i (x_ref - m_{ne+i}) */
+    return chol_shift(Hw, (real)RTM_WC_TAU, W.R, NW);
+}
+
+/* E = G' JC = sum_i G_i' L_i M_{ne+i} (into W.F, nw x NZB of stride NZ) and
+ * e0 = G' rC = sum_i G_i' L_i (x_ref_i - m_{ne+i}) (into W.f0) */
+static void coupling(const RTM(qp_t) *qp)
+{
+    const int ne = qp->ne;
     for (int i = 0; i < NW * NZ; ++i) W.F[i] = 0;
     for (int i = 0; i < NW; ++i) W.f0[i] = 0;
     for (int i = 0; i <= NC; ++i) {
         const real *L = weight_sqrt(i);
         const int n = ne + i;
         for (int a = 0; a < NX; ++a) {
-            real Jrow[NZ], r = 0;
-            for (int col = 0; col < NZ; ++col) Jrow[col] = 0;
+            real Jrow[NZB], r = 0;
+            for (int col = 0; col < NZB; ++col) Jrow[col] = 0;
             for (int k = 0; k < NX; ++k) {
                 const real lk = L[a * NX + k];
                 if (lk == 0) continue;
-                for (int col = 0; col < NZ; ++col) Jrow[col] += lk * qp->M[(n * NX + k) * NZ + col];
+                for (int col = 0; col < NZB; ++col) Jrow[col] += lk * qp->M[(n * NX + k) * NZ + col];
                 r += lk * (RTM(ref_x)[i * NX + k] - qp->m[n * NX + k]);
             }
-            for (int p = 0; p < NW; ++p) {
+            for (int p = 0; p < i * NX; ++p) {    /* G_i is zero beyond w_{i-1} */
                 const real gp = W.G[(i * NX + a) * NW + p];
                 if (gp == 0) continue;
-                for (int col = 0; col < NZ; ++col) W.F[p * NZ + col] += gp * Jrow[col];
+                for (int col = 0; col < NZB; ++col) W.F[p * NZ + col] += gp * Jrow[col];
                 W.f0[p] += gp * r;
             }
         }
     }
+}
+
+/* triu(H) in CSC order over the pattern's columns (the dense block first: a prefix of the
+ * full triangle) */
+static void refresh_Px(RTM(qp_t) *qp, int ncol)
+{
+    for (int col = 0, p = 0; col < ncol; ++col)
+        for (int a = 0; a <= col; ++a) qp->Px[p++] = qp->H[a * NZ + col];
+}
+
+#if RTM_WC_BOX
+/* WorstCaseCondenser.build with a W box: the dual QP in (z, w, lam+, lam-). With the
+ * maximiser (c = 1 - phi > 0, concave): H_ww = 2c H_w, g_lam+ = c wup, g_lam- = -c wlo,
+ * stationarity rows H_w w - E z + lam+/2 - lam-/2 = -e0, lam >= 0; without it w = 0, lam = 0
+ * (H_ww = I, rows w = 0). The W box rows have constant data. */
+int RTM(worst_case_build)(RTM(qp_t) *qp)
+{
+    real Hw[NW * NW];
+    const real c = (real)(1 - RTM_PHI);
+    const int concave = linearised(qp, Hw);
+    const int active = concave && RTM_PHI < 1;
+    const real inf = (real)RTM_INF;
+
+    W.active = active;
+    if (active) coupling(qp);
+    for (int p = 0; p < NW; ++p)
+        for (int q = p; q < NW; ++q)
+            qp->H[(RTM_WC_IW + p) * NZ + RTM_WC_IW + q] = active ? 2 * c * Hw[p * NW + q]
+                                                                 : (real)(p == q ? 1 : 0);
+    for (int j = 0; j < RTM_WC_NPL; ++j)
+        qp->g[RTM_WC_ILP + j] = active ? c * RTM(d_wc_up)[RTM(d_wc_ip)[j]] : 0;
+    for (int j = 0; j < RTM_WC_NMI; ++j)
+        qp->g[RTM_WC_ILM + j] = active ? -c * RTM(d_wc_lo)[RTM(d_wc_im)[j]] : 0;
+    for (int p = 0; p < NW; ++p)
+        qp->l[RTM_WC_REQ + p] = qp->u[RTM_WC_REQ + p] = active ? -W.f0[p] : 0;
+    for (int j = 0; j < RTM_WC_NPL + RTM_WC_NMI; ++j) {
+        qp->l[RTM_WC_RLAM + j] = 0;
+        qp->u[RTM_WC_RLAM + j] = active ? inf : 0;
+    }
+    for (int col = 0; col < NZ; ++col)             /* values of the stationarity rows */
+        for (int p = RTM(d_A_p)[col]; p < RTM(d_A_p)[col + 1]; ++p) {
+            const int r = RTM(d_A_i)[p];
+            int pr;
+            real v;
+            if (RTM(d_row_kind)[r] != RTM_ROW_WC_EQ) continue;
+            pr = r - RTM_WC_REQ;
+            if (col < NZB) v = active ? -W.F[pr * NZ + col] : 0;
+            else if (col < RTM_WC_ILP)
+                v = active ? Hw[pr * NW + col - RTM_WC_IW] : (real)(pr == col - RTM_WC_IW);
+            else if (col < RTM_WC_ILM) v = active ? (real)0.5 : 0;
+            else v = active ? (real)-0.5 : 0;
+            qp->Ax[p] = v;
+        }
+    /* primal warm start of w: the last maximiser shifted by one stage (warm_primal) */
+    for (int p = 0; p < NW; ++p)
+        qp->zbar[RTM_WC_IW + p] = W.have_last && p + NX < NW ? W.last[p + NX] : 0;
+    refresh_Px(qp, RTM_WC_ILP);
+    return concave ? 0 : RTM_FAULT_WORST_CASE_NONCONCAVE;
+}
+#else
+/* x := R^-1 x (forward) for a column x of stride ld */
+static void forward(const real *R, real *x, int ld)
+{
+    for (int i = 0; i < NW; ++i) {
+        real s = x[i * ld];
+        for (int k = 0; k < i; ++k) s -= R[i * NW + k] * x[k * ld];
+        x[i * ld] = s / R[i * NW + i];
+    }
+}
+
+int RTM(worst_case_build)(RTM(qp_t) *qp)
+{
+    real Hw[NW * NW];
+    const real c2 = (real)(2 * (1 - RTM_PHI));
+
+    W.active = 0;
+    if (!linearised(qp, Hw)) return RTM_FAULT_WORST_CASE_NONCONCAVE;
+    if (!(RTM_PHI < 1)) return 0;
+    if (!chol_shift(Hw, 0, W.R, NW)) return RTM_FAULT_WORST_CASE_NONCONCAVE;
+    coupling(qp);
     for (int col = 0; col < NZ; ++col) forward(W.R, &W.F[col], NZ);
     forward(W.R, W.f0, 1);
     for (int p = 0; p < NW; ++p) {                 /* H += 2c F'F (upper), g -= 2c F' f0 */
@@ -139,10 +215,34 @@ int RTM(worst_case_build)(RTM(qp_t) *qp)
             if (Fp[a] != 0)
                 for (int b = a; b < NZ; ++b) qp->H[a * NZ + b] += c2 * Fp[a] * Fp[b];
     }
-    for (int col = 0, p = 0; col < NZ; ++col)      /* triu(H) in CSC order, as the condensing */
-        for (int a = 0; a <= col; ++a) qp->Px[p++] = qp->H[a * NZ + col];
+    refresh_Px(qp, NZ);
     W.active = 1;
     return 0;
+}
+#endif
+
+/* w*(z): the closed form R^-T (F z - f0), or the dual QP's w clipped to the box */
+static void maximiser(const real *z, real *w)
+{
+#if RTM_WC_BOX
+    for (int p = 0; p < NW; ++p) {
+        const real v = z[RTM_WC_IW + p];
+        w[p] = v < RTM(d_wc_lo)[p] ? RTM(d_wc_lo)[p] : (v > RTM(d_wc_up)[p] ? RTM(d_wc_up)[p] : v);
+        W.last[p] = v;
+    }
+    W.have_last = 1;
+#else
+    for (int p = 0; p < NW; ++p) {
+        real s = -W.f0[p];
+        for (int col = 0; col < NZ; ++col) s += W.F[p * NZ + col] * z[col];
+        w[p] = s;
+    }
+    for (int i = NW - 1; i >= 0; --i) {            /* w := R^-T w */
+        real s = w[i];
+        for (int k = i + 1; k < NW; ++k) s -= W.R[k * NW + i] * w[k];
+        w[i] = s / W.R[i * NW + i];
+    }
+#endif
 }
 
 void RTM(worst_case_finish)(const RTM(qp_t) *qp, const real *z, const real *X, int solved,
@@ -151,16 +251,7 @@ void RTM(worst_case_finish)(const RTM(qp_t) *qp, const real *z, const real *X, i
     real w[NW];
     for (int p = 0; p < NW; ++p) w[p] = 0;
     if (solved && W.active) {
-        for (int p = 0; p < NW; ++p) {
-            real s = -W.f0[p];
-            for (int col = 0; col < NZ; ++col) s += W.F[p * NZ + col] * z[col];
-            w[p] = s;
-        }
-        for (int i = NW - 1; i >= 0; --i) {        /* w := R^-T w */
-            real s = w[i];
-            for (int k = i + 1; k < NW; ++k) s -= W.R[k * NW + i] * w[k];
-            w[i] = s / W.R[i * NW + i];
-        }
+        maximiser(z, w);
         /* Psi_C = |eC + G w|^2 - w' Qwc_blk w (WorstCaseQP.costs): the state rows change */
         {
             real d = 0;
@@ -185,11 +276,14 @@ void RTM(worst_case_finish)(const RTM(qp_t) *qp, const real *z, const real *X, i
     for (int p = 0; p < NW; ++p) W.w[p] = report ? w[p] : 0;
 }
 
+void RTM(worst_case_init)(void) { W.have_last = 0; }
+
 const real *RTM(worst_case_w)(void) { return W.w; }
 
 #else   /* disturbance="none": no maximiser */
 
 static const real zeros[RTM_NC * RTM_NX > 0 ? RTM_NC * RTM_NX : 1];
 const real *RTM(worst_case_w)(void) { return zeros; }
+void RTM(worst_case_init)(void) {}
 
 #endif
