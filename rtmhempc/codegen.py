@@ -2,8 +2,7 @@
 
 ``generate(problem, out_dir)`` writes a C tree that performs the whole
 :class:`~rtmhempc.SimultaneousController` step (``sqp_iterations=1``; every
-arrival mode; ``disturbance="none"`` or ``"worst_case"`` without a W box, see
-:mod:`rtmhempc.codegen_modes`):
+arrival and disturbance mode, see :mod:`rtmhempc.codegen_modes`):
 
 * the model's stage function (RK4 rollout + Jacobians) and output map with
   Jacobian, from CasADi's C code generator (``<prefix>model.c``);
@@ -258,7 +257,8 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     disturbance, arrival : str, optional
         Default: the problem's; when given they must equal it
         (:func:`rtmhempc.codegen_modes.check_modes`). ``"worst_case"`` with a W
-        box is refused.
+        box generates the dualised QP with ``linsys="qdldl"`` and without the
+        softened QP (``soften=True`` is refused).
     soften : bool, optional
         Also generate the softened QP (:mod:`rtmhempc.soft`, its own OSQP
         workspace ``<prefix>sqp_``): when the hard QP is infeasible or fails

@@ -4,8 +4,10 @@
 configuration, ``<prefix>modes.h`` (included through ``rtm_config.h``) with
 the mode switches and constants, and appends the mode's constant arrays to
 ``<prefix>data.c``. The C is in ``runtime/rtm_arrival.c`` (the recursion of
-:mod:`rtmhempc.arrival`) and ``runtime/rtm_worstcase.c`` (the closed form of
-:class:`rtmhempc.worstcase.WorstCaseCondenser` without a W box).
+:mod:`rtmhempc.arrival`) and ``runtime/rtm_worstcase.c`` (the maximiser of
+:class:`rtmhempc.worstcase.WorstCaseCondenser`: closed form without a W box,
+the dualised QP in ``(z, w, lam+, lam-)`` with one, laid out by
+:func:`condenser`).
 
 Fault bits that the modes add to ``<prefix>last_faults()`` (names as in
 ``StepInfo.faults``) are :data:`FAULT_BITS`.

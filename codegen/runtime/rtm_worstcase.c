@@ -1,6 +1,7 @@
 /*
- * rtm_worstcase.c -- the max over the future disturbances in C (disturbance="worst_case",
- * no W box; RTM_WORST_CASE 1): WorstCaseCondenser.build of rtmhempc/worstcase.py.
+ * rtm_worstcase.c -- the max over the future disturbances in C (disturbance="worst_case";
+ * RTM_WORST_CASE 1): WorstCaseCondenser.build of rtmhempc/worstcase.py, in closed form
+ * without a W box, as the dualised QP with one (RTM_WC_BOX, see its build below).
  *
  * On the control window the states are affine in w_0..w_{Nc-1}: x_i = M_i z + m_i + Gam_i w
  * (x_{i+1} = A_i x_i + B_i u_i + w_i, A_i the control stages' Jacobians kept by the
@@ -14,7 +15,7 @@
  *
  *     H += 2c F'F,   g -= 2c F' f0,   w*(z) = R^-T (F z - f0).
  *
- * A step that loses concavity keeps H and g (w = 0) and reports
+ * (closed form). A step that loses concavity keeps H and g (w = 0) and reports
  * RTM_FAULT_WORST_CASE_NONCONCAVE. Static storage only; no allocation, no recursion.
  */
 #include <math.h>
