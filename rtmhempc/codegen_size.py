@@ -263,8 +263,8 @@ def _unit_sizes(text, types, root):
     sizes, ours = {}, {}
     for item in _top_level(text):
         head, body, fname, is_func = item[:4]
-        if fname not in ours:
-            ours[fname] = bool(fname) and Path(fname).is_absolute() and \
+        if fname not in ours:                   # "<built-in>", "<command-line>" are not files
+            ours[fname] = bool(fname) and not fname.startswith("<") and \
                 Path(fname).resolve().is_relative_to(root)
         mine = ours[fname]
         words = head.split()
@@ -344,7 +344,7 @@ def estimate(gen, target=None, cc=None):
         if cc is None:
             raise RuntimeError("size estimate needs a C preprocessor (gcc) on PATH")
     m4 = target == "cortex-m4"
-    inc = [f"-I{d}" for d in gen.include_dirs]
+    inc = [f"-I{Path(d).resolve()}" for d in gen.include_dirs]
     root = Path(gen.out_dir).resolve()
     srcs = list(gen.project_sources) + list(gen.model_sources) + list(gen.workspace_sources) \
         + list(gen.osqp_library_sources)
@@ -353,7 +353,7 @@ def estimate(gen, target=None, cc=None):
         fl = gen.flags_for(src)
         extra = tuple(x for k, x in enumerate(fl) if x == "-include" or
                       (k and fl[k - 1] == "-include"))
-        groups.setdefault(extra, []).append(str(src))
+        groups.setdefault(extra, []).append(str(Path(src).resolve()))
     files = {}
     types = _Types(ptr=4 if m4 else 8, long_=4 if m4 else 8)
     for extra, group in groups.items():

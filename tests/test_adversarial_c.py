@@ -7,16 +7,16 @@ entry points.
 import ctypes
 import shutil
 import subprocess
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pytest
 
 import rtmhempc as rm
+from rtmhempc.codegen import CODEGEN_DIR
 from rtmhempc.codegen_binding import CController, build_shared, compile_objects
 
-HARNESS = Path(__file__).resolve().parents[1] / "codegen" / "fuzz" / "fuzz_step.c"
+HARNESS = CODEGEN_DIR / "fuzz" / "fuzz_step.c"   # shipped with the package (also when installed)
 INT_MAX = 2**31 - 1
 
 

@@ -177,12 +177,15 @@ def test_cli_validate_realtime_design_demo_on_user_problem(tmp_path):
     assert main(["demo", "--problem", MAKE, "--steps", "6", "--out", str(tmp_path)]) == 0
 
 
-def test_generate_warns_over_budget_before_compiling(plant, tmp_path, capsys):
+def test_generate_warns_over_budget_before_compiling(plant, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)                  # a relative output directory, as on the CLI
     with pytest.warns(rm.codegen.MemoryBudgetWarning, match="RAM"):
-        gen = rm.codegen.generate(plant.problem, tmp_path / "g", target="cortex-m4",
-                                  precision="float", ram=1000)
+        gen = rm.codegen.generate(plant.problem, "g", target="cortex-m4", precision="float",
+                                  ram=1000)
     assert "nz=43, m=16" in capsys.readouterr().out
-    assert gen.sizes.ram_bytes > 1000 and gen.sizes.over_budget(flash=10 ** 7) == []
+    # the generated arrays are counted (the OSQP workspace alone holds > 10 kB of .data)
+    assert gen.sizes.sections[".data"] > 10_000 and gen.sizes.sections[".bss"] > 20_000
+    assert gen.sizes.over_budget(flash=10 ** 7) == []
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         rm.codegen.generate(plant.problem, tmp_path / "g2", ram=10 ** 7, verbose=False)
