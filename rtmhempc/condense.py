@@ -272,7 +272,7 @@ class Condenser(FixedPattern):
 
     # -- per step --------------------------------------------------------------
     def build(self, ne, x0bar, wbar, ubar, Y, U_applied, prior, P_inv, u_prev, x_pin=None,
-              Y_mask=None, ref=None):
+              Y_mask=None, ref=None, params=None):
         """Linearise along the nominal trajectory and condense.
 
         Parameters
@@ -288,6 +288,8 @@ class Condenser(FixedPattern):
             False where a measurement is missing: its residual and V rows are off.
         ref : Reference, optional
             References of the control window (default: the problem's set point).
+        params : (P_stage (ne+Nc, n_p), P_out (ne+1, n_p)), optional
+            Known parameters of the stages and of the output nodes (default zero).
         """
         nx, nu, ny, Ne, Nc, nz = self.nx, self.nu, self.ny, self.Ne, self.Nc, self.nz
         mdl = self.problem.model
@@ -296,8 +298,10 @@ class Condenser(FixedPattern):
         Uall = np.vstack([U_applied.reshape(ne, nu), ubar.reshape(Nc, nu)])
         Wall = np.vstack([wbar.reshape(ne, nx), np.zeros((Nc, nx))])
         n_out = 0 if self.role == "control" else ne + 1
+        Ps, Po = (None, None) if params is None else params
         X, Fv, Aj, _, hX, C, M = mdl.window(N, n_out, self._sens(ne))(
-            x0bar, Uall.T, Wall.T, self.box_lo, self.box_hi)
+            x0bar, Uall.T, Wall.T, self.box_lo, self.box_hi,
+            None if Ps is None else np.asarray(Ps).T, None if Po is None else np.asarray(Po)[:n_out].T)
         X = np.asarray(X).T                                     # (N+1, nx)
         Fv = np.asarray(Fv).T                                   # (N, nx)
         Aj = np.asarray(Aj).reshape(nx, N, nx).transpose(1, 0, 2)

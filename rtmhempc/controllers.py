@@ -160,6 +160,8 @@ class _Window:
         self.x_prior0, self.u_prev0 = x_prior.copy(), u_prev.copy()   # what reset() returns to
         self.k = 0
         self.Y, self.mask, self.U = [], [], []
+        self.Pk = []                          # known parameters p of the window's nodes
+        self.p_last = np.zeros(self.problem.model.n_p)    # p holds until given again
         self.prior = x_prior.copy()
         self.P_inv = self.problem.P0_inv.copy()
         self.u_last = u_prev.copy()
@@ -173,6 +175,18 @@ class _Window:
         self.Y, self.mask = self.Y[-(ne + 1):], self.mask[-(ne + 1):]
         self.U = self.U[-ne:] if ne else []
         return ne
+
+    def push_parameters(self, p, p_preview, Nc):
+        """Record ``p_k`` (None: the held one); ``(P_out, P_past, P_ctrl)`` of this step:
+        the output nodes k-ne..k, the past stages k-ne..k-1, the control stages k..k+Nc-1
+        (``p_preview`` or ``p_k`` held)."""
+        if p is not None:
+            self.p_last = p
+        self.Pk.append(self.p_last)
+        self.Pk = self.Pk[-len(self.Y):]
+        P_out = np.array(self.Pk).reshape(len(self.Y), -1)
+        P_ctrl = np.tile(self.p_last, (Nc, 1)) if p_preview is None else p_preview
+        return P_out, P_out[:-1], P_ctrl
 
     def data(self):
         ne = len(self.Y) - 1
@@ -288,10 +302,11 @@ class _LTVSolver:
         return (z[:c.nx], z[c.iw0:c.iw0 + ne * c.nx].reshape(ne, c.nx),
                 z[c.iu0:].reshape(c.Nc, c.nu))
 
-    def solve(self, ne, Y, mask, U, prior, P_inv, u_prev, x_pin=None, ref=None):
+    def solve(self, ne, Y, mask, U, prior, P_inv, u_prev, x_pin=None, ref=None, params=None):
         """SQP loop (one QP by default). Returns (z, qp, result, n_qp, iterations).
 
-        ``ref``: the control window's references (``Reference``; None: the problem's).
+        ``ref``: the control window's references (``Reference``; None: the problem's);
+        ``params``: the known parameters ``(P_stage, P_out)`` (``Condenser.build``).
         """
         c = self.cond
         if x_pin is not None:
@@ -306,7 +321,8 @@ class _LTVSolver:
         x0bar, wbar, ubar = self.x0bar, self.wbar, self.ubar
         self.relinearised = False
         for it in range(self.sqp_iterations):
-            qp = c.build(ne, x0bar, wbar, ubar, Y, U, prior, P_inv, u_prev, x_pin, mask, ref=ref)
+            qp = c.build(ne, x0bar, wbar, ubar, Y, U, prior, P_inv, u_prev, x_pin, mask, ref=ref,
+                         params=params)
             finite = _finite_qp(qp)
             if not finite and it == 0:
                 # the nominal may sit where the model is not differentiable (a repaired estimate
@@ -314,7 +330,7 @@ class _LTVSolver:
                 # instead; recovery must not depend on the repaired point being differentiable
                 gx, gu = self.good
                 qp2 = c.build(ne, gx, np.zeros_like(wbar), gu, Y, U, prior, P_inv, u_prev, x_pin,
-                              mask, ref=ref)
+                              mask, ref=ref, params=params)
                 if _finite_qp(qp2):
                     qp, x0bar, wbar, ubar = qp2, gx, np.zeros_like(wbar), gu
                     finite = self.relinearised = True
@@ -489,6 +505,29 @@ class _Base:
                             "first step: it is rebuilt from its constructor arguments)")
         return (_rebuild, (type(self), dict(self._ctor)))
 
+    def _checked_parameters(self, p, p_preview):
+        """``(p, p_preview)`` validated (None kept); ValueError/TypeError name the argument."""
+        n_p, Nc = self.model.n_p, self.problem.Nc
+        if n_p == 0:
+            if p is not None or p_preview is not None:
+                raise ValueError("p/p_preview: the model has no known parameters (n_p = 0)")
+            return None, None
+        if p is not None:
+            p = _vector_arg("p", p, n_p)
+            if not np.all(np.isfinite(p)):
+                raise ValueError("p must be finite")
+        if p_preview is not None:
+            try:
+                pp = np.asarray(p_preview, dtype=float)
+            except (TypeError, ValueError):
+                raise TypeError(f"p_preview must be numeric of shape ({Nc}, {n_p})") from None
+            if pp.shape != (Nc, n_p):
+                raise ValueError(f"p_preview has shape {pp.shape}, expected ({Nc}, {n_p})")
+            if not np.all(np.isfinite(pp)):
+                raise ValueError("p_preview must be finite")
+            p_preview = pp.copy()
+        return p, p_preview
+
     def _updated_reference(self, x_ref, u_ref):
         """The references for this step (validated; ``self.reference`` is not changed)."""
         return self.reference.updated(x_ref, u_ref)
@@ -623,7 +662,7 @@ class SimultaneousController(_Base):
         self.last = None
 
     @transactional
-    def step(self, y, u_applied=None, *, x_ref=None, u_ref=None):
+    def step(self, y, u_applied=None, *, x_ref=None, u_ref=None, p=None, p_preview=None):
         """Push ``y_k`` and return ``u_k`` (nu,).
 
         Parameters
@@ -638,16 +677,25 @@ class SimultaneousController(_Base):
             NaN: that state not weighted). Held until changed.
         u_ref : array_like (nu,) or (Nc, nu), optional
             New input reference over ``k..k+Nc-1``. Held until changed.
+        p : array_like (n_p,), optional
+            Known parameters at sample k (models with ``n_p > 0``); held until
+            given again (zero before the first).
+        p_preview : array_like (Nc, n_p), optional
+            Their forecast over the control stages ``k..k+Nc-1`` for this step
+            (default: ``p_k`` held over the window).
 
         A refused argument (``TypeError``/``ValueError`` naming it) leaves the
         controller unchanged.
         """
         ref = self._updated_reference(x_ref, u_ref)
+        p, p_preview = self._checked_parameters(p, p_preview)
         t0, ne, faults = self._begin(y, u_applied)
         self.reference = ref
         w, s = self.window, self.solver
+        P_out, P_past, P_ctrl = w.push_parameters(p, p_preview, self.problem.Nc)
         Y, mask, U = w.data()
-        z, qp, res, nqp, iters, st = s.solve(ne, Y, mask, U, w.prior, w.P_inv, w.u_last, ref=ref)
+        z, qp, res, nqp, iters, st = s.solve(ne, Y, mask, U, w.prior, w.P_inv, w.u_last, ref=ref,
+                                             params=(np.vstack([P_past, P_ctrl]), P_out))
         ne_next = min(w.k + 1, w.Ne)
         qp_status = res.status
         if z is None:   # QP failed: apply the shifted previous plan, keep the loop alive
@@ -720,15 +768,18 @@ class IndependentController(_Base):
         self.last = None
 
     @transactional
-    def step(self, y, u_applied=None, *, x_ref=None, u_ref=None):
+    def step(self, y, u_applied=None, *, x_ref=None, u_ref=None, p=None, p_preview=None):
         """Push ``y_k`` and return ``u_k`` (nu,); see :meth:`SimultaneousController.step`."""
         ref = self._updated_reference(x_ref, u_ref)
+        p, p_preview = self._checked_parameters(p, p_preview)
         t0, ne, faults = self._begin(y, u_applied)
         self.reference = ref
+        P_out, P_past, P_ctrl = self.window.push_parameters(p, p_preview, self.problem.Nc)
         w = self.window
         Y, mask, U = w.data()
         ne_next = min(w.k + 1, w.Ne)
-        ze, qe, re, n1, it1, st1 = self.mhe.solve(ne, Y, mask, U, w.prior, w.P_inv, w.u_last)
+        ze, qe, re, n1, it1, st1 = self.mhe.solve(ne, Y, mask, U, w.prior, w.P_inv, w.u_last,
+                                                  params=(P_past, P_out))
         status, qp_status = "ok", "solved"
         if ze is None:
             faults.append(f"mhe_{re.status}")
@@ -740,7 +791,8 @@ class IndependentController(_Base):
             self._arrival_step(Xe[0], U[0] if ne else w.u_last)
             w.prior = Xe[1].copy()
         zc, qc, rc, n2, it2, st2 = self.mpc.solve(0, Y[:0], mask[:0], U[:0], x_hat, w.P_inv,
-                                                  w.u_last, x_pin=x_hat, ref=ref)
+                                                  w.u_last, x_pin=x_hat, ref=ref,
+                                                  params=(P_ctrl, P_out[:0]))
         mpc = self.mpc
         if zc is None:
             faults.append(f"mpc_{rc.status}")
@@ -756,7 +808,7 @@ class IndependentController(_Base):
             # no backward window: x_{k+1|k} = F(x_hat, u_k) is the next prior and MHE nominal
             # (what X[1] of the simultaneous problem is); the arrival step uses u_k too
             self._arrival_step(x_hat, u)
-            pred = np.asarray(self.model.F(x_hat, u), float).reshape(-1)
+            pred = np.asarray(self.model.Fp(x_hat, u, P_ctrl[0]), float).reshape(-1)
             c = self.mhe.cond
             pred = np.clip(np.nan_to_num(pred, nan=0.0, posinf=c.box_hi.max(), neginf=c.box_lo.min()),
                            c.box_lo, c.box_hi)

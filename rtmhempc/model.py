@@ -61,9 +61,11 @@ class Model:
     f : callable
         ``f(x, u)`` returning ``dx/dt`` (``continuous=True``) or ``x+``
         (``continuous=False``), written with CasADi operations on the
-        symbolic column vectors ``x`` (nx) and ``u`` (nu).
+        symbolic column vectors ``x`` (nx) and ``u`` (nu). With ``n_p > 0``:
+        ``f(x, u, p, theta)`` (``theta`` an empty vector).
     h : callable
-        ``h(x)`` returning the output (ny).
+        ``h(x)`` returning the output (ny); with ``n_p > 0``
+        ``h(x, u, p, theta)`` (it must not depend on ``u``).
     nx, nu, ny : int
         Declared dimensions; checked against what ``f`` and ``h`` return.
     Ts : float
@@ -74,6 +76,13 @@ class Model:
         RK4 sub-steps per sample (default 1).
     name : str, optional
         Used for generated code and reports; a C identifier.
+    n_p : int, optional
+        Number of known parameters ``p`` (measured loads, disturbances,
+        scheduled set-up values), given to ``step(..., p=, p_preview=)`` at
+        run time. The public maps then take it: ``F(x, u, p)``,
+        ``h(x, p)``, ``F_x``, ``F_u``, ``h_x`` alike.
+    n_theta : int, optional
+        Estimated parameters: only 0 is supported.
 
     Examples
     --------
@@ -83,7 +92,8 @@ class Model:
     0.9048...
     """
 
-    def __init__(self, f, h, nx, nu, ny, Ts, continuous=True, substeps=1, name="model"):
+    def __init__(self, f, h, nx, nu, ny, Ts, continuous=True, substeps=1, name="model", n_p=0,
+                 n_theta=0):
         if not callable(f):
             raise TypeError("f must be callable f(x, u)")
         if not callable(h):
@@ -101,50 +111,74 @@ class Model:
         if not isinstance(name, str) or not name.isidentifier():
             raise ValueError(f"name must be a C identifier, got {name!r}")
         self.name = name
+        self.n_p = _positive_int("n_p", n_p, minimum=0)
+        if _positive_int("n_theta", n_theta, minimum=0):
+            raise ValueError("n_theta > 0 (parameters estimated by the MHE) is not supported; "
+                             "known parameters go in n_p")
+        self.n_theta = 0
 
         x = ca.SX.sym("x", self.nx)
         u = ca.SX.sym("u", self.nu)
-        fx = self._call_user("f", f, x, u)
-        hx = self._call_user("h", h, x)
+        p = ca.SX.sym("p", self.n_p)
+        if self.n_p:
+            theta = ca.SX(0, 1)
+            fx = self._call_user("f", f, x, u, p, theta)
+            hx = self._call_user("h", h, x, u, p, theta)
+        else:
+            fx = self._call_user("f", f, x, u)
+            hx = self._call_user("h", h, x)
         if fx.shape != (self.nx, 1):
             raise ValueError(f"f returns shape {fx.shape}, expected ({self.nx}, 1) for nx={self.nx}")
         if hx.shape != (self.ny, 1):
             raise ValueError(f"h returns shape {hx.shape}, expected ({self.ny}, 1) for ny={self.ny}")
         if ca.depends_on(hx, u):
             raise ValueError("h must depend on x only")
-        self._derive(x, u, fx, hx)
+        self._derive(x, u, p, fx, hx)
 
-    def _derive(self, x, u, fx, hx):
+    def _derive(self, x, u, p, fx, hx):
         """Everything built from the symbolic ``f`` and ``h`` (also after unpickling)."""
         self.f_expr = fx
-        self._f = ca.Function("f", [x, u], [fx])
-        self.f_x = ca.Function("f_x", [x, u], [ca.jacobian(fx, x)], ["x", "u"], ["Ac"])
+        self._f = ca.Function("f", [x, u, p], [fx])
         if self.continuous:
-            xn = self._rk4(x, u)
+            xn = self._rk4(x, u, p)
         else:
             xn = fx
-        self.x_sym, self.u_sym = x, u
+        self.x_sym, self.u_sym, self.p_sym = x, u, p
         self.F_expr, self.h_expr = xn, hx
-        self.F = ca.Function("F", [x, u], [xn], ["x", "u"], ["xn"])
-        self.h = ca.Function("h", [x], [hx], ["x"], ["y"])
-        self.F_x = ca.Function("F_x", [x, u], [ca.jacobian(xn, x)], ["x", "u"], ["A"])
-        self.F_u = ca.Function("F_u", [x, u], [ca.jacobian(xn, u)], ["x", "u"], ["B"])
-        self.h_x = ca.Function("h_x", [x], [ca.jacobian(hx, x)], ["x"], ["C"])
+        # the public maps take p only when the model has parameters (F(x, u) otherwise)
+        xu, xo = ([x, u, p], ["x", "u", "p"]) if self.n_p else ([x, u], ["x", "u"])
+        hp, ho = ([x, p], ["x", "p"]) if self.n_p else ([x], ["x"])
+        self.f_x = ca.Function("f_x", xu, [ca.jacobian(fx, x)], xo, ["Ac"])
+        self.F = ca.Function("F", xu, [xn], xo, ["xn"])
+        self.h = ca.Function("h", hp, [hx], ho, ["y"])
+        self.F_x = ca.Function("F_x", xu, [ca.jacobian(xn, x)], xo, ["A"])
+        self.F_u = ca.Function("F_u", xu, [ca.jacobian(xn, u)], xo, ["B"])
+        self.h_x = ca.Function("h_x", hp, [ca.jacobian(hx, x)], ho, ["C"])
+        # the same with p always (empty when n_p = 0): what the package's own code calls
+        self.Fp = ca.Function("Fp", [x, u, p], [xn], ["x", "u", "p"], ["xn"])
+        self.hp = ca.Function("hp", [x, p], [hx], ["x", "p"], ["y"])
+        self.Fp_x = ca.Function("Fp_x", [x, u, p], [ca.jacobian(xn, x)], ["x", "u", "p"], ["A"])
+        self.Fp_u = ca.Function("Fp_u", [x, u, p], [ca.jacobian(xn, u)], ["x", "u", "p"], ["B"])
+        self.hp_x = ca.Function("hp_x", [x, p], [ca.jacobian(hx, x)], ["x", "p"], ["C"])
         self._traj_cache = {}
 
+    def p_zero(self):
+        """The parameter vector used where none is given: zeros (n_p,)."""
+        return np.zeros(self.n_p)
+
     # -- pickling: CasADi Functions pickle, bare SX expressions and the compiled caches do not
-    _PLAIN = ("nx", "nu", "ny", "Ts", "continuous", "substeps", "name")
+    _PLAIN = ("nx", "nu", "ny", "Ts", "continuous", "substeps", "name", "n_p", "n_theta")
 
     def __getstate__(self):
-        fh = ca.Function("fh", [self.x_sym, self.u_sym], [self.f_expr, self.h_expr])
+        fh = ca.Function("fh", [self.x_sym, self.u_sym, self.p_sym], [self.f_expr, self.h_expr])
         return {"fh": fh, **{k: getattr(self, k) for k in self._PLAIN}}
 
     def __setstate__(self, state):
         for k in self._PLAIN:
-            setattr(self, k, state[k])
-        x, u = ca.SX.sym("x", self.nx), ca.SX.sym("u", self.nu)
-        fx, hx = state["fh"](x, u)
-        self._derive(x, u, fx, hx)
+            setattr(self, k, state.get(k, 0))
+        x, u, p = ca.SX.sym("x", self.nx), ca.SX.sym("u", self.nu), ca.SX.sym("p", self.n_p)
+        fx, hx = state["fh"](x, u, p)
+        self._derive(x, u, p, fx, hx)
 
     def _call_user(self, name, fn, *args):
         try:
@@ -161,27 +195,29 @@ class Model:
             out = out.T
         return out
 
-    def _rk4(self, x, u):
+    def _rk4(self, x, u, p):
         h = self.Ts / self.substeps
         xk = x
         for _ in range(self.substeps):
-            k1 = self._f(xk, u)
-            k2 = self._f(xk + h / 2 * k1, u)
-            k3 = self._f(xk + h / 2 * k2, u)
-            k4 = self._f(xk + h * k3, u)
+            k1 = self._f(xk, u, p)
+            k2 = self._f(xk + h / 2 * k1, u, p)
+            k3 = self._f(xk + h / 2 * k2, u, p)
+            k4 = self._f(xk + h * k3, u, p)
             xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         return xk
 
     # -- window functions used by the LTV path ---------------------------------
     def _window_symbols(self, N):
-        """Symbols ``x0, U, W, lo, hi`` of an ``N``-stage window function."""
+        """Symbols ``x0, U, W, lo, hi, P`` of an ``N``-stage window function."""
         return (ca.SX.sym("x0", self.nx), ca.SX.sym("U", self.nu, N), ca.SX.sym("W", self.nx, N),
-                ca.SX.sym("lo", self.nx), ca.SX.sym("hi", self.nx))
+                ca.SX.sym("lo", self.nx), ca.SX.sym("hi", self.nx), ca.SX.sym("P", self.n_p, N))
 
     def window(self, N, n_out, sens=None):
         """``trajectory(N)`` plus ``h`` and ``dh/dx`` at the first ``n_out`` nodes, in one call.
 
-        ``(x0, U, W, lo, hi) -> (X, Fv, A, B, Yh, C[, M])``: one compiled call per
+        ``(x0, U, W, lo, hi[, P, Po]) -> (X, Fv, A, B, Yh, C[, M])`` (``P``: the stage
+        parameters, n_p x N, ``Po`` those of the output nodes, n_p x n_out; zero
+        when omitted): one compiled call per
         step instead of one per stage (or per function) from Python. With
         ``sens = (ne, iw0, iu0, nz)`` also the condensing sensitivities
         ``M`` ((N+1) x nx x nz): ``M_0 = [I 0]``, ``M_{n+1} = A_n M_n + E_n`` with
@@ -191,22 +227,26 @@ class Model:
         """
         key = ("win", N, n_out, sens)
         if key not in self._traj_cache:
-            x0, U, W, lo, hi = self._window_symbols(N)
-            X, Fv, A, B = self.trajectory(N)(x0, U, W, lo, hi)
-            Yh, C = self.outputs(n_out)(X[:, :n_out]) if n_out else (ca.SX(self.ny, 0), ca.SX(self.ny, 0))
+            x0, U, W, lo, hi, P = self._window_symbols(N)
+            Po = ca.SX.sym("Po", self.n_p, n_out)
+            X, Fv, A, B = self.trajectory(N)(x0, U, W, lo, hi, P)
+            Yh, C = self.outputs(n_out)(X[:, :n_out], Po) if n_out else (ca.SX(self.ny, 0), ca.SX(self.ny, 0))
             outs = [X, Fv, A, B, Yh, C]
             if sens is not None:
                 outs.append(self._sensitivities(A, B, N, *sens))
             # one flat input and output: each DM conversion costs as much as the evaluation
-            flat = ca.Function(f"win{N}_{n_out}", [ca.vertcat(x0, ca.vec(U), ca.vec(W), lo, hi)],
+            flat = ca.Function(f"win{N}_{n_out}", [ca.vertcat(x0, ca.vec(U), ca.vec(W), lo, hi,
+                                                              ca.vec(P), ca.vec(Po))],
                                [ca.densify(ca.vertcat(*[ca.vec(o) for o in outs]))])
             sizes = np.cumsum([0] + [o.numel() for o in outs])
             shapes = [o.shape for o in outs]
             evaluate = _buffered(flat)
-            nx = self.nx
+            nx, n_p = self.nx, self.n_p
 
-            def call(x0v, Uv, Wv, lov, hiv):
-                v = np.concatenate([x0v, Uv.ravel(order="F"), Wv.ravel(order="F"), lov, hiv])
+            def call(x0v, Uv, Wv, lov, hiv, Pv=None, Pov=None):
+                Pv = np.zeros(n_p * N) if Pv is None else np.asarray(Pv, float).ravel(order="F")
+                Pov = np.zeros(n_p * n_out) if Pov is None else np.asarray(Pov, float).ravel(order="F")
+                v = np.concatenate([x0v, Uv.ravel(order="F"), Wv.ravel(order="F"), lov, hiv, Pv, Pov])
                 r = evaluate(v)
                 res = [r[a:b].reshape(sh, order="F") for a, b, sh in zip(sizes[:-1], sizes[1:], shapes)]
                 if sens is not None:
@@ -235,8 +275,8 @@ class Model:
     def trajectory(self, N):
         """Compiled window function for ``N`` stages (cached).
 
-        ``(x0, U, W, lo, hi) -> (X, Fv, A, B)`` with ``U`` (nu x N), ``W``
-        (nx x N): the rollout ``x_{j+1} = clip(F(x_j, u_j) + w_j, lo, hi)``
+        ``(x0, U, W, lo, hi, P) -> (X, Fv, A, B)`` with ``U`` (nu x N), ``W``
+        (nx x N), ``P`` (n_p x N, the stage parameters): the rollout ``x_{j+1} = clip(F(x_j, u_j) + w_j, lo, hi)``
         at ``X`` (nx x N+1), ``Fv_j = F(x_j, u_j)`` and the Jacobians
         ``A_j = dF/dx``, ``B_j = dF/du`` at each node, horizontally stacked.
         The clip keeps the nominal of an unstable model finite (a node that
@@ -244,13 +284,13 @@ class Model:
         """
         key = ("traj", N)
         if key not in self._traj_cache:
-            x0, U, W, lo, hi = self._window_symbols(N)
-            fab = ca.Function("fab", [self.x_sym, self.u_sym],
+            x0, U, W, lo, hi, P = self._window_symbols(N)
+            fab = ca.Function("fab", [self.x_sym, self.u_sym, self.p_sym],
                               [self.F_expr, ca.jacobian(self.F_expr, self.x_sym),
                                ca.jacobian(self.F_expr, self.u_sym)])
             xs, Fs, As, Bs = [x0], [], [], []
             for j in range(N):
-                xn, Aj, Bj = fab(xs[-1], U[:, j])
+                xn, Aj, Bj = fab(xs[-1], U[:, j], P[:, j])
                 xs.append(ca.fmin(ca.fmax(xn + W[:, j], lo), hi))
                 Fs.append(xn)
                 As.append(Aj)
@@ -260,28 +300,31 @@ class Model:
             Fv = ca.horzcat(*Fs) if N else empty(0)
             A = ca.horzcat(*As) if N else empty(0)
             B = ca.horzcat(*Bs) if N else empty(0)
-            self._traj_cache[key] = ca.Function(f"traj{N}", [x0, U, W, lo, hi], [X, Fv, A, B])
+            self._traj_cache[key] = ca.Function(f"traj{N}", [x0, U, W, lo, hi, P], [X, Fv, A, B])
         return self._traj_cache[key]
 
     def outputs(self, N):
-        """Compiled ``X (nx x N) -> (Y (ny x N), C (ny x nx*N))`` (cached)."""
+        """Compiled ``X (nx x N), P (n_p x N) -> (Y (ny x N), C (ny x nx*N))`` (cached)."""
         key = ("out", N)
         if key not in self._traj_cache:
-            hc = ca.Function("hc", [self.x_sym], [self.h_expr, ca.jacobian(self.h_expr, self.x_sym)])
+            hc = ca.Function("hc", [self.x_sym, self.p_sym],
+                             [self.h_expr, ca.jacobian(self.h_expr, self.x_sym)])
             self._traj_cache[key] = hc.map(N)
         return self._traj_cache[key]
 
-    def simulate(self, x0, U, W=None, box=None):
+    def simulate(self, x0, U, W=None, box=None, P=None):
         """Roll out the discrete model from ``x0`` over the inputs ``U`` (N x nu).
 
-        ``box = (lo, hi)`` holds every node inside it (see :meth:`trajectory`).
+        ``box = (lo, hi)`` holds every node inside it (see :meth:`trajectory`);
+        ``P`` (N x n_p) are the stage parameters (default zero).
         """
         U = np.atleast_2d(np.asarray(U, float))
         N = U.shape[0]
         W = np.zeros((N, self.nx)) if W is None else np.atleast_2d(np.asarray(W, float))
         big = np.full(self.nx, np.inf)
         lo, hi = (-big, big) if box is None else box
-        X = self.trajectory(N)(np.clip(np.asarray(x0, float), lo, hi), U.T, W.T, lo, hi)[0]
+        P = np.zeros((N, self.n_p)) if P is None else np.asarray(P, float).reshape(N, self.n_p)
+        X = self.trajectory(N)(np.clip(np.asarray(x0, float), lo, hi), U.T, W.T, lo, hi, P.T)[0]
         return np.asarray(X).T
 
     def __repr__(self):

@@ -41,22 +41,24 @@ class _WindowNLP:
         Xr = ca.SX.sym("Xr", nx, Nc + 1)      # state reference (NaN entries passed as 0 ...)
         Xw = ca.SX.sym("Xw", nx, Nc + 1)      # ... with weight mask 0)
         Ur = ca.SX.sym("Ur", nu, Nc)
+        Ps = ca.SX.sym("Ps", mdl.n_p, N)       # known parameters of the stages ...
+        Po = ca.SX.sym("Po", mdl.n_p, ne + 1)  # ... and of the output nodes
         e0 = X[:, 0] - prior
         psiE = ca.dot(e0, ca.mtimes(Pinv, e0))
         g, lbg, ubg = [], [], []
         for j in range(ne):
             psiE += ca.dot(W[:, j], ca.mtimes(p.Qe, W[:, j]))
-            g.append(X[:, j + 1] - mdl.F(X[:, j], Ua[:, j]) - W[:, j])
+            g.append(X[:, j + 1] - mdl.Fp(X[:, j], Ua[:, j], Ps[:, j]) - W[:, j])
         V = []
         for j in range(ne + 1):
-            r = mask[:, j] * (Y[:, j] - mdl.h(X[:, j]))
+            r = mask[:, j] * (Y[:, j] - mdl.hp(X[:, j], Po[:, j]))
             psiE += ca.dot(r, ca.mtimes(p.Re, r))
             V.append(r)
         psiC = 0
         for i in range(Nc):
             ex, eu = Xw[:, i] * (X[:, ne + i] - Xr[:, i]), U[:, i] - Ur[:, i]
             psiC += ca.dot(ex, ca.mtimes(p.Qc, ex)) + ca.dot(eu, ca.mtimes(p.Rc, eu))
-            g.append(X[:, ne + i + 1] - mdl.F(X[:, ne + i], U[:, i]))
+            g.append(X[:, ne + i + 1] - mdl.Fp(X[:, ne + i], U[:, i], Ps[:, ne + i]))
         eN = Xw[:, Nc] * (X[:, N] - Xr[:, Nc])
         psiC += ca.dot(eN, ca.mtimes(p.S, eN))
         rate = 0
@@ -91,7 +93,7 @@ class _WindowNLP:
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         dec = ca.vertcat(ca.vec(X), ca.vec(W), ca.vec(U), extra)
         par = ca.vertcat(prior, ca.vec(Pinv), ca.vec(Y), ca.vec(mask), ca.vec(Ua), up,
-                         ca.vec(Xr), ca.vec(Xw), ca.vec(Ur))
+                         ca.vec(Xr), ca.vec(Xw), ca.vec(Ur), ca.vec(Ps), ca.vec(Po))
         f = p.phi * psiE + (1 - p.phi) * psiC
         opts = {"ipopt": dict(ipopt_options), "print_time": False, "error_on_fail": False}
         self.solver = ca.nlpsol(f"mhempc_nlp{ne}", "ipopt",
@@ -189,12 +191,14 @@ class NLPController(_Base):
         w = self.window
         if self._guess is None:
             Ua = np.zeros((0, self.model.nu))
-            X = self.model.simulate(w.prior, np.vstack([Ua, self._plan]), box=self.problem.state_box())
+            X = self.model.simulate(w.prior, np.vstack([Ua, self._plan]), box=self.problem.state_box(),
+                                    P=self._P_ctrl)
             return np.concatenate([X.ravel(), np.zeros(0), self._plan.ravel(), np.zeros(nlp.n_extra)])
         X, W, U = self._guess
         s = 1 if ne == len(W) else 0          # window start moved
         Xn = X[s:]
-        xn = np.clip(np.asarray(self.model.F(Xn[-1], U[-1])).reshape(1, -1), *self.problem.state_box())
+        xn = np.clip(np.asarray(self.model.Fp(Xn[-1], U[-1], self._P_ctrl[-1])).reshape(1, -1),
+                     *self.problem.state_box())
         Xn = np.vstack([Xn, xn])[:nlp.N + 1]
         Wn = np.vstack([W[s:], np.zeros((1, self.model.nx))])[:ne]
         Un = np.vstack([U[1:], U[-1:]])
@@ -206,19 +210,22 @@ class NLPController(_Base):
         return np.concatenate([Xn.ravel(), Wn.ravel(), Un.ravel(), En])
 
     @transactional
-    def step(self, y, u_applied=None, *, x_ref=None, u_ref=None):
+    def step(self, y, u_applied=None, *, x_ref=None, u_ref=None, p=None, p_preview=None):
         """Push ``y_k`` and return ``u_k`` (nu,); see :meth:`SimultaneousController.step`."""
         ref = self._updated_reference(x_ref, u_ref)
+        p, p_preview = self._checked_parameters(p, p_preview)
         t0, ne, faults = self._begin(y, u_applied)
         self.reference = ref
         w = self.window
         nlp = self._nlp(ne)
+        P_out, P_past, P_ctrl = w.push_parameters(p, p_preview, self.problem.Nc)
+        self._P_ctrl = P_ctrl
         Y, mask, Ua = w.data()
         par = np.concatenate([w.prior, w.P_inv.ravel(order="F"),
                               np.where(mask, Y, 0.0).T.ravel(order="F"),
                               mask.astype(float).T.ravel(order="F"), Ua.T.ravel(order="F"), w.u_last,
                               ref.x_filled.ravel(), ref.weighted.astype(float).ravel(),
-                              ref.u.ravel()])
+                              ref.u.ravel(), np.vstack([P_past, P_ctrl]).ravel(), P_out.ravel()])
         lbg, ubg = nlp.lbg.copy(), nlp.ubg.copy()
         if nlp.v_rows is not None and not mask.all():
             s = nlp.v_rows[0]

@@ -178,7 +178,7 @@ def concavity(problem, A_list=None):
     m = problem.model
     nx, Nc = m.nx, problem.Nc
     if A_list is None:
-        A = np.asarray(m.F_x(problem.x_ref_point, problem.u_ref))
+        A = np.asarray(m.Fp_x(problem.x_ref_point, problem.u_ref, m.p_zero()))
         A_list = [A] * Nc
     Gam = gamma_w(A_list, nx)
     G = _weighted_rows(Gam, psd_sqrt(problem.Qc), psd_sqrt(problem.S), m.nu)
@@ -336,6 +336,9 @@ class Problem:
             check_qwc(self)
         if arrival not in ARRIVAL_MODES:
             raise ValueError(f"arrival must be one of {ARRIVAL_MODES}, got {arrival!r}")
+        if model.n_p and (arrival != "fixed" or disturbance != "none"):
+            raise ValueError("a model with known parameters (n_p > 0) supports arrival='fixed' and "
+                             "disturbance='none' only")
         self.arrival = arrival
         if arrival == "fixed":
             if arrival_options:
@@ -367,8 +370,8 @@ class Problem:
         import control
 
         m = self.model
-        A = np.asarray(m.F_x(self.x_ref_point, self.u_ref))
-        B = np.asarray(m.F_u(self.x_ref_point, self.u_ref))
+        A = np.asarray(m.Fp_x(self.x_ref_point, self.u_ref, m.p_zero()))   # at p = 0
+        B = np.asarray(m.Fp_u(self.x_ref_point, self.u_ref, m.p_zero()))
         try:
             S, _, _ = control.dare(A, B, self.Qc, self.Rc)
         except Exception as exc:

@@ -61,11 +61,12 @@ def check_start(model, x, u):
     x = np.asarray(x, float)
     u = np.asarray(u, float)
     with np.errstate(all="ignore"):
-        F = np.asarray(model.F(x, u), float).ravel()
-        A = np.asarray(model.F_x(x, u), float)
-        B = np.asarray(model.F_u(x, u), float)
-        C = np.asarray(model.h_x(x), float)
-        y = np.asarray(model.h(x), float).ravel()
+        p0 = model.p_zero()                 # known parameters: checked at p = 0
+        F = np.asarray(model.Fp(x, u, p0), float).ravel()
+        A = np.asarray(model.Fp_x(x, u, p0), float)
+        B = np.asarray(model.Fp_u(x, u, p0), float)
+        C = np.asarray(model.hp_x(x, p0), float)
+        y = np.asarray(model.hp(x, p0), float).ravel()
     where = f"at x_prior={x.tolist()}, u={u.tolist()}"
     for name, v in (("F(x, u)", F), ("dF/dx", A), ("dF/du", B), ("h(x)", y), ("dh/dx", C)):
         if not np.all(np.isfinite(v)):
@@ -75,7 +76,8 @@ def check_start(model, x, u):
                              "check Ts")
     if not model.continuous:
         return
-    Jc = np.asarray(model.f_x(x, u), float) if hasattr(model, "f_x") else None
+    pa = [p0] if model.n_p else []
+    Jc = np.asarray(model.f_x(x, u, *pa), float) if hasattr(model, "f_x") else None
     if Jc is None or not np.all(np.isfinite(Jc)):
         return
     lam = np.linalg.eigvals(Jc)

@@ -74,7 +74,7 @@ def reference_at(references, k):
 
 
 def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progress=False,
-                references=None):
+                references=None, parameters=None, measured=True, preview=False):
     """Run ``steps`` samples of ``controller`` on ``plant`` from the true state ``x0``.
 
     Parameters
@@ -93,6 +93,14 @@ def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progr
     references : dict or callable, optional
         Reference schedule (see :func:`reference_at`): ``x_ref``/``u_ref``
         passed to ``controller.step`` at the samples it names.
+    parameters : array_like (steps, n_p) or callable ``k -> p_k``, optional
+        Known parameters of a model with ``n_p > 0``: the plant runs with them.
+    measured : bool
+        Give ``p_k`` to the controller (``step(..., p=p_k)``); False: the
+        controller never sees them (its p stays zero).
+    preview : bool
+        Also give ``p_preview = p_{k..k+Nc-1}`` (the last value repeated past the run;
+        array ``parameters`` only).
     """
     model = plant if plant is not None else controller.model
     rng = np.random.default_rng(seed)
@@ -102,17 +110,36 @@ def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progr
     Y = np.zeros((steps, ny)); U = np.zeros((steps, nu)); XH = np.zeros((steps, nx))
     info = []
     XR = np.zeros((steps, nx))
+    n_p = getattr(model, "n_p", 0)
+    if parameters is None:
+        p_at = lambda k: np.zeros(n_p)  # noqa: E731
+    elif callable(parameters):
+        p_at = lambda k: np.asarray(parameters(k), float).reshape(n_p)  # noqa: E731
+    else:
+        Pa = np.asarray(parameters, float).reshape(-1, n_p)
+        if Pa.shape[0] < steps:
+            raise ValueError(f"parameters has {Pa.shape[0]} rows, expected {steps} (one per sample)")
+        p_at = lambda k: Pa[k]  # noqa: E731
+    if preview and (parameters is None or callable(parameters)):
+        raise ValueError("preview needs parameters as an array (steps, n_p)")
     it = range(steps)
     if progress:
         from tqdm import tqdm
         it = tqdm(it, desc="closed loop", leave=False)
     for k in it:
         vk = v(rng, ny) if v is not None else np.zeros(ny)
-        Y[k] = np.asarray(model.h(X[k])).reshape(-1) + vk
-        U[k] = controller.step(Y[k], **reference_at(references, k))
+        pk = p_at(k)
+        Y[k] = np.asarray(model.hp(X[k], pk)).reshape(-1) + vk
+        kw = reference_at(references, k)
+        if n_p and measured:
+            kw["p"] = pk
+            if preview:
+                Nc = controller.problem.Nc
+                kw["p_preview"] = Pa[np.minimum(np.arange(k, k + Nc), len(Pa) - 1)]
+        U[k] = controller.step(Y[k], **kw)
         XH[k] = controller.x_hat
         XR[k] = controller.x_ref[0] if hasattr(controller, "x_ref") else 0.0
         info.append(controller.last)
         wk = w(rng, nx) if w is not None else np.zeros(nx)
-        X[k + 1] = np.asarray(model.F(X[k], U[k])).reshape(-1) + scale * wk
+        X[k + 1] = np.asarray(model.Fp(X[k], U[k], pk)).reshape(-1) + scale * wk
     return ClosedLoop(np.arange(steps + 1) * model.Ts, X, Y, U, XH, info, XR)

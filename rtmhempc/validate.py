@@ -117,7 +117,7 @@ def _violation_fn(problem):
 
 def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterations=1,
              solver_options=None, ipopt_options=None, progress=False, solver="daqp",
-             references=None):
+             references=None, parameters=None):
     """Run the LTV-QP against the NLP, per step and in closed loop.
 
     Parameters
@@ -138,6 +138,9 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
     references : dict or callable, optional
         Reference schedule given to every controller (see
         :func:`rtmhempc.sim.reference_at`).
+    parameters : array_like (steps, n_p), optional
+        Known parameters (models with ``n_p > 0``): the plant runs with them and
+        every controller is given ``p_k``.
 
     Returns
     -------
@@ -157,9 +160,13 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
     if progress:
         from tqdm import tqdm
         it = tqdm(it, desc="validate (per step)", leave=False)
+    Pa = None if parameters is None else np.asarray(parameters, float).reshape(steps, mdl.n_p)
     for k in it:
-        y = np.asarray(mdl.h(x)).reshape(-1) + (v(rng, mdl.ny) if v else 0.0)
+        pk = mdl.p_zero() if Pa is None else Pa[k]
+        y = np.asarray(mdl.hp(x, pk)).reshape(-1) + (v(rng, mdl.ny) if v else 0.0)
         kw = reference_at(references, k)
+        if Pa is not None:
+            kw["p"] = pk
         u = ltv.step(y, **kw)
         un = nlp.step(y, u_applied=u_prev, **kw)
         du.append(float(np.max(np.abs(u - un))))
@@ -167,7 +174,8 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
         ne, x0h, W, U = ltv.solution
         wnlp, par = nlp._last_data
         Ua = np.array(ltv.window.U).reshape(ne, mdl.nu)
-        Xr = mdl.simulate(x0h, np.vstack([Ua, U]), np.vstack([W, np.zeros((len(U), mdl.nx))]))
+        Ps = None if Pa is None else np.vstack([Pa[k - ne:k], np.tile(pk, (len(U), 1))])
+        Xr = mdl.simulate(x0h, np.vstack([Ua, U]), np.vstack([W, np.zeros((len(U), mdl.nx))]), P=Ps)
         f_ltv = wnlp.objective(Xr, W, U, par)[0]
         f_nlp = nlp.last.cost_estimation * problem.phi + nlp.last.cost_control * (1 - problem.phi)
         gap.append((f_ltv - f_nlp) / max(abs(f_nlp), 1e-12))
@@ -176,7 +184,7 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
             vv = max(vv, max(problem.u_bounds.violation(ui) for ui in U))
         viol.append(vv)
         u_prev = u
-        x = np.asarray(mdl.F(x, u)).reshape(-1) + scale * (w(rng, mdl.nx) if w else 0.0)
+        x = np.asarray(mdl.Fp(x, u, pk)).reshape(-1) + scale * (w(rng, mdl.nx) if w else 0.0)
     closed = {}
     for name, C, kw in (("simultaneous", SimultaneousController, dict(sqp_iterations=sqp_iterations,
                                                                       solver_options=solver_options)),
@@ -184,7 +192,7 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
                                                                     solver_options=solver_options)),
                         ("nlp", NLPController, dict(ipopt_options=ipopt_options))):
         closed[name] = closed_loop(C(problem, x_prior, **kw), x0, steps, w=w, v=v, seed=seed,
-                                   progress=progress, references=references)
+                                   progress=progress, references=references, parameters=Pa)
     settings = dict(model=mdl.name, Ne=problem.Ne, Nc=problem.Nc, phi=problem.phi, steps=steps,
                     seed=seed, sqp_iterations=sqp_iterations, x0=list(map(float, x0)),
                     x_prior=list(map(float, x_prior)), x_violation=xviol)
