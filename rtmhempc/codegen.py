@@ -73,7 +73,7 @@ SOFTEN_DEFAULT = {"host": True, "cortex-m4": False}
 
 ROW_KINDS = {"x_est": 0, "x_ctl": 1, "x_term": 2, "v": 3, "w": 4, "u": 5, "du": 6}
 RUNTIME_FILES = ("rtm_internal.h", "rtm_condense.c", "rtm_step.c", "rtm_linsys.h", "rtm_linsys.c",
-                 "rtm_reference.c", "float_math.h") + MODE_FILES
+                 "rtm_reference.c", "rtm_parameter.c", "float_math.h") + MODE_FILES
 #: linear-system solvers of the hard QP's OSQP workspace (``generate(linsys=...)``)
 LINSYS = ("dense", "qdldl")
 
@@ -167,6 +167,7 @@ class GeneratedCode:
         o = self.out_dir
         return [o / "runtime" / "rtm_condense.c", o / "runtime" / "rtm_step.c",
                 o / "runtime" / "rtm_linsys.c", o / "runtime" / "rtm_reference.c",
+                o / "runtime" / "rtm_parameter.c",
                 *(o / "runtime" / f for f in MODE_FILES),
                 o / f"{self.prefix}data.c"]
 
@@ -405,7 +406,7 @@ def _write_soft_osqp(cond, qp0, opts, out, prefix, precision, extra=None):
 def _representative_qp(cond, problem, x_prior):
     """The QP of step 0 from ``x_prior`` (what SimultaneousController sets up first)."""
     mdl = problem.model
-    y0 = np.asarray(mdl.h(x_prior), float).reshape(1, mdl.ny)
+    y0 = np.asarray(mdl.hp(x_prior, mdl.p_zero()), float).reshape(1, mdl.ny)
     u_prev = np.zeros(mdl.nu)
     ubar = np.zeros((cond.Nc, mdl.nu))
     return cond.build(0, x_prior, np.zeros((0, mdl.nx)), ubar, y0, np.zeros((0, mdl.nu)),
@@ -478,12 +479,14 @@ def _use_dense_linsys(ws_file, ws):
 
 
 def _write_model(mdl, out, prefix, precision):
-    x, u = mdl.x_sym, mdl.u_sym
+    # the known parameters p are the last input of both (empty when n_p = 0: the runtime
+    # passes NULL, which CasADi's code reads as zeros)
+    x, u, p = mdl.x_sym, mdl.u_sym, mdl.p_sym
     F = mdl.F_expr
-    stage = ca.Function(f"{prefix}stage", [x, u],
+    stage = ca.Function(f"{prefix}stage", [x, u, p],
                         [ca.densify(F), ca.densify(ca.jacobian(F, x)), ca.densify(ca.jacobian(F, u))])
     hx = mdl.h_expr
-    output = ca.Function(f"{prefix}output", [x], [ca.densify(hx), ca.densify(ca.jacobian(hx, x))])
+    output = ca.Function(f"{prefix}output", [x, p], [ca.densify(hx), ca.densify(ca.jacobian(hx, x))])
     cg = ca.CodeGenerator(f"{prefix}model.c", {
         "with_header": True, "casadi_real": precision, "casadi_int": "int",
         "with_mem": False, "verbose": False, "prefix": f"{prefix}cg_"})
@@ -531,6 +534,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys):
         f"#define RTM_UNCONSTRAINED_FIRST {1 if opts.get('unconstrained_first', True) else 0}",
         f"#define RTM_HAS_U {has(problem.u_bounds)}", f"#define RTM_HAS_DU {has(problem.du_bounds)}",
         f"#define RTM_HAS_RD {0 if problem.Rd is None else 1}",
+        f"#define RTM_NP {problem.model.n_p}",
         f"#define RTM_STAGE {prefix}stage",
         f"#define RTM_STAGE_SZ_ARG {prefix}stage_SZ_ARG", f"#define RTM_STAGE_SZ_RES {prefix}stage_SZ_RES",
         f"#define RTM_STAGE_SZ_IW {prefix}stage_SZ_IW", f"#define RTM_STAGE_SZ_W {prefix}stage_SZ_W",
@@ -636,6 +640,13 @@ enum {{
  * value, an x_ref outside x_bounds (weighted states only) or a u_ref outside U. States whose
  * x_ref was NaN at generation are not weighted: their values are ignored. */
 {p}status {p}set_reference(const {p}real *x_ref, const {p}real *u_ref);
+/* Known parameters (models with n_p > 0): p_k (n_p values) holds until given again (zero at
+ * the start; init() of a running controller forgets it); the preview (Nc x n_p, the control
+ * stages k..k+Nc-1) serves the next step only, NULL = none (p_k held over the window).
+ * BAD_ARGUMENT (nothing changed) for a non-finite value or a NULL p. */
+{p}status {p}set_parameter(const {p}real *p);
+{p}status {p}set_parameter_preview(const {p}real *p_preview);
+const {p}real *{p}parameter(void);     /* the held p_k */
 const {p}real *{p}x_ref(void);         /* current x_ref ((Nc+1) x nx) */
 const {p}real *{p}u_ref(void);         /* current u_ref (Nc x nu) */
 

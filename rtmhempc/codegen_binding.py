@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .codegen_modes import FAULT_BITS as MODE_FAULT_BITS
-from .controllers import StepInfo, check_measurement, _vector_arg
+from .controllers import StepInfo, check_measurement, check_parameters, _vector_arg
 from .reference import Reference
 
 __all__ = ["compile_objects", "build_shared", "CController", "BuildError", "FAULT_BITS"]
@@ -110,6 +110,7 @@ class CController:
                 "last_qp_status": (ctypes.c_int, []), "last_faults": (ctypes.c_int, []),
                 "last_costs": (None, [R]), "sample": (ctypes.c_int, []),
                 "set_reference": (ctypes.c_int, [R, R]), "x_ref": (R, []), "u_ref": (R, []),
+                "set_parameter": (ctypes.c_int, [R]), "set_parameter_preview": (ctypes.c_int, [R]),
                 "status_message": (ctypes.c_char_p, [ctypes.c_int]),
                 "arrival_weight": (None, [R]), "worst_case_w": (R, [])}
         for name, (res, args) in sigs.items():
@@ -212,14 +213,29 @@ class CController:
         if st != 0:
             raise ValueError(f"x_ref/u_ref refused by the generated code: {self.status_message(st)}")
 
-    def step(self, y, u_applied=None, *, x_ref=None, u_ref=None):
+    def _set_parameters(self, p, p_preview):
+        """``<prefix>set_parameter`` / ``set_parameter_preview`` (validated as Python)."""
+        p, p_preview = check_parameters(self.problem, p, p_preview)
+        if p is not None:
+            a = np.ascontiguousarray(p, self._dtype)
+            if self._f["set_parameter"](self._ptr(a)) != 0:
+                raise ValueError(f"p refused by the generated code (non-finite in "
+                                 f"{self.generated.precision})")
+        if p_preview is not None:
+            a = np.ascontiguousarray(p_preview, self._dtype)
+            if self._f["set_parameter_preview"](self._ptr(a)) != 0:
+                raise ValueError(f"p_preview refused by the generated code (non-finite in "
+                                 f"{self.generated.precision})")
+
+    def step(self, y, u_applied=None, *, x_ref=None, u_ref=None, p=None, p_preview=None):
         """Push ``y_k`` and return ``u_k`` (nu,); non-finite entries are missing.
 
         ``u_applied``, when given, is the input really applied at k-1 (the
         estimation window uses it), as in the Python controllers. ``x_ref``,
         ``u_ref``: new references (as :meth:`SimultaneousController.step`),
         through ``<prefix>set_reference``; NaN in ``x_ref`` only on the states
-        whose generation-time ``x_ref`` was NaN.
+        whose generation-time ``x_ref`` was NaN. ``p``, ``p_preview``: known parameters
+        (``set_parameter``, ``set_parameter_preview``), as the Python controllers.
         """
         t0 = time.perf_counter()
         y, mask = check_measurement(y, self.model.ny)
@@ -229,7 +245,9 @@ class CController:
             if not np.all(np.isfinite(ua)):
                 raise ValueError("u_applied must be finite")
             self._ua[:] = ua
+        check_parameters(self.problem, p, p_preview)   # every check before the C changes
         self._set_reference(x_ref, u_ref)   # last check: a refused y/u_applied changes nothing
+        self._set_parameters(p, p_preview)
         self._y[:] = y
         k = self._f["sample"]()
         t1 = time.perf_counter()

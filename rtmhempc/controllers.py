@@ -20,7 +20,7 @@ from .sanity import check_start, describe_nonfinite
 from .worstcase import make_condenser
 
 __all__ = ["StepInfo", "SimultaneousController", "IndependentController", "check_measurement",
-           "SOFTEN_ON", "INACCURATE", "limit_blas_threads"]
+           "check_parameters", "SOFTEN_ON", "INACCURATE", "limit_blas_threads"]
 
 #: hard-QP statuses after which the softened QP is tried (max_iter_reached falls back directly)
 SOFTEN_ON = ("infeasible", "failed")
@@ -133,6 +133,34 @@ def check_measurement(y, ny):
     if arr.shape != (ny,):
         raise ValueError(f"y has shape {arr.shape}, expected ({ny},)")
     return arr, np.isfinite(arr)
+
+
+def check_parameters(problem, p, p_preview):
+    """``(p, p_preview)`` of a ``step()`` validated against ``problem`` (None kept).
+
+    ``p`` (n_p,) and ``p_preview`` (Nc, n_p) must be finite; a model without
+    parameters refuses both. ``ValueError``/``TypeError`` name the argument.
+    """
+    n_p, Nc = problem.model.n_p, problem.Nc
+    if n_p == 0:
+        if p is not None or p_preview is not None:
+            raise ValueError("p/p_preview: the model has no known parameters (n_p = 0)")
+        return None, None
+    if p is not None:
+        p = _vector_arg("p", p, n_p)
+        if not np.all(np.isfinite(p)):
+            raise ValueError("p must be finite")
+    if p_preview is not None:
+        try:
+            pp = np.asarray(p_preview, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError(f"p_preview must be numeric of shape ({Nc}, {n_p})") from None
+        if pp.shape != (Nc, n_p):
+            raise ValueError(f"p_preview has shape {pp.shape}, expected ({Nc}, {n_p})")
+        if not np.all(np.isfinite(pp)):
+            raise ValueError("p_preview must be finite")
+        p_preview = pp.copy()
+    return p, p_preview
 
 
 class _Window:
@@ -507,26 +535,7 @@ class _Base:
 
     def _checked_parameters(self, p, p_preview):
         """``(p, p_preview)`` validated (None kept); ValueError/TypeError name the argument."""
-        n_p, Nc = self.model.n_p, self.problem.Nc
-        if n_p == 0:
-            if p is not None or p_preview is not None:
-                raise ValueError("p/p_preview: the model has no known parameters (n_p = 0)")
-            return None, None
-        if p is not None:
-            p = _vector_arg("p", p, n_p)
-            if not np.all(np.isfinite(p)):
-                raise ValueError("p must be finite")
-        if p_preview is not None:
-            try:
-                pp = np.asarray(p_preview, dtype=float)
-            except (TypeError, ValueError):
-                raise TypeError(f"p_preview must be numeric of shape ({Nc}, {n_p})") from None
-            if pp.shape != (Nc, n_p):
-                raise ValueError(f"p_preview has shape {pp.shape}, expected ({Nc}, {n_p})")
-            if not np.all(np.isfinite(pp)):
-                raise ValueError("p_preview must be finite")
-            p_preview = pp.copy()
-        return p, p_preview
+        return check_parameters(self.problem, p, p_preview)
 
     def _updated_reference(self, x_ref, u_ref):
         """The references for this step (validated; ``self.reference`` is not changed)."""

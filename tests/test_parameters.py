@@ -109,3 +109,36 @@ def test_validate_with_parameters():
     assert s["per_step"]["abs_du"]["median"] < 1e-3
     assert abs(s["per_step"]["rel_cost_gap"]["median"]) < 1e-3
     assert all(v["fallbacks"] == 0 for v in s["closed_loop"].values())
+
+
+def test_c_parameters_equal_python(tmp_path):
+    """Generated C with n_p = 2: set_parameter / set_parameter_preview through the binding's
+    step(y, p=, p_preview=) = Python to 1e-6 over a run with load steps."""
+    from test_codegen import TIGHT
+
+    p = loaded_vdp_problem(Ne=6, Nc=8)
+    g = rm.codegen.generate(p, tmp_path / "gen", precision="double", prefix="vdpl_",
+                            solver_options=TIGHT)
+    c = g.build()
+    py = rm.SimultaneousController(p, [0.0, 0.0], solver="osqp", solver_options=TIGHT)
+    P = load_schedule(100)
+    x = np.zeros(2)
+    for k in range(100):
+        y = np.asarray(p.model.h(x, P[k])).ravel()
+        kw = {} if k % 7 == 3 else dict(p=P[k])          # sometimes held
+        if k % 5 == 0:
+            kw["p_preview"] = P[np.minimum(np.arange(k, k + p.Nc), 99)]
+        up, uc = py.step(y, **kw), c.step(y, **kw)
+        np.testing.assert_allclose(uc, up, atol=1e-6, err_msg=f"step {k}")
+        np.testing.assert_allclose(c.x_hat, py.x_hat, atol=1e-6)
+        x = np.asarray(p.model.F(x, up, P[k])).ravel()
+    with pytest.raises(ValueError, match="p must be finite"):
+        c.step([0.0], p=[np.inf, 0.0])
+    assert c._f["set_parameter"](None) == 2
+    bad = np.array([np.nan, 0.0])
+    assert c._f["set_parameter"](c._ptr(bad)) == 2
+    # a restart forgets p, as Python's reset()
+    c.reset([0.0, 0.0], [0.0])
+    py.reset()
+    for k in range(5):
+        np.testing.assert_allclose(c.step([0.1]), py.step([0.1]), atol=1e-6)

@@ -118,6 +118,7 @@ static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, 
         const real *un = n < ne ? &U[n * NU] : &ubar[(n - ne) * NU];
         arg[0] = &qp->X[n * NX];
         arg[1] = un;
+        arg[2] = RTM(p_stage)(n, ne);      /* known parameters (NULL: none) */
         res[0] = xn;
         res[1] = Aj;
         res[2] = Bj;
@@ -166,6 +167,7 @@ static void outputs(RTM(qp_t) *qp, int ne, const real *Y, const unsigned char *m
 
     for (int j = 0; j <= ne; ++j) {
         arg[0] = &qp->X[j * NX];
+        arg[1] = RTM(p_node)(j);
         res[0] = hx;
         res[1] = C;
         RTM_OUTPUT(arg, res, iw, w, 0);

@@ -123,6 +123,13 @@ extern OSQPSolver RTM(sqp_solver);              /* osqp/<prefix>sqp_workspace.c 
 extern real RTM(ref_x)[(RTM_NC + 1) * RTM_NX];   /* x_ref of nodes k..k+Nc, row-major */
 extern real RTM(ref_u)[RTM_NC * RTM_NU];         /* u_ref of inputs k..k+Nc-1 */
 
+/* ---- known parameters (rtm_parameter.c): NULL pointers when RTM_NP = 0 ---- */
+void RTM(parameter_reset)(void);              /* init(): no history, p = 0 */
+void RTM(parameter_push)(void);               /* step: p_k joins the window (after the y push) */
+void RTM(parameter_step_done)(void);          /* step: the preview is used up */
+const real *RTM(p_node)(int j);               /* p of node j of the window (outputs) */
+const real *RTM(p_stage)(int n, int ne);      /* p of stage n (past: the node's, control: preview) */
+
 /* ---- condensed QP of one step (rtm_condense.c) ---- */
 typedef struct {
     int ne;

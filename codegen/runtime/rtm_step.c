@@ -149,6 +149,7 @@ RTM(status) RTM(init)(const real *x_prior, const real *u_prev)
     S.faults = 0;
     S.costs[0] = S.costs[1] = 0;
     S.violation = 0;
+    if (S.initialised) RTM(parameter_reset)();   /* a restart forgets p (set before the first step: kept) */
     S.initialised = 1;
     RTM(arrival_init)();                   /* P = P0 (rtm_arrival.c) */
     RTM(worst_case_init)();
@@ -403,6 +404,7 @@ RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
     S.faults = 0;
     S.violation = 0;
     push(y, u_applied);
+    RTM(parameter_push)();                 /* p_k joins the window (rtm_parameter.c) */
     ne = S.k < NE ? S.k : NE;
 
     /* warm start of the dual: rows follow their (kind, time, component) key */
@@ -501,6 +503,7 @@ RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
     for (int i = 0; i < NC * NU; ++i) S.plan[i] = S.z[IU0 + i];
     for (int i = 0; i < NX; ++i) S.x_hat[i] = S.Xs[ne * NX + i];
     for (int i = 0; i < NU; ++i) S.u_last[i] = u[i];
+    RTM(parameter_step_done)();
     if (S.k < INT_MAX) ++S.k;              /* saturates: every k >= Ne steps alike, never wraps */
 #ifdef RTM_TEST_K_JUMP
     /* test hook (tests/test_adversarial_c.py): once the window is full, jump the counter to
