@@ -782,7 +782,8 @@ CASADIW := {' '.join(CASADI_CFLAGS)} {fsrc}
 COMMON  := $(OPT) -fPIC {fall} $(INC)
 BUILD   ?= build
 
-PROJ  := runtime/rtm_condense.c runtime/rtm_step.c runtime/rtm_linsys.c {mode_src} {prefix}data.c
+PROJ  := runtime/rtm_condense.c runtime/rtm_step.c runtime/rtm_linsys.c runtime/rtm_reference.c \\
+         runtime/rtm_parameter.c {mode_src} {prefix}data.c
 MODEL := {prefix}model.c
 QP    := $(wildcard osqp/{prefix}*qp_workspace.c) $(wildcard osqp/src/*.c)
 OBJS  := $(addprefix $(BUILD)/,$(PROJ:.c=.o) $(MODEL:.c=.o) $(QP:.c=.o))
@@ -819,7 +820,8 @@ set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 file(GLOB OSQP_SRC ${{CMAKE_CURRENT_SOURCE_DIR}}/osqp/src/*.c)
 file(GLOB WS_SRC ${{CMAKE_CURRENT_SOURCE_DIR}}/osqp/{prefix}*qp_workspace.c)
 set(QP_SRC ${{WS_SRC}} ${{OSQP_SRC}})
-set(PROJ_SRC runtime/rtm_condense.c runtime/rtm_step.c runtime/rtm_linsys.c {mode_src} {prefix}data.c)
+set(PROJ_SRC runtime/rtm_condense.c runtime/rtm_step.c runtime/rtm_linsys.c runtime/rtm_reference.c
+             runtime/rtm_parameter.c {mode_src} {prefix}data.c)
 add_library({prefix}ctrl STATIC ${{PROJ_SRC}} {prefix}model.c ${{QP_SRC}})
 target_include_directories({prefix}ctrl PUBLIC . runtime osqp osqp/inc/public osqp/inc/private)
 target_compile_options({prefix}ctrl PRIVATE {fall})
