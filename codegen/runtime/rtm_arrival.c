@@ -37,25 +37,6 @@
 real RTM(arrival_L)[NX * NX];      /* LP: lower triangular, LP' LP = P^-1 */
 static real P[NX * NX];            /* covariance of x_{k-Ne} */
 
-/* lower Cholesky L L' = A (n x n, row-major); 0 when A is not positive definite or not finite */
-static int cholesky(const real *A, real *L, int n)
-{
-    for (int i = 0; i < n; ++i)
-        for (int j = 0; j <= i; ++j) {
-            real s = A[i * n + j];
-            for (int k = 0; k < j; ++k) s -= L[i * n + k] * L[j * n + k];
-            if (i == j) {
-                if (!(s > 0) || !isfinite(s)) return 0;
-                L[i * n + i] = RTM_SQRT(s);
-            } else {
-                L[i * n + j] = s / L[j * n + j];
-            }
-        }
-    for (int i = 0; i < n; ++i)
-        for (int j = i + 1; j < n; ++j) L[i * n + j] = 0;
-    return 1;
-}
-
 /* X = L^-1 (lower triangular), by forward substitution column by column */
 static void lower_inverse(const real *L, real *X, int n)
 {
@@ -116,7 +97,7 @@ static int above(const real *A, real shift, real sign)
     real B[NX * NX], L[NX * NX];
     for (int i = 0; i < NX * NX; ++i) B[i] = sign * A[i];
     for (int i = 0; i < NX; ++i) B[i * NX + i] -= shift;
-    return cholesky(B, L, NX);
+    return rtm_chol(B, 0, L, NX);
 }
 
 /* P := V clip(eig(P), lo, hi) V' (P symmetric): cyclic Jacobi rotations, bounded sweeps */
@@ -179,7 +160,7 @@ static void clip_eig(real *A, real lo, real hi)
 static int set_weight(const real *Pn)
 {
     real L[NX * NX], X[NX * NX];
-    if (!cholesky(Pn, L, NX)) return 0;
+    if (!rtm_chol(Pn, 0, L, NX)) return 0;
     lower_inverse(L, X, NX);
     for (int i = 0; i < NX * NX; ++i) if (!isfinite(X[i])) return 0;
     for (int i = 0; i < NX * NX; ++i) {
@@ -229,7 +210,7 @@ int RTM(arrival_update)(const real *x_first, const real *u_first, const real *pr
                 Sm[r * m + q] = s;
             }
         symmetrise(Sm, m);
-        if (!cholesky(Sm, Ls, m)) return RTM_FAULT_ARRIVAL_NONFINITE;
+        if (!rtm_chol(Sm, 0, Ls, m)) return RTM_FAULT_ARRIVAL_NONFINITE;
 #if RTM_ARRIVAL == 2
         {                                               /* rho of the prior's innovation */
             real eps[NY], se[NY], rho = 0;

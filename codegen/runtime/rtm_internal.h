@@ -10,6 +10,7 @@
 #ifndef RTM_INTERNAL_H
 #define RTM_INTERNAL_H
 
+#include <math.h>
 #include <stdint.h>
 #include "rtm_config.h"
 #include "osqp.h"
@@ -45,6 +46,27 @@ static inline real rtm_dot(const real *restrict a, const real *restrict b, int n
     }
     for (; k < n; ++k) s0 += a[k] * b[k];
     return (s0 + s1) + (s2 + s3);
+}
+
+/* Lower Cholesky factor L L' = A - shift I of a symmetric n x n A (row-major, lower triangle
+ * read; L's upper triangle zeroed); 0 when A - shift I is not positive definite or not finite.
+ * With shift = tau it tests lambda_min(A) > tau (the worst case's concavity). */
+static inline int rtm_chol(const real *A, real shift, real *L, int n)
+{
+    for (int i = 0; i < n; ++i) {
+        for (int j = 0; j <= i; ++j) {
+            real s = A[i * n + j] - (i == j ? shift : 0);
+            for (int k = 0; k < j; ++k) s -= L[i * n + k] * L[j * n + k];
+            if (i == j) {
+                if (!(s > 0) || !(s < (real)RTM_INF)) return 0;   /* also NaN, Inf */
+                L[i * n + i] = RTM_SQRT(s);
+            } else {
+                L[i * n + j] = s / L[j * n + j];
+            }
+        }
+        for (int j = i + 1; j < n; ++j) L[i * n + j] = 0;
+    }
+    return 1;
 }
 
 /* y += alpha x */

@@ -42,23 +42,6 @@ static struct {
     int have_last;
 } W;
 
-/* lower Cholesky L L' = A - shift I (n x n, row-major); 0 when not positive definite */
-static int chol_shift(const real *A, real shift, real *L, int n)
-{
-    for (int i = 0; i < n; ++i)
-        for (int j = 0; j <= i; ++j) {
-            real s = A[i * n + j] - (i == j ? shift : 0);
-            for (int k = 0; k < j; ++k) s -= L[i * n + k] * L[j * n + k];
-            if (i == j) {
-                if (!(s > 0)) return 0;
-                L[i * n + i] = RTM_SQRT(s);
-            } else {
-                L[i * n + j] = s / L[j * n + j];
-            }
-        }
-    return 1;
-}
-
 /* L_i of control node i (0..Nc): LQc, LS at the terminal node */
 static const real *weight_sqrt(int i) { return i < NC ? RTM(d_LQc) : RTM(d_LS); }
 
@@ -97,7 +80,7 @@ static int linearised(const RTM(qp_t) *qp, real *Hw)
             else s = -s;
             Hw[p * NW + q] = Hw[q * NW + p] = s;
         }
-    return chol_shift(Hw, (real)RTM_WC_TAU, W.R, NW);
+    return rtm_chol(Hw, (real)RTM_WC_TAU, W.R, NW);
 }
 
 /* E = G' JC = sum_i G_i' L_i M_{ne+i} (into W.F, nw x NZB of stride NZ) and
@@ -205,7 +188,7 @@ int RTM(worst_case_build)(RTM(qp_t) *qp)
     W.active = 0;
     if (!linearised(qp, Hw)) return RTM_FAULT_WORST_CASE_NONCONCAVE;
     if (!(RTM_PHI < 1)) return 0;
-    if (!chol_shift(Hw, 0, W.R, NW)) return RTM_FAULT_WORST_CASE_NONCONCAVE;
+    if (!rtm_chol(Hw, 0, W.R, NW)) return RTM_FAULT_WORST_CASE_NONCONCAVE;
     coupling(qp);
     for (int col = 0; col < NZ; ++col) forward(W.R, &W.F[col], NZ);
     forward(W.R, W.f0, 1);
