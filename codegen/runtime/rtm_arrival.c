@@ -193,7 +193,7 @@ int RTM(arrival_update)(const real *x_first, const real *u_first, const real *pr
     for (int i = 0; i < NY; ++i) if (mask[i]) idx[m++] = i;
     for (int i = 0; i < NX * NX; ++i) Pn[i] = P[i];
     if (m > 0) {
-        arg[0] = x_first; res[0] = hx; res[1] = Cc;
+        arg[0] = x_first; arg[1] = RTM(p_node)(0); res[0] = hx; res[1] = Cc;
         RTM_OUTPUT(arg, res, iw, w, 0);
         for (int r = 0; r < m; ++r)
             for (int c = 0; c < NX; ++c) Cm[r * NX + c] = Cc[idx[r] + c * NY];
@@ -214,7 +214,7 @@ int RTM(arrival_update)(const real *x_first, const real *u_first, const real *pr
 #if RTM_ARRIVAL == 2
         {                                               /* rho of the prior's innovation */
             real eps[NY], se[NY], rho = 0;
-            arg[0] = prior; res[0] = hx; res[1] = Cc;
+            arg[0] = prior; arg[1] = RTM(p_node)(0); res[0] = hx; res[1] = Cc;
             RTM_OUTPUT(arg, res, iw, w, 0);
             for (int r = 0; r < m; ++r) eps[r] = se[r] = y[idx[r]] - hx[idx[r]];
             chol_solve(Ls, se, m);
@@ -254,7 +254,8 @@ int RTM(arrival_update)(const real *x_first, const real *u_first, const real *pr
         (void)prior;
         (void)y;
     }
-    arg[0] = x_first; arg[1] = u_first; res[0] = xn; res[1] = Ac; res[2] = Bc;
+    arg[0] = x_first; arg[1] = u_first; arg[2] = RTM(p_stage)(0, NE);   /* stage k-Ne */
+    res[0] = xn; res[1] = Ac; res[2] = Bc;
     RTM_STAGE(arg, res, iw, w, 0);
     {
         real A[NX * NX], T[NX * NX];
