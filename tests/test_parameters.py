@@ -142,3 +142,10 @@ def test_c_parameters_equal_python(tmp_path):
     py.reset()
     for k in range(5):
         np.testing.assert_allclose(c.step([0.1]), py.step([0.1]), atol=1e-6)
+    # the C loop rejects the measured load like Python's (mean |x| after the first step)
+    errs = {}
+    for measured in (True, False):
+        c.reset([0.0, 0.0], [0.0])
+        run = rm.closed_loop(c, [0.0, 0.0], 120, parameters=load_schedule(), measured=measured)
+        errs[measured] = float(np.abs(run.x[41:]).mean())
+    assert errs[False] >= 3 * errs[True], errs
