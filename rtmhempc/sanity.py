@@ -17,13 +17,13 @@ MAX_SUBSTEPS = 10**6
 
 
 def rk4_gain(z):
-    """|R(z)| of one classical RK4 step, ``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24``."""
+    """``|R(z)|`` of one classical RK4 step, ``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24``."""
     z = np.asarray(z, complex)
     return np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
 
 
 def stable_substeps(eigs, Ts):
-    """Smallest ``substeps`` whose RK4 step is stable (|R| <= 1) for the eigenvalues ``eigs``
+    """Smallest ``substeps`` whose RK4 step is stable (``|R| <= 1``) for the eigenvalues ``eigs``
     with negative real part; None above :data:`MAX_SUBSTEPS`."""
     lam = np.asarray(eigs, complex)
     lam = lam[lam.real < 0]
