@@ -31,7 +31,7 @@ import casadi as ca
 import numpy as np
 
 from .codegen_size import MemoryBudgetWarning, check_budget, report_sizes
-from .condense import INF, Condenser
+from .condense import INF
 from .problem import Problem, psd_sqrt
 from .codegen_modes import (RUNTIME_FILES as MODE_FILES, check_modes, condenser, data_parts,
                             extra_rows, has_w_box, write_modes_header)
