@@ -247,6 +247,9 @@ class QpsolversBackend:
 #: a cap no replay of the examples comes near (vdp max 3, softened steps ~130 iterations).
 DAQP_DEFAULTS = dict(iter_limit=1000, primal_tol=1e-6, dual_tol=1e-12, unconstrained_first=True)
 
+#: quadratic weight of the softened QP's slacks, relative to the largest diagonal of H
+DAQP_REGULARISATION = 1e-6
+
 _DAQP_STATUS = {1: "solved", 2: "solved", -1: "infeasible", -2: "failed", -3: "infeasible",
                 -4: "max_iter_reached", -5: "failed", -6: "failed"}
 
@@ -309,14 +312,27 @@ class DAQPBackend:
         self.grow = np.flatnonzero(general)
         self.cons = np.concatenate([self.brow, self.grow])   # DAQP constraint -> QP row (-1: none)
         self.n, self.m = n, m
+        slack = getattr(self.condenser, "slack_columns", None)
+        self.slacks = None if slack is None else slack(n)
 
     def _data(self, qp):
         """DAQP's (H, f, A, bupper, blower) of the Jacobi-scaled QP, the scaling D and the
         bound rows' divisors (their coefficient times D: a bound row is ``a z_c``, a > 0)."""
         n, has = self.n, self.has
         dh = np.diag(qp.H)
-        d = 1.0 / np.sqrt(np.where(dh > 0, dh, 1.0))
-        H = qp.H * d[:, None] * d[None, :]
+        H = qp.H
+        if self.slacks is not None:
+            # the slacks of the softened QP have only their L1 rate in g: a small quadratic
+            # term keeps H definite, so DAQP needs no proximal iterations (which failed on
+            # the cart-pole's softened QPs with a V box: 38 of 40 steps fell back)
+            reg = np.zeros(len(dh))
+            reg[self.slacks] = np.where(dh[self.slacks] > 0, 0.0,
+                                        DAQP_REGULARISATION * max(float(dh.max()), 1.0))
+            H = H + np.diag(reg)
+            dh = dh + reg
+        dh = np.where(dh > 0, dh, 1.0)
+        d = 1.0 / np.sqrt(dh)
+        H = H * d[:, None] * d[None, :]
         lo = np.concatenate([np.full(n, -INF), qp.l[self.grow]])
         up = np.concatenate([np.full(n, INF), qp.u[self.grow]])
         r, c = self.brow[has], self.bcol

@@ -176,6 +176,10 @@ class SoftCondenser(FixedPattern):
                          zbar if zbar is not None else np.zeros(N), qp.Aj)
         return sq
 
+    def slack_columns(self, n):
+        """Columns of the slacks ``s+, s-`` in a softened QP of ``n`` variables."""
+        return np.arange(n - 2 * self.ns, n)
+
     def bound_rows(self, n, m):
         """Simple-bound rows (see ``Condenser.bound_rows``): the hard QP's unsoftened ones
         and the ``s >= 0`` rows of the slacks."""

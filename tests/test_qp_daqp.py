@@ -131,3 +131,17 @@ def test_independent_controller_runs_on_daqp_and_matches_osqp():
                        w=w, v=v, seed=1)
     assert all(i.status == "ok" for i in a.info)
     np.testing.assert_allclose(a.u, b.u, atol=1e-5)
+
+
+def test_softened_qp_with_a_v_box_solves_every_step():
+    """Cart-pole, |theta| <= 1 and |v| <= 0.05, fed y = (0, 1.5): every hard QP is infeasible.
+    The softened QP (slacks with only an L1 rate) solves on every step through DAQP: its slacks get
+    a small quadratic weight (qp.DAQP_REGULARISATION); with DAQP's proximal iterations 38 of 40
+    steps fell back."""
+    p = rm.examples.cart_pole_problem(x_bounds=([-1.5, -1.0, -3.0, -6.0], [1.5, 1.0, 3.0, 6.0]),
+                                      v_bounds=([-0.05, -0.05], [0.05, 0.05]))
+    c = rm.SimultaneousController(p, np.zeros(4))
+    for _ in range(40):
+        u = c.step([0.0, 1.5])
+        assert c.last.status == "softened", c.last
+        assert abs(u[0]) <= 10 and np.all(np.abs(c.x_hat[:2]) <= [1.5, 1.0 + 1e-6])
