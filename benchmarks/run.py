@@ -633,6 +633,9 @@ def _run(args, py_default, c_default):
        "noise (the loop is deterministic), and each step keeps its shortest time: other "
        "processes were running on the machine, and what is left of a maximum is the step's own "
        "cost rather than a preemption (maxima stay the noisier figures; medians compare best).\n")
+    md(f"Python solvers of the rows: {', '.join(solvers)} (`--solvers`); generated C: "
+       f"{', '.join(c_solvers)} (`--c-solvers`); the default rows follow the controllers' and "
+       "the generator's defaults. `--no-acados` leaves the peer out; `--help` lists the rest.\n")
     md(f"## 1. Per-step time, van der Pol closed loop (Ne = Nc = 10, Ts = 0.1 s, {steps} steps)\n")
     md("| controller | median [ms] | max [ms] | median iters | NLP / this (median) | "
        "this / lower bound | closed-loop MSE |")
