@@ -119,7 +119,8 @@ def _options(ocp, N, Ts, spec):
 
 def mpc_ocp(spec, F, tpl, ca):
     """The MPC: state ``[x; u_{k-1}]``, input ``u``, cost ``|x - x_ref|^2_Qc + |u - u_ref|^2_Rc``
-    over Nc stages plus ``|x_Nc - x_ref|^2_S``, boxes on x (stages 1..Nc), u and ``u - u_{k-1}``."""
+    (``+ |u - u_{k-1}|^2_Rd`` when given) over Nc stages plus ``|x_Nc - x_ref|^2_S``, boxes on x
+    (stages 1..Nc), u and ``u - u_{k-1}``."""
     nx, nu, Ts, Nc = spec["nx"], spec["nu"], spec["Ts"], spec["Nc"]
     x, up, u = ca.SX.sym("x", nx), ca.SX.sym("up", nu), ca.SX.sym("u", nu)
     m = tpl.AcadosModel()
@@ -132,11 +133,17 @@ def mpc_ocp(spec, F, tpl, ca):
     nxa = nx + nu
     c = ocp.cost
     c.cost_type = c.cost_type_e = "LINEAR_LS"
-    Vx = np.zeros((nx + nu, nxa)); Vx[:nx, :nx] = np.eye(nx)
-    Vu = np.zeros((nx + nu, nu)); Vu[nx:, :] = np.eye(nu)
+    Rd = spec.get("Rd")
+    ny = nx + nu + (nu if Rd is not None else 0)   # residuals x, u [, u - u_{k-1}]
+    Vx = np.zeros((ny, nxa)); Vx[:nx, :nx] = np.eye(nx)
+    Vu = np.zeros((ny, nu)); Vu[nx:nx + nu, :] = np.eye(nu)
+    W = [np.array(spec["Qc"]), np.array(spec["Rc"])]
+    if Rd is not None:
+        Vx[nx + nu:, nx:] = -np.eye(nu); Vu[nx + nu:, :] = np.eye(nu)
+        W.append(np.array(Rd))
     c.Vx, c.Vu = Vx, Vu
-    c.W = 2.0 / Ts * _blkdiag(np.array(spec["Qc"]), np.array(spec["Rc"]))
-    c.yref = np.concatenate([spec["x_ref"], spec["u_ref"]])
+    c.W = 2.0 / Ts * _blkdiag(*W)
+    c.yref = np.concatenate([spec["x_ref"], spec["u_ref"], np.zeros(ny - nx - nu)])
     c.Vx_e = np.hstack([np.eye(nx), np.zeros((nx, nu))])
     c.W_e = 2.0 * np.array(spec["S"])
     c.yref_e = np.array(spec["x_ref"], float)

@@ -170,8 +170,8 @@ def unsupported(problem):
     for attr in ("n_p", "n_theta"):
         if getattr(m, attr, 0):
             why.append(attr)
-    if getattr(problem, "Rd", None) is not None:
-        why.append("Rd")
+    if not np.all(np.isfinite(problem.x_ref)):
+        why.append("a non-finite x_ref")
     return ", ".join(why) + (" not stated in the acados OCPs" if why else "")
 
 
@@ -213,6 +213,7 @@ def problem_spec(problem, x0, x_prior, steps, noise, seed=0, u_prev=None,
         x_bounds=_pair(problem.x_bounds), u_bounds=_pair(problem.u_bounds),
         du_bounds=_pair(problem.du_bounds), w_bounds=_pair(problem.w_bounds),
         terminal_bounds=_pair(problem.terminal_bounds),
+        Rd=None if getattr(problem, "Rd", None) is None else mat(problem.Rd),
         x0=mat(x0), x_prior=mat(x_prior), u_prev=mat(np.zeros(nu) if u_prev is None else u_prev),
         steps=int(steps), w=W.tolist(), v=V.tolist(), modes=list(modes), repeats=int(repeats),
         acados_options=dict(acados_options or {}))

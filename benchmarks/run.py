@@ -178,8 +178,10 @@ class Recorder:
         return qp
 
 
-def sparse_cvxpy(p, ne, x0bar, wbar, ubar, Y, Ua, prior, Pinv, u_prev, x_pin=None, Y_mask=None):
-    """The LTV QP with the states as variables (rtmhempc.sparse), built in CVXPY and solved by OSQP."""
+def sparse_cvxpy(p, ne, x0bar, wbar, ubar, Y, Ua, prior, Pinv, u_prev, x_pin=None, Y_mask=None,
+                 ref=None, params=None):
+    """The LTV QP with the states as variables (rtmhempc.sparse), built in CVXPY and solved by OSQP
+    (the problem's own reference: run-time references and parameters are not stated there)."""
     import cvxpy as cp
     from rtmhempc.sparse import sparse_ltv_problem
 
