@@ -557,6 +557,12 @@ def _run(args, py_default, c_default):
 
     def make_cvx():
         c = rm.SimultaneousController(p, PRIOR)
+        inner_reset = c.reset
+
+        def reset(*a, **k):   # reset() rebuilds the QP back end: put CVXPY back each time
+            inner_reset(*a, **k)
+            c.solver.backend = CVXPYBackend()
+        c.reset = reset
         c.solver.backend = CVXPYBackend()
         return c
     rows["CVXPY re-solve per step (condensed QP)"] = closed_loop_times(
