@@ -4,7 +4,8 @@
 
 Float van der Pol, Ne = Nc = 10, cortex-m4 defaults: arrival fixed / adaptive (P0 = 1e-2),
 disturbance none / worst_case (Qwc = 2 x the concavity bound at the reference). Each firmware
-replays the measurements of a Python closed loop (``SimultaneousController(solver="osqp")``)
+replays the measurements of a Python closed loop (``SimultaneousController`` with the generated
+code's QP solver and settings)
 under qemu-system-arm; prints flash, RAM (.data + .bss + worst stack), instructions per step
 and the largest input difference to Python, then JSON.
 """
@@ -41,7 +42,7 @@ def main():
             g = rm.codegen.generate(p, Path(d) / f"m{i}", precision="float", prefix="vdp_",
                                     target="cortex-m4")
             cl = ct.record_closed_loop(p, [1.5, -1.0], [0.0, 0.0], a.steps,
-                                       solver_options=rm.codegen.codegen_defaults("double"))
+                                       solver_options=g.solver_options, solver=g.qp_solver)
             res = ct.build_cortex_m4(g, Path(d) / f"m{i}" / "m4", cl.y)
             ct.run_cortex_m4(res, 1, "float")
             r = res.report(cl.u)

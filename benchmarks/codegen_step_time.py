@@ -24,7 +24,7 @@ def main():
     with tempfile.TemporaryDirectory() as d:
         g = rm.codegen.generate(p, d, precision="double", prefix=f"{a.example}_", x_prior=prior)
         c = g.build()
-        t = timing(p, c, x0, prior, a.steps, g.solver_options, a.nlp_steps)
+        t = timing(p, c, x0, prior, a.steps, g.solver_options, a.nlp_steps, g.qp_solver)
     print(f"{a.example} Ne={a.Ne} Nc={a.Nc}: max |u_C - u_Py| = {t['max_abs_u_diff']:.3g}")
     for key, name in (("c_step_s", "C (ctypes)"), ("python_ltv_step_s", "Python LTV-QP"),
                       ("nlp_step_s", "NLP (IPOPT)")):

@@ -15,13 +15,20 @@ Measurement (deterministic, no wall clock):
   with ``-icount shift=6``; ``rt_insn_counter()`` read around each
   ``step()`` gives the instructions retired per step (exact to 1).
 
-Both runs also print the OSQP iterations of every step, and the counts are
-fitted as ``instructions = a + b * iterations`` (least squares for ``b``;
-``a_worst = max_k(instructions_k - b * iterations_k)``, the worst fixed part:
-linearisation, condensing, matrix update and KKT factorisation). Since the
-generated solver stops at ``max_iter``, ``a_worst + b * max_iter`` bounds a
-step (the worst case over the data's fixed parts; a step with a different
-active set can still differ by a little, see ``docs/budget.md``).
+Both runs also print the QP iterations of every step. OSQP (``qp_solver="osqp"``):
+the counts are fitted as ``instructions = a + b * iterations`` (least squares
+for ``b``; ``a_worst = max_k(instructions_k - b * iterations_k)``, the worst
+fixed part: linearisation, condensing, matrix update and KKT factorisation);
+its ADMM iterations all cost the same. DAQP (``qp_solver="daqp"``, the
+default): an iteration adds or removes one constraint of the working set and
+its cost grows with the set, so ``b`` is the *worst* per-iteration cost seen in
+the replay, ``b = max_k (instructions_k - a) / iterations_k`` over the steps
+that called DAQP (``a`` the least-squares intercept of those steps), and
+``a_worst = max_k(instructions_k - b * iterations_k)`` over all steps. Since the
+generated solver stops at its cap (OSQP ``max_iter``, DAQP ``iter_limit``),
+``a_worst + b * cap`` bounds a step (the worst case over the data's fixed parts;
+a step with a different active set can still differ by a little, see
+``docs/budget.md``).
 
 Time model: ``seconds = instructions * CPI / clock``. The CPI is stated, not
 measured: Cortex-M4F at 168 MHz with flash wait states and the ART
@@ -44,8 +51,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["CPI_MODELS", "BudgetReport", "fit_counts", "verdict", "measure", "check",
-           "replay_measurements"]
+__all__ = ["CPI_MODELS", "BudgetReport", "fit_counts", "fit_active_set", "verdict", "measure",
+           "check", "replay_measurements", "default_cap"]
 
 #: Cycles-per-instruction models: (optimistic, worst); the verdict uses the worst.
 CPI_MODELS = {
@@ -54,6 +61,36 @@ CPI_MODELS = {
     "host": dict(cpi=(0.3, 1.0), precision="double", clock=3.0e9,
                  note="out-of-order x86-64; 1.0 for the verdict (conservative)"),
 }
+
+
+def fit_active_set(instructions, iterations, solver_instructions=None):
+    """Fit of an active-set solver's counts: worst per-iteration cost over the steps that ran it.
+
+    With ``solver_instructions`` (the instructions of the solver's iteration loop in each
+    step, DAQP's ``daqp_ldp``, measured): ``b = max_k solver_k / iterations_k`` over the steps
+    that ran it (the dearest iterations seen, loop overhead included) and the fixed part of
+    step k is ``instructions_k - solver_k``, ``a_worst`` its maximum. Without: ``a`` is the
+    least-squares intercept of the steps with ``iterations >= 1`` (:func:`fit_counts` on
+    them), ``b = max_k (instructions_k - a) / iterations_k`` over them and ``a_worst =
+    max_k(instructions_k - b * iterations_k)`` over all steps (shortcut steps included).
+    """
+    ins = np.asarray(instructions, float).ravel()
+    it = np.asarray(iterations, float).ravel()
+    if ins.shape != it.shape or ins.size == 0:
+        raise ValueError("instructions and iterations must be non-empty and of equal length")
+    on = it >= 1
+    if solver_instructions is not None:
+        sv = np.asarray(solver_instructions, float).ravel()
+        if sv.shape != ins.shape or np.any(sv < 0) or np.any(sv > ins):
+            raise ValueError("solver_instructions must be one count per step within the step's")
+        b = float(np.max(sv[on] / it[on])) if on.any() else 0.0
+        fixed = ins - sv
+        return dict(a=float(np.median(fixed)), b=b, a_worst=float(np.max(fixed)), r2=1.0)
+    if not on.any():
+        return dict(a=float(ins.mean()), b=0.0, a_worst=float(ins.max()), r2=0.0)
+    f = fit_counts(ins[on], it[on])
+    b = max(float(np.max((ins[on] - f["a"]) / it[on])), f["b"], 0.0)
+    return dict(a=f["a"], b=b, a_worst=float(np.max(ins - b * it)), r2=f["r2"])
 
 
 def fit_counts(instructions, iterations):
@@ -111,6 +148,7 @@ class BudgetReport:
     horizons: list = field(default_factory=list)
     nonok_steps: int = -1      # steps whose C status was not ok (e.g. fallback at the cap); -1 unknown
     refused: str = ""          # why the verdict is refused (the replay left the bounds / diverged)
+    qp_solver: str = "osqp"
 
     def table(self):
         lo, hi = self.cpi
@@ -119,17 +157,22 @@ class BudgetReport:
             f"budget check: {self.target} ({self.precision}) at {self.clock / 1e6:g} MHz, "
             f"budget {self.budget * 1e3:.4g} ms, CPI {lo}-{hi} (verdict at {hi})",
             f"  method: {self.method}",
-            f"  steps measured {self.steps}; OSQP iterations median {self.iterations_median:g}, "
-            f"max {self.iterations_max} (cap max_iter={self.max_iter}, hit in {self.hit_cap_steps})",
+            f"  QP solver: {_CAP_MEANING[self.qp_solver]}",
+            f"  steps measured {self.steps}; {self.qp_solver.upper()} iterations median "
+            f"{self.iterations_median:g}, max {self.iterations_max} (cap {_CAP_NAME[self.qp_solver]}="
+            f"{self.max_iter}, hit in {self.hit_cap_steps})",
             f"  instructions/step: median {self.instructions_median:,.0f}, max {self.instructions_max:,}",
-            f"  fit: instructions = {self.a:,.0f} + {self.b:,.0f} * iterations (r2 {self.r2:.3f}); "
+            (f"  fit: instructions = {self.a:,.0f} + {self.b:,.0f} * iterations (r2 {self.r2:.3f}); "
+             if self.qp_solver == "osqp" else
+             f"  DAQP iterations: worst measured cost per iteration {self.b:,.0f} "
+             f"(fixed part median {self.a:,.0f}); ") +
             f"worst fixed part {self.a_worst:,.0f}",
             f"  worst measured step: {self.time_measured_worst * 1e3:.4g} ms; bound at the cap "
             f"({self.bound_instructions:,.0f} instr): {self.time_bound * 1e3:.4g} ms",
             f"  verdict: {ok}, margin {self.margin * 1e3:+.4g} ms "
             f"({100 * self.margin / self.budget:+.1f} % of the budget)",
-            f"  largest max_iter that fits: {self.suggested_max_iter} (zero margin: re-check at "
-            f"the chosen cap, capped steps change the replay)",
+            f"  largest {_CAP_NAME[self.qp_solver]} that fits: {self.suggested_max_iter} (zero "
+            f"margin: re-check at the chosen cap, capped steps change the replay)",
         ]
         if self.refused:
             lines.append(f"  verdict refused: {self.refused}")
@@ -149,8 +192,17 @@ class BudgetReport:
         return d
 
 
+_CAP_NAME = {"osqp": "max_iter", "daqp": "iter_limit"}
+_CAP_MEANING = {
+    "osqp": "OSQP (ADMM); the cap max_iter bounds the ADMM iterations, each of equal cost "
+            "(two triangular solves and products with A)",
+    "daqp": "DAQP (dense dual active set); the cap iter_limit bounds the working-set changes "
+            "(one constraint added or removed each), each priced at the worst one measured",
+}
+
+
 def verdict(instructions, iterations, clock, budget, max_iter, cpi=(1.0, 1.5), target="custom",
-            method="", precision="", problem=None):
+            method="", precision="", problem=None, qp_solver="osqp", solver_instructions=None):
     """Map per-step instruction counts to time and decide pass/fail.
 
     Parameters
@@ -162,7 +214,7 @@ def verdict(instructions, iterations, clock, budget, max_iter, cpi=(1.0, 1.5), t
     budget : float
         Seconds available per step.
     max_iter : int
-        OSQP iteration cap of the generated solver (bounds a step).
+        Iteration cap of the generated solver (OSQP ``max_iter``, DAQP ``iter_limit``).
     cpi : (float, float)
         Optimistic and worst cycles per instruction; the verdict uses the worst.
 
@@ -179,9 +231,12 @@ def verdict(instructions, iterations, clock, budget, max_iter, cpi=(1.0, 1.5), t
     lo, hi = float(cpi[0]), float(cpi[1])
     if not 0 < lo <= hi:
         raise ValueError(f"cpi must be (optimistic, worst) with 0 < optimistic <= worst, got {cpi!r}")
+    if qp_solver not in _CAP_NAME:
+        raise ValueError(f"qp_solver must be one of {sorted(_CAP_NAME)}, got {qp_solver!r}")
     ins = np.asarray(instructions, float).ravel()
     its = np.asarray(iterations, int).ravel()
-    fit = fit_counts(ins, its)
+    fit = fit_counts(ins, its) if qp_solver == "osqp" else \
+        fit_active_set(ins, its, solver_instructions)
     bound = max(fit["a_worst"] + fit["b"] * max_iter, float(ins.max()))
     t_bound = bound * hi / clock
     cyc = budget * clock / hi
@@ -194,7 +249,8 @@ def verdict(instructions, iterations, clock, budget, max_iter, cpi=(1.0, 1.5), t
                         int(ins.max()), float(np.median(ins)), int(its.max()), float(np.median(its)),
                         int(np.sum(its >= max_iter)), fit["a"], fit["b"], fit["a_worst"], fit["r2"],
                         bound, float(ins.max()) * hi / clock, t_bound, bool(t_bound <= budget),
-                        budget - t_bound, sug, method, precision, problem or {})
+                        budget - t_bound, sug, method, precision, problem or {},
+                        qp_solver=qp_solver)
 
 
 # --- measurement on generated code ---------------------------------------------------------
@@ -218,12 +274,21 @@ _MAIN = r"""/* Generated by rtmhempc.budget: replay a measurement sequence throu
 extern const real rtm_replay_y[];
 extern const real rtm_replay_x_prior[RTM_NX];
 extern const int32_t rtm_replay_steps;
+#if defined(RTM_BUDGET_M4) && RTM_QP_DAQP
+extern uint32_t RTM(daqp_ldp_instructions);   /* rtm_daqp.c, built with RTM_DAQP_PROFILE */
+#define LDP_RESET() (RTM(daqp_ldp_instructions) = 0)
+#define LDP_OUT() do { OUT(" "); OUTU(RTM(daqp_ldp_instructions)); } while (0)
+#else
+#define LDP_RESET() ((void)0)
+#define LDP_OUT() ((void)0)
+#endif
 
 int main(void)
 {
     real u[RTM_NU];
     RTM(init)(rtm_replay_x_prior, 0);
     for (int32_t k = 0; k < rtm_replay_steps; ++k) {
+        LDP_RESET();
 #ifdef RTM_BUDGET_M4
         const uint64_t t0 = rt_insn_counter();
 #endif
@@ -234,6 +299,7 @@ int main(void)
         OUT("S "); OUTU(k); OUT(" "); OUTU(st); OUT(" "); OUTU(RTM(last_iterations)());
 #ifdef RTM_BUDGET_M4
         OUT(" "); OUTU(t1 - t0);
+        LDP_OUT();
 #endif
         OUT("\n");
     }
@@ -243,7 +309,7 @@ int main(void)
 
 
 def replay_measurements(problem, steps=60, x0=None, x_prior=None, seed=0, noise=None,
-                        solver_options=None, measurements=None, warn=True):
+                        solver_options=None, measurements=None, warn=True, solver="daqp"):
     """Measurements to replay on the generated step, with the Python reference.
 
     Parameters
@@ -262,6 +328,8 @@ def replay_measurements(problem, steps=60, x0=None, x_prior=None, seed=0, noise=
         Process and output noise generators ``(rng, n) -> ndarray`` (default none).
     solver_options : dict, optional
         Settings of the Python reference (the generated code's).
+    solver : str
+        QP solver of the Python reference (the generated code's ``qp_solver``).
     measurements : array_like (steps, ny) or str/Path, optional
         The user's own measurements (``.npy``/``.csv``) instead of a recorded loop.
     warn : bool
@@ -278,9 +346,9 @@ def replay_measurements(problem, steps=60, x0=None, x_prior=None, seed=0, noise=
 
     if measurements is not None:
         return reference_on_measurements(problem, measurements, x_prior,
-                                         solver_options=solver_options, warn=warn)
+                                         solver_options=solver_options, solver=solver, warn=warn)
     return record_closed_loop(problem, x0, x_prior, steps, solver_options=solver_options,
-                              seed=seed, noise=noise, warn=warn)
+                              seed=seed, noise=noise, solver=solver, warn=warn)
 
 
 def _parse(out, m4):
@@ -291,8 +359,11 @@ def _parse(out, m4):
             rows.append([int(v) for v in f[1:]])
     if not rows:
         raise RuntimeError(f"no step lines in the replay output:\n{out[-1500:]}")
+    if len({len(r) for r in rows}) != 1:
+        raise RuntimeError(f"replay step lines of different lengths:\n{out[-1500:]}")
     rows = np.array(rows)
-    return rows[:, 1], rows[:, 2], (rows[:, 3] if m4 else None)
+    return rows[:, 1], rows[:, 2], (rows[:, 3] if m4 else None), \
+        (rows[:, 4] if m4 and rows.shape[1] > 4 else None)
 
 
 def _host_counts(gen, build, Y, x_prior, prefix):
@@ -324,16 +395,40 @@ def _host_counts(gen, build, Y, x_prior, prefix):
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     if p.returncode != 0:
         raise RuntimeError(f"callgrind failed: {' '.join(cmd)}\n{p.stderr[-2000:]}")
-    status, iters, _ = _parse(p.stdout, False)
+    status, iters, _, _ = _parse(p.stdout, False)
     dumps = sorted(build.glob("callgrind.out.*"), key=lambda q: int(q.suffix[1:]))
-    counts = []
+    counts, ldp = [], []
     for d in dumps:
-        m = re.search(r"^(?:summary|totals):\s+(\d+)", d.read_text(), re.M)
-        counts.append(int(m.group(1)) if m else 0)
-    counts = [c for c in counts if c > 0]
+        text = d.read_text()
+        m = re.search(r"^(?:summary|totals):\s+(\d+)", text, re.M)
+        if m and int(m.group(1)) > 0:
+            counts.append(int(m.group(1)))
+            ldp.append(_inclusive_calls(text, f"{prefix}daqp__daqp_ldp"))
     if len(counts) != len(iters):
         raise RuntimeError(f"{len(counts)} callgrind dumps for {len(iters)} steps")
-    return np.array(counts), iters, status, " ".join(cmd)
+    solver = np.array(ldp) if getattr(gen, "qp_solver", "osqp") == "daqp" else None
+    return np.array(counts), iters, status, " ".join(cmd), solver
+
+
+def _inclusive_calls(text, name):
+    """Inclusive instructions of all calls to function ``name`` in one callgrind dump (the
+    cost line after each ``cfn=<name>`` / ``calls=`` pair; names may be compressed to ids)."""
+    ids, total, want = {}, 0, False
+    lines = text.splitlines()
+    for i, line in enumerate(lines):
+        if line.startswith(("fn=", "cfn=")):
+            m = re.match(r"c?fn=(?:\((\d+)\))?\s*(.*)", line)
+            fid, fname = m.group(1), m.group(2).strip()
+            if fid and fname:
+                ids[fid] = fname
+            cur = fname or ids.get(fid, "")
+            want = line.startswith("cfn=") and cur == name
+        elif line.startswith("calls=") and want and i + 1 < len(lines):
+            parts = lines[i + 1].split()
+            if len(parts) >= 2:
+                total += int(parts[1])
+            want = False
+    return total
 
 
 def _m4_counts(gen, build, Y, x_prior):
@@ -348,7 +443,7 @@ def _m4_counts(gen, build, Y, x_prior):
     main = build / "budget_main.c"
     main.write_text(_MAIN)
     objs = compile_objects(gen, build, cc="arm-none-eabi-gcc", arch=M4_ARCH, opt="-O2",
-                           extra=M4_COMMON)
+                           extra=[*M4_COMMON, "-DRTM_DAQP_PROFILE", f"-I{TARGET_DIR}"])
     inc = [f"-I{d}" for d in gen.include_dirs] + [f"-I{TARGET_DIR}"]
     fl = ["-fsingle-precision-constant"] if gen.precision == "float" else []
     srcs = [(main, fl + ["-DRTM_BUDGET_M4"]), (replay, fl), (TARGET_DIR / "startup.c", []),
@@ -371,17 +466,42 @@ def _m4_counts(gen, build, Y, x_prior):
     out = log.read_text() if log.exists() else ""
     if p.returncode != 0:
         raise RuntimeError(f"QEMU run failed ({p.returncode}): {' '.join(cmd)}\n{out[-1500:]}")
-    status, iters, counts = _parse(out, True)
-    return counts, iters, status, " ".join(cmd)
+    status, iters, counts, ldp = _parse(out, True)
+    return counts, iters, status, " ".join(cmd), ldp
 
 
-def measure(problem, target="host", max_iter=500, steps=60, precision=None, build_dir=None,
+def default_cap(qp_solver):
+    """The iteration cap of the generated solver when none is given (its default setting)."""
+    from . import codegen
+
+    if qp_solver == "daqp":
+        return int(codegen.daqp_codegen_settings()["iter_limit"])
+    return int(codegen.codegen_defaults("double")["max_iter"])
+
+
+def _generated_options(qp_solver, precision, solver_options, max_iter):
+    """Settings of the measured build (and of its Python reference) with the cap ``max_iter``."""
+    from . import codegen
+
+    if qp_solver == "daqp":
+        opts = codegen.daqp_codegen_settings(solver_options)
+        opts["iter_limit"] = int(max_iter)
+    else:
+        opts = codegen.codegen_defaults(precision)
+        opts.update(solver_options or {})
+        opts["max_iter"] = int(max_iter)
+    return opts
+
+
+def measure(problem, target="host", max_iter=None, steps=60, precision=None, build_dir=None,
             solver_options=None, Y=None, x_prior=None, linsys="dense", x0=None, noise=None,
-            seed=0):
-    """Per-step instruction counts and OSQP iterations of the generated step of ``problem``.
+            seed=0, qp_solver="daqp"):
+    """Per-step instruction counts and QP iterations of the generated step of ``problem``.
 
-    ``solver_options`` (e.g. ``unconstrained_first``) and ``linsys`` go to
-    :func:`rtmhempc.codegen.generate` (the replayed Python loop gets the same options).
+    ``solver_options`` (e.g. ``unconstrained_first``), ``qp_solver`` and ``linsys`` go to
+    :func:`rtmhempc.codegen.generate` (the replayed Python loop gets the same solver and
+    options); ``max_iter`` (default :func:`default_cap`) is the solver's cap (OSQP
+    ``max_iter``, DAQP ``iter_limit``).
     ``Y`` (array (steps, ny), or a ``Replay``) is replayed as given; otherwise
     :func:`replay_measurements` records a loop from ``x0``, ``x_prior``, ``noise``, ``seed``.
 
@@ -395,9 +515,8 @@ def measure(problem, target="host", max_iter=500, steps=60, precision=None, buil
     if target not in CPI_MODELS:
         raise ValueError(f"target must be one of {sorted(CPI_MODELS)}, got {target!r}")
     precision = precision or CPI_MODELS[target]["precision"]
-    opts = codegen.codegen_defaults(precision)
-    opts.update(solver_options or {})
-    opts["max_iter"] = int(max_iter)
+    max_iter = default_cap(qp_solver) if max_iter is None else max_iter
+    opts = _generated_options(qp_solver, precision, solver_options, max_iter)
     build = Path(build_dir) if build_dir else Path(tempfile.mkdtemp(prefix="rtmhempc_budget_"))
     build.mkdir(parents=True, exist_ok=True)
     from .codegen_target import Replay
@@ -405,29 +524,31 @@ def measure(problem, target="host", max_iter=500, steps=60, precision=None, buil
     replay = None
     if Y is None:
         Y = replay_measurements(problem, steps, x0=x0, x_prior=x_prior, seed=seed, noise=noise,
-                                solver_options=opts)
+                                solver_options=opts, solver=qp_solver)
     if isinstance(Y, Replay):
         replay, Y, x_prior = Y, Y.y, Y.x_prior if x_prior is None else x_prior
     x_prior = np.zeros(problem.model.nx) if x_prior is None else x_prior
     gen = codegen.generate(problem, build / "gen", precision=precision, solver_options=opts,
-                           x_prior=x_prior, target=target, linsys=linsys, verbose=False)
+                           x_prior=x_prior, target=target, linsys=linsys, verbose=False,
+                           qp_solver=qp_solver)
     if target == "host":
-        ins, its, st, cmd = _host_counts(gen, build, Y, x_prior, gen.prefix)
+        ins, its, st, cmd, ldp = _host_counts(gen, build, Y, x_prior, gen.prefix)
         method = (f"callgrind Ir per call of {gen.prefix}step (toggle-collect + dump-after), "
                   f"gcc -O2, {precision}: {cmd}")
     else:
-        ins, its, st, cmd = _m4_counts(gen, build, Y, x_prior)
+        ins, its, st, cmd, ldp = _m4_counts(gen, build, Y, x_prior)
         method = (f"QEMU mps2-an386 -icount shift=6, rt_insn_counter() around each "
                   f"{gen.prefix}step, arm-none-eabi-gcc -O2 -mfpu=fpv4-sp-d16, {precision}")
-    method += f"; linsys={linsys}, unconstrained_first={opts['unconstrained_first']}"
+    method += (f"; qp_solver={qp_solver}" + (f", linsys={linsys}" if qp_solver == "osqp" else "")
+               + f", unconstrained_first={opts['unconstrained_first']}")
     return dict(instructions=ins, iterations=its, status=st, method=method, precision=precision,
-                build_dir=str(build), replay=replay)
+                build_dir=str(build), replay=replay, solver_instructions=ldp)
 
 
-def check(problem, target="host", clock=None, budget=0.01, max_iter=500, steps=60, cpi=None,
+def check(problem, target="host", clock=None, budget=0.01, max_iter=None, steps=60, cpi=None,
           precision=None, build_dir=None, horizons=(), problem_factory=None,
           solver_options=None, linsys="dense", x0=None, x_prior=None, measurements=None,
-          noise=None, seed=0):
+          noise=None, seed=0, qp_solver="daqp"):
     """Measure and judge: :func:`measure` then :func:`verdict`.
 
     ``horizons`` (with ``problem_factory(N) -> Problem``) repeats the
@@ -442,13 +563,15 @@ def check(problem, target="host", clock=None, budget=0.01, max_iter=500, steps=6
         raise ValueError(f"target must be one of {sorted(CPI_MODELS)}, got {target!r}")
     clock = m["clock"] if clock is None else clock
     cpi = m["cpi"] if cpi is None else cpi
+    max_iter = default_cap(qp_solver) if max_iter is None else max_iter
     replay = _check_replay(problem, steps, x0, x_prior, seed, noise, solver_options, precision,
-                           target, max_iter, measurements)
+                           target, max_iter, measurements, qp_solver)
     r = measure(problem, target, max_iter, steps, precision, build_dir, solver_options,
-                Y=replay, linsys=linsys)
+                Y=replay, linsys=linsys, qp_solver=qp_solver)
     rep = verdict(r["instructions"], r["iterations"], clock, budget, max_iter, cpi, target,
                   r["method"], r["precision"],
-                  dict(model=problem.model.name, Ne=problem.Ne, Nc=problem.Nc))
+                  dict(model=problem.model.name, Ne=problem.Ne, Nc=problem.Nc), qp_solver,
+                  r["solver_instructions"])
     rep.nonok_steps = int(np.sum(np.asarray(r["status"]) != 0))
     if not replay.ok:
         rep.passed, rep.refused = False, "; ".join(replay.warnings)
@@ -458,8 +581,9 @@ def check(problem, target="host", clock=None, budget=0.01, max_iter=500, steps=6
             _check_replay(pN, steps, x0, x_prior, seed, noise, solver_options, precision, target,
                           max_iter, None)
         rN = measure(pN, target, max_iter, steps, precision, solver_options=solver_options,
-                     linsys=linsys, Y=rpN)
-        vN = verdict(rN["instructions"], rN["iterations"], clock, budget, max_iter, cpi, target)
+                     linsys=linsys, Y=rpN, qp_solver=qp_solver)
+        vN = verdict(rN["instructions"], rN["iterations"], clock, budget, max_iter, cpi, target,
+                     qp_solver=qp_solver, solver_instructions=rN["solver_instructions"])
         vN.passed = vN.passed and rpN.ok
         rep.horizons.append(dict(N=N, a_worst=vN.a_worst, b=vN.b, time_bound=vN.time_bound,
                                  passed=vN.passed, suggested_max_iter=vN.suggested_max_iter,
@@ -468,15 +592,13 @@ def check(problem, target="host", clock=None, budget=0.01, max_iter=500, steps=6
 
 
 def _check_replay(problem, steps, x0, x_prior, seed, noise, solver_options, precision, target,
-                  max_iter, measurements):
-    """The replay of :func:`check`, recorded with the options :func:`measure` generates."""
-    from . import codegen
-
-    opts = codegen.codegen_defaults(precision or CPI_MODELS[target]["precision"])
-    opts.update(solver_options or {})
-    opts["max_iter"] = int(max_iter)
+                  max_iter, measurements, qp_solver="daqp"):
+    """The replay of :func:`check`, recorded with the solver and options :func:`measure`
+    generates."""
+    opts = _generated_options(qp_solver, precision or CPI_MODELS[target]["precision"],
+                              solver_options, max_iter)
     return replay_measurements(problem, steps, x0=x0, x_prior=x_prior, seed=seed, noise=noise,
-                               solver_options=opts, measurements=measurements)
+                               solver_options=opts, measurements=measurements, solver=qp_solver)
 
 
 def save_json(report, path):

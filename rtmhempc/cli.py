@@ -287,10 +287,14 @@ def _add_sim(sub):
 
 
 def _solver_variant_args(sp):
+    sp.add_argument("--qp-solver", choices=["daqp", "osqp"], default="daqp",
+                    help="QP solver of the generated C (default daqp: dense active set)")
     sp.add_argument("--linsys", choices=["dense", "qdldl"], default="dense",
                     help="OSQP linear-system solver of the generated QP (default dense)")
     sp.add_argument("--osqp-every-step", action="store_true",
-                    help="call OSQP on every step (no unconstrained-minimiser shortcut)")
+                    help="call the QP solver on every step (no unconstrained-minimiser shortcut)")
+    sp.add_argument("--soften", action=argparse.BooleanOptionalAction, default=None,
+                    help="also generate the softened QP (default: on for host, off for cortex-m4)")
 
 
 def _mode_args(sp):
@@ -441,7 +445,7 @@ def _run_budget(args):
                        solver_options={"unconstrained_first": not args.osqp_every_step},
                        x0=np.asarray(st.x0, float), x_prior=np.asarray(st.x_prior, float),
                        noise=(st.w, st.v) if st.w is not None else None,
-                       measurements=args.measurements)
+                       measurements=args.measurements, qp_solver=args.qp_solver)
     print(rep.table())
     if args.json:
         budget.save_json(rep, args.json)
@@ -458,7 +462,9 @@ def _add_budget(sub):
                     help="core clock in Hz (default 3e9 host, 168e6 cortex-m4)")
     sp.add_argument("--budget", type=float, default=None,
                     help="seconds per step (default: the model's Ts)")
-    sp.add_argument("--max-iter", type=int, default=500, help="OSQP iteration cap (default 500)")
+    sp.add_argument("--max-iter", type=int, default=None,
+                    help="iteration cap of the QP solver (DAQP iter_limit, OSQP max_iter; "
+                         "default: the solver's setting)")
     sp.add_argument("--cpi", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                     help="cycles per instruction, optimistic and worst (verdict uses HI)")
     sp.add_argument("--precision", choices=["double", "float"], default=None,

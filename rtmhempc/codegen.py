@@ -35,11 +35,11 @@ from .condense import INF
 from .problem import Problem, psd_sqrt
 from .codegen_modes import (RUNTIME_FILES as MODE_FILES, check_modes, condenser, data_parts,
                             extra_rows, has_w_box, write_modes_header)
-from .qp import OSQP_DEFAULTS, _pop_unconstrained_first
+from .qp import DAQP_DEFAULTS, OSQP_DEFAULTS, _DAQP_STATUS, _pop_unconstrained_first
 
 __all__ = ["generate", "GeneratedCode", "MemoryBudgetWarning", "CODEGEN_DIR", "RUNTIME_DIR",
-           "codegen_defaults",
-           "PROJECT_CFLAGS", "OSQP_CFLAGS", "CASADI_CFLAGS", "SOFTEN_DEFAULT"]
+           "codegen_defaults", "daqp_codegen_settings", "PROJECT_CFLAGS", "OSQP_CFLAGS",
+           "DAQP_CFLAGS", "CASADI_CFLAGS", "SOFTEN_DEFAULT", "QP_SOLVERS"]
 
 
 
@@ -64,6 +64,8 @@ PROJECT_CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror"]
 OSQP_CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wno-unused-function",
                "-Wno-unused-parameter", "-Wno-empty-body", "-Wno-parentheses",
                "-Wno-missing-field-initializers"]
+#: Vendored DAQP sources: clean under -Wall -Wextra (gcc, clang) in double and float.
+DAQP_CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror"]
 #: CasADi output: unused iw/w/mem arguments.
 CASADI_CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter"]
 
@@ -73,24 +75,70 @@ SOFTEN_DEFAULT = {"host": True, "cortex-m4": False}
 
 ROW_KINDS = {"x_est": 0, "x_ctl": 1, "x_term": 2, "v": 3, "w": 4, "u": 5, "du": 6}
 RUNTIME_FILES = ("rtm_internal.h", "rtm_condense.c", "rtm_step.c", "rtm_linsys.h", "rtm_linsys.c",
-                 "rtm_reference.c", "rtm_parameter.c", "float_math.h") + MODE_FILES
+                 "rtm_reference.c", "rtm_parameter.c", "rtm_daqp.c", "rtm_daqp_shim.c",
+                 "float_math.h") + MODE_FILES
+#: QP solvers of the hard QP (``generate(qp_solver=...)``)
+QP_SOLVERS = ("daqp", "osqp")
+#: RTM_QP_* codes of the public header's QP status enum (codegen_binding._QP_STATUS order)
+QP_STATUS_CODES = {"solved": 0, "solved_inaccurate": 1, "max_iter_reached": 2, "infeasible": 3,
+                   "failed": 4}
+#: DAQPSettings fields that are ints (the rest are c_float)
+_DAQP_INT_SETTINGS = ("cycle_tol", "iter_limit", "eq_reduction", "presolve")
 #: linear-system solvers of the hard QP's OSQP workspace (``generate(linsys=...)``)
 LINSYS = ("dense", "qdldl")
 
 
 def codegen_defaults(precision):
-    """OSQP settings used by ``generate`` unless ``solver_options`` overrides them.
+    """OSQP settings used by ``generate(qp_solver="osqp")`` unless ``solver_options`` overrides them.
 
-    ``qp.OSQP_DEFAULTS`` with a bounded ``max_iter`` (500), for both
-    precisions. (Loosening eps for float, e.g. 1e-4, stops the badly scaled
-    van der Pol QPs after ~10 iterations with inputs 0.4 off; at 1e-6 the float
-    solve still converges there and stays within 2e-2 of the double path.)
+    ``qp.OSQP_DEFAULTS`` as they are, for both precisions: the Python
+    ``OSQPBackend`` and the generated C run the same settings, the same cap
+    (``max_iter`` 4000) included, so the two agree step by step (with 500 in C and
+    4000 in Python a capped step made them differ by 3e-3 in u). The cap is the
+    one that keeps Python's OSQP robust on the ill-conditioned long horizons; the
+    time it costs a generated step at the cap is what ``rtmhempc budget --qp-solver
+    osqp`` reports (with the largest cap that fits a budget, to pass as
+    ``solver_options={"max_iter": ...}``). (Loosening eps for float, e.g. 1e-4,
+    stops the badly scaled van der Pol QPs after ~10 iterations with inputs 0.4 off;
+    at 1e-6 the float solve still converges there and stays within 2e-2 of the
+    double path.)
     """
     if precision not in ("double", "float"):
         raise ValueError(f"precision must be 'double' or 'float', got {precision!r}")
     opts = dict(OSQP_DEFAULTS)
-    opts["max_iter"] = 500
     opts["unconstrained_first"] = True    # see qp.unconstrained_minimiser (not an OSQP setting)
+    return opts
+
+
+def daqp_codegen_settings(solver_options=None):
+    """DAQP settings of the generated workspace: DAQP's own defaults, then
+    ``qp.DAQP_DEFAULTS`` (what ``DAQPBackend`` uses in Python), then ``solver_options``.
+
+    Also returns ``unconstrained_first`` (the shortcut before DAQP). The equality
+    elimination and the mixed-integer presolve are not vendored: ``eq_reduction``
+    must be off (-1) and ``presolve`` 0 (no binary constraints: nothing to presolve).
+    """
+    import daqp
+
+    opts = dict(daqp.Model().settings)
+    opts.update(DAQP_DEFAULTS)
+    if solver_options:
+        if not isinstance(solver_options, dict):
+            raise TypeError("solver_options must be a dict of DAQP settings")
+        opts.update(solver_options)
+    uf = _pop_unconstrained_first(opts, True)
+    known = set(daqp.Model().settings)
+    bad = sorted(set(opts) - known)
+    if bad:
+        raise ValueError(f"solver_options: unknown DAQP setting(s) {bad}; DAQP has {sorted(known)}")
+    if opts.get("eq_reduction", -1) != -1:
+        raise ValueError("solver_options: eq_reduction must be -1 (off) in generated code "
+                         "(DAQP's equality elimination is not vendored)")
+    opts["eq_reduction"], opts["presolve"] = -1, 0
+    if opts.get("time_limit", 0):
+        raise ValueError("solver_options: time_limit needs DAQP's profiling timer; "
+                         "bound the work with iter_limit")
+    opts["unconstrained_first"] = uf
     return opts
 
 
@@ -142,8 +190,10 @@ class GeneratedCode:
         Whether the C solves the softened QP after an infeasible/failed hard one.
     soft_options : dict or None
         OSQP settings of the softened workspace (``solver_options`` + ``soft.SOFT_OSQP``).
-    linsys : {"dense", "qdldl"}
-        Linear-system solver of the hard QP's workspace (see ``generate``).
+    linsys : {"dense", "qdldl"} or None
+        Linear-system solver of the hard QP's OSQP workspace (None with DAQP).
+    qp_solver : {"daqp", "osqp"}
+        Solver of the hard QP (see ``generate``).
     target : {"host", "cortex-m4"}
     sizes : SizeEstimate or None
         Static bytes by section estimated before compiling (:mod:`rtmhempc.codegen_size`).
@@ -153,9 +203,10 @@ class GeneratedCode:
     sizes = None
 
     def __init__(self, out_dir, problem, precision, prefix, solver_options, dims, x_prior,
-                 soften=True, soft_options=None, linsys="dense"):
+                 soften=True, soft_options=None, linsys="dense", qp_solver="osqp"):
         self.out_dir = Path(out_dir)
         self.linsys = linsys
+        self.qp_solver = qp_solver
         self.problem, self.precision, self.prefix = problem, precision, prefix
         self.solver_options, self.dims, self.x_prior = solver_options, dims, x_prior
         self.soften, self.soft_options = soften, soft_options
@@ -168,6 +219,7 @@ class GeneratedCode:
         return [o / "runtime" / "rtm_condense.c", o / "runtime" / "rtm_step.c",
                 o / "runtime" / "rtm_linsys.c", o / "runtime" / "rtm_reference.c",
                 o / "runtime" / "rtm_parameter.c",
+                o / "runtime" / "rtm_daqp.c", o / "runtime" / "rtm_daqp_shim.c",
                 *(o / "runtime" / f for f in MODE_FILES),
                 o / f"{self.prefix}data.c"]
 
@@ -177,25 +229,50 @@ class GeneratedCode:
 
     @property
     def workspace_sources(self):
-        ws = [self.out_dir / "osqp" / f"{self.prefix}qp_workspace.c"]
+        """The OSQP workspaces (hard QP with qp_solver="osqp", softened QP) and, with DAQP,
+        DAQP's (prefixed) sources: compiled once per controller."""
+        ws = [self.out_dir / "osqp" / f"{self.prefix}qp_workspace.c"] \
+            if self.qp_solver == "osqp" else []
         if self.soften:
             ws.append(self.out_dir / "osqp" / f"{self.prefix}sqp_workspace.c")
-        return ws
+        return ws + self.daqp_sources
+
+    @property
+    def daqp_sources(self):
+        """DAQP's vendored sources (every symbol prefixed; empty with qp_solver="osqp")."""
+        return sorted((self.out_dir / "daqp" / "src").glob("*.c")) \
+            if self.qp_solver == "daqp" else []
+
+    @property
+    def daqp_names_header(self):
+        """The header renaming DAQP's symbols, force-included where DAQP is compiled."""
+        return self.out_dir / "daqp" / f"{self.prefix}daqp_names.h"
 
     @property
     def osqp_library_sources(self):
         """OSQP's (unprefixed) library: compile once per precision per binary."""
+        if self.qp_solver == "daqp" and not self.soften:
+            return []
         return sorted((self.out_dir / "osqp" / "src").glob("*.c"))
 
     @property
     def include_dirs(self):
         o = self.out_dir
-        return [o, o / "runtime", o / "osqp", o / "osqp" / "inc" / "public",
-                o / "osqp" / "inc" / "private"]
+        inc = [o, o / "runtime"]
+        if self.qp_solver == "osqp" or self.soften:
+            inc += [o / "osqp", o / "osqp" / "inc" / "public", o / "osqp" / "inc" / "private"]
+        if self.qp_solver == "daqp":
+            inc += [o / "daqp" / "include"]
+        return inc
 
     def flags_for(self, src):
         """Warning flags for one source file (strict for the project's C)."""
         src = Path(src)
+        o = self.out_dir
+        if src in self.daqp_sources or src in (o / "runtime" / "rtm_daqp.c",
+                                               o / "runtime" / "rtm_daqp_shim.c"):
+            names = ["-include", str(self.daqp_names_header)] if self.qp_solver == "daqp" else []
+            return (list(DAQP_CFLAGS) if src in self.daqp_sources else list(PROJECT_CFLAGS)) + names
         if src in self.osqp_library_sources or src in self.workspace_sources:
             return list(OSQP_CFLAGS)
         if src in self.model_sources:
@@ -234,7 +311,7 @@ def _check(problem, precision, prefix, sqp_iterations, disturbance, arrival):
 def generate(problem, out_dir, precision="double", prefix=None, solver_options=None,
              x_prior=None, sqp_iterations=1, disturbance=None, arrival=None, soften=None,
              target="host", soft_solver_options=None, linsys="dense", flash=None, ram=None,
-             verbose=True):
+             verbose=True, qp_solver=None, daqp_source=None):
     """Write the C controller of ``problem`` into ``out_dir``.
 
     Parameters
@@ -273,8 +350,21 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         ``soft.SOFT_OSQP`` (what ``SimultaneousController`` uses); e.g. a lower
         ``max_iter`` to bound a softened step's time (then it differs from Python).
 
+    qp_solver : {"daqp", "osqp"}, optional
+        Solver of the hard QP (default None: ``"daqp"``, but ``"osqp"`` for the worst case
+        with a W box, whose dualised QP is generated for OSQP only). ``"daqp"``: DAQP's dense dual
+        active-set method (``runtime/rtm_daqp.c``; C sources from the pinned
+        PyPI sdist, :mod:`rtmhempc.codegen_daqp`), the QP of
+        :class:`rtmhempc.qp.DAQPBackend` with ``solver_options`` over
+        ``qp.DAQP_DEFAULTS``; Python's ``solver="daqp"`` gives the same answers.
+        ``"osqp"``: OSQP's ADMM workspace (``solver_options`` over
+        :func:`codegen_defaults`; see ``linsys``). The softened QP
+        (``soften``) is solved by OSQP in both cases.
+    daqp_source : str or Path, optional
+        A local DAQP sdist or ``csrc`` folder (default ``$RTMHEMPC_DAQP_SOURCE``,
+        else the pinned sdist downloaded once into ``~/.cache/rtmhempc``).
     linsys : {"dense", "qdldl"}
-        Linear-system solver of the hard QP's OSQP workspace. ``"dense"``
+        Linear-system solver of the hard QP's OSQP workspace (``qp_solver="osqp"``). ``"dense"``
         (default): OSQP's ADMM with its KKT system reduced to the nz x nz
         matrix P + sigma I + A' diag(rho) A and a dense Cholesky
         (``runtime/rtm_linsys.c``): the condensed QP's P and rows of A are
@@ -300,21 +390,39 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     check_budget("ram", ram)
     if linsys not in LINSYS:
         raise ValueError(f"linsys must be one of {LINSYS}, got {linsys!r}")
-    opts = codegen_defaults(precision)
+    if qp_solver is None:    # DAQP, but the W-box worst case's dualised QP is OSQP's
+        qp_solver = "osqp" if has_w_box(problem) else "daqp"
+    if qp_solver not in QP_SOLVERS:
+        raise ValueError(f"qp_solver must be one of {QP_SOLVERS} or None, got {qp_solver!r}")
+    daqp = qp_solver == "daqp"
+    if daqp and has_w_box(problem):
+        raise ValueError("qp_solver='daqp': the worst case with a W box (its dualised QP) is "
+                         "generated for OSQP only; pass qp_solver='osqp' (or None)")
+    if not daqp and not (np.all(problem.x_scale == 1) and np.all(problem.u_scale == 1)):
+        # DAQP's Jacobi scaling makes the variable scales drop out (D already normalises
+        # every column); OSQP's iterates depend on them and the C does not apply them
+        raise ValueError("qp_solver='osqp' in generated code needs x_scale = u_scale = 1 "
+                         "(use qp_solver='daqp', which is invariant to them)")
     cond = condenser(problem)
-    opts.update(getattr(cond, "osqp_defaults", {}))     # as qp.OSQPBackend: a QP family's needs
-    if has_w_box(problem):
-        # the dualised QP's rows are not contiguous column ranges (rtm_linsys.c) and it has no
-        # softened form: QDLDL, no softening
-        if soften:
-            raise ValueError("soften=True: the worst case with a W box is generated without "
-                             "the softened QP")
-        linsys, soften = "qdldl", False
-    if solver_options:
-        if not isinstance(solver_options, dict):
-            raise TypeError("solver_options must be a dict of OSQP settings")
-        opts.update(solver_options)
-    opts["unconstrained_first"] = _pop_unconstrained_first(opts, True)   # validated
+    if daqp:
+        opts = daqp_codegen_settings(solver_options)
+        osqp_opts = codegen_defaults(precision)      # the softened QP's OSQP workspace
+    else:
+        opts = codegen_defaults(precision)
+        opts.update(getattr(cond, "osqp_defaults", {}))     # as qp.OSQPBackend: a QP family's needs
+        if has_w_box(problem):
+            # the dualised QP's rows are not contiguous column ranges (rtm_linsys.c) and it has no
+            # softened form: QDLDL, no softening
+            if soften:
+                raise ValueError("soften=True: the worst case with a W box is generated without "
+                                 "the softened QP")
+            linsys, soften = "qdldl", False
+        if solver_options:
+            if not isinstance(solver_options, dict):
+                raise TypeError("solver_options must be a dict of OSQP settings")
+            opts.update(solver_options)
+        opts["unconstrained_first"] = _pop_unconstrained_first(opts, True)   # validated
+        osqp_opts = opts
     mdl = problem.model
     nx, nu, ny = mdl.nx, mdl.nu, mdl.ny
     x_prior = np.zeros(nx) if x_prior is None else np.asarray(x_prior, float).reshape(nx)
@@ -327,9 +435,23 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     if not isinstance(soften, bool):
         raise TypeError(f"soften must be True or False, got {soften!r}")
     qp0 = _representative_qp(cond, problem, x_prior)
-    _write_osqp(cond, qp0, opts, out / "osqp", prefix, precision)
-    if linsys == "dense":
-        _use_dense_linsys(out / "osqp" / f"{prefix}qp_workspace.c", f"{prefix}qp_")
+    if daqp:
+        from .codegen_daqp import vendor_daqp
+
+        vendor_daqp(out / "daqp", prefix, precision, daqp_source)
+        _daqp_layout(cond, qp0)          # checks the bound rows
+        linsys = None
+    elif (out / "daqp").exists():
+        shutil.rmtree(out / "daqp")
+    if not daqp or soften:
+        _write_osqp(cond, qp0, osqp_opts, out / "osqp", prefix, precision)
+        if daqp:            # only the library (for the softened workspace)
+            for e in ("c", "h"):
+                (out / "osqp" / f"{prefix}qp_workspace.{e}").unlink()
+        elif linsys == "dense":
+            _use_dense_linsys(out / "osqp" / f"{prefix}qp_workspace.c", f"{prefix}qp_")
+    elif (out / "osqp").exists():
+        shutil.rmtree(out / "osqp")
     sc, sopts = None, None
     soft_ws = [out / "osqp" / f"{prefix}sqp_workspace.{e}" for e in ("c", "h")]
     for f in soft_ws:
@@ -338,7 +460,7 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     if soften:
         if soft_solver_options is not None and not isinstance(soft_solver_options, dict):
             raise TypeError("soft_solver_options must be a dict of OSQP settings")
-        sc, sopts = _write_soft_osqp(cond, qp0, opts, out, prefix, precision,
+        sc, sopts = _write_soft_osqp(cond, qp0, osqp_opts, out, prefix, precision,
                                      soft_solver_options)
     _write_model(mdl, out, prefix, precision)
     (out / "runtime").mkdir(exist_ok=True)
@@ -348,18 +470,18 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
                 nnz_A=int(len(cond.A_rows)), nnz_P=int(len(cond.P_rows)),
                 ns=sc.ns if sc else 0, nnz_A_soft=int(len(sc.A_rows)) if sc else 0,
                 nnz_P_soft=int(len(sc.P_rows)) if sc else 0)
-    _write_config(out, problem, cond, prefix, precision, dims, opts, linsys)
+    _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_solver, soften)
     _write_public_header(out, prefix, precision, dims)
-    _write_data(out, problem, cond, prefix, precision, sc, linsys)
+    _write_data(out, problem, cond, prefix, precision, sc, linsys, qp_solver)
     write_modes_header(out, problem, prefix, _fmt(precision), cond)
-    _write_build_files(out, prefix, precision)
-    meta = dict(prefix=prefix, precision=precision, dims=dims,
+    _write_build_files(out, prefix, precision, qp_solver, soften)
+    meta = dict(prefix=prefix, precision=precision, dims=dims, qp_solver=qp_solver,
                 solver_options={k: opts[k] for k in sorted(opts)}, model=mdl.name,
                 problem=repr(problem), soften=soften, linsys=linsys,
                 soft_options={k: sopts[k] for k in sorted(sopts)} if sopts else None)
     (out / "rtmhempc_codegen.json").write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
     gen = GeneratedCode(out, problem, precision, prefix, opts, dims, x_prior, soften, sopts,
-                        linsys)
+                        linsys, qp_solver)
     gen.target = target
     gen.sizes = report_sizes(gen, target, flash, ram, verbose)
     return gen
@@ -507,8 +629,57 @@ def _row_profile(cond):
     return c0, c1, off[:-1], off[rows] + cols - c0[rows], int(off[-1])
 
 
-def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys):
+def _daqp_layout(cond, qp=None):
+    """DAQP's constraint order of the condensed QP (as ``qp.DAQPBackend._layout``):
+    ``brow[i]`` = the bound row of z_i (-1: none), ``grow`` = the general rows, ``gidx[r]`` =
+    the general index of row r (-1: a bound row), ``bpos[i]`` = the CSC entry of z_i in its
+    bound row (-1: none)."""
+    n, m = cond.nz, cond.m_rows
+    br, bc = cond.bound_rows(n, m)
+    brow = np.full(n, -1, int)
+    brow[bc] = br
+    gen = np.ones(m, bool)
+    gen[br] = False
+    grow = np.flatnonzero(gen)
+    gidx = np.full(m, -1, int)
+    gidx[grow] = np.arange(len(grow))
+    rows, cols = np.asarray(cond.A_rows), np.asarray(cond.A_cols)
+    bpos = np.full(n, -1, int)
+    for r, c in zip(br, bc):
+        hit = np.flatnonzero((rows == r) & (cols == c))
+        if len(hit) != 1:
+            raise RuntimeError(f"bound row {r} has no pattern entry in column {c}")
+        bpos[c] = hit[0]
+    if qp is not None:   # a bound row is a z_c with a > 0 alone (its other pattern entries are 0)
+        E = np.zeros((len(br), n))
+        E[np.arange(len(br)), bc] = qp.A[br, bc]
+        if not (np.array_equal(qp.A[br], E) and np.all(qp.A[br, bc] > 0)):
+            raise RuntimeError("a bound row of the condensed QP is not a positive multiple of "
+                               "its variable")
+    return brow, grow, gidx, bpos
+
+
+def _idx_max(cond):
+    """Largest value of the rtm_idx tables (A's row indices, dual maps, DAQP layout)."""
+    return max(cond.m_rows, cond.nz + 1)
+
+
+def _daqp_settings_init(opts):
+    items = []
+    for k in sorted(opts):
+        if k == "unconstrained_first":
+            continue
+        v = opts[k]
+        items.append(f".{k} = {int(v)}" if k in _DAQP_INT_SETTINGS else
+                     f".{k} = (c_float){repr_float(v, 17)}")
+    return "{" + ", ".join(items) + "}"
+
+
+def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_solver="osqp",
+                  soften=False):
     P = prefix.upper()
+    daqp = qp_solver == "daqp"
+    mg = len(_daqp_layout(cond)[1]) if daqp else 0
     guard = f"{P}CONFIG_H"
     has = lambda b: 1 if b is not None else 0  # noqa: E731
     lines = [
@@ -517,6 +688,9 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys):
         f'#include "{prefix}controller.h"', f'#include "{prefix}model.h"', "",
         f"#define RTM_PREFIX {prefix}",
         f"typedef {prefix}real real;",
+        "#include <stdint.h>",
+        f"typedef {'int16_t' if _idx_max(cond) < 32767 else 'int32_t'} rtm_idx;   "
+        "/* index tables (flash): 16 bits when every index fits */",
         f"#define RTM_USE_FLOAT {1 if precision == 'float' else 0}",
         f"#define RTM_NX {dims['nx']}", f"#define RTM_NU {dims['nu']}", f"#define RTM_NY {dims['ny']}",
         f"#define RTM_NE {dims['Ne']}", f"#define RTM_NC {dims['Nc']}", f"#define RTM_NZ {dims['nz']}",
@@ -562,6 +736,13 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys):
         f"#define RTM_MSOFT {dims['m'] + 2 * dims['ns']}",
         f"#define RTM_NNZPS {max(dims['nnz_P_soft'], 1)}",
         f"#define RTM_NNZAS {max(dims['nnz_A_soft'], 1)}",
+        f"#define RTM_FAULT_QP_INACCURATE {P}FAULT_QP_INACCURATE",
+        f"#define RTM_QP_DAQP {1 if daqp else 0}",
+        f"#define RTM_USES_OSQP {1 if (not daqp or soften) else 0}",
+        f"#define RTM_NNZP_BUF {dims['nz'] * (dims['nz'] + 1) // 2 if (not daqp or soften) else 1}",
+        f"#define RTM_DAQP_MG {mg}", f"#define RTM_DAQP_MGBUF {max(mg, 1)}",
+        f"#define RTM_DAQP_EF_MIN {min(_DAQP_STATUS)}", f"#define RTM_DAQP_EF_MAX {max(_DAQP_STATUS)}",
+        f"#define RTM_DAQP_SETTINGS {_daqp_settings_init(opts) if daqp else '{0}'}",
         "", f"#endif /* {guard} */", ""]
     (out / f"{prefix}config.h").write_text("\n".join(lines))
     (out / "rtm_config.h").write_text(
@@ -621,6 +802,7 @@ enum {{
 #define {P}FAULT_QP_NONFINITE 16           /* "qp_nonfinite" */
 #define {P}FAULT_SOFTENED 32               /* "softened" */
 #define {P}FAULT_NOMINAL_NONFINITE 64      /* "nominal_nonfinite": nominal repaired */
+#define {P}FAULT_QP_INACCURATE 128         /* "qp_inaccurate": the QP solved inaccurately */
 #define {P}FAULT_WORST_CASE_NONCONCAVE 256 /* "worst_case_nonconcave": H_w not > 0, w = 0 */
 #define {P}FAULT_ARRIVAL_NONFINITE 512     /* "arrival_nonfinite": arrival weight kept */
 
@@ -679,7 +861,7 @@ const char *{p}qp_status_message(int qp_status);
     (out / f"{prefix}controller.h").write_text(text)
 
 
-def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense"):
+def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", qp_solver="osqp"):
     fr = _fmt(precision)
     fi = lambda v: str(int(v))  # noqa: E731
     nx, nu = cond.nx, cond.nu
@@ -689,8 +871,8 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense"):
 
     def arr(name, values, kind="r", const=True):
         cname = f"{prefix}d_{name}" if const else f"{prefix}{name}"
-        parts.append(_carray(real if kind == "r" else "int32_t", cname,
-                             values, fr if kind == "r" else fi, const=const))
+        ctype = {"r": real, "i": "int32_t", "x": "rtm_idx"}[kind]
+        parts.append(_carray(ctype, cname, values, fr if kind == "r" else fi, const=const))
 
     def box(b, n):
         if b is None:
@@ -755,29 +937,42 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense"):
     arr("row_kind", kinds, "i"); arr("row_node", nodes, "i"); arr("row_comp", comps, "i")
     arr("row_col", cols, "i"); arr("row_lo", lo); arr("row_up", up)
     arr("A_p", cond.A_indptr, "i")
-    arr("A_i", cond.A_rows, "i")
+    arr("A_i", cond.A_rows, "x")
     if linsys == "dense":
         c0, c1, off, pos, _ = _row_profile(cond)
         arr("A_c0", c0, "i"); arr("A_c1", c1, "i"); arr("A_off", off, "i"); arr("A_pos", pos, "i")
+    if qp_solver == "daqp":
+        brow, grow, gidx, bpos = _daqp_layout(cond)
+        arr("daqp_brow", brow, "x"); arr("daqp_grow", grow, "x"); arr("daqp_gidx", gidx, "x")
+        arr("daqp_bpos", bpos, "i")
+        lo_ef, hi_ef = min(_DAQP_STATUS), max(_DAQP_STATUS)
+        arr("daqp_status", [QP_STATUS_CODES[_DAQP_STATUS.get(ef, "failed")]
+                            for ef in range(lo_ef, hi_ef + 1)], "i")
     maps = [cond.dual_shift(t, t + 1) for t in range(Ne)] + [cond.dual_shift(Ne, Ne)]
-    arr("dual_map", np.concatenate(maps) if cond.m_rows else [], "i")
+    arr("dual_map", np.concatenate(maps) if cond.m_rows else [], "x")
     if sc is not None:
         arr("s_rate", sc.rates[:sc.ns])          # L1 rate of slack pair k (row k)
     parts += data_parts(problem, prefix, fr, _carray)
     (out / f"{prefix}data.c").write_text("\n".join(parts))
 
 
-def _write_build_files(out, prefix, precision):
+def _write_build_files(out, prefix, precision, qp_solver="osqp", soften=True):
     mode_src = " ".join(f"runtime/{f}" for f in MODE_FILES)
     fsrc = "-include runtime/float_math.h -fsingle-precision-constant" if precision == "float" else ""
     fall = "-fsingle-precision-constant" if precision == "float" else ""
+    daqp = qp_solver == "daqp"
+    osqp = not daqp or soften
+    inc_dirs = ". runtime" + (" osqp osqp/inc/public osqp/inc/private" if osqp else "") + \
+        (" daqp/include" if daqp else "")
+    names = f"daqp/{prefix}daqp_names.h"
     mk = f"""# Generated by rtmhempc.codegen: host build of the {prefix} controller.
 #   make            -> lib{prefix}ctrl.a, example (closed loop on the model), lib{prefix}ctrl.so
 CC      ?= gcc
 OPT     ?= -O2
-INC     := -I. -Iruntime -Iosqp -Iosqp/inc/public -Iosqp/inc/private
+INC     := {' '.join('-I' + d for d in inc_dirs.split())}
 STRICT  := {' '.join(PROJECT_CFLAGS)}
 OSQPW   := {' '.join(OSQP_CFLAGS)}
+DAQPW   := {' '.join(DAQP_CFLAGS)} -include {names}
 CASADIW := {' '.join(CASADI_CFLAGS)} {fsrc}
 COMMON  := $(OPT) -fPIC {fall} $(INC)
 BUILD   ?= build
@@ -786,7 +981,8 @@ PROJ  := runtime/rtm_condense.c runtime/rtm_step.c runtime/rtm_linsys.c runtime/
          runtime/rtm_parameter.c {mode_src} {prefix}data.c
 MODEL := {prefix}model.c
 QP    := $(wildcard osqp/{prefix}*qp_workspace.c) $(wildcard osqp/src/*.c)
-OBJS  := $(addprefix $(BUILD)/,$(PROJ:.c=.o) $(MODEL:.c=.o) $(QP:.c=.o))
+DAQP  := {'runtime/rtm_daqp.c runtime/rtm_daqp_shim.c $(wildcard daqp/src/*.c)' if daqp else ''}
+OBJS  := $(addprefix $(BUILD)/,$(PROJ:.c=.o) $(MODEL:.c=.o) $(QP:.c=.o) $(DAQP:.c=.o))
 
 all: $(BUILD)/lib{prefix}ctrl.a $(BUILD)/lib{prefix}ctrl.so $(BUILD)/example
 
@@ -799,6 +995,9 @@ $(addprefix $(BUILD)/,$(MODEL:.c=.o)): $(BUILD)/%.o: %.c
 $(addprefix $(BUILD)/,$(QP:.c=.o)): $(BUILD)/%.o: %.c
 \t@mkdir -p $(dir $@)
 \t$(CC) $(OSQPW) $(COMMON) -c $< -o $@
+$(addprefix $(BUILD)/,$(DAQP:.c=.o)): $(BUILD)/%.o: %.c
+\t@mkdir -p $(dir $@)
+\t$(CC) $(DAQPW) $(COMMON) -c $< -o $@
 
 $(BUILD)/lib{prefix}ctrl.a: $(OBJS)
 \tar rcs $@ $^
@@ -820,14 +1019,19 @@ set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 file(GLOB OSQP_SRC ${{CMAKE_CURRENT_SOURCE_DIR}}/osqp/src/*.c)
 file(GLOB WS_SRC ${{CMAKE_CURRENT_SOURCE_DIR}}/osqp/{prefix}*qp_workspace.c)
 set(QP_SRC ${{WS_SRC}} ${{OSQP_SRC}})
+file(GLOB DAQP_LIB ${{CMAKE_CURRENT_SOURCE_DIR}}/daqp/src/*.c)
+set(DAQP_SRC {'runtime/rtm_daqp.c runtime/rtm_daqp_shim.c ${DAQP_LIB}' if daqp else ''})
 set(PROJ_SRC runtime/rtm_condense.c runtime/rtm_step.c runtime/rtm_linsys.c runtime/rtm_reference.c
              runtime/rtm_parameter.c {mode_src} {prefix}data.c)
-add_library({prefix}ctrl STATIC ${{PROJ_SRC}} {prefix}model.c ${{QP_SRC}})
-target_include_directories({prefix}ctrl PUBLIC . runtime osqp osqp/inc/public osqp/inc/private)
+add_library({prefix}ctrl STATIC ${{PROJ_SRC}} {prefix}model.c ${{QP_SRC}} ${{DAQP_SRC}})
+target_include_directories({prefix}ctrl PUBLIC {inc_dirs})
 target_compile_options({prefix}ctrl PRIVATE {fall})
 set_source_files_properties(${{PROJ_SRC}} PROPERTIES COMPILE_OPTIONS "{';'.join(PROJECT_CFLAGS)}")
 set_source_files_properties({prefix}model.c PROPERTIES COMPILE_OPTIONS "{';'.join(CASADI_CFLAGS + (['-include', '${CMAKE_CURRENT_SOURCE_DIR}/runtime/float_math.h'] if precision == 'float' else []))}")
 set_source_files_properties(${{QP_SRC}} PROPERTIES COMPILE_OPTIONS "{';'.join(OSQP_CFLAGS)}")
+if(DAQP_SRC)
+  set_source_files_properties(${{DAQP_SRC}} PROPERTIES COMPILE_OPTIONS "{';'.join(DAQP_CFLAGS)};-include;${{CMAKE_CURRENT_SOURCE_DIR}}/{names}")
+endif()
 target_link_libraries({prefix}ctrl PUBLIC m)
 add_executable({prefix}example main.c)
 target_compile_options({prefix}example PRIVATE {';'.join(PROJECT_CFLAGS)})

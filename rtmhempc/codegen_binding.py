@@ -28,7 +28,7 @@ _STATUS = ("ok", "fallback", "bad_argument", "softened")
 #: fault bits of <prefix>last_faults() -> StepInfo.faults names (Python's, in its order)
 FAULT_BITS = ((1, "measurement_nonfinite"), (2, "qp_infeasible"), (4, "qp_failed"),
               (8, "qp_max_iter_reached"), (16, "qp_nonfinite"), (32, "softened"),
-              (64, "nominal_nonfinite")) + MODE_FAULT_BITS
+              (64, "nominal_nonfinite"), (128, "qp_inaccurate")) + MODE_FAULT_BITS
 
 
 class BuildError(RuntimeError):

@@ -51,6 +51,15 @@ CODE_MODEL = {
                              lib={".rodata": 1900, ".data": 2400, ".bss": 700}),
 }
 
+#: ``.text`` that DAQP's solve path (and runtime/rtm_daqp.c) adds over the OSQP library it
+#: replaces (qp_solver="daqp" without the softened QP): measured on the van der Pol replay
+#: firmware, Cortex-M4F float (39 536 B .text + .isr_vector = fixed 33 950 B + the model's
+#: 266 statements x 21 B); the other builds use the same difference (not fitted separately).
+DAQP_TEXT_DELTA = 33950 - 23400
+#: ``.text`` of OSQP's library alone, added back when a DAQP build keeps it for the softened QP
+#: (estimated: OSQP's share of the fixed part above)
+OSQP_LIBRARY_TEXT = 14000
+
 _BASE = {"char": 1, "signed char": 1, "unsigned char": 1, "_Bool": 1, "short": 2, "int": 4,
          "float": 4, "double": 8, "long long": 8, "void": 1}
 
@@ -370,9 +379,12 @@ def estimate(gen, target=None, cc=None):
     cm = CODE_MODEL[(target, gen.precision)]
     for k, v in cm["lib"].items():
         sec[k] += v
-    sec[".text"] = int(cm["fixed"] + cm["per_model_stmt"] * model_stmts)
+    fixed = cm["fixed"]
+    if getattr(gen, "qp_solver", "osqp") == "daqp":
+        fixed += DAQP_TEXT_DELTA + (OSQP_LIBRARY_TEXT if gen.soften else 0)
+    sec[".text"] = int(fixed + cm["per_model_stmt"] * model_stmts)
     sec = {k: sec[k] for k in (".text", ".rodata", ".data", ".bss")}
-    note = (f".text = {cm['fixed']} B (runtime + OSQP) + {cm['per_model_stmt']:g} B x "
+    note = (f".text = {fixed} B (runtime + {gen.qp_solver.upper()}) + {cm['per_model_stmt']:g} B x "
             f"{model_stmts} model statements; C library allowance {cm['lib']} (CODE_MODEL)")
     return SizeEstimate(target, gen.precision, int(gen.dims["nz"]), int(gen.dims["m"]), sec,
                         files, note)

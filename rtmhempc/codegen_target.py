@@ -395,7 +395,7 @@ def _vec(name, v, n):
 
 
 def record_closed_loop(problem, x0=None, x_prior=None, steps=60, solver_options=None, seed=0,
-                       noise=None, solver="osqp", warn=True):
+                       noise=None, solver="daqp", warn=True):
     """A Python ``SimultaneousController`` closed loop whose measurements are replayed.
 
     Parameters
@@ -413,7 +413,7 @@ def record_closed_loop(problem, x0=None, x_prior=None, steps=60, solver_options=
     noise : (w, v), optional
         Process and output noise generators ``(rng, n) -> ndarray`` (default none).
     solver : str
-        Reference QP solver (``"osqp"``: what the generated C runs).
+        Reference QP solver (the generated code's ``qp_solver``; default ``"daqp"``, as generate).
     warn : bool
         Issue a ``RuntimeWarning`` when the loop leaves the state bounds or diverges.
 
@@ -434,7 +434,7 @@ def record_closed_loop(problem, x0=None, x_prior=None, steps=60, solver_options=
 
 
 def reference_on_measurements(problem, measurements, x_prior=None, solver_options=None,
-                              solver="osqp", warn=True):
+                              solver="daqp", warn=True):
     """The Python ``SimultaneousController`` on recorded measurements (no plant).
 
     Parameters

@@ -243,15 +243,26 @@ class QpsolversBackend:
         return QPResult(np.asarray(sol.x, float), y, "solved", iters, dt)
 
 
-#: DAQP settings of the Python back end and the generated C (one dict for both). iter_limit:
-#: a cap no replay of the examples comes near (vdp max 3, softened steps ~130 iterations).
-DAQP_DEFAULTS = dict(iter_limit=1000, primal_tol=1e-6, dual_tol=1e-12, unconstrained_first=True)
+#: DAQP settings of the Python back end and the generated C (one dict for both; the C reads it
+#: through codegen.daqp_codegen_settings). iter_limit 60: the cap of a step's working-set
+#: changes; no replay of the examples reaches it (benchmark loops: van der Pol Ne = Nc = 10: 3,
+#: cart-pole 3, rotating masses 6, CSTR 50 from its start) and, each iteration priced at the
+#: dearest one measured, it keeps the van der Pol step on a 168 MHz Cortex-M4F within 10 ms
+#: (`rtmhempc budget`: up to 64 fit). A cold start of a long horizon can need more (van der Pol
+#: eps = 3, Ne = 25, Nc = 30: 71 in its first steps): raise it there. The softened QP (~130
+#: iterations) has its own cap (soft.SOFT_SETTINGS). eq_reduction -1: DAQP's equality
+#: elimination off (the generated C does not vendor it; the condensed QPs have their
+#: equalities, the pins, among the simple bounds, where it does not apply).
+DAQP_DEFAULTS = dict(iter_limit=60, primal_tol=1e-6, dual_tol=1e-12, eq_reduction=-1,
+                     unconstrained_first=True)
 
 #: quadratic weight of the softened QP's slacks, relative to the largest diagonal of H
 DAQP_REGULARISATION = 1e-6
 
-_DAQP_STATUS = {1: "solved", 2: "solved", -1: "infeasible", -2: "failed", -3: "infeasible",
-                -4: "max_iter_reached", -5: "failed", -6: "failed"}
+# exit flag -> status (the generated C maps with the same table); 4 = optimal after DAQP's
+# noise-floor cycling guard with a constraint violated beyond primal_tol: inaccurate
+_DAQP_STATUS = {1: "solved", 2: "solved", 4: "solved_inaccurate", -1: "infeasible", -2: "failed",
+                -3: "infeasible", -4: "max_iter_reached", -5: "failed", -6: "failed"}
 
 #: DAQP constraint-sense flags (daqp constants.h)
 DAQP_ACTIVE, DAQP_LOWER, DAQP_IMMUTABLE = 1, 2, 4
@@ -383,7 +394,7 @@ class DAQPBackend:
         y = np.zeros(self.m)
         y[self.brow[self.has]] = lam[self.bcol] / div
         y[self.grow] = lam[self.n:]
-        if status == "solved" and not np.all(np.isfinite(x)):
+        if status in ("solved", "solved_inaccurate") and not np.all(np.isfinite(x)):
             status = "failed"
         return QPResult(x, y, status, int(info["iterations"]), dt)
 

@@ -55,8 +55,9 @@ SOFT_PENALTY = 1e2
 SOFT_OSQP = dict(eps_abs=1e-5, eps_rel=1e-5, max_iter=20000, unconstrained_first=False)
 #: settings of the softened QP per solver, over the controller's own (DAQP: the slack Hessian
 #: is singular, DAQP's automatic proximal regularisation handles it; the unconstrained
-#: shortcut cannot apply, so it is not tried)
-SOFT_SETTINGS = {"osqp": SOFT_OSQP, "daqp": dict(unconstrained_first=False)}
+#: shortcut cannot apply, so it is not tried; a softened step takes ~130 working-set changes,
+#: beyond the hard QP's cap of 60, so it keeps DAQP's earlier 1000)
+SOFT_SETTINGS = {"osqp": SOFT_OSQP, "daqp": dict(unconstrained_first=False, iter_limit=1000)}
 #: row blocks of the hard QP that are softened
 SOFT_BLOCKS = ("x_est", "x_ctl", "x_term", "v")
 

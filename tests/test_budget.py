@@ -54,11 +54,14 @@ VDP_REPLAY = dict(x0=[1.5, -1.0], x_prior=[0.0, 0.0],
 
 
 def test_host_counts_deterministic_and_within_budget(vdp, tmp_path):
-    rp = budget.replay_measurements(vdp, steps=25, **VDP_REPLAY)
+    rp = budget.replay_measurements(vdp, steps=25, solver="osqp",
+                                    solver_options=dict(rm.codegen.codegen_defaults("double"),
+                                                        max_iter=500), **VDP_REPLAY)
     assert rp.ok and rp.y.shape == (25, 1) and rp.u.shape == (25, 1) and not rp.warnings
     r1 = budget.measure(vdp, "host", max_iter=500, Y=rp.y, x_prior=rp.x_prior,
-                        build_dir=tmp_path / "a")
-    r2 = budget.measure(vdp, "host", max_iter=500, Y=rp, build_dir=tmp_path / "b")
+                        build_dir=tmp_path / "a", qp_solver="osqp")
+    r2 = budget.measure(vdp, "host", max_iter=500, Y=rp, build_dir=tmp_path / "b",
+                        qp_solver="osqp")
     np.testing.assert_array_equal(r1["instructions"], r2["instructions"])
     np.testing.assert_array_equal(r1["iterations"], r2["iterations"])
     assert len(r1["instructions"]) == 25
@@ -74,7 +77,7 @@ def test_host_counts_deterministic_and_within_budget(vdp, tmp_path):
 def test_cortex_m4_counts_against_168mhz_budget(vdp, tmp_path):
     # stated budget: Ts = 0.1 s on a 168 MHz Cortex-M4F at CPI 1.5 -> 11.2e6 instructions
     rep = budget.check(vdp, "cortex-m4", clock=168e6, budget=0.1, max_iter=200, steps=40,
-                       build_dir=tmp_path, **VDP_REPLAY)
+                       build_dir=tmp_path, qp_solver="osqp", **VDP_REPLAY)
     assert rep.precision == "float"
     assert rep.instructions_max <= 11.2e6
     assert rep.passed and rep.suggested_max_iter >= 200
@@ -83,3 +86,40 @@ def test_cortex_m4_counts_against_168mhz_budget(vdp, tmp_path):
     assert rep500.a_worst == rep.a_worst
     fail = budget.verdict([rep.a_worst, rep.a_worst + rep.b], [0, 1], 168e6, 0.1, 500)
     assert not fail.passed
+
+
+def test_active_set_fit_prices_every_iteration_at_the_worst():
+    # shortcut steps (0 iterations) and DAQP steps whose iterations cost 10k-20k on top of 100k
+    ins, it = [50_000, 120_000, 160_000, 130_000], [0, 1, 3, 2]
+    rep = budget.verdict(ins, it, 1e6, 1.0, 10, cpi=(1.0, 1.0), qp_solver="daqp")
+    f = budget.fit_counts(ins[1:], it[1:])
+    assert rep.b == pytest.approx(max((i - f["a"]) / n for i, n in zip(ins[1:], it[1:])))
+    assert rep.b >= f["b"] and rep.a_worst == max(i - rep.b * n for i, n in zip(ins, it))
+    assert rep.bound_instructions == pytest.approx(rep.a_worst + 10 * rep.b)
+    assert "iter_limit" in rep.table() and "active set" in rep.table()
+    with pytest.raises(ValueError, match="qp_solver"):
+        budget.verdict(ins, it, 1e6, 1.0, 10, qp_solver="hpipm")
+
+
+def test_cortex_m4_daqp_passes_10ms_at_the_default_cap(vdp, tmp_path):
+    """Issue 11: the default generated step (DAQP) fits 10 ms at 168 MHz (CPI 1.5) with the
+    iteration cap priced at the worst measured iteration; the replay never reaches the cap."""
+    rep = budget.check(vdp, "cortex-m4", clock=168e6, budget=0.01, steps=60, build_dir=tmp_path,
+                       **VDP_REPLAY)
+    assert rep.qp_solver == "daqp" and rep.max_iter == budget.default_cap("daqp")
+    assert rep.max_iter == rm.qp.DAQP_DEFAULTS["iter_limit"]
+    assert rep.passed, rep.table()
+    assert rep.hit_cap_steps == 0 and rep.nonok_steps == 0 and rep.iterations_max >= 1
+    assert rep.instructions_max <= 1_500_000
+
+
+def test_active_set_bound_from_the_measured_iteration_loop():
+    # per step: total instructions, DAQP iterations and the instructions of DAQP's iteration loop
+    ins, it, loop = [50_000, 120_000, 160_000, 130_000], [0, 1, 3, 2], [0, 9_000, 30_000, 16_000]
+    rep = budget.verdict(ins, it, 1e6, 1.0, 10, cpi=(1.0, 1.0), qp_solver="daqp",
+                         solver_instructions=loop)
+    assert rep.b == 10_000                          # the dearest iterations: 30k over 3
+    assert rep.a_worst == 130_000                   # fixed parts 50k, 111k, 130k, 114k
+    assert rep.bound_instructions == 130_000 + 10 * 10_000
+    with pytest.raises(ValueError, match="solver_instructions"):
+        budget.verdict(ins, it, 1e6, 1.0, 10, qp_solver="daqp", solver_instructions=[0, 1, 2])

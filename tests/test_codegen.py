@@ -1,9 +1,11 @@
 """Generated C controller vs the Python SimultaneousController (issue #4).
 
 Golden tests: the Python controller is the reference, the generated C must
-reproduce it. Tolerances: double C inputs equal Python's to 1e-6 over 200
-closed-loop steps (both with eps_abs = eps_rel = 1e-9, same max_iter);
-float C inputs within 5e-2 of the double Python path. The Cortex-M4F tests
+reproduce it, for both QP solvers (qp_solver="daqp", the default, against
+SimultaneousController(solver="daqp"); "osqp" against solver="osqp", both with
+eps_abs = eps_rel = 1e-9 and the same max_iter). Tolerances: double C inputs
+equal Python's to 1e-6 over 200 closed-loop steps; float C inputs within 2e-3
+(DAQP) / 5e-2 (OSQP) of the double Python path. The Cortex-M4F tests
 FAIL (never skip) when the arm toolchain or QEMU is missing.
 """
 import shutil
@@ -36,8 +38,10 @@ def three_state_problem(Ne=6, Nc=8):
 
 
 def _closed_loop_pair(problem, gen_ctrl, x0, x_prior, steps, opts, noise=0.0, nan_at=()):
-    """Run Python and C side by side on the Python trajectory; returns (U_py, U_c, infos)."""
-    py = rm.SimultaneousController(problem, x_prior, solver="osqp", solver_options=opts)
+    """Run Python and C side by side on the Python trajectory; returns (U_py, U_c, infos).
+    Python uses the generated code's QP solver and ``opts``."""
+    py = rm.SimultaneousController(problem, x_prior, solver=gen_ctrl.generated.qp_solver,
+                                   solver_options=opts)
     gen_ctrl.reset(x_prior, np.zeros(problem.model.nu))
     m = problem.model
     rng = np.random.default_rng(0)
@@ -53,44 +57,57 @@ def _closed_loop_pair(problem, gen_ctrl, x0, x_prior, steps, opts, noise=0.0, na
     return np.array(Up), np.array(Uc), info
 
 
-@pytest.fixture(scope="module")
-def vdp_double(tmp_path_factory):
-    d = tmp_path_factory.mktemp("vdp_double")
+def _opts(qp_solver):
+    """solver_options of a golden test: tight OSQP, DAQP's defaults (qp.DAQP_DEFAULTS)."""
+    return dict(TIGHT) if qp_solver == "osqp" else None
+
+
+@pytest.fixture(scope="module", params=["daqp", "osqp"])
+def vdp_double(tmp_path_factory, request):
+    d = tmp_path_factory.mktemp(f"vdp_double_{request.param}")
     p = rm.examples.van_der_pol_problem(Ne=10, Nc=10)
-    g = rm.codegen.generate(p, d / "gen", precision="double", prefix="vdp_", solver_options=TIGHT)
+    g = rm.codegen.generate(p, d / "gen", precision="double", prefix="vdp_",
+                            solver_options=_opts(request.param), qp_solver=request.param)
     return p, g, g.build()
 
 
-@pytest.fixture(scope="module")
-def tri_double(tmp_path_factory):
-    d = tmp_path_factory.mktemp("tri_double")
+@pytest.fixture(scope="module", params=["daqp", "osqp"])
+def tri_double(tmp_path_factory, request):
+    d = tmp_path_factory.mktemp(f"tri_double_{request.param}")
     p = three_state_problem()
-    g = rm.codegen.generate(p, d / "gen", precision="double", prefix="tri_", solver_options=TIGHT)
+    g = rm.codegen.generate(p, d / "gen", precision="double", prefix="tri_",
+                            solver_options=_opts(request.param), qp_solver=request.param)
     return p, g, g.build()
 
 
-@pytest.fixture(scope="module")
-def vdp_float(tmp_path_factory):
-    d = tmp_path_factory.mktemp("vdp_float")
+@pytest.fixture(scope="module", params=["daqp", "osqp"])
+def vdp_float(tmp_path_factory, request):
+    d = tmp_path_factory.mktemp(f"vdp_float_{request.param}")
     p = rm.examples.van_der_pol_problem(Ne=10, Nc=10)
-    g = rm.codegen.generate(p, d / "gen", precision="float", prefix="vdpf_")
+    g = rm.codegen.generate(p, d / "gen", precision="float", prefix="vdpf_",
+                            qp_solver=request.param)
     return p, g, g.build()
 
 
 def test_double_vdp_matches_python_1e6(vdp_double):
     p, g, c = vdp_double
-    Up, Uc, info = _closed_loop_pair(p, c, [1.5, -1.0], [0.0, 0.0], 200, TIGHT, noise=0.01,
-                                     nan_at=(30,))
+    Up, Uc, info = _closed_loop_pair(p, c, [1.5, -1.0], [0.0, 0.0], 200, g.solver_options,
+                                     noise=0.01, nan_at=(30,))
     assert np.max(np.abs(Up - Uc)) <= 1e-6
+    assert np.max(np.abs(info[-1][0].x_hat - info[-1][1].x_hat)) <= 1e-6
     assert all(a.status == b.status for a, b in info)
     assert info[30][1].faults == ("measurement_nonfinite",)
-    assert abs(info[50][0].iterations - info[50][1].iterations) <= 10
+    if g.qp_solver == "daqp":   # an active-set method: the same active sets, the same iterations
+        assert [a.iterations for a, _ in info] == [b.iterations for _, b in info]
+        assert max(b.iterations for _, b in info) > 0
+    else:
+        assert abs(info[50][0].iterations - info[50][1].iterations) <= 10
 
 
 def test_double_three_state_matches_python_1e6(tri_double):
     p, g, c = tri_double
-    Up, Uc, info = _closed_loop_pair(p, c, [1.0, -0.5, 0.3], [0.0, 0.0, 0.0], 200, TIGHT,
-                                     noise=0.005)
+    Up, Uc, info = _closed_loop_pair(p, c, [1.0, -0.5, 0.3], [0.0, 0.0, 0.0], 200,
+                                     g.solver_options, noise=0.005)
     assert np.max(np.abs(Up - Uc)) <= 1e-6
     assert np.max(np.abs(info[-1][0].x_hat - info[-1][1].x_hat)) <= 1e-6
     assert np.all(np.abs(Uc) <= 1.0 + 1e-9)           # U bound
@@ -117,9 +134,10 @@ def test_binding_api_closed_loop(vdp_double):
 
 def test_float_regulates_and_tracks_double_python(vdp_float):
     p, g, c = vdp_float
-    Up, Uc, info = _closed_loop_pair(p, c, [1.5, -1.0], [0.0, 0.0], 200,
-                                     rm.codegen.codegen_defaults("double"))
-    assert np.max(np.abs(Up - Uc)) <= 5e-2
+    Up, Uc, info = _closed_loop_pair(p, c, [1.5, -1.0], [0.0, 0.0], 200, g.solver_options)
+    # DAQP: the same active sets, float round-off only (measured 5.4e-5); OSQP at 1e-6: 5e-2
+    assert np.max(np.abs(Up - Uc)) <= (2e-3 if g.qp_solver == "daqp" else 5e-2)
+    assert all(b.status == "ok" for _, b in info)
     c.reset([0.0, 0.0], [0.0])
     cl = rm.closed_loop(c, [1.5, -1.0], 150)           # the float controller in the loop
     assert np.all(np.abs(cl.x[-20:]) < 0.05)
@@ -137,6 +155,12 @@ def test_refuses_unsupported_modes(tmp_path):
         rm.codegen.generate(p, tmp_path, precision="half")
     with pytest.raises(ValueError, match="prefix"):
         rm.codegen.generate(p, tmp_path, prefix="1bad")
+    with pytest.raises(ValueError, match="qp_solver"):
+        rm.codegen.generate(p, tmp_path, qp_solver="hpipm")
+    with pytest.raises(ValueError, match="unknown DAQP setting"):
+        rm.codegen.generate(p, tmp_path, solver_options={"max_iter": 10})
+    with pytest.raises(ValueError, match="eq_reduction"):
+        rm.codegen.generate(p, tmp_path, solver_options={"eq_reduction": 1})
 
 
 def test_no_allocator_symbols_and_strict_warnings(vdp_double, vdp_float):
@@ -150,12 +174,15 @@ def test_no_allocator_symbols_and_strict_warnings(vdp_double, vdp_float):
         assert "-Werror" in g.flags_for(g.project_sources[0])
 
 
-def test_deterministic_generation(tmp_path):
+@pytest.mark.parametrize("qp_solver", ["daqp", "osqp"])
+def test_deterministic_generation(tmp_path, qp_solver):
     p = rm.examples.cubic_problem(Ne=4, Nc=5)
-    a = rm.codegen.generate(p, tmp_path / "a", prefix="cu_")
-    b = rm.codegen.generate(p, tmp_path / "b", prefix="cu_")
-    for name in ("cu_data.c", "cu_config.h", "cu_controller.h", "cu_model.c",
-                 "osqp/cu_qp_workspace.c"):
+    a = rm.codegen.generate(p, tmp_path / "a", prefix="cu_", qp_solver=qp_solver)
+    b = rm.codegen.generate(p, tmp_path / "b", prefix="cu_", qp_solver=qp_solver)
+    names = ["cu_data.c", "cu_config.h", "cu_controller.h", "cu_model.c"]
+    names += ["osqp/cu_qp_workspace.c"] if qp_solver == "osqp" else \
+        ["daqp/cu_daqp_names.h", "daqp/src/utils.c", "daqp/LICENSE"]
+    for name in names:
         assert (a.out_dir / name).read_text() == (b.out_dir / name).read_text(), name
     assert "%" not in (a.out_dir / "cu_data.c").read_text()
 
@@ -195,17 +222,70 @@ int main(void) {
     assert np.allclose([float(v) for v in out], ref, rtol=0, atol=1e-12)
 
 
-@pytest.fixture(scope="module")
-def m4_vdp_float(tmp_path_factory):
+def test_daqp_controllers_of_both_precisions_link_into_one_binary(tmp_path):
+    """A double and a float DAQP controller (no OSQP: soften=False) in one executable: every
+    global symbol of either is prefixed (nm; DAQP's are renamed <prefix>daqp__*), and each gives
+    the inputs it gives alone."""
+    p = rm.examples.van_der_pol_problem(Ne=4, Nc=4)
+    gens = [rm.codegen.generate(p, tmp_path / "d", precision="double", prefix="vd_", soften=False),
+            rm.codegen.generate(p, tmp_path / "f", precision="float", prefix="vf_", soften=False)]
+    objs = []
+    for g in gens:
+        assert g.daqp_sources and not g.osqp_library_sources
+        o = compile_objects(g, tmp_path / f"b_{g.prefix}", jobs=2)
+        for obj in o:
+            defined = [ln.split()[-1] for ln in run(["nm", "-g", "--defined-only", obj]).splitlines()
+                       if ln.strip()]
+            assert all(d.startswith(g.prefix) for d in defined), (obj.name, defined)
+            if "daqp_src" in obj.name:
+                assert all(d.startswith(g.prefix + "daqp__") for d in defined), obj.name
+            und = set(run(["nm", "-u", obj]).split())
+            assert not (und & ALLOCATORS), f"{obj.name} references {und & ALLOCATORS}"
+            assert not any("daqp" in u and not u.startswith(g.prefix) for u in und), obj.name
+        objs += o
+    main = tmp_path / "main.c"
+    main.write_text("""#include <stdio.h>
+#include "vd_controller.h"
+#include "vf_controller.h"
+int main(void) {
+    double yd[1], ud[1];
+    float yf[1], uf[1];
+    vd_init(0, 0); vf_init(0, 0);
+    for (int k = 0; k < 30; ++k) {
+        yd[0] = 1.5 - 0.05 * k; yf[0] = (float)yd[0];
+        if (vd_step(yd, ud) != VD_OK || vf_step(yf, uf) != VF_OK) return 1;
+        printf("%.17g %.9g\\n", ud[0], (double)uf[0]);
+    }
+    return 0;
+}
+""")
+    exe = tmp_path / "two"
+    run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", *[f"-I{g.out_dir}" for g in gens],
+         main, *objs, "-lm", "-o", exe])
+    out = np.array([[float(v) for v in ln.split()] for ln in
+                    subprocess.run([str(exe)], capture_output=True, text=True,
+                                   check=True).stdout.splitlines()])
+    for j, g in enumerate(gens):
+        c = g.build(build_dir=tmp_path / f"alone_{g.prefix}")
+        c.reset(np.zeros(2), np.zeros(1))
+        u = [c.step([np.float32(1.5 - 0.05 * k) if j else 1.5 - 0.05 * k])[0] for k in range(30)]
+        assert np.array_equal(out[:, j], np.asarray(u, float)) if j == 0 else \
+            np.allclose(out[:, j], u, rtol=0, atol=1e-6)
+    assert np.max(np.abs(out[:, 0] - out[:, 1])) < 2e-3
+
+
+@pytest.fixture(scope="module", params=["daqp", "osqp"])
+def m4_vdp_float(tmp_path_factory, request):
     if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
         pytest.fail("arm-none-eabi-gcc and qemu-system-arm are required for the Cortex-M4 "
                     "tests (apt: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
-    d = tmp_path_factory.mktemp("m4")
+    d = tmp_path_factory.mktemp(f"m4_{request.param}")
     p = rm.examples.van_der_pol_problem(Ne=10, Nc=10)
-    g = rm.codegen.generate(p, d / "gen", precision="float", prefix="vdp_", target="cortex-m4")
+    g = rm.codegen.generate(p, d / "gen", precision="float", prefix="vdp_", target="cortex-m4",
+                            qp_solver=request.param)
     assert not g.soften                  # SOFTEN_DEFAULT: the second workspace does not fit
-    cl = ct.record_closed_loop(p, [1.5, -1.0], [0.0, 0.0], 120,
-                               solver_options=rm.codegen.codegen_defaults("double"))
+    cl = ct.record_closed_loop(p, [1.5, -1.0], [0.0, 0.0], 120, solver_options=g.solver_options,
+                               solver=g.qp_solver)
     res = ct.build_cortex_m4(g, d / "m4", cl.y)
     ct.run_cortex_m4(res, 1, "float")
     return g, cl, res
@@ -213,10 +293,12 @@ def m4_vdp_float(tmp_path_factory):
 
 def test_m4_float_fits_budget(m4_vdp_float):
     g, cl, res = m4_vdp_float
-    # stated budget 128 KiB flash / 96 KiB RAM; with the dense reduced-KKT solver (no QDLDL
-    # data) measured 58 364 B / 48 280 B, so 72 KiB / 64 KiB is asserted (QDLDL: 85 048 / 75 096)
-    assert res.flash_bytes <= 72 * 1024, res.sections
-    assert res.ram_bytes <= 64 * 1024, (res.data_bytes, res.bss_bytes, res.stack_bytes)
+    # stated budget 128 KiB flash / 96 KiB RAM. DAQP (issue 11): measured 47 508 B / 39 592 B
+    # (arm-none-eabi-gcc 12.2, -O2), 48 KiB / 40 KiB asserted. OSQP with the dense reduced-KKT
+    # solver: 58 364 B / 48 280 B, 72 KiB / 64 KiB asserted (QDLDL: 85 048 / 75 096)
+    flash, ram = (48, 40) if g.qp_solver == "daqp" else (72, 64)
+    assert res.flash_bytes <= flash * 1024, res.sections
+    assert res.ram_bytes <= ram * 1024, (res.data_bytes, res.bss_bytes, res.stack_bytes)
     assert 0 < res.stack_bytes < 8192
     # the size estimate printed before compiling, against arm-none-eabi-size of this firmware
     # (measured -0.7 % flash, +0.1 % RAM; docs/codegen.md)
@@ -233,10 +315,37 @@ def test_m4_runs_under_qemu_and_matches_python(m4_vdp_float):
     g, cl, res = m4_vdp_float
     rep = res.report(cl.u)
     assert rep["steps"] >= 100
-    assert rep["max_abs_u_diff"] <= 5e-2, rep
+    assert rep["max_abs_u_diff"] <= (2e-3 if g.qp_solver == "daqp" else 5e-2), rep
     assert rep["fallback_steps"] == 0
+    if g.qp_solver == "daqp":   # bounded worst step (OSQP: 13.9 M at its cap); measured 0.41 M
+        assert rep["instructions_per_step_max"] <= 1_500_000, rep
     assert rep["instructions_per_step_max"] > rep["instructions_per_step_median"] > 0
     # deterministic: a second run gives the same bits and instruction counts
     u1, i1 = res.u.copy(), res.instructions.copy()
     ct.run_cortex_m4(res, 1, "float")
     assert np.array_equal(u1, res.u) and np.array_equal(i1, res.instructions)
+
+
+def test_m4_float_cart_pole_daqp(tmp_path):
+    """The 4-state cart-pole (Ne 10, Nc 15, bounds on every state, |u|, |du|), float on the
+    Cortex-M4F with DAQP: no fallback, worst step <= 5 M instructions, flash <= 128 KiB. RAM is
+    over the 96 KiB of the target budget (measured 140 612 B: the dense condensed data, A_gen and
+    DAQP's M = A R^-1 are 115 x 59 each); asserted at the measured figure."""
+    if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
+        pytest.fail("arm-none-eabi-gcc and qemu-system-arm are required for the Cortex-M4 "
+                    "tests (apt: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
+    p, x0, xp = rm.examples.cart_pole_case()
+    g = rm.codegen.generate(p, tmp_path / "gen", precision="float", prefix="cp_", x_prior=xp,
+                            target="cortex-m4")
+    assert g.qp_solver == "daqp" and not g.soften
+    cl = ct.record_closed_loop(p, x0, xp, 80, solver_options=g.solver_options, solver="daqp",
+                               noise=(None, rm.sim.uniform_noise(-0.005, 0.005)))
+    res = ct.build_cortex_m4(g, tmp_path / "m4", cl.y, xp)
+    ct.run_cortex_m4(res, 1, "float")
+    rep = res.report(cl.u)
+    assert rep["steps"] == 80 and rep["fallback_steps"] == 0, rep
+    assert rep["instructions_per_step_max"] <= 5_000_000, rep
+    assert res.flash_bytes <= 128 * 1024, res.sections
+    assert res.ram_bytes <= 144 * 1024, (res.data_bytes, res.bss_bytes, res.stack_bytes)
+    # float against the double Python path on a plant with cond(H) ~1e9 unscaled: measured 1.4e-2
+    assert rep["max_abs_u_diff"] <= 5e-2, rep

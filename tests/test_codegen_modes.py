@@ -17,6 +17,7 @@ import pytest
 import rtmhempc as rm
 from rtmhempc import codegen_target as ct
 from rtmhempc.codegen_binding import run
+from rtmhempc.codegen_modes import has_w_box
 from rtmhempc.worstcase import concavity
 
 from test_codegen import ALLOCATORS, TIGHT, three_state_problem
@@ -30,10 +31,10 @@ ARRIVAL = {"vdp": dict(P0=1e-2), "tri": dict(P0=1e-2)}
 
 
 def _generate(p, out, **kw):
-    """``generate`` with its default QP solver; tight settings when that solver is OSQP."""
-    daqp = "qp_solver" in inspect.signature(rm.codegen.generate).parameters \
-        and inspect.signature(rm.codegen.generate).parameters["qp_solver"].default == "daqp"
-    if not daqp and kw.get("precision", "double") == "double":
+    """``generate`` with the given or the default QP solver (DAQP; OSQP for the worst case
+    with a W box); tight settings when that solver is OSQP (double)."""
+    solver = kw.get("qp_solver") or ("osqp" if has_w_box(p) else "daqp")
+    if solver == "osqp" and kw.get("precision", "double") == "double":
         kw["solver_options"] = TIGHT
     return rm.codegen.generate(p, out, **kw)
 
@@ -85,12 +86,14 @@ def _modes(name, mode):
     return dict(arrival=mode, **ARRIVAL[name])
 
 
+@pytest.mark.parametrize("qp_solver", ["daqp", "osqp"])
 @pytest.mark.parametrize("name", sorted(CASES))
 @pytest.mark.parametrize("mode", ["ekf", "adaptive", "worst_case"])
-def test_double_matches_python_1e6(tmp_path, name, mode):
+def test_double_matches_python_1e6(tmp_path, name, mode, qp_solver):
     make, x0, noise = CASES[name]
     p = make(**_modes(name, mode))
-    g = _generate(p, tmp_path / "gen", precision="double", prefix=f"{name}_")
+    g = _generate(p, tmp_path / "gen", precision="double", prefix=f"{name}_", qp_solver=qp_solver)
+    assert g.qp_solver == qp_solver
     d, infos, lam, wmax, _ = _pair(p, g.build(), x0, 200, noise)
     assert d["u"] <= 1e-6 and d["x_hat"] <= 1e-6, d
     assert d["P_inv"] <= 1e-6 and d["w"] <= 1e-6 and d["cost"] <= 1e-6, d

@@ -15,6 +15,10 @@ import rtmhempc as rm
 
 TIGHT = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=4000)
 TOL_HARD, TOL_SOFT = 1e-6, 1e-5
+# C's softened QP is OSQP's (eps 1e-5), Python's is DAQP's: the L1 slack QP is degenerate and
+# the two pick inputs up to 2.3e-2 apart on softened steps (measured); the hard steps after them
+# agree to 1e-9 again
+TOL_DAQP_SOFT = 5e-2
 
 
 def vdp(**kw):
@@ -26,7 +30,7 @@ def vbox(tmp_path_factory):
     """vdp with a V box (outliers are softened)."""
     p = vdp(v_bounds=(-0.5, 0.5))
     g = rm.codegen.generate(p, tmp_path_factory.mktemp("fc_v") / "gen", prefix="fcv_",
-                            solver_options=TIGHT)
+                            solver_options=TIGHT, qp_solver="osqp")
     return p, g.build()
 
 
@@ -35,7 +39,7 @@ def xbox(tmp_path_factory):
     """vdp with a tight X box and a V box (a true state outside X is softened)."""
     p = vdp(v_bounds=(-0.5, 0.5), x_bounds=(-1.0, 1.0))
     g = rm.codegen.generate(p, tmp_path_factory.mktemp("fc_x") / "gen", prefix="fcx_",
-                            solver_options=TIGHT)
+                            solver_options=TIGHT, qp_solver="osqp")
     assert g.soften and g.dims["ns"] > 0
     return p, g.build()
 
@@ -46,9 +50,9 @@ def in_bounds(problem, u, u_prev, tol=1e-9):
                 and np.all(u - u_prev >= db.lower - tol) and np.all(u - u_prev <= db.upper + tol))
 
 
-def pair(problem, c, x0, steps, y_fault=None, u_plant=None, plant=None):
+def pair(problem, c, x0, steps, y_fault=None, u_plant=None, plant=None, solver="osqp", opts=TIGHT):
     """Python and C on the Python loop; u_applied passed to both when u_plant is given."""
-    py = rm.SimultaneousController(problem, [0.0, 0.0], solver="osqp", solver_options=TIGHT)
+    py = rm.SimultaneousController(problem, [0.0, 0.0], solver=solver, solver_options=opts)
     c.reset([0.0, 0.0], [0.0])
     plant = plant or problem.model
     x = np.asarray(x0, float)
@@ -165,7 +169,7 @@ def test_c_model_mismatch(vbox, factor):
 def test_c_soften_off_falls_back(tmp_path):
     """soften=False (the Cortex-M4 default): the same infeasible steps fall back, in bounds."""
     p = vdp(v_bounds=(-0.5, 0.5), x_bounds=(-1.0, 1.0))
-    g = rm.codegen.generate(p, tmp_path / "gen", prefix="fco_", solver_options=TIGHT, soften=False)
+    g = rm.codegen.generate(p, tmp_path / "gen", prefix="fco_", solver_options=TIGHT, soften=False, qp_solver="osqp")
     assert not (g.out_dir / "osqp" / "fco_sqp_workspace.c").exists()
     c = g.build()
     c.reset([0.0, 0.0], [0.0])
@@ -189,7 +193,7 @@ def test_c_float_softened_bounded(tmp_path):
     and softened inputs differ from double Python by up to ~0.8 (measured).
     """
     p = vdp(v_bounds=(-0.5, 0.5), x_bounds=(-1.0, 1.0))
-    g = rm.codegen.generate(p, tmp_path / "gen", precision="float", prefix="fcf_")
+    g = rm.codegen.generate(p, tmp_path / "gen", precision="float", prefix="fcf_", qp_solver="osqp")
     c = g.build()
     c.reset([0.0, 0.0], [0.0])
     x, u_prev, st = np.array([1.8, 1.8]), np.zeros(1), []
@@ -201,3 +205,23 @@ def test_c_float_softened_bounded(tmp_path):
         x = np.asarray(p.model.F(x, u)).reshape(-1)
     assert "softened" in st and set(st) <= {"ok", "softened", "fallback"}
     assert np.max(np.abs(x)) < 0.1
+
+
+def test_c_daqp_proven_infeasible_goes_to_the_softened_qp(tmp_path):
+    """qp_solver='daqp' (the default): a hard QP that DAQP proves infeasible (true state outside
+    X) is followed in the same step by the softened QP, as Python's solver='daqp'. The generated
+    softened QP is OSQP's (Python solves it with DAQP), so inputs agree to OSQP's tolerance."""
+    p = vdp(v_bounds=(-0.5, 0.5), x_bounds=(-1.0, 1.0))
+    g = rm.codegen.generate(p, tmp_path / "gen", prefix="fcd_")
+    assert g.qp_solver == "daqp" and g.soften
+    X, infos, d = pair(p, g.build(), [1.8, 1.8], 40, solver="daqp", opts=g.solver_options)
+    soft = [k for k, (a, b) in enumerate(infos) if b.status == "softened"]
+    assert soft and soft[0] == 0
+    for k in soft:
+        a, b = infos[k]
+        assert a.status == "softened" and b.faults == ("qp_infeasible", "softened"), (a, b)
+        assert b.qp_status in ("solved", "solved_inaccurate") and b.violation > 0
+    assert [a.status for a, _ in infos] == [b.status for _, b in infos]
+    assert np.max(d) <= TOL_DAQP_SOFT, np.max(d)
+    assert np.max(d[-10:]) <= TOL_HARD, d[-10:]
+    assert np.max(np.abs(X[-10:])) < 0.1

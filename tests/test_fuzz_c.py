@@ -51,7 +51,7 @@ def generated(tmp_path_factory):
     # exercises the fallback
     gen = rm.codegen.generate(p, out / "gen", precision="double", prefix="fz_",
                               solver_options=dict(max_iter=FUZZ_MAX_ITER),
-                              soft_solver_options=dict(max_iter=FUZZ_MAX_ITER))
+                              soft_solver_options=dict(max_iter=FUZZ_MAX_ITER), qp_solver="osqp")
     assert gen.soften
     return p, gen, out
 

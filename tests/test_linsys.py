@@ -44,7 +44,7 @@ def builds(vdp, tmp_path_factory):
     out = {}
     for linsys in ("dense", "qdldl"):
         g = rm.codegen.generate(vdp, d / linsys, precision="double", prefix=f"{linsys}_",
-                                solver_options=EVERY, linsys=linsys)
+                                solver_options=EVERY, linsys=linsys, qp_solver="osqp")
         out[linsys] = (g, g.build())
     return out
 
@@ -70,7 +70,7 @@ def test_dense_workspace_drops_qdldl_data(builds):
 
 def test_c_shortcut_steps_are_pythons(vdp, tmp_path):
     g = rm.codegen.generate(vdp, tmp_path / "g", precision="double", prefix="sc_",
-                            solver_options=TIGHT)
+                            solver_options=TIGHT, qp_solver="osqp")
     assert g.solver_options["unconstrained_first"] is True
     U_py, U_c, it_py, it_c = _pair(vdp, g.build(), 100, TIGHT)
     assert np.max(np.abs(U_py - U_c)) <= 1e-6

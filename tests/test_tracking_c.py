@@ -14,7 +14,7 @@ TIGHT = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=4000)
 def vdp_c(tmp_path_factory):
     d = tmp_path_factory.mktemp("vdp_track")
     p = rm.examples.van_der_pol_problem(eps=1.0, Ne=10, Nc=10)
-    g = rm.codegen.generate(p, d / "gen", precision="double", prefix="vdpt_", solver_options=TIGHT)
+    g = rm.codegen.generate(p, d / "gen", precision="double", prefix="vdpt_", solver_options=TIGHT, qp_solver="osqp")
     return p, g, g.build()
 
 
@@ -102,7 +102,7 @@ def test_c_unweighted_state_equals_python(tmp_path):
     p = rm.examples.van_der_pol_problem(eps=1.0, Ne=4, Nc=6, x_ref=[np.nan, 0.0],
                                         x_bounds=([-1.0, -5.0], [1.0, 5.0]))
     g = rm.codegen.generate(p, tmp_path / "gen", precision="double", prefix="vdpn_",
-                            solver_options=TIGHT)
+                            solver_options=TIGHT, qp_solver="osqp")
     c = g.build()
     py = rm.SimultaneousController(p, [0.2, 0.1], solver="osqp", solver_options=TIGHT)
     c.reset([0.2, 0.1], [0.0])

@@ -90,8 +90,8 @@ static void add_rate(real *H, real *g, const real *u_prev, real wt)
 
 static real clampinf(real v)
 {
-    if (v > (real)OSQP_INFTY) return (real)OSQP_INFTY;
-    if (v < -(real)OSQP_INFTY) return -(real)OSQP_INFTY;
+    if (v > (real)RTM_INF) return (real)RTM_INF;
+    if (v < -(real)RTM_INF) return -(real)RTM_INF;
     return v;
 }
 
@@ -231,8 +231,10 @@ static void cost(RTM(qp_t) *qp, int ne, const real *prior)
     }
     for (int j = ne; j < NE; ++j)          /* padded w: decoupled, at zero */
         for (int i = 0; i < NX; ++i) H[(IW0 + j * NX + i) * (NZ + 1)] += 1;
-    for (int c = 0, p = 0; c < NZ; ++c)    /* triu(H) in CSC order */
+#if RTM_USES_OSQP
+    for (int c = 0, p = 0; c < NZ; ++c)    /* triu(H) in CSC order, for OSQP */
         for (int a = 0; a <= c; ++a) qp->Px[p++] = H[a * NZ + c];
+#endif
 }
 
 static void constraints(RTM(qp_t) *qp, int ne, const real *u_prev)

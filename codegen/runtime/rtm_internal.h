@@ -13,7 +13,9 @@
 #include <math.h>
 #include <stdint.h>
 #include "rtm_config.h"
+#if RTM_USES_OSQP
 #include "osqp.h"
+#endif
 
 #define RTM_CAT_(a, b) a##b
 #define RTM_CAT(a, b) RTM_CAT_(a, b)
@@ -110,12 +112,13 @@ extern const real RTM(d_du_lo)[RTM_NU], RTM(d_du_up)[RTM_NU];
 extern const real RTM(d_row_lo)[RTM_MBUF], RTM(d_row_up)[RTM_MBUF];
 extern const int32_t RTM(d_row_kind)[RTM_MBUF], RTM(d_row_node)[RTM_MBUF];
 extern const int32_t RTM(d_row_comp)[RTM_MBUF], RTM(d_row_col)[RTM_MBUF];
-extern const int32_t RTM(d_A_p)[RTM_NZ + 1], RTM(d_A_i)[RTM_NNZA_BUF];
+extern const int32_t RTM(d_A_p)[RTM_NZ + 1];
+extern const rtm_idx RTM(d_A_i)[RTM_NNZA_BUF];
 /* A by rows, each row a contiguous column range [A_c0, A_c1) stored at A_off; A_pos[p] = where
  * CSC entry p goes (rtm_linsys.c) */
 extern const int32_t RTM(d_A_c0)[RTM_MBUF], RTM(d_A_c1)[RTM_MBUF], RTM(d_A_off)[RTM_MBUF];
 extern const int32_t RTM(d_A_pos)[RTM_NNZA_BUF];
-extern const int32_t RTM(d_dual_map)[(RTM_NE + 1) * RTM_MBUF];
+extern const rtm_idx RTM(d_dual_map)[(RTM_NE + 1) * RTM_MBUF];
 
 /* ---- arrival cost (rtm_arrival.c): the weight P^-1 = LP' LP read by the condensing ---- */
 #if RTM_ARRIVAL
@@ -132,8 +135,19 @@ int RTM(arrival_update)(const real *x_first, const real *u_first, const real *pr
 #endif
 void RTM(arrival_init)(void);
 
+#if RTM_QP_DAQP
+/* ---- DAQP layout (rtm_daqp.c): DAQP constraint i < NZ is the bound of z_i, from condenser row
+ * daqp_brow[i] (-1: none); general row j is condenser row daqp_grow[j], and condenser row r is general row
+ * daqp_gidx[r] (-1: a bound row); daqp_status[ef - RTM_DAQP_EF_MIN] =
+ * the RTM_QP_* status of DAQP exit flag ef (qp._DAQP_STATUS) ---- */
+extern const rtm_idx RTM(d_daqp_brow)[RTM_NZ], RTM(d_daqp_grow)[RTM_DAQP_MGBUF];
+extern const rtm_idx RTM(d_daqp_gidx)[RTM_MBUF];
+extern const int32_t RTM(d_daqp_bpos)[RTM_NZ];   /* CSC entry of z_i's bound row (-1: none) */
+extern const int32_t RTM(d_daqp_status)[RTM_DAQP_EF_MAX - RTM_DAQP_EF_MIN + 1];
+#else
 /* ---- OSQP workspace (osqp/<prefix>qp_workspace.c) ---- */
 extern OSQPSolver RTM(qp_solver);
+#endif
 
 #if RTM_SOFTEN
 /* ---- softened QP (rtmhempc/soft.py): z_soft = [z; s+; s-], slack pair k on row k < RTM_NS ---- */
@@ -165,7 +179,8 @@ typedef struct {
     real zbar[RTM_NZ];
     real H[RTM_NZ * RTM_NZ];                 /* upper triangle used */
     real g[RTM_NZ];
-    real Px[RTM_NZ * (RTM_NZ + 1) / 2];       /* triu(H), CSC: the pattern is its prefix */
+    real Px[RTM_NNZP_BUF];                   /* triu(H), CSC (the pattern is its prefix; OSQP
+                                                only, else 1) */
     real Ax[RTM_NNZA_BUF];
     real l[RTM_MBUF], u[RTM_MBUF];
 #if RTM_WORST_CASE
@@ -195,6 +210,16 @@ int RTM(worst_case_build)(RTM(qp_t) *qp);
 /* After the solve: w*(z) when solved, Psi_C += its terms; the accessor reports w if report. */
 void RTM(worst_case_finish)(const RTM(qp_t) *qp, const real *z, const real *X, int solved,
                             int report, real *psi);
+#endif
+
+#if RTM_QP_DAQP
+/* Back to the initial (empty) DAQP workspace. */
+void RTM(daqp_reset)(void);
+/* Solve qp with DAQP given H's upper Cholesky factor U in qp->H (rows of NZ, as factor_H
+ * leaves it; qp->H is scratch afterwards) and diag(H); y0 (m) = the shifted duals (zeros: cold). Writes z (nz), y (m, the condenser's
+ * rows, OSQP's sign convention) and the iterations; returns an RTM_QP_* status. */
+int RTM(daqp_solve)(RTM(qp_t) *qp, const real *hdiag, const real *y0, real *z, real *y,
+                    int *iterations);
 #endif
 
 #endif

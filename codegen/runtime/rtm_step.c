@@ -2,7 +2,8 @@
  * rtm_step.c -- the whole simultaneous MHE-MPC step (SimultaneousController.step
  * with sqp_iterations=1, disturbance="none", arrival="fixed"):
  * push y_k, shift the windows, condense around the shifted previous solution,
- * update + warm-start + solve the OSQP workspace, extract u_k and x_{k|k},
+ * solve the QP (the unconstrained shortcut first; then DAQP, rtm_daqp.c, or the
+ * warm-started OSQP workspace), extract u_k and x_{k|k},
  * shift the solution into the next nominal, update the prior.
  * Faults as in Python: non-finite QP data is never handed to OSQP (fallback,
  * "qp_nonfinite"); an infeasible or failed hard QP is followed by the softened
@@ -18,8 +19,10 @@
 #include <limits.h>
 #include <math.h>
 #include "rtm_internal.h"
+#if RTM_USES_OSQP
 #include "types.h"
 #include "algebra_impl.h"
+#endif
 
 static struct {
     int initialised;
@@ -42,6 +45,7 @@ static struct {
     real plan[NC * NU];
     real costs[2];
     real violation;
+    real hdiag[NZ];                        /* diag(H) before factor_H */
     int iterations;
     int status;
     int qp_status;
@@ -109,6 +113,7 @@ static int all_finite(const real *v, int n)
     return 1;
 }
 
+#if RTM_USES_OSQP
 /* OSQP rescales its stored data with the previous step's scaling before it computes the new
  * one (osqp_update_data_mat: unscale, update, scale; update_data_vec scales with the old
  * factors), so the rounding of every step depended on all the steps before it and a run
@@ -123,6 +128,7 @@ static void restart_scaling(OSQPSolver *sv)
     for (OSQPInt i = 0; i < sc->D->length; ++i) sc->D->values[i] = sc->Dinv->values[i] = 1;
     for (OSQPInt i = 0; i < sc->E->length; ++i) sc->E->values[i] = sc->Einv->values[i] = 1;
 }
+#endif
 
 RTM(status) RTM(init)(const real *x_prior, const real *u_prev)
 {
@@ -153,8 +159,12 @@ RTM(status) RTM(init)(const real *x_prior, const real *u_prev)
     S.initialised = 1;
     RTM(arrival_init)();                   /* P = P0 (rtm_arrival.c) */
     RTM(worst_case_init)();
-    /* back to the initial step size so that a restarted run repeats the first one */
+    /* back to the initial solver state so that a restarted run repeats the first one */
+#if RTM_QP_DAQP
+    RTM(daqp_reset)();
+#else
     (void)osqp_update_rho(&RTM(qp_solver), (OSQPFloat)RTM_RHO0);
+#endif
 #if RTM_SOFTEN
     (void)osqp_update_rho(&RTM(sqp_solver), (OSQPFloat)RTM_RHO0);
 #endif
@@ -188,6 +198,7 @@ static void push(const real *y, const real *u_applied)
     ++S.nY;
 }
 
+#if RTM_USES_OSQP
 static int map_qp_status(OSQPInt flag, OSQPInt val)
 {
     if (flag) return RTM_QP_FAILED;
@@ -203,15 +214,23 @@ static int map_qp_status(OSQPInt flag, OSQPInt val)
     default: return RTM_QP_FAILED;
     }
 }
+#endif
 
 static int finite_qp(void)
 {   /* _finite_qp: H, g, A finite, bounds not NaN, l <= u (already clipped to +-INF) */
-    for (int i = 0; i < RTM_NNZP; ++i) if (!isfinite(QP.Px[i])) return 0;
+    for (int i = 0; i < NZ; ++i)
+        for (int j = i; j < NZ; ++j) if (!isfinite(QP.H[i * NZ + j])) return 0;
     for (int i = 0; i < RTM_NNZA; ++i) if (!isfinite(QP.Ax[i])) return 0;
     for (int i = 0; i < NZ; ++i) if (!isfinite(QP.g[i])) return 0;
     for (int r = 0; r < RTM_M; ++r)
         if (isnan(QP.l[r]) || isnan(QP.u[r]) || QP.l[r] > QP.u[r]) return 0;
     return 1;
+}
+
+/* controllers.INACCURATE: the solver stopped at its cap or short of its tolerance */
+static int inaccurate(int qp_status)
+{
+    return qp_status == RTM_QP_SOLVED_INACCURATE || qp_status == RTM_QP_MAX_ITER;
 }
 
 static int qp_fault(int qp_status)
@@ -311,6 +330,7 @@ static int solve_soft(int ne)
     if (!flag) flag = osqp_solve(sv);
     st = map_qp_status(flag, sv->info->status_val);
     if (st != RTM_QP_SOLVED && st != RTM_QP_SOLVED_INACCURATE) return 0;
+    if (inaccurate(st)) S.faults |= RTM_FAULT_QP_INACCURATE;
     for (int i = 0; i < NSOFT; ++i)
         if (!isfinite(sv->solution->x[i])) return 0;
     S.violation = 0;
@@ -324,15 +344,22 @@ static int solve_soft(int ne)
 #endif
 
 #if RTM_UNCONSTRAINED_FIRST
-/* qp.unconstrained_minimiser: z = -H^-1 g with H = U'U (Cholesky in place of QP.H's upper
- * triangle: nothing reads QP.H after this, OSQP gets QP.Px); 1 when l <= A z <= u, i.e. z
- * is the QP's solution with all multipliers zero. */
-static int unconstrained(real *z)
+static int has_equality_row(void)
+{
+    for (int r = 0; r < RTM_M; ++r)
+        if (QP.l[r] == QP.u[r]) return 1;
+    return 0;
+}
+#endif
+
+#if RTM_UNCONSTRAINED_FIRST || RTM_QP_DAQP
+/* H = U'U: the upper Cholesky factor in place of QP.H's upper triangle (nothing reads H after
+ * this: OSQP gets QP.Px, DAQP the factor); 0 when H is not positive definite. diag(H) is kept
+ * in S.hdiag (DAQP's scaling). */
+static int factor_H(void)
 {
     real *H = QP.H;
-    real az[RTM_MBUF];
-    for (int r = 0; r < RTM_M; ++r)
-        if (QP.l[r] == QP.u[r]) return 0;  /* an equality row: OSQP's job (as Python) */
+    for (int k = 0; k < NZ; ++k) S.hdiag[k] = H[k * NZ + k];
     for (int k = 0; k < NZ; ++k) {         /* right-looking, rows contiguous */
         real *Hk = H + k * NZ;
         real d = Hk[k];
@@ -342,6 +369,17 @@ static int unconstrained(real *z)
         for (int j = k + 1; j < NZ; ++j) Hk[j] /= d;
         for (int i = k + 1; i < NZ; ++i) rtm_axpy(H + i * NZ + i, Hk + i, -Hk[i], NZ - i);
     }
+    return 1;
+}
+#endif
+
+#if RTM_UNCONSTRAINED_FIRST
+/* qp.unconstrained_minimiser, given the factor U of H: z = -H^-1 g; 1 when l <= A z <= u,
+ * i.e. z is the QP's solution with all multipliers zero. */
+static int unconstrained(real *z)
+{
+    const real *H = QP.H;
+    real az[RTM_MBUF];
     for (int i = 0; i < NZ; ++i) z[i] = -QP.g[i];
     for (int k = 0; k < NZ; ++k) {         /* U' y = -g */
         const real *Hk = H + k * NZ;
@@ -394,9 +432,7 @@ RTM(status) RTM(step)(const real *y, real *u)
 
 RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
 {
-    OSQPSolver *solver = &RTM(qp_solver);
     int ok, softened = 0, ne, ne_next, shift;
-    OSQPInt flag;
 
     if (!y || !u) return RTM_BAD_ARGUMENT;
     if (u_applied && !all_finite(u_applied, NU)) return RTM_BAD_ARGUMENT;
@@ -410,7 +446,7 @@ RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
     /* warm start of the dual: rows follow their (kind, time, component) key */
     if (S.have_dual) {
         const int t = S.ne_prev < ne ? S.ne_prev : NE;
-        const int32_t *map = &RTM(d_dual_map)[t * RTM_MBUF];
+        const rtm_idx *map = &RTM(d_dual_map)[t * RTM_MBUF];
         for (int r = 0; r < RTM_M; ++r) S.y0[r] = map[r] >= 0 ? S.y_prev[map[r]] : 0;
     } else {
         for (int r = 0; r < RTM_M; ++r) S.y0[r] = 0;
@@ -421,32 +457,51 @@ RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
     S.faults |= RTM(worst_case_build)(&QP);
 #endif
     S.iterations = 0;
-    if (!finite_qp()) {                    /* overflowed linearisation: never hand it to OSQP */
+    ok = 0;
+    if (!finite_qp()) {                    /* overflowed linearisation: never hand it to a solver */
         S.qp_status = RTM_QP_NONFINITE;
-        ok = 0;
-#if RTM_UNCONSTRAINED_FIRST
-    } else if (unconstrained(S.z)) {       /* no bound active: the QP's solution without OSQP */
-        S.qp_status = RTM_QP_SOLVED;
-        ok = 1;
-        for (int r = 0; r < RTM_M; ++r) S.y_prev[r] = 0;
-#endif
     } else {
-        restart_scaling(solver);
-        flag = osqp_update_data_vec(solver, QP.g, QP.l, QP.u);
-        if (!flag) flag = osqp_update_data_mat(solver, QP.Px, OSQP_NULL, RTM_NNZP,
-                                               QP.Ax, OSQP_NULL, RTM_NNZA);
-        if (!flag) flag = osqp_warm_start(solver, QP.zbar, S.y0);
-        if (!flag) flag = osqp_solve(solver);
-        S.qp_status = map_qp_status(flag, solver->info->status_val);
-        S.iterations = (int)solver->info->iter;
-        ok = S.qp_status == RTM_QP_SOLVED || S.qp_status == RTM_QP_SOLVED_INACCURATE;
-        if (ok)
-            for (int i = 0; i < NZ; ++i)
-                if (!isfinite(solver->solution->x[i])) { ok = 0; S.qp_status = RTM_QP_FAILED; }
-        if (ok) {
-            for (int i = 0; i < NZ; ++i) S.z[i] = solver->solution->x[i];
-            for (int r = 0; r < RTM_M; ++r) S.y_prev[r] = solver->solution->y[r];
+        int factored = -1;                 /* -1 not tried, 0 H not positive definite, 1 U in QP.H */
+#if RTM_UNCONSTRAINED_FIRST
+        if (!has_equality_row()) {         /* an equality row: the solver's job (as Python) */
+            factored = factor_H();
+            if (factored && unconstrained(S.z)) {   /* no bound active: the QP's solution */
+                S.qp_status = RTM_QP_SOLVED;
+                ok = 1;
+                for (int r = 0; r < RTM_M; ++r) S.y_prev[r] = 0;
+            }
         }
+#endif
+        if (!ok) {
+#if RTM_QP_DAQP
+            if (factored < 0) factored = factor_H();
+            S.qp_status = factored ? RTM(daqp_solve)(&QP, S.hdiag, S.y0, S.z, S.y_prev,
+                                                     &S.iterations)
+                                   : RTM_QP_FAILED;
+            ok = S.qp_status == RTM_QP_SOLVED || S.qp_status == RTM_QP_SOLVED_INACCURATE;
+#else
+            OSQPSolver *solver = &RTM(qp_solver);
+            OSQPInt flag;
+            (void)factored;
+            restart_scaling(solver);
+            flag = osqp_update_data_vec(solver, QP.g, QP.l, QP.u);
+            if (!flag) flag = osqp_update_data_mat(solver, QP.Px, OSQP_NULL, RTM_NNZP,
+                                                   QP.Ax, OSQP_NULL, RTM_NNZA);
+            if (!flag) flag = osqp_warm_start(solver, QP.zbar, S.y0);
+            if (!flag) flag = osqp_solve(solver);
+            S.qp_status = map_qp_status(flag, solver->info->status_val);
+            S.iterations = (int)solver->info->iter;
+            ok = S.qp_status == RTM_QP_SOLVED || S.qp_status == RTM_QP_SOLVED_INACCURATE;
+            if (ok)
+                for (int i = 0; i < NZ; ++i)
+                    if (!isfinite(solver->solution->x[i])) { ok = 0; S.qp_status = RTM_QP_FAILED; }
+            if (ok) {
+                for (int i = 0; i < NZ; ++i) S.z[i] = solver->solution->x[i];
+                for (int r = 0; r < RTM_M; ++r) S.y_prev[r] = solver->solution->y[r];
+            }
+#endif
+        }
+        if (inaccurate(S.qp_status)) S.faults |= RTM_FAULT_QP_INACCURATE;
 #if RTM_SOFTEN
         if (!ok && (S.qp_status == RTM_QP_INFEASIBLE || S.qp_status == RTM_QP_FAILED)) {
             const int hard = S.qp_status;

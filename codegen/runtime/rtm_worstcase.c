@@ -112,6 +112,7 @@ static void coupling(const RTM(qp_t) *qp)
     }
 }
 
+#if RTM_USES_OSQP                          /* (DAQP reads H itself) */
 /* triu(H) in CSC order over the pattern's columns (the dense block first: a prefix of the
  * full triangle) */
 static void refresh_Px(RTM(qp_t) *qp, int ncol)
@@ -119,6 +120,7 @@ static void refresh_Px(RTM(qp_t) *qp, int ncol)
     for (int col = 0, p = 0; col < ncol; ++col)
         for (int a = 0; a <= col; ++a) qp->Px[p++] = qp->H[a * NZ + col];
 }
+#endif
 
 #if RTM_WC_BOX
 /* WorstCaseCondenser.build with a W box: the dual QP in (z, w, lam+, lam-). With the
@@ -199,7 +201,9 @@ int RTM(worst_case_build)(RTM(qp_t) *qp)
             if (Fp[a] != 0)
                 for (int b = a; b < NZ; ++b) qp->H[a * NZ + b] += c2 * Fp[a] * Fp[b];
     }
+#if RTM_USES_OSQP
     refresh_Px(qp, NZ);
+#endif
     W.active = 1;
     return 0;
 }
