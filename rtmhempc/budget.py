@@ -470,6 +470,15 @@ def _m4_counts(gen, build, Y, x_prior):
     return counts, iters, status, " ".join(cmd), ldp
 
 
+def _solver_of(problem, qp_solver):
+    """The generated code's QP solver: ``qp_solver``, or generate's default for ``problem``."""
+    if qp_solver is not None:
+        return qp_solver
+    from .codegen_modes import has_w_box
+
+    return "osqp" if has_w_box(problem) else "daqp"
+
+
 def default_cap(qp_solver):
     """The iteration cap of the generated solver when none is given (its default setting)."""
     from . import codegen
@@ -515,6 +524,7 @@ def measure(problem, target="host", max_iter=None, steps=60, precision=None, bui
     if target not in CPI_MODELS:
         raise ValueError(f"target must be one of {sorted(CPI_MODELS)}, got {target!r}")
     precision = precision or CPI_MODELS[target]["precision"]
+    qp_solver = _solver_of(problem, qp_solver)
     max_iter = default_cap(qp_solver) if max_iter is None else max_iter
     opts = _generated_options(qp_solver, precision, solver_options, max_iter)
     build = Path(build_dir) if build_dir else Path(tempfile.mkdtemp(prefix="rtmhempc_budget_"))
@@ -563,6 +573,7 @@ def check(problem, target="host", clock=None, budget=0.01, max_iter=None, steps=
         raise ValueError(f"target must be one of {sorted(CPI_MODELS)}, got {target!r}")
     clock = m["clock"] if clock is None else clock
     cpi = m["cpi"] if cpi is None else cpi
+    qp_solver = _solver_of(problem, qp_solver)
     max_iter = default_cap(qp_solver) if max_iter is None else max_iter
     replay = _check_replay(problem, steps, x0, x_prior, seed, noise, solver_options, precision,
                            target, max_iter, measurements, qp_solver)

@@ -287,8 +287,9 @@ def _add_sim(sub):
 
 
 def _solver_variant_args(sp):
-    sp.add_argument("--qp-solver", choices=["daqp", "osqp"], default="daqp",
-                    help="QP solver of the generated C (default daqp: dense active set)")
+    sp.add_argument("--qp-solver", choices=["daqp", "osqp"], default=None,
+                    help="QP solver of the generated C (default daqp, the dense active set; "
+                         "osqp for the worst case with a W box)")
     sp.add_argument("--linsys", choices=["dense", "qdldl"], default="dense",
                     help="OSQP linear-system solver of the generated QP (default dense)")
     sp.add_argument("--osqp-every-step", action="store_true",
