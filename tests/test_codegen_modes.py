@@ -219,8 +219,9 @@ def test_masked_measurements_and_reference_change(tmp_path):
 #: W boxes that bind on the closed loops of CASES (the maximiser reaches them)
 W_BOX = {"vdp": (-0.004, 0.004), "tri": (-0.04, 0.04)}
 #: OSQP settings of the W-box tests: the dualised QP is badly scaled for OSQP at eps 1e-9
-#: (vdp: most solves at the cap), so vdp runs the generated defaults (eps 1e-6, cap 500)
-BOX_OPTS = {"vdp": None, "tri": TIGHT}
+#: (vdp: most solves at the cap), so vdp runs eps 1e-6 with a cap of 500 (the C's default before
+#: Python's 4000 became both's; at 4000 the maximiser stops 4e-7 inside the box)
+BOX_OPTS = {"vdp": dict(max_iter=500), "tri": TIGHT}
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
