@@ -53,8 +53,8 @@ def test_input_bounds_only_compiles_and_matches_python(tmp_path):
     gen = rm.codegen.generate(p, tmp_path / "gen", prefix="ib_")
     assert gen.soften and gen.dims["ns"] == 0
     c = gen.build()
-    py = rm.SimultaneousController(p, np.zeros(3), solver="osqp",
-                                   solver_options=dict(eps_abs=1e-9, eps_rel=1e-9))
+    py = rm.SimultaneousController(p, np.zeros(3), solver=gen.qp_solver,
+                                   solver_options=gen.solver_options)
     c.reset(np.zeros(3))
     x = np.array([0.5, -0.3, 0.2])
     for k in range(15):
@@ -143,7 +143,8 @@ def test_fault_names_match_python(vbox):
     bound above INF into an equality row at INF and handed it to OSQP)."""
     p, gen, lib, twin, out = vbox
     c = CController(gen, lib)
-    py = rm.SimultaneousController(p, [0.0, 0.0], solver="osqp")   # the C has OSQP
+    py = rm.SimultaneousController(p, [0.0, 0.0], solver=gen.qp_solver,
+                                   solver_options=gen.solver_options)   # the C's solver
     names = set()
     for k in range(10):
         y = [1e300] if k in (0, 3) else [0.1]

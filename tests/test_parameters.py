@@ -111,16 +111,18 @@ def test_validate_with_parameters():
     assert all(v["fallbacks"] == 0 for v in s["closed_loop"].values())
 
 
-def test_c_parameters_equal_python(tmp_path):
+@pytest.mark.parametrize("qp_solver", ["daqp", "osqp"])
+def test_c_parameters_equal_python(tmp_path, qp_solver):
     """Generated C with n_p = 2: set_parameter / set_parameter_preview through the binding's
-    step(y, p=, p_preview=) = Python to 1e-6 over a run with load steps."""
+    step(y, p=, p_preview=) = Python (same QP solver) to 1e-6 over a run with load steps."""
     from test_codegen import TIGHT
 
     p = loaded_vdp_problem(Ne=6, Nc=8)
     g = rm.codegen.generate(p, tmp_path / "gen", precision="double", prefix="vdpl_",
-                            solver_options=TIGHT)
+                            solver_options=TIGHT if qp_solver == "osqp" else None,
+                            qp_solver=qp_solver)
     c = g.build()
-    py = rm.SimultaneousController(p, [0.0, 0.0], solver="osqp", solver_options=TIGHT)
+    py = rm.SimultaneousController(p, [0.0, 0.0], solver=qp_solver, solver_options=g.solver_options)
     P = load_schedule(100)
     x = np.zeros(2)
     for k in range(100):
