@@ -508,7 +508,8 @@ def c_scaling(Ns, steps, osqp_arg=None):
 def main(argv=None):
     from rtmhempc import codegen
     py_default = default_solver(rm.SimultaneousController, "solver")
-    c_default = default_solver(codegen.generate, "qp_solver")
+    # None: generate() picks per problem, DAQP unless the problem is a W-box worst case
+    c_default = default_solver(codegen.generate, "qp_solver") or "daqp"
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer steps and horizons")
     ap.add_argument("--out", default=str(ROOT / "docs"))
