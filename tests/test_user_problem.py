@@ -183,8 +183,9 @@ def test_generate_warns_over_budget_before_compiling(plant, tmp_path, capsys, mo
         gen = rm.codegen.generate(plant.problem, "g", target="cortex-m4", precision="float",
                                   ram=1000)
     assert "nz=43, m=16" in capsys.readouterr().out
-    # the generated arrays are counted (the OSQP workspace alone holds > 10 kB of .data)
-    assert gen.sizes.sections[".data"] > 10_000 and gen.sizes.sections[".bss"] > 20_000
+    # the generated arrays are counted (DAQP's static workspace and the condensed data: .bss;
+    # with qp_solver="osqp" its workspace alone holds > 10 kB of .data)
+    assert gen.qp_solver == "daqp" and gen.sizes.sections[".bss"] > 20_000
     assert gen.sizes.over_budget(flash=10 ** 7) == []
     with warnings.catch_warnings():
         warnings.simplefilter("error")
