@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 import rtmhempc as rm
-from rtmhempc import codegen_target as ct
+from rtmhempc.codegen import target as ct
 from rtmhempc.worstcase import concavity
 
 

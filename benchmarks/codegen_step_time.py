@@ -9,7 +9,7 @@ import json
 import tempfile
 
 import rtmhempc as rm
-from rtmhempc.codegen_report import example_problem, timing
+from rtmhempc.codegen.report import example_problem, timing
 
 
 def main():

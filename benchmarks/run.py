@@ -446,7 +446,7 @@ def _have_valgrind():
 def _c_counts(p, steps, Y, xp, args):
     """Callgrind counts of the generated double step on a replay: per-step arrays, the fitted
     instructions per solver iteration (``budget.fit_counts``) and the build directory."""
-    from rtmhempc import budget
+    from rtmhempc.codegen import budget
     kw = supported_kwargs(budget.measure, qp_solver=args.get("qp_solver"),
                           solver_options=args.get("solver_options"), linsys=args.get("linsys"))
     r = budget.measure(p, "host", steps=steps, precision="double", Y=Y, x_prior=xp,
@@ -457,7 +457,7 @@ def _c_counts(p, steps, Y, xp, args):
 
 def c_instructions(p, steps, variants):
     """Deterministic per-step instruction counts (callgrind) of the C variants on one replay."""
-    from rtmhempc import budget
+    from rtmhempc.codegen import budget
     if not _have_valgrind():
         return {}
     rp = budget.replay_measurements(p, steps, x0=X0, x_prior=PRIOR, noise=NOISE)
@@ -485,7 +485,7 @@ def _static_bytes(build_dir):
 def c_scaling(Ns, steps, osqp_arg=None):
     """Generated C per-step instructions vs Ne + Nc, QDLDL vs the dense linsys (OSQP every step;
     ``osqp_arg`` is the ``qp_solver`` that selects OSQP, None when it is the default)."""
-    from rtmhempc import budget
+    from rtmhempc.codegen import budget
     if not _have_valgrind():
         return []
     rows = []

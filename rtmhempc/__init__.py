@@ -1,11 +1,11 @@
 """rtmhempc: real-time simultaneous moving-horizon estimation and MPC.
 
-One condensed LTV QP per step (OSQP), the independent MHE + MPC baseline, the
-full NLP reference (CasADi + IPOPT) and a generator of static C code.
+One condensed LTV QP per step (DAQP or OSQP), the independent MHE + MPC baseline,
+the full NLP reference (CasADi + IPOPT) and a generator of static C code.
 """
 from . import examples
-from . import codegen
-from . import budget, realtime
+from . import codegen, realtime
+from .codegen import budget
 from .model import Model
 from .problem import Bounds, Problem
 from .controllers import IndependentController, SimultaneousController, StepInfo

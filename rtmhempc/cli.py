@@ -312,7 +312,7 @@ def _mode_args(sp):
 
 def _with_modes(st, args):
     """The setup with the ``_mode_args`` applied (to its problem and its horizon factory)."""
-    from .codegen_modes import with_modes
+    from .codegen.modes import with_modes
 
     modes = (args.arrival, args.disturbance, args.qwc)
     if modes == (None, None, None):
@@ -345,7 +345,7 @@ def _add_codegen(sub):
     _solver_variant_args(sp)
 
     def _run(args):
-        from .codegen_report import example_problem, run_codegen
+        from .codegen.report import example_problem, run_codegen
 
         st = _with_modes(_setup(args, lambda a: _Setup(*example_problem(a.example, a.Ne, a.Nc))),
                          args)
@@ -434,7 +434,7 @@ def _budget_example(args):
 
 def _run_budget(args):
     import numpy as np
-    from . import budget
+    from .codegen import budget
 
     st = _with_modes(_setup(args, _budget_example), args)
     p = st.problem

@@ -14,7 +14,7 @@ import pytest
 
 import rtmhempc as rm
 from rtmhempc.codegen import CODEGEN_DIR
-from rtmhempc.codegen_binding import CController, build_shared, compile_objects
+from rtmhempc.codegen.binding import CController, build_shared, compile_objects
 
 HARNESS = CODEGEN_DIR / "fuzz" / "fuzz_step.c"   # shipped with the package (also when installed)
 INT_MAX = 2**31 - 1

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import rtmhempc as rm
-from rtmhempc import budget
+from rtmhempc.codegen import budget
 
 
 def test_fit_recovers_affine_model():

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 import rtmhempc as rm
-from rtmhempc import codegen_target as ct
-from rtmhempc.codegen_binding import compile_objects, run
+from rtmhempc.codegen import target as ct
+from rtmhempc.codegen.binding import compile_objects, run
 
 TIGHT = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=4000)
 ALLOCATORS = {"malloc", "calloc", "realloc", "free", "_malloc_r", "_free_r", "_calloc_r",

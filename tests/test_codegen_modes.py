@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 import rtmhempc as rm
-from rtmhempc import codegen_target as ct
-from rtmhempc.codegen_binding import run
-from rtmhempc.codegen_modes import has_w_box
+from rtmhempc.codegen import target as ct
+from rtmhempc.codegen.binding import run
+from rtmhempc.codegen.modes import has_w_box
 from rtmhempc.worstcase import concavity
 
 from test_codegen import ALLOCATORS, TIGHT, three_state_problem

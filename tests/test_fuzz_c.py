@@ -16,7 +16,7 @@ import pytest
 
 import rtmhempc as rm
 from rtmhempc.codegen import CODEGEN_DIR
-from rtmhempc.codegen_binding import compile_objects
+from rtmhempc.codegen.binding import compile_objects
 
 HARNESS = CODEGEN_DIR / "fuzz" / "fuzz_step.c"   # shipped with the package
 FUZZ_SECONDS = int(os.environ.get("RTM_FUZZ_SECONDS", "30"))

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import rtmhempc as rm
-from rtmhempc import budget
-from rtmhempc import codegen_target as ct
+from rtmhempc.codegen import budget
+from rtmhempc.codegen import target as ct
 from rtmhempc.cli import main
 from rtmhempc.problem_file import load_problem
 

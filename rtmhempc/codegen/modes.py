@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .condense import INF
-from .problem import CONCAVITY_TOL
+from ..condense import INF
+from ..problem import CONCAVITY_TOL
 
 __all__ = ["ARRIVAL_CODES", "FAULT_BITS", "check_modes", "write_modes_header", "data_parts",
            "RUNTIME_FILES", "with_modes", "QWC_MARGIN", "has_w_box", "condenser", "extra_rows",
@@ -75,10 +75,10 @@ class CondenserView:
 
 def condenser(problem):
     """The condenser ``generate`` lays the QP out with (a :class:`CondenserView` for a W box)."""
-    from .condense import Condenser
+    from ..condense import Condenser
 
     if has_w_box(problem):
-        from .worstcase import WorstCaseCondenser
+        from ..worstcase import WorstCaseCondenser
 
         return CondenserView(WorstCaseCondenser(problem))
     return Condenser(problem, "simultaneous")
@@ -174,7 +174,7 @@ def with_modes(problem, arrival=None, disturbance=None, Qwc=None):
     ``QWC_MARGIN`` times the smallest ``c I`` that keeps the maximisation concave at the
     reference linearisation. ``Qwc`` alone applies to a worst-case problem.
     """
-    from .problem import concavity
+    from ..problem import concavity
 
     kw = {}
     if arrival is not None and arrival != problem.arrival:

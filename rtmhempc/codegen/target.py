@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .codegen import CODEGEN_DIR, PROJECT_CFLAGS, _carray, _fmt
-from .codegen_binding import BuildError, compile_objects, run
+from .generator import CODEGEN_DIR, PROJECT_CFLAGS, _carray, _fmt
+from .binding import BuildError, compile_objects, run
 
 __all__ = ["TARGET_DIR", "M4_ARCH", "build_cortex_m4", "run_cortex_m4", "replay_cortex_m4",
            "M4Result", "Replay", "record_closed_loop", "reference_on_measurements",
@@ -379,7 +379,7 @@ def _finish(rep, problem, X, scale_from, what, warn):
 
 
 def _reference(problem, x_prior, solver_options, solver):
-    from .controllers import SimultaneousController
+    from ..controllers import SimultaneousController
 
     nx = problem.model.nx
     x_prior = np.zeros(nx) if x_prior is None else _vec("x_prior", x_prior, nx)
@@ -421,7 +421,7 @@ def record_closed_loop(problem, x0=None, x_prior=None, steps=60, solver_options=
     -------
     Replay
     """
-    from .sim import closed_loop
+    from ..sim import closed_loop
 
     if isinstance(steps, bool) or int(steps) != steps or steps < 1:
         raise ValueError(f"steps must be an integer >= 1, got {steps!r}")

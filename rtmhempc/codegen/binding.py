@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .codegen_modes import FAULT_BITS as MODE_FAULT_BITS
-from .controllers import StepInfo, check_measurement, check_parameters, _vector_arg
-from .reference import Reference
+from .modes import FAULT_BITS as MODE_FAULT_BITS
+from ..controllers import StepInfo, check_measurement, check_parameters, _vector_arg
+from ..reference import Reference
 
 __all__ = ["compile_objects", "build_shared", "CController", "BuildError", "FAULT_BITS"]
 

@@ -20,7 +20,7 @@ __all__ = ["example_problem", "host_run", "timing", "run_codegen"]
 
 def example_problem(name, Ne, Nc):
     """(problem, true x0, prior) of the paper's examples."""
-    from . import examples
+    from .. import examples
 
     if name == "vdp":
         return examples.van_der_pol_problem(Ne=Ne, Nc=Nc), np.array([1.5, -1.0]), np.zeros(2)
@@ -31,7 +31,7 @@ def example_problem(name, Ne, Nc):
 
 def host_run(problem, cctrl, x0, x_prior, steps, solver_options, solver="daqp"):
     """Python and C side by side on the Python closed loop: (U_py, U_c, t_py, t_c)."""
-    from .controllers import SimultaneousController
+    from ..controllers import SimultaneousController
 
     py = SimultaneousController(problem, x_prior, solver=solver, solver_options=solver_options)
     cctrl.reset(x_prior, np.zeros(problem.model.nu))
@@ -52,7 +52,7 @@ def host_run(problem, cctrl, x0, x_prior, steps, solver_options, solver="daqp"):
 
 def timing(problem, cctrl, x0, x_prior, steps, solver_options, nlp_steps, solver="daqp"):
     """Per-step wall-clock times (s) of C, Python LTV-QP and NLP, measured in one run."""
-    from .nlp import NLPController
+    from ..nlp import NLPController
 
     Up, Uc, tp, tc = host_run(problem, cctrl, x0, x_prior, steps, solver_options, solver)
     c_only = []
@@ -112,8 +112,8 @@ def run_codegen(args, p=None, x0=None, x_prior=None):
     """
     import warnings
 
-    from . import codegen
-    from . import codegen_target as ct
+    from . import generator as codegen
+    from . import target as ct
 
     if p is None:
         p, x0, x_prior = example_problem(args.example, args.Ne, args.Nc)

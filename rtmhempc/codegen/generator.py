@@ -2,7 +2,7 @@
 
 ``generate(problem, out_dir)`` writes a C tree that performs the whole
 :class:`~rtmhempc.SimultaneousController` step (``sqp_iterations=1``; every
-arrival and disturbance mode, see :mod:`rtmhempc.codegen_modes`):
+arrival and disturbance mode, see :mod:`rtmhempc.codegen.modes`):
 
 * the model's stage function (RK4 rollout + Jacobians) and output map with
   Jacobian, from CasADi's C code generator (``<prefix>model.c``);
@@ -17,8 +17,8 @@ arrival and disturbance mode, see :mod:`rtmhempc.codegen_modes`):
 * ``Makefile``, ``CMakeLists.txt`` and an example ``main.c``.
 
 ``GeneratedCode.build()`` compiles a shared library and loads it with ctypes
-(:mod:`rtmhempc.codegen_binding`); the Cortex-M4F/QEMU flow is in
-:mod:`rtmhempc.codegen_target`.
+(:mod:`rtmhempc.codegen.binding`); the Cortex-M4F/QEMU flow is in
+:mod:`rtmhempc.codegen.target`.
 """
 from __future__ import annotations
 
@@ -30,12 +30,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .codegen_size import MemoryBudgetWarning, check_budget, report_sizes
-from .condense import INF
-from .problem import Problem, psd_sqrt
-from .codegen_modes import (RUNTIME_FILES as MODE_FILES, check_modes, condenser, data_parts,
+from .size import MemoryBudgetWarning, check_budget, report_sizes
+from ..condense import INF
+from ..problem import Problem, psd_sqrt
+from .modes import (RUNTIME_FILES as MODE_FILES, check_modes, condenser, data_parts,
                             extra_rows, has_w_box, write_modes_header)
-from .qp import DAQP_DEFAULTS, OSQP_DEFAULTS, _DAQP_STATUS, _pop_unconstrained_first
+from ..qp import DAQP_DEFAULTS, OSQP_DEFAULTS, _DAQP_STATUS, _pop_unconstrained_first
 
 __all__ = ["generate", "GeneratedCode", "MemoryBudgetWarning", "CODEGEN_DIR", "RUNTIME_DIR",
            "codegen_defaults", "daqp_codegen_settings", "PROJECT_CFLAGS", "OSQP_CFLAGS",
@@ -46,7 +46,7 @@ __all__ = ["generate", "GeneratedCode", "MemoryBudgetWarning", "CODEGEN_DIR", "R
 def _codegen_dir():
     """The hand-written C tree: ``rtmhempc/csrc`` in an installed package (pyproject maps the
     repository's ``codegen/`` there), ``<repository>/codegen`` in a source checkout."""
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parents[1]          # the rtmhempc package
     for cand in (here / "csrc", here.parent / "codegen"):
         if (cand / "runtime" / "rtm_internal.h").is_file():
             return cand
@@ -196,7 +196,7 @@ class GeneratedCode:
         Solver of the hard QP (see ``generate``).
     target : {"host", "cortex-m4"}
     sizes : SizeEstimate or None
-        Static bytes by section estimated before compiling (:mod:`rtmhempc.codegen_size`).
+        Static bytes by section estimated before compiling (:mod:`rtmhempc.codegen.size`).
     """
 
     target = "host"
@@ -283,7 +283,7 @@ class GeneratedCode:
 
     def build(self, build_dir=None, cc="gcc", opt="-O2", jobs=2):
         """Compile a shared library with ``cc`` and load it (see ``codegen_binding``)."""
-        from .codegen_binding import build_shared, CController
+        from .binding import build_shared, CController
 
         lib = build_shared(self, build_dir, cc=cc, opt=opt, jobs=jobs)
         return CController(self, lib)
@@ -334,7 +334,7 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         Must be 1 (one QP per step); other values are refused.
     disturbance, arrival : str, optional
         Default: the problem's; when given they must equal it
-        (:func:`rtmhempc.codegen_modes.check_modes`). ``"worst_case"`` with a W
+        (:func:`rtmhempc.codegen.modes.check_modes`). ``"worst_case"`` with a W
         box generates the dualised QP with ``linsys="qdldl"`` and without the
         softened QP (``soften=True`` is refused).
     soften : bool, optional
@@ -354,7 +354,7 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         Solver of the hard QP (default None: ``"daqp"``, but ``"osqp"`` for the worst case
         with a W box, whose dualised QP is generated for OSQP only). ``"daqp"``: DAQP's dense dual
         active-set method (``runtime/rtm_daqp.c``; C sources from the pinned
-        PyPI sdist, :mod:`rtmhempc.codegen_daqp`), the QP of
+        PyPI sdist, :mod:`rtmhempc.codegen.vendor_daqp`), the QP of
         :class:`rtmhempc.qp.DAQPBackend` with ``solver_options`` over
         ``qp.DAQP_DEFAULTS``; Python's ``solver="daqp"`` gives the same answers.
         ``"osqp"``: OSQP's ADMM workspace (``solver_options`` over
@@ -375,7 +375,7 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     flash, ram : int, optional
         Budgets in bytes: a :class:`MemoryBudgetWarning` when the estimate of
         the generated arrays (``.text + .rodata + .data`` / ``.data + .bss``,
-        :func:`rtmhempc.codegen_size.estimate`) exceeds them, before anything is compiled.
+        :func:`rtmhempc.codegen.size.estimate`) exceeds them, before anything is compiled.
     verbose : bool
         Print the sizes (nz, m, estimated static bytes by section).
 
@@ -436,7 +436,7 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         raise TypeError(f"soften must be True or False, got {soften!r}")
     qp0 = _representative_qp(cond, problem, x_prior)
     if daqp:
-        from .codegen_daqp import vendor_daqp
+        from .vendor_daqp import vendor_daqp
 
         vendor_daqp(out / "daqp", prefix, precision, daqp_source)
         _daqp_layout(cond, qp0)          # checks the bound rows
@@ -496,7 +496,7 @@ def _write_soft_osqp(cond, qp0, opts, out, prefix, precision, extra=None):
     """
     import tempfile
 
-    from .soft import SOFT_OSQP, SoftCondenser
+    from ..soft import SOFT_OSQP, SoftCondenser
 
     sc = SoftCondenser(cond)
     sq0 = sc.soften(qp0)
