@@ -79,7 +79,7 @@ RUNTIME_FILES = ("rtm_internal.h", "rtm_condense.c", "rtm_step.c", "rtm_linsys.h
                  "float_math.h") + MODE_FILES
 #: QP solvers of the hard QP (``generate(qp_solver=...)``)
 QP_SOLVERS = ("daqp", "osqp")
-#: RTM_QP_* codes of the public header's QP status enum (codegen_binding._QP_STATUS order)
+#: RTM_QP_* codes of the public header's QP status enum (binding._QP_STATUS order)
 QP_STATUS_CODES = {"solved": 0, "solved_inaccurate": 1, "max_iter_reached": 2, "infeasible": 3,
                    "failed": 4}
 #: DAQPSettings fields that are ints (the rest are c_float)
@@ -282,7 +282,7 @@ class GeneratedCode:
         return list(PROJECT_CFLAGS)
 
     def build(self, build_dir=None, cc="gcc", opt="-O2", jobs=2):
-        """Compile a shared library with ``cc`` and load it (see ``codegen_binding``)."""
+        """Compile a shared library with ``cc`` and load it (see :mod:`rtmhempc.codegen.binding`)."""
         from .binding import build_shared, CController
 
         lib = build_shared(self, build_dir, cc=cc, opt=opt, jobs=jobs)

@@ -29,7 +29,7 @@ QWC_MARGIN = 2.0
 
 #: RTM_ARRIVAL of each ``Problem.arrival``
 ARRIVAL_CODES = {"fixed": 0, "ekf": 1, "adaptive": 2}
-#: (bit, name) of the faults of the modes (the base bits are in codegen_binding.FAULT_BITS)
+#: (bit, name) of the faults of the modes (the base bits are in binding.FAULT_BITS)
 FAULT_BITS = ((256, "worst_case_nonconcave"), (512, "arrival_nonfinite"))
 #: runtime sources of the modes (copied into every generated tree)
 RUNTIME_FILES = ("rtm_arrival.c", "rtm_worstcase.c")
