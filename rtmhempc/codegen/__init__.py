@@ -15,8 +15,8 @@
 The hand-written C runtime these modules copy lives in the repository's
 ``codegen/`` (``rtmhempc/csrc`` in an installed package): see docs/codegen.md.
 """
-from .generator import *            # noqa: F401,F403  (generate, GeneratedCode, ...)
-from .generator import __all__ as _generator_all
+from .generator import *            # noqa: F401,F403  (generate, GeneratedCode, ...: rm.codegen.*)
 from . import budget, binding, modes, size, target   # noqa: F401
 
-__all__ = list(_generator_all) + ["budget", "binding", "modes", "size", "target"]
+# the public names are documented on their modules' pages; the package lists its modules
+__all__ = ["generator", "modes", "vendor_daqp", "size", "binding", "target", "report", "budget"]
