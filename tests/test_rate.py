@@ -112,9 +112,7 @@ def test_c_rate_weight_equals_python(tmp_path, which):
             dict(x_ref=[np.nan, 0.65, np.nan, np.nan])
     g = rm.codegen.generate(p, tmp_path / "gen", precision="double", prefix=f"{which}r_",
                             solver_options=TIGHT, x_prior=x0, qp_solver="osqp")
-    from rtmhempc.codegen.binding import CController, build_shared
-
-    c = CController(g, build_shared(g), x_prior=x0, u_prev=u0)   # U excludes the default u_prev 0
+    c = g.build(x_prior=x0, u_prev=u0)      # the CSTR's U excludes the default u_prev 0
     py = rm.SimultaneousController(p, x0, solver="osqp", solver_options=TIGHT, u_prev=u0)
     x = x0.copy()
     for k in range(steps):

@@ -281,12 +281,16 @@ class GeneratedCode:
             return list(CASADI_CFLAGS) + extra
         return list(PROJECT_CFLAGS)
 
-    def build(self, build_dir=None, cc="gcc", opt="-O2", jobs=2):
-        """Compile a shared library with ``cc`` and load it (see :mod:`rtmhempc.codegen.binding`)."""
+    def build(self, build_dir=None, cc="gcc", opt="-O2", jobs=2, x_prior=None, u_prev=None):
+        """Compile a shared library with ``cc`` and load it (see :mod:`rtmhempc.codegen.binding`).
+
+        ``x_prior`` and ``u_prev`` start the controller (default: the generation's prior and
+        ``u_{-1} = 0``, which ``init()`` refuses when U excludes 0: give ``u_prev`` then).
+        """
         from .binding import build_shared, CController
 
         lib = build_shared(self, build_dir, cc=cc, opt=opt, jobs=jobs)
-        return CController(self, lib)
+        return CController(self, lib, x_prior=x_prior, u_prev=u_prev)
 
     def __repr__(self):
         return f"GeneratedCode({str(self.out_dir)!r}, prefix={self.prefix!r}, {self.precision})"
