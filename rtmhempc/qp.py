@@ -57,6 +57,25 @@ def _unconstrained_result(qp, t0):
     return QPResult(z, np.zeros(len(qp.l)), "solved", 0, time.perf_counter() - t0)
 
 
+def _before_solver(backend, qp, t0):
+    """What a persistent back end returns without calling its solver, or None.
+
+    Bounds with ``l > u`` (once clipped to +-INF) are a failed solve: OSQP would print an error
+    and keep its previous vectors, DAQP would report infeasibility of data that is wrong. The
+    unconstrained minimiser, when feasible, is the solution (the workspace is still set up, so
+    no step later pays for it).
+    """
+    if np.any(np.maximum(qp.l, -INF) > np.minimum(qp.u, INF)):
+        return QPResult(np.full(len(qp.g), np.nan), np.zeros(len(qp.l)), "failed", 0, 0.0)
+    if backend.unconstrained_first:
+        res = _unconstrained_result(qp, t0)
+        if res is not None:
+            if backend.solver is None:
+                backend.prepare(qp)
+            return res
+    return None
+
+
 def _pop_unconstrained_first(options, default):
     flag = options.pop("unconstrained_first", default)
     if not isinstance(flag, (bool, np.bool_)):
@@ -148,15 +167,9 @@ class OSQPBackend:
 
     def solve(self, qp, x0=None, y0=None):
         t0 = time.perf_counter()
-        if np.any(np.maximum(qp.l, -INF) > np.minimum(qp.u, INF)):
-            # OSQP would print an error and keep the previous vectors: never solve stale data
-            return QPResult(np.full(len(qp.g), np.nan), np.zeros(len(qp.l)), "failed", 0, 0.0)
-        if self.unconstrained_first:
-            res = _unconstrained_result(qp, t0)
-            if res is not None:
-                if self.solver is None:
-                    self.prepare(qp)
-                return res
+        res = _before_solver(self, qp, t0)
+        if res is not None:
+            return res
         try:
             if self.solver is None:
                 self.prepare(qp)
@@ -363,14 +376,9 @@ class DAQPBackend:
 
     def solve(self, qp, x0=None, y0=None):
         t0 = time.perf_counter()
-        if np.any(np.maximum(qp.l, -INF) > np.minimum(qp.u, INF)):
-            return QPResult(np.full(len(qp.g), np.nan), np.zeros(len(qp.l)), "failed", 0, 0.0)
-        if self.unconstrained_first:
-            res = _unconstrained_result(qp, t0)
-            if res is not None:
-                if self.solver is None:
-                    self.prepare(qp)
-                return res
+        res = _before_solver(self, qp, t0)
+        if res is not None:
+            return res
         if self.solver is None:
             self.prepare(qp)
         H, f, A, up, lo, d, div = self._data(qp)
