@@ -404,10 +404,10 @@ class _LTVSolver:
         return self.soft
 
     def _scaled(self, qp):
-        """``(qp in z / d, d)`` with the problem's variable scales (no copy when all are 1)."""
-        n = len(qp.g)
+        """``(qp in z / d, d)`` with the problem's variable scales (``qp, 1.0`` when all are 1)."""
         if self.zscale is None:
-            return qp, np.ones(n)
+            return qp, 1.0
+        n = len(qp.g)
         return qp.scaled(self.zscale), np.concatenate([self.zscale, np.ones(n - len(self.zscale))])
 
     def _solve_soft(self, qp, hard, x_warm):
