@@ -1,5 +1,7 @@
 """The generated tree builds on its own with its Makefile and its CMakeLists (as a user builds it),
-and its example closed loop gives the Python controller's inputs."""
+for the host (its example closed loop gives the Python controller's inputs) and for the Cortex-M4F
+(``make TARGET=cortex-m4``, CMake with ``cmake/cortex-m4.cmake``: a hard-float static library with
+no soft-double call)."""
 import shutil
 import subprocess
 
@@ -50,7 +52,96 @@ def test_cmake_builds_the_same(tree):
     p, gen, out = tree
     assert shutil.which("cmake"), "cmake is required (CI installs it)"
     b = out / "cm"
-    subprocess.run(["cmake", "-S", str(out), "-B", str(b), "-DCMAKE_BUILD_TYPE=Release"], check=True,
-                   capture_output=True)
-    subprocess.run(["cmake", "--build", str(b), "-j2"], check=True, capture_output=True)
+    subprocess.run(["cmake", "-S", str(out), "-B", str(b)], check=True, capture_output=True)
+    assert "CMAKE_BUILD_TYPE:STRING=Release" in (b / "CMakeCache.txt").read_text()   # the default
+    log = subprocess.run(["cmake", "--build", str(b), "-j2", "-v"], check=True, capture_output=True,
+                         text=True).stdout
+    assert " -O3 " in log
     _check_example(p, b / f"{gen.prefix}example", gen)
+
+
+# -- Cortex-M4F ---------------------------------------------------------------
+
+def _require_arm():
+    for tool in ("arm-none-eabi-gcc", "arm-none-eabi-nm", "arm-none-eabi-readelf"):
+        assert shutil.which(tool), f"{tool} is required (CI installs gcc-arm-none-eabi)"
+
+
+def _soft_double(lib):
+    """Soft-double helpers (``__aeabi_d*``: dadd, dmul, f2d, ...) referenced or defined in ``lib``."""
+    nm = subprocess.run(["arm-none-eabi-nm", str(lib)], check=True, capture_output=True,
+                        text=True).stdout
+    return sorted({ln.split()[-1] for ln in nm.splitlines() if "__aeabi_d" in ln or "__aeabi_f2d" in ln})
+
+
+def _check_m4_library(lib, prefix):
+    """An archive of hard-float Cortex-M objects exporting the controller's API."""
+    assert lib.exists()
+    attrs = subprocess.run(["arm-none-eabi-readelf", "-A", str(lib)], check=True,
+                           capture_output=True, text=True).stdout
+    assert "Tag_CPU_name: \"7E-M\"" in attrs or "Tag_CPU_name: \"Cortex-M4\"" in attrs, attrs[:400]
+    assert "Tag_ABI_VFP_args: VFP registers" in attrs
+    syms = subprocess.run(["arm-none-eabi-nm", "-g", "--defined-only", str(lib)], check=True,
+                          capture_output=True, text=True).stdout.split()
+    assert f"{prefix}step" in syms and f"{prefix}init" in syms
+    assert "main" not in syms       # the host example is not part of the firmware library
+
+
+@pytest.fixture(scope="module")
+def m4_tree(tmp_path_factory):
+    p = rm.examples.van_der_pol_problem(eps=1.0, Ne=6, Nc=8)
+    out = tmp_path_factory.mktemp("m4tree")
+    gen = rm.codegen.generate(p, out, precision="float", target="cortex-m4", verbose=False)
+    return gen, out
+
+
+def test_make_target_cortex_m4_float_has_no_soft_double(m4_tree):
+    _require_arm()
+    gen, out = m4_tree
+    subprocess.run(["make", "-s", "-j2", "TARGET=cortex-m4"], cwd=out, check=True,
+                   capture_output=True)
+    lib = out / "build-cortex-m4" / f"lib{gen.prefix}ctrl.a"
+    _check_m4_library(lib, gen.prefix)
+    assert _soft_double(lib) == []
+    assert not (out / "build-cortex-m4" / "example").exists()
+
+
+def test_make_target_cortex_m4_double_uses_soft_double(tmp_path):
+    """The check above can fail: a double controller on the M4F (single-precision FPU) calls the
+    soft-double helpers."""
+    _require_arm()
+    p = rm.examples.van_der_pol_problem(eps=1.0, Ne=4, Nc=4)
+    gen = rm.codegen.generate(p, tmp_path, precision="double", target="cortex-m4", verbose=False)
+    subprocess.run(["make", "-s", "-j2", "TARGET=cortex-m4"], cwd=tmp_path, check=True,
+                   capture_output=True)
+    soft = _soft_double(tmp_path / "build-cortex-m4" / f"lib{gen.prefix}ctrl.a")
+    assert "__aeabi_dadd" in soft and "__aeabi_dmul" in soft
+
+
+def test_cmake_toolchain_cortex_m4(m4_tree):
+    _require_arm()
+    assert shutil.which("cmake"), "cmake is required (CI installs it)"
+    gen, out = m4_tree
+    b = out / "cm-m4"
+    subprocess.run(["cmake", "-S", str(out), "-B", str(b),
+                    "-DCMAKE_TOOLCHAIN_FILE=cmake/cortex-m4.cmake"], cwd=out, check=True,
+                   capture_output=True)
+    cache = (b / "CMakeCache.txt").read_text()
+    assert "arm-none-eabi-gcc" in cache and "CMAKE_BUILD_TYPE:STRING=Release" in cache
+    subprocess.run(["cmake", "--build", str(b), "-j2"], check=True, capture_output=True)
+    lib = b / f"lib{gen.prefix}ctrl.a"
+    _check_m4_library(lib, gen.prefix)
+    assert _soft_double(lib) == []
+
+
+def test_readme_says_how_to_integrate(m4_tree):
+    gen, out = m4_tree
+    text = (out / "README.md").read_text()
+    for needle in ("make TARGET=cortex-m4", "-DCMAKE_TOOLCHAIN_FILE=cmake/cortex-m4.cmake",
+                   "-mfloat-abi=hard", "-include runtime/float_math.h",
+                   f"-include daqp/{gen.prefix}daqp_names.h", "`daqp/include`", "`runtime`",
+                   f"`{gen.prefix}controller.h`", f"`{gen.prefix}data.c`", f"`{gen.prefix}model.c`"):
+        assert needle in text, needle
+    # every C file the Makefile compiles into the library is named
+    for src in gen.project_sources:
+        assert f"`{src.relative_to(out)}`" in text, src

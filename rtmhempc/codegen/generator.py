@@ -14,7 +14,9 @@ arrival and disturbance mode, see :mod:`rtmhempc.codegen.modes`):
   header ``<prefix>controller.h``;
 * a copy of the project's hand-written runtime (``codegen/runtime``:
   condensing and the step), which is not generated per problem;
-* ``Makefile``, ``CMakeLists.txt`` and an example ``main.c``.
+* ``Makefile`` (host, and ``TARGET=cortex-m4``), ``CMakeLists.txt`` with the
+  toolchain file ``cmake/cortex-m4.cmake``, a ``README.md`` on adding the tree
+  to a firmware project, and an example ``main.c``.
 
 ``GeneratedCode.build()`` compiles a shared library and loads it with ctypes
 (:mod:`rtmhempc.codegen.binding`); the Cortex-M4F/QEMU flow is in
@@ -216,9 +218,7 @@ class GeneratedCode:
     def project_sources(self):
         """The project's own C (compiled with warnings as errors)."""
         o = self.out_dir
-        return [o / "runtime" / "rtm_condense.c", o / "runtime" / "rtm_step.c",
-                o / "runtime" / "rtm_linsys.c", o / "runtime" / "rtm_reference.c",
-                o / "runtime" / "rtm_parameter.c",
+        return [*(o / "runtime" / f for f in _CORE_RUNTIME_SRC),
                 o / "runtime" / "rtm_daqp.c", o / "runtime" / "rtm_daqp_shim.c",
                 *(o / "runtime" / f for f in MODE_FILES),
                 o / f"{self.prefix}data.c"]
@@ -960,8 +960,63 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
     (out / f"{prefix}data.c").write_text("\n".join(parts))
 
 
+#: the runtime's C compiled in every build (then the modes' files, modes.RUNTIME_FILES)
+_CORE_RUNTIME_SRC = ("rtm_condense.c", "rtm_step.c", "rtm_linsys.c", "rtm_reference.c",
+                     "rtm_parameter.c")
+
+
+def _write_readme(out, prefix, precision, inc_dirs, fall, m4, runtime_src):
+    """``README.md`` of the tree: how to add the controller to a firmware project."""
+    incs = ", ".join(f"`{d}`" for d in inc_dirs.split())
+    fl = f"`{fall}` on every file and `-include runtime/float_math.h` on `{prefix}model.c` (float" \
+         " math functions instead of double ones: no soft-double call on the M4F)" \
+        if precision == "float" else "none"
+    osqp = (out / "osqp").is_dir()
+    daqp = (out / "daqp").is_dir()
+    rt = ", ".join(f"`{f}`" for f in runtime_src)
+    srcs = "".join([", `daqp/src/*.c`" if daqp else "", ", `osqp/*.c` and `osqp/src/*.c`" if osqp else ""])
+    daqp_note = (f" DAQP's sources and `runtime/rtm_daqp*.c` need `-include daqp/{prefix}daqp_names.h`"
+                 f" (it renames DAQP's symbols to `{prefix}daqp__*`).") if daqp else ""
+    osqp_note = (" OSQP's own library functions (`osqp/src/*.c`) are not prefixed: link one copy"
+                 " of them per precision.") if osqp else ""
+    txt = f"""# Generated controller `{prefix}` ({precision})
+
+Written by `rtmhempc.codegen.generate`; regenerate rather than edit. C99, no malloc, all sizes
+fixed: one static controller instance. API: `{prefix}controller.h` (`{prefix}init`, `{prefix}step`,
+`{prefix}x_hat`, ...); `main.c` is a host example (closed loop on the model).
+
+## Build
+
+| what | command | result |
+|---|---|---|
+| host (make) | `make` | `build/lib{prefix}ctrl.a`, `build/lib{prefix}ctrl.so`, `build/example` |
+| Cortex-M4F (make) | `make TARGET=cortex-m4` | `build-cortex-m4/lib{prefix}ctrl.a` (arm-none-eabi-gcc) |
+| host (CMake) | `cmake -S . -B build && cmake --build build` | static library `{prefix}ctrl`, `{prefix}example` |
+| Cortex-M4F (CMake) | `cmake -S . -B build-m4 -DCMAKE_TOOLCHAIN_FILE=cmake/cortex-m4.cmake && cmake --build build-m4` | static library `{prefix}ctrl` |
+
+`OPT=-O3`, `BUILD=dir` and `CC=...` override the make defaults (`-O2`); CMake builds `Release`
+unless `CMAKE_BUILD_TYPE` is given. Cortex-M4F flags: `{m4}`.
+
+## Adding it to a firmware project
+
+* Link the static library above and `-lm`, or compile these sources into your project (not
+  `main.c`): {rt}, `{prefix}data.c`, `{prefix}model.c`{srcs}.
+* Include directories: {incs}. Your code includes only `{prefix}controller.h`.
+* Flags: C99 (`-std=c99`); the Cortex-M4F ones above (hard float: the controller uses the FPU);
+  float-precision flags: {fl}.{daqp_note}
+  The Makefile shows the per-file warning flags (the project's C is clean under
+  `-Wall -Wextra -Werror`; the vendored sources get a few warnings off).
+* Prefix: every exported symbol of the controller starts with `{prefix}` (enum constants and
+  macros with `{prefix.upper()}`), so controllers generated with different prefixes link into one
+  binary.{osqp_note}
+* Call `{prefix}init(x_prior, u_prev)` once, then `{prefix}step(y, u)` each sample; the returned
+  status and `{prefix}last_faults()` report what happened (see `{prefix}controller.h`).
+"""
+    (out / "README.md").write_text(txt)
+
+
 def _write_build_files(out, prefix, precision, qp_solver="osqp", soften=True):
-    mode_src = " ".join(f"runtime/{f}" for f in MODE_FILES)
+    mode_src = " ".join(f"runtime/{f}" for f in _CORE_RUNTIME_SRC + MODE_FILES)
     fsrc = "-include runtime/float_math.h -fsingle-precision-constant" if precision == "float" else ""
     fall = "-fsingle-precision-constant" if precision == "float" else ""
     daqp = qp_solver == "daqp"
@@ -969,26 +1024,45 @@ def _write_build_files(out, prefix, precision, qp_solver="osqp", soften=True):
     inc_dirs = ". runtime" + (" osqp osqp/inc/public osqp/inc/private" if osqp else "") + \
         (" daqp/include" if daqp else "")
     names = f"daqp/{prefix}daqp_names.h"
-    mk = f"""# Generated by rtmhempc.codegen: host build of the {prefix} controller.
-#   make            -> lib{prefix}ctrl.a, example (closed loop on the model), lib{prefix}ctrl.so
-CC      ?= gcc
+    from .target import M4_ARCH, M4_COMMON
+
+    # the firmware's flags without the replay firmware's own define (QEMU instruction counter)
+    m4 = " ".join(M4_ARCH + [f for f in M4_COMMON if not f.startswith("-DRT_")])
+    mk = f"""# Generated by rtmhempc.codegen: build of the {prefix} controller (README.md).
+#   make                   -> host: lib{prefix}ctrl.a, lib{prefix}ctrl.so, example (closed loop on the model)
+#   make TARGET=cortex-m4  -> Cortex-M4F (arm-none-eabi-gcc, hard float): lib{prefix}ctrl.a only
+TARGET  ?= host
 OPT     ?= -O2
+ifeq ($(TARGET),cortex-m4)
+CC      := arm-none-eabi-gcc
+AR      := arm-none-eabi-ar
+ARCH    := {m4}
+PIC     :=
+BUILD   ?= build-cortex-m4
+OUTPUTS  = $(BUILD)/lib{prefix}ctrl.a
+else ifeq ($(TARGET),host)
+CC      ?= gcc
+ARCH    :=
+PIC     := -fPIC
+BUILD   ?= build
+OUTPUTS  = $(BUILD)/lib{prefix}ctrl.a $(BUILD)/lib{prefix}ctrl.so $(BUILD)/example
+else
+$(error TARGET must be host or cortex-m4, got $(TARGET))
+endif
 INC     := {' '.join('-I' + d for d in inc_dirs.split())}
 STRICT  := {' '.join(PROJECT_CFLAGS)}
 OSQPW   := {' '.join(OSQP_CFLAGS)}
 DAQPW   := {' '.join(DAQP_CFLAGS)} -include {names}
 CASADIW := {' '.join(CASADI_CFLAGS)} {fsrc}
-COMMON  := $(OPT) -fPIC {fall} $(INC)
-BUILD   ?= build
+COMMON  := $(ARCH) $(OPT) $(PIC) {fall} $(INC)
 
-PROJ  := runtime/rtm_condense.c runtime/rtm_step.c runtime/rtm_linsys.c runtime/rtm_reference.c \\
-         runtime/rtm_parameter.c {mode_src} {prefix}data.c
+PROJ  := {mode_src} {prefix}data.c
 MODEL := {prefix}model.c
 QP    := $(wildcard osqp/{prefix}*qp_workspace.c) $(wildcard osqp/src/*.c)
 DAQP  := {'runtime/rtm_daqp.c runtime/rtm_daqp_shim.c $(wildcard daqp/src/*.c)' if daqp else ''}
 OBJS  := $(addprefix $(BUILD)/,$(PROJ:.c=.o) $(MODEL:.c=.o) $(QP:.c=.o) $(DAQP:.c=.o))
 
-all: $(BUILD)/lib{prefix}ctrl.a $(BUILD)/lib{prefix}ctrl.so $(BUILD)/example
+all: $(OUTPUTS)
 
 $(addprefix $(BUILD)/,$(PROJ:.c=.o)) $(BUILD)/main.o: $(BUILD)/%.o: %.c
 \t@mkdir -p $(dir $@)
@@ -1004,7 +1078,7 @@ $(addprefix $(BUILD)/,$(DAQP:.c=.o)): $(BUILD)/%.o: %.c
 \t$(CC) $(DAQPW) $(COMMON) -c $< -o $@
 
 $(BUILD)/lib{prefix}ctrl.a: $(OBJS)
-\tar rcs $@ $^
+\t$(AR) rcs $@ $^
 $(BUILD)/lib{prefix}ctrl.so: $(OBJS)
 \t$(CC) -shared -o $@ $^ -lm
 $(BUILD)/example: $(BUILD)/main.o $(BUILD)/lib{prefix}ctrl.a
@@ -1015,18 +1089,25 @@ clean:
 .PHONY: all clean
 """
     (out / "Makefile").write_text(mk)
-    cm = f"""# Generated by rtmhempc.codegen: host build of the {prefix} controller.
+    cm = f"""# Generated by rtmhempc.codegen: build of the {prefix} controller (README.md).
+#   host:       cmake -S . -B build && cmake --build build
+#   Cortex-M4F: cmake -S . -B build-m4 -DCMAKE_TOOLCHAIN_FILE=cmake/cortex-m4.cmake && cmake --build build-m4
 cmake_minimum_required(VERSION 3.13)
 project({prefix}ctrl C)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  # optimised unless asked otherwise (CMake's own default has no -O)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
 set(CMAKE_C_STANDARD 99)
-set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_CROSSCOMPILING)
+  set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+endif()
 file(GLOB OSQP_SRC ${{CMAKE_CURRENT_SOURCE_DIR}}/osqp/src/*.c)
 file(GLOB WS_SRC ${{CMAKE_CURRENT_SOURCE_DIR}}/osqp/{prefix}*qp_workspace.c)
 set(QP_SRC ${{WS_SRC}} ${{OSQP_SRC}})
 file(GLOB DAQP_LIB ${{CMAKE_CURRENT_SOURCE_DIR}}/daqp/src/*.c)
 set(DAQP_SRC {'runtime/rtm_daqp.c runtime/rtm_daqp_shim.c ${DAQP_LIB}' if daqp else ''})
-set(PROJ_SRC runtime/rtm_condense.c runtime/rtm_step.c runtime/rtm_linsys.c runtime/rtm_reference.c
-             runtime/rtm_parameter.c {mode_src} {prefix}data.c)
+set(PROJ_SRC {mode_src} {prefix}data.c)
 add_library({prefix}ctrl STATIC ${{PROJ_SRC}} {prefix}model.c ${{QP_SRC}} ${{DAQP_SRC}})
 target_include_directories({prefix}ctrl PUBLIC {inc_dirs})
 target_compile_options({prefix}ctrl PRIVATE {fall})
@@ -1037,11 +1118,28 @@ if(DAQP_SRC)
   set_source_files_properties(${{DAQP_SRC}} PROPERTIES COMPILE_OPTIONS "{';'.join(DAQP_CFLAGS)};-include;${{CMAKE_CURRENT_SOURCE_DIR}}/{names}")
 endif()
 target_link_libraries({prefix}ctrl PUBLIC m)
-add_executable({prefix}example main.c)
-target_compile_options({prefix}example PRIVATE {';'.join(PROJECT_CFLAGS)})
-target_link_libraries({prefix}example {prefix}ctrl)
+if(NOT CMAKE_CROSSCOMPILING)   # the example runs on the host (a firmware brings its own main)
+  add_executable({prefix}example main.c)
+  target_compile_options({prefix}example PRIVATE {';'.join(PROJECT_CFLAGS)})
+  target_link_libraries({prefix}example {prefix}ctrl)
+endif()
 """
     (out / "CMakeLists.txt").write_text(cm)
+    (out / "cmake").mkdir(exist_ok=True)
+    (out / "cmake" / "cortex-m4.cmake").write_text(f"""# Generated by rtmhempc.codegen: CMake toolchain file for the Cortex-M4F (arm-none-eabi-gcc).
+#   cmake -S . -B build-m4 -DCMAKE_TOOLCHAIN_FILE=cmake/cortex-m4.cmake && cmake --build build-m4
+set(CMAKE_SYSTEM_NAME Generic)
+set(CMAKE_SYSTEM_PROCESSOR arm)
+set(CMAKE_C_COMPILER arm-none-eabi-gcc)
+# no startup code or linker script here: test the compiler with a static library
+set(CMAKE_TRY_COMPILE_TARGET_TYPE STATIC_LIBRARY)
+set(CMAKE_C_FLAGS_INIT "{m4}")
+set(CMAKE_FIND_ROOT_PATH_MODE_PROGRAM NEVER)
+set(CMAKE_FIND_ROOT_PATH_MODE_LIBRARY ONLY)
+set(CMAKE_FIND_ROOT_PATH_MODE_INCLUDE ONLY)
+""")
+    _write_readme(out, prefix, precision, inc_dirs, fall, m4,
+                  mode_src.split() + (['runtime/rtm_daqp.c', 'runtime/rtm_daqp_shim.c'] if daqp else []))
     fmt = "%.17g" if precision == "double" else "%.9g"
     main = f"""/* Example (generated): closed loop of the {prefix} controller on its own model
  * (the CasADi stage function as the plant, no noise); prints k, u and x_hat. */
