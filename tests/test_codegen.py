@@ -188,11 +188,12 @@ def test_deterministic_generation(tmp_path, qp_solver):
 
 
 def test_two_controllers_link_into_one_binary(tmp_path, vdp_double, tri_double):
-    """Two prefixed double controllers + one OSQP library in one executable."""
+    """Two prefixed double controllers, each with its own (prefixed) OSQP library, in one
+    executable."""
     _, g1, _ = vdp_double
     _, g2, _ = tri_double
     o1 = compile_objects(g1, tmp_path / "b1", jobs=2)
-    o2 = compile_objects(g2, tmp_path / "b2", jobs=2, with_osqp_library=False)
+    o2 = compile_objects(g2, tmp_path / "b2", jobs=2)
     main = tmp_path / "main.c"
     main.write_text("""#include <stdio.h>
 #include "vdp_controller.h"
@@ -222,16 +223,18 @@ int main(void) {
     assert np.allclose([float(v) for v in out], ref, rtol=0, atol=1e-12)
 
 
-def test_daqp_controllers_of_both_precisions_link_into_one_binary(tmp_path):
-    """A double and a float DAQP controller (no OSQP: soften=False) in one executable: every
-    global symbol of either is prefixed (nm; DAQP's are renamed <prefix>daqp__*), and each gives
-    the inputs it gives alone."""
+@pytest.mark.parametrize("soften", [False, True])
+def test_daqp_controllers_of_both_precisions_link_into_one_binary(tmp_path, soften):
+    """A double and a float DAQP controller (with soften=True each with OSQP's library for the
+    softened QP) and a user function named like an OSQP one (update_x) in one executable: every
+    global symbol of either controller is prefixed (nm; DAQP's are renamed <prefix>daqp__*,
+    OSQP's <prefix>osqp__*), and each gives the inputs it gives alone."""
     p = rm.examples.van_der_pol_problem(Ne=4, Nc=4)
-    gens = [rm.codegen.generate(p, tmp_path / "d", precision="double", prefix="vd_", soften=False),
-            rm.codegen.generate(p, tmp_path / "f", precision="float", prefix="vf_", soften=False)]
+    gens = [rm.codegen.generate(p, tmp_path / "d", precision="double", prefix="vd_", soften=soften),
+            rm.codegen.generate(p, tmp_path / "f", precision="float", prefix="vf_", soften=soften)]
     objs = []
     for g in gens:
-        assert g.daqp_sources and not g.osqp_library_sources
+        assert g.daqp_sources and bool(g.osqp_library_sources) == soften
         o = compile_objects(g, tmp_path / f"b_{g.prefix}", jobs=2)
         for obj in o:
             defined = [ln.split()[-1] for ln in run(["nm", "-g", "--defined-only", obj]).splitlines()
@@ -239,6 +242,8 @@ def test_daqp_controllers_of_both_precisions_link_into_one_binary(tmp_path):
             assert all(d.startswith(g.prefix) for d in defined), (obj.name, defined)
             if "daqp_src" in obj.name:
                 assert all(d.startswith(g.prefix + "daqp__") for d in defined), obj.name
+            if "osqp_src" in obj.name:
+                assert all(d.startswith(g.prefix + "osqp__") for d in defined), obj.name
             und = set(run(["nm", "-u", obj]).split())
             assert not (und & ALLOCATORS), f"{obj.name} references {und & ALLOCATORS}"
             assert not any("daqp" in u and not u.startswith(g.prefix) for u in und), obj.name
@@ -247,11 +252,13 @@ def test_daqp_controllers_of_both_precisions_link_into_one_binary(tmp_path):
     main.write_text("""#include <stdio.h>
 #include "vd_controller.h"
 #include "vf_controller.h"
+int update_x(int k);
+int update_x(int k) { return k + 1; }     /* a user's name that OSQP's library also defines */
 int main(void) {
     double yd[1], ud[1];
     float yf[1], uf[1];
     vd_init(0, 0); vf_init(0, 0);
-    for (int k = 0; k < 30; ++k) {
+    for (int k = 0; k < 30; k = update_x(k)) {
         yd[0] = 1.5 - 0.05 * k; yf[0] = (float)yd[0];
         if (vd_step(yd, ud) != VD_OK || vf_step(yf, uf) != VF_OK) return 1;
         printf("%.17g %.9g\\n", ud[0], (double)uf[0]);

@@ -5,6 +5,7 @@
                         (``rm.codegen.generate``, ``GeneratedCode``)
 ``modes``               the arrival/worst-case modes' data, header and fault bits
 ``vendor_daqp``         DAQP's C sources from the pinned PyPI sdist (cache, hash)
+``vendor_osqp``         OSQP's generated library renamed ``<prefix>osqp__*``
 ``size``                static-memory estimate and flash/RAM budget warnings
 ``binding``             host build of a tree and its ctypes controller
 ``target``              the Cortex-M4F build and its replay under QEMU
@@ -19,4 +20,4 @@ from .generator import *            # noqa: F401,F403  (generate, GeneratedCode,
 from . import budget, binding, modes, size, target   # noqa: F401
 
 # the public names are documented on their modules' pages; the package lists its modules
-__all__ = ["generator", "modes", "vendor_daqp", "size", "binding", "target", "report", "budget"]
+__all__ = ["generator", "modes", "vendor_daqp", "vendor_osqp", "size", "binding", "target", "report", "budget"]
