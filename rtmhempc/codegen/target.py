@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .generator import CODEGEN_DIR, PROJECT_CFLAGS, _carray, _fmt
+from .generator import CODEGEN_DIR, M4_ARCH, M4_COMMON, PROJECT_CFLAGS, _carray, _fmt
 from .binding import BuildError, compile_objects, run
 
 __all__ = ["TARGET_DIR", "M4_ARCH", "build_cortex_m4", "run_cortex_m4", "replay_cortex_m4",
@@ -38,8 +38,6 @@ __all__ = ["TARGET_DIR", "M4_ARCH", "build_cortex_m4", "run_cortex_m4", "replay_
 DIVERGENCE_FACTOR = 10.0
 
 TARGET_DIR = CODEGEN_DIR / "targets" / "cortex-m4"
-M4_ARCH = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
-M4_COMMON = ["-g", "-ffunction-sections", "-fdata-sections", "-DRT_ICOUNT_SHIFT=6", "-ffp-contract=fast"]
 # semihosting console into a file (QEMU otherwise writes it to the controlling terminal)
 QEMU_CMD = ["qemu-system-arm", "-M", "mps2-an386", "-nographic", "-monitor", "none",
             "-serial", "none", "-icount", "shift=6,align=off,sleep=off"]
