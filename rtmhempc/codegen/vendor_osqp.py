@@ -29,7 +29,7 @@ _VAR = re.compile(r"^(?!static\b|typedef\b|extern\b)(?:const\s+)?[A-Za-z_]\w*[\s
 
 def osqp_symbols(src_dir):
     """External names defined in ``src_dir/*.c`` (a superset of what a build defines: the
-    definitions that the embedded mode's ``#if``s leave out are renamed too, harmlessly)."""
+    definitions that the embedded mode's ``#if`` blocks leave out are renamed too, harmlessly)."""
     names = set()
     for f in sorted(Path(src_dir).glob("*.c")):
         text = _DIRECTIVE.sub("", _COMMENT.sub("", f.read_text()))
