@@ -78,12 +78,16 @@ def _common(sp, steps=100):
     sp.add_argument("--steps", type=int, default=steps, help=f"samples (default {steps})")
     sp.add_argument("--seed", type=int, default=0)
     _problem_args(sp)
+    _reference_arg(sp)
+    sp.add_argument("--out", default="out", help="directory for PNG/JSON (default ./out)")
+    sp.add_argument("--json", default=None, help="write the JSON report to this file")
+
+
+def _reference_arg(sp):
     sp.add_argument("--reference", default=None, metavar="FILE.json",
                     help='reference schedule {"<sample>": {"x_ref": [...], "u_ref": [...]}}, each '
                          "entry held until the next; null in x_ref = state not weighted "
                          "(docs/tracking.md)")
-    sp.add_argument("--out", default="out", help="directory for PNG/JSON (default ./out)")
-    sp.add_argument("--json", default=None, help="write the JSON report to this file")
 
 
 def _schedule(args, problem):
@@ -225,7 +229,7 @@ def _run_realtime(args):
         res = realtime.run(ctrl, x0=st.x0, rate=rate, duration=duration, latency=args.latency,
                            overrun=args.overrun, w=st.w if args.noise else None,
                            v=st.v if args.noise else None, seed=args.seed, live=args.live,
-                           pause_gc=not args.keep_gc)
+                           pause_gc=not args.keep_gc, references=_schedule(args, p))
     os.makedirs(args.out, exist_ok=True)
     png = res.plot(os.path.join(args.out, f"realtime_{name}_{args.controller}.png"))
     return _report(res.table(), [png], args, res.save_json)
@@ -253,6 +257,7 @@ def _add_realtime(sub):
     sp.add_argument("--noise", action="store_true", help="add the example's process/output noise")
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--live", action="store_true", help="live plot (needs a display)")
+    _reference_arg(sp)
     sp.add_argument("--keep-gc", action="store_true",
                     help="leave Python's garbage collector running during the loop (default: paused)")
     sp.add_argument("--out", default="out", help="directory for the PNG (default ./out)")

@@ -44,6 +44,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from .sim import reference_at
+
 __all__ = ["RealtimeResult", "run", "has_display"]
 
 _POLICIES = ("hold", "plan")
@@ -150,6 +152,8 @@ class RealtimeResult:
         The plant's integration log (every input change and tick).
     uninformed : int
         Overruns the controller could not be told about (no ``u_applied``).
+    x_ref : ndarray (ticks, nx)
+        The state reference in force at each tick (node 0; NaN = not weighted).
     """
 
     rate: float
@@ -178,6 +182,18 @@ class RealtimeResult:
     wall_time: float = 0.0
     info: list = field(default_factory=list, repr=False)
     skipped: np.ndarray = None
+    x_ref: np.ndarray = None
+
+    @property
+    def reference_error(self):
+        """``x - x_ref`` per tick (ticks, nx); NaN where a state is not weighted or a tick skipped."""
+        return self.x - (np.zeros_like(self.x) if self.x_ref is None else self.x_ref)
+
+    @property
+    def tracking_mse(self):
+        """Mean of ``|x - x_ref|^2`` over the ticks that ran and the weighted states."""
+        e = self.reference_error
+        return float(np.nanmean(e ** 2)) if np.isfinite(e).any() else float("nan")
 
     @property
     def ticks(self):
@@ -226,7 +242,8 @@ class RealtimeResult:
                     compute_ms=q(self.compute), jitter_ms=q(self.jitter),
                     iterations_max=int(self.iterations.max()) if self.ticks else 0,
                     schedule_exact=self.schedule_exact(), wall_time_s=self.wall_time,
-                    final_state=self.plant_x[-1].tolist() if len(self.plant_x) else None)
+                    final_state=self.plant_x[-1].tolist() if len(self.plant_x) else None,
+                    tracking_mse=self.tracking_mse)
 
     def table(self):
         """Plain-text report."""
@@ -242,7 +259,8 @@ class RealtimeResult:
                  f"({100 * s['miss_rate']:.1f} %), overruns handled {s['overruns']}, "
                  f"skipped {s['skipped_ticks']}, late starts {s['late_starts']}, "
                  f"schedule exact: {s['schedule_exact']}",
-                 f"final state {np.round(self.plant_x[-1], 4).tolist() if len(self.plant_x) else None}"]
+                 f"final state {np.round(self.plant_x[-1], 4).tolist() if len(self.plant_x) else None}, "
+                 f"tracking MSE {s['tracking_mse']:.4g} (|x - x_ref|^2, weighted states)"]
         return "\n".join(lines)
 
     def to_dict(self, series=True):
@@ -251,7 +269,9 @@ class RealtimeResult:
             d["series"] = dict(t_sched=self.t_sched.tolist(), t_start=self.t_start.tolist(),
                                compute=self.compute.tolist(), miss=self.miss.tolist(),
                                policy=list(self.policy), u=self.u.tolist(), x=self.x.tolist(),
-                               x_hat=self.x_hat.tolist(), y=self.y.tolist())
+                               x_hat=self.x_hat.tolist(), y=self.y.tolist(),
+                               x_ref=None if self.x_ref is None else
+                               np.where(np.isnan(self.x_ref), None, self.x_ref).tolist())
         return d
 
     def save_json(self, path, series=True):
@@ -328,10 +348,20 @@ def _policy_input(overrun, plan, plan_age, u_cur):
     return u_cur.copy()
 
 
+def _reference_now(controller, nx):
+    """Node 0 of the controller's state reference (NaN when it has none)."""
+    ref = getattr(controller, "x_ref", None)
+    if ref is None:
+        ref = getattr(getattr(controller, "problem", None), "x_ref", None)
+    if ref is None:
+        return np.full(nx, np.nan)
+    return np.atleast_2d(np.asarray(ref, float))[0].copy()
+
+
 def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=0.0,
         overrun="hold", w=None, v=None, seed=0, dt_max=None, spin=5e-4, live=False,
         live_every=0.25, warmup=True, skip_late=True, clock=time.perf_counter, sleep=time.sleep, progress=None,
-        pause_gc=True):
+        pause_gc=True, references=None):
     """Run ``controller`` at ``rate`` Hz against ``plant_model`` in wall-clock time.
 
     Parameters
@@ -383,6 +413,13 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
         Time source and sleep (injectable for tests).
     progress : callable, optional
         ``progress(k, result_so_far)`` called after each tick (e.g. for logging).
+    references : dict or callable, optional
+        Reference schedule, as for :func:`rtmhempc.closed_loop`: a mapping
+        ``{tick: {"x_ref": ..., "u_ref": ...}}`` (each entry holds until the
+        next) or a callable ``tick -> dict``, passed to ``step()``. An entry
+        whose tick is skipped (overrun) reaches the controller at the next
+        step that runs. ``RealtimeResult.x_ref`` records the set point in
+        force at each tick, ``tracking_mse`` the error from it.
 
     Returns
     -------
@@ -424,6 +461,9 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
     X, Y = np.zeros((n, nx)), np.zeros((n, ny))
     XH, U = np.zeros((n, nx)), np.zeros((n, nu))
     iters = np.full(n, -1)
+    XR = np.full((n, nx), np.nan)
+    x_ref_now = _reference_now(controller, nx)
+    ref_pending = {}                  # schedule entries not yet passed to step()
     policy, info = [], []
     plan, plan_age = None, 0          # last on-time plan and ticks since it was computed
     pending_applied = None            # u_applied to tell the controller at its next step
@@ -453,6 +493,10 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
         for k in range(n):
             ts = k * period
             T["sched"][k] = ts
+            ref_pending.update(reference_at(references, k))
+            if "x_ref" in ref_pending and ref_pending["x_ref"] is not None:
+                x_ref_now = np.atleast_2d(np.asarray(ref_pending["x_ref"], float))[0]
+            XR[k] = x_ref_now
             deadline = ts + (latency if latency > 0 else period)
             if skip_late and now() > ts + period:
                 # the whole slot of tick k has passed while an earlier step overran: skip it
@@ -483,13 +527,14 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
             t_call = now()
             if pending_applied is not None and informs:
                 try:
-                    u = controller.step(y, u_applied=pending_applied)
+                    u = controller.step(y, u_applied=pending_applied, **ref_pending)
                 except ValueError:      # e.g. generated C: no u_applied; stop trying
                     informs = False
                     uninformed += 1
-                    u = controller.step(y)
+                    u = controller.step(y, **ref_pending)
             else:
-                u = controller.step(y)
+                u = controller.step(y, **ref_pending)
+            ref_pending = {}
             t_done = now()
             pending_applied = None
             u = np.asarray(u, float).reshape(-1)
@@ -526,7 +571,7 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
     res = RealtimeResult(rate, period, latency, duration, overrun, T["sched"], T["start"], T["call"], T["done"],
                          T["apply"], T["deadline"], miss, policy, X, Y, XH, U, iters,
                          np.array(plant.log_t), np.array(plant.log_x), np.array(plant.log_u),
-                         uninformed, type(controller).__name__, wall, info, skipped)
+                         uninformed, type(controller).__name__, wall, info, skipped, XR)
     if fig is not None:
         import matplotlib.pyplot as plt
         res.plot(fig=fig)

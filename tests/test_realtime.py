@@ -216,3 +216,56 @@ def test_garbage_collector_paused_during_the_loop_only(vdp50, pause):
     assert res.ticks == 10 and len(seen) == 10
     assert all(s is (not pause) for s in seen)
     assert gc.isenabled()                 # restored after the run
+
+
+class KwargRecorder(SlowEvery):
+    """Records the reference keywords each step receives (and is slow on every n-th call)."""
+
+    def step(self, y, u_applied=None, **refs):
+        self.calls += 1
+        self.refs = getattr(self, "refs", []) + [refs]
+        u = self.inner.step(y, u_applied=u_applied, **refs)
+        if self.calls % self.n == 0:
+            self.clock.t += self.extra
+        return u
+
+
+def test_reference_schedule_tracks_and_survives_skipped_ticks():
+    p = rm.examples.van_der_pol_problem(Ne=4, Nc=5)          # Ts = 0.1 s
+    clk = FakeClock()
+    ctrl = rm.SimultaneousController(p, [1.0, -0.5])
+    sched = {0: dict(x_ref=[0.0, 0.0], u_ref=[0.0]), 40: dict(x_ref=[0.0, 0.5], u_ref=[1.0])}
+    res = realtime.run(ctrl, x0=[1.0, -0.5], duration=8.0, clock=clk, sleep=clk.sleep,
+                       warmup=False, references=sched)
+    assert res.ticks == 80
+    np.testing.assert_array_equal(res.x_ref[:40], np.zeros((40, 2)))
+    np.testing.assert_array_equal(res.x_ref[40:], np.tile([0.0, 0.5], (40, 1)))
+    np.testing.assert_allclose(ctrl.x_ref, np.tile([0.0, 0.5], (p.Nc + 1, 1)))
+    err = np.abs(res.reference_error[-15:]).mean(axis=0)
+    assert err.max() < 0.05, err
+    assert res.stats()["tracking_mse"] == pytest.approx(res.tracking_mse)
+    assert "tracking MSE" in res.table()
+    # a schedule entry at a skipped tick reaches the controller at the next step that runs
+    clk = FakeClock()
+    slow = KwargRecorder(rm.SimultaneousController(p, [1.0, -0.5]), n=1, extra=0.25, clock=clk)
+    res = realtime.run(slow, x0=[1.0, -0.5], duration=1.0, clock=clk, sleep=clk.sleep,
+                       warmup=False, references={3: dict(x_ref=[0.0, 0.2], u_ref=[0.4])})
+    assert res.skipped[3]
+    got = [r for r in slow.refs if r]
+    assert len(got) == 1 and got[0]["x_ref"] == [0.0, 0.2]
+    np.testing.assert_allclose(slow.inner.x_ref[0], [0.0, 0.2])
+
+
+def test_cli_realtime_reference_file(tmp_path):
+    import json
+    from rtmhempc.cli import main
+    sched = tmp_path / "ref.json"
+    sched.write_text(json.dumps({"0": {"x_ref": [0, 0], "u_ref": [0]},
+                                 "5": {"x_ref": [None, 0.3], "u_ref": [0.6]}}))
+    js = tmp_path / "rt.json"
+    rc = main(["realtime", "--example", "vdp", "--rate", "10", "--steps", "10", "--reference",
+               str(sched), "--out", str(tmp_path), "--json", str(js)])
+    assert rc == 0
+    d = json.loads(js.read_text())
+    assert d["series"]["x_ref"][4] == [0.0, 0.0] and d["series"]["x_ref"][9] == [None, 0.3]
+    assert np.isfinite(d["tracking_mse"])
