@@ -2,13 +2,17 @@
 for the host (its example closed loop gives the Python controller's inputs) and for the Cortex-M4F
 (``make TARGET=cortex-m4``, CMake with ``cmake/cortex-m4.cmake``: a hard-float static library with
 no soft-double call)."""
+import importlib.util
+import re
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import rtmhempc as rm
+from rtmhempc.codegen import target as ct
 
 
 def _python_inputs(p, steps, gen):
@@ -145,3 +149,85 @@ def test_readme_says_how_to_integrate(m4_tree):
     # every C file the Makefile compiles into the library is named
     for src in gen.project_sources:
         assert f"`{src.relative_to(out)}`" in text, src
+
+
+# -- several controllers and the user's code in one Cortex-M4F firmware (QEMU) -----------------
+
+PLANT = Path(__file__).resolve().parent / "data" / "my_plant.py"
+
+USER_C = """/* the user's own code: a function named like one of OSQP's (OSQP's is plantd_osqp__update_x) */
+int update_x(int k);
+int update_x(int k) { return 3 * k + 1; }
+"""
+
+
+def _renamed(header, prefix, lib):
+    """The original names a generated names header renames to ``<prefix><lib>__<name>``."""
+    pat = re.compile(rf"#define (\w+) {re.escape(prefix)}{lib}__(\w+)")
+    return {m.group(1) for m in map(pat.match, header.read_text().splitlines())
+            if m and m.group(1) == m.group(2)}
+
+
+def test_m4_firmware_float_vdp_double_plant_and_user_update_x(tmp_path):
+    """One Cortex-M4F firmware (QEMU mps2-an386) with a float van der Pol controller (DAQP), a
+    double controller of the 3-state 2-input plant of tests/data (DAQP and, soft on, OSQP's
+    library for the softened QP) and the user's ``update_x``: both controllers give the Python
+    controller's inputs (float tolerance / 1e-9 measured 5e-5 / 5e-13), the user's
+    ``update_x`` is the one that runs, and no unprefixed DAQP/OSQP global is in the image."""
+    _require_arm()
+    assert shutil.which("qemu-system-arm"), "qemu-system-arm is required (CI installs it)"
+    spec = importlib.util.spec_from_file_location("my_plant", PLANT)
+    plant = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(plant)
+    pv = rm.examples.van_der_pol_problem(Ne=10, Nc=10)
+    pp, x0, xp = plant.make()
+    gv = rm.codegen.generate(pv, tmp_path / "vdpf", precision="float", prefix="vdpf_",
+                             target="cortex-m4", verbose=False)
+    gp = rm.codegen.generate(pp, tmp_path / "plantd", precision="double", prefix="plantd_",
+                             target="cortex-m4", soften=True, verbose=False)
+    assert gp.osqp_library_sources and gv.daqp_sources and gp.daqp_sources
+    rv = ct.record_closed_loop(pv, [1.5, -1.0], [0.0, 0.0], 60, solver_options=gv.solver_options,
+                               solver=gv.qp_solver)
+    rp = ct.record_closed_loop(pp, x0, xp, 40, solver_options=gp.solver_options,
+                               solver=gp.qp_solver)
+    assert rv.ok and rp.ok
+    user = tmp_path / "user.c"
+    user.write_text(USER_C)
+    res = ct.build_cortex_m4_firmware([gv, gp], tmp_path / "fw", [rv, rp], user_sources=[user],
+                                      user_hook="update_x")
+    ct.run_cortex_m4(res)
+    cv, cp = res.controllers
+    assert (cv.prefix, cp.prefix) == ("vdpf_", "plantd_")
+    assert cv.u.shape == (60, 1) and cp.u.shape == (40, 2)
+    assert not cv.status.any() and not cp.status.any()          # every step solved its hard QP
+    assert np.max(np.abs(cv.u - rv.u)) <= 2e-3
+    assert np.max(np.abs(cp.u - rp.u)) <= 1e-9
+    np.testing.assert_array_equal(res.hook, 3 * np.arange(60) + 1)   # the user's update_x ran
+    assert 0 < res.stack_bytes < 16384
+
+    nm = subprocess.run(["arm-none-eabi-nm", "--defined-only", str(res.elf)], check=True,
+                        capture_output=True, text=True).stdout
+    defined = {}
+    for ln in nm.splitlines():
+        f = ln.split()
+        if len(f) == 3 and f[1].isupper():                     # global symbols
+            defined.setdefault(f[2], []).append(f[1])
+    originals = set()
+    for g in (gv, gp):
+        originals |= _renamed(g.out_dir / "daqp" / f"{g.prefix}daqp_names.h", g.prefix, "daqp")
+    originals |= _renamed(gp.out_dir / "osqp" / "plantd_osqp_names.h", "plantd_", "osqp")
+    assert {"update_x", "update_y", "check_termination", "daqp_activate_constraints"} <= originals
+    clash = sorted(s for s in originals if s in defined and s != "update_x")
+    assert clash == [], clash                                  # no unprefixed solver global
+    assert defined["update_x"] == ["T"]                        # once: the user's
+    assert "plantd_osqp__update_x" in defined and "vdpf_daqp__daqp_activate_constraints" in defined
+    solver = [s for s in defined if re.search("daqp|osqp|qdldl", s, re.I)]
+    assert solver and all(s.startswith(("vdpf_", "plantd_")) for s in solver), \
+        [s for s in solver if not s.startswith(("vdpf_", "plantd_"))]
+    # every global a tree's object defines carries its prefix
+    for g in (gv, gp):
+        for o in sorted((tmp_path / "fw" / g.prefix / "obj").glob("*.o")):
+            out = subprocess.run(["arm-none-eabi-nm", "-g", "--defined-only", str(o)], check=True,
+                                 capture_output=True, text=True).stdout
+            names = [ln.split()[-1] for ln in out.splitlines() if ln.strip()]
+            assert all(n.startswith(g.prefix) for n in names), (o.name, names)

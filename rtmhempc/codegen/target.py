@@ -13,10 +13,15 @@ loop to replay, checked against the state bounds) or
 giving a :class:`Replay`; :func:`build_cortex_m4` / :func:`run_cortex_m4`
 (or :func:`replay_cortex_m4`, both in one call) giving an :class:`M4Result`;
 :func:`load_measurements` reads a ``.npy``/``.csv`` file.
+:func:`build_cortex_m4_firmware` links several generated trees (any mix of
+precisions, models and QP solvers, distinct prefixes) and the user's own C
+into one firmware that steps every controller in turn; :func:`run_cortex_m4`
+runs it too (one :class:`M4Result` per controller in ``controllers``).
 """
 from __future__ import annotations
 
 
+import re
 import shutil
 import struct
 import subprocess
@@ -29,7 +34,8 @@ import numpy as np
 from .generator import CODEGEN_DIR, M4_ARCH, M4_COMMON, PROJECT_CFLAGS, _carray, _fmt
 from .binding import BuildError, compile_objects, run
 
-__all__ = ["TARGET_DIR", "M4_ARCH", "build_cortex_m4", "run_cortex_m4", "replay_cortex_m4",
+__all__ = ["TARGET_DIR", "M4_ARCH", "build_cortex_m4", "build_cortex_m4_firmware",
+           "run_cortex_m4", "replay_cortex_m4",
            "M4Result", "Replay", "record_closed_loop", "reference_on_measurements",
            "load_measurements", "trajectory_faults", "require_arm_toolchain"]
 
@@ -71,6 +77,14 @@ class M4Result:
         Every section's size.
     nu : int
     precision : str
+    prefix : str
+        Prefix of the controller (empty for the firmware of several).
+    hook : ndarray or None
+        Values printed by the user's hook at every sample (:func:`build_cortex_m4_firmware`).
+    controllers : list of M4Result
+        For a firmware of :func:`build_cortex_m4_firmware`: one result per controller (same
+        ``elf``, no sizes; ``u``, ``status`` and ``instructions`` after :func:`run_cortex_m4`).
+        Empty for the replay firmware of one controller.
     """
 
     elf: Path
@@ -84,6 +98,9 @@ class M4Result:
     sections: dict = field(default_factory=dict)
     nu: int = 0
     precision: str = ""
+    prefix: str = ""
+    hook: np.ndarray = None
+    controllers: list = field(default_factory=list)
 
     @property
     def ram_bytes(self):
@@ -106,18 +123,60 @@ class M4Result:
         return rep
 
 
-def _write_replay(gen, path, Y, x_prior):
+def _replay_arrays(gen, Y, x_prior, ctype="real", name="rtm_replay"):
+    """C definitions of one controller's replay data: ``<name>_steps``, ``<name>_y`` (steps x ny,
+    NaN = missing) and ``<name>_x_prior`` of element type ``ctype``."""
     fr = _fmt(gen.precision)
     Y = np.asarray(Y, float).reshape(-1, gen.dims["ny"])
     if not np.all(np.isfinite(Y)):
         fr_ = fr
-        fr = lambda v: fr_(v) if np.isfinite(v) else ("(real)NAN")  # noqa: E731
+        fr = lambda v: fr_(v) if np.isfinite(v) else f"({ctype})NAN"  # noqa: E731
+    return [f"const int32_t {name}_steps = {len(Y)};",
+            _carray(ctype, f"{name}_y", Y.ravel(), fr),
+            _carray(ctype, f"{name}_x_prior", np.asarray(x_prior, float).ravel(),
+                    _fmt(gen.precision))]
+
+
+def _write_replay(gen, path, Y, x_prior):
     text = ["/* Generated: measurement sequence replayed by rtm_replay_main.c. */",
             "#include <math.h>", "#include <stdint.h>", '#include "rtm_config.h"', "",
-            f"const int32_t rtm_replay_steps = {len(Y)};",
-            _carray("real", "rtm_replay_y", Y.ravel(), fr),
-            _carray("real", "rtm_replay_x_prior", np.asarray(x_prior, float).ravel(), _fmt(gen.precision))]
+            *_replay_arrays(gen, Y, x_prior)]
     Path(path).write_text("\n".join(text))
+
+
+def _measurements(gen, Y, x_prior, what="Y"):
+    """(Y as (steps, ny), x_prior) from a Replay or an array; the prior defaults to ``gen``'s."""
+    if isinstance(Y, Replay):
+        x_prior = Y.x_prior if x_prior is None else x_prior
+        Y = Y.y
+    Y = np.asarray(Y, float)
+    if Y.ndim == 1 and gen.dims["ny"] == 1:
+        Y = Y[:, None]
+    if Y.ndim != 2 or Y.shape[1] != gen.dims["ny"] or len(Y) == 0:
+        raise ValueError(f"{what} must be (steps, ny={gen.dims['ny']}) with steps >= 1, "
+                         f"got shape {Y.shape}")
+    return Y, (gen.x_prior if x_prior is None else x_prior)
+
+
+def _link_firmware(build_dir, name, objs, app_sources, inc, opt, flags=None):
+    """Compile ``app_sources`` and the target's start-up/semihosting/counter sources, link them
+    with ``objs`` into ``<build_dir>/<name>.elf`` (map file beside it); returns its sizes.
+    ``flags`` maps a source to its extra compiler flags."""
+    flags = flags or {}
+    objs = list(objs)
+    srcs = [*app_sources, TARGET_DIR / "startup.c", TARGET_DIR / "semihost.c",
+            TARGET_DIR / "rt_target.c"]
+    (build_dir / "obj").mkdir(parents=True, exist_ok=True)
+    for s in srcs:
+        o = build_dir / "obj" / f"m4_{Path(s).stem}.o"
+        run(["arm-none-eabi-gcc", *M4_ARCH, opt, *PROJECT_CFLAGS, *M4_COMMON, *flags.get(s, ()),
+             *inc, f"-I{TARGET_DIR}", "-c", s, "-o", o])
+        objs.append(o)
+    elf = build_dir / f"{name}.elf"
+    run(["arm-none-eabi-gcc", *M4_ARCH, "--specs=rdimon.specs", "-nostartfiles",
+         "-T", TARGET_DIR / "mps2_an386.ld", "-Wl,--gc-sections",
+         f"-Wl,-Map={build_dir / (name + '.map')}", *objs, "-lm", "-o", elf])
+    return sizes(elf)
 
 
 def build_cortex_m4(gen, build_dir, Y, x_prior=None, opt="-O2", jobs=2):
@@ -143,39 +202,179 @@ def build_cortex_m4(gen, build_dir, Y, x_prior=None, opt="-O2", jobs=2):
         Sizes of the ELF; run it with :func:`run_cortex_m4`.
     """
     require_arm_toolchain()
-    if isinstance(Y, Replay):
-        x_prior = Y.x_prior if x_prior is None else x_prior
-        Y = Y.y
-    Y = np.asarray(Y, float)
-    if Y.ndim == 1 and gen.dims["ny"] == 1:
-        Y = Y[:, None]
-    if Y.ndim != 2 or Y.shape[1] != gen.dims["ny"] or len(Y) == 0:
-        raise ValueError(f"Y must be (steps, ny={gen.dims['ny']}) with steps >= 1, "
-                         f"got shape {Y.shape}")
+    Y, x_prior = _measurements(gen, Y, x_prior)
     build_dir = Path(build_dir)
     build_dir.mkdir(parents=True, exist_ok=True)
-    x_prior = gen.x_prior if x_prior is None else x_prior
     replay = gen.out_dir / "rtm_replay_data.c"
     _write_replay(gen, replay, Y, x_prior)
     objs = compile_objects(gen, build_dir, cc="arm-none-eabi-gcc", arch=M4_ARCH, opt=opt,
                            extra=M4_COMMON, jobs=jobs)
-    inc = [f"-I{d}" for d in gen.include_dirs] + [f"-I{TARGET_DIR}"]
     fl = ["-fsingle-precision-constant"] if gen.precision == "float" else []
-    srcs = [TARGET_DIR / "rtm_replay_main.c", replay,
-            TARGET_DIR / "startup.c", TARGET_DIR / "semihost.c", TARGET_DIR / "rt_target.c"]
-    for s in srcs:
-        o = build_dir / "obj" / f"m4_{Path(s).stem}.o"
-        extra = fl if s in srcs[:2] else []
-        run(["arm-none-eabi-gcc", *M4_ARCH, opt, *PROJECT_CFLAGS, *M4_COMMON, *extra, *inc,
-             "-c", s, "-o", o])
-        objs.append(o)
-    elf = build_dir / f"{gen.prefix}replay.elf"
-    run(["arm-none-eabi-gcc", *M4_ARCH, "--specs=rdimon.specs", "-nostartfiles",
-         "-T", TARGET_DIR / "mps2_an386.ld", "-Wl,--gc-sections",
-         f"-Wl,-Map={build_dir / (gen.prefix + 'replay.map')}", *objs, "-lm", "-o", elf])
-    res = sizes(elf)
-    res.nu, res.precision = gen.dims["nu"], gen.precision
+    main = TARGET_DIR / "rtm_replay_main.c"
+    res = _link_firmware(build_dir, f"{gen.prefix}replay", objs, [main, replay],
+                         [f"-I{d}" for d in gen.include_dirs], opt, {main: fl, replay: fl})
+    res.nu, res.precision, res.prefix = gen.dims["nu"], gen.precision, gen.prefix
     return res
+
+
+def build_cortex_m4_firmware(gens, build_dir, replays, x_priors=None, user_sources=(),
+                             user_flags=(), user_hook=None, name="firmware", opt="-O2", jobs=2):
+    """Cross-compile one firmware that runs several generated controllers side by side.
+
+    Each tree is compiled on its own (its flags; its own copy of DAQP/OSQP, every symbol of
+    which carries the tree's prefix), then linked with the user's sources and a generated
+    ``main`` (``<build_dir>/firmware_main.c``): ``<prefix>init`` for every controller, then at
+    every sample ``k`` ``<prefix>step`` of each controller (in the order given) on its own
+    measurement ``y_k`` while it has one. Over semihosting it prints, for controller ``j``,
+    ``U<j> <k> <status> <hex words of u>`` and ``I<j> <k> <instructions>``, at the end
+    ``STACK <bytes>``; :func:`run_cortex_m4` parses that.
+
+    Parameters
+    ----------
+    gens : sequence of GeneratedCode
+        Generated for any target (the M4F flags are applied here), distinct prefixes; float and
+        double trees may be mixed (double runs in software on the M4F's single-precision FPU).
+    build_dir : str or Path
+        Objects (``<build_dir>/<prefix>/obj`` per tree), ELF ``<name>.elf`` and its map file.
+    replays : sequence of (Replay or array_like (steps, ny))
+        Measurements of each controller, embedded as const arrays (NaN = missing); the numbers
+        of steps may differ.
+    x_priors : sequence of (array_like (nx,) or None), optional
+        Prior passed to each ``init`` (default: the Replay's, else the tree's ``x_prior``).
+    user_sources : sequence of str or Path
+        The user's own C files linked in (compiled with the M4F flags and
+        ``-std=c99 -Wall -Wextra -Werror``, every tree's directory on the include path); they
+        must not define ``main``.
+    user_flags : sequence of str
+        Extra compiler flags of ``user_sources``.
+    user_hook : str, optional
+        Name of a function ``int <name>(int k)`` of ``user_sources`` that ``main`` calls after
+        the controllers' steps of sample ``k``; it prints ``H <k> <value>`` (``hook`` of the
+        result after :func:`run_cortex_m4`).
+    name : str
+        Base name of the ELF.
+    opt : str
+        Optimisation flag of arm-none-eabi-gcc.
+    jobs : int
+        Parallel compiles.
+
+    Returns
+    -------
+    M4Result
+        Sizes of the whole ELF; ``controllers`` holds one result per tree (``nu``,
+        ``precision``, ``prefix``), filled by :func:`run_cortex_m4`.
+    """
+    require_arm_toolchain()
+    gens = list(gens)
+    replays = list(replays)
+    if not gens:
+        raise ValueError("gens must hold at least one GeneratedCode")
+    prefixes = [g.prefix for g in gens]
+    if len(set(prefixes)) != len(prefixes):
+        raise ValueError(f"gens must have distinct prefixes (their symbols would clash), got "
+                         f"{prefixes}")
+    if len(replays) != len(gens):
+        raise ValueError(f"replays must give one measurement sequence per controller "
+                         f"({len(gens)}), got {len(replays)}")
+    x_priors = [None] * len(gens) if x_priors is None else list(x_priors)
+    if len(x_priors) != len(gens):
+        raise ValueError(f"x_priors must give one prior (or None) per controller ({len(gens)}), "
+                         f"got {len(x_priors)}")
+    build_dir = Path(build_dir)
+    build_dir.mkdir(parents=True, exist_ok=True)
+    if user_hook is not None and not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", str(user_hook)):
+        raise ValueError(f"user_hook must be a C function name, got {user_hook!r}")
+    user_sources = [Path(u) for u in user_sources]
+    for u in user_sources:
+        if not u.is_file():
+            raise ValueError(f"user_sources: {str(u)!r} does not exist")
+    objs, data, calls = [], [], []
+    for j, (g, Y, xp) in enumerate(zip(gens, replays, x_priors)):
+        Y, xp = _measurements(g, Y, xp, what=f"replays[{j}]")
+        objs += compile_objects(g, build_dir / g.prefix, cc="arm-none-eabi-gcc", arch=M4_ARCH,
+                                opt=opt, extra=M4_COMMON, jobs=jobs)
+        r, P, n = f"{g.prefix}real", g.prefix, f"rtm_fw{j}"
+        data += [f'#include "{P}controller.h"',
+                 *_replay_arrays(g, Y, xp, ctype=r, name=n)]
+        calls.append(f"""    if (k < {n}_steps) {{
+        {r} u[{g.dims['nu']}];
+        const uint64_t t0 = rt_insn_counter();
+        const int st = (int){P}step(&{n}_y[k * {g.dims['ny']}], u);
+        const uint64_t t1 = rt_insn_counter();
+        put_step({j}, k, st, u, sizeof u / {g.dims['nu']}, {g.dims['nu']}, t1 - t0);
+    }}""")
+    inits = "\n".join(f"    if ((int){g.prefix}init(rtm_fw{j}_x_prior, 0) != 0) return 1;"
+                      for j, g in enumerate(gens))
+    main = build_dir / "firmware_main.c"
+    hook_decl, hook_call = "", ""
+    if user_hook is not None:
+        hook_decl = f"int {user_hook}(int k);"
+        hook_call = f"""        sh_puts("H ");
+        sh_putu((uint32_t)k);
+        sh_puts(" ");
+        sh_putu((uint32_t){user_hook}((int)k));
+        sh_puts("\\n");"""
+    main.write_text(FIRMWARE_MAIN.format(
+        n=len(gens), data="\n".join(data + [hook_decl]), inits=inits,
+        calls="\n".join(calls + [hook_call]),
+        longest="\n".join(f"    if (rtm_fw{j}_steps > n) n = rtm_fw{j}_steps;"
+                           for j in range(len(gens)))))
+    inc = [f"-I{g.out_dir}" for g in gens]
+    res = _link_firmware(build_dir, name, objs, [main, *user_sources], inc, opt,
+                         {u: list(user_flags) for u in user_sources})
+    res.controllers = [M4Result(res.elf, 0, 0, 0, nu=g.dims["nu"], precision=g.precision,
+                                prefix=g.prefix) for g in gens]
+    return res
+
+
+FIRMWARE_MAIN = """/* Generated by rtmhempc.codegen.target.build_cortex_m4_firmware: steps {n} controllers in turn
+ * on their embedded measurements; per step "U<j> <k> <status> <hex words of u>" and
+ * "I<j> <k> <instructions>", at the end "STACK <bytes>" (semihosting, no stdio, no heap). */
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+#include "rt_target.h"
+{data}
+
+static void put_step(int j, int32_t k, int st, const void *u, unsigned size, int nu, uint64_t n)
+{{
+    sh_puts("U");
+    sh_putu((uint32_t)j);
+    sh_puts(" ");
+    sh_putu((uint32_t)k);
+    sh_puts(" ");
+    sh_putu((uint32_t)st);
+    for (int i = 0; i < nu; ++i) {{
+        uint32_t w[2] = {{0u, 0u}};
+        memcpy(w, (const unsigned char *)u + (unsigned)i * size, size);
+        for (unsigned q = 0; q < size / 4u; ++q) {{
+            sh_puts(" ");
+            sh_puthex(w[size / 4u - 1u - q]);
+        }}
+    }}
+    sh_puts("\\nI");
+    sh_putu((uint32_t)j);
+    sh_puts(" ");
+    sh_putu((uint32_t)k);
+    sh_puts(" ");
+    sh_putu((uint32_t)n);
+    sh_puts("\\n");
+}}
+
+int main(void)
+{{
+    int32_t n = 0;
+{inits}
+{longest}
+    for (int32_t k = 0; k < n; ++k) {{
+{calls}
+    }}
+    sh_puts("STACK ");
+    sh_putu(rt_stack_used_bytes());
+    sh_puts("\\n");
+    return 0;
+}}
+"""
 
 
 def sizes(elf):
@@ -191,26 +390,30 @@ def sizes(elf):
 
 
 def run_cortex_m4(res, nu=None, precision=None, timeout=300):
-    """Run the replay firmware under QEMU (``mps2-an386``, ``-icount shift=6``).
+    """Run a firmware under QEMU (``mps2-an386``, ``-icount shift=6``) and parse its output.
 
     Parameters
     ----------
     res : M4Result
-        From :func:`build_cortex_m4`; filled in place.
+        From :func:`build_cortex_m4` or :func:`build_cortex_m4_firmware`; filled in place.
     nu, precision : optional
-        Default: those ``res`` was built for.
+        Default: those ``res`` was built for (ignored for a firmware of several controllers,
+        whose ``controllers`` know theirs).
     timeout : float
         Seconds before QEMU is stopped.
 
     Returns
     -------
     M4Result
-        ``res`` with ``u``, ``status``, ``instructions`` and ``stack_bytes``.
+        ``res`` with ``u``, ``status``, ``instructions`` (each of ``res.controllers`` for a
+        firmware of several) and ``stack_bytes``.
     """
     require_arm_toolchain()
     nu = res.nu if nu is None else nu
     precision = res.precision if precision is None else precision
-    if not nu or precision not in ("double", "float"):
+    parts = [(c, f"U{j}", f"I{j}") for j, c in enumerate(res.controllers)] or \
+        [(res, "U", "I")]
+    if not res.controllers and (not nu or precision not in ("double", "float")):
         raise ValueError("run_cortex_m4 needs nu and precision (give them, or build with "
                          "build_cortex_m4)")
     log = Path(str(res.elf) + ".out")
@@ -224,13 +427,29 @@ def run_cortex_m4(res, nu=None, precision=None, timeout=300):
     if p.returncode != 0:
         raise BuildError(f"QEMU run failed ({p.returncode}): {' '.join(cmd)}\n{out[-2000:]}"
                          f"{p.stderr[-2000:]}")
+    lines = [ln.split() for ln in out.splitlines() if ln.split()]
+    hook = {}
+    for f in lines:
+        if f[0] == "STACK":
+            res.stack_bytes = int(f[1])
+        elif f[0] == "H":
+            hook[int(f[1])] = int(f[2])
+    if hook:
+        res.hook = np.array([hook[k] for k in sorted(hook)], int)
+    for r, tag_u, tag_i in parts:
+        if r is not res:
+            r.stack_bytes = res.stack_bytes
+        _parse_steps(r, lines, tag_u, tag_i, nu if r is res else r.nu,
+                     precision if r is res else r.precision, out)
+    return res
+
+
+def _parse_steps(r, lines, tag_u, tag_i, nu, precision, out):
+    """Fill ``r.u``, ``r.status``, ``r.instructions`` from the lines tagged ``tag_u``/``tag_i``."""
     U, S, I = {}, {}, {}
     words = 1 if precision == "float" else 2
-    for line in out.splitlines():
-        f = line.split()
-        if not f:
-            continue
-        if f[0] == "U":
+    for f in lines:
+        if f[0] == tag_u:
             k = int(f[1])
             S[k] = int(f[2])
             hx = [int(h, 16) for h in f[3:]]
@@ -242,17 +461,15 @@ def run_cortex_m4(res, nu=None, precision=None, timeout=300):
                 else:
                     vals.append(struct.unpack("<d", struct.pack("<II", w[1], w[0]))[0])
             U[k] = vals
-        elif f[0] == "I":
+        elif f[0] == tag_i:
             I[int(f[1])] = int(f[2])
-        elif f[0] == "STACK":
-            res.stack_bytes = int(f[1])
     n = len(U)
     if n == 0 or sorted(U) != list(range(n)):
-        raise BuildError(f"unexpected firmware output:\n{out[-2000:]}")
-    res.u = np.array([U[k] for k in range(n)], float)
-    res.status = np.array([S[k] for k in range(n)], int)
-    res.instructions = np.array([I[k] for k in range(n)], int)
-    return res
+        raise BuildError(f"unexpected firmware output{' of ' + r.prefix if r.prefix else ''}:"
+                         f"\n{out[-2000:]}")
+    r.u = np.array([U[k] for k in range(n)], float)
+    r.status = np.array([S[k] for k in range(n)], int)
+    r.instructions = np.array([I[k] for k in range(n)], int)
 
 
 def replay_cortex_m4(gen, replay, build_dir, timeout=300):
