@@ -174,6 +174,9 @@ class _Window:
         self.reset(x_prior, u_prev)
 
     def reset(self, x_prior, u_prev):
+        aug = getattr(self.problem, "augmentation", None)
+        if aug is not None:        # a prior of the physical states: theta_prior, d = 0 appended
+            x_prior = aug.prior(x_prior)
         x_prior = _vector_arg("x_prior", x_prior, self.nx)
         if not np.all(np.isfinite(x_prior)):
             raise ValueError("x_prior must be finite")
@@ -497,6 +500,11 @@ class _Base:
         if not np.isfinite(sqp_tol) or sqp_tol < 0:
             raise ValueError(f"sqp_tol must be >= 0, got {sqp_tol!r}")
         limit_blas_threads()
+        # estimated parameters / offset-free disturbances: the controller solves the problem of
+        # the augmented state (rtmhempc.augment); x_hat, x_ref and theta_hat map back
+        self.user_problem = problem
+        problem = problem.core
+        self.augmentation = problem.augmentation
         self.problem = problem
         self.model = problem.model
         self.window = _Window(problem, x_prior, u_prev)
@@ -539,12 +547,22 @@ class _Base:
 
     def _updated_reference(self, x_ref, u_ref):
         """The references for this step (validated; ``self.reference`` is not changed)."""
+        if x_ref is not None and self.augmentation is not None:
+            x_ref = self.augmentation.pad_x_ref(x_ref, self.problem.Nc + 1)
         return self.reference.updated(x_ref, u_ref)
+
+    def _cost_reference(self, ref, xa_hat):
+        """``ref`` at the steady-state target of the estimated disturbance (offset-free)."""
+        return ref if self.augmentation is None else self.augmentation.target(ref, xa_hat)
+
+    @property
+    def _n_phys(self):
+        return self.model.nx if self.augmentation is None else self.augmentation.nx
 
     @property
     def x_ref(self):
         """Current state reference ``(Nc + 1, nx)`` over ``k..k+Nc`` (NaN: not weighted)."""
-        return np.array(self.reference.x)
+        return np.array(self.reference.x[:, :self._n_phys])
 
     @property
     def u_ref(self):
@@ -574,8 +592,20 @@ class _Base:
 
     @property
     def x_hat(self):
-        """Current estimate ``x_{k|k}`` (the prior before the first step)."""
-        return self._x_hat.copy()
+        """Current estimate ``x_{k|k}`` (the prior before the first step), ``nx`` values."""
+        return self._x_hat[:self._n_phys].copy()
+
+    @property
+    def theta_hat(self):
+        """Current estimate of the estimated parameters (n_theta,); empty without them."""
+        a = self.augmentation
+        return np.zeros(0) if a is None else a.theta(self._x_hat)
+
+    @property
+    def d_hat(self):
+        """Current estimate of the offset-free disturbance (nu or ny,); empty without one."""
+        a = self.augmentation
+        return np.zeros(0) if a is None else a.d(self._x_hat)
 
     @property
     def plan(self):
@@ -609,7 +639,7 @@ class _Base:
         w = self.window
         w.u_last = u.copy()
         self._x_hat, self._u = x_hat, u
-        self.last = StepInfo(w.k, u.copy(), x_hat.copy(), status, qp_status, iters, nqp,
+        self.last = StepInfo(w.k, u.copy(), x_hat[:self._n_phys].copy(), status, qp_status, iters, nqp,
                              solve_time, time.perf_counter() - t0, costs[0], costs[1], tuple(faults),
                              float(violation))
         w.k += 1
@@ -653,7 +683,7 @@ class SimultaneousController(_Base):
                  solver_options=None, u_prev=None):
         self._ctor = _arguments(locals())
         self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
-        self.solver = _LTVSolver(problem, "simultaneous", solver, solver_options, sqp_iterations, sqp_tol)
+        self.solver = _LTVSolver(self.problem, "simultaneous", solver, solver_options, sqp_iterations, sqp_tol)
         self.reset()
 
     @transactional
@@ -700,6 +730,7 @@ class SimultaneousController(_Base):
         p, p_preview = self._checked_parameters(p, p_preview)
         t0, ne, faults = self._begin(y, u_applied)
         self.reference = ref
+        ref = self._cost_reference(ref, self._x_hat)     # offset-free: d_hat of step k-1
         w, s = self.window, self.solver
         P_out, P_past, P_ctrl = w.push_parameters(p, p_preview, self.problem.Nc)
         Y, mask, U = w.data()
@@ -760,8 +791,8 @@ class IndependentController(_Base):
                  solver_options=None, u_prev=None):
         self._ctor = _arguments(locals())
         self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
-        self.mhe = _LTVSolver(problem, "estimation", solver, solver_options, sqp_iterations, sqp_tol)
-        self.mpc = _LTVSolver(problem, "control", solver, solver_options, sqp_iterations, sqp_tol)
+        self.mhe = _LTVSolver(self.problem, "estimation", solver, solver_options, sqp_iterations, sqp_tol)
+        self.mpc = _LTVSolver(self.problem, "control", solver, solver_options, sqp_iterations, sqp_tol)
         self.reset()
 
     @transactional
@@ -799,6 +830,7 @@ class IndependentController(_Base):
         if w.shift and window:
             self._arrival_step(Xe[0], U[0] if ne else w.u_last)
             w.prior = Xe[1].copy()
+        ref = self._cost_reference(ref, x_hat)           # offset-free: this step's d_hat
         zc, qc, rc, n2, it2, st2 = self.mpc.solve(0, Y[:0], mask[:0], U[:0], x_hat, w.P_inv,
                                                   w.u_last, x_pin=x_hat, ref=ref,
                                                   params=(P_ctrl, P_out[:0]))

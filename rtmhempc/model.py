@@ -61,10 +61,11 @@ class Model:
     f : callable
         ``f(x, u)`` returning ``dx/dt`` (``continuous=True``) or ``x+``
         (``continuous=False``), written with CasADi operations on the
-        symbolic column vectors ``x`` (nx) and ``u`` (nu). With ``n_p > 0``:
-        ``f(x, u, p, theta)`` (``theta`` an empty vector).
+        symbolic column vectors ``x`` (nx) and ``u`` (nu). With ``n_p > 0``
+        or ``n_theta > 0``: ``f(x, u, p, theta)`` (an empty vector for a size
+        that is 0).
     h : callable
-        ``h(x)`` returning the output (ny); with ``n_p > 0``
+        ``h(x)`` returning the output (ny); with ``n_p > 0`` or ``n_theta > 0``
         ``h(x, u, p, theta)`` (it must not depend on ``u``).
     nx, nu, ny : int
         Declared dimensions; checked against what ``f`` and ``h`` return.
@@ -82,7 +83,11 @@ class Model:
         run time. The public maps then take it: ``F(x, u, p)``,
         ``h(x, p)``, ``F_x``, ``F_u``, ``h_x`` alike.
     n_theta : int, optional
-        Estimated parameters: only 0 is supported.
+        Number of constant parameters ``theta`` estimated by the MHE part
+        (the problem gives their prior and weights: ``Problem(theta_prior=,
+        P0_theta=, Q_theta=, theta_bounds=)``). The public maps then take
+        it after ``p``: ``F(x, u, p, theta)``, ``h(x, p, theta)``; the
+        controllers solve the problem of :meth:`augmented` (docs/tracking.md).
 
     Examples
     --------
@@ -112,16 +117,13 @@ class Model:
             raise ValueError(f"name must be a C identifier, got {name!r}")
         self.name = name
         self.n_p = _positive_int("n_p", n_p, minimum=0)
-        if _positive_int("n_theta", n_theta, minimum=0):
-            raise ValueError("n_theta > 0 (parameters estimated by the MHE) is not supported; "
-                             "known parameters go in n_p")
-        self.n_theta = 0
+        self.n_theta = _positive_int("n_theta", n_theta, minimum=0)
 
         x = ca.SX.sym("x", self.nx)
         u = ca.SX.sym("u", self.nu)
         p = ca.SX.sym("p", self.n_p)
-        if self.n_p:
-            theta = ca.SX(0, 1)
+        theta = ca.SX.sym("theta", self.n_theta)
+        if self.n_p or self.n_theta:
             fx = self._call_user("f", f, x, u, p, theta)
             hx = self._call_user("h", h, x, u, p, theta)
         else:
@@ -133,10 +135,14 @@ class Model:
             raise ValueError(f"h returns shape {hx.shape}, expected ({self.ny}, 1) for ny={self.ny}")
         if ca.depends_on(hx, u):
             raise ValueError("h must depend on x only")
-        self._derive(x, u, p, fx, hx)
+        self._derive(x, u, p, fx, hx, theta)
 
-    def _derive(self, x, u, p, fx, hx):
+    def _derive(self, x, u, p, fx, hx, theta=None):
         """Everything built from the symbolic ``f`` and ``h`` (also after unpickling)."""
+        self.theta_sym = ca.SX(0, 1) if theta is None else theta
+        if self.n_theta:
+            self._derive_theta(x, u, p, fx, hx)
+            return
         self.f_expr = fx
         self._f = ca.Function("f", [x, u, p], [fx])
         if self.continuous:
@@ -162,23 +168,106 @@ class Model:
         self.hp_x = ca.Function("hp_x", [x, p], [ca.jacobian(hx, x)], ["x", "p"], ["C"])
         self._traj_cache = {}
 
+    def _derive_theta(self, x, u, p, fx, hx):
+        """The public maps of a model with estimated parameters (``theta`` after ``p``).
+
+        The package's own code never evaluates this model: it solves the problem of
+        :meth:`augmented`, whose state carries ``theta``.
+        """
+        th = self.theta_sym
+        self.x_sym, self.u_sym, self.p_sym = x, u, p
+        self.f_expr, self.h_expr = fx, hx
+        self._fth = ca.Function("f", [x, u, p, th], [fx])
+        self._hth = ca.Function("h", [x, u, p, th], [hx])
+        xn = self._rk4(x, u, p, th) if self.continuous else fx
+        self.F_expr = xn
+        xu, xo = [x, u, p, th], ["x", "u", "p", "theta"]
+        hp, ho = [x, p, th], ["x", "p", "theta"]
+        self.F = ca.Function("F", xu, [xn], xo, ["xn"])
+        self.h = ca.Function("h", hp, [hx], ho, ["y"])
+        self.F_x = ca.Function("F_x", xu, [ca.jacobian(xn, x)], xo, ["A"])
+        self.F_u = ca.Function("F_u", xu, [ca.jacobian(xn, u)], xo, ["B"])
+        self.h_x = ca.Function("h_x", hp, [ca.jacobian(hx, x)], ho, ["C"])
+        self._traj_cache = {}
+
+    def augmented(self, n_d=0, d_on="input"):
+        """The model whose state also carries ``theta`` and ``n_d`` disturbances.
+
+        ``x_a = [x; theta; d]``: ``theta`` and ``d`` are constant in the model
+        (``d theta/dt = 0``, ``d d/dt = 0``; in the estimation window their rows of
+        ``w`` make them random walks). ``d_on="input"``: the model sees ``u + d``
+        (``n_d = nu``); ``"output"``: ``y = h(x) + d`` (``n_d = ny``).
+
+        Parameters
+        ----------
+        n_d : int
+            Number of disturbance states (0, ``nu`` or ``ny``).
+        d_on : {"input", "output"}
+
+        Returns
+        -------
+        Model
+            ``n_theta = 0``, ``nx + n_theta + n_d`` states, the same ``n_p``.
+        """
+        nx, J = self.nx, self.n_theta
+        if self.n_theta:
+            fth, hth = self._fth, self._hth
+        else:
+            fth = ca.Function("f", [self.x_sym, self.u_sym, self.p_sym, self.theta_sym],
+                              [self._f(self.x_sym, self.u_sym, self.p_sym)])
+            hth = ca.Function("h", [self.x_sym, self.u_sym, self.p_sym, self.theta_sym],
+                              [self.h_expr])
+
+        def split(xa):
+            return xa[:nx], xa[nx:nx + J], xa[nx + J:]
+
+        def f_a(xa, u, p=None, _theta=None):
+            x, th, d = split(xa)
+            p = ca.SX(0, 1) if p is None else p
+            ue = u + d if (n_d and d_on == "input") else u
+            dx = fth(x, ue, p, th)
+            keep = th if not self.continuous else ca.SX.zeros(J)
+            dk = d if not self.continuous else ca.SX.zeros(n_d)
+            return ca.vertcat(dx, keep, dk)
+
+        def h_a(xa, u=None, p=None, _theta=None):
+            x, th, d = split(xa)
+            p = ca.SX(0, 1) if p is None else p
+            y = hth(x, ca.SX.zeros(self.nu), p, th)
+            return y + d if (n_d and d_on == "output") else y
+
+        if self.n_p:
+            f_user, h_user = f_a, h_a
+        else:
+            f_user, h_user = (lambda xa, u: f_a(xa, u)), (lambda xa: h_a(xa))
+        out = Model(f_user, h_user, nx + J + n_d, self.nu, self.ny, self.Ts,
+                    continuous=self.continuous, substeps=self.substeps, name=self.name,
+                    n_p=self.n_p)
+        out.n_frozen = J + n_d
+        return out
+
     def p_zero(self):
         """The parameter vector used where none is given: zeros (n_p,)."""
         return np.zeros(self.n_p)
 
     # -- pickling: CasADi Functions pickle, bare SX expressions and the compiled caches do not
-    _PLAIN = ("nx", "nu", "ny", "Ts", "continuous", "substeps", "name", "n_p", "n_theta")
+    _PLAIN = ("nx", "nu", "ny", "Ts", "continuous", "substeps", "name", "n_p", "n_theta",
+              "n_frozen")
+    #: trailing states (theta, d of an augmented model) the control part holds at their nominal
+    n_frozen = 0
 
     def __getstate__(self):
-        fh = ca.Function("fh", [self.x_sym, self.u_sym, self.p_sym], [self.f_expr, self.h_expr])
+        args = [self.x_sym, self.u_sym, self.p_sym] + ([self.theta_sym] if self.n_theta else [])
+        fh = ca.Function("fh", args, [self.f_expr, self.h_expr])
         return {"fh": fh, **{k: getattr(self, k) for k in self._PLAIN}}
 
     def __setstate__(self, state):
         for k in self._PLAIN:
             setattr(self, k, state.get(k, 0))
         x, u, p = ca.SX.sym("x", self.nx), ca.SX.sym("u", self.nu), ca.SX.sym("p", self.n_p)
-        fx, hx = state["fh"](x, u, p)
-        self._derive(x, u, p, fx, hx)
+        th = ca.SX.sym("theta", self.n_theta)
+        fx, hx = state["fh"](x, u, p, *([th] if self.n_theta else []))
+        self._derive(x, u, p, fx, hx, th)
 
     def _call_user(self, name, fn, *args):
         try:
@@ -195,14 +284,15 @@ class Model:
             out = out.T
         return out
 
-    def _rk4(self, x, u, p):
+    def _rk4(self, x, u, p, *theta):
         h = self.Ts / self.substeps
+        f = self._fth if theta else self._f
         xk = x
         for _ in range(self.substeps):
-            k1 = self._f(xk, u, p)
-            k2 = self._f(xk + h / 2 * k1, u, p)
-            k3 = self._f(xk + h / 2 * k2, u, p)
-            k4 = self._f(xk + h * k3, u, p)
+            k1 = f(xk, u, p, *theta)
+            k2 = f(xk + h / 2 * k1, u, p, *theta)
+            k3 = f(xk + h / 2 * k2, u, p, *theta)
+            k4 = f(xk + h * k3, u, p, *theta)
             xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         return xk
 
@@ -329,4 +419,6 @@ class Model:
 
     def __repr__(self):
         kind = "continuous, RK4" if self.continuous else "discrete"
-        return f"Model({self.name!r}, nx={self.nx}, nu={self.nu}, ny={self.ny}, Ts={self.Ts}, {kind})"
+        extra = "".join(f", {k}={getattr(self, k)}" for k in ("n_p", "n_theta") if getattr(self, k))
+        return (f"Model({self.name!r}, nx={self.nx}, nu={self.nu}, ny={self.ny}, Ts={self.Ts}, "
+                f"{kind}{extra})")

@@ -216,6 +216,7 @@ class NLPController(_Base):
         p, p_preview = self._checked_parameters(p, p_preview)
         t0, ne, faults = self._begin(y, u_applied)
         self.reference = ref
+        ref = self._cost_reference(ref, self._x_hat)     # offset-free: d_hat of step k-1
         w = self.window
         nlp = self._nlp(ne)
         P_out, P_past, P_ctrl = w.push_parameters(p, p_preview, self.problem.Nc)

@@ -270,13 +270,45 @@ class Problem:
         change of variables cannot change; the scales matter for OSQP, whose
         tolerances are absolute — give them in the units of a badly scaled
         plant (e.g. a reactor temperature in K beside a concentration).
+    theta_prior : array_like (n_theta,), optional
+        Prior of the estimated parameters (a model with ``n_theta > 0``:
+        required). It must lie inside ``theta_bounds``.
+    P0_theta : float or array_like, optional
+        Arrival covariance of ``theta`` (PD; required with ``n_theta > 0``):
+        the arrival cost is ``||[x; theta] - [xbar; thetabar]||^2`` weighted by
+        the inverse of ``blockdiag(P0, P0_theta)``, and the ``"ekf"`` /
+        ``"adaptive"`` arrival updates cover ``theta`` too.
+    Q_theta : float or array_like, optional
+        Weight (PD) of the random walk ``theta_{k+1} = theta_k + w_theta`` in
+        the estimation window. Default None: ``theta`` is constant (the rows
+        of ``w_theta`` are held at zero).
+    theta_bounds : (lower, upper), optional
+        Box on the estimated parameters (both windows).
+    offset_free : {None, "input", "output"}, optional
+        Offset-free tracking: a constant disturbance ``d`` estimated as a
+        random walk, on the inputs (the model sees ``u + d``, ``nu`` values)
+        or on the outputs (``y = h(x) + d``, ``ny`` values), and the cost's
+        references moved to the steady-state target of ``d_hat``
+        (:mod:`rtmhempc.augment`, docs/tracking.md). Default None.
+    P0_d, Q_d : float or array_like, optional
+        Arrival covariance (PD, default 1) and random-walk weight (PD,
+        default 100) of ``d`` (``offset_free`` only).
+
+    Notes
+    -----
+    With ``n_theta > 0`` or ``offset_free``, :attr:`core` is the problem of
+    the augmented state ``[x; theta; d]`` that the controllers, the NLP and
+    the generated C solve (:mod:`rtmhempc.augment`); :attr:`augmentation`
+    maps between the two. Otherwise ``core`` is the problem itself and
+    ``augmentation`` None.
     """
 
     def __init__(self, model, Ne, Nc, phi, P0, Qe, Re, Qc, Rc, S,
                  x_bounds=None, u_bounds=None, du_bounds=None, w_bounds=None, v_bounds=None,
                  x_ref=None, u_ref=None, disturbance="none", Qwc=None, arrival="fixed",
                  terminal_bounds=None, arrival_options=None, nominal_bounds=None,
-                 x_scale=None, u_scale=None, Rd=None):
+                 x_scale=None, u_scale=None, Rd=None, offset_free=None, theta_prior=None,
+                 P0_theta=None, Q_theta=None, theta_bounds=None, P0_d=None, Q_d=None):
         if not isinstance(model, Model):
             raise TypeError(f"model must be an rtmhempc.Model, got {type(model).__name__}")
         self.model = model
@@ -313,6 +345,8 @@ class Problem:
             ref = self.x_ref if nm == "x_ref" else self.u_ref
             if b is not None and not b.contains(np.where(np.isnan(ref), b.lower, ref)):
                 raise ValueError(f"{nm} lies outside its bounds {b}")
+        self._augmentation_args(model, offset_free, theta_prior, P0_theta, Q_theta, theta_bounds,
+                                P0_d, Q_d)
         if isinstance(S, str):
             if S != "dare":
                 raise ValueError(f"S must be a weight or 'dare', got {S!r}")
@@ -332,6 +366,9 @@ class Problem:
             if Qwc is None:
                 raise ValueError("disturbance='worst_case' needs Qwc, the weight of the "
                                  "maximised future disturbances")
+            if self._core_model is not None:
+                raise ValueError("disturbance='worst_case' is not supported with estimated "
+                                 "parameters (n_theta > 0) or offset_free")
             self.Qwc = _weight("Qwc", Qwc, nx, definite=True)
             check_qwc(self)
         if arrival not in ARRIVAL_MODES:
@@ -348,6 +385,108 @@ class Problem:
             from .arrival import arrival_options as _arrival_options
             self.arrival_options = _arrival_options(self, arrival, arrival_options)
         self.P0_inv = np.linalg.inv(self.P0)
+        self._build_core()
+
+    def _augmentation_args(self, model, offset_free, theta_prior, P0_theta, Q_theta, theta_bounds,
+                           P0_d, Q_d):
+        """Validate the arguments of the estimated parameters and the offset-free disturbance."""
+        from .augment import OFFSET_FREE_MODES
+
+        J = model.n_theta
+        if J == 0:
+            for name, v in (("theta_prior", theta_prior), ("P0_theta", P0_theta),
+                            ("Q_theta", Q_theta), ("theta_bounds", theta_bounds)):
+                if v is not None:
+                    raise ValueError(f"{name} is only used with a model that has estimated "
+                                     "parameters (Model(..., n_theta > 0))")
+            self.theta_prior = np.zeros(0)
+            self.P0_theta = self.Q_theta = None
+            self.theta_bounds = None
+        else:
+            for name, v in (("theta_prior", theta_prior), ("P0_theta", P0_theta)):
+                if v is None:
+                    raise ValueError(f"{name} is required: the model has n_theta = {J} estimated "
+                                     "parameters")
+            self.theta_prior = _vector("theta_prior", theta_prior, J)
+            self.P0_theta = _weight("P0_theta", P0_theta, J, definite=True)
+            self.Q_theta = None if Q_theta is None else _weight("Q_theta", Q_theta, J, definite=True)
+            self.theta_bounds = _bounds("theta_bounds", theta_bounds, J)
+            if self.theta_bounds is not None and not self.theta_bounds.contains(self.theta_prior):
+                raise ValueError(f"theta_prior {self.theta_prior.tolist()} lies outside "
+                                 f"theta_bounds {self.theta_bounds}")
+        if offset_free not in OFFSET_FREE_MODES:
+            raise ValueError(f"offset_free must be one of {OFFSET_FREE_MODES}, got {offset_free!r}")
+        self.offset_free = offset_free
+        nd = {None: 0, "input": model.nu, "output": model.ny}[offset_free]
+        if nd == 0:
+            for name, v in (("P0_d", P0_d), ("Q_d", Q_d)):
+                if v is not None:
+                    raise ValueError(f"{name} is only used with offset_free='input' or 'output'")
+            self.P0_d = self.Q_d = None
+        else:
+            self.P0_d = _weight("P0_d", 1.0 if P0_d is None else P0_d, nd, definite=True)
+            self.Q_d = _weight("Q_d", 100.0 if Q_d is None else Q_d, nd, definite=True)
+        self.n_d = nd
+        self._core_model = model.augmented(nd, offset_free or "input") if (J or nd) else None
+
+    def _build_core(self):
+        """``self.core``: the problem of the augmented state (``self`` when nothing is added)."""
+        from scipy.linalg import block_diag
+
+        from .augment import Augmentation, target_maps
+
+        self.augmentation = None
+        self.core = self
+        if self._core_model is None:
+            return
+        m = self.model
+        nx, J, nd = m.nx, m.n_theta, self.n_d
+        na = J + nd
+        inf = np.full(na, np.inf)
+        zero = np.zeros((na, na))
+
+        def box(b, extra_lo, extra_up, n=nx):
+            lo = np.full(n, -np.inf) if b is None else b.lower
+            up = np.full(n, np.inf) if b is None else b.upper
+            return (np.concatenate([lo, extra_lo]), np.concatenate([up, extra_up]))
+
+        th_lo = self.theta_bounds.lower if self.theta_bounds is not None else np.full(J, -np.inf)
+        th_up = self.theta_bounds.upper if self.theta_bounds is not None else np.full(J, np.inf)
+        aug_lo = np.concatenate([th_lo, np.full(nd, -np.inf)])
+        aug_up = np.concatenate([th_up, np.full(nd, np.inf)])
+        parts_P0 = [self.P0] + ([self.P0_theta] if J else []) + ([self.P0_d] if nd else [])
+        if J and self.Q_theta is None:
+            # theta constant: its w rows are held at zero by the W box; the weight only keeps
+            # the Hessian definite and gives the ekf/adaptive updates a tiny process covariance
+            Qth = 1e4 * np.linalg.inv(self.P0_theta)
+            w_lo_th, w_up_th = np.zeros(J), np.zeros(J)
+        else:
+            Qth = self.Q_theta if J else np.zeros((0, 0))
+            w_lo_th, w_up_th = np.full(J, -np.inf), np.full(J, np.inf)
+        parts_Qe = [self.Qe] + ([Qth] if J else []) + ([self.Q_d] if nd else [])
+        w_b = None
+        if self.w_bounds is not None or np.isfinite(w_lo_th).any():
+            w_b = box(self.w_bounds, np.concatenate([w_lo_th, -np.full(nd, np.inf)]),
+                      np.concatenate([w_up_th, np.full(nd, np.inf)]))
+        core = Problem(
+            self._core_model, self.Ne, self.Nc, self.phi, block_diag(*parts_P0),
+            block_diag(*parts_Qe), self.Re, block_diag(self.Qc, zero), self.Rc,
+            block_diag(self.S, zero),
+            x_bounds=box(self.x_bounds, aug_lo, aug_up), u_bounds=self.u_bounds,
+            du_bounds=self.du_bounds, w_bounds=w_b, v_bounds=self.v_bounds,
+            x_ref=np.concatenate([self.x_ref, np.full(na, np.nan)]), u_ref=self.u_ref,
+            disturbance="none", arrival=self.arrival,
+            terminal_bounds=None if self.terminal_bounds is None else box(self.terminal_bounds, -inf, inf),
+            arrival_options=self.arrival_options or None,
+            nominal_bounds=None if self.nominal_bounds is None else box(self.nominal_bounds,
+                                                                        aug_lo, aug_up),
+            x_scale=np.concatenate([self.x_scale, np.ones(na)]), u_scale=self.u_scale, Rd=self.Rd)
+        core.augmentation_theta_prior = self.theta_prior
+        Tx, Tu = target_maps(core, nx, m.nu, J, self.offset_free)
+        aug = Augmentation(nx, J, nd, self.offset_free, self.theta_prior, Tx, Tu)
+        core.augmentation = self.augmentation = aug
+        core.core = core
+        self.core = core
 
     @property
     def x_ref_point(self):
@@ -369,9 +508,14 @@ class Problem:
     def _dare(self):
         import control
 
-        m = self.model
-        A = np.asarray(m.Fp_x(self.x_ref_point, self.u_ref, m.p_zero()))   # at p = 0
-        B = np.asarray(m.Fp_u(self.x_ref_point, self.u_ref, m.p_zero()))
+        m, nx = self.model, self.model.nx
+        if self._core_model is not None:       # the physical block at theta_prior, d = 0
+            m = self._core_model
+            xa = np.concatenate([self.x_ref_point, self.theta_prior, np.zeros(self.n_d)])
+        else:
+            xa = self.x_ref_point
+        A = np.asarray(m.Fp_x(xa, self.u_ref, m.p_zero()))[:nx, :nx]   # at p = 0
+        B = np.asarray(m.Fp_u(xa, self.u_ref, m.p_zero()))[:nx]
         try:
             S, _, _ = control.dare(A, B, self.Qc, self.Rc)
         except Exception as exc:
@@ -389,11 +533,16 @@ class Problem:
                     arrival=self.arrival, terminal_bounds=self.terminal_bounds,
                     arrival_options=self.arrival_options or None,
                     nominal_bounds=self.nominal_bounds, x_scale=self.x_scale,
-                    u_scale=self.u_scale, Rd=self.Rd)
+                    u_scale=self.u_scale, Rd=self.Rd, offset_free=self.offset_free,
+                    theta_prior=self.theta_prior if self.model.n_theta else None,
+                    P0_theta=self.P0_theta, Q_theta=self.Q_theta, theta_bounds=self.theta_bounds,
+                    P0_d=self.P0_d, Q_d=self.Q_d)
         args.update(changes)
         return Problem(**args)
 
     def __repr__(self):
         m = self.model
+        extra = (f", n_theta={m.n_theta}" if m.n_theta else "") + \
+            (f", offset_free={self.offset_free!r}" if self.offset_free else "")
         return (f"Problem({m.name}, Ne={self.Ne}, Nc={self.Nc}, phi={self.phi}, "
-                f"disturbance={self.disturbance!r}, arrival={self.arrival!r})")
+                f"disturbance={self.disturbance!r}, arrival={self.arrival!r}{extra})")

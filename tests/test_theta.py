@@ -1,0 +1,99 @@
+"""Estimated parameters: van der Pol's eps as theta (true 1.0, prior 0.5), Python, NLP and C."""
+import numpy as np
+import pytest
+
+import rtmhempc as rm
+
+EPS_TRUE, EPS_PRIOR = 1.0, 0.5
+
+
+def vdp_theta_model():
+    def f(x, u, p, th):
+        return [th[0] * (1 - x[1] ** 2) * x[0] - 2 * x[1] + u[0], 2 * x[0]]
+
+    def h(x, u, p, th):
+        return 0.5 * (x[0] + x[1])
+
+    return rm.Model(f, h, 2, 1, 1, Ts=0.1, n_theta=1, name="vdpth")
+
+
+def vdp_theta_problem(phi=0.999, arrival="ekf", **kw):
+    """rm.examples' van der Pol weights; theta = eps with prior 0.5, P0_theta = 1, in [0, 3]."""
+    b = rm.examples.van_der_pol_problem(Ne=10, Nc=10)
+    args = dict(P0=b.P0, Qe=b.Qe, Re=b.Re, Qc=b.Qc, Rc=b.Rc, S=b.S, x_bounds=b.x_bounds,
+                u_bounds=b.u_bounds, du_bounds=b.du_bounds, theta_prior=[EPS_PRIOR], P0_theta=1.0,
+                theta_bounds=(0.0, 3.0), arrival=arrival)
+    args.update(kw)
+    return rm.Problem(vdp_theta_model(), 10, 10, phi, **args)
+
+
+def run(ctrl, steps=100, seed=0):
+    """Closed loop on the true plant (eps = 1), x2 set point switching +-1 every 10 samples
+    (persistent excitation), measurement noise U(-0.0125, 0.0125). Returns theta_hat, u."""
+    plant = rm.examples.van_der_pol_model(EPS_TRUE)
+    rng = np.random.default_rng(seed)
+    x = np.zeros(2)
+    TH, U = [], []
+    for k in range(steps):
+        r = 1.0 if (k // 10) % 2 == 0 else -1.0
+        y = float(plant.h(x)) + rng.uniform(-0.0125, 0.0125)
+        u = ctrl.step([y], x_ref=[0.0, r], u_ref=[2 * r])
+        TH.append(ctrl.theta_hat.copy())
+        U.append(u)
+        x = np.asarray(plant.F(x, u)).reshape(-1)
+    return np.array(TH)[:, 0], np.array(U)
+
+
+@pytest.mark.parametrize("cls", [rm.SimultaneousController, rm.IndependentController])
+def test_eps_estimated(cls):
+    ctrl = cls(vdp_theta_problem(), [0.0, 0.0])
+    assert ctrl.theta_hat.tolist() == [EPS_PRIOR]
+    th, _ = run(ctrl)
+    assert abs(th[-1] - EPS_TRUE) < 0.05, th[-1]
+    assert ctrl.x_hat.shape == (2,) and ctrl.last.x_hat.shape == (2,)
+    assert ctrl.x_ref.shape == (11, 2)
+
+
+def test_eps_nlp():
+    ctrl = rm.NLPController(vdp_theta_problem(), [0.0, 0.0])
+    th, _ = run(ctrl)
+    assert abs(th[-1] - EPS_TRUE) < 0.05, th[-1]
+
+
+def test_validation_names_the_argument():
+    m = vdp_theta_model()
+    b = dict(P0=1.0, Qe=1.0, Re=1.0, Qc=1.0, Rc=1.0, S=1.0)
+    with pytest.raises(ValueError, match="theta_prior is required"):
+        rm.Problem(m, 5, 5, 0.5, P0_theta=1.0, **b)
+    with pytest.raises(ValueError, match="P0_theta is required"):
+        rm.Problem(m, 5, 5, 0.5, theta_prior=[0.5], **b)
+    with pytest.raises(ValueError, match="theta_prior has 2 entries"):
+        rm.Problem(m, 5, 5, 0.5, theta_prior=[0.5, 1], P0_theta=1.0, **b)
+    with pytest.raises(ValueError, match="P0_theta must be positive definite"):
+        rm.Problem(m, 5, 5, 0.5, theta_prior=[0.5], P0_theta=0.0, **b)
+    with pytest.raises(ValueError, match="Q_theta must be positive definite"):
+        rm.Problem(m, 5, 5, 0.5, theta_prior=[0.5], P0_theta=1.0, Q_theta=-1.0, **b)
+    with pytest.raises(ValueError, match="theta_prior .* outside theta_bounds"):
+        rm.Problem(m, 5, 5, 0.5, theta_prior=[0.5], P0_theta=1.0, theta_bounds=(1.0, 2.0), **b)
+    plain = rm.examples.van_der_pol_model()
+    with pytest.raises(ValueError, match="theta_prior is only used"):
+        rm.Problem(plain, 5, 5, 0.5, theta_prior=[0.5], **b)
+    with pytest.raises(ValueError, match="worst_case"):
+        rm.Problem(m, 5, 5, 0.5, theta_prior=[0.5], P0_theta=1.0, disturbance="worst_case",
+                   Qwc=1e3, **b)
+
+
+def test_constant_theta_and_random_walk():
+    """Q_theta=None holds theta constant over the window (its w rows boxed at zero); a
+    random-walk Q_theta lets it move inside the window."""
+    p = vdp_theta_problem(arrival="fixed")
+    assert p.core.model.nx == 3 and p.core.w_bounds.upper[2] == 0 == p.core.w_bounds.lower[2]
+    ctrl = rm.SimultaneousController(p, [0.0, 0.0])
+    run(ctrl, steps=15)
+    ne, x0, W, _ = ctrl.solution
+    assert np.abs(W[:, 2]).max() < 1e-15
+    q = vdp_theta_problem(arrival="fixed", Q_theta=1e3)
+    assert q.core.w_bounds is None
+    ctrl = rm.SimultaneousController(q, [0.0, 0.0])
+    run(ctrl, steps=15)
+    assert np.abs(ctrl.solution[2][:, 2]).max() > 0
