@@ -97,3 +97,24 @@ def test_constant_theta_and_random_walk():
     ctrl = rm.SimultaneousController(q, [0.0, 0.0])
     run(ctrl, steps=15)
     assert np.abs(ctrl.solution[2][:, 2]).max() > 0
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_c_theta_equals_python(tmp_path, precision):
+    """Generated C of the augmented problem: <prefix>theta_hat and the binding's theta_hat
+    equal Python's (DAQP both) to 1e-6 in double over the 100-sample run; |theta_hat - 1| < 0.05."""
+    p = vdp_theta_problem()
+    g = rm.codegen.generate(p, tmp_path / "gen", precision=precision, prefix="vdpth_",
+                            verbose=False)
+    c = g.build()
+    py = rm.SimultaneousController(p, [0.0, 0.0], solver_options=g.solver_options)
+    assert c.theta_hat.tolist() == [EPS_PRIOR] and c.x_hat.shape == (2,)
+    th_c, u_c = run(c)
+    th_p, u_p = run(py)
+    tol = 1e-6 if precision == "double" else 5e-3
+    np.testing.assert_allclose(u_c, u_p, atol=tol)
+    np.testing.assert_allclose(th_c, th_p, atol=tol)
+    assert abs(th_c[-1] - EPS_TRUE) < 0.05
+    assert c.x_ref.shape == (11, 2)
+    hdr = (tmp_path / "gen" / "vdpth_controller.h").read_text()
+    assert "vdpth_theta_hat(void)" in hdr and "#define VDPTH_NTHETA 1" in hdr

@@ -191,6 +191,7 @@ int RTM(arrival_update)(const real *x_first, const real *u_first, const real *pr
     int idx[NY], m = 0;
 
     for (int i = 0; i < NY; ++i) if (mask[i]) idx[m++] = i;
+    if (m > NY) m = NY;             /* never: tells gcc's -Warray-bounds that m <= NY */
     for (int i = 0; i < NX * NX; ++i) Pn[i] = P[i];
     if (m > 0) {
         arg[0] = x_first; arg[1] = RTM(p_node)(0); res[0] = hx; res[1] = Cc;

@@ -158,6 +158,16 @@ extern OSQPSolver RTM(sqp_solver);              /* osqp/<prefix>sqp_workspace.c 
 /* ---- references of the control window, in RAM (<prefix>data.c; set by rtm_reference.c) ---- */
 extern real RTM(ref_x)[(RTM_NC + 1) * RTM_NX];   /* x_ref of nodes k..k+Nc, row-major */
 extern real RTM(ref_u)[RTM_NC * RTM_NU];         /* u_ref of inputs k..k+Nc-1 */
+#if RTM_ND
+/* offset-free tracking (rtmhempc/augment.py): set_reference writes the user's references here;
+ * ref_x/ref_u are the cost's, moved to the steady-state target x_ref + Tx d_hat, u_ref + Tu d_hat
+ * of the estimated disturbance d_hat (the last entries of x_hat) at every step */
+extern real RTM(ref_xu)[(RTM_NC + 1) * RTM_NX];
+extern real RTM(ref_uu)[RTM_NC * RTM_NU];
+extern const real RTM(d_Tx)[RTM_NXP * RTM_ND];   /* row-major nxp x nd */
+extern const real RTM(d_Tu)[RTM_NU * RTM_ND];    /* row-major nu x nd */
+void RTM(apply_target)(const real *x_hat);
+#endif
 
 /* ---- known parameters (rtm_parameter.c): NULL pointers when RTM_NP = 0 ---- */
 void RTM(parameter_reset)(void);              /* init(): no history, p = 0 */

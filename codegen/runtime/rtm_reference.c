@@ -11,6 +11,14 @@
 #include <math.h>
 #include "rtm_internal.h"
 
+#if RTM_ND                      /* offset-free: the user's references, the cost's are moved */
+#define USER_X RTM(ref_xu)
+#define USER_U RTM(ref_uu)
+#else
+#define USER_X RTM(ref_x)
+#define USER_U RTM(ref_u)
+#endif
+
 /* 1 when v is finite and inside [lo, up] */
 static int admissible(real v, real lo, real up)
 {
@@ -32,11 +40,35 @@ RTM(status) RTM(set_reference)(const real *x_ref, const real *u_ref)
                 if (!admissible(u_ref[i * NU + c], RTM(d_u_lo)[c], RTM(d_u_up)[c]))
                     return RTM_BAD_ARGUMENT;
     if (x_ref)
-        for (int i = 0; i < (NC + 1) * NX; ++i) RTM(ref_x)[i] = x_ref[i];
+        for (int i = 0; i < (NC + 1) * NX; ++i) USER_X[i] = x_ref[i];
     if (u_ref)
-        for (int i = 0; i < NC * NU; ++i) RTM(ref_u)[i] = u_ref[i];
+        for (int i = 0; i < NC * NU; ++i) USER_U[i] = u_ref[i];
     return RTM_OK;
 }
 
-const real *RTM(x_ref)(void) { return RTM(ref_x); }
-const real *RTM(u_ref)(void) { return RTM(ref_u); }
+const real *RTM(x_ref)(void) { return USER_X; }
+const real *RTM(u_ref)(void) { return USER_U; }
+
+#if RTM_ND
+/* the cost's references at the target of d_hat = x_hat[NXP + NTHETA ..] (Augmentation.target) */
+void RTM(apply_target)(const real *x_hat)
+{
+    const real *d = &x_hat[RTM_NXP + RTM_NTHETA];
+    real tx[RTM_NXP], tu[NU];
+    for (int i = 0; i < RTM_NXP; ++i) {
+        real s = 0;
+        for (int j = 0; j < RTM_ND; ++j) s += RTM(d_Tx)[i * RTM_ND + j] * d[j];
+        tx[i] = s;
+    }
+    for (int i = 0; i < NU; ++i) {
+        real s = 0;
+        for (int j = 0; j < RTM_ND; ++j) s += RTM(d_Tu)[i * RTM_ND + j] * d[j];
+        tu[i] = s;
+    }
+    for (int n = 0; n <= NC; ++n)
+        for (int c = 0; c < NX; ++c)
+            RTM(ref_x)[n * NX + c] = USER_X[n * NX + c] + (c < RTM_NXP ? tx[c] : 0);
+    for (int n = 0; n < NC; ++n)
+        for (int c = 0; c < NU; ++c) RTM(ref_u)[n * NU + c] = USER_U[n * NU + c] + tu[c];
+}
+#endif

@@ -452,6 +452,9 @@ RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
         for (int r = 0; r < RTM_M; ++r) S.y0[r] = 0;
     }
 
+#if RTM_ND
+    RTM(apply_target)(S.x_hat);            /* offset-free: d_hat of step k-1 (Python alike) */
+#endif
     RTM(condense)(&QP, ne, S.x0bar, S.wbar, S.ubar, S.Y, S.mask, S.U, S.prior, S.u_last);
 #if RTM_WORST_CASE                         /* the maximised disturbances: H and g change */
     S.faults |= RTM(worst_case_build)(&QP);
@@ -569,6 +572,8 @@ RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
 }
 
 const real *RTM(x_hat)(void) { return S.x_hat; }
+const real *RTM(theta_hat)(void) { return &S.x_hat[RTM_NXP]; }
+const real *RTM(d_hat)(void) { return &S.x_hat[RTM_NXP + RTM_NTHETA]; }
 const real *RTM(plan)(void) { return S.plan; }
 const real *RTM(prior)(void) { return S.prior; }
 const real *RTM(u_last)(void) { return S.u_last; }

@@ -112,7 +112,8 @@ class CController:
                 "set_reference": (ctypes.c_int, [R, R]), "x_ref": (R, []), "u_ref": (R, []),
                 "set_parameter": (ctypes.c_int, [R]), "set_parameter_preview": (ctypes.c_int, [R]),
                 "status_message": (ctypes.c_char_p, [ctypes.c_int]),
-                "arrival_weight": (None, [R]), "worst_case_w": (R, [])}
+                "arrival_weight": (None, [R]), "worst_case_w": (R, []),
+                "theta_hat": (R, []), "d_hat": (R, [])}
         for name, (res, args) in sigs.items():
             fn = getattr(L, p + name)
             fn.restype, fn.argtypes = res, args
@@ -123,6 +124,10 @@ class CController:
         self._ua = np.zeros(m.nu, self._dtype)
         self._psi = np.zeros(2, self._dtype)
         self._x_w = np.isfinite(self.problem.x_ref)
+        self.augmentation = aug = self.problem.augmentation
+        self._n_phys = m.nx if aug is None else aug.nx
+        if aug is not None and x_prior is not None:
+            x_prior = aug.prior(x_prior)
         self.x_prior0 = _vector_arg("x_prior", gen.x_prior if x_prior is None else x_prior, m.nx)
         self.u_prev0 = np.zeros(m.nu) if u_prev is None else _vector_arg("u_prev", u_prev, m.nu)
         self.reset()
@@ -141,6 +146,8 @@ class CController:
     def reset(self, x_prior=None, u_prev=None):
         """Start again from sample 0, with a new prior and ``u_{-1}`` (default: the initial ones)."""
         m = self.model
+        if x_prior is not None and self.augmentation is not None:
+            x_prior = self.augmentation.prior(x_prior)
         x_prior = self.x_prior0 if x_prior is None else _vector_arg("x_prior", x_prior, m.nx)
         if not np.all(np.isfinite(x_prior)):
             raise ValueError("x_prior must be finite")
@@ -158,8 +165,20 @@ class CController:
 
     @property
     def x_hat(self):
-        """Current estimate ``x_{k|k}``."""
-        return self._read("x_hat", self.model.nx)
+        """Current estimate ``x_{k|k}`` (the physical states)."""
+        return self._read("x_hat", self.model.nx)[:self._n_phys]
+
+    @property
+    def theta_hat(self):
+        """Estimated parameters (``<prefix>theta_hat``); empty without them."""
+        a = self.augmentation
+        return np.zeros(0) if a is None else self._read("theta_hat", a.n_theta)
+
+    @property
+    def d_hat(self):
+        """Offset-free disturbance estimate (``<prefix>d_hat``); empty without one."""
+        a = self.augmentation
+        return np.zeros(0) if a is None else self._read("d_hat", a.n_d)
 
     @property
     def worst_case_w(self):
@@ -186,7 +205,7 @@ class CController:
         """Current state reference ``(Nc + 1, nx)`` (NaN on the states the code does not weight)."""
         nx = self.model.nx
         x = self._read("x_ref", (self.problem.Nc + 1) * nx).reshape(-1, nx)
-        return np.where(self._x_w, x, np.nan)
+        return np.where(self._x_w, x, np.nan)[:, :self._n_phys]
 
     @property
     def u_ref(self):
@@ -198,7 +217,11 @@ class CController:
         """Validate as the Python controllers, then ``<prefix>set_reference`` (full trajectories)."""
         if x_ref is None and u_ref is None:
             return
-        ref = Reference(self.problem, self.x_ref, self.u_ref).updated(x_ref, u_ref)
+        a, Nc = self.augmentation, self.problem.Nc
+        if a is not None and x_ref is not None:
+            x_ref = a.pad_x_ref(x_ref, Nc + 1)
+        x_now = self.x_ref if a is None else a.pad_x_ref(self.x_ref, Nc + 1)
+        ref = Reference(self.problem, x_now, self.u_ref).updated(x_ref, u_ref)
         xr = None
         if x_ref is not None:
             w = ref.weighted

@@ -393,6 +393,8 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     -------
     GeneratedCode
     """
+    if isinstance(problem, Problem):    # estimated parameters / offset-free: the augmented state
+        problem = problem.core
     prefix = f"{problem.model.name}_" if prefix is None and isinstance(problem, Problem) \
         else prefix
     _check(problem, precision, prefix, sqp_iterations, disturbance, arrival)
@@ -435,6 +437,9 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         osqp_opts = opts
     mdl = problem.model
     nx, nu, ny = mdl.nx, mdl.nu, mdl.ny
+    aug = problem.augmentation
+    if aug is not None:
+        x_prior = aug.prior(np.zeros(aug.nx) if x_prior is None else x_prior)
     x_prior = np.zeros(nx) if x_prior is None else np.asarray(x_prior, float).reshape(nx)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -479,7 +484,9 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     dims = dict(nx=nx, nu=nu, ny=ny, Ne=cond.Ne, Nc=cond.Nc, nz=cond.nz, m=cond.m_rows,
                 nnz_A=int(len(cond.A_rows)), nnz_P=int(len(cond.P_rows)),
                 ns=sc.ns if sc else 0, nnz_A_soft=int(len(sc.A_rows)) if sc else 0,
-                nnz_P_soft=int(len(sc.P_rows)) if sc else 0)
+                nnz_P_soft=int(len(sc.P_rows)) if sc else 0,
+                nxp=aug.nx if aug else nx, n_theta=aug.n_theta if aug else 0,
+                n_d=aug.n_d if aug else 0)
     _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_solver, soften)
     _write_public_header(out, prefix, precision, dims)
     _write_data(out, problem, cond, prefix, precision, sc, linsys, qp_solver)
@@ -720,6 +727,8 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_HAS_U {has(problem.u_bounds)}", f"#define RTM_HAS_DU {has(problem.du_bounds)}",
         f"#define RTM_HAS_RD {0 if problem.Rd is None else 1}",
         f"#define RTM_NP {problem.model.n_p}",
+        f"#define RTM_NXP {dims['nxp']}", f"#define RTM_NTHETA {dims['n_theta']}",
+        f"#define RTM_ND {dims['n_d']}",
         f"#define RTM_STAGE {prefix}stage",
         f"#define RTM_STAGE_SZ_ARG {prefix}stage_SZ_ARG", f"#define RTM_STAGE_SZ_RES {prefix}stage_SZ_RES",
         f"#define RTM_STAGE_SZ_IW {prefix}stage_SZ_IW", f"#define RTM_STAGE_SZ_W {prefix}stage_SZ_W",
@@ -784,7 +793,10 @@ extern "C" {{
 
 typedef {ctype} {p}real;
 
-#define {P}NX {dims['nx']}
+#define {P}NX {dims['nx']}          /* states of x_hat: the physical ones, theta, d */
+#define {P}NX_PHYS {dims['nxp']}     /* physical states (the first of x_hat) */
+#define {P}NTHETA {dims['n_theta']}      /* estimated parameters ({p}theta_hat) */
+#define {P}ND {dims['n_d']}          /* offset-free disturbances ({p}d_hat) */
 #define {P}NU {dims['nu']}
 #define {P}NY {dims['ny']}
 #define {P}NE {dims['Ne']}
@@ -843,7 +855,9 @@ const {p}real *{p}parameter(void);     /* the held p_k */
 const {p}real *{p}x_ref(void);         /* current x_ref ((Nc+1) x nx) */
 const {p}real *{p}u_ref(void);         /* current u_ref (Nc x nu) */
 
-const {p}real *{p}x_hat(void);         /* x_{{k|k}} (nx) */
+const {p}real *{p}x_hat(void);         /* x_{{k|k}} (nx): physical states, then theta, d */
+const {p}real *{p}theta_hat(void);     /* estimated parameters (NTHETA values of x_hat) */
+const {p}real *{p}d_hat(void);         /* offset-free disturbance estimate (ND values) */
 const {p}real *{p}plan(void);          /* u_{{k..k+Nc-1|k}} (Nc x nu, row-major) */
 const {p}real *{p}prior(void);         /* arrival prior of the next step (nx) */
 const {p}real *{p}u_last(void);        /* last applied input (nu) */
@@ -908,6 +922,13 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
     parts.append("/* references of the control window: RAM, set at run time (rtm_reference.c) */")
     arr("ref_x", np.tile(problem.x_ref_point, cond.Nc + 1), const=False)
     arr("ref_u", np.tile(problem.u_ref, cond.Nc), const=False)
+    aug = problem.augmentation
+    if aug is not None and aug.n_d:
+        parts.append("/* offset-free: the user's references (RAM) and the target maps */")
+        arr("ref_xu", np.tile(problem.x_ref_point, cond.Nc + 1), const=False)
+        arr("ref_uu", np.tile(problem.u_ref, cond.Nc), const=False)
+        arr("Tx", aug.Tx.ravel())
+        arr("Tu", aug.Tu.ravel())
     arr("box_lo", cond.box_lo)
     arr("box_hi", cond.box_hi)
     ulo, uup = box(problem.u_bounds, nu)
