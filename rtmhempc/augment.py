@@ -59,7 +59,7 @@ class Augmentation:
 
     def prior(self, x_prior):
         """``[x_prior; theta_prior; 0]`` from a prior of ``nx`` values (one of ``nx_a`` is kept)."""
-        from .controllers import _vector_arg
+        from .reference import _trajectory
 
         try:
             v = np.asarray(x_prior, float).reshape(-1)
@@ -67,7 +67,7 @@ class Augmentation:
             v = None
         if v is not None and v.shape[0] == self.nxa:
             return v.copy()
-        v = _vector_arg("x_prior", x_prior, self.nx)
+        v = _trajectory("x_prior", x_prior, 1, self.nx, allow_nan=True)[0]   # finite: checked later
         return np.concatenate([v, self.theta_prior, np.zeros(self.n_d)])
 
     def theta(self, xa):
@@ -106,7 +106,7 @@ def target_maps(core, nx, nu, n_theta, mode):
     if mode == "input":
         return np.zeros((nx, nu)), -np.eye(nu)
     m = core.model
-    xa = np.concatenate([core.x_ref_point, np.zeros(core.model.nx - nx)])
+    xa = core.x_ref_point.copy()                   # theta at its prior, d = 0
     xa[nx:nx + n_theta] = core.augmentation_theta_prior
     A = np.asarray(m.Fp_x(xa, core.u_ref, m.p_zero()))[:nx, :nx]
     B = np.asarray(m.Fp_u(xa, core.u_ref, m.p_zero()))[:nx]

@@ -240,21 +240,16 @@ class Model:
             f_user, h_user = f_a, h_a
         else:
             f_user, h_user = (lambda xa, u: f_a(xa, u)), (lambda xa: h_a(xa))
-        out = Model(f_user, h_user, nx + J + n_d, self.nu, self.ny, self.Ts,
-                    continuous=self.continuous, substeps=self.substeps, name=self.name,
-                    n_p=self.n_p)
-        out.n_frozen = J + n_d
-        return out
+        return Model(f_user, h_user, nx + J + n_d, self.nu, self.ny, self.Ts,
+                     continuous=self.continuous, substeps=self.substeps, name=self.name,
+                     n_p=self.n_p)
 
     def p_zero(self):
         """The parameter vector used where none is given: zeros (n_p,)."""
         return np.zeros(self.n_p)
 
     # -- pickling: CasADi Functions pickle, bare SX expressions and the compiled caches do not
-    _PLAIN = ("nx", "nu", "ny", "Ts", "continuous", "substeps", "name", "n_p", "n_theta",
-              "n_frozen")
-    #: trailing states (theta, d of an augmented model) the control part holds at their nominal
-    n_frozen = 0
+    _PLAIN = ("nx", "nu", "ny", "Ts", "continuous", "substeps", "name", "n_p", "n_theta")
 
     def __getstate__(self):
         args = [self.x_sym, self.u_sym, self.p_sym] + ([self.theta_sym] if self.n_theta else [])

@@ -292,7 +292,9 @@ class Problem:
         (:mod:`rtmhempc.augment`, docs/tracking.md). Default None.
     P0_d, Q_d : float or array_like, optional
         Arrival covariance (PD, default 1) and random-walk weight (PD,
-        default 100) of ``d`` (``offset_free`` only).
+        default 1e3) of ``d`` (``offset_free`` only). A smaller ``P0_d`` and
+        a larger ``Q_d`` make ``d_hat`` slower; the simultaneous scheme with
+        ``offset_free="output"`` needs a slow one (docs/tracking.md).
 
     Notes
     -----
@@ -425,7 +427,7 @@ class Problem:
             self.P0_d = self.Q_d = None
         else:
             self.P0_d = _weight("P0_d", 1.0 if P0_d is None else P0_d, nd, definite=True)
-            self.Q_d = _weight("Q_d", 100.0 if Q_d is None else Q_d, nd, definite=True)
+            self.Q_d = _weight("Q_d", 1e3 if Q_d is None else Q_d, nd, definite=True)
         self.n_d = nd
         self._core_model = model.augmented(nd, offset_free or "input") if (J or nd) else None
 

@@ -102,6 +102,10 @@ def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progr
         Also give ``p_preview = p_{k..k+Nc-1}`` (the last value repeated past the run;
         array ``parameters`` only).
     """
+    if plant is None and getattr(controller, "augmentation", None) is not None:
+        raise ValueError("plant: a controller that estimates parameters or a disturbance "
+                         "(n_theta > 0 or offset_free) has no default plant; pass plant=Model(...), "
+                         "the system it controls")
     model = plant if plant is not None else controller.model
     rng = np.random.default_rng(seed)
     nx, ny, nu = model.nx, model.ny, model.nu

@@ -38,8 +38,8 @@ def test_model_with_parameters_signature_and_refusals():
     np.testing.assert_allclose(np.asarray(m.F([0.0, 0.0], [0.0], [1.0, 0.0])).ravel(),
                                np.asarray(m.Fp([0.0, 0.0], [0.0], [1.0, 0.0])).ravel())
     assert float(m.h([1.0, 1.0], [0.0, 0.2])) == pytest.approx(1.2)
-    with pytest.raises(ValueError, match="n_theta > 0"):
-        rm.Model(lambda x, u, p, t: -x, lambda x, u, p, t: x, 1, 1, 1, Ts=0.1, n_theta=1)
+    with pytest.raises(ValueError, match="h must depend on x only"):
+        rm.Model(lambda x, u, p, t: -t * x, lambda x, u, p, t: x + u, 1, 1, 1, Ts=0.1, n_theta=1)
     with pytest.raises(ValueError, match="h must depend on x only"):
         rm.Model(lambda x, u, p, t: -x + p, lambda x, u, p, t: x + u, 1, 1, 1, Ts=0.1, n_p=1)
     with pytest.raises(ValueError, match="n_p > 0"):

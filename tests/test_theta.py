@@ -17,7 +17,7 @@ def vdp_theta_model():
     return rm.Model(f, h, 2, 1, 1, Ts=0.1, n_theta=1, name="vdpth")
 
 
-def vdp_theta_problem(phi=0.999, arrival="ekf", **kw):
+def vdp_theta_problem(phi=0.999, arrival="fixed", **kw):
     """rm.examples' van der Pol weights; theta = eps with prior 0.5, P0_theta = 1, in [0, 3]."""
     b = rm.examples.van_der_pol_problem(Ne=10, Nc=10)
     args = dict(P0=b.P0, Qe=b.Qe, Re=b.Re, Qc=b.Qc, Rc=b.Rc, S=b.S, x_bounds=b.x_bounds,
@@ -45,8 +45,9 @@ def run(ctrl, steps=100, seed=0):
 
 
 @pytest.mark.parametrize("cls", [rm.SimultaneousController, rm.IndependentController])
-def test_eps_estimated(cls):
-    ctrl = cls(vdp_theta_problem(), [0.0, 0.0])
+@pytest.mark.parametrize("arrival", ["fixed", "ekf", "adaptive"])
+def test_eps_estimated(cls, arrival):
+    ctrl = cls(vdp_theta_problem(arrival=arrival), [0.0, 0.0])
     assert ctrl.theta_hat.tolist() == [EPS_PRIOR]
     th, _ = run(ctrl)
     assert abs(th[-1] - EPS_TRUE) < 0.05, th[-1]
@@ -86,24 +87,25 @@ def test_validation_names_the_argument():
 def test_constant_theta_and_random_walk():
     """Q_theta=None holds theta constant over the window (its w rows boxed at zero); a
     random-walk Q_theta lets it move inside the window."""
-    p = vdp_theta_problem(arrival="fixed")
+    p = vdp_theta_problem()
     assert p.core.model.nx == 3 and p.core.w_bounds.upper[2] == 0 == p.core.w_bounds.lower[2]
     ctrl = rm.SimultaneousController(p, [0.0, 0.0])
     run(ctrl, steps=15)
     ne, x0, W, _ = ctrl.solution
     assert np.abs(W[:, 2]).max() < 1e-15
-    q = vdp_theta_problem(arrival="fixed", Q_theta=1e3)
+    q = vdp_theta_problem(Q_theta=1e3)
     assert q.core.w_bounds is None
     ctrl = rm.SimultaneousController(q, [0.0, 0.0])
     run(ctrl, steps=15)
     assert np.abs(ctrl.solution[2][:, 2]).max() > 0
 
 
-@pytest.mark.parametrize("precision", ["double", "float"])
-def test_c_theta_equals_python(tmp_path, precision):
+@pytest.mark.parametrize("precision, arrival", [("double", "fixed"), ("double", "ekf"),
+                                                ("float", "fixed")])
+def test_c_theta_equals_python(tmp_path, precision, arrival):
     """Generated C of the augmented problem: <prefix>theta_hat and the binding's theta_hat
     equal Python's (DAQP both) to 1e-6 in double over the 100-sample run; |theta_hat - 1| < 0.05."""
-    p = vdp_theta_problem()
+    p = vdp_theta_problem(arrival=arrival)
     g = rm.codegen.generate(p, tmp_path / "gen", precision=precision, prefix="vdpth_",
                             verbose=False)
     c = g.build()
