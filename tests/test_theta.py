@@ -17,9 +17,11 @@ def vdp_theta_model():
     return rm.Model(f, h, 2, 1, 1, Ts=0.1, n_theta=1, name="vdpth")
 
 
-def vdp_theta_problem(phi=0.999, arrival="fixed", **kw):
-    """rm.examples' van der Pol weights; theta = eps with prior 0.5, P0_theta = 1, in [0, 3]."""
+def vdp_theta_problem(phi=None, arrival="ekf", **kw):
+    """rm.examples' van der Pol weights (phi = 0.85 by default); theta = eps with prior 0.5,
+    P0_theta = 1, in [0, 3]."""
     b = rm.examples.van_der_pol_problem(Ne=10, Nc=10)
+    phi = b.phi if phi is None else phi
     args = dict(P0=b.P0, Qe=b.Qe, Re=b.Re, Qc=b.Qc, Rc=b.Rc, S=b.S, x_bounds=b.x_bounds,
                 u_bounds=b.u_bounds, du_bounds=b.du_bounds, theta_prior=[EPS_PRIOR], P0_theta=1.0,
                 theta_bounds=(0.0, 3.0), arrival=arrival)
@@ -27,17 +29,26 @@ def vdp_theta_problem(phi=0.999, arrival="fixed", **kw):
     return rm.Problem(vdp_theta_model(), 10, 10, phi, **args)
 
 
-def run(ctrl, steps=100, seed=0):
-    """Closed loop on the true plant (eps = 1), x2 set point switching +-1 every 10 samples
-    (persistent excitation), measurement noise U(-0.0125, 0.0125). Returns theta_hat, u."""
+def sine_reference(k, Nc=10, amp=0.8, period=20, Ts=0.1):
+    """x2 follows amp sin(w t) (x1 = x2' / 2 at rest of the model: dx2 = 2 x1), over k..k+Nc,
+    u_ref = 2 x2_ref: a smooth, persistently exciting trajectory given at every sample."""
+    w = 2 * np.pi / (period * Ts)
+    t = (k + np.arange(Nc + 1)) * Ts
+    x_ref = np.c_[amp * w * np.cos(w * t) / 2, amp * np.sin(w * t)]
+    return x_ref, 2 * x_ref[:Nc, 1:2]
+
+
+def run(ctrl, steps=100, seed=0, reference=sine_reference):
+    """Closed loop on the true plant (eps = 1) following ``reference(k) -> (x_ref, u_ref)``,
+    measurement noise U(-0.0125, 0.0125). Returns theta_hat (steps,) and the inputs (steps, 1)."""
     plant = rm.examples.van_der_pol_model(EPS_TRUE)
     rng = np.random.default_rng(seed)
     x = np.zeros(2)
     TH, U = [], []
     for k in range(steps):
-        r = 1.0 if (k // 10) % 2 == 0 else -1.0
         y = float(plant.h(x)) + rng.uniform(-0.0125, 0.0125)
-        u = ctrl.step([y], x_ref=[0.0, r], u_ref=[2 * r])
+        x_ref, u_ref = reference(k)
+        u = ctrl.step([y], x_ref=x_ref, u_ref=u_ref)
         TH.append(ctrl.theta_hat.copy())
         U.append(u)
         x = np.asarray(plant.F(x, u)).reshape(-1)
@@ -51,6 +62,7 @@ def test_eps_estimated(cls, arrival):
     assert ctrl.theta_hat.tolist() == [EPS_PRIOR]
     th, _ = run(ctrl)
     assert abs(th[-1] - EPS_TRUE) < 0.05, th[-1]
+    assert np.abs(th[50:] - EPS_TRUE).max() < 0.1         # converged, not passing through
     assert ctrl.x_hat.shape == (2,) and ctrl.last.x_hat.shape == (2,)
     assert ctrl.x_ref.shape == (11, 2)
 
@@ -87,21 +99,21 @@ def test_validation_names_the_argument():
 def test_constant_theta_and_random_walk():
     """Q_theta=None holds theta constant over the window (its w rows boxed at zero); a
     random-walk Q_theta lets it move inside the window."""
-    p = vdp_theta_problem()
+    p = vdp_theta_problem(arrival="fixed")
     assert p.core.model.nx == 3 and p.core.w_bounds.upper[2] == 0 == p.core.w_bounds.lower[2]
     ctrl = rm.SimultaneousController(p, [0.0, 0.0])
     run(ctrl, steps=15)
     ne, x0, W, _ = ctrl.solution
     assert np.abs(W[:, 2]).max() < 1e-15
-    q = vdp_theta_problem(Q_theta=1e3)
+    q = vdp_theta_problem(arrival="fixed", Q_theta=1e3)
     assert q.core.w_bounds is None
     ctrl = rm.SimultaneousController(q, [0.0, 0.0])
     run(ctrl, steps=15)
     assert np.abs(ctrl.solution[2][:, 2]).max() > 0
 
 
-@pytest.mark.parametrize("precision, arrival", [("double", "fixed"), ("double", "ekf"),
-                                                ("float", "fixed")])
+@pytest.mark.parametrize("precision, arrival", [("double", "ekf"), ("double", "fixed"),
+                                                ("float", "ekf")])
 def test_c_theta_equals_python(tmp_path, precision, arrival):
     """Generated C of the augmented problem: <prefix>theta_hat and the binding's theta_hat
     equal Python's (DAQP both) to 1e-6 in double over the 100-sample run; |theta_hat - 1| < 0.05."""
