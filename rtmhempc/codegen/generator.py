@@ -782,7 +782,8 @@ def _write_public_header(out, prefix, precision, dims):
  *   status = {p}step(y, u);              // y: {dims['ny']} entries (NaN/Inf = missing), u: {dims['nu']}
  *   status = {p}step_applied(y, u_applied, u);   // u_applied: input really applied at k-1
  *   status = {p}set_reference(x_ref, u_ref);     // (Nc+1) x nx and Nc x nu values; NULL = keep
- *   {p}x_hat(), {p}plan(), {p}last_iterations(), {p}last_status(), {p}status_message(s)
+ *   {p}x_hat(), {p}theta_hat(), {p}d_hat(), {p}plan(), {p}last_iterations(), {p}last_status(),
+ *   {p}status_message(s)
  */
 #ifndef {P}CONTROLLER_H
 #define {P}CONTROLLER_H
