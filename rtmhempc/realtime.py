@@ -429,11 +429,16 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
 
     if overrun not in _POLICIES:
         raise ValueError(f"overrun must be one of {_POLICIES}, got {overrun!r}")
+    aug = getattr(controller, "augmentation", None)
+    if plant_model is None and aug is not None:
+        raise ValueError("plant_model: a controller that estimates parameters or a disturbance "
+                         "(n_theta > 0 or offset_free) has no default plant; pass plant_model=")
     model = plant_model if plant_model is not None else controller.model
     cm = controller.model
-    if (model.nx, model.nu, model.ny) != (cm.nx, cm.nu, cm.ny):
+    cnx = cm.nx if aug is None else aug.nx          # the physical states of x_hat
+    if (model.nx, model.nu, model.ny) != (cnx, cm.nu, cm.ny):
         raise ValueError(f"plant_model dimensions (nx, nu, ny) = {(model.nx, model.nu, model.ny)} "
-                         f"differ from the controller's {(cm.nx, cm.nu, cm.ny)}")
+                         f"differ from the controller's {(cnx, cm.nu, cm.ny)}")
     if x0 is None:
         raise ValueError("x0 (the true initial state) is required")
     rate = 1.0 / cm.Ts if rate is None else float(rate)

@@ -117,7 +117,7 @@ def _violation_fn(problem):
 
 def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterations=1,
              solver_options=None, ipopt_options=None, progress=False, solver="daqp",
-             references=None, parameters=None):
+             references=None, parameters=None, plant=None):
     """Run the LTV-QP against the NLP, per step and in closed loop.
 
     Parameters
@@ -141,12 +141,18 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
     parameters : array_like (steps, n_p), optional
         Known parameters (models with ``n_p > 0``): the plant runs with them and
         every controller is given ``p_k``.
+    plant : Model, optional
+        The true system (default: the problem's model). Required for a problem with
+        estimated parameters or ``offset_free`` (its model is not a plant).
 
     Returns
     -------
     ValidationReport
     """
-    mdl = problem.model
+    if plant is None and problem.augmentation is not None:
+        raise ValueError("plant: a problem with estimated parameters (n_theta > 0) or offset_free "
+                         "has no default plant; pass plant=Model(...), the system it controls")
+    mdl = problem.model if plant is None else plant
     ltv = SimultaneousController(problem, x_prior, sqp_iterations=sqp_iterations,
                                  solver=solver, solver_options=solver_options)
     nlp = NLPController(problem, x_prior, ipopt_options=ipopt_options)
@@ -154,7 +160,8 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
     x = np.asarray(x0, float)
     scale = mdl.Ts if mdl.continuous else 1.0
     du, dx, gap, viol = [], [], [], []
-    xviol = _violation_fn(problem)
+    xviol = _violation_fn(problem.core)
+    cm = ltv.model               # the model of the QP (the augmented one with theta / d)
     u_prev = None
     it = range(steps)
     if progress:
@@ -173,9 +180,9 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
         dx.append(float(np.max(np.abs(ltv.x_hat - nlp.x_hat))))
         ne, x0h, W, U = ltv.solution
         wnlp, par = nlp._last_data
-        Ua = np.array(ltv.window.U).reshape(ne, mdl.nu)
+        Ua = np.array(ltv.window.U).reshape(ne, cm.nu)
         Ps = None if Pa is None else np.vstack([Pa[k - ne:k], np.tile(pk, (len(U), 1))])
-        Xr = mdl.simulate(x0h, np.vstack([Ua, U]), np.vstack([W, np.zeros((len(U), mdl.nx))]), P=Ps)
+        Xr = cm.simulate(x0h, np.vstack([Ua, U]), np.vstack([W, np.zeros((len(U), cm.nx))]), P=Ps)
         f_ltv = wnlp.objective(Xr, W, U, par)[0]
         f_nlp = nlp.last.cost_estimation * problem.phi + nlp.last.cost_control * (1 - problem.phi)
         gap.append((f_ltv - f_nlp) / max(abs(f_nlp), 1e-12))
@@ -192,10 +199,11 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
                                                                     solver_options=solver_options)),
                         ("nlp", NLPController, dict(ipopt_options=ipopt_options))):
         closed[name] = closed_loop(C(problem, x_prior, **kw), x0, steps, w=w, v=v, seed=seed,
-                                   progress=progress, references=references, parameters=Pa)
+                                   progress=progress, references=references, parameters=Pa,
+                                   plant=plant)
     settings = dict(model=mdl.name, Ne=problem.Ne, Nc=problem.Nc, phi=problem.phi, steps=steps,
                     seed=seed, sqp_iterations=sqp_iterations, x0=list(map(float, x0)),
-                    x_prior=list(map(float, x_prior)), x_violation=xviol)
+                    x_prior=list(map(float, x_prior)), x_violation=_violation_fn(problem))
     return ValidationReport(np.array(du), np.array(dx), np.array(gap), np.array(viol), closed, settings)
 
 

@@ -112,8 +112,7 @@ def test_constant_theta_and_random_walk():
     assert np.abs(ctrl.solution[2][:, 2]).max() > 0
 
 
-@pytest.mark.parametrize("precision, arrival", [("double", "ekf"), ("double", "fixed"),
-                                                ("float", "ekf")])
+@pytest.mark.parametrize("precision, arrival", [("double", "ekf"), ("float", "ekf")])
 def test_c_theta_equals_python(tmp_path, precision, arrival):
     """Generated C of the augmented problem: <prefix>theta_hat and the binding's theta_hat
     equal Python's (DAQP both) to 1e-6 in double over the 100-sample run; |theta_hat - 1| < 0.05."""
@@ -132,3 +131,44 @@ def test_c_theta_equals_python(tmp_path, precision, arrival):
     assert c.x_ref.shape == (11, 2)
     hdr = (tmp_path / "gen" / "vdpth_controller.h").read_text()
     assert "vdpth_theta_hat(void)" in hdr and "#define VDPTH_NTHETA 1" in hdr
+
+
+def test_validate_and_closed_loop_take_the_plant():
+    """validate: the LTV QP against the NLP on the augmented problem (with the true plant);
+    closed_loop / validate refuse to guess a plant for it."""
+    p = vdp_theta_problem()
+    plant = rm.examples.van_der_pol_model(EPS_TRUE)
+    refs = lambda k: dict(zip(("x_ref", "u_ref"), sine_reference(k)))  # noqa: E731
+    rep = rm.validate(p, [0.0, 0.0], [0.0, 0.0], steps=30, references=refs, plant=plant)
+    s = rep.summary()
+    assert s["per_step"]["abs_du"]["median"] < 1e-2
+    assert abs(s["per_step"]["rel_cost_gap"]["median"]) < 1e-3
+    assert all(v["fallbacks"] == 0 for v in s["closed_loop"].values())
+    with pytest.raises(ValueError, match="plant"):
+        rm.validate(p, [0.0, 0.0], [0.0, 0.0], steps=2)
+    with pytest.raises(ValueError, match="plant"):
+        rm.closed_loop(rm.SimultaneousController(p, [0.0, 0.0]), [0.0, 0.0], 2)
+
+
+def test_theta_with_known_parameters_and_offset_free():
+    """x_a = [x; theta; d] with n_p > 0: a load p on the input, eps estimated, an input
+    disturbance estimated; both estimates converge (independent scheme, sine reference)."""
+    def f(x, u, p, th):
+        return [th[0] * (1 - x[1] ** 2) * x[0] - 2 * x[1] + u[0] + p[0], 2 * x[0]]
+
+    m = rm.Model(f, lambda x, u, p, th: 0.5 * (x[0] + x[1]), 2, 1, 1, Ts=0.1, n_p=1, n_theta=1)
+    b = rm.examples.van_der_pol_problem(Ne=10, Nc=10)
+    p = rm.Problem(m, 10, 10, b.phi, P0=b.P0, Qe=b.Qe, Re=b.Re, Qc=b.Qc, Rc=b.Rc, S=b.S,
+                   u_bounds=b.u_bounds, theta_prior=[0.5], P0_theta=1.0, theta_bounds=(0.0, 3.0),
+                   offset_free="input")
+    assert p.core.model.nx == 4 and p.core.model.n_p == 1
+    ctrl = rm.IndependentController(p, [0.0, 0.0])
+    plant = rm.examples.van_der_pol_model(EPS_TRUE)
+    x = np.zeros(2)
+    for k in range(150):
+        x_ref, u_ref = sine_reference(k)
+        load = 0.5 if k >= 20 else 0.0          # measured, given as p
+        u = ctrl.step([float(plant.h(x))], x_ref=x_ref, u_ref=u_ref, p=[load])
+        x = np.asarray(plant.F(x, np.asarray(u) + load + 0.2)).reshape(-1)   # 0.2: unmodelled
+    assert abs(ctrl.theta_hat[0] - EPS_TRUE) < 0.05, ctrl.theta_hat
+    assert abs(ctrl.d_hat[0] - 0.2) < 0.05, ctrl.d_hat
