@@ -59,16 +59,16 @@ class Augmentation:
 
     def prior(self, x_prior):
         """``[x_prior; theta_prior; 0]`` from a prior of ``nx`` values (one of ``nx_a`` is kept)."""
-        from .reference import _trajectory
-
         try:
             v = np.asarray(x_prior, float).reshape(-1)
         except (TypeError, ValueError):
-            v = None
-        if v is not None and v.shape[0] == self.nxa:
+            raise TypeError(f"x_prior must be numeric with {self.nx} entries") from None
+        if v.shape[0] == self.nxa:
             return v.copy()
-        v = _trajectory("x_prior", x_prior, 1, self.nx, allow_nan=True)[0]   # finite: checked later
-        return np.concatenate([v, self.theta_prior, np.zeros(self.n_d)])
+        if v.shape[0] != self.nx:
+            raise ValueError(f"x_prior has {v.shape[0]} entries, expected {self.nx} (the states; "
+                             f"or {self.nxa} with theta and d)")
+        return np.concatenate([v, self.theta_prior, np.zeros(self.n_d)])   # finite: checked later
 
     def theta(self, xa):
         """The ``theta`` part of an augmented state."""

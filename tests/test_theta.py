@@ -172,3 +172,18 @@ def test_theta_with_known_parameters_and_offset_free():
         x = np.asarray(plant.F(x, np.asarray(u) + load + 0.2)).reshape(-1)   # 0.2: unmodelled
     assert abs(ctrl.theta_hat[0] - EPS_TRUE) < 0.05, ctrl.theta_hat
     assert abs(ctrl.d_hat[0] - 0.2) < 0.05, ctrl.d_hat
+
+
+def test_prior_and_dare_of_the_augmented_problem():
+    """x_prior: nx values (theta_prior appended) or nx + n_theta; S = "dare" at theta_prior
+    equals that of the model with eps = theta_prior, zero on theta."""
+    p = vdp_theta_problem(S="dare")
+    ref = rm.examples.van_der_pol_problem(eps=EPS_PRIOR, Ne=10, Nc=10, S="dare")
+    np.testing.assert_allclose(p.S, ref.S, rtol=1e-9)
+    np.testing.assert_array_equal(p.core.S[2], 0.0)
+    c = rm.SimultaneousController(p, [0.1, 0.2, 0.9])
+    assert c.theta_hat.tolist() == [0.9] and c.x_hat.tolist() == [0.1, 0.2]
+    c.reset([0.1, 0.2])
+    assert c.theta_hat.tolist() == [EPS_PRIOR]
+    with pytest.raises(ValueError, match=r"x_prior has 4 entries, expected 2 \(the states; or 3"):
+        c.reset([0.0] * 4)
