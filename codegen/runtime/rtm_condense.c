@@ -1,7 +1,8 @@
 /*
  * rtm_condense.c -- the condensed LTV QP of one step, in the fixed pattern.
  *
- * Mirrors rtmhempc/condense.py (Condenser.build, role "simultaneous"):
+ * Mirrors rtmhempc/condense.py (Condenser.build, role "simultaneous", or RTM_ROLE the
+ * independent scheme's MHE or MPC: the pin rows x_k = prior, no outputs for the MPC):
  * roll out and linearise the nominal trajectory stage by stage (one CasADi
  * call per stage), eliminate the states (x_n = M_n z + m_n), accumulate
  * H = 2 sum wt J'J and g = -2 sum wt J'r over the residual blocks, and fill
@@ -157,6 +158,7 @@ static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, 
     }
 }
 
+#if RTM_ROLE != RTM_ROLE_CONTROL
 static void outputs(RTM(qp_t) *qp, int ne, const real *Y, const unsigned char *mask)
 {
     static const casadi_real *arg[RTM_OUTPUT_SZ_ARG];
@@ -189,6 +191,7 @@ static void outputs(RTM(qp_t) *qp, int ne, const real *Y, const unsigned char *m
         }
     }
 }
+#endif
 
 static void cost(RTM(qp_t) *qp, int ne, const real *prior)
 {
@@ -237,7 +240,7 @@ static void cost(RTM(qp_t) *qp, int ne, const real *prior)
 #endif
 }
 
-static void constraints(RTM(qp_t) *qp, int ne, const real *u_prev)
+static void constraints(RTM(qp_t) *qp, int ne, const real *u_prev, const real *x_pin)
 {
     const real inf = (real)RTM_INF;
     for (int r = 0; r < RTM_M; ++r) {
@@ -267,6 +270,9 @@ static void constraints(RTM(qp_t) *qp, int ne, const real *u_prev)
         case RTM_ROW_DU:
             l = lo + (node == 0 ? u_prev[c] : 0);
             u = up + (node == 0 ? u_prev[c] : 0);
+            break;
+        case RTM_ROW_PIN:                  /* x_k = x_pin (the independent MPC) */
+            l = u = x_pin[c];
             break;
         default:
             l = lo;
@@ -320,9 +326,14 @@ void RTM(condense)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, c
     for (int i = 0; i < ne * NX; ++i) qp->zbar[IW0 + i] = wbar[i];
     for (int i = 0; i < NC * NU; ++i) qp->zbar[IU0 + i] = ubar[i];
     rollout(qp, ne, x0c, wbar, ubar, U);
+#if RTM_ROLE != RTM_ROLE_CONTROL           /* the MPC of the independent scheme has no outputs */
     outputs(qp, ne, Y, mask);
+#else
+    (void)Y;
+    (void)mask;
+#endif
     cost(qp, ne, prior);
-    constraints(qp, ne, u_prev);
+    constraints(qp, ne, u_prev, prior);   /* role control: prior = x_pin */
 }
 
 void RTM(states)(const RTM(qp_t) *qp, const real *z, real *X)

@@ -23,6 +23,14 @@
 
 /* row kinds of the fixed constraint pattern (condense.py block order) */
 enum { RTM_ROW_XE = 0, RTM_ROW_XC, RTM_ROW_XT, RTM_ROW_V, RTM_ROW_W, RTM_ROW_U, RTM_ROW_DU };
+/* the pin x_k = x_pin of the independent scheme's MPC (RTM_ROLE 2; after the modes' 7..9) */
+#define RTM_ROW_PIN 10
+
+/* RTM_ROLE (<prefix>config.h): 0 the simultaneous QP; the independent scheme's 1 MHE (Nc = 0,
+ * phi = 1) and 2 MPC (Ne = 0, phi = 0, x_k pinned), condense.Condenser's roles */
+#define RTM_ROLE_SIMULTANEOUS 0
+#define RTM_ROLE_ESTIMATION 1
+#define RTM_ROLE_CONTROL 2
 
 #define RTM_NNODE (RTM_NE + RTM_NC + 1)
 
@@ -157,7 +165,7 @@ extern OSQPSolver RTM(sqp_solver);              /* osqp/<prefix>sqp_workspace.c 
 
 /* ---- references of the control window, in RAM (<prefix>data.c; set by rtm_reference.c) ---- */
 extern real RTM(ref_x)[(RTM_NC + 1) * RTM_NX];   /* x_ref of nodes k..k+Nc, row-major */
-extern real RTM(ref_u)[RTM_NC * RTM_NU];         /* u_ref of inputs k..k+Nc-1 */
+extern real RTM(ref_u)[RTM_NCUBUF];              /* u_ref of inputs k..k+Nc-1 */
 #if RTM_ND
 /* offset-free tracking (rtmhempc/augment.py): set_reference writes the user's references here;
  * ref_x/ref_u are the cost's, moved to the steady-state target x_ref + Tx d_hat, u_ref + Tu d_hat

@@ -17,7 +17,7 @@ static struct {
     real hist[(NE + 1) * NPB];   /* p of the window's nodes, oldest first */
     int n;                       /* nodes held */
     real now[NPB];               /* p_k, held */
-    real preview[NC * NPB];
+    real preview[NC > 0 ? NC * NPB : 1];
     int have_preview;            /* 1: preview set for the next step */
 } P;
 

@@ -15,6 +15,9 @@
  * After init() every output equals a fresh instance's bit for bit: OSQP's
  * scaling is recomputed from each step's own data (restart_scaling).
  * One static instance per prefix; no allocation, no recursion.
+ * RTM_ROLE 1/2: the MHE and the MPC of the independent scheme (IndependentController; the
+ * wrapper rtm_independent.c calls them): the MHE (Nc = 0) writes no input, and with Ne = 0
+ * its next prior is predict()'s; the MPC (Ne = 0) has no measurement, step_pinned() pins x_k.
  */
 #include <limits.h>
 #include <math.h>
@@ -35,14 +38,14 @@ static struct {
     real u_last[NU];
     real x0bar[NX];
     real wbar[RTM_WBUF];
-    real ubar[NC * NU];
+    real ubar[RTM_NCUBUF];
     real y_prev[RTM_MBUF];
     int ne_prev, have_dual;
     real y0[RTM_MBUF];
     real z[NZ];
     real Xs[RTM_NNODE * NX];
     real x_hat[NX];
-    real plan[NC * NU];
+    real plan[RTM_NCUBUF];
     real costs[2];
     real violation;
     real hdiag[NZ];                        /* diag(H) before factor_H */
@@ -171,6 +174,7 @@ RTM(status) RTM(init)(const real *x_prior, const real *u_prev)
     return RTM_OK;
 }
 
+#if RTM_ROLE != RTM_ROLE_CONTROL            /* the MPC of the independent scheme: no window */
 static void push(const real *y, const real *u_applied)
 {
     const real *ua = u_applied ? u_applied : S.u_last;
@@ -197,6 +201,7 @@ static void push(const real *y, const real *u_applied)
     }
     ++S.nY;
 }
+#endif
 
 #if RTM_USES_OSQP
 static int map_qp_status(OSQPInt flag, OSQPInt val)
@@ -425,6 +430,8 @@ static void repair_nominal(int nnode)
     for (int i = 0; i < NZ; ++i) if (!isfinite(S.z[i])) S.z[i] = 0;
 }
 
+static RTM(status) step_core(const real *y, const real *u_applied, real *u);
+
 RTM(status) RTM(step)(const real *y, real *u)
 {
     return RTM(step_applied)(y, 0, u);
@@ -432,14 +439,73 @@ RTM(status) RTM(step)(const real *y, real *u)
 
 RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
 {
-    int ok, softened = 0, ne, ne_next, shift;
-
     if (!y || !u) return RTM_BAD_ARGUMENT;
     if (u_applied && !all_finite(u_applied, NU)) return RTM_BAD_ARGUMENT;
     if (!S.initialised) (void)RTM(init)(0, 0);
     S.faults = 0;
     S.violation = 0;
+#if RTM_ROLE != RTM_ROLE_CONTROL
     push(y, u_applied);
+#endif
+    return step_core(y, u_applied, u);
+}
+
+#if RTM_ROLE == RTM_ROLE_CONTROL
+/* The MPC of the independent scheme: x_k pinned at x_pin (the MHE's estimate), which is also
+ * the nominal first node (_LTVSolver.solve(x_pin=...)); no measurement. */
+RTM(status) RTM(step_pinned)(const real *x_pin, real *u)
+{
+    if (!x_pin || !u || !all_finite(x_pin, NX)) return RTM_BAD_ARGUMENT;
+    if (!S.initialised) (void)RTM(init)(0, 0);
+    S.faults = 0;
+    S.violation = 0;
+    for (int i = 0; i < NX; ++i) S.x0bar[i] = S.prior[i] = x_pin[i];
+    return step_core(0, 0, u);
+}
+#endif
+
+#if RTM_ROLE == RTM_ROLE_ESTIMATION && RTM_NE == 0
+/* The MHE of the independent scheme without a backward window (Ne = 0): after the MPC, the
+ * arrival step at (x_hat, u) and the next prior and nominal x_{k+1|k} = F(x_hat, u, p)
+ * (IndependentController.step), NaN -> 0 and +-Inf -> the box's extremes, clipped into it. */
+void RTM(predict)(const real *x_hat, const real *u, const real *p)
+{
+    static const casadi_real *arg[RTM_STAGE_SZ_ARG];
+    static casadi_real *res[RTM_STAGE_SZ_RES];
+    static casadi_int iw[RTM_STAGE_SZ_IW > 0 ? RTM_STAGE_SZ_IW : 1];
+    static casadi_real w[RTM_STAGE_SZ_W > 0 ? RTM_STAGE_SZ_W : 1];
+    real xn[NX], A[NX * NX], B[NX * NU];
+    real hmax = RTM(d_box_hi)[0], lmin = RTM(d_box_lo)[0];
+#if RTM_ARRIVAL
+    S.faults |= RTM(arrival_update)(x_hat, u, S.prior, S.Y, S.mask);
+#endif
+    arg[0] = x_hat;
+    arg[1] = u;
+    arg[2] = p;
+    res[0] = xn;
+    res[1] = A;
+    res[2] = B;
+    RTM_STAGE(arg, res, iw, w, 0);
+    for (int i = 1; i < NX; ++i) {
+        hmax = RTM(d_box_hi)[i] > hmax ? RTM(d_box_hi)[i] : hmax;
+        lmin = RTM(d_box_lo)[i] < lmin ? RTM(d_box_lo)[i] : lmin;
+    }
+    for (int i = 0; i < NX; ++i) {
+        real v = xn[i];
+        v = isnan(v) ? 0 : (isinf(v) ? (v > 0 ? hmax : lmin) : v);
+        v = v < RTM(d_box_lo)[i] ? RTM(d_box_lo)[i] : v;
+        S.prior[i] = S.x0bar[i] = v > RTM(d_box_hi)[i] ? RTM(d_box_hi)[i] : v;
+    }
+}
+#endif
+
+static RTM(status) step_core(const real *y, const real *u_applied, real *u)
+{
+    int ok, softened = 0, ne, ne_next, shift;
+
+    (void)y;
+    (void)u_applied;
+    (void)u;                               /* role estimation: no input */
     RTM(parameter_push)();                 /* p_k joins the window (rtm_parameter.c) */
     ne = S.k < NE ? S.k : NE;
 
@@ -518,13 +584,17 @@ RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
 
     if (ok) {
         /* project onto U and dU: the QP meets them only to its tolerance */
+#if RTM_NC > 0
         clip_input(&S.z[IU0], S.u_last, u);
+#endif
         S.have_dual = 1;
         S.status = softened ? RTM_SOFTENED : RTM_OK;
     } else {                               /* apply the shifted previous plan */
         S.faults |= qp_fault(S.qp_status);
         for (int i = 0; i < NZ; ++i) S.z[i] = QP.zbar[i];
+#if RTM_NC > 0
         clip_input(S.ubar, S.u_last, u);
+#endif
         S.have_dual = 0;
         S.status = RTM_FALLBACK;
     }
@@ -541,12 +611,19 @@ RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
 
     /* shift into the next nominal */
     shift = S.k >= NE ? 1 : 0;
+#if RTM_ROLE == RTM_ROLE_ESTIMATION && RTM_NE == 0
+    shift = 0;                             /* the next prior is predict()'s */
+#endif
     ne_next = S.k + 1 < NE ? S.k + 1 : NE;
     for (int i = 0; i < NX; ++i) S.x0bar[i] = S.Xs[shift * NX + i];
+#if RTM_NE > 0
     for (int j = 0; j < ne_next; ++j) {
         const int src = j + shift;
         for (int i = 0; i < NX; ++i) S.wbar[j * NX + i] = src < ne ? S.z[IW0 + src * NX + i] : 0;
     }
+#else
+    (void)ne_next;
+#endif
     for (int j = 0; j < NC; ++j) {
         const int src = j + 1 < NC ? j + 1 : NC - 1;
         for (int i = 0; i < NU; ++i) S.ubar[j * NU + i] = S.z[IU0 + src * NU + i];
@@ -560,7 +637,9 @@ RTM(status) RTM(step_applied)(const real *y, const real *u_applied, real *u)
     }
     for (int i = 0; i < NC * NU; ++i) S.plan[i] = S.z[IU0 + i];
     for (int i = 0; i < NX; ++i) S.x_hat[i] = S.Xs[ne * NX + i];
+#if RTM_NC > 0                             /* the MHE (Nc = 0) writes no input */
     for (int i = 0; i < NU; ++i) S.u_last[i] = u[i];
+#endif
     RTM(parameter_step_done)();
     if (S.k < INT_MAX) ++S.k;              /* saturates: every k >= Ne steps alike, never wraps */
 #ifdef RTM_TEST_K_JUMP

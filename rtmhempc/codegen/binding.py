@@ -56,12 +56,12 @@ def compile_objects(gen, build_dir, cc="gcc", arch=(), opt="-O2", extra=(), jobs
     srcs = gen.project_sources + gen.model_sources + gen.workspace_sources
     if with_osqp_library:
         srcs += gen.osqp_library_sources
-    inc = [f"-I{d}" for d in gen.include_dirs]
     fl = ["-fsingle-precision-constant"] if gen.precision == "float" else []
     jobs_list = []
     for s in srcs:
         rel = Path(s).relative_to(gen.out_dir)
         obj = build_dir / "obj" / (str(rel.with_suffix("")).replace("/", "_") + ".o")
+        inc = [f"-I{d}" for d in gen.include_dirs_for(s)]
         cmd = [cc, *arch, opt, *gen.flags_for(s), *fl, *extra, *inc, "-c", str(s), "-o", str(obj)]
         jobs_list.append((cmd, obj))
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as ex:
@@ -284,7 +284,8 @@ class CController:
         faults = tuple(name for b, name in FAULT_BITS if bits & b)
         status = _STATUS[st]
         violation = float(self._f["last_violation"]()) if status == "softened" else 0.0
-        self.last = StepInfo(k, u.copy(), self.x_hat, status, qp, self._f["last_iterations"](), 1,
+        nqp = 2 if getattr(self.generated, "scheme", "simultaneous") == "independent" else 1
+        self.last = StepInfo(k, u.copy(), self.x_hat, status, qp, self._f["last_iterations"](), nqp,
                              t2 - t1, time.perf_counter() - t0, float(self._psi[0]),
                              float(self._psi[1]), faults, violation)
         return u

@@ -40,7 +40,7 @@ from .modes import (RUNTIME_FILES as MODE_FILES, check_modes, condenser, data_pa
                             extra_rows, has_w_box, write_modes_header)
 from ..qp import DAQP_DEFAULTS, OSQP_DEFAULTS, _DAQP_STATUS, _pop_unconstrained_first
 
-__all__ = ["generate", "GeneratedCode", "MemoryBudgetWarning", "CODEGEN_DIR", "RUNTIME_DIR",
+__all__ = ["generate", "GeneratedCode", "IndependentCode", "SCHEMES", "MemoryBudgetWarning", "CODEGEN_DIR", "RUNTIME_DIR",
            "codegen_defaults", "daqp_codegen_settings", "PROJECT_CFLAGS", "OSQP_CFLAGS",
            "DAQP_CFLAGS", "CASADI_CFLAGS", "SOFTEN_DEFAULT", "QP_SOLVERS"]
 
@@ -81,7 +81,11 @@ M4_COMMON = ["-g", "-ffunction-sections", "-fdata-sections", "-DRT_ICOUNT_SHIFT=
 #: (vdp Ne = Nc = 10, float: +61 KiB flash, +87 KiB RAM) does not fit the Cortex-M4 budget
 SOFTEN_DEFAULT = {"host": True, "cortex-m4": False}
 
-ROW_KINDS = {"x_est": 0, "x_ctl": 1, "x_term": 2, "v": 3, "w": 4, "u": 5, "du": 6}
+ROW_KINDS = {"x_est": 0, "x_ctl": 1, "x_term": 2, "v": 3, "w": 4, "u": 5, "du": 6, "pin": 10}
+#: ``generate(scheme=...)``
+SCHEMES = ("simultaneous", "independent")
+#: RTM_ROLE of a generated tree (rtm_internal.h): condense.Condenser's roles
+ROLES = ("simultaneous", "estimation", "control")
 RUNTIME_FILES = ("rtm_internal.h", "rtm_condense.c", "rtm_step.c", "rtm_linsys.h", "rtm_linsys.c",
                  "rtm_reference.c", "rtm_parameter.c", "rtm_daqp.c", "rtm_daqp_shim.c",
                  "float_math.h") + MODE_FILES
@@ -209,6 +213,8 @@ class GeneratedCode:
 
     target = "host"
     sizes = None
+    #: ``generate(scheme=...)``
+    scheme = "simultaneous"
 
     def __init__(self, out_dir, problem, precision, prefix, solver_options, dims, x_prior,
                  soften=True, soft_options=None, linsys="dense", qp_solver="osqp"):
@@ -271,6 +277,10 @@ class GeneratedCode:
             inc += [o / "daqp" / "include"]
         return inc
 
+    def include_dirs_for(self, src):
+        """Include directories of one source file (every file of a simultaneous tree: the same)."""
+        return self.include_dirs
+
     def flags_for(self, src):
         """Warning flags for one source file (strict for the project's C)."""
         src = Path(src)
@@ -302,6 +312,70 @@ class GeneratedCode:
         return f"GeneratedCode({str(self.out_dir)!r}, prefix={self.prefix!r}, {self.precision})"
 
 
+class IndependentCode(GeneratedCode):
+    """The tree of ``generate(..., scheme="independent")``: two sub-controllers and a wrapper.
+
+    ``parts`` are the :class:`GeneratedCode` of the MHE (``<prefix>mhe_``, ``out_dir/mhe``)
+    and of the MPC (``<prefix>mpc_``, ``out_dir/mpc``); ``runtime/rtm_independent.c`` gives
+    them the public API of ``<prefix>controller.h``. Every source compiles with the include
+    directories and flags of the sub-tree it belongs to (:meth:`include_dirs_for`);
+    :attr:`include_dirs` are those of a program that calls the controller.
+    """
+
+    scheme = "independent"
+
+    def __init__(self, out_dir, problem, precision, prefix, parts, dims, x_prior):
+        mhe = parts[0]
+        super().__init__(out_dir, problem, precision, prefix, mhe.solver_options, dims, x_prior,
+                         mhe.soften, mhe.soft_options, mhe.linsys, mhe.qp_solver)
+        self.parts = tuple(parts)
+
+    @property
+    def wrapper_source(self):
+        return self.out_dir / "runtime" / "rtm_independent.c"
+
+    def _all(self, name):
+        return [s for part in self.parts for s in getattr(part, name)]
+
+    @property
+    def project_sources(self):
+        return self._all("project_sources") + [self.wrapper_source]
+
+    @property
+    def model_sources(self):
+        return self._all("model_sources")
+
+    @property
+    def workspace_sources(self):
+        return self._all("workspace_sources")
+
+    @property
+    def daqp_sources(self):
+        return self._all("daqp_sources")
+
+    @property
+    def osqp_library_sources(self):
+        return self._all("osqp_library_sources")
+
+    @property
+    def include_dirs(self):
+        return [self.out_dir]
+
+    def _part(self, src):
+        src = Path(src)
+        return next((p for p in self.parts if p.out_dir in src.parents), None)
+
+    def include_dirs_for(self, src):
+        part = self._part(src)
+        if part is not None:
+            return part.include_dirs_for(src)
+        return [self.out_dir] + [p.out_dir for p in self.parts]
+
+    def flags_for(self, src):
+        part = self._part(src)
+        return part.flags_for(src) if part is not None else list(PROJECT_CFLAGS)
+
+
 def _check(problem, precision, prefix, sqp_iterations, disturbance, arrival):
     if not isinstance(problem, Problem):
         raise TypeError(f"problem must be an rtmhempc.Problem, got {type(problem).__name__}")
@@ -321,7 +395,7 @@ def _check(problem, precision, prefix, sqp_iterations, disturbance, arrival):
 def generate(problem, out_dir, precision="double", prefix=None, solver_options=None,
              x_prior=None, sqp_iterations=1, disturbance=None, arrival=None, soften=None,
              target="host", soft_solver_options=None, linsys="dense", flash=None, ram=None,
-             verbose=True, qp_solver=None, daqp_source=None):
+             verbose=True, qp_solver=None, daqp_source=None, scheme="simultaneous"):
     """Write the C controller of ``problem`` into ``out_dir``.
 
     Parameters
@@ -388,10 +462,19 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         :func:`rtmhempc.codegen.size.estimate`) exceeds them, before anything is compiled.
     verbose : bool
         Print the sizes (nz, m, estimated static bytes by section).
+    scheme : {"simultaneous", "independent"}
+        ``"simultaneous"`` (default): :class:`~rtmhempc.SimultaneousController`'s one QP per
+        step. ``"independent"``: :class:`~rtmhempc.IndependentController`, the MHE QP
+        (phi = 1) then the MPC QP (phi = 0, x_k pinned at the MHE's estimate), generated as
+        two sub-controllers ``<prefix>mhe_`` (``out_dir/mhe``) and ``<prefix>mpc_``
+        (``out_dir/mpc``), each with its own condensing data and solver workspaces, behind
+        the same public header ``<prefix>controller.h``
+        (``runtime/rtm_independent.c``). Not with the worst case (``disturbance="worst_case"``).
 
     Returns
     -------
     GeneratedCode
+        (an :class:`IndependentCode` for ``scheme="independent"``)
     """
     if isinstance(problem, Problem):    # estimated parameters / offset-free: the augmented state
         problem = problem.core
@@ -415,7 +498,31 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         # every column); OSQP's iterates depend on them and the C does not apply them
         raise ValueError("qp_solver='osqp' in generated code needs x_scale = u_scale = 1 "
                          "(use qp_solver='daqp', which is invariant to them)")
-    cond = condenser(problem)
+    if target not in SOFTEN_DEFAULT:
+        raise ValueError(f"target must be one of {sorted(SOFTEN_DEFAULT)}, got {target!r}")
+    if scheme not in SCHEMES:
+        raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
+    args = (precision, prefix, solver_options, x_prior, soften, target, soft_solver_options,
+            linsys, qp_solver, daqp_source)
+    if scheme == "independent":
+        if problem.disturbance == "worst_case":
+            raise ValueError("scheme='independent' is generated without the worst case: "
+                             "disturbance='worst_case' needs scheme='simultaneous' (or "
+                             "disturbance='none' on the Problem)")
+        gen = _write_independent(problem, Path(out_dir), *args)
+    else:
+        gen = _write_tree(problem, Path(out_dir), *args)
+    gen.target = target
+    gen.sizes = report_sizes(gen, target, flash, ram, verbose)
+    return gen
+
+
+def _write_tree(problem, out, precision, prefix, solver_options, x_prior, soften, target,
+                soft_solver_options, linsys, qp_solver, daqp_source, role="simultaneous"):
+    """One controller's tree in ``out`` (``generate``'s arguments, checked); ``role`` as
+    :class:`rtmhempc.condense.Condenser`: the independent scheme's sub-controllers."""
+    daqp = qp_solver == "daqp"
+    cond = condenser(problem, role)
     if daqp:
         opts = daqp_codegen_settings(solver_options)
         osqp_opts = codegen_defaults(precision)      # the softened QP's OSQP workspace
@@ -441,11 +548,8 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     if aug is not None:
         x_prior = aug.prior(np.zeros(aug.nx) if x_prior is None else x_prior)
     x_prior = np.zeros(nx) if x_prior is None else np.asarray(x_prior, float).reshape(nx)
-    out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
 
-    if target not in SOFTEN_DEFAULT:
-        raise ValueError(f"target must be one of {sorted(SOFTEN_DEFAULT)}, got {target!r}")
     soften = SOFTEN_DEFAULT[target] if soften is None else soften
     if not isinstance(soften, bool):
         raise TypeError(f"soften must be True or False, got {soften!r}")
@@ -487,21 +591,202 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
                 nnz_P_soft=int(len(sc.P_rows)) if sc else 0,
                 nxp=aug.nx if aug else nx, n_theta=aug.n_theta if aug else 0,
                 n_d=aug.n_d if aug else 0)
-    _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_solver, soften)
+    _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_solver, soften,
+                  role)
     _write_public_header(out, prefix, precision, dims)
     _write_data(out, problem, cond, prefix, precision, sc, linsys, qp_solver)
     write_modes_header(out, problem, prefix, _fmt(precision), cond)
     _write_build_files(out, prefix, precision, qp_solver, soften)
     meta = dict(prefix=prefix, precision=precision, dims=dims, qp_solver=qp_solver,
                 solver_options={k: opts[k] for k in sorted(opts)}, model=mdl.name,
-                problem=repr(problem), soften=soften, linsys=linsys,
+                problem=repr(problem), soften=soften, linsys=linsys, role=role,
                 soft_options={k: sopts[k] for k in sorted(sopts)} if sopts else None)
     (out / "rtmhempc_codegen.json").write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
     gen = GeneratedCode(out, problem, precision, prefix, opts, dims, x_prior, soften, sopts,
                         linsys, qp_solver)
     gen.target = target
-    gen.sizes = report_sizes(gen, target, flash, ram, verbose)
     return gen
+
+
+def _write_independent(problem, out, precision, prefix, solver_options, x_prior, soften, target,
+                       soft_solver_options, linsys, qp_solver, daqp_source):
+    """The tree of ``scheme="independent"``: the MHE and MPC sub-controllers (``mhe/``,
+    ``mpc/``: each a whole tree of :func:`_write_tree`, role ``"estimation"`` / ``"control"``)
+    and, at the top, the public header, ``rtm_config.h`` (for the wrapper and for programs
+    around the controller), ``runtime/rtm_independent.c`` and the build files."""
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("osqp", "daqp", "runtime"):          # a simultaneous tree generated here before
+        if (out / stale).is_dir():
+            shutil.rmtree(out / stale)
+    for stale in (f"{prefix}data.c", f"{prefix}model.c", f"{prefix}model.h", f"{prefix}config.h",
+                  f"{prefix}modes.h"):
+        if (out / stale).exists():
+            (out / stale).unlink()
+    # the MPC has no arrival cost (phi = 0): its tree runs no arrival update
+    ctl = problem if problem.arrival == "fixed" else \
+        problem.replace(arrival="fixed", arrival_options=None)
+    rest = (solver_options, x_prior, soften, target, soft_solver_options, linsys, qp_solver,
+            daqp_source)
+    parts = (_write_tree(problem, out / "mhe", precision, f"{prefix}mhe_", *rest,
+                         role="estimation"),
+             _write_tree(ctl, out / "mpc", precision, f"{prefix}mpc_", *rest, role="control"))
+    mhe, mpc = parts
+    mdl = problem.model
+    dims = dict(nx=mdl.nx, nu=mdl.nu, ny=mdl.ny, Ne=problem.Ne, Nc=problem.Nc,
+                nz=mhe.dims["nz"] + mpc.dims["nz"], m=mhe.dims["m"] + mpc.dims["m"],
+                mhe=mhe.dims, mpc=mpc.dims)
+    _write_public_header(out, prefix, precision, dims, scheme="independent")
+    P = prefix.upper()
+    (out / "rtm_config.h").write_text("\n".join([
+        "/* Generated by rtmhempc.codegen: the independent scheme's wrapper configuration",
+        " * (runtime/rtm_independent.c) and what a program around the controller needs. */",
+        f"#ifndef {P}RTM_CONFIG_H", f"#define {P}RTM_CONFIG_H", "",
+        f'#include "{prefix}controller.h"',
+        f"#define RTM_PREFIX {prefix}",
+        f"#define RTM_MHE_PREFIX {prefix}mhe_", f"#define RTM_MPC_PREFIX {prefix}mpc_",
+        f'#define RTM_MHE_HEADER "{prefix}mhe_controller.h"',
+        f'#define RTM_MPC_HEADER "{prefix}mpc_controller.h"',
+        f"typedef {prefix}real real;",
+        f"#define RTM_NX {mdl.nx}", f"#define RTM_NU {mdl.nu}", f"#define RTM_NY {mdl.ny}",
+        f"#define RTM_NE {problem.Ne}", f"#define RTM_NC {problem.Nc}", f"#define RTM_NP {mdl.n_p}",
+        f"#define RTM_OK {P}OK", f"#define RTM_FALLBACK {P}FALLBACK",
+        f"#define RTM_BAD_ARGUMENT {P}BAD_ARGUMENT", f"#define RTM_SOFTENED {P}SOFTENED",
+        f"#define RTM_QP_SOLVED {P}QP_SOLVED", f"#define RTM_QP_FAILED {P}QP_FAILED",
+        f"#define RTM_QP_NONE {P}QP_NONE", "", f"#endif /* {P}RTM_CONFIG_H */", ""]))
+    (out / "runtime").mkdir(exist_ok=True)
+    shutil.copyfile(RUNTIME_DIR / "rtm_independent.c", out / "runtime" / "rtm_independent.c")
+    _write_independent_build_files(out, prefix, precision)
+    meta = dict(prefix=prefix, precision=precision, dims=dims, scheme="independent",
+                qp_solver=qp_solver, model=mdl.name, problem=repr(problem), soften=mhe.soften,
+                parts={"mhe": f"{prefix}mhe_", "mpc": f"{prefix}mpc_"})
+    (out / "rtmhempc_codegen.json").write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
+    gen = IndependentCode(out, problem, precision, prefix, parts, dims, mhe.x_prior)
+    gen.target = target
+    return gen
+
+
+def _write_independent_build_files(out, prefix, precision):
+    """Makefile (the sub-trees' own Makefiles, then one archive), CMakeLists.txt (the
+    sub-trees as subdirectories), the toolchain file, README.md and main.c of the
+    independent tree."""
+    fall = "-fsingle-precision-constant" if precision == "float" else ""
+    m4 = " ".join(M4_ARCH + [f for f in M4_COMMON if not f.startswith("-DRT_")])
+    subs = (f"{prefix}mhe_", f"{prefix}mpc_")
+    libs = " ".join(f"$(SUB)/{d}/lib{s}ctrl.a" for d, s in zip(("mhe", "mpc"), subs))
+    mk = f"""# Generated by rtmhempc.codegen: build of the {prefix} controller, independent scheme (README.md).
+#   make                   -> host: lib{prefix}ctrl.a (wrapper + both sub-controllers), lib{prefix}ctrl.so, example
+#   make TARGET=cortex-m4  -> Cortex-M4F (arm-none-eabi-gcc, hard float): lib{prefix}ctrl.a only
+TARGET  ?= host
+OPT     ?= -O2
+ifeq ($(TARGET),cortex-m4)
+CC      := arm-none-eabi-gcc
+AR      := arm-none-eabi-ar
+ARCH    := {m4}
+PIC     :=
+BUILD   ?= build-cortex-m4
+OUTPUTS  = $(BUILD)/lib{prefix}ctrl.a
+else ifeq ($(TARGET),host)
+CC      ?= gcc
+ARCH    :=
+PIC     := -fPIC
+BUILD   ?= build
+OUTPUTS  = $(BUILD)/lib{prefix}ctrl.a $(BUILD)/lib{prefix}ctrl.so $(BUILD)/example
+else
+$(error TARGET must be host or cortex-m4, got $(TARGET))
+endif
+SUB     := $(abspath $(BUILD))
+STRICT  := {' '.join(PROJECT_CFLAGS)}
+COMMON  := $(ARCH) $(OPT) $(PIC) {fall} -I. -Imhe -Impc
+LIBS    := {libs}
+WRAP    := $(BUILD)/runtime/rtm_independent.o
+
+all: $(OUTPUTS)
+
+$(SUB)/mhe/lib{subs[0]}ctrl.a: FORCE
+	$(MAKE) -C mhe TARGET=$(TARGET) BUILD=$(SUB)/mhe $@
+$(SUB)/mpc/lib{subs[1]}ctrl.a: FORCE
+	$(MAKE) -C mpc TARGET=$(TARGET) BUILD=$(SUB)/mpc $@
+$(WRAP) $(BUILD)/main.o: $(BUILD)/%.o: %.c
+	@mkdir -p $(dir $@)
+	$(CC) $(STRICT) $(COMMON) -c $< -o $@
+
+# one archive: the wrapper and every member of both sub-controllers' archives (an MRI script
+# keeps the members of the same name, e.g. both runtime/rtm_step.o)
+$(BUILD)/lib{prefix}ctrl.a: $(WRAP) $(LIBS)
+	rm -f $@
+	printf 'create $@\naddmod $(WRAP)\naddlib $(word 1,$(LIBS))\naddlib $(word 2,$(LIBS))\nsave\nend\n' | $(AR) -M
+$(BUILD)/lib{prefix}ctrl.so: $(BUILD)/lib{prefix}ctrl.a
+	$(CC) -shared -o $@ -Wl,--whole-archive $< -Wl,--no-whole-archive -lm
+$(BUILD)/example: $(BUILD)/main.o $(BUILD)/lib{prefix}ctrl.a
+	$(CC) -o $@ $^ -lm
+
+clean:
+	rm -rf $(BUILD)
+FORCE:
+.PHONY: all clean FORCE
+"""
+    (out / "Makefile").write_text(mk)
+    cm = f"""# Generated by rtmhempc.codegen: build of the {prefix} controller, independent scheme (README.md).
+#   host:       cmake -S . -B build && cmake --build build
+#   Cortex-M4F: cmake -S . -B build-m4 -DCMAKE_TOOLCHAIN_FILE=cmake/cortex-m4.cmake && cmake --build build-m4
+cmake_minimum_required(VERSION 3.13)
+project({prefix}ctrl C)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  # optimised unless asked otherwise (CMake's own default has no -O)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_C_STANDARD 99)
+if(NOT CMAKE_CROSSCOMPILING)
+  set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+endif()
+add_subdirectory(mhe)   # library {subs[0]}ctrl: the MHE QP
+add_subdirectory(mpc)   # library {subs[1]}ctrl: the MPC QP
+add_library({prefix}ctrl STATIC runtime/rtm_independent.c)
+target_include_directories({prefix}ctrl PUBLIC . mhe mpc)
+target_compile_options({prefix}ctrl PRIVATE {';'.join(PROJECT_CFLAGS + ([fall] if fall else []))})
+target_link_libraries({prefix}ctrl PUBLIC {subs[0]}ctrl {subs[1]}ctrl m)
+if(NOT CMAKE_CROSSCOMPILING)   # the example runs on the host (a firmware brings its own main)
+  add_executable({prefix}example main.c)
+  target_compile_options({prefix}example PRIVATE {';'.join(PROJECT_CFLAGS)})
+  target_link_libraries({prefix}example {prefix}ctrl)
+endif()
+"""
+    (out / "CMakeLists.txt").write_text(cm)
+    (out / "cmake").mkdir(exist_ok=True)
+    shutil.copyfile(out / "mhe" / "cmake" / "cortex-m4.cmake", out / "cmake" / "cortex-m4.cmake")
+    txt = f"""# Generated controller `{prefix}` ({precision}), independent scheme
+
+Written by `rtmhempc.codegen.generate(..., scheme="independent")`; regenerate rather than edit.
+C99, no malloc, all sizes fixed: one static controller instance. API: `{prefix}controller.h`
+(`{prefix}init`, `{prefix}step`, `{prefix}x_hat`, ...: the simultaneous controller's); `main.c`
+is a host example (closed loop on the model).
+
+Each step solves the MHE QP (sub-controller `{subs[0]}`, tree `mhe/`) and then the MPC QP from
+its estimate (`{subs[1]}`, tree `mpc/`); `runtime/rtm_independent.c` is the step of
+`rtmhempc.IndependentController` over the two. Each sub-tree is a whole generated tree (its
+`README.md` lists its sources and flags).
+
+## Build
+
+| what | command | result |
+|---|---|---|
+| host (make) | `make` | `build/lib{prefix}ctrl.a` (all three parts), `build/lib{prefix}ctrl.so`, `build/example` |
+| Cortex-M4F (make) | `make TARGET=cortex-m4` | `build-cortex-m4/lib{prefix}ctrl.a` (arm-none-eabi-gcc) |
+| host (CMake) | `cmake -S . -B build && cmake --build build` | libraries `{prefix}ctrl` (links `{subs[0]}ctrl`, `{subs[1]}ctrl`), `{prefix}example` |
+| Cortex-M4F (CMake) | `cmake -S . -B build-m4 -DCMAKE_TOOLCHAIN_FILE=cmake/cortex-m4.cmake && cmake --build build-m4` | the same libraries |
+
+Cortex-M4F flags: `{m4}`.
+
+## Adding it to a firmware project
+
+* Link `lib{prefix}ctrl.a` of the make build and `-lm` (or, with CMake, the target
+  `{prefix}ctrl`), or compile `runtime/rtm_independent.c` with `-I. -Imhe -Impc` and each
+  sub-tree's sources with that sub-tree's include directories and flags (its `README.md`; a
+  sub-tree's files must not see the other's include directories).
+* Your code includes only `{prefix}controller.h`. Every exported symbol starts with `{prefix}`.
+"""
+    (out / "README.md").write_text(txt)
+    _write_example(out, prefix, precision, model_prefix=subs[0])
 
 
 def _write_soft_osqp(cond, qp0, opts, out, prefix, precision, extra=None):
@@ -549,7 +834,8 @@ def _representative_qp(cond, problem, x_prior):
     u_prev = np.zeros(mdl.nu)
     ubar = np.zeros((cond.Nc, mdl.nu))
     return cond.build(0, x_prior, np.zeros((0, mdl.nx)), ubar, y0, np.zeros((0, mdl.nu)),
-                      x_prior, problem.P0_inv, u_prev, None, np.ones((1, mdl.ny), bool))
+                      x_prior, problem.P0_inv, u_prev, x_prior if cond.pin else None,
+                      np.ones((1, mdl.ny), bool))
 
 
 def _write_osqp(cond, qp0, opts, dest, prefix, precision):
@@ -694,7 +980,7 @@ def _daqp_settings_init(opts):
 
 
 def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_solver="osqp",
-                  soften=False):
+                  soften=False, role="simultaneous"):
     P = prefix.upper()
     daqp = qp_solver == "daqp"
     mg = len(_daqp_layout(cond)[1]) if daqp else 0
@@ -718,14 +1004,16 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_NNZP {dims['nnz_P']}",
         f"#define RTM_UBUF {max(dims['Ne'] * dims['nu'], 1)}",
         f"#define RTM_WBUF {max(dims['Ne'] * dims['nx'], 1)}",
-        f"#define RTM_PHI {repr_float(problem.phi, 17)}",
+        f"#define RTM_PHI {repr_float(cond.phi, 17)}",
+        f"#define RTM_ROLE {ROLES.index(role)}   /* {role} */",
+        f"#define RTM_NCUBUF {max(dims['Nc'] * dims['nu'], 1)}",
         f"#define RTM_INF {repr_float(INF, 17)}",
         f"#define RTM_RHO0 {repr_float(opts.get('rho', 0.1), 17)}",
         f"#define RTM_LINSYS_DENSE {1 if linsys == 'dense' else 0}",
         f"#define RTM_PROF {max(_row_profile(cond)[4], 1)}",
         f"#define RTM_UNCONSTRAINED_FIRST {1 if opts.get('unconstrained_first', True) else 0}",
         f"#define RTM_HAS_U {has(problem.u_bounds)}", f"#define RTM_HAS_DU {has(problem.du_bounds)}",
-        f"#define RTM_HAS_RD {0 if problem.Rd is None else 1}",
+        f"#define RTM_HAS_RD {0 if problem.Rd is None or not cond.Nc else 1}",
         f"#define RTM_NP {problem.model.n_p}",
         f"#define RTM_NXP {dims['nxp']}", f"#define RTM_NTHETA {dims['n_theta']}",
         f"#define RTM_ND {dims['n_d']}",
@@ -771,11 +1059,13 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f'#include "{prefix}modes.h"\n')
 
 
-def _write_public_header(out, prefix, precision, dims):
+def _write_public_header(out, prefix, precision, dims, scheme="simultaneous"):
     p, P = prefix, prefix.upper()
     ctype = "double" if precision == "double" else "float"
+    what = "simultaneous MHE-MPC controller" if scheme == "simultaneous" else \
+        "independent MHE + MPC controller (MHE QP, then MPC QP)"
     text = f"""/*
- * {p}controller.h -- public API of the generated simultaneous MHE-MPC controller.
+ * {p}controller.h -- public API of the generated {what}.
  * Generated by rtmhempc.codegen; allocation-free, one static instance.
  *
  *   status = {p}init(x_prior, u_prev);   // NULL = zeros; BAD_ARGUMENT: non-finite / u_prev outside U
@@ -862,7 +1152,7 @@ const {p}real *{p}d_hat(void);         /* offset-free disturbance estimate (ND v
 const {p}real *{p}plan(void);          /* u_{{k..k+Nc-1|k}} (Nc x nu, row-major) */
 const {p}real *{p}prior(void);         /* arrival prior of the next step (nx) */
 const {p}real *{p}u_last(void);        /* last applied input (nu) */
-int {p}last_iterations(void);           /* OSQP iterations of the last step */
+int {p}last_iterations(void);           /* QP solver iterations of the last step */
 {p}status {p}last_status(void);
 int {p}last_qp_status(void);
 int {p}last_faults(void);
@@ -953,6 +1243,8 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
     rows("w", range(Ne), cond.wi, cond.wlo, cond.wup, lambda n, c: cond.iw0 + n * nx + c)
     rows("u", range(Nc), cond.ui, cond.ulo, cond.uup, lambda n, c: cond.iu0 + n * nu + c)
     rows("du", range(Nc), cond.di, cond.dlo, cond.dup, lambda n, c: cond.iu0 + n * nu + c)
+    pin = range(nx) if getattr(cond, "pin", False) else []     # the independent MPC's x_k
+    rows("pin", [0], pin, np.zeros(nx), np.zeros(nx), lambda n, c: c)
     mb = len(kinds)                               # the base QP's rows; then the modes' rows
     for k, n, c, col, lv, uv in extra_rows(cond):
         kinds.append(k); nodes.append(n); comps.append(c); cols.append(col)
@@ -1167,12 +1459,19 @@ set(CMAKE_FIND_ROOT_PATH_MODE_INCLUDE ONLY)
 """)
     _write_readme(out, prefix, precision, inc_dirs, fall, m4,
                   mode_src.split() + (['runtime/rtm_daqp.c', 'runtime/rtm_daqp_shim.c'] if daqp else []))
+    _write_example(out, prefix, precision)
+
+
+def _write_example(out, prefix, precision, model_prefix=None):
+    """``main.c``: a host closed loop of the controller on its model (``<model_prefix>stage``,
+    default the controller's own)."""
+    mp = prefix if model_prefix is None else model_prefix
     fmt = "%.17g" if precision == "double" else "%.9g"
     main = f"""/* Example (generated): closed loop of the {prefix} controller on its own model
  * (the CasADi stage function as the plant, no noise); prints k, u and x_hat. */
 #include <stdio.h>
 #include "{prefix}controller.h"
-#include "{prefix}model.h"
+#include "{mp}model.h"
 
 int main(void)
 {{
@@ -1184,14 +1483,14 @@ int main(void)
     {prefix}init(0, 0);
     for (int k = 0; k < 100; ++k) {{
         arg[0] = x; res[0] = y; res[1] = C;
-        {prefix}output(arg, res, 0, 0, 0);
+        {mp}output(arg, res, 0, 0, 0);
         {prefix}status s = {prefix}step(y, u);
         printf("%d %s", k, {prefix}status_message(s));
         for (int i = 0; i < {prefix.upper()}NU; ++i) printf(" {fmt}", (double)u[i]);
         for (int i = 0; i < {prefix.upper()}NX; ++i) printf(" {fmt}", (double){prefix}x_hat()[i]);
         printf("\\n");
         arg[0] = x; arg[1] = u; res[0] = xn; res[1] = A; res[2] = B;
-        {prefix}stage(arg, res, 0, 0, 0);
+        {mp}stage(arg, res, 0, 0, 0);
         for (int i = 0; i < {prefix.upper()}NX; ++i) x[i] = xn[i];
     }}
     return 0;

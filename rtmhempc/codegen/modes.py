@@ -73,15 +73,16 @@ class CondenserView:
         return getattr(wc, name) if hasattr(wc, name) else getattr(wc.base, name)
 
 
-def condenser(problem):
-    """The condenser ``generate`` lays the QP out with (a :class:`CondenserView` for a W box)."""
+def condenser(problem, role="simultaneous"):
+    """The condenser ``generate`` lays the QP out with (a :class:`CondenserView` for a W box);
+    ``role`` as :class:`rtmhempc.condense.Condenser` (the independent scheme's two QPs)."""
     from ..condense import Condenser
 
     if has_w_box(problem):
         from ..worstcase import WorstCaseCondenser
 
-        return CondenserView(WorstCaseCondenser(problem))
-    return Condenser(problem, "simultaneous")
+        return CondenserView(WorstCaseCondenser(problem, role))
+    return Condenser(problem, role)
 
 
 def extra_rows(cond):

@@ -347,6 +347,8 @@ def estimate(gen, target=None, cc=None):
     target = target or getattr(gen, "target", "host")
     if (target, gen.precision) not in CODE_MODEL:
         raise ValueError(f"target must be 'host' or 'cortex-m4', got {target!r}")
+    if getattr(gen, "parts", None):      # the independent scheme: its two sub-controllers
+        return _combined(gen, [estimate(part, target, cc) for part in gen.parts])
     if cc is None:
         cands = (["arm-none-eabi-gcc"] if target == "cortex-m4" else []) + ["gcc", "cc"]
         cc = next((c for c in cands if shutil.which(c)), None)
@@ -388,6 +390,20 @@ def estimate(gen, target=None, cc=None):
             f"{model_stmts} model statements; C library allowance {cm['lib']} (CODE_MODEL)")
     return SizeEstimate(target, gen.precision, int(gen.dims["nz"]), int(gen.dims["m"]), sec,
                         files, note)
+
+
+def _combined(gen, parts):
+    """The estimate of a tree made of sub-controllers: the sum of theirs (each has its own
+    runtime, model and solver code; the wrapper's few bytes are not counted)."""
+    root = Path(gen.out_dir).resolve()
+    sec = {k: sum(e.sections[k] for e in parts) for k in parts[0].sections}
+    files = {}
+    for part, est in zip(gen.parts, parts):
+        sub = Path(part.out_dir).resolve().relative_to(root)
+        files.update({str(sub / f): v for f, v in est.by_file.items()})
+    note = "sum of the sub-controllers' estimates: " + "; ".join(e.note for e in parts)
+    return SizeEstimate(parts[0].target, gen.precision, int(gen.dims["nz"]), int(gen.dims["m"]),
+                        sec, files, note)
 
 
 def check_budget(name, value):
