@@ -105,7 +105,8 @@ static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, 
     static casadi_real w[RTM_STAGE_SZ_W > 0 ? RTM_STAGE_SZ_W : 1];
     real xn[NX], Aj[NX * NX], Bj[NX * NU];   /* column-major Jacobians */
     real d[NX];
-    const int N = ne + NC;
+    /* one node only (the MHE of Ne = 0 in the independent scheme): no stage */
+    const int N = RTM_NNODE > 1 ? ne + NC : 0;
 
     /* nominal rollout held inside the state box: x_{n+1} = clip(F(x_n, u_n) + w_n);
      * x_{n+1} = F_n + A_n (x_n - X_n) [+ w_n | + B_n (u - ubar)]  =>  x_n = M_n z + m_n */
@@ -323,7 +324,9 @@ void RTM(condense)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, c
     }
     for (int i = 0; i < NZ; ++i) qp->zbar[i] = 0;
     for (int i = 0; i < NX; ++i) qp->zbar[i] = x0c[i];
+#if RTM_NE > 0
     for (int i = 0; i < ne * NX; ++i) qp->zbar[IW0 + i] = wbar[i];
+#endif
     for (int i = 0; i < NC * NU; ++i) qp->zbar[IU0 + i] = ubar[i];
     rollout(qp, ne, x0c, wbar, ubar, U);
 #if RTM_ROLE != RTM_ROLE_CONTROL           /* the MPC of the independent scheme has no outputs */

@@ -1274,7 +1274,8 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
         arr("daqp_status", [QP_STATUS_CODES[_DAQP_STATUS.get(ef, "failed")]
                             for ef in range(lo_ef, hi_ef + 1)], "i")
     maps = [cond.dual_shift(t, t + 1) for t in range(Ne)] + [cond.dual_shift(Ne, Ne)]
-    arr("dual_map", np.concatenate(maps) if cond.m_rows else [], "x")
+    # no rows (the MHE of a problem with input bounds only): RTM_MBUF = 1 padding row per map
+    arr("dual_map", np.concatenate(maps) if cond.m_rows else np.full(Ne + 1, -1), "x")
     if sc is not None:
         arr("s_rate", sc.rates[:sc.ns])          # L1 rate of slack pair k (row k)
     parts += data_parts(problem, prefix, fr, _carray)
