@@ -593,13 +593,16 @@ def _finish(rep, problem, X, scale_from, what, warn):
     return rep
 
 
-def _reference(problem, x_prior, solver_options, solver):
-    from ..controllers import SimultaneousController
+def _reference(problem, x_prior, solver_options, solver, scheme="simultaneous"):
+    """The Python controller the generated code of ``scheme`` equals (and its prior)."""
+    from ..controllers import IndependentController, SimultaneousController
 
     nx = problem.model.nx
     x_prior = np.zeros(nx) if x_prior is None else _vec("x_prior", x_prior, nx)
-    return SimultaneousController(problem, x_prior, solver=solver,
-                                  solver_options=solver_options), x_prior
+    if scheme not in ("simultaneous", "independent"):
+        raise ValueError(f"scheme must be 'simultaneous' or 'independent', got {scheme!r}")
+    cls = IndependentController if scheme == "independent" else SimultaneousController
+    return cls(problem, x_prior, solver=solver, solver_options=solver_options), x_prior
 
 
 def _vec(name, v, n):
@@ -610,8 +613,9 @@ def _vec(name, v, n):
 
 
 def record_closed_loop(problem, x0=None, x_prior=None, steps=60, solver_options=None, seed=0,
-                       noise=None, solver="daqp", warn=True):
-    """A Python ``SimultaneousController`` closed loop whose measurements are replayed.
+                       noise=None, solver="daqp", warn=True, scheme="simultaneous"):
+    """A Python ``SimultaneousController`` closed loop whose measurements are replayed
+    (``scheme="independent"``: an ``IndependentController``'s, for that generated code).
 
     Parameters
     ----------
@@ -631,6 +635,8 @@ def record_closed_loop(problem, x0=None, x_prior=None, steps=60, solver_options=
         Reference QP solver (the generated code's ``qp_solver``; default ``"daqp"``, as generate).
     warn : bool
         Issue a ``RuntimeWarning`` when the loop leaves the state bounds or diverges.
+    scheme : {"simultaneous", "independent"}
+        The Python controller (that of ``generate(..., scheme=...)``).
 
     Returns
     -------
@@ -640,7 +646,7 @@ def record_closed_loop(problem, x0=None, x_prior=None, steps=60, solver_options=
 
     if isinstance(steps, bool) or int(steps) != steps or steps < 1:
         raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
-    ctrl, x_prior = _reference(problem, x_prior, solver_options, solver)
+    ctrl, x_prior = _reference(problem, x_prior, solver_options, solver, scheme)
     x0 = x_prior.copy() if x0 is None else _vec("x0", x0, problem.model.nx)
     w, v = noise if noise is not None else (None, None)
     cl = closed_loop(ctrl, x0, int(steps), w=w, v=v, seed=seed)
@@ -649,8 +655,9 @@ def record_closed_loop(problem, x0=None, x_prior=None, steps=60, solver_options=
 
 
 def reference_on_measurements(problem, measurements, x_prior=None, solver_options=None,
-                              solver="daqp", warn=True):
-    """The Python ``SimultaneousController`` on recorded measurements (no plant).
+                              solver="daqp", warn=True, scheme="simultaneous"):
+    """The Python ``SimultaneousController`` on recorded measurements (no plant;
+    ``scheme="independent"``: an ``IndependentController``).
 
     Parameters
     ----------
@@ -659,7 +666,7 @@ def reference_on_measurements(problem, measurements, x_prior=None, solver_option
         One row per sample (a ``.npy``/``.csv`` file is read with :func:`load_measurements`).
     x_prior : array_like (nx,), optional
         Default zeros.
-    solver_options, solver, warn
+    solver_options, solver, warn, scheme
         As :func:`record_closed_loop` (the estimates are checked).
 
     Returns
@@ -671,7 +678,7 @@ def reference_on_measurements(problem, measurements, x_prior=None, solver_option
         Y = load_measurements(measurements, problem.model.ny)
     else:
         Y = _as_rows(measurements, problem.model.ny, "measurements")
-    ctrl, x_prior = _reference(problem, x_prior, solver_options, solver)
+    ctrl, x_prior = _reference(problem, x_prior, solver_options, solver, scheme)
     U, XH = [], []
     for y in Y:
         U.append(np.asarray(ctrl.step(y), float))

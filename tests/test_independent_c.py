@@ -1,0 +1,183 @@
+"""The independent scheme in the generated C (issue 14 item 3): ``generate(..., scheme=
+"independent")`` is :class:`rtmhempc.IndependentController` (the MHE QP, then the MPC QP from its
+estimate) behind the simultaneous controller's public header. Double C = Python to 1e-6 in u and
+x_hat over 200 closed-loop steps (van der Pol; the 3-state, 2-input plant of tests/data), float
+within 5e-2 and regulating, arrival="ekf", Ne = 0, the Cortex-M4F under QEMU."""
+import importlib.util
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import rtmhempc as rm
+from rtmhempc.codegen import target as ct
+
+STEPS = 200
+
+
+def _my_plant():
+    spec = importlib.util.spec_from_file_location("my_plant", Path(__file__).parent / "data" / "my_plant.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.make()                      # (problem, x0, x_prior): 3 states, 2 inputs
+
+
+def _vdp():
+    return rm.examples.van_der_pol_problem(Ne=10, Nc=10), np.array([1.0, 0.5]), np.zeros(2)
+
+
+def _closed_loop(p, c, py, x0, steps=STEPS, plant_from="python"):
+    """C and Python controllers on one plant (driven by the Python inputs, or the C ones);
+    returns the per-step |du|, |dx_hat| and the final state."""
+    x = np.array(x0, float)
+    du, dx, st = [], [], []
+    for _ in range(steps):
+        y = np.asarray(p.model.h(x)).ravel()
+        up, uc = py.step(y), c.step(y)
+        du.append(np.abs(up - uc).max())
+        dx.append(np.abs(py.x_hat - c.x_hat).max())
+        st.append((py.last.status, c.last.status))
+        x = np.asarray(p.model.F(x, up if plant_from == "python" else uc)).ravel()
+    return np.array(du), np.array(dx), st, x
+
+
+def _build(p, tmp, precision, prefix, x_prior, **kw):
+    g = rm.codegen.generate(p, tmp / prefix, precision=precision, prefix=prefix, scheme="independent",
+                            verbose=False, **kw)
+    return g, g.build(build_dir=tmp / prefix / "build", x_prior=x_prior)
+
+
+@pytest.fixture(scope="module")
+def vdp_double(tmp_path_factory):
+    p, x0, xp = _vdp()
+    return (p, x0, xp) + _build(p, tmp_path_factory.mktemp("ind"), "double", "indvd_", xp)
+
+
+@pytest.mark.parametrize("plant", ["vdp", "my_plant"])
+def test_double_equals_python_independent(tmp_path, plant, vdp_double):
+    """200 closed-loop steps: |u_C - u_Py| and |x_hat_C - x_hat_Py| <= 1e-6 at every step (measured:
+    vdp 2.7e-13 / 4.2e-10, my_plant 2.1e-13 / 4.5e-14), same statuses, iterations summed over the
+    two QPs, costs (Psi_E of the MHE, Psi_C of the MPC), plan and arrival prior equal."""
+    if plant == "vdp":
+        p, x0, xp, g, c = vdp_double
+        c.reset(xp)
+    else:
+        p, x0, xp = _my_plant()
+        g, c = _build(p, tmp_path, "double", "indmy_", xp)
+    assert isinstance(g, rm.codegen.IndependentCode) and g.scheme == "independent"
+    py = rm.IndependentController(p, xp)
+    x = np.array(x0, float)
+    for k in range(STEPS):
+        y = np.asarray(p.model.h(x)).ravel()
+        up, uc = py.step(y), c.step(y)
+        np.testing.assert_allclose(uc, up, atol=1e-6, rtol=0, err_msg=f"u, step {k}")
+        np.testing.assert_allclose(c.x_hat, py.x_hat, atol=1e-6, rtol=0, err_msg=f"x_hat, step {k}")
+        assert c.last.status == py.last.status == "ok"
+        assert c.last.qp_status == py.last.qp_status == "solved"
+        assert c.last.sqp_iterations == py.last.sqp_iterations == 2
+        assert c.last.iterations == py.last.iterations, k
+        np.testing.assert_allclose(c.plan, py.plan, atol=1e-6, rtol=0)
+        np.testing.assert_allclose([c.last.cost_estimation, c.last.cost_control],
+                                   [py.last.cost_estimation, py.last.cost_control], rtol=1e-6, atol=1e-9)
+        x = np.asarray(p.model.F(x, up)).ravel()
+    np.testing.assert_allclose(c._read("prior", p.model.nx), py.window.prior, atol=1e-6)
+    assert np.abs(x).max() < 1e-3          # regulated to the origin
+
+
+@pytest.mark.parametrize("plant", ["vdp", "my_plant"])
+def test_float_within_5e2_and_regulating(tmp_path, plant):
+    """Float C on the plant it drives: u within 5e-2 of the double Python at every step (measured
+    1.1e-4 both), x_hat within 5e-2 (vdp from step 1: at k = 0 the MHE sees one measurement for
+    two states, P0^-1 = 1e-5 I against Re = 150, a condition ~1e7 beyond float's 6e-8: x_hat
+    differs by 8.3e-2 there and by 6.5e-3 at k = 1), and the plant regulated."""
+    p, x0, xp = _vdp() if plant == "vdp" else _my_plant()
+    g, c = _build(p, tmp_path, "float", f"inf{plant[:2]}_", xp, soften=False)
+    du, dx, st, x = _closed_loop(p, c, rm.IndependentController(p, xp), x0, plant_from="c")
+    assert du.max() < 5e-2, du.max()
+    assert dx[1:].max() < 5e-2, dx.max()
+    assert all(s == ("ok", "ok") for s in st)
+    assert np.abs(x).max() < 1e-3
+
+
+def test_arrival_ekf_independent_equals_python(tmp_path):
+    """arrival="ekf" (the MHE's arrival weight in RAM, rtm_arrival.c): C = Python to 1e-6 over 200
+    steps, and the C's arrival weight is the Python window's P^-1."""
+    p, x0, xp = _vdp()
+    p = p.replace(arrival="ekf")
+    g, c = _build(p, tmp_path, "double", "inde_", xp, soften=False)
+    py = rm.IndependentController(p, xp)
+    du, dx, st, x = _closed_loop(p, c, py, x0)
+    assert du.max() < 1e-6 and dx.max() < 1e-6, (du.max(), dx.max())
+    np.testing.assert_allclose(c.arrival_weight, py.window.P_inv, rtol=1e-6)
+    assert not np.allclose(py.window.P_inv, p.P0_inv)        # the recursion ran
+    assert np.abs(x).max() < 1e-3
+
+
+def test_no_backward_window_equals_python(tmp_path):
+    """Ne = 0: the MHE has one node and its next prior is x_{k+1|k} = F(x_hat, u_k)
+    (<prefix>mhe_predict, with the EKF arrival step at (x_hat, u_k)): C = Python to 1e-6."""
+    p = rm.examples.van_der_pol_problem(Ne=0, Nc=10).replace(arrival="ekf")
+    g, c = _build(p, tmp_path, "double", "ind0_", np.zeros(2), soften=False)
+    du, dx, st, x = _closed_loop(p, c, rm.IndependentController(p, np.zeros(2)), [1.0, 0.5], steps=100)
+    assert du.max() < 1e-6 and dx.max() < 1e-6, (du.max(), dx.max())
+
+
+def test_faults_softened_and_restart(tmp_path):
+    """A missing measurement is a fault of the MHE; y = 9 puts x_hat on the state box, where the
+    MPC's hard QP is infeasible and its softened QP is solved, as in Python (status "softened",
+    the same violation; faults: the union of both QPs' bits, "qp_infeasible" and "softened" for
+    Python's "mpc_infeasible", "mpc_softened"); init() restarts bit for bit. (Ne = Nc = 5: with
+    Ne = Nc = 10 the C's softened QP, OSQP, stops at its cap where Python's DAQP solves it.)"""
+    p = rm.examples.van_der_pol_problem(Ne=5, Nc=5)
+    g, c = _build(p, tmp_path, "double", "indf_", np.zeros(2))
+    py = rm.IndependentController(p, np.zeros(2))
+    ys = [[0.3], [np.nan], [0.2], [9.0], [0.1], [0.0]]
+    first, status, faults = [], [], []
+    for y in ys:
+        up, uc = py.step(y), c.step(y)
+        np.testing.assert_allclose(uc, up, atol=1e-6)
+        np.testing.assert_allclose(c.x_hat, py.x_hat, atol=1e-6)
+        assert c.last.status == py.last.status and c.last.qp_status == py.last.qp_status
+        assert ("measurement_nonfinite" in c.last.faults) == (not np.isfinite(y[0]))
+        # the softened QP: OSQP (eps 1e-5) in C, DAQP in Python: violations agree to 1.4e-4
+        np.testing.assert_allclose(c.last.violation, py.last.violation, rtol=1e-3)
+        first.append(uc)
+        status.append(c.last.status)
+        faults.append(c.last.faults)
+    assert status[3] == "softened", status
+    assert {"qp_infeasible", "softened"} <= set(faults[3]), faults[3]
+    c.reset()
+    again = [c.step(y) for y in ys]
+    np.testing.assert_array_equal(np.array(again), np.array(first))
+
+
+def test_refused_combinations(tmp_path):
+    p, _, _ = _vdp()
+    with pytest.raises(ValueError, match="scheme"):
+        rm.codegen.generate(p, tmp_path / "a", scheme="both", verbose=False)
+    wc = rm.codegen.modes.with_modes(p, disturbance="worst_case")
+    with pytest.raises(ValueError, match="scheme='independent'.*worst_case"):
+        rm.codegen.generate(wc, tmp_path / "b", scheme="independent", verbose=False)
+
+
+def test_m4_float_builds_and_runs_under_qemu(tmp_path):
+    """The Cortex-M4F replay firmware of the float independent vdp (Ne = Nc = 10): builds with
+    arm-none-eabi-gcc, runs under QEMU, inputs within 5e-3 of the Python IndependentController's
+    (float), no soft-double call and no fallback."""
+    for tool in ("arm-none-eabi-gcc", "qemu-system-arm"):
+        assert shutil.which(tool), f"{tool} is required (CI installs it)"
+    p, x0, xp = _vdp()
+    g = rm.codegen.generate(p, tmp_path / "gen", precision="float", prefix="vdpi_",
+                            scheme="independent", target="cortex-m4", verbose=False)
+    cl = ct.record_closed_loop(p, x0, xp, 120, solver_options=g.solver_options, scheme="independent")
+    res = ct.build_cortex_m4(g, tmp_path / "m4", cl.y)
+    ct.run_cortex_m4(res)
+    rep = res.report(cl.u)
+    assert rep["steps"] == 120 and rep["fallback_steps"] == 0, rep
+    assert rep["max_abs_u_diff"] < 5e-3, rep
+    for o in sorted((tmp_path / "m4" / "obj").glob("*.o")):
+        und = subprocess.run(["arm-none-eabi-nm", "-u", str(o)], capture_output=True, text=True,
+                             check=True).stdout.split()
+        assert not any(s.startswith("__aeabi_d") for s in und), f"soft double in {o.name}"
