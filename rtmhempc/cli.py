@@ -301,6 +301,9 @@ def _solver_variant_args(sp):
                     help="call the QP solver on every step (no unconstrained-minimiser shortcut)")
     sp.add_argument("--soften", action=argparse.BooleanOptionalAction, default=None,
                     help="also generate the softened QP (default: on for host, off for cortex-m4)")
+    sp.add_argument("--scheme", choices=["simultaneous", "independent"], default="simultaneous",
+                    help="simultaneous (one QP per step, default) or independent (the MHE QP, "
+                         "then the MPC QP: IndependentController, the baseline)")
 
 
 def _mode_args(sp):
@@ -451,7 +454,8 @@ def _run_budget(args):
                        solver_options={"unconstrained_first": not args.osqp_every_step},
                        x0=np.asarray(st.x0, float), x_prior=np.asarray(st.x_prior, float),
                        noise=(st.w, st.v) if st.w is not None else None,
-                       measurements=args.measurements, qp_solver=args.qp_solver)
+                       measurements=args.measurements, qp_solver=args.qp_solver,
+                       scheme=args.scheme)
     print(rep.table())
     if args.json:
         budget.save_json(rep, args.json)

@@ -65,7 +65,7 @@ def test_double_equals_python_independent(tmp_path, plant, vdp_double):
         c.reset(xp)
     else:
         p, x0, xp = _my_plant()
-        g, c = _build(p, tmp_path, "double", "indmy_", xp)
+        g, c = _build(p, tmp_path, "double", "indmy_", xp, soften=False)
     assert isinstance(g, rm.codegen.IndependentCode) and g.scheme == "independent"
     py = rm.IndependentController(p, xp)
     x = np.array(x0, float)
@@ -181,3 +181,23 @@ def test_m4_float_builds_and_runs_under_qemu(tmp_path):
         und = subprocess.run(["arm-none-eabi-nm", "-u", str(o)], capture_output=True, text=True,
                              check=True).stdout.split()
         assert not any(s.startswith("__aeabi_d") for s in und), f"soft double in {o.name}"
+
+
+def test_cli_codegen_and_budget_scheme_independent(tmp_path, capsys):
+    """``rtmhempc codegen --scheme independent`` (host: C = Python IndependentController) and
+    ``rtmhempc budget --scheme independent`` (callgrind replay of the independent step)."""
+    import json
+
+    from rtmhempc.cli import main
+
+    rep = tmp_path / "c.json"
+    assert main(["codegen", "--example", "vdp", "--Ne", "5", "--Nc", "5", "--scheme", "independent",
+                 "--arrival", "ekf", "--no-soften", "--steps", "20", "--json", str(rep),
+                 "--out", str(tmp_path / "cg")]) == 0
+    d = json.loads(rep.read_text())
+    assert d["scheme"] == "independent" and d["max_abs_u_diff"] < 1e-6 and d["steps"] == 20
+    assert (tmp_path / "cg" / "gen" / "mhe" / "vdp_mhe_controller.h").exists()
+    assert main(["budget", "--example", "vdp", "--Ne", "5", "--Nc", "5", "--scheme", "independent",
+                 "--steps", "10", "--build-dir", str(tmp_path / "bud")]) == 0
+    out = capsys.readouterr().out
+    assert "scheme=independent" in out and "verdict: PASS" in out

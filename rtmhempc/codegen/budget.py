@@ -202,7 +202,8 @@ _CAP_MEANING = {
 
 
 def verdict(instructions, iterations, clock, budget, max_iter, cpi=(1.0, 1.5), target="custom",
-            method="", precision="", problem=None, qp_solver="osqp", solver_instructions=None):
+            method="", precision="", problem=None, qp_solver="osqp", solver_instructions=None,
+            qps=1):
     """Map per-step instruction counts to time and decide pass/fail.
 
     Parameters
@@ -217,6 +218,9 @@ def verdict(instructions, iterations, clock, budget, max_iter, cpi=(1.0, 1.5), t
         Iteration cap of the generated solver (OSQP ``max_iter``, DAQP ``iter_limit``).
     cpi : (float, float)
         Optimistic and worst cycles per instruction; the verdict uses the worst.
+    qps : int
+        QPs per step, each with the cap (the independent scheme: 2, its iterations summed):
+        the bound prices ``qps * max_iter`` iterations.
 
     Returns
     -------
@@ -237,11 +241,11 @@ def verdict(instructions, iterations, clock, budget, max_iter, cpi=(1.0, 1.5), t
     its = np.asarray(iterations, int).ravel()
     fit = fit_counts(ins, its) if qp_solver == "osqp" else \
         fit_active_set(ins, its, solver_instructions)
-    bound = max(fit["a_worst"] + fit["b"] * max_iter, float(ins.max()))
+    bound = max(fit["a_worst"] + fit["b"] * qps * max_iter, float(ins.max()))
     t_bound = bound * hi / clock
     cyc = budget * clock / hi
     if fit["b"] > 0:
-        sug = int(math.floor((cyc - fit["a_worst"]) / fit["b"]))
+        sug = int(math.floor((cyc - fit["a_worst"]) / (fit["b"] * qps)))
     else:
         sug = int(max_iter) if fit["a_worst"] <= cyc else 0
     sug = max(sug, 0)
@@ -309,7 +313,8 @@ int main(void)
 
 
 def replay_measurements(problem, steps=60, x0=None, x_prior=None, seed=0, noise=None,
-                        solver_options=None, measurements=None, warn=True, solver="daqp"):
+                        solver_options=None, measurements=None, warn=True, solver="daqp",
+                        scheme="simultaneous"):
     """Measurements to replay on the generated step, with the Python reference.
 
     Parameters
@@ -335,6 +340,8 @@ def replay_measurements(problem, steps=60, x0=None, x_prior=None, seed=0, noise=
     warn : bool
         ``RuntimeWarning`` when the loop (or, for measurements, the estimate) leaves the
         state bounds or diverges.
+    scheme : {"simultaneous", "independent"}
+        The Python reference (``IndependentController`` for ``"independent"``).
 
     Returns
     -------
@@ -346,9 +353,10 @@ def replay_measurements(problem, steps=60, x0=None, x_prior=None, seed=0, noise=
 
     if measurements is not None:
         return reference_on_measurements(problem, measurements, x_prior,
-                                         solver_options=solver_options, solver=solver, warn=warn)
+                                         solver_options=solver_options, solver=solver, warn=warn,
+                                         scheme=scheme)
     return record_closed_loop(problem, x0, x_prior, steps, solver_options=solver_options,
-                              seed=seed, noise=noise, solver=solver, warn=warn)
+                              seed=seed, noise=noise, solver=solver, warn=warn, scheme=scheme)
 
 
 def _parse(out, m4):
@@ -403,7 +411,9 @@ def _host_counts(gen, build, Y, x_prior, prefix):
         m = re.search(r"^(?:summary|totals):\s+(\d+)", text, re.M)
         if m and int(m.group(1)) > 0:
             counts.append(int(m.group(1)))
-            ldp.append(_inclusive_calls(text, f"{prefix}daqp__daqp_ldp"))
+            # DAQP's iterations: the controller's solver, or both of the independent scheme's
+            ldp.append(sum(_inclusive_calls(text, f"{part.prefix}daqp__daqp_ldp")
+                           for part in getattr(gen, "parts", (gen,))))
     if len(counts) != len(iters):
         raise RuntimeError(f"{len(counts)} callgrind dumps for {len(iters)} steps")
     solver = np.array(ldp) if getattr(gen, "qp_solver", "osqp") == "daqp" else None
@@ -504,13 +514,14 @@ def _generated_options(qp_solver, precision, solver_options, max_iter):
 
 def measure(problem, target="host", max_iter=None, steps=60, precision=None, build_dir=None,
             solver_options=None, Y=None, x_prior=None, linsys="dense", x0=None, noise=None,
-            seed=0, qp_solver="daqp"):
+            seed=0, qp_solver="daqp", scheme="simultaneous"):
     """Per-step instruction counts and QP iterations of the generated step of ``problem``.
 
     ``solver_options`` (e.g. ``unconstrained_first``), ``qp_solver`` and ``linsys`` go to
     :func:`rtmhempc.codegen.generate` (the replayed Python loop gets the same solver and
     options); ``max_iter`` (default :func:`default_cap`) is the solver's cap (OSQP
-    ``max_iter``, DAQP ``iter_limit``).
+    ``max_iter``, DAQP ``iter_limit``). ``scheme`` as ``generate``: with ``"independent"`` a
+    step is both QPs (its iterations summed; each QP has the cap).
     ``Y`` (array (steps, ny), or a ``Replay``) is replayed as given; otherwise
     :func:`replay_measurements` records a loop from ``x0``, ``x_prior``, ``noise``, ``seed``.
 
@@ -534,13 +545,13 @@ def measure(problem, target="host", max_iter=None, steps=60, precision=None, bui
     replay = None
     if Y is None:
         Y = replay_measurements(problem, steps, x0=x0, x_prior=x_prior, seed=seed, noise=noise,
-                                solver_options=opts, solver=qp_solver)
+                                solver_options=opts, solver=qp_solver, scheme=scheme)
     if isinstance(Y, Replay):
         replay, Y, x_prior = Y, Y.y, Y.x_prior if x_prior is None else x_prior
     x_prior = np.zeros(problem.model.nx) if x_prior is None else x_prior
     gen = codegen.generate(problem, build / "gen", precision=precision, solver_options=opts,
                            x_prior=x_prior, target=target, linsys=linsys, verbose=False,
-                           qp_solver=qp_solver)
+                           qp_solver=qp_solver, scheme=scheme)
     if target == "host":
         ins, its, st, cmd, ldp = _host_counts(gen, build, Y, x_prior, gen.prefix)
         method = (f"callgrind Ir per call of {gen.prefix}step (toggle-collect + dump-after), "
@@ -549,7 +560,7 @@ def measure(problem, target="host", max_iter=None, steps=60, precision=None, bui
         ins, its, st, cmd, ldp = _m4_counts(gen, build, Y, x_prior)
         method = (f"QEMU mps2-an386 -icount shift=6, rt_insn_counter() around each "
                   f"{gen.prefix}step, arm-none-eabi-gcc -O2 -mfpu=fpv4-sp-d16, {precision}")
-    method += (f"; qp_solver={qp_solver}" + (f", linsys={linsys}" if qp_solver == "osqp" else "")
+    method += (f"; scheme={scheme}, qp_solver={qp_solver}" + (f", linsys={linsys}" if qp_solver == "osqp" else "")
                + f", unconstrained_first={opts['unconstrained_first']}")
     return dict(instructions=ins, iterations=its, status=st, method=method, precision=precision,
                 build_dir=str(build), replay=replay, solver_instructions=ldp)
@@ -558,8 +569,8 @@ def measure(problem, target="host", max_iter=None, steps=60, precision=None, bui
 def check(problem, target="host", clock=None, budget=0.01, max_iter=None, steps=60, cpi=None,
           precision=None, build_dir=None, horizons=(), problem_factory=None,
           solver_options=None, linsys="dense", x0=None, x_prior=None, measurements=None,
-          noise=None, seed=0, qp_solver="daqp"):
-    """Measure and judge: :func:`measure` then :func:`verdict`.
+          noise=None, seed=0, qp_solver="daqp", scheme="simultaneous"):
+    """Measure and judge: :func:`measure` then :func:`verdict` (``scheme`` as ``generate``).
 
     ``horizons`` (with ``problem_factory(N) -> Problem``) repeats the
     measurement for ``Ne = Nc = N`` and reports which horizons fit.
@@ -576,13 +587,13 @@ def check(problem, target="host", clock=None, budget=0.01, max_iter=None, steps=
     qp_solver = _solver_of(problem, qp_solver)
     max_iter = default_cap(qp_solver) if max_iter is None else max_iter
     replay = _check_replay(problem, steps, x0, x_prior, seed, noise, solver_options, precision,
-                           target, max_iter, measurements, qp_solver)
+                           target, max_iter, measurements, qp_solver, scheme)
     r = measure(problem, target, max_iter, steps, precision, build_dir, solver_options,
-                Y=replay, linsys=linsys, qp_solver=qp_solver)
+                Y=replay, linsys=linsys, qp_solver=qp_solver, scheme=scheme)
     rep = verdict(r["instructions"], r["iterations"], clock, budget, max_iter, cpi, target,
                   r["method"], r["precision"],
-                  dict(model=problem.model.name, Ne=problem.Ne, Nc=problem.Nc), qp_solver,
-                  r["solver_instructions"])
+                  dict(model=problem.model.name, Ne=problem.Ne, Nc=problem.Nc, scheme=scheme),
+                  qp_solver, r["solver_instructions"], qps=2 if scheme == "independent" else 1)
     rep.nonok_steps = int(np.sum(np.asarray(r["status"]) != 0))
     if not replay.ok:
         rep.passed, rep.refused = False, "; ".join(replay.warnings)
@@ -590,11 +601,12 @@ def check(problem, target="host", clock=None, budget=0.01, max_iter=None, steps=
         pN = problem_factory(N)
         rpN = replay if measurements is not None else \
             _check_replay(pN, steps, x0, x_prior, seed, noise, solver_options, precision, target,
-                          max_iter, None)
+                          max_iter, None, qp_solver, scheme)
         rN = measure(pN, target, max_iter, steps, precision, solver_options=solver_options,
-                     linsys=linsys, Y=rpN, qp_solver=qp_solver)
+                     linsys=linsys, Y=rpN, qp_solver=qp_solver, scheme=scheme)
         vN = verdict(rN["instructions"], rN["iterations"], clock, budget, max_iter, cpi, target,
-                     qp_solver=qp_solver, solver_instructions=rN["solver_instructions"])
+                     qp_solver=qp_solver, solver_instructions=rN["solver_instructions"],
+                     qps=2 if scheme == "independent" else 1)
         vN.passed = vN.passed and rpN.ok
         rep.horizons.append(dict(N=N, a_worst=vN.a_worst, b=vN.b, time_bound=vN.time_bound,
                                  passed=vN.passed, suggested_max_iter=vN.suggested_max_iter,
@@ -603,13 +615,14 @@ def check(problem, target="host", clock=None, budget=0.01, max_iter=None, steps=
 
 
 def _check_replay(problem, steps, x0, x_prior, seed, noise, solver_options, precision, target,
-                  max_iter, measurements, qp_solver="daqp"):
+                  max_iter, measurements, qp_solver="daqp", scheme="simultaneous"):
     """The replay of :func:`check`, recorded with the solver and options :func:`measure`
     generates."""
     opts = _generated_options(qp_solver, precision or CPI_MODELS[target]["precision"],
                               solver_options, max_iter)
     return replay_measurements(problem, steps, x0=x0, x_prior=x_prior, seed=seed, noise=noise,
-                               solver_options=opts, measurements=measurements, solver=qp_solver)
+                               solver_options=opts, measurements=measurements, solver=qp_solver,
+                               scheme=scheme)
 
 
 def save_json(report, path):

@@ -481,6 +481,12 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     prefix = f"{problem.model.name}_" if prefix is None and isinstance(problem, Problem) \
         else prefix
     _check(problem, precision, prefix, sqp_iterations, disturbance, arrival)
+    if scheme not in SCHEMES:
+        raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
+    if scheme == "independent" and problem.disturbance == "worst_case":
+        raise ValueError("scheme='independent' is generated without the worst case: "
+                         "disturbance='worst_case' needs scheme='simultaneous' (or "
+                         "disturbance='none' on the Problem)")
     check_budget("flash", flash)
     check_budget("ram", ram)
     if linsys not in LINSYS:
@@ -500,15 +506,9 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
                          "(use qp_solver='daqp', which is invariant to them)")
     if target not in SOFTEN_DEFAULT:
         raise ValueError(f"target must be one of {sorted(SOFTEN_DEFAULT)}, got {target!r}")
-    if scheme not in SCHEMES:
-        raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
     args = (precision, prefix, solver_options, x_prior, soften, target, soft_solver_options,
             linsys, qp_solver, daqp_source)
     if scheme == "independent":
-        if problem.disturbance == "worst_case":
-            raise ValueError("scheme='independent' is generated without the worst case: "
-                             "disturbance='worst_case' needs scheme='simultaneous' (or "
-                             "disturbance='none' on the Problem)")
         gen = _write_independent(problem, Path(out_dir), *args)
     else:
         gen = _write_tree(problem, Path(out_dir), *args)

@@ -29,11 +29,13 @@ def example_problem(name, Ne, Nc):
     raise ValueError(f"example must be 'vdp' or 'cubic', got {name!r}")
 
 
-def host_run(problem, cctrl, x0, x_prior, steps, solver_options, solver="daqp"):
-    """Python and C side by side on the Python closed loop: (U_py, U_c, t_py, t_c)."""
-    from ..controllers import SimultaneousController
+def host_run(problem, cctrl, x0, x_prior, steps, solver_options, solver="daqp",
+             scheme="simultaneous"):
+    """Python and C side by side on the Python closed loop: (U_py, U_c, t_py, t_c); the Python
+    controller of ``scheme`` (``IndependentController`` for ``"independent"``)."""
+    from .target import _reference
 
-    py = SimultaneousController(problem, x_prior, solver=solver, solver_options=solver_options)
+    py, _ = _reference(problem, x_prior, solver_options, solver, scheme)
     cctrl.reset(x_prior, np.zeros(problem.model.nu))
     m = problem.model
     x = np.asarray(x0, float)
@@ -50,11 +52,12 @@ def host_run(problem, cctrl, x0, x_prior, steps, solver_options, solver="daqp"):
     return np.array(Up), np.array(Uc), np.array(tp), np.array(tc)
 
 
-def timing(problem, cctrl, x0, x_prior, steps, solver_options, nlp_steps, solver="daqp"):
+def timing(problem, cctrl, x0, x_prior, steps, solver_options, nlp_steps, solver="daqp",
+           scheme="simultaneous"):
     """Per-step wall-clock times (s) of C, Python LTV-QP and NLP, measured in one run."""
     from ..nlp import NLPController
 
-    Up, Uc, tp, tc = host_run(problem, cctrl, x0, x_prior, steps, solver_options, solver)
+    Up, Uc, tp, tc = host_run(problem, cctrl, x0, x_prior, steps, solver_options, solver, scheme)
     c_only = []
     cctrl.reset(x_prior, np.zeros(problem.model.nu))
     m = problem.model
@@ -121,11 +124,12 @@ def run_codegen(args, p=None, x0=None, x_prior=None):
     name = getattr(args, "problem", None) or args.example
     out = Path(args.out)
     prefix = f"{p.model.name}_" if getattr(args, "problem", None) else f"{args.example}_"
+    scheme = getattr(args, "scheme", "simultaneous")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", codegen.MemoryBudgetWarning)
         gen = codegen.generate(p, out / "gen", precision=args.precision, prefix=prefix,
                                x_prior=x_prior, target=args.target, linsys=args.linsys,
-                               qp_solver=args.qp_solver, soften=args.soften,
+                               qp_solver=args.qp_solver, soften=args.soften, scheme=scheme,
                                solver_options={"unconstrained_first": not args.osqp_every_step},
                                flash=getattr(args, "flash", None), ram=getattr(args, "ram", None))
     over = [str(w.message) for w in caught if issubclass(w.category, codegen.MemoryBudgetWarning)]
@@ -136,10 +140,10 @@ def run_codegen(args, p=None, x0=None, x_prior=None):
     report = dict(example=name, precision=args.precision, target=args.target,
                   Ne=p.Ne, Nc=p.Nc, dims=gen.dims, prefix=prefix, out=str(gen.out_dir),
                   soften=gen.soften, linsys=gen.linsys, qp_solver=gen.qp_solver,
-                  arrival=p.arrival, disturbance=p.disturbance,
+                  arrival=p.arrival, disturbance=p.disturbance, scheme=scheme,
                   solver_options={k: gen.solver_options[k] for k in sorted(gen.solver_options)})
     print(f"generated {gen.out_dir} ({args.precision}, prefix {prefix}, nz={gen.dims['nz']}, "
-          f"m={gen.dims['m']}, arrival={p.arrival}, disturbance={p.disturbance})")
+          f"m={gen.dims['m']}, arrival={p.arrival}, disturbance={p.disturbance}, scheme={scheme})")
     if gen.sizes is not None:
         report["size_estimate"] = gen.sizes.to_dict()
     for msg in over:
@@ -148,7 +152,7 @@ def run_codegen(args, p=None, x0=None, x_prior=None):
     replay = None
     if meas is not None:
         replay = ct.reference_on_measurements(p, meas, x_prior, solver_options=ref_opts,
-                                              solver=gen.qp_solver, warn=False)
+                                              solver=gen.qp_solver, warn=False, scheme=scheme)
         report.update(measurements=str(meas), steps=replay.steps, **_replay_summary(replay))
     if args.target == "host":
         c = gen.build(out / "build")
@@ -160,7 +164,7 @@ def run_codegen(args, p=None, x0=None, x_prior=None):
                   f"{t['max_abs_u_diff']:.3g}; C step median {t['c_step_s']['median'] * 1e3:.3f} ms")
         else:
             t = timing(p, c, x0, x_prior, args.steps, gen.solver_options, args.nlp_steps,
-                       gen.qp_solver)
+                       gen.qp_solver, scheme)
             report.update(steps=args.steps, **t)
             print(f"max |u_C - u_Python| over {args.steps} steps: {t['max_abs_u_diff']:.3g}")
             line = f"per-step median: C {t['c_step_s']['median'] * 1e3:.3f} ms, " \
@@ -171,7 +175,7 @@ def run_codegen(args, p=None, x0=None, x_prior=None):
     else:
         if replay is None:
             replay = ct.record_closed_loop(p, x0, x_prior, args.steps, solver_options=ref_opts,
-                                           solver=gen.qp_solver, warn=False)
+                                           solver=gen.qp_solver, warn=False, scheme=scheme)
             report.update(**_replay_summary(replay))
         res = ct.build_cortex_m4(gen, out / "m4", replay)
         print(f"firmware {res.elf}: flash {res.flash_bytes} B, .data {res.data_bytes} B, "
