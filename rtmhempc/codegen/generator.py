@@ -487,6 +487,10 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         raise ValueError("scheme='independent' is generated without the worst case: "
                          "disturbance='worst_case' needs scheme='simultaneous' (or "
                          "disturbance='none' on the Problem)")
+    if scheme == "independent" and problem.augmentation is not None:
+        raise ValueError("scheme='independent' is generated without estimated parameters or "
+                         "offset-free tracking (the Problem's theta / offset_free): use "
+                         "scheme='simultaneous' for them")
     check_budget("flash", flash)
     check_budget("ram", ram)
     if linsys not in LINSYS:
@@ -634,6 +638,7 @@ def _write_independent(problem, out, precision, prefix, solver_options, x_prior,
     mdl = problem.model
     dims = dict(nx=mdl.nx, nu=mdl.nu, ny=mdl.ny, Ne=problem.Ne, Nc=problem.Nc,
                 nz=mhe.dims["nz"] + mpc.dims["nz"], m=mhe.dims["m"] + mpc.dims["m"],
+                nxp=mhe.dims["nxp"], n_theta=mhe.dims["n_theta"], n_d=mhe.dims["n_d"],
                 mhe=mhe.dims, mpc=mpc.dims)
     _write_public_header(out, prefix, precision, dims, scheme="independent")
     P = prefix.upper()
