@@ -2,7 +2,8 @@
 "independent")`` is :class:`rtmhempc.IndependentController` (the MHE QP, then the MPC QP from its
 estimate) behind the simultaneous controller's public header. Double C = Python to 1e-6 in u and
 x_hat over 200 closed-loop steps (van der Pol; the 3-state, 2-input plant of tests/data), float
-within 5e-2 and regulating, arrival="ekf", Ne = 0, the Cortex-M4F under QEMU."""
+within 5e-2 and regulating, arrival="ekf", Ne = 0, the worst case in the MPC, the Cortex-M4F
+under QEMU."""
 import importlib.util
 import shutil
 import subprocess
@@ -153,13 +154,33 @@ def test_faults_softened_and_restart(tmp_path):
     np.testing.assert_array_equal(np.array(again), np.array(first))
 
 
+def test_worst_case_in_the_mpc_equals_python(tmp_path):
+    """disturbance="worst_case" (closed form, no W box): the MPC maximises the future
+    disturbances (worstcase.make_condenser gives the MHE none): C = Python to 1e-6 in u, x_hat
+    and worst_case_w over 200 steps."""
+    p, x0, xp = _vdp()
+    p = rm.codegen.modes.with_modes(p, disturbance="worst_case")
+    g, c = _build(p, tmp_path, "double", "indw_", xp, soften=False)
+    py = rm.IndependentController(p, xp)
+    x, wmax = np.array(x0), 0.0
+    for k in range(STEPS):
+        y = np.asarray(p.model.h(x)).ravel()
+        up, uc = py.step(y), c.step(y)
+        np.testing.assert_allclose(uc, up, atol=1e-6, rtol=0, err_msg=f"u, step {k}")
+        np.testing.assert_allclose(c.x_hat, py.x_hat, atol=1e-6, rtol=0)
+        np.testing.assert_allclose(c.worst_case_w, py.worst_case_w, atol=1e-6, rtol=0)
+        wmax = max(wmax, np.abs(py.worst_case_w).max())
+        x = np.asarray(p.model.F(x, up)).ravel()
+    assert wmax > 1e-3 and np.abs(x).max() < 1e-3
+
+
 def test_refused_combinations(tmp_path):
     p, _, _ = _vdp()
     with pytest.raises(ValueError, match="scheme"):
         rm.codegen.generate(p, tmp_path / "a", scheme="both", verbose=False)
-    wc = rm.codegen.modes.with_modes(p, disturbance="worst_case")
-    with pytest.raises(ValueError, match="scheme='independent'.*worst_case"):
-        rm.codegen.generate(wc, tmp_path / "b", scheme="independent", verbose=False)
+    wb = rm.codegen.modes.with_modes(p, disturbance="worst_case").replace(w_bounds=(-0.01, 0.01))
+    with pytest.raises(ValueError, match="scheme='independent'.*W box"):
+        rm.codegen.generate(wb, tmp_path / "b", scheme="independent", verbose=False)
 
 
 def test_m4_float_builds_and_runs_under_qemu(tmp_path):

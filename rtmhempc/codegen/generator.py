@@ -469,7 +469,9 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         two sub-controllers ``<prefix>mhe_`` (``out_dir/mhe``) and ``<prefix>mpc_``
         (``out_dir/mpc``), each with its own condensing data and solver workspaces, behind
         the same public header ``<prefix>controller.h``
-        (``runtime/rtm_independent.c``). Not with the worst case (``disturbance="worst_case"``).
+        (``runtime/rtm_independent.c``). The closed-form worst case is the MPC's (as
+        :func:`rtmhempc.worstcase.make_condenser`); refused: the worst case's W box, estimated
+        parameters and offset-free tracking.
 
     Returns
     -------
@@ -483,10 +485,10 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     _check(problem, precision, prefix, sqp_iterations, disturbance, arrival)
     if scheme not in SCHEMES:
         raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
-    if scheme == "independent" and problem.disturbance == "worst_case":
-        raise ValueError("scheme='independent' is generated without the worst case: "
-                         "disturbance='worst_case' needs scheme='simultaneous' (or "
-                         "disturbance='none' on the Problem)")
+    if scheme == "independent" and has_w_box(problem):
+        raise ValueError("scheme='independent' is generated without the worst case's W box: "
+                         "disturbance='worst_case' with w_bounds needs scheme='simultaneous' "
+                         "(or no w_bounds: the closed-form worst case in the MPC)")
     if scheme == "independent" and problem.augmentation is not None:
         raise ValueError("scheme='independent' is generated without estimated parameters or "
                          "offset-free tracking (the Problem's theta / offset_free): use "
@@ -626,12 +628,15 @@ def _write_independent(problem, out, precision, prefix, solver_options, x_prior,
                   f"{prefix}modes.h"):
         if (out / stale).exists():
             (out / stale).unlink()
-    # the MPC has no arrival cost (phi = 0): its tree runs no arrival update
+    # the MPC has no arrival cost (phi = 0): its tree runs no arrival update; the MHE has no
+    # future disturbances (worstcase.make_condenser: the worst case is the MPC's)
     ctl = problem if problem.arrival == "fixed" else \
         problem.replace(arrival="fixed", arrival_options=None)
+    est = problem if problem.disturbance == "none" else \
+        problem.replace(disturbance="none", Qwc=None)
     rest = (solver_options, x_prior, soften, target, soft_solver_options, linsys, qp_solver,
             daqp_source)
-    parts = (_write_tree(problem, out / "mhe", precision, f"{prefix}mhe_", *rest,
+    parts = (_write_tree(est, out / "mhe", precision, f"{prefix}mhe_", *rest,
                          role="estimation"),
              _write_tree(ctl, out / "mpc", precision, f"{prefix}mpc_", *rest, role="control"))
     mhe, mpc = parts
