@@ -397,10 +397,10 @@ class _LTVSolver:
     def _soft_solver(self):
         """The softened QP's condenser and back end (created once)."""
         if self.soft is None:
-            from .soft import SOFT_SETTINGS, SoftCondenser
+            from .soft import SOFT_SETTINGS, soft_condenser
 
-            sc = SoftCondenser(self.cond)
             solver, options = self._solver_args
+            sc = soft_condenser(self.cond, solver)
             if solver in SOFT_SETTINGS:
                 options = dict(options or {}, **SOFT_SETTINGS[solver])
             self.soft = (sc, make_backend(sc, solver, options))
@@ -419,7 +419,7 @@ class _LTVSolver:
 
         sc, backend = self._soft_solver()
         sq = sc.soften(qp)
-        x0 = np.concatenate([x_warm, np.zeros(2 * sc.ns)])
+        x0 = sc.warm_primal(qp, x_warm)
         res = backend.solve(sq, x0, None)
         if not res.ok:
             return None

@@ -269,7 +269,9 @@ class QpsolversBackend:
 DAQP_DEFAULTS = dict(iter_limit=60, primal_tol=1e-6, dual_tol=1e-12, eq_reduction=-1,
                      unconstrained_first=True)
 
-#: quadratic weight of the softened QP's slacks, relative to the largest diagonal of H
+#: quadratic weight of the softened QP's slacks, relative to the largest diagonal of H (DAQP's
+#: soft constraints: ``s^2 / (2 rho)`` with ``rho = 1 / weight``; the slack variables of coupled
+#: V rows: added to their diagonal where it is zero)
 DAQP_REGULARISATION = 1e-6
 
 # exit flag -> status (the generated C maps with the same table); 4 = optimal after DAQP's
@@ -278,7 +280,7 @@ _DAQP_STATUS = {1: "solved", 2: "solved", 4: "solved_inaccurate", -1: "infeasibl
                 -3: "infeasible", -4: "max_iter_reached", -5: "failed", -6: "failed"}
 
 #: DAQP constraint-sense flags (daqp constants.h)
-DAQP_ACTIVE, DAQP_LOWER, DAQP_IMMUTABLE = 1, 2, 4
+DAQP_ACTIVE, DAQP_LOWER, DAQP_IMMUTABLE, DAQP_SOFT = 1, 2, 4, 8
 
 
 class DAQPBackend:
@@ -293,7 +295,11 @@ class DAQPBackend:
     * Jacobi scaling ``z = D z~``, ``D = diag(H)^-1/2``: the condensed Hessian
       of weights 1e5 against 1e-2 has cond ~1e9, D H D ~1e5 (docs/conditioning.md);
     * the active set warm-started from the shifted duals of the previous step
-      (a nonzero dual marks the row active, a negative one at its lower side).
+      (a nonzero dual marks the row active, a negative one at its lower side);
+    * with a softened QP (:class:`rtmhempc.soft.DAQPSoftCondenser`) its soft rows are DAQP soft
+      constraints, each with its L1 rate ``w`` and ``rho = 1 / reg``, ``reg`` the slack weight
+      ``DAQP_REGULARISATION * max(diag H, 1)`` (on a simple bound both in the bound's scaled
+      units: ``w div`` and ``rho / div^2``).
 
     ``options`` are DAQP settings (``qp.DAQP_DEFAULTS``) plus
     ``unconstrained_first`` (default True, as :class:`OSQPBackend`).
@@ -338,6 +344,14 @@ class DAQPBackend:
         self.n, self.m = n, m
         slack = getattr(self.condenser, "slack_columns", None)
         self.slacks = None if slack is None else slack(n)
+        self.soft = self.rate = None
+        soft_rows = getattr(self.condenser, "soft_rows", None)
+        if soft_rows is not None:         # DAQP constraint -> soft flag and L1 rate
+            r, rates = soft_rows(n, m)
+            rate = np.full(m, np.nan)
+            rate[r] = rates
+            self.rate = np.where(self.cons >= 0, rate[np.maximum(self.cons, 0)], np.nan)
+            self.soft = np.isfinite(self.rate)
 
     def _data(self, qp):
         """DAQP's (H, f, A, bupper, blower) of the Jacobi-scaled QP, the scaling D and the
@@ -345,13 +359,14 @@ class DAQPBackend:
         n, has = self.n, self.has
         dh = np.diag(qp.H)
         H = qp.H
+        self.reg = DAQP_REGULARISATION * max(float(dh.max()), 1.0) if len(dh) else 1.0
         if self.slacks is not None:
-            # the slacks of the softened QP have only their L1 rate in g: a small quadratic
-            # term keeps H definite, so DAQP needs no proximal iterations (which failed on
-            # the cart-pole's softened QPs with a V box: 38 of 40 steps fell back)
+            # a slack variable without a cost (a V slack at a missing measurement, the slack
+            # pairs) has only its L1 rate: a small quadratic term keeps H definite, so DAQP
+            # needs no proximal iterations (which failed on the cart-pole's softened QPs with
+            # a V box: 38 of 40 steps fell back)
             reg = np.zeros(len(dh))
-            reg[self.slacks] = np.where(dh[self.slacks] > 0, 0.0,
-                                        DAQP_REGULARISATION * max(float(dh.max()), 1.0))
+            reg[self.slacks] = np.where(dh[self.slacks] > 0, 0.0, self.reg)
             H = H + np.diag(reg)
             dh = dh + reg
         dh = np.where(dh > 0, dh, 1.0)
@@ -372,7 +387,10 @@ class DAQPBackend:
         H, f, A, up, lo, _, _ = self._data(qp)
         self.solver = self._daqp.Model()
         self.solver.settings = self.options
-        self.solver.setup(H, f, A, up, lo, np.zeros(len(up), np.int32))
+        sense = np.zeros(len(up), np.int32)
+        if self.soft is not None:   # DAQP sizes its working set by the soft constraints (n + ns)
+            sense[self.soft] = DAQP_SOFT
+        self.solver.setup(H, f, A, up, lo, sense)
 
     def solve(self, qp, x0=None, y0=None):
         t0 = time.perf_counter()
@@ -387,7 +405,17 @@ class DAQPBackend:
             yc = np.where(self.cons >= 0, y0[np.maximum(self.cons, 0)], 0.0)
             sense[yc > 0] = DAQP_ACTIVE
             sense[yc < 0] = DAQP_ACTIVE | DAQP_LOWER
-        sense[lo == up] = DAQP_ACTIVE | DAQP_IMMUTABLE
+        if self.soft is not None:
+            sense[(lo == up) & ~self.soft] = DAQP_ACTIVE | DAQP_IMMUTABLE
+            sense[self.soft] |= DAQP_SOFT
+            # weights in the units of DAQP's constraint: a simple bound is the row over div
+            scale = np.ones(len(up))
+            scale[self.bcol] = div
+            w = np.where(self.soft, np.nan_to_num(self.rate) * scale, 0.0)
+            rho = np.where(self.soft, 1.0 / (self.reg * scale ** 2), 0.0)
+            self.solver.soft_weights(rho_l=rho, rho_u=rho, w_l=w, w_u=w)
+        else:
+            sense[lo == up] = DAQP_ACTIVE | DAQP_IMMUTABLE
         t0 = time.perf_counter()
         ef = self.solver.update(H=H, f=f, A=A if len(self.grow) else None,   # daqp: no empty A
                                 bupper=up, blower=lo, sense=sense)

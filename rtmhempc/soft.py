@@ -47,7 +47,8 @@ import numpy as np
 
 from .condense import INF, CondensedQP, FixedPattern
 
-__all__ = ["SoftCondenser", "SOFT_PENALTY", "SOFT_BLOCKS", "SOFT_SETTINGS"]
+__all__ = ["SoftCondenser", "DAQPSoftCondenser", "soft_condenser", "SOFT_PENALTY",
+           "SOFT_BLOCKS", "SOFT_SETTINGS"]
 
 #: rho = SOFT_PENALTY * (largest weight of the problem)
 SOFT_PENALTY = 1e2
@@ -198,3 +199,111 @@ class SoftCondenser(FixedPattern):
 
     def warm_primal(self, qp_hard, x_hard):
         return np.concatenate([x_hard, np.zeros(2 * self.ns)])
+
+
+class DAQPSoftCondenser(SoftCondenser):
+    """The softened QP in the form DAQP solves it: the same penalties without slack pairs.
+
+    DAQP relaxes a constraint marked soft itself: the objective gains
+    ``w s + s^2 / (2 rho)`` for its violation ``s >= 0`` (its slack is implicit, it costs no
+    variable), which is the L1 rate of :class:`SoftCondenser` plus the small quadratic weight
+    ``qp.DAQP_REGULARISATION`` the slack pairs got. So:
+
+    * the state rows (and the V rows when ``phi = 0``) are DAQP soft constraints, in place,
+      with their rates (``soft_rows``, ``soft_rates``); the box of ``x_{k-ne}`` stays a
+      simple bound (a soft one);
+    * a V row whose slack enters the residual of Psi_E (``phi > 0``) gets one free slack
+      variable ``t`` (``= s+ - s-``): ``l <= a z + t <= u`` stays hard, ``t`` is in the
+      residual as in :meth:`SoftCondenser.soften`, and its L1 rate is a soft simple bound
+      ``0 <= t <= 0`` (rows ``m .. m + nt`` appended).
+
+    ``z_soft = [z; t]`` has ``nt`` (0 without coupled V rows) variables more than the hard QP
+    instead of ``2 ns``: van der Pol Ne = Nc = 10 with a V box 43 against 138, which is what
+    lets DAQP's dense workspace of the softened QP fit the Cortex-M4 (docs/codegen.md).
+    """
+
+    def __init__(self, cond):
+        super().__init__(cond)
+        cv = self.coupled()[:self.ns]
+        self.t_rows = self.rows[cv]             # hard rows with a slack variable t
+        self.t_rates = self.rates[:self.ns][cv]
+        self.nt = len(self.t_rows)
+        self.native_rows = self.rows[~cv]       # hard rows DAQP softens in place
+        self.native_rates = self.rates[:self.ns][~cv]
+        self._last = None
+
+    def soften(self, qp):
+        """The softened QP of a hard condensed QP (a ``CondensedQP`` in ``[z; t]``)."""
+        n, m, nt = len(qp.g), len(qp.l), self.nt
+        self.n, self.m = n, m
+        N = n + nt
+        A = np.zeros((m + nt, N))
+        A[:m, :n] = qp.A
+        A[self.t_rows, n + np.arange(nt)] = 1.0
+        A[m + np.arange(nt), n + np.arange(nt)] = 1.0
+        lo = np.concatenate([qp.l, np.zeros(nt)])
+        up = np.concatenate([qp.u, np.zeros(nt)])
+        H = np.zeros((N, N))
+        H[:n, :n] = qp.H
+        g = np.concatenate([qp.g, np.zeros(nt)])
+        JE, rE, base = qp.JE, qp.rE, self.base
+        ne, ny = qp.ne, base.ny
+        if nt and JE.shape[0] == base.nx + ne * base.nx + (ne + 1) * ny:
+            E = np.zeros((JE.shape[0], nt))                   # d(JE z_soft)/d t
+            r0 = base.nx + ne * base.nx
+            nv = len(base.vi)
+            pos = {r: i for i, r in enumerate(self.t_rows)}
+            for j in range(ne + 1):
+                for q, c in enumerate(base.vi):
+                    row = self.v_rows[j * nv + q]
+                    if row not in pos or (qp.l[row] <= -INF and qp.u[row] >= INF):
+                        continue                              # missing measurement: row off
+                    E[r0 + j * ny:r0 + (j + 1) * ny, pos[row]] = base.LRe[:, c]
+            Jz = JE[:, :n] if JE.shape[1] >= n else \
+                np.hstack([JE, np.zeros((JE.shape[0], n - JE.shape[1]))])
+            B = 2 * self.phi * (Jz.T @ E)
+            H[:n, n:] = B
+            H[n:, :n] = B.T
+            H[n:, n:] = 2 * self.phi * (E.T @ E)
+            g[n:] = -2 * self.phi * (E.T @ rE)
+        zbar = np.concatenate([qp.zbar, np.zeros(nt)]) if len(qp.zbar) == n else np.zeros(N)
+        sq = CondensedQP(H, g, A, lo, up, qp.M, qp.m, qp.JE, qp.rE, qp.JC, qp.rC, qp.ne,
+                         zbar, qp.Aj)
+        self._last = sq
+        return sq
+
+    def soft_rows(self, n, m):
+        """``(rows, rates)``: the rows of a softened QP of ``n`` variables and ``m`` rows that
+        are DAQP soft constraints, and their L1 rates."""
+        return (np.concatenate([self.native_rows, m - self.nt + np.arange(self.nt)]),
+                np.concatenate([self.native_rates, self.t_rates]))
+
+    def slack_columns(self, n):
+        """Columns of the slack variables ``t`` in a softened QP of ``n`` variables."""
+        return np.arange(n - self.nt, n)
+
+    def bound_rows(self, n, m):
+        """Simple-bound rows: all of the hard QP's (softened in place where they are state rows)
+        and the rows ``0 <= t <= 0`` of the slack variables."""
+        nt = self.nt
+        r, c = self.cond.bound_rows(n - nt, m - nt)
+        return (np.concatenate([r, m - nt + np.arange(nt)]),
+                np.concatenate([c, n - nt + np.arange(nt)]))
+
+    def split(self, x):
+        """``(x_hard, violation)``: the hard QP's variables and the sum of the slacks (the
+        violations of the soft rows by the solution and ``|t|``)."""
+        n, sq = self.n, self._last
+        r = self.native_rows
+        az = sq.A[r] @ x
+        viol = np.maximum(np.maximum(sq.l[r] - az, az - sq.u[r]), 0.0)
+        return x[:n], float(np.sum(viol) + np.sum(np.abs(x[n:n + self.nt])))
+
+    def warm_primal(self, qp_hard, x_hard):
+        return np.concatenate([x_hard, np.zeros(self.nt)])
+
+
+def soft_condenser(cond, solver):
+    """The softened QP of ``cond`` for a back end: :class:`DAQPSoftCondenser` for ``"daqp"``,
+    else :class:`SoftCondenser` (slack pairs)."""
+    return DAQPSoftCondenser(cond) if solver == "daqp" else SoftCondenser(cond)
