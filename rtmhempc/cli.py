@@ -300,7 +300,7 @@ def _solver_variant_args(sp):
     sp.add_argument("--osqp-every-step", action="store_true",
                     help="call the QP solver on every step (no unconstrained-minimiser shortcut)")
     sp.add_argument("--soften", action=argparse.BooleanOptionalAction, default=None,
-                    help="also generate the softened QP (default: on for host, off for cortex-m4)")
+                    help="also generate the softened QP (default: on, every target)")
     sp.add_argument("--scheme", choices=["simultaneous", "independent"], default="simultaneous",
                     help="simultaneous (one QP per step, default) or independent (the MHE QP, "
                          "then the MPC QP: IndependentController, the baseline)")

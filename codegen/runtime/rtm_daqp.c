@@ -13,6 +13,17 @@
  * factored Hessian (problem_type 2) so DAQP inverts it instead of factorising again.
  * qp->H holds the factor on entry and is DAQP's Rinv (packed, in place) during
  * the solve; nothing reads H after it.
+ *
+ * The softened QP (RTM_SOFTEN; rtmhempc.soft.DAQPSoftCondenser) goes through the
+ * same workspace: the state rows (and the V rows when phi = 0) are DAQP soft
+ * constraints with their L1 rate w and rho = 1 / reg (reg = DAQP_REGULARISATION
+ * max(diag H, 1)); a V row whose slack enters the residual of Psi_E gets one
+ * slack variable t (z_soft = [z; t], RTM_NT of them): its row stays hard with
+ * coefficient 1 on t, t has the soft simple bound 0 <= t <= 0. H of the softened
+ * QP is rebuilt by the caller (qp->H, rows of NZ) and packed, scaled and factored
+ * here. DAQP's working set holds up to n + (number of soft constraints) rows,
+ * which sizes L and the working-set vectors.
+ *
  * Storage is static and sized by the generated config (no allocation); DAQP's
  * set-up routines in api.c (which allocate) are neither vendored nor called.
  */
@@ -25,25 +36,36 @@
 
 #define DN RTM_NZ
 #define DMG RTM_DAQP_MG                  /* general rows */
-#define DM (DN + DMG)                     /* all DAQP constraints: DN simple bounds first */
 #define DMGB RTM_DAQP_MGBUF           /* max(DMG, 1): C99 has no empty arrays */
-#define DRP (DN * (DN + 1) / 2)           /* packed upper triangle */
+#if RTM_SOFTEN
+#define NT RTM_NT                         /* slack variables of the softened QP */
+#define NSC RTM_NSOFTC                    /* its soft constraints */
+#else
+#define NT 0
+#define NSC 0
+#endif
+#define DNS (DN + NT)                     /* variables of the largest QP (the softened one) */
+#define DM (DNS + DMG)                    /* its constraints: DNS simple bounds first */
+#define DW (DNS + NSC)                    /* largest working set */
 
 static struct {
-    c_float f[DN];
-    c_float A[DMGB * DN];                /* A_gen D, row-major */
+    c_float f[DNS];
+    c_float A[DMGB * DNS];               /* A_gen D, row-major (n columns) */
     c_float bu[DM], bl[DM];
-    int sense_in[DM];
-    c_float M[DMGB * DN], Mu[DMGB];
-    c_float dupper[DM], dlower[DM], scaling[DM], v[DN];
+    c_float M[DMGB * DNS], Mu[DMGB];
+    c_float dupper[DM], dlower[DM], scaling[DM], v[DNS];
     int sense[DM];
-    c_float x[DN], xold[DN];
-    c_float lam[DN + 1], lam_star[DN + 1], D[DN + 1], xldl[DN + 1], zldl[DN + 1];
-    c_float L[(DN + 1) * (DN + 2) / 2];
-    int WS[DN + 1];
-    int prox_mask[DN];
-    real d[DN];                          /* Jacobi scaling of this step */
-    real div[DN];                        /* a d_i of the bound row a z_i of variable i */
+    c_float x[DNS], xold[DNS];
+    c_float lam[DW + 1], lam_star[DW + 1], D[DW + 1], xldl[DW + 1], zldl[DW + 1];
+    c_float L[(DW + 1) * (DW + 2) / 2];
+    int WS[DW + 1];
+    int prox_mask[DNS];
+    real d[DNS];                         /* Jacobi scaling of this step */
+    real div[DNS];                       /* a d_i of the bound row a z_i of variable i */
+#if RTM_SOFTEN
+    c_float w[DM], rho[DM];              /* soft weights per constraint (both sides alike) */
+    int state_hard, state_soft;          /* DAQP's persistent state bits of each QP */
+#endif
 } W;
 
 #ifdef RTM_DAQP_PROFILE
@@ -54,30 +76,35 @@ uint32_t RTM(daqp_ldp_instructions);
 #endif
 
 static DAQPSettings settings = RTM_DAQP_SETTINGS;
+#if RTM_SOFTEN
+static DAQPSettings soft_settings = RTM_DAQP_SOFT_SETTINGS;
+#endif
 static DAQPProblem prob;
 static DAQPWorkspace work;
 
-/* DAQP row i -> condenser row (-1: a variable without a bound) */
-static int crow(int i)
+/* DAQP row i of a QP of n variables -> condenser row (-1: a variable without a bound, a slack) */
+static int crow(int i, int n)
 {
-    return i < DN ? RTM(d_daqp_brow)[i] : RTM(d_daqp_grow)[i - DN];
+    if (i >= n) return RTM(d_daqp_grow)[i - n];
+    return i < DN ? RTM(d_daqp_brow)[i] : -1;
 }
 
 void RTM(daqp_reset)(void)
 {
     static const DAQPWorkspace zero_work;
     static const DAQPProblem zero_prob;
-    for (int i = 0; i < DMGB * DN; ++i) W.A[i] = 0;
-    for (int i = 0; i < DN + 1; ++i) W.lam[i] = W.lam_star[i] = 0;
-    for (int i = 0; i < DN; ++i) W.x[i] = W.xold[i] = 0;
+    for (int i = 0; i < DMGB * DNS; ++i) W.A[i] = 0;
+    for (int i = 0; i < DW + 1; ++i) W.lam[i] = W.lam_star[i] = 0;
+    for (int i = 0; i < DNS; ++i) W.x[i] = W.xold[i] = 0;
     prob = zero_prob;
-    prob.n = DN; prob.m = DM; prob.ms = DN;
+    prob.n = DN; prob.m = DN + DMG; prob.ms = DN;
     prob.f = W.f;
-    prob.bupper = W.bu; prob.blower = W.bl; prob.sense = W.sense_in;
+    prob.bupper = W.bu; prob.blower = W.bl;
+    prob.sense = W.sense;                /* in place: daqp_update_ldp keeps it */
     prob.problem_type = 2;               /* H holds its upper Cholesky factor, packed */
     work = zero_work;
     work.qp = &prob;
-    work.n = DN; work.m = DM; work.ms = DN;
+    work.n = DN; work.m = DN + DMG; work.ms = DN;
     work.M = W.M; work.Mu = DMG > 0 ? W.Mu : 0;
     work.dupper = W.dupper; work.dlower = W.dlower;
     work.v = W.v; work.sense = W.sense; work.scaling = W.scaling;
@@ -89,49 +116,19 @@ void RTM(daqp_reset)(void)
     work.outer_iter = 1;
     for (int i = 0; i < DM; ++i) W.sense[i] = W.scaling[i] = 0;
     reset_daqp_workspace(&work);
+#if RTM_SOFTEN
+    W.state_hard = W.state_soft = work.state;
+#endif
 }
 
-int RTM(daqp_solve)(RTM(qp_t) *qp, const real *hdiag, const real *y0, real *z, real *y,
-                    int *iterations)
+/* Form the LDP of the data in W / prob (n variables, DAQP's Rinv = the packed factor R) and
+ * solve it; the RTM_QP_* status; z (NZ) and, for soft, t (NT, into t) on success. */
+static int ldp_solve(int n, c_float *R, real *z, real *t, real *y, int *iterations)
 {
-    const real inf = (real)RTM_INF;
-    c_float *R = qp->H;                  /* packed U D, then DAQP's Rinv, in H's storage */
-    c_float *A = W.A;
     int ef;
-    *iterations = 0;
-    for (int i = 0; i < DN; ++i) W.d[i] = hdiag[i] > 0 ? 1 / RTM_SQRT(hdiag[i]) : 1;
-    /* factor of D H D: row k of U scaled column-wise, packed by rows in place (the packed
-     * index never exceeds the row-major one, so no entry is overwritten before it is read) */
-    for (int k = 0, p = 0; k < DN; ++k)
-        for (int j = k; j < DN; ++j, ++p) R[p] = qp->H[k * DN + j] * W.d[j];
+    prob.n = n; prob.m = n + DMG; prob.ms = n;
     prob.H = work.Rinv = R;
-    for (int i = 0; i < DN; ++i) {
-        const int p = RTM(d_daqp_bpos)[i];
-        W.f[i] = qp->g[i] * W.d[i];
-        W.div[i] = p >= 0 ? qp->Ax[p] * W.d[i] : 1;
-    }
-    for (int c = 0; c < DN; ++c)         /* entries outside A's pattern stay 0 (daqp_reset) */
-        for (int p = RTM(d_A_p)[c]; p < RTM(d_A_p)[c + 1]; ++p) {
-            const int gi = RTM(d_daqp_gidx)[RTM(d_A_i)[p]];
-            if (gi >= 0) A[gi * DN + c] = qp->Ax[p] * W.d[c];
-        }
-    prob.A = A;
-    for (int i = 0; i < DM; ++i) {
-        const int r = crow(i);
-        real lo = -inf, up = inf;
-        int s = 0;
-        if (r >= 0) {
-            lo = qp->l[r]; up = qp->u[r];
-            if (i < DN) {                /* bound row a z_i, a > 0: bounds / (a d_i) */
-                lo = lo > -inf ? lo / W.div[i] : -inf;
-                up = up < inf ? up / W.div[i] : inf;
-            }
-            if (y0 && y0[r] > 0) s = DAQP_ACTIVE;
-            if (y0 && y0[r] < 0) s = DAQP_ACTIVE | DAQP_LOWER;
-            if (lo == up) s = DAQP_ACTIVE | DAQP_IMMUTABLE;
-        }
-        W.bl[i] = lo; W.bu[i] = up; W.sense_in[i] = s;
-    }
+    prob.A = W.A;
     ef = daqp_update_ldp(DAQP_UPDATE_Rinv | DAQP_UPDATE_M | DAQP_UPDATE_v | DAQP_UPDATE_d |
                          DAQP_UPDATE_sense, &work, &prob);
     if (ef < 0) return RTM_QP_FAILED;    /* the LDP could not be formed (as DAQPBackend) */
@@ -155,19 +152,256 @@ int RTM(daqp_solve)(RTM(qp_t) *qp, const real *hdiag, const real *y0, real *z, r
     if (ef < RTM_DAQP_EF_MIN || ef > RTM_DAQP_EF_MAX) return RTM_QP_FAILED;
     ef = RTM(d_daqp_status)[ef - RTM_DAQP_EF_MIN];
     if (ef != RTM_QP_SOLVED && ef != RTM_QP_SOLVED_INACCURATE) return ef;
-    for (int i = 0; i < DN; ++i) {
-        z[i] = W.x[i] * W.d[i];
-        if (!isfinite(z[i])) return RTM_QP_FAILED;
+    for (int i = 0; i < n; ++i) {
+        const real v = W.x[i] * W.d[i];
+        if (!isfinite(v)) return RTM_QP_FAILED;
+        if (i < DN) z[i] = v; else t[i - DN] = v;
     }
-    /* duals in the condenser's rows (daqp_extract_result: a wrong-signed multiplier is 0) */
+    /* duals in the condenser's rows (daqp_extract_result: a wrong-signed multiplier of a hard
+     * inequality is 0) */
     for (int r = 0; r < RTM_M; ++r) y[r] = 0;
     for (int k = 0; k < work.n_active; ++k) {
-        const int id = work.WS[k], r = crow(id), sn = work.sense[id];
+        const int id = work.WS[k], r = crow(id, n), sn = work.sense[id];
         real lam = work.lam_star[k];
         if (r < 0) continue;
-        if (!(sn & DAQP_IMMUTABLE) && ((sn & DAQP_LOWER) ? lam > 0 : lam < 0)) lam = 0;
+        if (!(sn & (DAQP_IMMUTABLE | DAQP_SOFT)) && ((sn & DAQP_LOWER) ? lam > 0 : lam < 0))
+            lam = 0;
         y[r] = id < DN ? lam / W.div[id] : lam;
     }
     return ef;
 }
+
+/* f, div, the general rows A~ (n columns; slack columns are set by the caller) and the bounds
+ * of the hard rows, from qp and W.d */
+static void fill_rows(const RTM(qp_t) *qp, int n)
+{
+    for (int i = 0; i < DN; ++i) {
+        const int p = RTM(d_daqp_bpos)[i];
+        W.f[i] = qp->g[i] * W.d[i];
+        W.div[i] = p >= 0 ? qp->Ax[p] * W.d[i] : 1;
+    }
+    for (int i = 0; i < DMGB * n; ++i) W.A[i] = 0;
+    for (int c = 0; c < DN; ++c)
+        for (int p = RTM(d_A_p)[c]; p < RTM(d_A_p)[c + 1]; ++p) {
+            const int gi = RTM(d_daqp_gidx)[RTM(d_A_i)[p]];
+            if (gi >= 0) W.A[gi * n + c] = qp->Ax[p] * W.d[c];
+        }
+}
+
+/* bounds of DAQP constraint i (condenser row r >= 0) */
+static void row_bounds(const RTM(qp_t) *qp, int i, int r, int n)
+{
+    const real inf = (real)RTM_INF;
+    real lo = qp->l[r], up = qp->u[r];
+    if (i < n) {                         /* bound row a z_i, a > 0: bounds / (a d_i) */
+        lo = lo > -inf ? lo / W.div[i] : -inf;
+        up = up < inf ? up / W.div[i] : inf;
+    }
+    W.bl[i] = lo; W.bu[i] = up;
+}
+
+int RTM(daqp_solve)(RTM(qp_t) *qp, const real *hdiag, const real *y0, real *z, real *y,
+                    int *iterations)
+{
+    const real inf = (real)RTM_INF;
+    c_float *R = qp->H;                  /* packed U D, then DAQP's Rinv, in H's storage */
+    *iterations = 0;
+    for (int i = 0; i < DN; ++i) W.d[i] = hdiag[i] > 0 ? 1 / RTM_SQRT(hdiag[i]) : 1;
+    /* factor of D H D: row k of U scaled column-wise, packed by rows in place (the packed
+     * index never exceeds the row-major one, so no entry is overwritten before it is read) */
+    for (int k = 0, p = 0; k < DN; ++k)
+        for (int j = k; j < DN; ++j, ++p) R[p] = qp->H[k * DN + j] * W.d[j];
+    fill_rows(qp, DN);
+    for (int i = 0; i < DN + DMG; ++i) {
+        const int r = crow(i, DN);
+        int s = 0;
+        W.bl[i] = -inf; W.bu[i] = inf;
+        if (r >= 0) {
+            row_bounds(qp, i, r, DN);
+            if (y0 && y0[r] > 0) s = DAQP_ACTIVE;
+            if (y0 && y0[r] < 0) s = DAQP_ACTIVE | DAQP_LOWER;
+            if (W.bl[i] == W.bu[i]) s = DAQP_ACTIVE | DAQP_IMMUTABLE;
+        }
+        W.sense[i] = s;
+    }
+#if RTM_SOFTEN
+    work.state = W.state_hard;
+    work.rho_ls = work.rho_us = work.w_ls = work.w_us = 0;
+#endif
+    work.settings = &settings;
+    {
+        const int st = ldp_solve(DN, R, z, 0, y, iterations);
+#if RTM_SOFTEN
+        W.state_hard = work.state;
+#endif
+        return st;
+    }
+}
+
+#if RTM_SOFTEN
+/* 1 when hard row r is a DAQP soft constraint of the softened QP (a state row, or a V row
+ * without a slack variable) */
+static int native_soft(int r)
+{
+    const int kind = RTM(d_row_kind)[r];
+    return kind == RTM_ROW_XE || kind == RTM_ROW_XC || kind == RTM_ROW_XT ||
+           (kind == RTM_ROW_V && NT == 0);
+}
+
+int RTM(daqp_solve_soft)(RTM(qp_t) *qp, real *z, real *y, int *iterations, real *violation)
+{
+    const real inf = (real)RTM_INF;
+    const real phi2 = (real)(2 * RTM_PHI);
+    c_float *R = qp->H;                  /* H (rows of NZ) in, packed factor of H_soft~ out */
+    const int N = DNS;
+    real t[NT > 0 ? NT : 1];
+    real dmax = 0, reg;
+    int st;
+    *iterations = 0;
+    /* diag(H_soft) and, for the slack t of V row r = RTM_V0 + q, its couplings
+     * B = 2 phi JE' E (column of t), C = 2 phi E' E and g_t = -2 phi E' rE; E's column of t
+     * is LRe[:, c] in the residual rows of its node (zero when the row is off) */
+    for (int i = 0; i < DN; ++i) {
+        W.d[i] = qp->H[i * DN + i];
+        dmax = W.d[i] > dmax ? W.d[i] : dmax;
+    }
+#if RTM_NT > 0
+    real gt[NT];
+    for (int q = 0; q < NT; ++q) {
+        const int r = RTM_V0 + q, node = RTM(d_row_node)[r], c = RTM(d_row_comp)[r];
+        const int on = !(qp->l[r] <= -inf && qp->u[r] >= inf);
+        real e = 0, cc = 0;
+        if (on) {
+            for (int i = 0; i < NY; ++i) {
+                real ri = 0;
+                for (int k = 0; k < NY; ++k) ri += RTM(d_LRe)[i * NY + k] * qp->rho[node * NY + k];
+                e += RTM(d_LRe)[i * NY + c] * ri;
+                cc += RTM(d_LRe)[i * NY + c] * RTM(d_LRe)[i * NY + c];
+            }
+        }
+        gt[q] = -phi2 * e;
+        W.d[DN + q] = phi2 * cc;
+        dmax = W.d[DN + q] > dmax ? W.d[DN + q] : dmax;
+    }
+#endif
+    reg = (real)RTM_DAQP_REG * (dmax > 1 ? dmax : 1);
+    for (int i = DN; i < N; ++i) if (!(W.d[i] > 0)) W.d[i] = reg;   /* a slack with no cost */
+    for (int i = 0; i < N; ++i) W.d[i] = W.d[i] > 0 ? 1 / RTM_SQRT(W.d[i]) : 1;
+    /* D H D packed by rows of N in place: row k's entry j moves from k NZ + j to
+     * P_k + j - k, P_k = k N - k (k - 1) / 2; P_k - k (NZ + 1) = k (2 NT - 1 - k) / 2, so rows
+     * k >= 2 NT - 1 move down (ascending order is safe) and rows below it move up (descending
+     * order is safe); the two groups' sources and destinations do not overlap */
+    {
+        const int k0 = 2 * NT - 1;
+        for (int k = k0 > 0 ? k0 : 0; k < DN; ++k) {
+            const int pk = k * N - k * (k - 1) / 2 - k;
+            for (int j = k; j < DN; ++j) R[pk + j] = qp->H[k * DN + j] * W.d[k] * W.d[j];
+        }
+        for (int k = (k0 < DN ? k0 : DN) - 1; k >= 0; --k) {
+            const int pk = k * N - k * (k - 1) / 2 - k;
+            for (int j = DN - 1; j >= k; --j) R[pk + j] = qp->H[k * DN + j] * W.d[k] * W.d[j];
+        }
+    }
+#if RTM_NT > 0
+    for (int q = 0; q < NT; ++q) {       /* slack columns: B (z rows), C (slack rows) */
+        const int r = RTM_V0 + q, node = RTM(d_row_node)[r], c = RTM(d_row_comp)[r];
+        const int on = !(qp->l[r] <= -inf && qp->u[r] >= inf);
+        const int col = DN + q;
+        for (int a = 0; a < DN; ++a) {
+            real e = 0;
+            if (on)
+                for (int i = 0; i < NY; ++i) {
+                    real jia = 0;
+                    for (int k = 0; k < NY; ++k)
+                        jia += RTM(d_LRe)[i * NY + k] * qp->CM[(node * NY + k) * NZ + a];
+                    e += jia * RTM(d_LRe)[i * NY + c];
+                }
+            R[a * N - a * (a - 1) / 2 + col - a] = phi2 * e * W.d[a] * W.d[col];
+        }
+        for (int q2 = 0; q2 <= q; ++q2) {
+            const int r2 = RTM_V0 + q2, c2 = RTM(d_row_comp)[r2], row = DN + q2;
+            const int on2 = !(qp->l[r2] <= -inf && qp->u[r2] >= inf);
+            real v = 0;
+            if (on && on2 && RTM(d_row_node)[r2] == node)
+                for (int i = 0; i < NY; ++i) v += RTM(d_LRe)[i * NY + c] * RTM(d_LRe)[i * NY + c2];
+            v *= phi2;
+            if (q2 == q && !(v > 0)) v = reg;
+            R[row * N - row * (row - 1) / 2 + col - row] = v * W.d[row] * W.d[col];
+        }
+    }
+#endif
+    /* upper Cholesky factor of the packed matrix, in place (right-looking, rows contiguous) */
+    for (int k = 0; k < N; ++k) {
+        c_float *Rk = R + k * N - k * (k - 1) / 2;   /* row k from its diagonal */
+        real dk = Rk[0];
+        if (!(dk > 0)) return RTM_QP_FAILED;
+        dk = RTM_SQRT(dk);
+        Rk[0] = dk;
+        for (int j = 1; j < N - k; ++j) Rk[j] /= dk;
+        for (int i = k + 1; i < N; ++i) {
+            c_float *Ri = R + i * N - i * (i - 1) / 2;
+            rtm_axpy(Ri, Rk + (i - k), -Rk[i - k], N - i);
+        }
+    }
+    fill_rows(qp, N);
+#if RTM_NT > 0
+    for (int q = 0; q < NT; ++q) {
+        const int gi = RTM(d_daqp_gidx)[RTM_V0 + q];
+        W.f[DN + q] = gt[q] * W.d[DN + q];
+        W.div[DN + q] = W.d[DN + q];    /* the bound row of t is 1 t */
+        if (gi >= 0) W.A[gi * N + DN + q] = W.d[DN + q];
+    }
+#endif
+    for (int i = 0; i < DM; ++i) {
+        const int slack = i >= DN && i < N;
+        const int r = crow(i, N);
+        int s = 0, soft = 0;
+        real rate = 0;
+        W.bl[i] = -inf; W.bu[i] = inf;
+        if (slack) {                     /* 0 <= t <= 0, soft */
+            W.bl[i] = W.bu[i] = 0;
+            soft = 1;
+            rate = RTM(d_soft_w)[RTM_V0 + i - DN];
+        } else if (r >= 0) {
+            row_bounds(qp, i, r, N);
+            soft = native_soft(r);
+            rate = RTM(d_soft_w)[r];
+            if (!soft && W.bl[i] == W.bu[i]) s = DAQP_ACTIVE | DAQP_IMMUTABLE;
+        }
+        if (soft) {                      /* in the units of the constraint: a bound is / div */
+            const real sc = i < N ? W.div[i] : 1;
+            s |= DAQP_SOFT;
+            W.w[i] = rate * sc;
+            W.rho[i] = 1 / (reg * sc * sc);
+        } else {
+            W.w[i] = W.rho[i] = 0;
+        }
+        W.sense[i] = s;
+    }
+    work.state = W.state_soft;
+    work.rho_ls = work.rho_us = W.rho;
+    work.w_ls = work.w_us = W.w;
+    work.settings = &soft_settings;
+    st = ldp_solve(N, R, z, t, y, iterations);
+    W.state_soft = work.state;
+    work.rho_ls = work.rho_us = work.w_ls = work.w_us = 0;
+    if (st != RTM_QP_SOLVED && st != RTM_QP_SOLVED_INACCURATE) return st;
+    /* violation: the soft rows' distance to their bounds at z, and |t| */
+    {
+        real az[RTM_MBUF], sum = 0;
+        for (int r = 0; r < RTM_M; ++r) az[r] = 0;
+        for (int c = 0; c < DN; ++c)
+            for (int p = RTM(d_A_p)[c]; p < RTM(d_A_p)[c + 1]; ++p)
+                az[RTM(d_A_i)[p]] += qp->Ax[p] * z[c];
+        for (int r = 0; r < RTM_M; ++r) {
+            if (!native_soft(r)) continue;
+            if (qp->l[r] - az[r] > 0) sum += qp->l[r] - az[r];
+            if (az[r] - qp->u[r] > 0) sum += az[r] - qp->u[r];
+        }
+        for (int q = 0; q < NT; ++q) sum += RTM_FABS(t[q]);
+        *violation = sum;
+    }
+    return st;
+}
+#endif
 #endif

@@ -157,10 +157,14 @@ extern const int32_t RTM(d_daqp_status)[RTM_DAQP_EF_MAX - RTM_DAQP_EF_MIN + 1];
 extern OSQPSolver RTM(qp_solver);
 #endif
 
-#if RTM_SOFTEN
+#if RTM_SOFTEN && !RTM_QP_DAQP
 /* ---- softened QP (rtmhempc/soft.py): z_soft = [z; s+; s-], slack pair k on row k < RTM_NS ---- */
 extern const real RTM(d_s_rate)[RTM_NSBUF];    /* L1 rate of slack pair k */
 extern OSQPSolver RTM(sqp_solver);              /* osqp/<prefix>sqp_workspace.c */
+#endif
+#if RTM_SOFTEN && RTM_QP_DAQP
+/* ---- softened QP through DAQP (soft.DAQPSoftCondenser): L1 rate of each row (0: hard) ---- */
+extern const real RTM(d_soft_w)[RTM_MBUF];
 #endif
 
 /* ---- references of the control window, in RAM (<prefix>data.c; set by rtm_reference.c) ---- */
@@ -195,7 +199,8 @@ typedef struct {
     unsigned char mask[(RTM_NE + 1) * RTM_NY];
     real u_prev[RTM_NU];                     /* u_{-1} of the input-rate term */
     real zbar[RTM_NZ];
-    real H[RTM_NZ * RTM_NZ];                 /* upper triangle used */
+    real H[RTM_HBUF];                        /* NZ x NZ, upper triangle used (and the
+                                                softened QP's packed factor) */
     real g[RTM_NZ];
     real Px[RTM_NNZP_BUF];                   /* triu(H), CSC (the pattern is its prefix; OSQP
                                                 only, else 1) */
@@ -238,6 +243,12 @@ void RTM(daqp_reset)(void);
  * rows, OSQP's sign convention) and the iterations; returns an RTM_QP_* status. */
 int RTM(daqp_solve)(RTM(qp_t) *qp, const real *hdiag, const real *y0, real *z, real *y,
                     int *iterations);
+#if RTM_SOFTEN
+/* Solve the softened QP of qp (soft.DAQPSoftCondenser) cold, given H itself in qp->H (rows of
+ * NZ; scratch afterwards): z, y (the hard rows' duals), the iterations and the violation (sum
+ * of the slacks); returns an RTM_QP_* status. */
+int RTM(daqp_solve_soft)(RTM(qp_t) *qp, real *z, real *y, int *iterations, real *violation);
+#endif
 #endif
 
 #endif

@@ -57,7 +57,7 @@ static struct {
 
 static RTM(qp_t) QP;
 
-#if RTM_SOFTEN
+#if RTM_SOFTEN && !RTM_QP_DAQP
 #define NS RTM_NS
 #define NSOFT RTM_NSOFT
 #define MSOFT RTM_MSOFT
@@ -168,7 +168,7 @@ RTM(status) RTM(init)(const real *x_prior, const real *u_prev)
 #else
     (void)osqp_update_rho(&RTM(qp_solver), (OSQPFloat)RTM_RHO0);
 #endif
-#if RTM_SOFTEN
+#if RTM_SOFTEN && !RTM_QP_DAQP
     (void)osqp_update_rho(&RTM(sqp_solver), (OSQPFloat)RTM_RHO0);
 #endif
     return RTM_OK;
@@ -249,7 +249,27 @@ static int qp_fault(int qp_status)
     }
 }
 
-#if RTM_SOFTEN
+#if RTM_SOFTEN && RTM_QP_DAQP
+/* _LTVSolver._solve_soft with DAQP: 1 and S.z, S.y_prev, S.violation set when the softened QP
+ * solved. The hard solve left DAQP's inverse factor in QP.H: the QP is condensed again (same
+ * nominal and window, so the same QP) to have H itself. */
+static int solve_soft(int ne)
+{
+    int st, it = 0;
+    real viol = 0;
+    RTM(condense)(&QP, ne, S.x0bar, S.wbar, S.ubar, S.Y, S.mask, S.U, S.prior, S.u_last);
+#if RTM_WORST_CASE
+    (void)RTM(worst_case_build)(&QP);      /* its faults are already counted */
+#endif
+    st = RTM(daqp_solve_soft)(&QP, S.z, S.y_prev, &it, &viol);
+    S.iterations += it;
+    if (st != RTM_QP_SOLVED && st != RTM_QP_SOLVED_INACCURATE) return 0;
+    if (inaccurate(st)) S.faults |= RTM_FAULT_QP_INACCURATE;
+    S.violation = viol;
+    S.qp_status = st;
+    return 1;
+}
+#elif RTM_SOFTEN
 /* SoftCondenser.soften: A_soft = [A, D, -D; 0, I], l = [l; 0], u = [u; INF],
  * q = [g; rate; rate], H_soft = H plus, for the V slacks (phi > 0), the slack in the
  * residual of Psi_E: |LRe (C M z - rho + s e_c)|^2 at the slack's node. */

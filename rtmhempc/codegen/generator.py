@@ -38,7 +38,8 @@ from ..condense import INF
 from ..problem import Problem, psd_sqrt
 from .modes import (RUNTIME_FILES as MODE_FILES, check_modes, condenser, data_parts,
                             extra_rows, has_w_box, write_modes_header)
-from ..qp import DAQP_DEFAULTS, OSQP_DEFAULTS, _DAQP_STATUS, _pop_unconstrained_first
+from ..qp import (DAQP_DEFAULTS, DAQP_REGULARISATION, OSQP_DEFAULTS, _DAQP_STATUS,
+                  _pop_unconstrained_first)
 
 __all__ = ["generate", "GeneratedCode", "IndependentCode", "SCHEMES", "MemoryBudgetWarning", "CODEGEN_DIR", "RUNTIME_DIR",
            "codegen_defaults", "daqp_codegen_settings", "PROJECT_CFLAGS", "OSQP_CFLAGS",
@@ -77,9 +78,9 @@ M4_ARCH = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"
 #: with the replay firmware's QEMU instruction-counter define (not in the generated build files)
 M4_COMMON = ["-g", "-ffunction-sections", "-fdata-sections", "-DRT_ICOUNT_SHIFT=6", "-ffp-contract=fast"]
 
-#: default of ``generate(soften=...)`` per target: the softened QP's second OSQP workspace
-#: (vdp Ne = Nc = 10, float: +61 KiB flash, +87 KiB RAM) does not fit the Cortex-M4 budget
-SOFTEN_DEFAULT = {"host": True, "cortex-m4": False}
+#: default of ``generate(soften=...)`` per target: on everywhere (with DAQP the softened QP
+#: shares the hard QP's workspace: van der Pol Ne = Nc = 10, float, Cortex-M4F: docs/codegen.md)
+SOFTEN_DEFAULT = {"host": True, "cortex-m4": True}
 
 ROW_KINDS = {"x_est": 0, "x_ctl": 1, "x_term": 2, "v": 3, "w": 4, "u": 5, "du": 6, "pin": 10}
 #: ``generate(scheme=...)``
@@ -245,7 +246,7 @@ class GeneratedCode:
         DAQP's (prefixed) sources: compiled once per controller."""
         ws = [self.out_dir / "osqp" / f"{self.prefix}qp_workspace.c"] \
             if self.qp_solver == "osqp" else []
-        if self.soften:
+        if self.soften and self.qp_solver == "osqp":
             ws.append(self.out_dir / "osqp" / f"{self.prefix}sqp_workspace.c")
         return ws + self.daqp_sources
 
@@ -263,7 +264,7 @@ class GeneratedCode:
     @property
     def osqp_library_sources(self):
         """OSQP's library (every symbol renamed ``<prefix>osqp__*``): compiled per controller."""
-        if self.qp_solver == "daqp" and not self.soften:
+        if self.qp_solver == "daqp":
             return []
         return sorted((self.out_dir / "osqp" / "src").glob("*.c"))
 
@@ -271,7 +272,7 @@ class GeneratedCode:
     def include_dirs(self):
         o = self.out_dir
         inc = [o, o / "runtime"]
-        if self.qp_solver == "osqp" or self.soften:
+        if self.qp_solver == "osqp":
             inc += [o / "osqp", o / "osqp" / "inc" / "public", o / "osqp" / "inc" / "private"]
         if self.qp_solver == "daqp":
             inc += [o / "daqp" / "include"]
@@ -531,7 +532,7 @@ def _write_tree(problem, out, precision, prefix, solver_options, x_prior, soften
     cond = condenser(problem, role)
     if daqp:
         opts = daqp_codegen_settings(solver_options)
-        osqp_opts = codegen_defaults(precision)      # the softened QP's OSQP workspace
+        osqp_opts = None
     else:
         opts = codegen_defaults(precision)
         opts.update(getattr(cond, "osqp_defaults", {}))     # as qp.OSQPBackend: a QP family's needs
@@ -568,12 +569,9 @@ def _write_tree(problem, out, precision, prefix, solver_options, x_prior, soften
         linsys = None
     elif (out / "daqp").exists():
         shutil.rmtree(out / "daqp")
-    if not daqp or soften:
+    if not daqp:
         _write_osqp(cond, qp0, osqp_opts, out / "osqp", prefix, precision)
-        if daqp:            # only the library (for the softened workspace)
-            for e in ("c", "h"):
-                (out / "osqp" / f"{prefix}qp_workspace.{e}").unlink()
-        elif linsys == "dense":
+        if linsys == "dense":
             _use_dense_linsys(out / "osqp" / f"{prefix}qp_workspace.c", f"{prefix}qp_")
     elif (out / "osqp").exists():
         shutil.rmtree(out / "osqp")
@@ -584,21 +582,26 @@ def _write_tree(problem, out, precision, prefix, solver_options, x_prior, soften
             f.unlink()
     if soften:
         if soft_solver_options is not None and not isinstance(soft_solver_options, dict):
-            raise TypeError("soft_solver_options must be a dict of OSQP settings")
-        sc, sopts = _write_soft_osqp(cond, qp0, osqp_opts, out, prefix, precision,
-                                     soft_solver_options)
+            raise TypeError("soft_solver_options must be a dict of "
+                            f"{'DAQP' if daqp else 'OSQP'} settings")
+        if daqp:
+            sc, sopts = _soft_daqp(cond, solver_options, soft_solver_options)
+        else:
+            sc, sopts = _write_soft_osqp(cond, qp0, osqp_opts, out, prefix, precision,
+                                         soft_solver_options)
     _write_model(mdl, out, prefix, precision)
     (out / "runtime").mkdir(exist_ok=True)
     for f in RUNTIME_FILES:
         shutil.copyfile(RUNTIME_DIR / f, out / "runtime" / f)
     dims = dict(nx=nx, nu=nu, ny=ny, Ne=cond.Ne, Nc=cond.Nc, nz=cond.nz, m=cond.m_rows,
                 nnz_A=int(len(cond.A_rows)), nnz_P=int(len(cond.P_rows)),
-                ns=sc.ns if sc else 0, nnz_A_soft=int(len(sc.A_rows)) if sc else 0,
-                nnz_P_soft=int(len(sc.P_rows)) if sc else 0,
+                ns=sc.ns if sc else 0, nnz_A_soft=int(len(sc.A_rows)) if sc and not daqp else 0,
+                nnz_P_soft=int(len(sc.P_rows)) if sc and not daqp else 0,
+                nt=sc.nt if sc and daqp else 0,
                 nxp=aug.nx if aug else nx, n_theta=aug.n_theta if aug else 0,
                 n_d=aug.n_d if aug else 0)
     _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_solver, soften,
-                  role)
+                  role, sopts)
     _write_public_header(out, prefix, precision, dims)
     _write_data(out, problem, cond, prefix, precision, sc, linsys, qp_solver)
     write_modes_header(out, problem, prefix, _fmt(precision), cond)
@@ -799,6 +802,22 @@ Cortex-M4F flags: `{m4}`.
     _write_example(out, prefix, precision, model_prefix=subs[0])
 
 
+def _soft_daqp(cond, solver_options, extra=None):
+    """The softened QP through DAQP (:class:`rtmhempc.soft.DAQPSoftCondenser`) and its settings
+    (as ``_LTVSolver._soft_solver``: the controller's, then ``SOFT_SETTINGS["daqp"]``, then
+    ``extra``). Checks the layout the C runtime assumes: the slack variables belong to the V
+    rows, a contiguous block, in order."""
+    from ..soft import SOFT_SETTINGS, DAQPSoftCondenser
+
+    sc = DAQPSoftCondenser(cond)
+    vb = cond.blocks.get("v", slice(0, 0))
+    if sc.nt and not np.array_equal(sc.t_rows, np.arange(vb.start, vb.stop)):
+        raise RuntimeError("the slack variables of the softened QP are not the V rows")
+    sopts = daqp_codegen_settings(dict(solver_options or {}, **SOFT_SETTINGS["daqp"],
+                                       **(extra or {})))
+    return sc, sopts
+
+
 def _write_soft_osqp(cond, qp0, opts, out, prefix, precision, extra=None):
     """Second workspace ``<prefix>sqp_``: the softened QP of the representative QP.
 
@@ -990,10 +1009,12 @@ def _daqp_settings_init(opts):
 
 
 def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_solver="osqp",
-                  soften=False, role="simultaneous"):
+                  soften=False, role="simultaneous", soft_opts=None):
     P = prefix.upper()
     daqp = qp_solver == "daqp"
     mg = len(_daqp_layout(cond)[1]) if daqp else 0
+    nt = dims.get("nt", 0)
+    nsoftc = dims["ns"] if daqp and soften else 0   # soft constraints: rows, slack bounds
     guard = f"{P}CONFIG_H"
     has = lambda b: 1 if b is not None else 0  # noqa: E731
     lines = [
@@ -1047,7 +1068,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_FAULT_QP_NONFINITE {P}FAULT_QP_NONFINITE",
         f"#define RTM_FAULT_SOFTENED {P}FAULT_SOFTENED",
         f"#define RTM_FAULT_NOMINAL_NONFINITE {P}FAULT_NOMINAL_NONFINITE",
-        f"#define RTM_SOFTEN {1 if dims['ns'] or dims['nnz_P_soft'] else 0}",
+        f"#define RTM_SOFTEN {1 if dims['ns'] else 0}",
         f"#define RTM_NS {dims['ns']}", f"#define RTM_NSBUF {max(dims['ns'], 1)}",
         f"#define RTM_NSV {len(cond.vi) * (cond.Ne + 1) if dims['ns'] else 0}",
         f"#define RTM_NSOFT {dims['nz'] + 2 * dims['ns']}",
@@ -1056,8 +1077,14 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_NNZAS {max(dims['nnz_A_soft'], 1)}",
         f"#define RTM_FAULT_QP_INACCURATE {P}FAULT_QP_INACCURATE",
         f"#define RTM_QP_DAQP {1 if daqp else 0}",
-        f"#define RTM_USES_OSQP {1 if (not daqp or soften) else 0}",
-        f"#define RTM_NNZP_BUF {dims['nz'] * (dims['nz'] + 1) // 2 if (not daqp or soften) else 1}",
+        f"#define RTM_USES_OSQP {0 if daqp else 1}",
+        f"#define RTM_NNZP_BUF {1 if daqp else dims['nz'] * (dims['nz'] + 1) // 2}",
+        f"#define RTM_NT {nt}", f"#define RTM_NSOFTC {nsoftc}",
+        f"#define RTM_V0 {cond.blocks['v'].start if 'v' in cond.blocks else 0}",
+        f"#define RTM_HBUF {max(dims['nz'] ** 2, (dims['nz'] + nt) * (dims['nz'] + nt + 1) // 2, 1)}",
+        f"#define RTM_DAQP_REG {repr_float(DAQP_REGULARISATION, 17)}",
+        f"#define RTM_DAQP_SOFT_SETTINGS "
+        f"{_daqp_settings_init(soft_opts) if daqp and soft_opts else '{0}'}",
         f"#define RTM_DAQP_MG {mg}", f"#define RTM_DAQP_MGBUF {max(mg, 1)}",
         f"#define RTM_DAQP_EF_MIN {min(_DAQP_STATUS)}", f"#define RTM_DAQP_EF_MAX {max(_DAQP_STATUS)}",
         f"#define RTM_DAQP_SETTINGS {_daqp_settings_init(opts) if daqp else '{0}'}",
@@ -1286,7 +1313,12 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
     maps = [cond.dual_shift(t, t + 1) for t in range(Ne)] + [cond.dual_shift(Ne, Ne)]
     # no rows (the MHE of a problem with input bounds only): RTM_MBUF = 1 padding row per map
     arr("dual_map", np.concatenate(maps) if cond.m_rows else np.full(Ne + 1, -1), "x")
-    if sc is not None:
+    if sc is not None and qp_solver == "daqp":
+        if sc.ns:
+            w = np.zeros(cond.m_rows)             # L1 rate of each softened row (0: hard)
+            w[sc.rows] = sc.rates[:sc.ns]
+            arr("soft_w", w)
+    elif sc is not None:
         arr("s_rate", sc.rates[:sc.ns])          # L1 rate of slack pair k (row k)
     parts += data_parts(problem, prefix, fr, _carray)
     (out / f"{prefix}data.c").write_text("\n".join(parts))
@@ -1352,7 +1384,7 @@ def _write_build_files(out, prefix, precision, qp_solver="osqp", soften=True):
     fsrc = "-include runtime/float_math.h -fsingle-precision-constant" if precision == "float" else ""
     fall = "-fsingle-precision-constant" if precision == "float" else ""
     daqp = qp_solver == "daqp"
-    osqp = not daqp or soften
+    osqp = not daqp
     inc_dirs = ". runtime" + (" osqp osqp/inc/public osqp/inc/private" if osqp else "") + \
         (" daqp/include" if daqp else "")
     names = f"daqp/{prefix}daqp_names.h"

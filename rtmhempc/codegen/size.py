@@ -383,7 +383,7 @@ def estimate(gen, target=None, cc=None):
         sec[k] += v
     fixed = cm["fixed"]
     if getattr(gen, "qp_solver", "osqp") == "daqp":
-        fixed += DAQP_TEXT_DELTA + (OSQP_LIBRARY_TEXT if gen.soften else 0)
+        fixed += DAQP_TEXT_DELTA
     sec[".text"] = int(fixed + cm["per_model_stmt"] * model_stmts)
     sec = {k: sec[k] for k in (".text", ".rodata", ".data", ".bss")}
     note = (f".text = {fixed} B (runtime + {gen.qp_solver.upper()}) + {cm['per_model_stmt']:g} B x "
