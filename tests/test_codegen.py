@@ -225,16 +225,16 @@ int main(void) {
 
 @pytest.mark.parametrize("soften", [False, True])
 def test_daqp_controllers_of_both_precisions_link_into_one_binary(tmp_path, soften):
-    """A double and a float DAQP controller (with soften=True each with OSQP's library for the
-    softened QP) and a user function named like an OSQP one (update_x) in one executable: every
-    global symbol of either controller is prefixed (nm; DAQP's are renamed <prefix>daqp__*,
-    OSQP's <prefix>osqp__*), and each gives the inputs it gives alone."""
+    """A double and a float DAQP controller (with or without the softened QP, which goes
+    through DAQP too: no OSQP library either way) and a user function named like an OSQP one
+    (update_x) in one executable: every global symbol of either controller is prefixed (nm;
+    DAQP's are renamed <prefix>daqp__*), and each gives the inputs it gives alone."""
     p = rm.examples.van_der_pol_problem(Ne=4, Nc=4)
     gens = [rm.codegen.generate(p, tmp_path / "d", precision="double", prefix="vd_", soften=soften),
             rm.codegen.generate(p, tmp_path / "f", precision="float", prefix="vf_", soften=soften)]
     objs = []
     for g in gens:
-        assert g.daqp_sources and bool(g.osqp_library_sources) == soften
+        assert g.daqp_sources and not g.osqp_library_sources and g.soften == soften
         o = compile_objects(g, tmp_path / f"b_{g.prefix}", jobs=2)
         for obj in o:
             defined = [ln.split()[-1] for ln in run(["nm", "-g", "--defined-only", obj]).splitlines()
@@ -281,16 +281,20 @@ int main(void) {
     assert np.max(np.abs(out[:, 0] - out[:, 1])) < 2e-3
 
 
-@pytest.fixture(scope="module", params=["daqp", "osqp"])
+@pytest.fixture(scope="module", params=["daqp", "daqp-nosoft", "osqp"])
 def m4_vdp_float(tmp_path_factory, request):
     if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
         pytest.fail("arm-none-eabi-gcc and qemu-system-arm are required for the Cortex-M4 "
                     "tests (apt: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
     d = tmp_path_factory.mktemp(f"m4_{request.param}")
     p = rm.examples.van_der_pol_problem(Ne=10, Nc=10)
+    solver = request.param.split("-")[0]
+    # the softened QP is on by default (SOFTEN_DEFAULT); OSQP's is a second workspace that does
+    # not fit the M4 (147 KB flash, 165 KB RAM): off there, as --no-soften
+    soften = None if request.param == "daqp" else False
     g = rm.codegen.generate(p, d / "gen", precision="float", prefix="vdp_", target="cortex-m4",
-                            qp_solver=request.param)
-    assert not g.soften                  # SOFTEN_DEFAULT: the second workspace does not fit
+                            qp_solver=solver, soften=soften)
+    assert g.soften == (request.param == "daqp")
     cl = ct.record_closed_loop(p, [1.5, -1.0], [0.0, 0.0], 120, solver_options=g.solver_options,
                                solver=g.qp_solver)
     res = ct.build_cortex_m4(g, d / "m4", cl.y)
@@ -300,10 +304,12 @@ def m4_vdp_float(tmp_path_factory, request):
 
 def test_m4_float_fits_budget(m4_vdp_float):
     g, cl, res = m4_vdp_float
-    # stated budget 128 KiB flash / 96 KiB RAM. DAQP (issue 11): measured 47 508 B / 39 592 B
-    # (arm-none-eabi-gcc 12.2, -O2), 48 KiB / 40 KiB asserted. OSQP with the dense reduced-KKT
-    # solver: 58 364 B / 48 280 B, 72 KiB / 64 KiB asserted (QDLDL: 85 048 / 75 096)
-    flash, ram = (48, 40) if g.qp_solver == "daqp" else (72, 64)
+    # stated budget 128 KiB flash / 96 KiB RAM. DAQP with the softened QP (the default, issue
+    # 14): measured 49 932 B / 48 616 B (arm-none-eabi-gcc 12.2, -O2; RAM with the stack),
+    # 64 KiB / 48 KiB asserted; without it (issue 11): 47 508 B / 39 592 B, 48 KiB / 40 KiB.
+    # OSQP with the dense reduced-KKT solver: 58 364 B / 48 280 B, 72 KiB / 64 KiB asserted
+    # (QDLDL: 85 048 / 75 096)
+    flash, ram = ((64, 48) if g.soften else (48, 40)) if g.qp_solver == "daqp" else (72, 64)
     assert res.flash_bytes <= flash * 1024, res.sections
     assert res.ram_bytes <= ram * 1024, (res.data_bytes, res.bss_bytes, res.stack_bytes)
     assert 0 < res.stack_bytes < 8192
@@ -343,7 +349,7 @@ def test_m4_float_cart_pole_daqp(tmp_path):
                     "tests (apt: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
     p, x0, xp = rm.examples.cart_pole_case()
     g = rm.codegen.generate(p, tmp_path / "gen", precision="float", prefix="cp_", x_prior=xp,
-                            target="cortex-m4")
+                            target="cortex-m4", soften=False)
     assert g.qp_solver == "daqp" and not g.soften
     cl = ct.record_closed_loop(p, x0, xp, 80, solver_options=g.solver_options, solver="daqp",
                                noise=(None, rm.sim.uniform_noise(-0.005, 0.005)))

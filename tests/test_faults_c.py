@@ -15,10 +15,9 @@ import rtmhempc as rm
 
 TIGHT = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=4000)
 TOL_HARD, TOL_SOFT = 1e-6, 1e-5
-# C's softened QP is OSQP's (eps 1e-5), Python's is DAQP's: the L1 slack QP is degenerate and
-# the two pick inputs up to 2.3e-2 apart on softened steps (measured); the hard steps after them
-# agree to 1e-9 again
-TOL_DAQP_SOFT = 5e-2
+# qp_solver="daqp": C and Python solve the same softened QP with DAQP (soft.DAQPSoftCondenser);
+# measured 1.4e-13 on the state-outside-X run (tests/test_soft_daqp_c.py)
+TOL_DAQP_SOFT = 1e-6
 
 
 def vdp(**kw):
@@ -209,8 +208,8 @@ def test_c_float_softened_bounded(tmp_path):
 
 def test_c_daqp_proven_infeasible_goes_to_the_softened_qp(tmp_path):
     """qp_solver='daqp' (the default): a hard QP that DAQP proves infeasible (true state outside
-    X) is followed in the same step by the softened QP, as Python's solver='daqp'. The generated
-    softened QP is OSQP's (Python solves it with DAQP), so inputs agree to OSQP's tolerance."""
+    X) is followed in the same step by the softened QP, as Python's solver='daqp', through the
+    same DAQP workspace: inputs agree to 1e-6."""
     p = vdp(v_bounds=(-0.5, 0.5), x_bounds=(-1.0, 1.0))
     g = rm.codegen.generate(p, tmp_path / "gen", prefix="fcd_")
     assert g.qp_solver == "daqp" and g.soften

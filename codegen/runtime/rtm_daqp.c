@@ -47,16 +47,20 @@
 #define DNS (DN + NT)                     /* variables of the largest QP (the softened one) */
 #define DM (DNS + DMG)                    /* its constraints: DNS simple bounds first */
 #define DW (DNS + NSC)                    /* largest working set */
+#define DRPS (DNS * (DNS + 1) / 2)        /* packed factor of the largest QP */
+/* DAQP's vectors that live only within one solve sit in qp->H behind the packed factor
+ * (RTM_HBUF leaves room): lam, lam_star, D, xldl, zldl (DW + 1 each), xold, v (DNS), Mu */
+#define TAIL (5 * (DW + 1) + 2 * DNS + DMGB)
+typedef char rtm_daqp_hbuf_check[RTM_HBUF >= DRPS + TAIL ? 1 : -1];
 
 static struct {
     c_float f[DNS];
     c_float A[DMGB * DNS];               /* A_gen D, row-major (n columns) */
     c_float bu[DM], bl[DM];
-    c_float M[DMGB * DNS], Mu[DMGB];
-    c_float dupper[DM], dlower[DM], scaling[DM], v[DNS];
+    c_float M[DMGB * DNS];
+    c_float dupper[DM], dlower[DM], scaling[DM];
     int sense[DM];
-    c_float x[DNS], xold[DNS];
-    c_float lam[DW + 1], lam_star[DW + 1], D[DW + 1], xldl[DW + 1], zldl[DW + 1];
+    c_float x[DNS];
     c_float L[(DW + 1) * (DW + 2) / 2];
     int WS[DW + 1];
     int prox_mask[DNS];
@@ -94,8 +98,7 @@ void RTM(daqp_reset)(void)
     static const DAQPWorkspace zero_work;
     static const DAQPProblem zero_prob;
     for (int i = 0; i < DMGB * DNS; ++i) W.A[i] = 0;
-    for (int i = 0; i < DW + 1; ++i) W.lam[i] = W.lam_star[i] = 0;
-    for (int i = 0; i < DNS; ++i) W.x[i] = W.xold[i] = 0;
+    for (int i = 0; i < DNS; ++i) W.x[i] = 0;
     prob = zero_prob;
     prob.n = DN; prob.m = DN + DMG; prob.ms = DN;
     prob.f = W.f;
@@ -105,12 +108,11 @@ void RTM(daqp_reset)(void)
     work = zero_work;
     work.qp = &prob;
     work.n = DN; work.m = DN + DMG; work.ms = DN;
-    work.M = W.M; work.Mu = DMG > 0 ? W.Mu : 0;
+    work.M = W.M;
     work.dupper = W.dupper; work.dlower = W.dlower;
-    work.v = W.v; work.sense = W.sense; work.scaling = W.scaling;
-    work.x = work.u = W.x; work.xold = W.xold;
-    work.lam = W.lam; work.lam_star = W.lam_star;
-    work.L = W.L; work.D = W.D; work.xldl = W.xldl; work.zldl = W.zldl;
+    work.sense = W.sense; work.scaling = W.scaling;
+    work.x = work.u = W.x;
+    work.L = W.L;
     work.WS = W.WS; work.prox_mask = W.prox_mask;
     work.settings = &settings;
     work.outer_iter = 1;
@@ -125,7 +127,13 @@ void RTM(daqp_reset)(void)
  * solve it; the RTM_QP_* status; z (NZ) and, for soft, t (NT, into t) on success. */
 static int ldp_solve(int n, c_float *R, real *z, real *t, real *y, int *iterations)
 {
+    c_float *tail = R + DRPS;
     int ef;
+    for (int i = 0; i < TAIL; ++i) tail[i] = 0;   /* as a fresh workspace's: no history */
+    work.lam = tail; work.lam_star = tail + (DW + 1); work.D = tail + 2 * (DW + 1);
+    work.xldl = tail + 3 * (DW + 1); work.zldl = tail + 4 * (DW + 1);
+    work.xold = tail + 5 * (DW + 1); work.v = work.xold + DNS;
+    work.Mu = DMG > 0 ? work.v + DNS : 0;
     prob.n = n; prob.m = n + DMG; prob.ms = n;
     prob.H = work.Rinv = R;
     prob.A = W.A;
@@ -257,6 +265,7 @@ int RTM(daqp_solve_soft)(RTM(qp_t) *qp, real *z, real *y, int *iterations, real 
     real t[NT > 0 ? NT : 1];
     real dmax = 0, reg;
     int st;
+    (void)phi2;                          /* used only with slack variables */
     *iterations = 0;
     /* diag(H_soft) and, for the slack t of V row r = RTM_V0 + q, its couplings
      * B = 2 phi JE' E (column of t), C = 2 phi E' E and g_t = -2 phi E' rE; E's column of t

@@ -997,6 +997,15 @@ def _idx_max(cond):
     return max(cond.m_rows, cond.nz + 1)
 
 
+def _hbuf(nz, nt, nsoft, mg):
+    """Entries of the condensed QP's H buffer with DAQP: H (nz x nz), or the packed factor of
+    the largest QP (nz + nt variables) followed by DAQP's per-solve vectors (rtm_daqp.c TAIL:
+    five of the largest working set, nz + nt + nsoft + 1, two of nz + nt and one per general
+    row), whichever is larger."""
+    n = nz + nt
+    return max(nz * nz, n * (n + 1) // 2 + 5 * (n + nsoft + 1) + 2 * n + max(mg, 1), 1)
+
+
 def _daqp_settings_init(opts):
     items = []
     for k in sorted(opts):
@@ -1081,7 +1090,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_NNZP_BUF {1 if daqp else dims['nz'] * (dims['nz'] + 1) // 2}",
         f"#define RTM_NT {nt}", f"#define RTM_NSOFTC {nsoftc}",
         f"#define RTM_V0 {cond.blocks['v'].start if 'v' in cond.blocks else 0}",
-        f"#define RTM_HBUF {max(dims['nz'] ** 2, (dims['nz'] + nt) * (dims['nz'] + nt + 1) // 2, 1)}",
+        f"#define RTM_HBUF {_hbuf(dims['nz'], nt, nsoftc, mg) if daqp else dims['nz'] ** 2}",
         f"#define RTM_DAQP_REG {repr_float(DAQP_REGULARISATION, 17)}",
         f"#define RTM_DAQP_SOFT_SETTINGS "
         f"{_daqp_settings_init(soft_opts) if daqp and soft_opts else '{0}'}",

@@ -117,7 +117,8 @@ class M4Result:
             rep.update(instructions_per_step_max=int(ins.max()),
                        instructions_per_step_median=float(np.median(ins)),
                        instructions_per_step_mean=float(ins.mean()),
-                       fallback_steps=int(np.sum(self.status != 0)))
+                       fallback_steps=int(np.sum(self.status == 1)),
+                       softened_steps=int(np.sum(self.status == 3)))
         if u_ref is not None and self.u is not None:
             rep["max_abs_u_diff"] = float(np.max(np.abs(self.u - np.asarray(u_ref)[:len(self.u)])))
         return rep
