@@ -350,7 +350,8 @@ class DAQPBackend:
             r, rates = soft_rows(n, m)
             rate = np.full(m, np.nan)
             rate[r] = rates
-            self.rate = np.where(self.cons >= 0, rate[np.maximum(self.cons, 0)], np.nan)
+            self.rate = np.where(self.cons >= 0, rate[np.maximum(self.cons, 0)], np.nan) \
+                if m else np.full(len(self.cons), np.nan)
             self.soft = np.isfinite(self.rate)
 
     def _data(self, qp):

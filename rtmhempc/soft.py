@@ -40,6 +40,11 @@ The pattern of the softened QP is fixed too (the hard pattern, the slack
 columns and the slack rows; in the cost the hard H plus the coupling of the V
 slacks, ``SoftCondenser.P_mask``); it has its own OSQP workspace, set up the first
 time a step needs it and only updated (``update()``) afterwards.
+
+With DAQP (``solver="daqp"``, the default, and the generated C's ``qp_solver="daqp"``) the
+same penalties go to DAQP as soft constraints (:class:`DAQPSoftCondenser`): no slack pairs,
+one slack variable per V row whose slack enters the residual; :func:`soft_condenser` picks
+the form for a back end.
 """
 from __future__ import annotations
 
@@ -54,10 +59,10 @@ __all__ = ["SoftCondenser", "DAQPSoftCondenser", "soft_condenser", "SOFT_PENALTY
 SOFT_PENALTY = 1e2
 #: OSQP settings of the softened workspace (over the controller's own)
 SOFT_OSQP = dict(eps_abs=1e-5, eps_rel=1e-5, max_iter=20000, unconstrained_first=False)
-#: settings of the softened QP per solver, over the controller's own (DAQP: the slack Hessian
-#: is singular, DAQP's automatic proximal regularisation handles it; the unconstrained
-#: shortcut cannot apply, so it is not tried; a softened step takes ~130 working-set changes,
-#: beyond the hard QP's cap of 60, so it keeps DAQP's earlier 1000)
+#: settings of the softened QP per solver, over the controller's own (DAQP: the unconstrained
+#: shortcut cannot apply, so it is not tried; a softened step of van der Pol takes 11-30
+#: working-set changes with DAQPSoftCondenser (114-129 with slack pairs), a cold start can take
+#: more than the hard QP's cap of 60, so it keeps DAQP's earlier 1000)
 SOFT_SETTINGS = {"osqp": SOFT_OSQP, "daqp": dict(unconstrained_first=False, iter_limit=1000)}
 #: row blocks of the hard QP that are softened
 SOFT_BLOCKS = ("x_est", "x_ctl", "x_term", "v")

@@ -170,8 +170,8 @@ def _renamed(header, prefix, lib):
 
 def test_m4_firmware_float_vdp_double_plant_and_user_update_x(tmp_path):
     """One Cortex-M4F firmware (QEMU mps2-an386) with a float van der Pol controller (DAQP), a
-    double controller of the 3-state 2-input plant of tests/data (DAQP and, soft on, OSQP's
-    library for the softened QP) and the user's ``update_x``: both controllers give the Python
+    double controller of the 3-state 2-input plant of tests/data (OSQP, with its softened
+    workspace, so OSQP's library with its own ``update_x`` is in) and the user's ``update_x``: both controllers give the Python
     controller's inputs (float tolerance / 1e-9 measured 5e-5 / 5e-13), the user's
     ``update_x`` is the one that runs, and no unprefixed DAQP/OSQP global is in the image."""
     _require_arm()
@@ -184,8 +184,8 @@ def test_m4_firmware_float_vdp_double_plant_and_user_update_x(tmp_path):
     gv = rm.codegen.generate(pv, tmp_path / "vdpf", precision="float", prefix="vdpf_",
                              target="cortex-m4", verbose=False)
     gp = rm.codegen.generate(pp, tmp_path / "plantd", precision="double", prefix="plantd_",
-                             target="cortex-m4", soften=True, verbose=False)
-    assert gp.osqp_library_sources and gv.daqp_sources and gp.daqp_sources
+                             target="cortex-m4", soften=True, qp_solver="osqp", verbose=False)
+    assert gp.osqp_library_sources and gv.daqp_sources and not gv.osqp_library_sources
     rv = ct.record_closed_loop(pv, [1.5, -1.0], [0.0, 0.0], 60, solver_options=gv.solver_options,
                                solver=gv.qp_solver)
     rp = ct.record_closed_loop(pp, x0, xp, 40, solver_options=gp.solver_options,
@@ -213,8 +213,7 @@ def test_m4_firmware_float_vdp_double_plant_and_user_update_x(tmp_path):
         if len(f) == 3 and f[1].isupper():                     # global symbols
             defined.setdefault(f[2], []).append(f[1])
     originals = set()
-    for g in (gv, gp):
-        originals |= _renamed(g.out_dir / "daqp" / f"{g.prefix}daqp_names.h", g.prefix, "daqp")
+    originals |= _renamed(gv.out_dir / "daqp" / "vdpf_daqp_names.h", "vdpf_", "daqp")
     originals |= _renamed(gp.out_dir / "osqp" / "plantd_osqp_names.h", "plantd_", "osqp")
     assert {"update_x", "update_y", "check_termination", "daqp_activate_constraints"} <= originals
     clash = sorted(s for s in originals if s in defined and s != "update_x")
