@@ -88,7 +88,7 @@ def _clip_eig(P, lo, hi):
     return (V * np.clip(w, lo, hi)) @ V.T
 
 
-def update(problem, P_inv, x_first, prior, y, mask, u_first):
+def update(problem, P_inv, x_first, prior, y, mask, u_first, u_held=None):
     """One arrival-cost step. Returns ``(P_inv_next, info)``.
 
     Parameters
@@ -99,6 +99,9 @@ def update(problem, P_inv, x_first, prior, y, mask, u_first):
     prior : (nx,) current prior ``xbar_{k-Ne}``
     y, mask : (ny,) the measurement ``y_{k-Ne}`` and its finite mask
     u_first : (nu,) the input applied at ``k-Ne``
+    u_held : (nu,), optional
+        The input held when ``y_{k-Ne}`` was sampled (``u_{k-Ne-1}``; default zero): the
+        output map's ``u`` for a model with feed-through.
 
     ``info`` holds ``lambda``, ``rho`` and ``P`` (the new covariance).
     """
@@ -109,7 +112,9 @@ def update(problem, P_inv, x_first, prior, y, mask, u_first):
     P = 0.5 * (P + P.T)
     R = np.linalg.inv(problem.Re)
     Q = np.linalg.inv(problem.Qe)
-    C = np.asarray(mdl.h_x(x_first)).reshape(mdl.ny, nx)
+    u_held = np.zeros(mdl.nu) if u_held is None else np.asarray(u_held, float)
+    p0 = mdl.p_zero()
+    C = np.asarray(mdl.hpu_x(x_first, u_held, p0)).reshape(mdl.ny, nx)
     A = np.asarray(mdl.F_x(x_first, u_first)).reshape(nx, nx)
     lam, rho = 1.0, np.nan
     m = np.asarray(mask, bool)
@@ -117,7 +122,7 @@ def update(problem, P_inv, x_first, prior, y, mask, u_first):
         Cm, Rm = C[m], R[np.ix_(m, m)]
         S = Cm @ P @ Cm.T + Rm
         if mode == "adaptive":
-            eps = (np.asarray(y, float) - np.asarray(mdl.h(prior)).reshape(-1))[m]
+            eps = (np.asarray(y, float) - mdl.output(prior, u_held, p0))[m]
             rho = float(eps @ np.linalg.solve(S, eps)) / int(m.sum())
             dz = opt["dead_zone"]
             if rho > dz:

@@ -272,7 +272,7 @@ class Condenser(FixedPattern):
 
     # -- per step --------------------------------------------------------------
     def build(self, ne, x0bar, wbar, ubar, Y, U_applied, prior, P_inv, u_prev, x_pin=None,
-              Y_mask=None, ref=None, params=None):
+              Y_mask=None, ref=None, params=None, U_out=None):
         """Linearise along the nominal trajectory and condense.
 
         Parameters
@@ -290,6 +290,11 @@ class Condenser(FixedPattern):
             References of the control window (default: the problem's set point).
         params : (P_stage (ne+Nc, n_p), P_out (ne+1, n_p)), optional
             Known parameters of the stages and of the output nodes (default zero).
+        U_out : (ne+1, nu), optional
+            Inputs held when the window's measurements were sampled (``u_{j-1}`` for node
+            ``j``; default zero): the output map's ``u`` for a model with feed-through. They
+            are data, so only the linearisation point (``h`` and ``C`` at ``(X_j, u_{j-1})``)
+            and the residuals' constants change: ``dh/du`` multiplies no decision variable.
         """
         nx, nu, ny, Ne, Nc, nz = self.nx, self.nu, self.ny, self.Ne, self.Nc, self.nz
         mdl = self.problem.model
@@ -301,7 +306,8 @@ class Condenser(FixedPattern):
         Ps, Po = (None, None) if params is None else params
         X, Fv, Aj, _, hX, C, M = mdl.window(N, n_out, self._sens(ne))(
             x0bar, Uall.T, Wall.T, self.box_lo, self.box_hi,
-            None if Ps is None else np.asarray(Ps).T, None if Po is None else np.asarray(Po)[:n_out].T)
+            None if Ps is None else np.asarray(Ps).T, None if Po is None else np.asarray(Po)[:n_out].T,
+            None if U_out is None else np.asarray(U_out, float).reshape(-1, nu)[:n_out].T)
         X = np.asarray(X).T                                     # (N+1, nx)
         Fv = np.asarray(Fv).T                                   # (N, nx)
         Aj = np.asarray(Aj).reshape(nx, N, nx).transpose(1, 0, 2)

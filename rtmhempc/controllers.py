@@ -191,6 +191,7 @@ class _Window:
         self.x_prior0, self.u_prev0 = x_prior.copy(), u_prev.copy()   # what reset() returns to
         self.k = 0
         self.Y, self.mask, self.U = [], [], []
+        self.Uo = []                          # input held at each node's sample (u_{j-1})
         self.Pk = []                          # known parameters p of the window's nodes
         self.p_last = np.zeros(self.problem.model.n_p)    # p holds until given again
         self.prior = x_prior.copy()
@@ -198,14 +199,22 @@ class _Window:
         self.u_last = u_prev.copy()
 
     def push(self, y, mask, u_applied):
+        held = self.u_last if u_applied is None else u_applied   # u_prev at k = 0
         if self.k > 0:
-            self.U.append(self.u_last if u_applied is None else u_applied)
+            self.U.append(held)
         self.Y.append(y)
         self.mask.append(mask)
+        self.Uo.append(held)
         ne = min(self.k, self.Ne)
         self.Y, self.mask = self.Y[-(ne + 1):], self.mask[-(ne + 1):]
+        self.Uo = self.Uo[-(ne + 1):]
         self.U = self.U[-ne:] if ne else []
         return ne
+
+    def held(self):
+        """(ne+1, nu): the input held when each window measurement was sampled (``u_{j-1}``;
+        the output map's ``u`` for a model with feed-through)."""
+        return np.array(self.Uo).reshape(len(self.Y), self.nu)
 
     def push_parameters(self, p, p_preview, Nc):
         """Record ``p_k`` (None: the held one); ``(P_out, P_past, P_ctrl)`` of this step:
@@ -333,11 +342,13 @@ class _LTVSolver:
         return (z[:c.nx], z[c.iw0:c.iw0 + ne * c.nx].reshape(ne, c.nx),
                 z[c.iu0:].reshape(c.Nc, c.nu))
 
-    def solve(self, ne, Y, mask, U, prior, P_inv, u_prev, x_pin=None, ref=None, params=None):
+    def solve(self, ne, Y, mask, U, prior, P_inv, u_prev, x_pin=None, ref=None, params=None,
+              U_out=None):
         """SQP loop (one QP by default). Returns (z, qp, result, n_qp, iterations).
 
         ``ref``: the control window's references (``Reference``; None: the problem's);
-        ``params``: the known parameters ``(P_stage, P_out)`` (``Condenser.build``).
+        ``params``: the known parameters ``(P_stage, P_out)``, ``U_out`` the inputs held at the
+        output nodes (``Condenser.build``).
         """
         c = self.cond
         if x_pin is not None:
@@ -353,7 +364,7 @@ class _LTVSolver:
         self.relinearised = False
         for it in range(self.sqp_iterations):
             qp = c.build(ne, x0bar, wbar, ubar, Y, U, prior, P_inv, u_prev, x_pin, mask, ref=ref,
-                         params=params)
+                         params=params, U_out=U_out)
             finite = _finite_qp(qp)
             if not finite and it == 0:
                 # the nominal may sit where the model is not differentiable (a repaired estimate
@@ -361,7 +372,7 @@ class _LTVSolver:
                 # instead; recovery must not depend on the repaired point being differentiable
                 gx, gu = self.good
                 qp2 = c.build(ne, gx, np.zeros_like(wbar), gu, Y, U, prior, P_inv, u_prev, x_pin,
-                              mask, ref=ref, params=params)
+                              mask, ref=ref, params=params, U_out=U_out)
                 if _finite_qp(qp2):
                     qp, x0bar, wbar, ubar = qp2, gx, np.zeros_like(wbar), gu
                     finite = self.relinearised = True
@@ -578,7 +589,7 @@ class _Base:
         w = self.window
         Y, mask, _ = w.data()
         w.P_inv, self.arrival_info = update(self.problem, w.P_inv, x_first, w.prior, Y[0],
-                                            mask[0], u_first)
+                                            mask[0], u_first, w.held()[0])
 
     @property
     def worst_case_w(self):
@@ -735,7 +746,8 @@ class SimultaneousController(_Base):
         P_out, P_past, P_ctrl = w.push_parameters(p, p_preview, self.problem.Nc)
         Y, mask, U = w.data()
         z, qp, res, nqp, iters, st = s.solve(ne, Y, mask, U, w.prior, w.P_inv, w.u_last, ref=ref,
-                                             params=(np.vstack([P_past, P_ctrl]), P_out))
+                                             params=(np.vstack([P_past, P_ctrl]), P_out),
+                                             U_out=w.held())
         ne_next = min(w.k + 1, w.Ne)
         qp_status = res.status
         if z is None:   # QP failed: apply the shifted previous plan, keep the loop alive
@@ -819,7 +831,7 @@ class IndependentController(_Base):
         Y, mask, U = w.data()
         ne_next = min(w.k + 1, w.Ne)
         ze, qe, re, n1, it1, st1 = self.mhe.solve(ne, Y, mask, U, w.prior, w.P_inv, w.u_last,
-                                                  params=(P_past, P_out))
+                                                  params=(P_past, P_out), U_out=w.held())
         status, qp_status = "ok", "solved"
         if ze is None:
             faults.append(f"mhe_{re.status}")

@@ -8,6 +8,7 @@ from Python).
 """
 from __future__ import annotations
 
+import inspect
 import numbers
 import threading
 
@@ -53,8 +54,32 @@ def _buffered(fn):
     return evaluate
 
 
+def _takes_u(fn):
+    """True when the output map is written ``h(x, u)``: its second positional parameter is
+    required (a CasADi Function: two inputs or more)."""
+    if isinstance(fn, ca.Function):
+        return fn.n_in() >= 2
+    try:
+        params = list(inspect.signature(fn).parameters.values())
+    except (TypeError, ValueError):
+        return False
+    pos = [q for q in params if q.kind in (q.POSITIONAL_ONLY, q.POSITIONAL_OR_KEYWORD)]
+    return len(pos) >= 2 and pos[1].default is inspect.Parameter.empty
+
+
+class _NeedsInput:
+    """Stand-in for ``hp``/``hp_x`` of a model with feed-through (they have no ``u``)."""
+
+    def __init__(self, name):
+        self.name = name
+
+    def __call__(self, *args):
+        raise TypeError(f"{self.name}(x, p) does not exist for a model whose output depends on u "
+                        f"(direct feed-through): call {self.name.replace('hp', 'hpu')}(x, u, p)")
+
+
 class Model:
-    """Discrete-time model ``x+ = F(x, u) + w``, ``y = h(x) + v``.
+    """Discrete-time model ``x+ = F(x, u) + w``, ``y = h(x, u) + v``.
 
     Parameters
     ----------
@@ -65,8 +90,12 @@ class Model:
         or ``n_theta > 0``: ``f(x, u, p, theta)`` (an empty vector for a size
         that is 0).
     h : callable
-        ``h(x)`` returning the output (ny); with ``n_p > 0`` or ``n_theta > 0``
-        ``h(x, u, p, theta)`` (it must not depend on ``u``).
+        ``h(x)`` or ``h(x, u)`` returning the output (ny); with ``n_p > 0``
+        or ``n_theta > 0`` ``h(x, u, p, theta)``. ``h`` may use ``u`` (direct
+        feed-through, ``feedthrough`` is then True): the output sampled at
+        ``t_k`` sees the input held at that instant, the one applied at the
+        previous sample (zero-order hold: ``y_k = h(x_k, u_{k-1})``,
+        ``u_{-1}`` the controller's ``u_prev``), so the loop stays causal.
     nx, nu, ny : int
         Declared dimensions; checked against what ``f`` and ``h`` return.
     Ts : float
@@ -81,7 +110,10 @@ class Model:
         Number of known parameters ``p`` (measured loads, disturbances,
         scheduled set-up values), given to ``step(..., p=, p_preview=)`` at
         run time. The public maps then take it: ``F(x, u, p)``,
-        ``h(x, p)``, ``F_x``, ``F_u``, ``h_x`` alike.
+        ``h(x, p)``, ``F_x``, ``F_u``, ``h_x`` alike. With feed-through the
+        output maps take ``u`` after ``x``: ``h(x, u[, p])``, ``h_x``, and
+        ``h_u`` = dh/du; ``hpu(x, u, p)``, ``hpu_x``, ``hpu_u`` take all three
+        for every model.
     n_theta : int, optional
         Number of constant parameters ``theta`` estimated by the MHE part
         (the problem gives their prior and weights: ``Problem(theta_prior=,
@@ -128,18 +160,18 @@ class Model:
             hx = self._call_user("h", h, x, u, p, theta)
         else:
             fx = self._call_user("f", f, x, u)
-            hx = self._call_user("h", h, x)
+            hx = self._call_user("h", h, x, u) if _takes_u(h) else self._call_user("h", h, x)
         if fx.shape != (self.nx, 1):
             raise ValueError(f"f returns shape {fx.shape}, expected ({self.nx}, 1) for nx={self.nx}")
         if hx.shape != (self.ny, 1):
             raise ValueError(f"h returns shape {hx.shape}, expected ({self.ny}, 1) for ny={self.ny}")
-        if ca.depends_on(hx, u):
-            raise ValueError("h must depend on x only")
         self._derive(x, u, p, fx, hx, theta)
 
     def _derive(self, x, u, p, fx, hx, theta=None):
         """Everything built from the symbolic ``f`` and ``h`` (also after unpickling)."""
         self.theta_sym = ca.SX(0, 1) if theta is None else theta
+        #: the output depends on u (direct feed-through)
+        self.feedthrough = bool(ca.depends_on(hx, u))
         if self.n_theta:
             self._derive_theta(x, u, p, fx, hx)
             return
@@ -154,18 +186,28 @@ class Model:
         # the public maps take p only when the model has parameters (F(x, u) otherwise)
         xu, xo = ([x, u, p], ["x", "u", "p"]) if self.n_p else ([x, u], ["x", "u"])
         hp, ho = ([x, p], ["x", "p"]) if self.n_p else ([x], ["x"])
+        if self.feedthrough:
+            hp, ho = [x, u] + hp[1:], ["x", "u"] + ho[1:]
         self.f_x = ca.Function("f_x", xu, [ca.jacobian(fx, x)], xo, ["Ac"])
         self.F = ca.Function("F", xu, [xn], xo, ["xn"])
         self.h = ca.Function("h", hp, [hx], ho, ["y"])
         self.F_x = ca.Function("F_x", xu, [ca.jacobian(xn, x)], xo, ["A"])
         self.F_u = ca.Function("F_u", xu, [ca.jacobian(xn, u)], xo, ["B"])
         self.h_x = ca.Function("h_x", hp, [ca.jacobian(hx, x)], ho, ["C"])
+        self.h_u = ca.Function("h_u", hp, [ca.jacobian(hx, u)], ho, ["D"]) if self.feedthrough \
+            else None
         # the same with p always (empty when n_p = 0): what the package's own code calls
         self.Fp = ca.Function("Fp", [x, u, p], [xn], ["x", "u", "p"], ["xn"])
-        self.hp = ca.Function("hp", [x, p], [hx], ["x", "p"], ["y"])
+        self.hpu = ca.Function("hpu", [x, u, p], [hx], ["x", "u", "p"], ["y"])
+        self.hpu_x = ca.Function("hpu_x", [x, u, p], [ca.jacobian(hx, x)], ["x", "u", "p"], ["C"])
+        self.hpu_u = ca.Function("hpu_u", [x, u, p], [ca.jacobian(hx, u)], ["x", "u", "p"], ["D"])
+        if self.feedthrough:
+            self.hp, self.hp_x = _NeedsInput("hp"), _NeedsInput("hp_x")
+        else:
+            self.hp = ca.Function("hp", [x, p], [hx], ["x", "p"], ["y"])
+            self.hp_x = ca.Function("hp_x", [x, p], [ca.jacobian(hx, x)], ["x", "p"], ["C"])
         self.Fp_x = ca.Function("Fp_x", [x, u, p], [ca.jacobian(xn, x)], ["x", "u", "p"], ["A"])
         self.Fp_u = ca.Function("Fp_u", [x, u, p], [ca.jacobian(xn, u)], ["x", "u", "p"], ["B"])
-        self.hp_x = ca.Function("hp_x", [x, p], [ca.jacobian(hx, x)], ["x", "p"], ["C"])
         self._traj_cache = {}
 
     def _derive_theta(self, x, u, p, fx, hx):
@@ -183,6 +225,8 @@ class Model:
         self.F_expr = xn
         xu, xo = [x, u, p, th], ["x", "u", "p", "theta"]
         hp, ho = [x, p, th], ["x", "p", "theta"]
+        if self.feedthrough:
+            hp, ho = [x, u, p, th], ["x", "u", "p", "theta"]
         self.F = ca.Function("F", xu, [xn], xo, ["xn"])
         self.h = ca.Function("h", hp, [hx], ho, ["y"])
         self.F_x = ca.Function("F_x", xu, [ca.jacobian(xn, x)], xo, ["A"])
@@ -233,11 +277,15 @@ class Model:
         def h_a(xa, u=None, p=None, _theta=None):
             x, th, d = split(xa)
             p = ca.SX(0, 1) if p is None else p
-            y = hth(x, ca.SX.zeros(self.nu), p, th)
+            u = ca.SX.zeros(self.nu) if u is None else u
+            ue = u + d if (n_d and d_on == "input") else u     # feed-through sees u + d too
+            y = hth(x, ue, p, th)
             return y + d if (n_d and d_on == "output") else y
 
         if self.n_p:
             f_user, h_user = f_a, h_a
+        elif self.feedthrough:
+            f_user, h_user = (lambda xa, u: f_a(xa, u)), (lambda xa, u: h_a(xa, u))
         else:
             f_user, h_user = (lambda xa, u: f_a(xa, u)), (lambda xa: h_a(xa))
         return Model(f_user, h_user, nx + J + n_d, self.nu, self.ny, self.Ts,
@@ -247,6 +295,14 @@ class Model:
     def p_zero(self):
         """The parameter vector used where none is given: zeros (n_p,)."""
         return np.zeros(self.n_p)
+
+    def output(self, x, u=None, p=None):
+        """``h(x, u, p)`` as a vector (ny,); ``u`` (the input held when y is sampled) and ``p``
+        default to zeros (``u`` matters only with feed-through)."""
+        u = np.zeros(self.nu) if u is None else u
+        p = self.p_zero() if p is None else p
+        return np.asarray(self.hpu(np.asarray(x, float), np.asarray(u, float),
+                                   np.asarray(p, float)), float).reshape(-1)
 
     # -- pickling: CasADi Functions pickle, bare SX expressions and the compiled caches do not
     _PLAIN = ("nx", "nu", "ny", "Ts", "continuous", "substeps", "name", "n_p", "n_theta")
@@ -300,8 +356,9 @@ class Model:
     def window(self, N, n_out, sens=None):
         """``trajectory(N)`` plus ``h`` and ``dh/dx`` at the first ``n_out`` nodes, in one call.
 
-        ``(x0, U, W, lo, hi[, P, Po]) -> (X, Fv, A, B, Yh, C[, M])`` (``P``: the stage
-        parameters, n_p x N, ``Po`` those of the output nodes, n_p x n_out; zero
+        ``(x0, U, W, lo, hi[, P, Po, Uo]) -> (X, Fv, A, B, Yh, C[, M])`` (``P``: the stage
+        parameters, n_p x N, ``Po`` those of the output nodes, n_p x n_out, ``Uo`` the
+        inputs held at the output nodes, nu x n_out, for a model with feed-through; zero
         when omitted): one compiled call per
         step instead of one per stage (or per function) from Python. With
         ``sens = (ne, iw0, iu0, nz)`` also the condensing sensitivities
@@ -314,24 +371,28 @@ class Model:
         if key not in self._traj_cache:
             x0, U, W, lo, hi, P = self._window_symbols(N)
             Po = ca.SX.sym("Po", self.n_p, n_out)
+            Uo = ca.SX.sym("Uo", self.nu, n_out)
             X, Fv, A, B = self.trajectory(N)(x0, U, W, lo, hi, P)
-            Yh, C = self.outputs(n_out)(X[:, :n_out], Po) if n_out else (ca.SX(self.ny, 0), ca.SX(self.ny, 0))
+            Yh, C = self.outputs(n_out)(X[:, :n_out], Uo, Po) if n_out else \
+                (ca.SX(self.ny, 0), ca.SX(self.ny, 0))
             outs = [X, Fv, A, B, Yh, C]
             if sens is not None:
                 outs.append(self._sensitivities(A, B, N, *sens))
             # one flat input and output: each DM conversion costs as much as the evaluation
             flat = ca.Function(f"win{N}_{n_out}", [ca.vertcat(x0, ca.vec(U), ca.vec(W), lo, hi,
-                                                              ca.vec(P), ca.vec(Po))],
+                                                              ca.vec(P), ca.vec(Po), ca.vec(Uo))],
                                [ca.densify(ca.vertcat(*[ca.vec(o) for o in outs]))])
             sizes = np.cumsum([0] + [o.numel() for o in outs])
             shapes = [o.shape for o in outs]
             evaluate = _buffered(flat)
-            nx, n_p = self.nx, self.n_p
+            nx, nu, n_p = self.nx, self.nu, self.n_p
 
-            def call(x0v, Uv, Wv, lov, hiv, Pv=None, Pov=None):
+            def call(x0v, Uv, Wv, lov, hiv, Pv=None, Pov=None, Uov=None):
                 Pv = np.zeros(n_p * N) if Pv is None else np.asarray(Pv, float).ravel(order="F")
                 Pov = np.zeros(n_p * n_out) if Pov is None else np.asarray(Pov, float).ravel(order="F")
-                v = np.concatenate([x0v, Uv.ravel(order="F"), Wv.ravel(order="F"), lov, hiv, Pv, Pov])
+                Uov = np.zeros(nu * n_out) if Uov is None else np.asarray(Uov, float).ravel(order="F")
+                v = np.concatenate([x0v, Uv.ravel(order="F"), Wv.ravel(order="F"), lov, hiv, Pv, Pov,
+                                    Uov])
                 r = evaluate(v)
                 res = [r[a:b].reshape(sh, order="F") for a, b, sh in zip(sizes[:-1], sizes[1:], shapes)]
                 if sens is not None:
@@ -389,10 +450,11 @@ class Model:
         return self._traj_cache[key]
 
     def outputs(self, N):
-        """Compiled ``X (nx x N), P (n_p x N) -> (Y (ny x N), C (ny x nx*N))`` (cached)."""
+        """Compiled ``X (nx x N), U (nu x N), P (n_p x N) -> (Y (ny x N), C (ny x nx*N))``
+        (cached); ``U`` are the inputs held at the nodes (used with feed-through only)."""
         key = ("out", N)
         if key not in self._traj_cache:
-            hc = ca.Function("hc", [self.x_sym, self.p_sym],
+            hc = ca.Function("hc", [self.x_sym, self.u_sym, self.p_sym],
                              [self.h_expr, ca.jacobian(self.h_expr, self.x_sym)])
             self._traj_cache[key] = hc.map(N)
         return self._traj_cache[key]

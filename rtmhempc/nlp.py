@@ -43,6 +43,7 @@ class _WindowNLP:
         Ur = ca.SX.sym("Ur", nu, Nc)
         Ps = ca.SX.sym("Ps", mdl.n_p, N)       # known parameters of the stages ...
         Po = ca.SX.sym("Po", mdl.n_p, ne + 1)  # ... and of the output nodes
+        Uo = ca.SX.sym("Uo", nu, ne + 1)       # inputs held at the output nodes (feed-through)
         e0 = X[:, 0] - prior
         psiE = ca.dot(e0, ca.mtimes(Pinv, e0))
         g, lbg, ubg = [], [], []
@@ -51,7 +52,7 @@ class _WindowNLP:
             g.append(X[:, j + 1] - mdl.Fp(X[:, j], Ua[:, j], Ps[:, j]) - W[:, j])
         V = []
         for j in range(ne + 1):
-            r = mask[:, j] * (Y[:, j] - mdl.hp(X[:, j], Po[:, j]))
+            r = mask[:, j] * (Y[:, j] - mdl.hpu(X[:, j], Uo[:, j], Po[:, j]))
             psiE += ca.dot(r, ca.mtimes(p.Re, r))
             V.append(r)
         psiC = 0
@@ -93,7 +94,7 @@ class _WindowNLP:
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         dec = ca.vertcat(ca.vec(X), ca.vec(W), ca.vec(U), extra)
         par = ca.vertcat(prior, ca.vec(Pinv), ca.vec(Y), ca.vec(mask), ca.vec(Ua), up,
-                         ca.vec(Xr), ca.vec(Xw), ca.vec(Ur), ca.vec(Ps), ca.vec(Po))
+                         ca.vec(Xr), ca.vec(Xw), ca.vec(Ur), ca.vec(Ps), ca.vec(Po), ca.vec(Uo))
         f = p.phi * psiE + (1 - p.phi) * psiC
         opts = {"ipopt": dict(ipopt_options), "print_time": False, "error_on_fail": False}
         self.solver = ca.nlpsol(f"mhempc_nlp{ne}", "ipopt",
@@ -226,7 +227,8 @@ class NLPController(_Base):
                               np.where(mask, Y, 0.0).T.ravel(order="F"),
                               mask.astype(float).T.ravel(order="F"), Ua.T.ravel(order="F"), w.u_last,
                               ref.x_filled.ravel(), ref.weighted.astype(float).ravel(),
-                              ref.u.ravel(), np.vstack([P_past, P_ctrl]).ravel(), P_out.ravel()])
+                              ref.u.ravel(), np.vstack([P_past, P_ctrl]).ravel(), P_out.ravel(),
+                              w.held().ravel()])
         lbg, ubg = nlp.lbg.copy(), nlp.ubg.copy()
         if nlp.v_rows is not None and not mask.all():
             s = nlp.v_rows[0]

@@ -65,8 +65,8 @@ def check_start(model, x, u):
         F = np.asarray(model.Fp(x, u, p0), float).ravel()
         A = np.asarray(model.Fp_x(x, u, p0), float)
         B = np.asarray(model.Fp_u(x, u, p0), float)
-        C = np.asarray(model.hp_x(x, p0), float)
-        y = np.asarray(model.hp(x, p0), float).ravel()
+        C = np.asarray(model.hpu_x(x, u, p0), float)
+        y = np.asarray(model.hpu(x, u, p0), float).ravel()
     where = f"at x_prior={x.tolist()}, u={u.tolist()}"
     for name, v in (("F(x, u)", F), ("dF/dx", A), ("dF/du", B), ("h(x)", y), ("dh/dx", C)):
         if not np.all(np.isfinite(v)):

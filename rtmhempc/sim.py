@@ -73,6 +73,13 @@ def reference_at(references, k):
     return dict(kw or {})
 
 
+def _u_prev(controller, nu):
+    """The input a controller assumes applied before its first step (zeros if it does not say)."""
+    w = getattr(controller, "window", None)
+    u = getattr(w, "u_last", None) if w is not None else getattr(controller, "u_prev0", None)
+    return np.zeros(nu) if u is None else np.asarray(u, float).reshape(nu)
+
+
 def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progress=False,
                 references=None, parameters=None, measured=True, preview=False):
     """Run ``steps`` samples of ``controller`` on ``plant`` from the true state ``x0``.
@@ -133,7 +140,8 @@ def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progr
     for k in it:
         vk = v(rng, ny) if v is not None else np.zeros(ny)
         pk = p_at(k)
-        Y[k] = np.asarray(model.hp(X[k], pk)).reshape(-1) + vk
+        # with feed-through the sensor sees the input held at t_k: u_{k-1} (u_prev at k = 0)
+        Y[k] = model.output(X[k], U[k - 1] if k else _u_prev(controller, nu), pk) + vk
         kw = reference_at(references, k)
         if n_p and measured:
             kw["p"] = pk

@@ -170,7 +170,8 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
     Pa = None if parameters is None else np.asarray(parameters, float).reshape(steps, mdl.n_p)
     for k in it:
         pk = mdl.p_zero() if Pa is None else Pa[k]
-        y = np.asarray(mdl.hp(x, pk)).reshape(-1) + (v(rng, mdl.ny) if v else 0.0)
+        # the input held at the sample (feed-through): the last applied, u_prev = 0 at k = 0
+        y = mdl.output(x, u_prev, pk) + (v(rng, mdl.ny) if v else 0.0)
         kw = reference_at(references, k)
         if Pa is not None:
             kw["p"] = pk

@@ -38,10 +38,10 @@ def test_model_with_parameters_signature_and_refusals():
     np.testing.assert_allclose(np.asarray(m.F([0.0, 0.0], [0.0], [1.0, 0.0])).ravel(),
                                np.asarray(m.Fp([0.0, 0.0], [0.0], [1.0, 0.0])).ravel())
     assert float(m.h([1.0, 1.0], [0.0, 0.2])) == pytest.approx(1.2)
-    with pytest.raises(ValueError, match="h must depend on x only"):
-        rm.Model(lambda x, u, p, t: -t * x, lambda x, u, p, t: x + u, 1, 1, 1, Ts=0.1, n_theta=1)
-    with pytest.raises(ValueError, match="h must depend on x only"):
-        rm.Model(lambda x, u, p, t: -x + p, lambda x, u, p, t: x + u, 1, 1, 1, Ts=0.1, n_p=1)
+    ft = rm.Model(lambda x, u, p, t: -t * x, lambda x, u, p, t: x + u, 1, 1, 1, Ts=0.1, n_theta=1)
+    assert ft.feedthrough and float(ft.h([1.0], [0.5], [], [2.0])) == pytest.approx(1.5)
+    ft = rm.Model(lambda x, u, p, t: -x + p, lambda x, u, p, t: x + 2 * u, 1, 1, 1, Ts=0.1, n_p=1)
+    assert ft.feedthrough and float(ft.h([1.0], [0.5], [0.0])) == pytest.approx(2.0)  # h(x, u, p)
     with pytest.raises(ValueError, match="n_p > 0"):
         loaded_vdp_problem(arrival="ekf")
     ctrl = rm.SimultaneousController(p, [0.0, 0.0])

@@ -176,8 +176,8 @@ void RTM(arrival_init)(void)
     for (int i = 0; i < NX * NX; ++i) P[i] = RTM(d_P0)[i];
 }
 
-int RTM(arrival_update)(const real *x_first, const real *u_first, const real *prior,
-                        const real *y, const unsigned char *mask)
+int RTM(arrival_update)(const real *x_first, const real *u_first, const real *u_held,
+                        const real *prior, const real *y, const unsigned char *mask)
 {
     static const casadi_real *arg[RTM_STAGE_SZ_ARG > RTM_OUTPUT_SZ_ARG ? RTM_STAGE_SZ_ARG
                                                                        : RTM_OUTPUT_SZ_ARG];
@@ -194,7 +194,7 @@ int RTM(arrival_update)(const real *x_first, const real *u_first, const real *pr
     if (m > NY) m = NY;             /* never: tells gcc's -Warray-bounds that m <= NY */
     for (int i = 0; i < NX * NX; ++i) Pn[i] = P[i];
     if (m > 0) {
-        arg[0] = x_first; arg[1] = RTM(p_node)(0); res[0] = hx; res[1] = Cc;
+        arg[0] = x_first; arg[1] = u_held; arg[2] = RTM(p_node)(0); res[0] = hx; res[1] = Cc;
         RTM_OUTPUT(arg, res, iw, w, 0);
         for (int r = 0; r < m; ++r)
             for (int c = 0; c < NX; ++c) Cm[r * NX + c] = Cc[idx[r] + c * NY];
@@ -215,7 +215,7 @@ int RTM(arrival_update)(const real *x_first, const real *u_first, const real *pr
 #if RTM_ARRIVAL == 2
         {                                               /* rho of the prior's innovation */
             real eps[NY], se[NY], rho = 0;
-            arg[0] = prior; arg[1] = RTM(p_node)(0); res[0] = hx; res[1] = Cc;
+            arg[0] = prior; arg[1] = u_held; arg[2] = RTM(p_node)(0); res[0] = hx; res[1] = Cc;
             RTM_OUTPUT(arg, res, iw, w, 0);
             for (int r = 0; r < m; ++r) eps[r] = se[r] = y[idx[r]] - hx[idx[r]];
             chol_solve(Ls, se, m);

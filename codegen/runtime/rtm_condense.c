@@ -160,7 +160,8 @@ static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, 
 }
 
 #if RTM_ROLE != RTM_ROLE_CONTROL
-static void outputs(RTM(qp_t) *qp, int ne, const real *Y, const unsigned char *mask)
+/* h and C at (X_j, u_{j-1}): the held input Uo is data (feed-through changes only the constants) */
+static void outputs(RTM(qp_t) *qp, int ne, const real *Y, const unsigned char *mask, const real *Uo)
 {
     static const casadi_real *arg[RTM_OUTPUT_SZ_ARG];
     static casadi_real *res[RTM_OUTPUT_SZ_RES];
@@ -170,7 +171,8 @@ static void outputs(RTM(qp_t) *qp, int ne, const real *Y, const unsigned char *m
 
     for (int j = 0; j <= ne; ++j) {
         arg[0] = &qp->X[j * NX];
-        arg[1] = RTM(p_node)(j);
+        arg[1] = &Uo[j * NU];
+        arg[2] = RTM(p_node)(j);
         res[0] = hx;
         res[1] = C;
         RTM_OUTPUT(arg, res, iw, w, 0);
@@ -311,7 +313,7 @@ static void constraints(RTM(qp_t) *qp, int ne, const real *u_prev, const real *x
 }
 
 void RTM(condense)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, const real *ubar,
-                   const real *Y, const unsigned char *mask, const real *U,
+                   const real *Y, const unsigned char *mask, const real *U, const real *Uo,
                    const real *prior, const real *u_prev)
 {
     real x0c[NX];
@@ -330,10 +332,11 @@ void RTM(condense)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, c
     for (int i = 0; i < NC * NU; ++i) qp->zbar[IU0 + i] = ubar[i];
     rollout(qp, ne, x0c, wbar, ubar, U);
 #if RTM_ROLE != RTM_ROLE_CONTROL           /* the MPC of the independent scheme has no outputs */
-    outputs(qp, ne, Y, mask);
+    outputs(qp, ne, Y, mask, Uo);
 #else
     (void)Y;
     (void)mask;
+    (void)Uo;
 #endif
     cost(qp, ne, prior);
     constraints(qp, ne, u_prev, prior);   /* role control: prior = x_pin */

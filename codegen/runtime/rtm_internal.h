@@ -135,9 +135,10 @@ extern const real RTM(d_Qinv)[RTM_NX * RTM_NX];  /* Qe^-1, Re^-1: the EKF's cova
 extern const real RTM(d_Rinv)[RTM_NY * RTM_NY];
 extern real RTM(arrival_L)[RTM_NX * RTM_NX];     /* in RAM, updated when the window moves */
 #define RTM_LP RTM(arrival_L)
-/* One EKF (or adaptive) step at the smoothed first node; returns fault bits (0 when done). */
-int RTM(arrival_update)(const real *x_first, const real *u_first, const real *prior,
-                        const real *y, const unsigned char *mask);
+/* One EKF (or adaptive) step at the smoothed first node; returns fault bits (0 when done).
+ * u_held: the input held when y (node 0) was sampled (the output map's u). */
+int RTM(arrival_update)(const real *x_first, const real *u_first, const real *u_held,
+                        const real *prior, const real *y, const unsigned char *mask);
 #else
 #define RTM_LP RTM(d_LP)
 #endif
@@ -211,9 +212,10 @@ typedef struct {
 #endif
 } RTM(qp_t);
 
-/* Linearise along the nominal (x0bar, wbar, ubar) and condense (Condenser.build). */
+/* Linearise along the nominal (x0bar, wbar, ubar) and condense (Condenser.build). U: the
+ * applied inputs of the ne past stages; Uo: the ne+1 inputs held at the output nodes. */
 void RTM(condense)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, const real *ubar,
-                   const real *Y, const unsigned char *mask, const real *U,
+                   const real *Y, const unsigned char *mask, const real *U, const real *Uo,
                    const real *prior, const real *u_prev);
 /* States of all ne+Nc+1 nodes at z. */
 void RTM(states)(const RTM(qp_t) *qp, const real *z, real *X);

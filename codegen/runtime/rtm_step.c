@@ -34,6 +34,7 @@ static struct {
     real Y[(NE + 1) * NY];
     unsigned char mask[(NE + 1) * NY];
     real U[RTM_UBUF];
+    real Uo[(NE + 1) * NU];                /* input held at each node's sample: u_{j-1} */
     real prior[NX];
     real u_last[NU];
     real x0bar[NX];
@@ -186,13 +187,15 @@ static void push(const real *y, const real *u_applied)
         for (int i = 0; i < NU; ++i) S.U[S.nU * NU + i] = ua[i];
         ++S.nU;
     }
-    if (S.nY == NE + 1) {                  /* Y.append(y), keep the last Ne+1 */
+    if (S.nY == NE + 1) {                  /* Y.append(y), Uo.append(ua), keep the last Ne+1 */
         for (int i = 0; i < NE * NY; ++i) {
             S.Y[i] = S.Y[i + NY];
             S.mask[i] = S.mask[i + NY];
         }
+        for (int i = 0; i < NE * NU; ++i) S.Uo[i] = S.Uo[i + NU];
         --S.nY;
     }
+    for (int i = 0; i < NU; ++i) S.Uo[S.nY * NU + i] = ua[i];   /* u_prev at k = 0 */
     for (int i = 0; i < NY; ++i) {
         const int ok = isfinite(y[i]) ? 1 : 0;   /* non-finite channel = missing */
         S.Y[S.nY * NY + i] = ok ? y[i] : 0;
@@ -541,7 +544,7 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
 #if RTM_ND
     RTM(apply_target)(S.x_hat);            /* offset-free: d_hat of step k-1 (Python alike) */
 #endif
-    RTM(condense)(&QP, ne, S.x0bar, S.wbar, S.ubar, S.Y, S.mask, S.U, S.prior, S.u_last);
+    RTM(condense)(&QP, ne, S.x0bar, S.wbar, S.ubar, S.Y, S.mask, S.U, S.Uo, S.prior, S.u_last);
 #if RTM_WORST_CASE                         /* the maximised disturbances: H and g change */
     S.faults |= RTM(worst_case_build)(&QP);
 #endif
@@ -651,7 +654,7 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
     S.ne_prev = ne;
     if (shift) {
 #if RTM_ARRIVAL                            /* next arrival weight, from the smoothed first node */
-        S.faults |= RTM(arrival_update)(S.Xs, ne ? S.U : u, S.prior, S.Y, S.mask);
+        S.faults |= RTM(arrival_update)(S.Xs, ne ? S.U : u, S.Uo, S.prior, S.Y, S.mask);
 #endif
         for (int i = 0; i < NX; ++i) S.prior[i] = S.Xs[NX + i];
     }

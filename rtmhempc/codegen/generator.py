@@ -859,7 +859,7 @@ def _write_soft_osqp(cond, qp0, opts, out, prefix, precision, extra=None):
 def _representative_qp(cond, problem, x_prior):
     """The QP of step 0 from ``x_prior`` (what SimultaneousController sets up first)."""
     mdl = problem.model
-    y0 = np.asarray(mdl.hp(x_prior, mdl.p_zero()), float).reshape(1, mdl.ny)
+    y0 = mdl.output(x_prior).reshape(1, mdl.ny)
     u_prev = np.zeros(mdl.nu)
     ubar = np.zeros((cond.Nc, mdl.nu))
     return cond.build(0, x_prior, np.zeros((0, mdl.nx)), ubar, y0, np.zeros((0, mdl.nu)),
@@ -941,7 +941,10 @@ def _write_model(mdl, out, prefix, precision):
     stage = ca.Function(f"{prefix}stage", [x, u, p],
                         [ca.densify(F), ca.densify(ca.jacobian(F, x)), ca.densify(ca.jacobian(F, u))])
     hx = mdl.h_expr
-    output = ca.Function(f"{prefix}output", [x, p], [ca.densify(hx), ca.densify(ca.jacobian(hx, x))])
+    # the input held when y was sampled (u_{j-1}) is the output's second argument (it matters
+    # with feed-through only; data, so no dh/du is needed)
+    output = ca.Function(f"{prefix}output", [x, u, p],
+                         [ca.densify(hx), ca.densify(ca.jacobian(hx, x))])
     cg = ca.CodeGenerator(f"{prefix}model.c", {
         "with_header": True, "casadi_real": precision, "casadi_int": "int",
         "with_mem": False, "verbose": False, "prefix": f"{prefix}cg_"})
@@ -1527,14 +1530,14 @@ def _write_example(out, prefix, precision, model_prefix=None):
 
 int main(void)
 {{
-    {prefix}real x[{prefix.upper()}NX] = {{0}}, xn[{prefix.upper()}NX], y[{prefix.upper()}NY], u[{prefix.upper()}NU];
+    {prefix}real x[{prefix.upper()}NX] = {{0}}, xn[{prefix.upper()}NX], y[{prefix.upper()}NY], u[{prefix.upper()}NU] = {{0}};
     {prefix}real A[{prefix.upper()}NX * {prefix.upper()}NX], B[{prefix.upper()}NX * {prefix.upper()}NU], C[{prefix.upper()}NY * {prefix.upper()}NX];
-    const {prefix}real *arg[2];
+    const {prefix}real *arg[3] = {{0, 0, 0}};
     {prefix}real *res[3];
     x[0] = 1;
     {prefix}init(0, 0);
     for (int k = 0; k < 100; ++k) {{
-        arg[0] = x; res[0] = y; res[1] = C;
+        arg[0] = x; arg[1] = u; arg[2] = 0; res[0] = y; res[1] = C;   /* u: the input held */
         {mp}output(arg, res, 0, 0, 0);
         {prefix}status s = {prefix}step(y, u);
         printf("%d %s", k, {prefix}status_message(s));

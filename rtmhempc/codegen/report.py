@@ -40,15 +40,18 @@ def host_run(problem, cctrl, x0, x_prior, steps, solver_options, solver="daqp",
     m = problem.model
     x = np.asarray(x0, float)
     Up, Uc, tp, tc = [], [], [], []
+    held = np.zeros(m.nu)                       # the input held at the sample (feed-through)
     for _ in range(steps):
-        y = np.asarray(m.h(x), float).reshape(-1)
+        y = m.output(x, held)
         t0 = time.perf_counter()
         up = py.step(y)
         t1 = time.perf_counter()
-        uc = cctrl.step(y)
+        # with feed-through C is told the input the plant really got (Python's)
+        uc = cctrl.step(y, u_applied=held if (m.feedthrough and Up) else None)
         t2 = time.perf_counter()
         Up.append(up); Uc.append(uc); tp.append(t1 - t0); tc.append(t2 - t1)
         x = np.asarray(m.F(x, up), float).reshape(-1)
+        held = up
     return np.array(Up), np.array(Uc), np.array(tp), np.array(tc)
 
 
@@ -62,8 +65,9 @@ def timing(problem, cctrl, x0, x_prior, steps, solver_options, nlp_steps, solver
     cctrl.reset(x_prior, np.zeros(problem.model.nu))
     m = problem.model
     x = np.asarray(x0, float)
+    u = np.zeros(m.nu)
     for k in range(steps):                      # C alone in its own loop (no Python solve between)
-        y = np.asarray(m.h(x), float).reshape(-1)
+        y = m.output(x, u)
         t0 = time.perf_counter()
         u = cctrl.step(y)
         c_only.append(time.perf_counter() - t0)
@@ -74,8 +78,9 @@ def timing(problem, cctrl, x0, x_prior, steps, solver_options, nlp_steps, solver
         nlp = NLPController(problem, x_prior)
         x = np.asarray(x0, float)
         tn = []
+        u = np.zeros(m.nu)
         for _ in range(nlp_steps):
-            y = np.asarray(m.h(x), float).reshape(-1)
+            y = m.output(x, u)
             t0 = time.perf_counter()
             u = nlp.step(y)
             tn.append(time.perf_counter() - t0)
