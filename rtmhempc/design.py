@@ -230,7 +230,7 @@ def _worst_x0(make, cands, x_prior, controller, N_ref=10):
     for x0 in cands:
         p = make(N_ref)
         ctrl = _ctrl(controller, p, x_prior)
-        ctrl.step(np.asarray(p.model.h(x0)).reshape(-1))
+        ctrl.step(p.model.output(x0))
         c = ctrl.last.cost_control
         if np.isfinite(c) and c > best_c:
             best, best_c = x0, c
@@ -295,10 +295,11 @@ def control_horizon(make, x0, x_prior, controller="simultaneous", N_max=30, step
         x = np.asarray(x0, float)
         scale = p.model.Ts if p.model.continuous else 1.0
         Ls, om, s0 = [], [], None
+        u = None                       # the input held at the sample (feed-through): 0 at k = 0
         for k in range(steps):
             vk = v(rng, p.model.ny) if v is not None else 0.0
             try:
-                u = ctrl.step(np.asarray(p.model.h(x)).reshape(-1) + vk)
+                u = ctrl.step(p.model.output(x, u) + vk)
             except Exception:          # a diverged plant makes the LTV data non-finite
                 diverged.append(N)
                 break
@@ -390,9 +391,10 @@ def estimation_horizon(make, x0, x_prior, controller="simultaneous", Nc=10, Ne=3
         x = np.asarray(x0, float)
         scale = p.model.Ts
         Ks = []
+        u = None
         for k in range(steps):
             vk = v(rng, 1) if v is not None else 0.0
-            u = ctrl.step(np.asarray(p.model.h(x)).reshape(-1) + vk)
+            u = ctrl.step(p.model.output(x, u) + vk)
             Pinv_hist.append(float(ctrl.window.P_inv[0, 0]))
             xh = float(ctrl.x_hat[0])
             if abs(xh) >= x_tol:

@@ -475,7 +475,7 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
     uninformed = 0
 
     if warmup and hasattr(controller, "reset"):
-        y0 = np.asarray(model.h(np.asarray(x0, float))).reshape(-1)
+        y0 = model.output(np.asarray(x0, float))
         for _ in range(getattr(getattr(controller, "problem", None), "Ne", 0) + 2):
             controller.step(y0)
         controller.reset()
@@ -528,7 +528,7 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
             if w is not None:
                 plant.w = np.asarray(w(rng, nx), float).reshape(nx)
             vk = np.asarray(v(rng, ny), float).reshape(ny) if v is not None else np.zeros(ny)
-            y = np.asarray(model.h(x)).reshape(-1) + vk
+            y = model.output(x, plant.u) + vk          # plant.u: the input held at t_start
             t_call = now()
             if pending_applied is not None and informs:
                 try:

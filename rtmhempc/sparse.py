@@ -26,6 +26,9 @@ def sparse_ltv_problem(p, ne, x0bar, wbar, ubar, Y, Ua, prior, Pinv, u_prev, Y_m
     import cvxpy as cp
 
     m, Nc = p.model, p.Nc
+    if m.feedthrough:
+        raise ValueError("sparse_ltv_problem: the model's output depends on u (feed-through), "
+                         "which this reference does not take; use Condenser.build(U_out=...)")
     nx, nu = m.nx, m.nu
     mask = np.ones((ne + 1, m.ny), bool) if Y_mask is None else Y_mask
     N = ne + Nc

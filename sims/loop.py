@@ -49,7 +49,7 @@ def run_loop(ctrl, x0, steps, w, v, rng, diverge_at=np.inf, plan_states=False):
     fallback, dead_at, diverged, iters, error = 0, None, False, 0, None
     for k in range(steps):
         vk = v(rng, ny)
-        Y[k] = np.asarray(model.h(X[k]), float).reshape(-1) + vk
+        Y[k] = model.output(X[k], U[k - 1] if k else None) + vk   # held input (feed-through)
         if dead_at is None:
             t0 = time.perf_counter()
             try:

@@ -105,3 +105,13 @@ def test_c_double_equals_python(tmp_path, output, arrival):
     np.testing.assert_allclose(U[1], U[0], atol=1e-6)
     np.testing.assert_allclose(XH[1], XH[0], atol=1e-6)
     assert np.abs(XH[0][-20:]).max() < 0.2                 # regulated
+
+
+@pytest.mark.parametrize("method", ["independent", "nlp"])
+def test_other_controllers_remove_known_feedthrough(method):
+    pf, pn = problem("linear", Ne=4, Nc=6), problem("none", Ne=4, Nc=6)
+    Uf, XHf = _loop(pf.model, [rm.nlp.make_controller(method, pf, [0, 0])], 30)
+    Un, XHn = _loop(pn.model, [rm.nlp.make_controller(method, pn, [0, 0])], 30)
+    tol = 1e-9 if method == "independent" else 1e-6        # IPOPT: its own iterates
+    np.testing.assert_allclose(Uf[0], Un[0], atol=tol)
+    np.testing.assert_allclose(XHf[0], XHn[0], atol=tol)
