@@ -24,7 +24,7 @@ the estimated disturbance ``d_hat``::
 that gives the plant the steady input ``u_ref`` is ``u_ref - d_hat``).
 ``"output"``: ``[Tx; Tu]`` is the least-norm solution of the linearised
 steady-state equations at ``(x_ref, u_ref)``, ``(A - I) dx + B du = 0``,
-``C dx = -d_hat``: the target at which the model's output plus ``d_hat`` equals
+``C dx + D du = -d_hat`` (``D = dh/du`` for a model with feed-through, else 0): the target at which the model's output plus ``d_hat`` equals
 the output of the reference.
 """
 from __future__ import annotations
@@ -110,9 +110,11 @@ def target_maps(core, nx, nu, n_theta, mode):
     xa[nx:nx + n_theta] = core.augmentation_theta_prior
     A = np.asarray(m.Fp_x(xa, core.u_ref, m.p_zero()))[:nx, :nx]
     B = np.asarray(m.Fp_u(xa, core.u_ref, m.p_zero()))[:nx]
-    C = np.asarray(m.hp_x(xa, m.p_zero()))[:, :nx]
+    # at the target the input is constant, so a feed-through output sees u_s: D = dh/du
+    C = np.asarray(m.hpu_x(xa, core.u_ref, m.p_zero()))[:, :nx]
+    D = np.asarray(m.hpu_u(xa, core.u_ref, m.p_zero()))
+    M = np.block([[A - np.eye(nx), B], [C, D]])
     ny = C.shape[0]
-    M = np.block([[A - np.eye(nx), B], [C, np.zeros((ny, nu))]])
     rhs = np.vstack([np.zeros((nx, ny)), -np.eye(ny)])
     T = np.linalg.lstsq(M, rhs, rcond=None)[0]
     return T[:nx], T[nx:]
