@@ -115,3 +115,20 @@ def test_other_controllers_remove_known_feedthrough(method):
     tol = 1e-9 if method == "independent" else 1e-6        # IPOPT: its own iterates
     np.testing.assert_allclose(Uf[0], Un[0], atol=tol)
     np.testing.assert_allclose(XHf[0], XHn[0], atol=tol)
+
+
+def test_m4_float_replay(tmp_path):
+    """The Cortex-M4F float build under QEMU on a Python closed loop of the feed-through model:
+    told the inputs the plant got (the replay does so for feed-through models), it gives the
+    Python inputs to float accuracy (measured 3.5e-5 over 60 steps)."""
+    from rtmhempc.codegen import target as ct
+
+    p = problem("linear", Ne=6, Nc=8)
+    g = rm.codegen.generate(p, tmp_path / "gen", precision="float", prefix="ftm_",
+                            target="cortex-m4", verbose=False)
+    rp = ct.record_closed_loop(p, [1.5, -1.0], [0.0, 0.0], 60, solver_options=g.solver_options,
+                               solver=g.qp_solver)
+    res = ct.replay_cortex_m4(g, rp, tmp_path / "m4")
+    rep = res.report(rp.u)
+    assert rep["steps"] == 60 and rep["fallback_steps"] == 0
+    assert rep["max_abs_u_diff"] < 2e-3, rep

@@ -124,31 +124,43 @@ class M4Result:
         return rep
 
 
-def _replay_arrays(gen, Y, x_prior, ctype="real", name="rtm_replay"):
+def _replay_arrays(gen, Y, x_prior, ctype="real", name="rtm_replay", U=None):
     """C definitions of one controller's replay data: ``<name>_steps``, ``<name>_y`` (steps x ny,
-    NaN = missing) and ``<name>_x_prior`` of element type ``ctype``."""
+    NaN = missing) and ``<name>_x_prior`` of element type ``ctype``; ``<name>_applied`` (1 when
+    ``U`` is given) and ``<name>_u`` (``U``, the inputs the plant got: step k is told
+    ``U[k-1]`` through ``step_applied``)."""
     fr = _fmt(gen.precision)
+    nu = gen.dims["nu"]
+    Ua = np.zeros((0, nu)) if U is None else np.asarray(U, float).reshape(-1, nu)
     Y = np.asarray(Y, float).reshape(-1, gen.dims["ny"])
     if not np.all(np.isfinite(Y)):
         fr_ = fr
         fr = lambda v: fr_(v) if np.isfinite(v) else f"({ctype})NAN"  # noqa: E731
     return [f"const int32_t {name}_steps = {len(Y)};",
+            f"const int32_t {name}_applied = {0 if U is None else 1};",
+            _carray(ctype, f"{name}_u", Ua.ravel(), _fmt(gen.precision)),
             _carray(ctype, f"{name}_y", Y.ravel(), fr),
             _carray(ctype, f"{name}_x_prior", np.asarray(x_prior, float).ravel(),
                     _fmt(gen.precision))]
 
 
-def _write_replay(gen, path, Y, x_prior):
+def _write_replay(gen, path, Y, x_prior, U=None):
     text = ["/* Generated: measurement sequence replayed by rtm_replay_main.c. */",
             "#include <math.h>", "#include <stdint.h>", '#include "rtm_config.h"', "",
-            *_replay_arrays(gen, Y, x_prior)]
+            *_replay_arrays(gen, Y, x_prior, U=U)]
     Path(path).write_text("\n".join(text))
 
 
 def _measurements(gen, Y, x_prior, what="Y"):
-    """(Y as (steps, ny), x_prior) from a Replay or an array; the prior defaults to ``gen``'s."""
+    """(Y as (steps, ny), x_prior, U) from a Replay or an array; the prior defaults to ``gen``'s.
+    ``U``: the Replay's inputs for a model with feed-through (each step is told the input the
+    plant got: a controller that is not attributes the gap between its own and the plant's input
+    to the state, and in a replay that gap is never closed), else None."""
+    U = None
     if isinstance(Y, Replay):
         x_prior = Y.x_prior if x_prior is None else x_prior
+        if getattr(gen.problem.model, "feedthrough", False):
+            U = Y.u
         Y = Y.y
     Y = np.asarray(Y, float)
     if Y.ndim == 1 and gen.dims["ny"] == 1:
@@ -156,7 +168,7 @@ def _measurements(gen, Y, x_prior, what="Y"):
     if Y.ndim != 2 or Y.shape[1] != gen.dims["ny"] or len(Y) == 0:
         raise ValueError(f"{what} must be (steps, ny={gen.dims['ny']}) with steps >= 1, "
                          f"got shape {Y.shape}")
-    return Y, (gen.x_prior if x_prior is None else x_prior)
+    return Y, (gen.x_prior if x_prior is None else x_prior), U
 
 
 def _link_firmware(build_dir, name, objs, app_sources, inc, opt, flags=None):
@@ -203,11 +215,11 @@ def build_cortex_m4(gen, build_dir, Y, x_prior=None, opt="-O2", jobs=2):
         Sizes of the ELF; run it with :func:`run_cortex_m4`.
     """
     require_arm_toolchain()
-    Y, x_prior = _measurements(gen, Y, x_prior)
+    Y, x_prior, U = _measurements(gen, Y, x_prior)
     build_dir = Path(build_dir)
     build_dir.mkdir(parents=True, exist_ok=True)
     replay = gen.out_dir / "rtm_replay_data.c"
-    _write_replay(gen, replay, Y, x_prior)
+    _write_replay(gen, replay, Y, x_prior, U)
     objs = compile_objects(gen, build_dir, cc="arm-none-eabi-gcc", arch=M4_ARCH, opt=opt,
                            extra=M4_COMMON, jobs=jobs)
     fl = ["-fsingle-precision-constant"] if gen.precision == "float" else []
@@ -291,16 +303,17 @@ def build_cortex_m4_firmware(gens, build_dir, replays, x_priors=None, user_sourc
             raise ValueError(f"user_sources: {str(u)!r} does not exist")
     objs, data, calls = [], [], []
     for j, (g, Y, xp) in enumerate(zip(gens, replays, x_priors)):
-        Y, xp = _measurements(g, Y, xp, what=f"replays[{j}]")
+        Y, xp, Ua = _measurements(g, Y, xp, what=f"replays[{j}]")
         objs += compile_objects(g, build_dir / g.prefix, cc="arm-none-eabi-gcc", arch=M4_ARCH,
                                 opt=opt, extra=M4_COMMON, jobs=jobs)
         r, P, n = f"{g.prefix}real", g.prefix, f"rtm_fw{j}"
         data += [f'#include "{P}controller.h"',
-                 *_replay_arrays(g, Y, xp, ctype=r, name=n)]
+                 *_replay_arrays(g, Y, xp, ctype=r, name=n, U=Ua)]
         calls.append(f"""    if (k < {n}_steps) {{
         {r} u[{g.dims['nu']}];
         const uint64_t t0 = rt_insn_counter();
-        const int st = (int){P}step(&{n}_y[k * {g.dims['ny']}], u);
+        const {r} *ua = {n}_applied && k > 0 ? &{n}_u[(k - 1) * {g.dims['nu']}] : 0;
+        const int st = (int){P}step_applied(&{n}_y[k * {g.dims['ny']}], ua, u);
         const uint64_t t1 = rt_insn_counter();
         put_step({j}, k, st, u, sizeof u / {g.dims['nu']}, {g.dims['nu']}, t1 - t0);
     }}""")

@@ -1,7 +1,8 @@
 /*
  * rtm_replay_main.c -- closed-loop replay of a generated controller on the
  * Cortex-M4F QEMU target: feeds the measurement sequence recorded from the
- * Python closed loop (rtm_replay_data.c) to <prefix>step() and prints, per
+ * Python closed loop (rtm_replay_data.c) to <prefix>step_applied() (told the
+ * recorded inputs for a model with feed-through, else NULL) and prints, per
  * step, the raw IEEE bits of u (exact comparison on the host), the status and
  * the instructions retired (rt_insn_counter, deterministic under -icount).
  * At the end: the whole-program stack high-water mark (stack painting).
@@ -21,6 +22,8 @@
 extern const real rtm_replay_y[];
 extern const real rtm_replay_x_prior[RTM_NX];
 extern const int32_t rtm_replay_steps;
+extern const int32_t rtm_replay_applied;    /* 1: step k is told u_{k-1} the plant got */
+extern const real rtm_replay_u[];
 
 static void put_real(real v)
 {
@@ -40,7 +43,8 @@ int main(void)
     RTM(init)(rtm_replay_x_prior, 0);
     for (int32_t k = 0; k < rtm_replay_steps; ++k) {
         const uint64_t t0 = rt_insn_counter();
-        const int st = (int)RTM(step)(&rtm_replay_y[k * RTM_NY], u);
+        const real *ua = rtm_replay_applied && k > 0 ? &rtm_replay_u[(k - 1) * RTM_NU] : 0;
+        const int st = (int)RTM(step_applied)(&rtm_replay_y[k * RTM_NY], ua, u);
         const uint64_t t1 = rt_insn_counter();
         sh_puts("U ");
         sh_putu((uint32_t)k);
