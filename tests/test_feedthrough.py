@@ -95,12 +95,16 @@ def test_known_feedthrough_is_removed_exactly_and_ignoring_it_costs():
     assert err(cl_f) < 0.005 and err(cl_x) > 30 * err(cl_f), (err(cl_f), err(cl_x))  # 7e-4, 0.21
 
 
-@pytest.mark.parametrize("output,arrival", [("linear", "fixed"), ("bilinear", "ekf")])
-def test_c_double_equals_python(tmp_path, output, arrival):
+@pytest.mark.parametrize("output,arrival,scheme", [("linear", "fixed", "simultaneous"),
+                                                   ("bilinear", "ekf", "simultaneous"),
+                                                   ("linear", "fixed", "independent")])
+def test_c_double_equals_python(tmp_path, output, arrival, scheme):
     p = problem(output, arrival=arrival)
-    g = rm.codegen.generate(p, tmp_path / "gen", precision="double", prefix="ft_", verbose=False)
+    g = rm.codegen.generate(p, tmp_path / "gen", precision="double", prefix="ft_", verbose=False,
+                            scheme=scheme)
     c = g.build()
-    py = rm.SimultaneousController(p, [0, 0], solver=g.qp_solver, solver_options=g.solver_options)
+    py = rm.nlp.make_controller(scheme, p, [0, 0], solver=g.qp_solver,
+                                solver_options=g.solver_options)
     U, XH = _loop(p.model, [py, c], 100)
     np.testing.assert_allclose(U[1], U[0], atol=1e-6)
     np.testing.assert_allclose(XH[1], XH[0], atol=1e-6)

@@ -500,7 +500,7 @@ void RTM(predict)(const real *x_hat, const real *u, const real *p)
     real xn[NX], A[NX * NX], B[NX * NU];
     real hmax = RTM(d_box_hi)[0], lmin = RTM(d_box_lo)[0];
 #if RTM_ARRIVAL
-    S.faults |= RTM(arrival_update)(x_hat, u, S.prior, S.Y, S.mask);
+    S.faults |= RTM(arrival_update)(x_hat, u, S.Uo, S.prior, S.Y, S.mask);
 #endif
     arg[0] = x_hat;
     arg[1] = u;
