@@ -260,7 +260,7 @@ static int solve_soft(int ne)
 {
     int st, it = 0;
     real viol = 0;
-    RTM(condense)(&QP, ne, S.x0bar, S.wbar, S.ubar, S.Y, S.mask, S.U, S.prior, S.u_last);
+    RTM(condense)(&QP, ne, S.x0bar, S.wbar, S.ubar, S.Y, S.mask, S.U, S.Uo, S.prior, S.u_last);
 #if RTM_WORST_CASE
     (void)RTM(worst_case_build)(&QP);      /* its faults are already counted */
 #endif
