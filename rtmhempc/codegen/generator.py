@@ -391,6 +391,9 @@ def _check(problem, precision, prefix, sqp_iterations, disturbance, arrival):
     if prefix.lower() != prefix:
         raise ValueError(f"prefix must be lower case (enum constants use its upper case), "
                          f"got {prefix!r}")
+    if not re.fullmatch(r"[a-z][a-z0-9]*(_[a-z0-9]+)*_", prefix):
+        raise ValueError(f"prefix must start with a letter and hold only a-z, 0-9 and single '_' "
+                         f"(CasADi's function names refuse '__'), got {prefix!r}")
 
 
 def generate(problem, out_dir, precision="double", prefix=None, solver_options=None,
@@ -407,7 +410,8 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     precision : {"double", "float"}
     prefix : str, optional
         Lower-case C identifier ending in ``_`` put on every exported symbol
-        (default ``"<model.name>_"``); enum constants use its upper case.
+        (default ``"<model.name>_"``, lower case, runs of ``_`` made one); enum constants use
+        its upper case.
     solver_options : dict, optional
         OSQP settings overriding :func:`codegen_defaults` (e.g. tighter eps), and
         ``unconstrained_first`` (default True): as the Python controllers, solve
@@ -481,8 +485,8 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     """
     if isinstance(problem, Problem):    # estimated parameters / offset-free: the augmented state
         problem = problem.core
-    prefix = f"{problem.model.name}_" if prefix is None and isinstance(problem, Problem) \
-        else prefix
+    if prefix is None and isinstance(problem, Problem):    # a valid prefix from any model name
+        prefix = re.sub(r"_+", "_", problem.model.name.lower()).strip("_") + "_"
     _check(problem, precision, prefix, sqp_iterations, disturbance, arrival)
     if scheme not in SCHEMES:
         raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")

@@ -128,7 +128,7 @@ def run_codegen(args, p=None, x0=None, x_prior=None):
     meas = getattr(args, "measurements", None)
     name = getattr(args, "problem", None) or args.example
     out = Path(args.out)
-    prefix = f"{p.model.name}_" if getattr(args, "problem", None) else f"{args.example}_"
+    prefix = None if getattr(args, "problem", None) else f"{args.example}_"   # None: the model's name
     scheme = getattr(args, "scheme", "simultaneous")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", codegen.MemoryBudgetWarning)
@@ -143,11 +143,11 @@ def run_codegen(args, p=None, x0=None, x_prior=None):
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     ref_opts = dict(gen.solver_options)        # the Python (double) reference uses the same
     report = dict(example=name, precision=args.precision, target=args.target,
-                  Ne=p.Ne, Nc=p.Nc, dims=gen.dims, prefix=prefix, out=str(gen.out_dir),
+                  Ne=p.Ne, Nc=p.Nc, dims=gen.dims, prefix=gen.prefix, out=str(gen.out_dir),
                   soften=gen.soften, linsys=gen.linsys, qp_solver=gen.qp_solver,
                   arrival=p.arrival, disturbance=p.disturbance, scheme=scheme,
                   solver_options={k: gen.solver_options[k] for k in sorted(gen.solver_options)})
-    print(f"generated {gen.out_dir} ({args.precision}, prefix {prefix}, nz={gen.dims['nz']}, "
+    print(f"generated {gen.out_dir} ({args.precision}, prefix {gen.prefix}, nz={gen.dims['nz']}, "
           f"m={gen.dims['m']}, arrival={p.arrival}, disturbance={p.disturbance}, scheme={scheme})")
     if gen.sizes is not None:
         report["size_estimate"] = gen.sizes.to_dict()
