@@ -46,3 +46,24 @@ def test_cli_codegen_on_a_camel_case_model(tmp_path):
                  "--json", str(out)]) == 0
     rep = json.loads(out.read_text())
     assert rep["prefix"] == "twotank_" and rep["max_abs_u_diff"] < 1e-6
+
+
+def test_cli_codegen_known_and_estimated_parameters(tmp_path, capsys):
+    """`rtmhempc codegen --problem` on a model with a known parameter (n_p = 1): its closed loop
+    runs the model with p = 0, as the Python reference (measured 3.1e-13; it called F(x, u) of
+    a model whose F takes p); with an estimated one (n_theta = 1) the model is not a plant:
+    without --measurements a clear error naming the option, with them C = Python (2.7e-13)."""
+    out = tmp_path / "p.json"
+    assert main(["codegen", "--problem", f"{DATA / 'two_tank.py'}:make_known_p",
+                 "--out", str(tmp_path / "p"), "--json", str(out), "--steps", "40"]) == 0
+    assert json.loads(out.read_text())["max_abs_u_diff"] < 1e-6
+    theta = f"{DATA / 'two_tank.py'}:make_theta"
+    assert main(["codegen", "--problem", theta, "--out", str(tmp_path / "t")]) == 2
+    assert "--measurements FILE" in capsys.readouterr().err
+    tank = _plant("two_tank")
+    p, x0, xp = tank.make_theta()
+    y = rm.closed_loop(rm.SimultaneousController(p, xp), x0, 30, plant=tank.model()).y
+    np.save(tmp_path / "y.npy", y)
+    assert main(["codegen", "--problem", theta, "--out", str(tmp_path / "t"), "--json", str(out),
+                 "--measurements", str(tmp_path / "y.npy")]) == 0
+    assert json.loads(out.read_text())["max_abs_u_diff"] < 1e-6

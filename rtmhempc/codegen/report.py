@@ -29,6 +29,12 @@ def example_problem(name, Ne, Nc):
     raise ValueError(f"example must be 'vdp' or 'cubic', got {name!r}")
 
 
+def _plant_step(m, x, u):
+    """The closed loop's plant: the problem's model with its known parameters at zero (as the
+    Python reference, which is given none)."""
+    return np.asarray(m.Fp(x, u, m.p_zero()), float).reshape(-1)
+
+
 def host_run(problem, cctrl, x0, x_prior, steps, solver_options, solver="daqp",
              scheme="simultaneous"):
     """Python and C side by side on the Python closed loop: (U_py, U_c, t_py, t_c); the Python
@@ -50,7 +56,7 @@ def host_run(problem, cctrl, x0, x_prior, steps, solver_options, solver="daqp",
         uc = cctrl.step(y, u_applied=held if (m.feedthrough and Up) else None)
         t2 = time.perf_counter()
         Up.append(up); Uc.append(uc); tp.append(t1 - t0); tc.append(t2 - t1)
-        x = np.asarray(m.F(x, up), float).reshape(-1)
+        x = _plant_step(m, x, up)
         held = up
     return np.array(Up), np.array(Uc), np.array(tp), np.array(tc)
 
@@ -71,7 +77,7 @@ def timing(problem, cctrl, x0, x_prior, steps, solver_options, nlp_steps, solver
         t0 = time.perf_counter()
         u = cctrl.step(y)
         c_only.append(time.perf_counter() - t0)
-        x = np.asarray(m.F(x, u), float).reshape(-1)
+        x = _plant_step(m, x, u)
     out = dict(c_step_s=_stats(np.array(c_only)), c_step_side_by_side_s=_stats(tc),
                python_ltv_step_s=_stats(tp), max_abs_u_diff=float(np.max(np.abs(Up - Uc))))
     if nlp_steps:
@@ -84,7 +90,7 @@ def timing(problem, cctrl, x0, x_prior, steps, solver_options, nlp_steps, solver
             t0 = time.perf_counter()
             u = nlp.step(y)
             tn.append(time.perf_counter() - t0)
-            x = np.asarray(m.F(x, u), float).reshape(-1)
+            x = _plant_step(m, x, u)
         out["nlp_step_s"] = _stats(np.array(tn))
     return out
 
@@ -126,6 +132,10 @@ def run_codegen(args, p=None, x0=None, x_prior=None):
     if p is None:
         p, x0, x_prior = example_problem(args.example, args.Ne, args.Nc)
     meas = getattr(args, "measurements", None)
+    if p.model.n_theta and meas is None:
+        raise ValueError("--problem: a model with estimated parameters (n_theta > 0) is not a plant "
+                         "to run the C and Python controllers on; give --measurements FILE "
+                         "(outputs recorded on the plant)")
     name = getattr(args, "problem", None) or args.example
     out = Path(args.out)
     prefix = None if getattr(args, "problem", None) else f"{args.example}_"   # None: the model's name

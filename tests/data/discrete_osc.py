@@ -27,3 +27,14 @@ def make_problem(name="dosc", **kw):
 
 def make():
     return make_problem(), np.array([1.0, -0.5]), np.zeros(2)
+
+
+def make_feedthrough(**kw):
+    """The same map with an output that sees the held input: y = x0 + 0.5 x1 + 0.2 u."""
+    base = model()
+    m = rm.Model(lambda x, u: base.F(x, u), lambda x, u: x[0] + 0.5 * x[1] + 0.2 * u[0],
+                 nx=2, nu=1, ny=1, Ts=0.1, continuous=False, name="doscft")
+    args = dict(Ne=10, Nc=12, phi=0.5, P0=100.0, Qe=[200.0, 200.0], Re=500.0, Qc=[10.0, 1.0],
+                Rc=0.5, S="dare", u_bounds=(-1.0, 1.0))
+    args.update(kw)
+    return rm.Problem(m, **args), np.array([1.0, -0.5]), np.zeros(2)

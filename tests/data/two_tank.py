@@ -67,3 +67,13 @@ def make_p_theta(n_p=1, n_theta=1):
     extra = dict(theta_prior=[0.3], P0_theta=1.0, theta_bounds=(0.1, 1.0)) if n_theta else {}
     p = rm.Problem(model_p_theta(n_p, n_theta), **_args(phi=0.9, **extra))
     return p, np.array([0.3, 0.3, 0.1]), np.array([0.4, 0.35, 0.1])
+
+
+def make_known_p():
+    """The plant with the known inflow p0 (n_p=1, no estimated parameter)."""
+    return make_p_theta(1, 0)
+
+
+def make_theta():
+    """The plant with theta0 estimated (n_theta=1)."""
+    return make_p_theta(0, 1)
