@@ -222,3 +222,29 @@ def test_cli_codegen_and_budget_scheme_independent(tmp_path, capsys):
                  "--steps", "10", "--build-dir", str(tmp_path / "bud")]) == 0
     out = capsys.readouterr().out
     assert "scheme=independent" in out and "verdict: PASS" in out
+
+
+def test_generated_tree_builds_with_make(tmp_path):
+    """The tree alone: ``make`` builds lib<prefix>ctrl.a/.so (the wrapper and both sub-controllers
+    in one archive) and the example, whose closed loop gives the Python IndependentController's
+    inputs (float: within 5e-2); ``make TARGET=cortex-m4`` builds the M4F archive with no
+    soft-double symbol."""
+    p = rm.examples.van_der_pol_problem(eps=1.0, Ne=6, Nc=8)
+    g = rm.codegen.generate(p, tmp_path, precision="float", prefix="vdpt_", scheme="independent",
+                            target="cortex-m4", verbose=False)
+    subprocess.run(["make", "-s", "-j2"], cwd=tmp_path, check=True, capture_output=True)
+    lines = subprocess.run([str(tmp_path / "build" / "example")], capture_output=True, text=True,
+                           check=True).stdout.splitlines()
+    u_c = np.array([float(ln.split()[2]) for ln in lines])
+    py = rm.IndependentController(p, np.zeros(2))
+    x, u_py = np.array([1.0, 0.0]), []
+    for _ in range(len(lines)):
+        u_py.append(py.step(np.asarray(p.model.h(x)).ravel())[0])
+        x = np.asarray(p.model.F(x, u_py[-1])).ravel()
+    assert len(lines) == 100 and np.abs(u_c - np.array(u_py)).max() < 5e-2
+    subprocess.run(["make", "-s", "-j2", "TARGET=cortex-m4"], cwd=tmp_path, check=True,
+                   capture_output=True)
+    lib = tmp_path / "build-cortex-m4" / "libvdpt_ctrl.a"
+    nm = subprocess.run(["arm-none-eabi-nm", str(lib)], capture_output=True, text=True,
+                        check=True).stdout
+    assert "__aeabi_d" not in nm and " T vdpt_step" in nm and " T vdpt_mhe_step" in nm

@@ -198,7 +198,11 @@ static void outputs(RTM(qp_t) *qp, int ne, const real *Y, const unsigned char *m
 
 static void cost(RTM(qp_t) *qp, int ne, const real *prior)
 {
+#if RTM_ROLE == RTM_ROLE_SIMULTANEOUS
     real J[NX * NZ + NY * NZ];
+#else   /* mat_rows fills the rows it uses; gcc -O3 cannot see it for the MHE (Nc = 0) */
+    real J[NX * NZ + NY * NZ] = {0};
+#endif
     real r[NX + NY], t[NX];
     real *H = qp->H, *g = qp->g;
     const real phi = (real)RTM_PHI;

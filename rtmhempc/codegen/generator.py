@@ -731,7 +731,7 @@ $(WRAP) $(BUILD)/main.o: $(BUILD)/%.o: %.c
 # keeps the members of the same name, e.g. both runtime/rtm_step.o)
 $(BUILD)/lib{prefix}ctrl.a: $(WRAP) $(LIBS)
 	rm -f $@
-	printf 'create $@\naddmod $(WRAP)\naddlib $(word 1,$(LIBS))\naddlib $(word 2,$(LIBS))\nsave\nend\n' | $(AR) -M
+\tprintf 'create $@\\naddmod $(WRAP)\\naddlib $(word 1,$(LIBS))\\naddlib $(word 2,$(LIBS))\\nsave\\nend\\n' | $(AR) -M
 $(BUILD)/lib{prefix}ctrl.so: $(BUILD)/lib{prefix}ctrl.a
 	$(CC) -shared -o $@ -Wl,--whole-archive $< -Wl,--no-whole-archive -lm
 $(BUILD)/example: $(BUILD)/main.o $(BUILD)/lib{prefix}ctrl.a

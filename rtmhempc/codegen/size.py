@@ -394,9 +394,12 @@ def estimate(gen, target=None, cc=None):
 
 def _combined(gen, parts):
     """The estimate of a tree made of sub-controllers: the sum of theirs (each has its own
-    runtime, model and solver code; the wrapper's few bytes are not counted)."""
+    runtime, model and solver code), the C library allowance once; the wrapper's few bytes
+    are not counted."""
     root = Path(gen.out_dir).resolve()
     sec = {k: sum(e.sections[k] for e in parts) for k in parts[0].sections}
+    for k, v in CODE_MODEL[(parts[0].target, gen.precision)]["lib"].items():
+        sec[k] -= (len(parts) - 1) * v          # one C library in the image, not one per part
     files = {}
     for part, est in zip(gen.parts, parts):
         sub = Path(part.out_dir).resolve().relative_to(root)
