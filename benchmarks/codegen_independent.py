@@ -5,8 +5,9 @@ simultaneous C on the Cortex-M4F (QEMU).
 
 Host: double and float C of ``generate(..., scheme="independent")`` against
 ``IndependentController`` over a closed loop (van der Pol Ne = Nc = 10 from (1, 0.5); the
-3-state, 2-input plant of tests/data/my_plant.py; van der Pol with arrival="ekf"; van der Pol
-Ne = 0): the largest |u_C - u_Py| and |x_hat_C - x_hat_Py| (double: the plant driven by Python's
+3-state, 2-input plant of tests/data/my_plant.py; van der Pol with arrival="ekf", with the
+closed-form worst case, with Ne = 0): the largest |u_C - u_Py|, |x_hat_C - x_hat_Py| and
+|worst_case_w_C - worst_case_w_Py| (double: the plant driven by Python's
 inputs; float: by the C's, and the final |x|). Cortex-M4F: float vdp, cortex-m4 defaults, the
 replay of a Python closed loop of each scheme: flash, RAM (.data + .bss + worst stack),
 instructions per step, largest input difference. Prints a table, then JSON.
@@ -37,6 +38,7 @@ def cases():
     x0, xp = np.array([1.0, 0.5]), np.zeros(2)
     return [("vdp", vdp, x0, xp), ("my_plant", *_my_plant()),
             ("vdp ekf", vdp.replace(arrival="ekf"), x0, xp),
+            ("vdp worst_case", rm.codegen.modes.with_modes(vdp, disturbance="worst_case"), x0, xp),
             ("vdp Ne=0", rm.examples.van_der_pol_problem(Ne=0, Nc=10), x0, xp)]
 
 
@@ -46,14 +48,15 @@ def host(d, label, p, x0, xp, precision, steps):
     c = g.build(build_dir=d / "build", x_prior=xp)
     py = rm.IndependentController(p, xp)
     x = np.array(x0, float)
-    du = dx = 0.0
+    du = dx = dw = 0.0
     for _ in range(steps):
         y = np.asarray(p.model.h(x)).ravel()
         up, uc = py.step(y), c.step(y)
         du, dx = max(du, np.abs(up - uc).max()), max(dx, np.abs(py.x_hat - c.x_hat).max())
+        dw = max(dw, np.abs(py.worst_case_w - c.worst_case_w).max())
         x = np.asarray(p.model.F(x, up if precision == "double" else uc)).ravel()
     return dict(case=label, precision=precision, max_du=float(du), max_dx=float(dx),
-                final_abs_x=float(np.abs(x).max()))
+                max_dw=float(dw), final_abs_x=float(np.abs(x).max()))
 
 
 def m4(d, scheme, steps):
@@ -81,8 +84,9 @@ def main():
             for prec in ("double", "float") if i < 2 else ("double",):
                 r = host(tmp / f"h{i}{prec}", label, p, x0, xp, prec, a.steps)
                 out["host"].append(r)
-                print(f"{label:10s} {prec:6s} max|du| {r['max_du']:.2g}  max|dx_hat| {r['max_dx']:.2g}"
-                      f"  final |x| {r['final_abs_x']:.2g}")
+                print(f"{label:14s} {prec:6s} max|du| {r['max_du']:.2g}  max|dx_hat| "
+                      f"{r['max_dx']:.2g}  max|dw| {r['max_dw']:.2g}  final |x| "
+                      f"{r['final_abs_x']:.2g}")
         for scheme in ("simultaneous", "independent"):
             r = m4(tmp / f"m4{scheme}", scheme, a.m4_steps)
             out["m4"].append(r)

@@ -102,20 +102,6 @@ def test_float_within_5e2_and_regulating(tmp_path, plant):
     assert np.abs(x).max() < 1e-3
 
 
-def test_arrival_ekf_independent_equals_python(tmp_path):
-    """arrival="ekf" (the MHE's arrival weight in RAM, rtm_arrival.c): C = Python to 1e-6 over 200
-    steps, and the C's arrival weight is the Python window's P^-1."""
-    p, x0, xp = _vdp()
-    p = p.replace(arrival="ekf")
-    g, c = _build(p, tmp_path, "double", "inde_", xp, soften=False)
-    py = rm.IndependentController(p, xp)
-    du, dx, st, x = _closed_loop(p, c, py, x0)
-    assert du.max() < 1e-6 and dx.max() < 1e-6, (du.max(), dx.max())
-    np.testing.assert_allclose(c.arrival_weight, py.window.P_inv, rtol=1e-6)
-    assert not np.allclose(py.window.P_inv, p.P0_inv)        # the recursion ran
-    assert np.abs(x).max() < 1e-3
-
-
 def test_no_backward_window_equals_python(tmp_path):
     """Ne = 0: the MHE has one node and its next prior is x_{k+1|k} = F(x_hat, u_k)
     (<prefix>mhe_predict, with the EKF arrival step at (x_hat, u_k)): C = Python to 1e-6."""
@@ -154,12 +140,13 @@ def test_faults_softened_and_restart(tmp_path):
     np.testing.assert_array_equal(np.array(again), np.array(first))
 
 
-def test_worst_case_in_the_mpc_equals_python(tmp_path):
-    """disturbance="worst_case" (closed form, no W box): the MPC maximises the future
-    disturbances (worstcase.make_condenser gives the MHE none): C = Python to 1e-6 in u, x_hat
-    and worst_case_w over 200 steps."""
+def test_arrival_ekf_and_worst_case_equal_python(tmp_path):
+    """arrival="ekf" (the MHE's arrival weight in RAM, rtm_arrival.c) with the closed-form worst
+    case (no W box: the MPC maximises the future disturbances, worstcase.make_condenser gives the
+    MHE none): C = Python to 1e-6 in u, x_hat and worst_case_w over 200 steps; the C's arrival
+    weight is the Python window's P^-1."""
     p, x0, xp = _vdp()
-    p = rm.codegen.modes.with_modes(p, disturbance="worst_case")
+    p = rm.codegen.modes.with_modes(p, arrival="ekf", disturbance="worst_case")
     g, c = _build(p, tmp_path, "double", "indw_", xp, soften=False)
     py = rm.IndependentController(p, xp)
     x, wmax = np.array(x0), 0.0
@@ -171,7 +158,33 @@ def test_worst_case_in_the_mpc_equals_python(tmp_path):
         np.testing.assert_allclose(c.worst_case_w, py.worst_case_w, atol=1e-6, rtol=0)
         wmax = max(wmax, np.abs(py.worst_case_w).max())
         x = np.asarray(p.model.F(x, up)).ravel()
+    np.testing.assert_allclose(c.arrival_weight, py.window.P_inv, rtol=1e-6)
+    assert not np.allclose(py.window.P_inv, p.P0_inv)        # the recursion ran
     assert wmax > 1e-3 and np.abs(x).max() < 1e-3
+
+
+@pytest.mark.parametrize("case", ["theta", "offset_free"])
+def test_estimated_parameters_and_offset_free_equal_python(tmp_path, case):
+    """The augmented state in both QPs: an estimated parameter (theta_hat from the MHE, the MPC
+    pins it too) and offset-free tracking (the MPC's target moved by this step's d_hat, as
+    IndependentController; the simultaneous step uses k-1's): C = Python to 1e-6 in u and in
+    theta_hat / d_hat over the runs of tests/test_theta.py and tests/test_offset_free.py."""
+    import test_offset_free as tof
+    import test_theta as tth
+
+    p = tth.vdp_theta_problem(arrival="ekf") if case == "theta" else tof.problem()
+    g = rm.codegen.generate(p, tmp_path / "gen", prefix="iaug_", scheme="independent",
+                            soften=False, verbose=False)
+    c, py = g.build(x_prior=[0.0, 0.0]), rm.IndependentController(p, [0.0, 0.0])
+    if case == "theta":
+        (th_c, u_c), (th_p, u_p) = tth.run(c), tth.run(py)
+        np.testing.assert_allclose(th_c, th_p, atol=1e-6)
+        assert abs(th_c[-1] - tth.EPS_TRUE) < 0.05
+    else:
+        (x_c, u_c), (x_p, u_p) = tof.run(c), tof.run(py)
+        np.testing.assert_allclose(c.d_hat, py.d_hat, atol=1e-6)
+        assert abs(tof.offset(x_c)) <= 0.01
+    np.testing.assert_allclose(u_c, u_p, atol=1e-6)
 
 
 def test_refused_combinations(tmp_path):

@@ -126,7 +126,7 @@ const real *TOP(parameter)(void) { return MPC(parameter)(); }
 const real *TOP(x_ref)(void) { return MPC(x_ref)(); }
 const real *TOP(u_ref)(void) { return MPC(u_ref)(); }
 const real *TOP(x_hat)(void) { return MHE(x_hat)(); }
-const real *TOP(theta_hat)(void) { return MHE(theta_hat)(); }   /* generate refuses theta, d */
+const real *TOP(theta_hat)(void) { return MHE(theta_hat)(); }
 const real *TOP(d_hat)(void) { return MHE(d_hat)(); }
 const real *TOP(plan)(void) { return MPC(plan)(); }
 const real *TOP(prior)(void) { return MHE(prior)(); }

@@ -176,7 +176,7 @@ extern real RTM(ref_u)[RTM_NCUBUF];              /* u_ref of inputs k..k+Nc-1 */
  * ref_x/ref_u are the cost's, moved to the steady-state target x_ref + Tx d_hat, u_ref + Tu d_hat
  * of the estimated disturbance d_hat (the last entries of x_hat) at every step */
 extern real RTM(ref_xu)[(RTM_NC + 1) * RTM_NX];
-extern real RTM(ref_uu)[RTM_NC * RTM_NU];
+extern real RTM(ref_uu)[RTM_NCUBUF];
 extern const real RTM(d_Tx)[RTM_NXP * RTM_ND];   /* row-major nxp x nd */
 extern const real RTM(d_Tu)[RTM_NU * RTM_ND];    /* row-major nu x nd */
 void RTM(apply_target)(const real *x_hat);

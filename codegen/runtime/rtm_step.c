@@ -482,7 +482,9 @@ RTM(status) RTM(step_pinned)(const real *x_pin, real *u)
     if (!S.initialised) (void)RTM(init)(0, 0);
     S.faults = 0;
     S.violation = 0;
-    for (int i = 0; i < NX; ++i) S.x0bar[i] = S.prior[i] = x_pin[i];
+    /* x_hat = x_pin before the step: offset-free targets this step's d_hat (apply_target), as
+     * IndependentController (the simultaneous step uses k-1's) */
+    for (int i = 0; i < NX; ++i) S.x0bar[i] = S.prior[i] = S.x_hat[i] = x_pin[i];
     return step_core(0, 0, u);
 }
 #endif

@@ -465,8 +465,7 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         (``out_dir/mpc``), each with its own condensing data and solver workspaces, behind
         the same public header ``<prefix>controller.h``
         (``runtime/rtm_independent.c``). The closed-form worst case is the MPC's (as
-        :func:`rtmhempc.worstcase.make_condenser`); refused: the worst case's W box, estimated
-        parameters and offset-free tracking.
+        :func:`rtmhempc.worstcase.make_condenser`); refused: the worst case's W box.
 
     Returns
     -------
@@ -484,10 +483,6 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         raise ValueError("scheme='independent' is generated without the worst case's W box: "
                          "disturbance='worst_case' with w_bounds needs scheme='simultaneous' "
                          "(or no w_bounds: the closed-form worst case in the MPC)")
-    if scheme == "independent" and problem.augmentation is not None:
-        raise ValueError("scheme='independent' is generated without estimated parameters or "
-                         "offset-free tracking (the Problem's theta / offset_free): use "
-                         "scheme='simultaneous' for them")
     check_budget("flash", flash)
     check_budget("ram", ram)
     if linsys not in LINSYS:
