@@ -115,15 +115,17 @@ def test_faults_softened_and_restart(tmp_path):
     """A missing measurement is a fault of the MHE; y = 9 puts x_hat on the state box, where the
     MPC's hard QP is infeasible and its softened QP is solved, as in Python (status "softened",
     the same violation; faults: the union of both QPs' bits, "qp_infeasible" and "softened" for
-    Python's "mpc_infeasible", "mpc_softened"); init() restarts bit for bit. (Ne = Nc = 5: with
+    Python's "mpc_infeasible", "mpc_softened"); u_applied enters the MHE's window; init()
+    restarts bit for bit. (Ne = Nc = 5: with
     Ne = Nc = 10 the C's softened QP, OSQP, stops at its cap where Python's DAQP solves it.)"""
     p = rm.examples.van_der_pol_problem(Ne=5, Nc=5)
     g, c = _build(p, tmp_path, "double", "indf_", np.zeros(2))
     py = rm.IndependentController(p, np.zeros(2))
-    ys = [[0.3], [np.nan], [0.2], [9.0], [0.1], [0.0]]
+    ys = [[0.3], [np.nan], [0.2], [9.0], [0.1], [0.0], [0.05], [0.02]]
+    applied = [None] * 6 + [[0.4], [-0.3]]            # the actuator did not follow
     first, status, faults = [], [], []
-    for y in ys:
-        up, uc = py.step(y), c.step(y)
+    for y, ua in zip(ys, applied):
+        up, uc = py.step(y, u_applied=ua), c.step(y, u_applied=ua)
         np.testing.assert_allclose(uc, up, atol=1e-6)
         np.testing.assert_allclose(c.x_hat, py.x_hat, atol=1e-6)
         assert c.last.status == py.last.status and c.last.qp_status == py.last.qp_status
@@ -136,7 +138,7 @@ def test_faults_softened_and_restart(tmp_path):
     assert status[3] == "softened", status
     assert {"qp_infeasible", "softened"} <= set(faults[3]), faults[3]
     c.reset()
-    again = [c.step(y) for y in ys]
+    again = [c.step(y, u_applied=ua) for y, ua in zip(ys, applied)]
     np.testing.assert_array_equal(np.array(again), np.array(first))
 
 
