@@ -37,6 +37,22 @@ class _Setup:
         self.label = label
 
 
+def _check_plant(args, p):
+    """The command line runs a --problem's model as the plant: refuse, naming the way out, the
+    commands that would need another one (estimated parameters, offset-free tracking)."""
+    if p.augmentation is None or getattr(args, "measurements", None) is not None \
+            or args.command not in ("validate", "demo", "realtime", "codegen", "budget"):
+        return
+    what = "estimated parameters (n_theta > 0)" if p.model.n_theta else "offset_free"
+    host_codegen = args.command == "codegen" and args.target == "host" and not p.model.n_theta
+    if not host_codegen:
+        alt = " or give --measurements FILE (outputs recorded on the plant)" \
+            if args.command in ("codegen", "budget") else ""
+        raise ValueError(f"--problem: a problem with {what} has no plant on the command line "
+                         f"(its model is not the system it controls); run it from Python with "
+                         f"plant=Model(...) (rm.validate, rm.closed_loop, rm.realtime.run){alt}")
+
+
 def _setup(args, example=None):
     """The run's problem: ``--problem`` or the example's (``example(args) -> _Setup``)."""
     import numpy as np
@@ -51,6 +67,7 @@ def _setup(args, example=None):
             else prior
         x0 = state_vector("--x0", args.x0, nx)
         x0 = (spec.x0 if spec.x0 is not None else prior.copy()) if x0 is None else x0
+        _check_plant(args, p)
         return _Setup(p, x0, prior, label=f"{args.problem} ({p.model.name})")
     st = example(args)
     nx = st.problem.model.nx

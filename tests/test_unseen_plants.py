@@ -67,3 +67,17 @@ def test_cli_codegen_known_and_estimated_parameters(tmp_path, capsys):
     assert main(["codegen", "--problem", theta, "--out", str(tmp_path / "t"), "--json", str(out),
                  "--measurements", str(tmp_path / "y.npy")]) == 0
     assert json.loads(out.read_text())["max_abs_u_diff"] < 1e-6
+
+
+@pytest.mark.parametrize("command", [["validate", "--steps", "5"], ["realtime", "--steps", "5"],
+                                     ["budget", "--steps", "5"],
+                                     ["codegen", "--target", "cortex-m4", "--out", "unused"]])
+def test_cli_problem_without_a_plant(command, capsys):
+    """A problem with estimated parameters or offset_free (its model is not the plant): every
+    command that would run a closed loop on it refuses before any work, with the way out (the
+    Python API's plant=; --measurements where the command takes them), not the library's
+    "pass plant=Model(...)" the command line cannot do."""
+    assert main(command + ["--problem", f"{DATA / 'two_tank.py'}:make_theta"]) == 2
+    err = capsys.readouterr().err
+    assert "has no plant on the command line" in err and "plant=Model(...)" in err
+    assert ("--measurements FILE" in err) == (command[0] in ("codegen", "budget"))
