@@ -111,15 +111,14 @@ def test_no_backward_window_equals_python(tmp_path):
     assert du.max() < 1e-6 and dx.max() < 1e-6, (du.max(), dx.max())
 
 
-def test_faults_softened_and_restart(tmp_path):
+def test_faults_softened_and_restart(vdp_double):
     """A missing measurement is a fault of the MHE; y = 9 puts x_hat on the state box, where the
     MPC's hard QP is infeasible and its softened QP is solved, as in Python (status "softened",
     the same violation; faults: the union of both QPs' bits, "qp_infeasible" and "softened" for
     Python's "mpc_infeasible", "mpc_softened"); u_applied enters the MHE's window; init()
-    restarts bit for bit. (Ne = Nc = 5: with
-    Ne = Nc = 10 the C's softened QP, OSQP, stops at its cap where Python's DAQP solves it.)"""
-    p = rm.examples.van_der_pol_problem(Ne=5, Nc=5)
-    g, c = _build(p, tmp_path, "double", "indf_", np.zeros(2))
+    restarts bit for bit."""
+    p, x0, xp, g, c = vdp_double
+    c.reset(np.zeros(2))
     py = rm.IndependentController(p, np.zeros(2))
     ys = [[0.3], [np.nan], [0.2], [9.0], [0.1], [0.0], [0.05], [0.02]]
     applied = [None] * 6 + [[0.4], [-0.3]]            # the actuator did not follow
@@ -130,8 +129,7 @@ def test_faults_softened_and_restart(tmp_path):
         np.testing.assert_allclose(c.x_hat, py.x_hat, atol=1e-6)
         assert c.last.status == py.last.status and c.last.qp_status == py.last.qp_status
         assert ("measurement_nonfinite" in c.last.faults) == (not np.isfinite(y[0]))
-        # the softened QP: OSQP (eps 1e-5) in C, DAQP in Python: violations agree to 1.4e-4
-        np.testing.assert_allclose(c.last.violation, py.last.violation, rtol=1e-3)
+        np.testing.assert_allclose(c.last.violation, py.last.violation, rtol=1e-6)
         first.append(uc)
         status.append(c.last.status)
         faults.append(c.last.faults)
