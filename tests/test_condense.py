@@ -90,7 +90,7 @@ def test_window_call_equals_casadi_with_structural_zeros():
         got = m.window(N, n_out)(*args)
         x0, U, W, lo, hi, P = m._window_symbols(N)         # P: n_p = 0 rows
         X, Fv, A, B = m.trajectory(N)(x0, U, W, lo, hi, P)
-        Yh, C = m.outputs(n_out)(X[:, :n_out], ca.DM(0, n_out))
+        Yh, C = m.outputs(n_out)(X[:, :n_out], ca.DM.zeros(1, n_out), ca.DM(0, n_out))  # U held, P
         for g, e in zip(got, (X, Fv, A, B, Yh, C)):
             ref = np.array(ca.Function("r", [x0, U, W, lo, hi], [e])(*args))
             np.testing.assert_allclose(g, ref, rtol=0, atol=1e-14)
