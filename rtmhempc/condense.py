@@ -372,6 +372,12 @@ class Condenser(FixedPattern):
             rC = np.concatenate(r)
             ctl = (Jt, rt, (ref.u @ self._RcRc).reshape(-1))
         H, g = self._hessian(ne, est, ctl)
+        if self.pin:
+            # a pinned state without cost (offset_free="output": d does not move the states)
+            # would leave H singular; + (z_i - x_pin_i)^2 / 2 is zero with its gradient on the pin
+            free = np.flatnonzero(~(np.diag(H)[:self.nx] > 0))
+            H[free, free] += 1.0
+            g[free] -= np.asarray(x_pin, float)[free]
 
         A, lo, up = self._constraints(ne, M, m, CM, rho, u_prev, x_pin, Y_mask)
         return CondensedQP(H, g, A, lo, up, M, m, JE, rE, JC, rC, ne, zbar, Aj,

@@ -81,3 +81,27 @@ def test_cli_problem_without_a_plant(command, capsys):
     err = capsys.readouterr().err
     assert "has no plant on the command line" in err and "plant=Model(...)" in err
     assert ("--measurements FILE" in err) == (command[0] in ("codegen", "budget"))
+
+
+def test_independent_offset_free_output_in_c(tmp_path):
+    """scheme="independent" with offset_free="output": the output disturbance d does not move the
+    states, so the MPC's pinned d had no cost and a singular H, which the C DAQP (no proximal
+    regularisation) failed on at every step (status fallback, u = 0) while Python's regularised
+    it. Now decoupled at its pin: C = Python over 60 steps on the two tanks with a 10 % weaker
+    pump (measured 2.4e-12), every step ok, the levels brought to the set point."""
+    tank = _plant("two_tank")
+    p, x0, xp = tank.make()
+    p = p.replace(offset_free="output")
+    plant = tank.model()
+    g = rm.codegen.generate(p, tmp_path, scheme="independent", prefix="tko_", verbose=False)
+    c = g.build(build_dir=tmp_path / "b", x_prior=xp)
+    py = rm.IndependentController(p, xp)
+    x = np.array(x0, float)
+    for k in range(60):
+        y = np.asarray(plant.h(x)).ravel()
+        up, uc = py.step(y), c.step(y)
+        np.testing.assert_allclose(uc, up, atol=1e-6, rtol=0, err_msg=f"u, step {k}")
+        np.testing.assert_allclose(c.d_hat, py.d_hat, atol=1e-6, rtol=0)
+        assert c.last.status == py.last.status == "ok", k
+        x = np.asarray(plant.F(x, [0.9 * up[0], up[1]])).ravel()
+    np.testing.assert_allclose(x, tank.X_REF, atol=2e-2)

@@ -241,6 +241,13 @@ static void cost(RTM(qp_t) *qp, int ne, const real *prior)
     }
     for (int j = ne; j < NE; ++j)          /* padded w: decoupled, at zero */
         for (int i = 0; i < NX; ++i) H[(IW0 + j * NX + i) * (NZ + 1)] += 1;
+#if RTM_ROLE == RTM_ROLE_CONTROL           /* a pinned state without cost (condense.py): */
+    for (int i = 0; i < NX; ++i)           /* + (z_i - x_pin_i)^2 / 2, zero on the pin */
+        if (!(H[i * (NZ + 1)] > 0)) {
+            H[i * (NZ + 1)] += 1;
+            g[i] -= prior[i];
+        }
+#endif
 #if RTM_USES_OSQP
     for (int c = 0, p = 0; c < NZ; ++c)    /* triu(H) in CSC order, for OSQP */
         for (int a = 0; a <= c; ++a) qp->Px[p++] = H[a * NZ + c];
