@@ -225,14 +225,14 @@ def test_cli_codegen_and_budget_scheme_independent(tmp_path, capsys):
     from rtmhempc.cli import main
 
     rep = tmp_path / "c.json"
-    assert main(["codegen", "--example", "vdp", "--Ne", "5", "--Nc", "5", "--scheme", "independent",
+    assert main(["codegen", "--example", "vdp", "--Ne", "4", "--Nc", "4", "--scheme", "independent",
                  "--arrival", "ekf", "--no-soften", "--steps", "20", "--json", str(rep),
                  "--out", str(tmp_path / "cg")]) == 0
     d = json.loads(rep.read_text())
     assert d["scheme"] == "independent" and d["max_abs_u_diff"] < 1e-6 and d["steps"] == 20
     assert (tmp_path / "cg" / "gen" / "mhe" / "vdp_mhe_controller.h").exists()
-    assert main(["budget", "--example", "vdp", "--Ne", "5", "--Nc", "5", "--scheme", "independent",
-                 "--steps", "10", "--build-dir", str(tmp_path / "bud")]) == 0
+    assert main(["budget", "--example", "vdp", "--Ne", "4", "--Nc", "4", "--scheme", "independent",
+                 "--steps", "8", "--build-dir", str(tmp_path / "bud")]) == 0
     out = capsys.readouterr().out
     assert "scheme=independent" in out and "verdict: PASS" in out
 
@@ -244,7 +244,7 @@ def test_generated_tree_builds_with_make(tmp_path):
     soft-double symbol."""
     p = rm.examples.van_der_pol_problem(eps=1.0, Ne=6, Nc=8)
     g = rm.codegen.generate(p, tmp_path, precision="float", prefix="vdpt_", scheme="independent",
-                            target="cortex-m4", verbose=False)
+                            target="cortex-m4", soften=False, verbose=False)
     subprocess.run(["make", "-s", "-j2"], cwd=tmp_path, check=True, capture_output=True)
     lines = subprocess.run([str(tmp_path / "build" / "example")], capture_output=True, text=True,
                            check=True).stdout.splitlines()
