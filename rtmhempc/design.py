@@ -176,8 +176,19 @@ def _ref_error(problem, x):
     return np.where(np.isnan(problem.x_ref), 0.0, np.asarray(x, float) - problem.x_ref)
 
 
-def _sigma(problem, x):
+def _qc_floor(problem):
+    """``lambda_min(Qc)``, the stage cost's lower bound Theorem 1 divides by; ValueError naming Qc
+    when it is not positive."""
     lam = float(np.linalg.eigvalsh(problem.Qc).min())
+    if not lam > 0:
+        raise ValueError(f"Qc must be positive definite for the horizon design (Theorem 1 bounds "
+                         f"the stage cost below by lambda_min(Qc) |x - x_ref|^2); its smallest "
+                         f"eigenvalue is {lam:.3g}")
+    return lam
+
+
+def _sigma(problem, x):
+    lam = _qc_floor(problem)
     e = _ref_error(problem, x)
     return lam * float(e @ e)
 
@@ -278,10 +289,10 @@ def control_horizon(make, x0, x_prior, controller="simultaneous", N_max=30, step
     Raises
     ------
     ValueError
-        When ``Delta^w_c >= 1`` (Assumption 5 fails).
+        When ``Delta^w_c >= 1`` (Assumption 5 fails) or ``Qc`` is not positive definite.
     """
     p0 = make(1)
-    lam = float(np.linalg.eigvalsh(p0.Qc).min())
+    lam = _qc_floor(p0)
     L_i = [float(np.linalg.eigvalsh(p0.S).max() / lam)]
     omega = [float("nan")]
     dw_src = "given" if delta_w is not None else "paper (0.1)"

@@ -105,3 +105,11 @@ def test_independent_offset_free_output_in_c(tmp_path):
         assert c.last.status == py.last.status == "ok", k
         x = np.asarray(plant.F(x, [0.9 * up[0], up[1]])).ravel()
     np.testing.assert_allclose(x, tank.X_REF, atol=2e-2)
+
+
+def test_design_needs_a_definite_qc(capsys):
+    """stiff_chain weighs its actuator state with 0 (Qc PSD): Theorem 1's design divides by
+    lambda_min(Qc); the error names Qc instead of asking for an x0 away from x_ref (x0 is)."""
+    assert main(["design", "--problem", f"{DATA / 'stiff_chain.py'}:make", "--out", "unused"]) == 2
+    err = capsys.readouterr().err
+    assert "Qc must be positive definite" in err and "away from x_ref" not in err
