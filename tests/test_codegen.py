@@ -305,8 +305,8 @@ def m4_vdp_float(tmp_path_factory, request):
 def test_m4_float_fits_budget(m4_vdp_float):
     g, cl, res = m4_vdp_float
     # stated budget 128 KiB flash / 96 KiB RAM. DAQP with the softened QP (the default, issue
-    # 14): measured 49 932 B / 48 616 B (arm-none-eabi-gcc 12.2, -O2; RAM with the stack),
-    # 64 KiB / 48 KiB asserted; without it (issue 11): 47 508 B / 39 592 B, 48 KiB / 40 KiB.
+    # 14): measured 50 508 B / 45 256 B (arm-none-eabi-gcc 12.2, -O2; RAM with the stack),
+    # 64 KiB / 48 KiB asserted; without it (issue 11): 48 452 B / 35 160 B, 48 KiB / 40 KiB.
     # OSQP with the dense reduced-KKT solver: 58 364 B / 48 280 B, 72 KiB / 64 KiB asserted
     # (QDLDL: 85 048 / 75 096)
     flash, ram = ((64, 48) if g.soften else (48, 40)) if g.qp_solver == "daqp" else (72, 64)
@@ -342,8 +342,9 @@ def test_m4_runs_under_qemu_and_matches_python(m4_vdp_float):
 def test_m4_float_cart_pole_daqp(tmp_path):
     """The 4-state cart-pole (Ne 10, Nc 15, bounds on every state, |u|, |du|), float on the
     Cortex-M4F with DAQP: no fallback, worst step <= 5 M instructions, flash <= 128 KiB. RAM is
-    over the 96 KiB of the target budget (measured 140 612 B: the dense condensed data, A_gen and
-    DAQP's M = A R^-1 are 115 x 59 each); asserted at the measured figure."""
+    over the 96 KiB of the target budget (measured 121 044 B, 140 612 B before A's CSC copy was
+    dropped: the dense condensed data, A_gen and DAQP's M = A R^-1 are 115 x 59 each); asserted
+    at the measured figure. soften=False: the softened QP's 104 soft constraints add 48 KB."""
     if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
         pytest.fail("arm-none-eabi-gcc and qemu-system-arm are required for the Cortex-M4 "
                     "tests (apt: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
@@ -359,6 +360,6 @@ def test_m4_float_cart_pole_daqp(tmp_path):
     assert rep["steps"] == 80 and rep["fallback_steps"] == 0, rep
     assert rep["instructions_per_step_max"] <= 5_000_000, rep
     assert res.flash_bytes <= 128 * 1024, res.sections
-    assert res.ram_bytes <= 144 * 1024, (res.data_bytes, res.bss_bytes, res.stack_bytes)
+    assert res.ram_bytes <= 124 * 1024, (res.data_bytes, res.bss_bytes, res.stack_bytes)
     # float against the double Python path on a plant with cond(H) ~1e9 unscaled: measured 1.4e-2
     assert rep["max_abs_u_diff"] <= 5e-2, rep

@@ -299,28 +299,10 @@ static void constraints(RTM(qp_t) *qp, int ne, const real *u_prev, const real *x
         qp->l[r] = l > inf ? (real)INFINITY : clampinf(l);
         qp->u[r] = u < -inf ? -(real)INFINITY : clampinf(u);
     }
+#if !RTM_QP_DAQP                           /* A's values for OSQP (DAQP reads them via rtm_a) */
     for (int col = 0; col < NZ; ++col)
-        for (int p = RTM(d_A_p)[col]; p < RTM(d_A_p)[col + 1]; ++p) {
-            const int r = RTM(d_A_i)[p];
-            const int node = RTM(d_row_node)[r], c = RTM(d_row_comp)[r];
-            real v = 0;
-            switch (RTM(d_row_kind)[r]) {
-            case RTM_ROW_XE:
-                if (node <= ne) v = qp->M[(node * NX + c) * NZ + col];
-                break;
-            case RTM_ROW_XC:
-            case RTM_ROW_XT:
-                v = qp->M[((ne + node) * NX + c) * NZ + col];
-                break;
-            case RTM_ROW_V:
-                if (node <= ne) v = qp->CM[(node * NY + c) * NZ + col];
-                break;
-            default:
-                v = col == RTM(d_row_col)[r] ? 1 : -1;
-                break;
-            }
-            qp->Ax[p] = v;
-        }
+        for (int p = RTM(d_A_p)[col]; p < RTM(d_A_p)[col + 1]; ++p) qp->Ax[p] = rtm_a(qp, p, col);
+#endif
 }
 
 void RTM(condense)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, const real *ubar,

@@ -186,13 +186,13 @@ static void fill_rows(const RTM(qp_t) *qp, int n)
     for (int i = 0; i < DN; ++i) {
         const int p = RTM(d_daqp_bpos)[i];
         W.f[i] = qp->g[i] * W.d[i];
-        W.div[i] = p >= 0 ? qp->Ax[p] * W.d[i] : 1;
+        W.div[i] = p >= 0 ? rtm_a(qp, p, i) * W.d[i] : 1;
     }
     for (int i = 0; i < DMGB * n; ++i) W.A[i] = 0;
     for (int c = 0; c < DN; ++c)
         for (int p = RTM(d_A_p)[c]; p < RTM(d_A_p)[c + 1]; ++p) {
             const int gi = RTM(d_daqp_gidx)[RTM(d_A_i)[p]];
-            if (gi >= 0) W.A[gi * n + c] = qp->Ax[p] * W.d[c];
+            if (gi >= 0) W.A[gi * n + c] = rtm_a(qp, p, c) * W.d[c];
         }
 }
 
@@ -401,7 +401,7 @@ int RTM(daqp_solve_soft)(RTM(qp_t) *qp, real *z, real *y, int *iterations, real 
         for (int r = 0; r < RTM_M; ++r) az[r] = 0;
         for (int c = 0; c < DN; ++c)
             for (int p = RTM(d_A_p)[c]; p < RTM(d_A_p)[c + 1]; ++p)
-                az[RTM(d_A_i)[p]] += qp->Ax[p] * z[c];
+                az[RTM(d_A_i)[p]] += rtm_a(qp, p, c) * z[c];
         for (int r = 0; r < RTM_M; ++r) {
             if (!native_soft(r)) continue;
             if (qp->l[r] - az[r] > 0) sum += qp->l[r] - az[r];

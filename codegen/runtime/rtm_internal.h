@@ -205,12 +205,29 @@ typedef struct {
     real g[RTM_NZ];
     real Px[RTM_NNZP_BUF];                   /* triu(H), CSC (the pattern is its prefix; OSQP
                                                 only, else 1) */
-    real Ax[RTM_NNZA_BUF];
+    real Ax[RTM_AXBUF];                      /* A's CSC values (OSQP only: DAQP builds read
+                                                 them through rtm_a, no copy) */
     real l[RTM_MBUF], u[RTM_MBUF];
 #if RTM_WORST_CASE
     real Ac[RTM_NC * RTM_NX * RTM_NX];       /* dF/dx of the control stages (column-major) */
 #endif
 } RTM(qp_t);
+
+/* Value of A's CSC entry p (column col) in the fixed pattern: a state row is a row of the state
+ * map M (x_est at its node while it is in the window, x_ctl/x_term at node ne + node), a V row a
+ * row of C M (while in the window), every other row a static +-1 (Condenser.build) */
+static inline real rtm_a(const RTM(qp_t) *qp, int p, int col)
+{
+    const int r = RTM(d_A_i)[p];
+    const int node = RTM(d_row_node)[r], c = RTM(d_row_comp)[r], ne = qp->ne;
+    switch (RTM(d_row_kind)[r]) {
+    case RTM_ROW_XE: return node <= ne ? qp->M[(node * NX + c) * NZ + col] : 0;
+    case RTM_ROW_XC:
+    case RTM_ROW_XT: return qp->M[((ne + node) * NX + c) * NZ + col];
+    case RTM_ROW_V: return node <= ne ? qp->CM[(node * NY + c) * NZ + col] : 0;
+    default: return col == RTM(d_row_col)[r] ? 1 : -1;
+    }
+}
 
 /* Linearise along the nominal (x0bar, wbar, ubar) and condense (Condenser.build). U: the
  * applied inputs of the ne past stages; Uo: the ne+1 inputs held at the output nodes. */

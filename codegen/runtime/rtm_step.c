@@ -7,7 +7,8 @@
  * shift the solution into the next nominal, update the prior.
  * Faults as in Python: non-finite QP data is never handed to OSQP (fallback,
  * "qp_nonfinite"); an infeasible or failed hard QP is followed by the softened
- * QP of rtmhempc/soft.py in its own workspace (RTM_SOFTEN; status SOFTENED);
+ * QP of rtmhempc/soft.py (RTM_SOFTEN; status SOFTENED): with DAQP in the same
+ * workspace (rtm_daqp.c, soft constraints), with OSQP in a second workspace;
  * a non-finite nominal is repaired (clipped into the state box).
  * Every entry point checks its arguments (NULL, NaN/Inf, u_prev outside U) and
  * refuses with BAD_ARGUMENT, state unchanged; u is only written with finite values.
@@ -228,7 +229,9 @@ static int finite_qp(void)
 {   /* _finite_qp: H, g, A finite, bounds not NaN, l <= u (already clipped to +-INF) */
     for (int i = 0; i < NZ; ++i)
         for (int j = i; j < NZ; ++j) if (!isfinite(QP.H[i * NZ + j])) return 0;
-    for (int i = 0; i < RTM_NNZA; ++i) if (!isfinite(QP.Ax[i])) return 0;
+    for (int c = 0; c < NZ; ++c)
+        for (int p = RTM(d_A_p)[c]; p < RTM(d_A_p)[c + 1]; ++p)
+            if (!isfinite(rtm_a(&QP, p, c))) return 0;
     for (int i = 0; i < NZ; ++i) if (!isfinite(QP.g[i])) return 0;
     for (int r = 0; r < RTM_M; ++r)
         if (isnan(QP.l[r]) || isnan(QP.u[r]) || QP.l[r] > QP.u[r]) return 0;
@@ -422,7 +425,8 @@ static int unconstrained(real *z)
         if (!isfinite(z[i])) return 0;
     for (int r = 0; r < RTM_M; ++r) az[r] = 0;
     for (int c = 0; c < NZ; ++c)
-        for (int p = RTM(d_A_p)[c]; p < RTM(d_A_p)[c + 1]; ++p) az[RTM(d_A_i)[p]] += QP.Ax[p] * z[c];
+        for (int p = RTM(d_A_p)[c]; p < RTM(d_A_p)[c + 1]; ++p)
+            az[RTM(d_A_i)[p]] += rtm_a(&QP, p, c) * z[c];
     for (int r = 0; r < RTM_M; ++r)
         if (!(az[r] >= QP.l[r] && az[r] <= QP.u[r])) return 0;
     return 1;

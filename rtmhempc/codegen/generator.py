@@ -1055,6 +1055,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_IW0 {cond.iw0}", f"#define RTM_IU0 {cond.iu0}",
         f"#define RTM_M {dims['m']}", f"#define RTM_MBUF {max(dims['m'], 1)}",
         f"#define RTM_NNZA {dims['nnz_A']}", f"#define RTM_NNZA_BUF {max(dims['nnz_A'], 1)}",
+        f"#define RTM_AXBUF {1 if daqp else max(dims['nnz_A'], 1)}",   # A's values kept (OSQP)
         f"#define RTM_NNZP {dims['nnz_P']}",
         f"#define RTM_UBUF {max(dims['Ne'] * dims['nu'], 1)}",
         f"#define RTM_WBUF {max(dims['Ne'] * dims['nx'], 1)}",
