@@ -40,12 +40,13 @@ def test_prefix_from_any_model_name(tmp_path):
 
 def test_cli_codegen_on_a_camel_case_model(tmp_path):
     """`rtmhempc codegen --problem two_tank.py:make` (model "TwoTank"): generated with the
-    prefix twotank_, C = Python over 120 steps (measured 1.2e-13)."""
+    prefix twotank_, C = Python over 120 steps (measured 1.2e-13), every C step ok."""
     out = tmp_path / "j.json"
     assert main(["codegen", "--problem", f"{DATA / 'two_tank.py'}:make", "--out", str(tmp_path / "o"),
                  "--json", str(out)]) == 0
     rep = json.loads(out.read_text())
     assert rep["prefix"] == "twotank_" and rep["max_abs_u_diff"] < 1e-6
+    assert rep["c_statuses"] == {"ok": 120}     # the C step's statuses (printed when not all ok)
 
 
 def test_cli_codegen_known_and_estimated_parameters(tmp_path, capsys):

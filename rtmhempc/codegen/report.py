@@ -36,9 +36,10 @@ def _plant_step(m, x, u):
 
 
 def host_run(problem, cctrl, x0, x_prior, steps, solver_options, solver="daqp",
-             scheme="simultaneous"):
+             scheme="simultaneous", statuses=None):
     """Python and C side by side on the Python closed loop: (U_py, U_c, t_py, t_c); the Python
-    controller of ``scheme`` (``IndependentController`` for ``"independent"``)."""
+    controller of ``scheme`` (``IndependentController`` for ``"independent"``). ``statuses``, a
+    list, gets the C step's status of every step."""
     from .target import _reference
 
     py, _ = _reference(problem, x_prior, solver_options, solver, scheme)
@@ -56,6 +57,8 @@ def host_run(problem, cctrl, x0, x_prior, steps, solver_options, solver="daqp",
         uc = cctrl.step(y, u_applied=held if (m.feedthrough and Up) else None)
         t2 = time.perf_counter()
         Up.append(up); Uc.append(uc); tp.append(t1 - t0); tc.append(t2 - t1)
+        if statuses is not None:
+            statuses.append(cctrl.last.status)
         x = _plant_step(m, x, up)
         held = up
     return np.array(Up), np.array(Uc), np.array(tp), np.array(tc)
@@ -66,7 +69,9 @@ def timing(problem, cctrl, x0, x_prior, steps, solver_options, nlp_steps, solver
     """Per-step wall-clock times (s) of C, Python LTV-QP and NLP, measured in one run."""
     from ..nlp import NLPController
 
-    Up, Uc, tp, tc = host_run(problem, cctrl, x0, x_prior, steps, solver_options, solver, scheme)
+    st = []
+    Up, Uc, tp, tc = host_run(problem, cctrl, x0, x_prior, steps, solver_options, solver, scheme,
+                              statuses=st)
     c_only = []
     cctrl.reset(x_prior, np.zeros(problem.model.nu))
     m = problem.model
@@ -79,7 +84,8 @@ def timing(problem, cctrl, x0, x_prior, steps, solver_options, nlp_steps, solver
         c_only.append(time.perf_counter() - t0)
         x = _plant_step(m, x, u)
     out = dict(c_step_s=_stats(np.array(c_only)), c_step_side_by_side_s=_stats(tc),
-               python_ltv_step_s=_stats(tp), max_abs_u_diff=float(np.max(np.abs(Up - Uc))))
+               python_ltv_step_s=_stats(tp), max_abs_u_diff=float(np.max(np.abs(Up - Uc))),
+               c_statuses={s: st.count(s) for s in sorted(set(st))})
     if nlp_steps:
         nlp = NLPController(problem, x_prior)
         x = np.asarray(x0, float)
@@ -182,6 +188,8 @@ def run_codegen(args, p=None, x0=None, x_prior=None):
                        gen.qp_solver, scheme)
             report.update(steps=args.steps, **t)
             print(f"max |u_C - u_Python| over {args.steps} steps: {t['max_abs_u_diff']:.3g}")
+            if set(t["c_statuses"]) != {"ok"}:
+                print(f"C step statuses: {t['c_statuses']}")
             line = f"per-step median: C {t['c_step_s']['median'] * 1e3:.3f} ms, " \
                    f"Python LTV-QP {t['python_ltv_step_s']['median'] * 1e3:.3f} ms"
             if "nlp_step_s" in t:
