@@ -68,6 +68,10 @@ def _setup(args, example=None):
         x0 = state_vector("--x0", args.x0, nx)
         x0 = (spec.x0 if spec.x0 is not None else prior.copy()) if x0 is None else x0
         _check_plant(args, p)
+        if p.u_bounds is not None and not p.u_bounds.contains(np.zeros(p.model.nu)):
+            raise ValueError(f"--problem: u_bounds {p.u_bounds} exclude u = 0, the input applied "
+                             f"before the start (u_prev) that the commands start from; from Python "
+                             f"pass u_prev= to the controllers and to build()")
         return _Setup(p, x0, prior, label=f"{args.problem} ({p.model.name})")
     st = example(args)
     nx = st.problem.model.nx

@@ -114,3 +114,14 @@ def test_design_needs_a_definite_qc(capsys):
     assert main(["design", "--problem", f"{DATA / 'stiff_chain.py'}:make", "--out", "unused"]) == 2
     err = capsys.readouterr().err
     assert "Qc must be positive definite" in err and "away from x_ref" not in err
+
+
+@pytest.mark.parametrize("command", [["validate", "--steps", "5"], ["codegen", "--out", "unused"]])
+def test_cli_u_bounds_excluding_zero(command, capsys):
+    """A pump with a minimum flow (U excludes 0): the commands start every controller from
+    u_prev = 0 and have no option for another; refused up front naming u_bounds and u_prev
+    (codegen generated the tree, then failed in <prefix>init with "non-finite in double or
+    u_prev outside u_bounds")."""
+    assert main(command + ["--problem", f"{DATA / 'two_tank.py'}:make_min_flow"]) == 2
+    err = capsys.readouterr().err
+    assert "exclude u = 0" in err and "u_prev" in err

@@ -77,3 +77,9 @@ def make_known_p():
 def make_theta():
     """The plant with theta0 estimated (n_theta=1)."""
     return make_p_theta(0, 1)
+
+
+def make_min_flow():
+    """Pump and heater with a minimum (U excludes u = 0: a controller needs u_prev inside U)."""
+    p, x0, x_prior = make()
+    return p.replace(u_bounds=([0.05, 0.1], [1.0, 1.5])), x0, x_prior
