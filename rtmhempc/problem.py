@@ -104,10 +104,18 @@ def _scale(name, value, n):
     return v
 
 
-def _reference_point(value, n):
+def _no_trajectory(name, value, n, rows):
+    """A Problem's reference is a set point: a (rows, n) trajectory is refused naming step()."""
+    if np.ndim(value) == 2 and np.shape(value) != (1, n):
+        raise ValueError(f"{name} of a Problem is a set point ({n},), got shape {np.shape(value)}; "
+                         f"a trajectory ({rows}, {n}) goes to step({name}=...) (C: set_reference)")
+
+
+def _reference_point(value, n, Nc=None):
     """``x_ref``: finite or NaN (NaN = that state is not weighted)."""
     if value is None:
         return np.zeros(n)
+    _no_trajectory("x_ref", value, n, "Nc+1" if Nc is None else Nc + 1)
     v = _array("x_ref", value, n)
     if np.any(np.isinf(v)):
         raise ValueError("x_ref must be finite or NaN (NaN: state not weighted)")
@@ -327,7 +335,9 @@ class Problem:
         self.Re = _weight("Re", Re, ny)
         self.Qc = _weight("Qc", Qc, nx)
         self.Rc = _weight("Rc", Rc, nu)
-        self.x_ref = _reference_point(x_ref, nx)
+        self.x_ref = _reference_point(x_ref, nx, self.Nc)
+        if u_ref is not None:
+            _no_trajectory("u_ref", u_ref, nu, self.Nc)
         self.u_ref = _vector("u_ref", u_ref, nu)
         self.Rd = None if Rd is None else _weight("Rd", Rd, nu)
         self.x_bounds = _bounds("x_bounds", x_bounds, nx)

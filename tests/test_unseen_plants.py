@@ -125,3 +125,13 @@ def test_cli_u_bounds_excluding_zero(command, capsys):
     assert main(command + ["--problem", f"{DATA / 'two_tank.py'}:make_min_flow"]) == 2
     err = capsys.readouterr().err
     assert "exclude u = 0" in err and "u_prev" in err
+
+
+def test_problem_reference_trajectory_points_to_step():
+    """A set-point trajectory given to the Problem (a set point there) names step(), not
+    "x_ref has 33 entries, expected 3"."""
+    p, _, _ = _plant("two_tank").make()
+    with pytest.raises(ValueError, match=r"x_ref of a Problem is a set point \(3,\).*step\(x_ref"):
+        p.replace(x_ref=np.tile(p.x_ref, (p.Nc + 1, 1)))
+    with pytest.raises(ValueError, match=r"u_ref of a Problem is a set point \(2,\).*step\(u_ref"):
+        p.replace(u_ref=np.tile(p.u_ref, (p.Nc, 1)))
