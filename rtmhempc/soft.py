@@ -75,6 +75,27 @@ def _max_weight(problem):
     return max(float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T)))) for M in mats)
 
 
+def _v_residual_map(qp, base, v_rows, slack_rows, n):
+    """``(Jz, E)``: the Psi_E residual's Jacobian in ``z`` (padded to ``n`` columns) and in the
+    slacks of ``slack_rows`` (the outlier part of a softened V row leaves the residual too), or
+    None when the residual has no measurement part."""
+    JE, ne, ny = qp.JE, qp.ne, base.ny
+    if JE.shape[0] != base.nx + ne * base.nx + (ne + 1) * ny:
+        return None
+    E = np.zeros((JE.shape[0], len(slack_rows)))          # d(JE z_soft)/d slack
+    r0 = base.nx + ne * base.nx
+    nv = len(base.vi)
+    pos = {r: i for i, r in enumerate(slack_rows)}
+    for j in range(ne + 1):
+        for q, c in enumerate(base.vi):
+            row = v_rows[j * nv + q]
+            if row not in pos or (qp.l[row] <= -INF and qp.u[row] >= INF):
+                continue                                  # no slack, or missing measurement
+            E[r0 + j * ny:r0 + (j + 1) * ny, pos[row]] = base.LRe[:, c]
+    Jz = JE[:, :n] if JE.shape[1] >= n else np.hstack([JE, np.zeros((JE.shape[0], n - JE.shape[1]))])
+    return Jz, E
+
+
 class SoftCondenser(FixedPattern):
     """The softened QP of a condenser (``z_soft = [z; s+; s-]``).
 
@@ -159,25 +180,14 @@ class SoftCondenser(FixedPattern):
         H[:n, :n] = qp.H
         g = np.concatenate([qp.g, self.rates])
         # V slacks: the outlier part leaves the residual of Psi_E too
-        JE, rE = qp.JE, qp.rE
-        ne, ny = qp.ne, self.base.ny
-        base = self.base
-        if self.phi > 0 and len(base.vi) and JE.shape[0] == base.nx + ne * base.nx + (ne + 1) * ny:
-            E = np.zeros((JE.shape[0], ns))                   # d(JE z_soft)/d s
-            r0 = base.nx + ne * base.nx
-            nv = len(base.vi)
-            pos = {r: i for i, r in enumerate(self.rows)}
-            for j in range(ne + 1):
-                for q, c in enumerate(base.vi):
-                    row = self.v_rows[j * nv + q]
-                    if qp.l[row] <= -INF and qp.u[row] >= INF:
-                        continue                              # missing measurement: row off
-                    E[r0 + j * ny:r0 + (j + 1) * ny, pos[row]] = base.LRe[:, c]
-            J = np.hstack([JE[:, :n] if JE.shape[1] >= n else
-                           np.hstack([JE, np.zeros((JE.shape[0], n - JE.shape[1]))]), E, -E])
-            J0 = np.hstack([J[:, :n], np.zeros((JE.shape[0], 2 * ns))])
+        vmap = _v_residual_map(qp, self.base, self.v_rows, self.rows, n) \
+            if self.phi > 0 and len(self.base.vi) else None
+        if vmap is not None:
+            Jz, E = vmap
+            J = np.hstack([Jz, E, -E])
+            J0 = np.hstack([Jz, np.zeros((Jz.shape[0], 2 * ns))])
             H += 2 * self.phi * (J.T @ J - J0.T @ J0)
-            g -= 2 * self.phi * ((J - J0).T @ rE)
+            g -= 2 * self.phi * ((J - J0).T @ qp.rE)
         zbar = np.concatenate([qp.zbar, np.zeros(2 * ns)]) if len(qp.zbar) == n else None
         sq = CondensedQP(H, g, A, lo, up, qp.M, qp.m, qp.JE, qp.rE, qp.JC, qp.rC, qp.ne,
                          zbar if zbar is not None else np.zeros(N), qp.Aj)
@@ -251,26 +261,14 @@ class DAQPSoftCondenser(SoftCondenser):
         H = np.zeros((N, N))
         H[:n, :n] = qp.H
         g = np.concatenate([qp.g, np.zeros(nt)])
-        JE, rE, base = qp.JE, qp.rE, self.base
-        ne, ny = qp.ne, base.ny
-        if nt and JE.shape[0] == base.nx + ne * base.nx + (ne + 1) * ny:
-            E = np.zeros((JE.shape[0], nt))                   # d(JE z_soft)/d t
-            r0 = base.nx + ne * base.nx
-            nv = len(base.vi)
-            pos = {r: i for i, r in enumerate(self.t_rows)}
-            for j in range(ne + 1):
-                for q, c in enumerate(base.vi):
-                    row = self.v_rows[j * nv + q]
-                    if row not in pos or (qp.l[row] <= -INF and qp.u[row] >= INF):
-                        continue                              # missing measurement: row off
-                    E[r0 + j * ny:r0 + (j + 1) * ny, pos[row]] = base.LRe[:, c]
-            Jz = JE[:, :n] if JE.shape[1] >= n else \
-                np.hstack([JE, np.zeros((JE.shape[0], n - JE.shape[1]))])
+        vmap = _v_residual_map(qp, self.base, self.v_rows, self.t_rows, n) if nt else None
+        if vmap is not None:
+            Jz, E = vmap
             B = 2 * self.phi * (Jz.T @ E)
             H[:n, n:] = B
             H[n:, :n] = B.T
             H[n:, n:] = 2 * self.phi * (E.T @ E)
-            g[n:] = -2 * self.phi * (E.T @ rE)
+            g[n:] = -2 * self.phi * (E.T @ qp.rE)
         zbar = np.concatenate([qp.zbar, np.zeros(nt)]) if len(qp.zbar) == n else np.zeros(N)
         sq = CondensedQP(H, g, A, lo, up, qp.M, qp.m, qp.JE, qp.rE, qp.JC, qp.rC, qp.ne,
                          zbar, qp.Aj)
