@@ -632,6 +632,15 @@ class _Base:
             u = np.clip(u, p.u_bounds.lower, p.u_bounds.upper)
         return u
 
+    def _start(self, y, u_applied, x_ref, u_ref, p, p_preview):
+        """Check a step's references and parameters, then push ``y``: ``(ref, p, p_preview, t0,
+        ne, faults)``. Nothing is pushed when an argument is refused."""
+        ref = self._updated_reference(x_ref, u_ref)
+        p, p_preview = self._checked_parameters(p, p_preview)
+        t0, ne, faults = self._begin(y, u_applied)
+        self.reference = ref
+        return ref, p, p_preview, t0, ne, faults
+
     def _begin(self, y, u_applied):
         t0 = time.perf_counter()
         y, mask = check_measurement(y, self.model.ny)
@@ -737,10 +746,7 @@ class SimultaneousController(_Base):
         A refused argument (``TypeError``/``ValueError`` naming it) leaves the
         controller unchanged.
         """
-        ref = self._updated_reference(x_ref, u_ref)
-        p, p_preview = self._checked_parameters(p, p_preview)
-        t0, ne, faults = self._begin(y, u_applied)
-        self.reference = ref
+        ref, p, p_preview, t0, ne, faults = self._start(y, u_applied, x_ref, u_ref, p, p_preview)
         ref = self._cost_reference(ref, self._x_hat)     # offset-free: d_hat of step k-1
         w, s = self.window, self.solver
         P_out, P_past, P_ctrl = w.push_parameters(p, p_preview, self.problem.Nc)
@@ -822,10 +828,7 @@ class IndependentController(_Base):
     @transactional
     def step(self, y, u_applied=None, *, x_ref=None, u_ref=None, p=None, p_preview=None):
         """Push ``y_k`` and return ``u_k`` (nu,); see :meth:`SimultaneousController.step`."""
-        ref = self._updated_reference(x_ref, u_ref)
-        p, p_preview = self._checked_parameters(p, p_preview)
-        t0, ne, faults = self._begin(y, u_applied)
-        self.reference = ref
+        ref, p, p_preview, t0, ne, faults = self._start(y, u_applied, x_ref, u_ref, p, p_preview)
         P_out, P_past, P_ctrl = self.window.push_parameters(p, p_preview, self.problem.Nc)
         w = self.window
         Y, mask, U = w.data()

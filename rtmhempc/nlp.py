@@ -213,10 +213,7 @@ class NLPController(_Base):
     @transactional
     def step(self, y, u_applied=None, *, x_ref=None, u_ref=None, p=None, p_preview=None):
         """Push ``y_k`` and return ``u_k`` (nu,); see :meth:`SimultaneousController.step`."""
-        ref = self._updated_reference(x_ref, u_ref)
-        p, p_preview = self._checked_parameters(p, p_preview)
-        t0, ne, faults = self._begin(y, u_applied)
-        self.reference = ref
+        ref, p, p_preview, t0, ne, faults = self._start(y, u_applied, x_ref, u_ref, p, p_preview)
         ref = self._cost_reference(ref, self._x_hat)     # offset-free: d_hat of step k-1
         w = self.window
         nlp = self._nlp(ne)
