@@ -341,10 +341,10 @@ def test_m4_runs_under_qemu_and_matches_python(m4_vdp_float):
 
 def test_m4_float_cart_pole_daqp(tmp_path):
     """The 4-state cart-pole (Ne 10, Nc 15, bounds on every state, |u|, |du|), float on the
-    Cortex-M4F with DAQP: no fallback, worst step <= 5 M instructions, flash <= 128 KiB. RAM is
-    over the 96 KiB of the target budget (measured 121 044 B, 140 612 B before A's CSC copy was
-    dropped: the dense condensed data, A_gen and DAQP's M = A R^-1 are 115 x 59 each); asserted
-    at the measured figure. soften=False: the softened QP's 104 soft constraints add 48 KB."""
+    Cortex-M4F with DAQP: no fallback, worst step <= 5 M instructions, flash <= 128 KiB, RAM
+    (data + bss + stack) <= 96 KiB: measured 96 556 B with DAQP's M = A R^-1 in the state map's
+    storage (121 084 B before, 140 612 B with A's CSC copy). soften=False: the softened QP's 104
+    soft constraints add 48 KB."""
     if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
         pytest.fail("arm-none-eabi-gcc and qemu-system-arm are required for the Cortex-M4 "
                     "tests (apt: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
@@ -360,6 +360,6 @@ def test_m4_float_cart_pole_daqp(tmp_path):
     assert rep["steps"] == 80 and rep["fallback_steps"] == 0, rep
     assert rep["instructions_per_step_max"] <= 5_000_000, rep
     assert res.flash_bytes <= 128 * 1024, res.sections
-    assert res.ram_bytes <= 124 * 1024, (res.data_bytes, res.bss_bytes, res.stack_bytes)
+    assert res.ram_bytes <= 96 * 1024, (res.data_bytes, res.bss_bytes, res.stack_bytes)
     # float against the double Python path on a plant with cond(H) ~1e9 unscaled: measured 1.4e-2
     assert rep["max_abs_u_diff"] <= 5e-2, rep

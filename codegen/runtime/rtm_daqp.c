@@ -57,7 +57,9 @@ static struct {
     c_float f[DNS];
     c_float A[DMGB * DNS];               /* A_gen D, row-major (n columns) */
     c_float bu[DM], bl[DM];
-    c_float M[DMGB * DNS];
+#if !RTM_DAQP_M_SHARED
+    c_float M[DMGB * DNS];               /* else in qp->M during a solve (restore_state_map) */
+#endif
     c_float dupper[DM], dlower[DM], scaling[DM];
     int sense[DM];
     c_float x[DNS];
@@ -108,7 +110,9 @@ void RTM(daqp_reset)(void)
     work = zero_work;
     work.qp = &prob;
     work.n = DN; work.m = DN + DMG; work.ms = DN;
+#if !RTM_DAQP_M_SHARED
     work.M = W.M;
+#endif
     work.dupper = W.dupper; work.dlower = W.dlower;
     work.sense = W.sense; work.scaling = W.scaling;
     work.x = work.u = W.x;
@@ -123,9 +127,38 @@ void RTM(daqp_reset)(void)
 #endif
 }
 
+#if RTM_DAQP_M_SHARED
+/* The state map qp->M back from its rows in A~ = A_gen D (n columns) after DAQP used its storage
+ * for M = A R^-1: every state row but x_{k-ne}'s ([I 0]) is a general row (generator.py
+ * _daqp_m_shared); a row of node n <= ne is x_est's, a later one x_ctl's (x_term's repeats it) */
+static void restore_state_map(RTM(qp_t) *qp, int n)
+{
+    const int ne = qp->ne;
+    for (int i = 0; i < NX * NZ; ++i) qp->M[i] = 0;
+    for (int i = 0; i < NX; ++i) qp->M[i * NZ + i] = 1;
+    for (int gi = 0; gi < DMG; ++gi) {
+        const int r = RTM(d_daqp_grow)[gi], node = RTM(d_row_node)[r];
+        const c_float *a = &W.A[gi * n];
+        real *row;
+        switch (RTM(d_row_kind)[r]) {
+        case RTM_ROW_XE:
+            if (node > ne) continue;     /* a window node not yet filled (its row is 0) */
+            row = &qp->M[(node * NX + RTM(d_row_comp)[r]) * NZ];
+            break;
+        case RTM_ROW_XC:
+            row = &qp->M[((ne + node) * NX + RTM(d_row_comp)[r]) * NZ];
+            break;
+        default:
+            continue;
+        }
+        for (int c = 0; c < DN; ++c) row[c] = a[c] / W.d[c];
+    }
+}
+#endif
+
 /* Form the LDP of the data in W / prob (n variables, DAQP's Rinv = the packed factor R) and
  * solve it; the RTM_QP_* status; z (NZ) and, for soft, t (NT, into t) on success. */
-static int ldp_solve(int n, c_float *R, real *z, real *t, real *y, int *iterations)
+static int ldp_core(int n, c_float *R, real *z, real *t, real *y, int *iterations)
 {
     c_float *tail = R + DRPS;
     int ef;
@@ -177,6 +210,22 @@ static int ldp_solve(int n, c_float *R, real *z, real *t, real *y, int *iteratio
         y[r] = id < DN ? lam / W.div[id] : lam;
     }
     return ef;
+}
+
+static int ldp_solve(RTM(qp_t) *qp, int n, c_float *R, real *z, real *t, real *y,
+                     int *iterations)
+{
+    int st;
+#if RTM_DAQP_M_SHARED
+    work.M = qp->M;
+#else
+    (void)qp;
+#endif
+    st = ldp_core(n, R, z, t, y, iterations);
+#if RTM_DAQP_M_SHARED
+    restore_state_map(qp, n);
+#endif
+    return st;
 }
 
 /* f, div, the general rows A~ (n columns; slack columns are set by the caller) and the bounds
@@ -238,7 +287,7 @@ int RTM(daqp_solve)(RTM(qp_t) *qp, const real *hdiag, const real *y0, real *z, r
 #endif
     work.settings = &settings;
     {
-        const int st = ldp_solve(DN, R, z, 0, y, iterations);
+        const int st = ldp_solve(qp, DN, R, z, 0, y, iterations);
 #if RTM_SOFTEN
         W.state_hard = work.state;
 #endif
@@ -391,7 +440,7 @@ int RTM(daqp_solve_soft)(RTM(qp_t) *qp, real *z, real *y, int *iterations, real 
     work.rho_ls = work.rho_us = W.rho;
     work.w_ls = work.w_us = W.w;
     work.settings = &soft_settings;
-    st = ldp_solve(N, R, z, t, y, iterations);
+    st = ldp_solve(qp, N, R, z, t, y, iterations);
     W.state_soft = work.state;
     work.rho_ls = work.rho_us = work.w_ls = work.w_us = 0;
     if (st != RTM_QP_SOLVED && st != RTM_QP_SOLVED_INACCURATE) return st;

@@ -193,7 +193,9 @@ const real *RTM(p_stage)(int n, int ne);      /* p of stage n (past: the node's,
 typedef struct {
     int ne;
     real X[RTM_NNODE * RTM_NX];              /* nominal rollout */
-    real M[RTM_NNODE * RTM_NX * RTM_NZ];     /* x_n = M_n z + m_n, M_n row-major nx x nz */
+    real M[RTM_MSTORE];                      /* x_n = M_n z + m_n, M_n row-major nx x nz
+                                                (NNODE nx nz; RTM_DAQP_M_SHARED: also DAQP's
+                                                M = A R^-1 during a solve, rtm_daqp.c) */
     real m[RTM_NNODE * RTM_NX];
     real CM[(RTM_NE + 1) * RTM_NY * RTM_NZ]; /* C_j M_j (masked) */
     real rho[(RTM_NE + 1) * RTM_NY];

@@ -1020,6 +1020,25 @@ def _hbuf(nz, nt, nsoft, mg):
     return max(nz * nz, n * (n + 1) // 2 + 5 * (n + nsoft + 1) + 2 * n + max(mg, 1), 1)
 
 
+def _daqp_m_shared(cond):
+    """Whether DAQP's M = A R^-1 can live in the state map's storage during a solve: every row of
+    the state map but x_{k-ne}'s (an identity block) is a general row of A (all states boxed),
+    so ``rtm_daqp.c`` restores the map from its rows of A_gen D after the solve."""
+    nxi, nodes = len(cond.xi), cond.Ne + cond.Nc
+    if nxi != cond.nx or nodes == 0:
+        return False
+    br = cond.bound_rows(cond.nz, cond.m_rows)[0]
+    est, ctl = cond.blocks["x_est"], cond.blocks["x_ctl"]
+    state = np.r_[est.start + nxi:est.stop, ctl.start:ctl.stop]   # nodes 1..Ne, then 1..Nc
+    return len(state) == nodes * nxi and not np.isin(state, br).any()
+
+
+def _mstore(cond, dims, mg, shared):
+    """Entries of the condensed QP's state map buffer (``RTM_MSTORE``)."""
+    m = (cond.Ne + cond.Nc + 1) * dims["nx"] * dims["nz"]
+    return max(m, max(mg, 1) * (dims["nz"] + dims.get("nt", 0))) if shared else m
+
+
 def _daqp_settings_init(opts):
     items = []
     for k in sorted(opts):
@@ -1038,6 +1057,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
     mg = len(_daqp_layout(cond)[1]) if daqp else 0
     nt = dims.get("nt", 0)
     nsoftc = dims["ns"] if daqp and soften else 0   # soft constraints: rows, slack bounds
+    m_shared = daqp and _daqp_m_shared(cond)
     guard = f"{P}CONFIG_H"
     has = lambda b: 1 if b is not None else 0  # noqa: E731
     lines = [
@@ -1110,6 +1130,8 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_DAQP_SOFT_SETTINGS "
         f"{_daqp_settings_init(soft_opts) if daqp and soft_opts else '{0}'}",
         f"#define RTM_DAQP_MG {mg}", f"#define RTM_DAQP_MGBUF {max(mg, 1)}",
+        f"#define RTM_DAQP_M_SHARED {1 if m_shared else 0}",
+        f"#define RTM_MSTORE {_mstore(cond, dims, mg, m_shared)}",
         f"#define RTM_DAQP_EF_MIN {min(_DAQP_STATUS)}", f"#define RTM_DAQP_EF_MAX {max(_DAQP_STATUS)}",
         f"#define RTM_DAQP_SETTINGS {_daqp_settings_init(opts) if daqp else '{0}'}",
         "", f"#endif /* {guard} */", ""]
