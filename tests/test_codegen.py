@@ -305,8 +305,8 @@ def m4_vdp_float(tmp_path_factory, request):
 def test_m4_float_fits_budget(m4_vdp_float):
     g, cl, res = m4_vdp_float
     # stated budget 128 KiB flash / 96 KiB RAM. DAQP with the softened QP (the default, issue
-    # 14): measured 50 508 B / 45 256 B (arm-none-eabi-gcc 12.2, -O2; RAM with the stack),
-    # 64 KiB / 48 KiB asserted; without it (issue 11): 48 452 B / 35 160 B, 48 KiB / 40 KiB.
+    # 14): measured 50 772 B / 39 928 B (arm-none-eabi-gcc 12.2, -O2; RAM with the stack),
+    # 64 KiB / 48 KiB asserted; without it (issue 11): 48 716 B / 29 848 B, 48 KiB / 40 KiB.
     # OSQP with the dense reduced-KKT solver: 58 364 B / 48 280 B, 72 KiB / 64 KiB asserted
     # (QDLDL: 85 048 / 75 096)
     flash, ram = ((64, 48) if g.soften else (48, 40)) if g.qp_solver == "daqp" else (72, 64)
