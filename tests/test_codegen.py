@@ -305,8 +305,8 @@ def m4_vdp_float(tmp_path_factory, request):
 def test_m4_float_fits_budget(m4_vdp_float):
     g, cl, res = m4_vdp_float
     # stated budget 128 KiB flash / 96 KiB RAM. DAQP with the softened QP (the default, issue
-    # 14): measured 50 772 B / 39 928 B (arm-none-eabi-gcc 12.2, -O2; RAM with the stack),
-    # 64 KiB / 48 KiB asserted; without it (issue 11): 48 716 B / 29 848 B, 48 KiB / 40 KiB.
+    # 14): measured 50 900 B / 38 616 B (arm-none-eabi-gcc 12.2, -O2; RAM with the stack),
+    # 64 KiB / 48 KiB asserted; without it (issue 11): 48 844 B / 28 536 B, 48 KiB / 40 KiB.
     # OSQP with the dense reduced-KKT solver: 58 364 B / 48 280 B, 72 KiB / 64 KiB asserted
     # (QDLDL: 85 048 / 75 096)
     flash, ram = ((64, 48) if g.soften else (48, 40)) if g.qp_solver == "daqp" else (72, 64)
@@ -342,9 +342,9 @@ def test_m4_runs_under_qemu_and_matches_python(m4_vdp_float):
 def test_m4_float_cart_pole_daqp(tmp_path):
     """The 4-state cart-pole (Ne 10, Nc 15, bounds on every state, |u|, |du|), float on the
     Cortex-M4F with DAQP: no fallback, worst step <= 5 M instructions, flash <= 128 KiB, RAM
-    (data + bss + stack) <= 96 KiB: measured 96 556 B with DAQP's M = A R^-1 in the state map's
-    storage (121 084 B before, 140 612 B with A's CSC copy). soften=False: the softened QP's 104
-    soft constraints add 48 KB."""
+    (data + bss + stack) <= 96 KiB: measured 91 732 B with DAQP's M = A R^-1 in the state map's
+    storage and no copy of C M (96 556 B with C M, 121 084 B with DAQP's own M, 140 612 B with
+    A's CSC copy). soften=False: the softened QP's 104 soft constraints add 48 KB."""
     if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
         pytest.fail("arm-none-eabi-gcc and qemu-system-arm are required for the Cortex-M4 "
                     "tests (apt: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")

@@ -57,6 +57,21 @@ static void mat_rows(real *out, const real *L, const real *Min, int n, int ncol)
         }
 }
 
+/* entry col of row i of C_j M_j (output node j <= ne; RTM(cm)) */
+static inline real cm_entry(const RTM(qp_t) *qp, int j, int i, int col)
+{
+    const real *c = &qp->C[(j * NY + i) * NX], *m = &qp->M[j * NX * NZ + col];
+    real s = 0;
+    if (!qp->mask[j * NY + i] || col >= NX + j * NX) return 0;
+    for (int k = 0; k < NX; ++k) s += c[k] * m[k * NZ];
+    return s;
+}
+
+real RTM(cm)(const RTM(qp_t) *qp, int j, int i, int col)
+{
+    return cm_entry(qp, j, i, col);
+}
+
 static void mat_vec(real *out, const real *L, const real *v, int n)
 {
     for (int i = 0; i < n; ++i) {
@@ -176,19 +191,11 @@ static void outputs(RTM(qp_t) *qp, int ne, const real *Y, const unsigned char *m
         res[0] = hx;
         res[1] = C;
         RTM_OUTPUT(arg, res, iw, w, 0);
-        const real *Mj = &qp->M[j * NX * NZ];
-        const int ce = col_end(j, ne);
         for (int i = 0; i < NY; ++i) {
-            real *row = &qp->CM[(j * NY + i) * NZ];
             const int on = mask[j * NY + i] != 0;
             real cd = 0;
             for (int k = 0; k < NX; ++k) cd += C[i + k * NY] * (qp->m[j * NX + k] - qp->X[j * NX + k]);
-            for (int c = 0; c < NZ; ++c) {
-                real s = 0;
-                if (c < ce)
-                    for (int k = 0; k < NX; ++k) s += C[i + k * NY] * Mj[k * NZ + c];
-                row[c] = on ? s : 0;
-            }
+            for (int k = 0; k < NX; ++k) qp->C[(j * NY + i) * NX + k] = C[i + k * NY];
             qp->rho[j * NY + i] = on ? Y[j * NY + i] - hx[i] - cd : 0;
             qp->mask[j * NY + i] = (unsigned char)on;
         }
@@ -216,7 +223,13 @@ static void cost(RTM(qp_t) *qp, int ne, const real *prior)
         for (int i = 0; i < NX; ++i) r[i] = 0;
         for (int j = 0; j < ne; ++j) add_block(H, g, IW0 + j * NX, RTM(d_LQe), r, NX, wt);
         for (int j = 0; j <= ne; ++j) {
-            mat_rows(J, RTM(d_LRe), &qp->CM[j * NY * NZ], NY, col_end(j, ne));
+            for (int i = 0; i < NY; ++i)   /* J = LRe (C_j M_j), as mat_rows */
+                for (int c = 0; c < NZ; ++c) {
+                    real s = 0;
+                    for (int t = 0; t < NY; ++t)
+                        s += RTM(d_LRe)[i * NY + t] * cm_entry(qp, j, t, c);
+                    J[i * NZ + c] = s;
+                }
             mat_vec(r, RTM(d_LRe), &qp->rho[j * NY], NY);
             add_rows(H, g, J, r, NY, col_end(j, ne), wt);
         }
@@ -368,9 +381,10 @@ void RTM(costs)(const RTM(qp_t) *qp, const real *z, const real *X, const real *p
     for (int j = 0; j < ne; ++j) pe += sqnorm_L(RTM(d_LQe), &z[IW0 + j * NX], NX);
     for (int j = 0; j <= ne; ++j) {
         for (int i = 0; i < NY; ++i) {
-            const real *row = &qp->CM[(j * NY + i) * NZ];
-            real s = 0;
-            for (int c = 0; c < NZ; ++c) s += row[c] * z[c];
+            real s = 0;                    /* C_j M_j z = C_j (x_j - m_j) */
+            if (qp->mask[j * NY + i])
+                for (int k = 0; k < NX; ++k)
+                    s += qp->C[(j * NY + i) * NX + k] * (X[j * NX + k] - qp->m[j * NX + k]);
             e[i] = s - qp->rho[j * NY + i];
         }
         pe += sqnorm_L(RTM(d_LRe), e, NY);

@@ -371,7 +371,7 @@ int RTM(daqp_solve_soft)(RTM(qp_t) *qp, real *z, real *y, int *iterations, real 
                 for (int i = 0; i < NY; ++i) {
                     real jia = 0;
                     for (int k = 0; k < NY; ++k)
-                        jia += RTM(d_LRe)[i * NY + k] * qp->CM[(node * NY + k) * NZ + a];
+                        jia += RTM(d_LRe)[i * NY + k] * RTM(cm)(qp, node, k, a);
                     e += jia * RTM(d_LRe)[i * NY + c];
                 }
             R[a * N - a * (a - 1) / 2 + col - a] = phi2 * e * W.d[a] * W.d[col];

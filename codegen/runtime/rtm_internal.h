@@ -197,7 +197,8 @@ typedef struct {
                                                 (NNODE nx nz; RTM_DAQP_M_SHARED: also DAQP's
                                                 M = A R^-1 during a solve, rtm_daqp.c) */
     real m[RTM_NNODE * RTM_NX];
-    real CM[(RTM_NE + 1) * RTM_NY * RTM_NZ]; /* C_j M_j (masked) */
+    real C[(RTM_NE + 1) * RTM_NY * RTM_NX];  /* C_j of the output nodes, row-major ny x nx
+                                                (no copy of C_j M_j: RTM(cm), the cost) */
     real rho[(RTM_NE + 1) * RTM_NY];
     unsigned char mask[(RTM_NE + 1) * RTM_NY];
     real u_prev[RTM_NU];                     /* u_{-1} of the input-rate term */
@@ -215,6 +216,10 @@ typedef struct {
 #endif
 } RTM(qp_t);
 
+/* Entry col of row i of C_j M_j (output node j <= ne): 0 for a masked output and past node j's
+ * columns (x_{k-ne}, w_0..w_{j-1}) */
+real RTM(cm)(const RTM(qp_t) *qp, int j, int i, int col);
+
 /* Value of A's CSC entry p (column col) in the fixed pattern: a state row is a row of the state
  * map M (x_est at its node while it is in the window, x_ctl/x_term at node ne + node), a V row a
  * row of C M (while in the window), every other row a static +-1 (Condenser.build) */
@@ -226,7 +231,7 @@ static inline real rtm_a(const RTM(qp_t) *qp, int p, int col)
     case RTM_ROW_XE: return node <= ne ? qp->M[(node * NX + c) * NZ + col] : 0;
     case RTM_ROW_XC:
     case RTM_ROW_XT: return qp->M[((ne + node) * NX + c) * NZ + col];
-    case RTM_ROW_V: return node <= ne ? qp->CM[(node * NY + c) * NZ + col] : 0;
+    case RTM_ROW_V: return node <= ne ? RTM(cm)(qp, node, c, col) : 0;
     default: return col == RTM(d_row_col)[r] ? 1 : -1;
     }
 }

@@ -310,7 +310,7 @@ static void soft_build(int ne)
                 for (int i = 0; i < NY; ++i) {
                     real jia = 0;
                     for (int t = 0; t < NY; ++t)
-                        jia += RTM(d_LRe)[i * NY + t] * QP.CM[(node * NY + t) * NZ + a];
+                        jia += RTM(d_LRe)[i * NY + t] * RTM(cm)(&QP, node, t, a);
                     e += jia * RTM(d_LRe)[i * NY + c];
                 }
             SQ.Px[p++] = phi2 * sj * e;
