@@ -72,6 +72,28 @@ real RTM(cm)(const RTM(qp_t) *qp, int j, int i, int col)
     return cm_entry(qp, j, i, col);
 }
 
+real RTM(v_slack_z)(const RTM(qp_t) *qp, int node, int c, int col)
+{
+    real e = 0;
+    for (int i = 0; i < NY; ++i) {
+        real jia = 0;
+        for (int t = 0; t < NY; ++t) jia += RTM(d_LRe)[i * NY + t] * cm_entry(qp, node, t, col);
+        e += jia * RTM(d_LRe)[i * NY + c];
+    }
+    return e;
+}
+
+real RTM(v_slack_r)(const RTM(qp_t) *qp, int node, int c)
+{
+    real e = 0;
+    for (int i = 0; i < NY; ++i) {
+        real ri = 0;
+        for (int t = 0; t < NY; ++t) ri += RTM(d_LRe)[i * NY + t] * qp->rho[node * NY + t];
+        e += RTM(d_LRe)[i * NY + c] * ri;
+    }
+    return e;
+}
+
 static void mat_vec(real *out, const real *L, const real *v, int n)
 {
     for (int i = 0; i < n; ++i) {

@@ -328,16 +328,10 @@ int RTM(daqp_solve_soft)(RTM(qp_t) *qp, real *z, real *y, int *iterations, real 
     for (int q = 0; q < NT; ++q) {
         const int r = RTM_V0 + q, node = RTM(d_row_node)[r], c = RTM(d_row_comp)[r];
         const int on = !(qp->l[r] <= -inf && qp->u[r] >= inf);
-        real e = 0, cc = 0;
-        if (on) {
-            for (int i = 0; i < NY; ++i) {
-                real ri = 0;
-                for (int k = 0; k < NY; ++k) ri += RTM(d_LRe)[i * NY + k] * qp->rho[node * NY + k];
-                e += RTM(d_LRe)[i * NY + c] * ri;
-                cc += RTM(d_LRe)[i * NY + c] * RTM(d_LRe)[i * NY + c];
-            }
-        }
-        gt[q] = -phi2 * e;
+        real cc = 0;
+        if (on)
+            for (int i = 0; i < NY; ++i) cc += RTM(d_LRe)[i * NY + c] * RTM(d_LRe)[i * NY + c];
+        gt[q] = on ? -phi2 * RTM(v_slack_r)(qp, node, c) : 0;
         W.d[DN + q] = phi2 * cc;
         dmax = W.d[DN + q] > dmax ? W.d[DN + q] : dmax;
     }
@@ -365,17 +359,9 @@ int RTM(daqp_solve_soft)(RTM(qp_t) *qp, real *z, real *y, int *iterations, real 
         const int r = RTM_V0 + q, node = RTM(d_row_node)[r], c = RTM(d_row_comp)[r];
         const int on = !(qp->l[r] <= -inf && qp->u[r] >= inf);
         const int col = DN + q;
-        for (int a = 0; a < DN; ++a) {
-            real e = 0;
-            if (on)
-                for (int i = 0; i < NY; ++i) {
-                    real jia = 0;
-                    for (int k = 0; k < NY; ++k)
-                        jia += RTM(d_LRe)[i * NY + k] * RTM(cm)(qp, node, k, a);
-                    e += jia * RTM(d_LRe)[i * NY + c];
-                }
-            R[a * N - a * (a - 1) / 2 + col - a] = phi2 * e * W.d[a] * W.d[col];
-        }
+        for (int a = 0; a < DN; ++a)
+            R[a * N - a * (a - 1) / 2 + col - a] =
+                on ? phi2 * RTM(v_slack_z)(qp, node, c, a) * W.d[a] * W.d[col] : 0;
         for (int q2 = 0; q2 <= q; ++q2) {
             const int r2 = RTM_V0 + q2, c2 = RTM(d_row_comp)[r2], row = DN + q2;
             const int on2 = !(qp->l[r2] <= -inf && qp->u[r2] >= inf);

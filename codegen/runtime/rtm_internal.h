@@ -220,6 +220,12 @@ typedef struct {
  * columns (x_{k-ne}, w_0..w_{j-1}) */
 real RTM(cm)(const RTM(qp_t) *qp, int j, int i, int col);
 
+/* The slack of V row (node, c) in Psi_E's residual LRe (y - C x) (column c of LRe at that node,
+ * both softened QPs): its coupling with z's column col, sum_i (LRe C M)_{i,col} LRe_{i,c}, and
+ * with the residual, sum_i LRe_{i,c} (LRe rho)_i */
+real RTM(v_slack_z)(const RTM(qp_t) *qp, int node, int c, int col);
+real RTM(v_slack_r)(const RTM(qp_t) *qp, int node, int c);
+
 /* Value of A's CSC entry p (column col) in the fixed pattern: a state row is a row of the state
  * map M (x_est at its node while it is in the window, x_ctl/x_term at node ne + node), a V row a
  * row of C M (while in the window), every other row a static +-1 (Condenser.build) */

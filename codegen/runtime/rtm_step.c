@@ -304,17 +304,8 @@ static void soft_build(int ne)
         const real sj = j < NS ? 1 : -1;
         const int on = node <= ne && QP.mask[node * NY + c];
         /* z rows: 2 phi sj sum_i (LRe C M)_ia LRe_ic */
-        for (int a = 0; a < NZ; ++a) {
-            real e = 0;
-            if (on)
-                for (int i = 0; i < NY; ++i) {
-                    real jia = 0;
-                    for (int t = 0; t < NY; ++t)
-                        jia += RTM(d_LRe)[i * NY + t] * RTM(cm)(&QP, node, t, a);
-                    e += jia * RTM(d_LRe)[i * NY + c];
-                }
-            SQ.Px[p++] = phi2 * sj * e;
-        }
+        for (int a = 0; a < NZ; ++a)
+            SQ.Px[p++] = on ? phi2 * sj * RTM(v_slack_z)(&QP, node, c, a) : 0;
         /* coupled slack rows j2 <= j: 2 phi sj s2 (LRe' LRe)_{c c2} at the same node */
         for (int j2 = 0; j2 <= j; ++j2) {
             const int k2 = j2 % NS;
@@ -328,15 +319,8 @@ static void soft_build(int ne)
             }
             SQ.Px[p++] = v;
         }
-        if (on) {                          /* q -= 2 phi sj E' rE, rE = LRe rho */
-            real e = 0;
-            for (int i = 0; i < NY; ++i) {
-                real ri = 0;
-                for (int t = 0; t < NY; ++t) ri += RTM(d_LRe)[i * NY + t] * QP.rho[node * NY + t];
-                e += RTM(d_LRe)[i * NY + c] * ri;
-            }
-            SQ.q[NZ + j] -= phi2 * sj * e;
-        }
+        if (on)                            /* q -= 2 phi sj E' rE, rE = LRe rho */
+            SQ.q[NZ + j] -= phi2 * sj * RTM(v_slack_r)(&QP, node, c);
     }
 #else
     (void)ne;
