@@ -190,7 +190,7 @@ class _Window:
                              "start, inside U")
         self.x_prior0, self.u_prev0 = x_prior.copy(), u_prev.copy()   # what reset() returns to
         self.k = 0
-        self.Y, self.mask, self.U = [], [], []
+        self.Y, self.mask = [], []
         self.Uo = []                          # input held at each node's sample (u_{j-1})
         self.Pk = []                          # known parameters p of the window's nodes
         self.p_last = np.zeros(self.problem.model.n_p)    # p holds until given again
@@ -200,16 +200,19 @@ class _Window:
 
     def push(self, y, mask, u_applied):
         held = self.u_last if u_applied is None else u_applied   # u_prev at k = 0
-        if self.k > 0:
-            self.U.append(held)
         self.Y.append(y)
         self.mask.append(mask)
         self.Uo.append(held)
         ne = min(self.k, self.Ne)
         self.Y, self.mask = self.Y[-(ne + 1):], self.mask[-(ne + 1):]
         self.Uo = self.Uo[-(ne + 1):]
-        self.U = self.U[-ne:] if ne else []
         return ne
+
+    @property
+    def U(self):
+        """The inputs applied at the window's past stages k-ne..k-1: the input held at each
+        later node's sample."""
+        return self.Uo[1:]
 
     def held(self):
         """(ne+1, nu): the input held when each window measurement was sampled (``u_{j-1}``;
