@@ -309,6 +309,16 @@ class GeneratedCode:
         lib = build_shared(self, build_dir, cc=cc, opt=opt, jobs=jobs)
         return CController(self, lib, x_prior=x_prior, u_prev=u_prev)
 
+    def export_fmu(self, path, fmi_version=2, cc="gcc", opt="-O2", jobs=2):
+        """Write an FMI 2.0 co-simulation FMU of this controller to ``path`` (``.fmu``) and
+        return its path: model description, sources and a Linux x86_64 binary built now with
+        ``cc`` and the FMI headers of the installed FMPy (:mod:`rtmhempc.codegen.fmu`,
+        docs/fmu.md)."""
+        from .fmu import write_fmu
+
+        return write_fmu(self, path, CODEGEN_DIR / "fmu", fmi_version=fmi_version, cc=cc,
+                         opt=opt, jobs=jobs)
+
     def __repr__(self):
         return f"GeneratedCode({str(self.out_dir)!r}, prefix={self.prefix!r}, {self.precision})"
 
