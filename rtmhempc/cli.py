@@ -359,7 +359,11 @@ def _add_codegen(sub):
     sp.add_argument("--target", choices=["host", "cortex-m4"], default="host")
     sp.add_argument("--qemu", action="store_true", help="cortex-m4: run the replay under QEMU")
     sp.add_argument("--json", default=None, help="write the JSON report to this file")
-    sp.add_argument("--out", required=True, help="output directory (gen/, build/, m4/)")
+    sp.add_argument("--out", default=None, help="output directory (gen/, build/, m4/); "
+                    "required unless --fmu is given (then a temporary one by default)")
+    sp.add_argument("--fmu", default=None, metavar="FILE.fmu",
+                    help="host: also write the controller as an FMI 2.0 co-simulation FMU "
+                         "(needs FMPy's FMI headers: pip install 'rtmhempc[fmu]'; docs/fmu.md)")
     sp.add_argument("--Ne", type=int, default=10, help="estimation window (default 10)")
     sp.add_argument("--Nc", type=int, default=10, help="control window (default 10)")
     sp.add_argument("--steps", type=int, default=120, help="closed-loop steps (default 120)")
@@ -376,9 +380,20 @@ def _add_codegen(sub):
     def _run(args):
         from .codegen.report import example_problem, run_codegen
 
+        import tempfile
+
+        if args.out is None and args.fmu is None:
+            raise SystemExit("rtmhempc codegen: --out DIR is required (unless --fmu FILE.fmu)")
+        if args.fmu is not None and args.target != "host":
+            raise SystemExit("rtmhempc codegen: --fmu needs --target host (the FMU's binary is "
+                             "built for Linux x86_64)")
         st = _with_modes(_setup(args, lambda a: _Setup(*example_problem(a.example, a.Ne, a.Nc))),
                          args)
-        return run_codegen(args, st.problem, st.x0, st.x_prior)
+        if args.out is not None:
+            return run_codegen(args, st.problem, st.x0, st.x_prior)
+        with tempfile.TemporaryDirectory(prefix="rtmhempc_codegen_") as tmp:
+            args.out = tmp
+            return run_codegen(args, st.problem, st.x0, st.x_prior)
 
     sp.set_defaults(func=_run)
 

@@ -11,13 +11,15 @@
 ``target``              the Cortex-M4F build and its replay under QEMU
 ``report``              ``rtmhempc codegen``: generate, build, run, compare
 ``budget``              timing budgets from instruction counts (``rm.budget``)
+``fmu``                 FMI 2.0 co-simulation FMU of a tree (``gen.export_fmu``)
 ======================  ==========================================================
 
 The hand-written C runtime these modules copy lives in the repository's
 ``codegen/`` (``rtmhempc/csrc`` in an installed package): see docs/codegen.md.
 """
 from .generator import *            # noqa: F401,F403  (generate, GeneratedCode, ...: rm.codegen.*)
-from . import budget, binding, modes, size, target   # noqa: F401
+from . import budget, binding, fmu, modes, size, target   # noqa: F401
 
 # the public names are documented on their modules' pages; the package lists its modules
-__all__ = ["generator", "modes", "vendor_daqp", "vendor_osqp", "size", "binding", "target", "report", "budget"]
+__all__ = ["generator", "modes", "vendor_daqp", "vendor_osqp", "size", "binding", "target", "report", "budget",
+           "fmu"]

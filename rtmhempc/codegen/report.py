@@ -178,6 +178,9 @@ def run_codegen(args, p=None, x0=None, x_prior=None):
     if args.target == "host":
         c = gen.build(out / "build")
         print(f"built {c.lib_path}")
+        if getattr(args, "fmu", None):
+            report["fmu"] = str(gen.export_fmu(args.fmu))
+            print(f"FMU {report['fmu']} (FMI 2.0 co-simulation, step {p.model.Ts:g} s)")
         if replay is not None:
             t = measurement_run(p, c, replay)
             report.update(**t)

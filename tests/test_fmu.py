@@ -1,0 +1,246 @@
+"""The generated controller as an FMI 2.0 co-simulation FMU, run by FMPy (docs/fmu.md).
+
+FMPy is the client: its validator reports nothing on the FMUs; ``fmpy.simulate_fmu`` with an
+input table of recorded measurements gives the Python controller's inputs (the generated code's
+solver and options) to 1e-9 in double and 1e-3 in float, with NaN measurements missing as in
+the library; the output after the doStep from t_k is u_k. Bad calls (a wrong step size, a second
+instance) are FMI errors, and the instance goes on.
+"""
+import subprocess
+import sys
+import types
+import zipfile
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+from fmpy.validation import validate_fmu
+
+import rtmhempc as rm
+from rtmhempc.codegen import fmu as cf
+from rtmhempc.codegen import target as ct
+
+X0, PRIOR, STEPS = np.array([1.5, -1.0]), np.zeros(2), 60
+NAN_AT = (5, 17, 18, 40)         # samples whose measurement is missing (NaN)
+
+
+def _problem():
+    return rm.examples.van_der_pol_problem(Ne=10, Nc=10)
+
+
+def _export(tmp_path_factory, name, **kw):
+    d = tmp_path_factory.mktemp(name)
+    gen = rm.codegen.generate(_problem(), d / "gen", prefix="vdp_", x_prior=PRIOR, verbose=False,
+                              **kw)
+    return gen, gen.export_fmu(d / "vdp.fmu")
+
+
+@pytest.fixture(scope="module")
+def simultaneous(tmp_path_factory):
+    return _export(tmp_path_factory, "fmu_sim")
+
+
+@pytest.fixture(scope="module")
+def independent(tmp_path_factory):
+    return _export(tmp_path_factory, "fmu_ind", scheme="independent")
+
+
+@pytest.fixture(scope="module")
+def single(tmp_path_factory):
+    return _export(tmp_path_factory, "fmu_float", precision="float")
+
+
+def _measurements(gen):
+    """A recorded closed loop's measurements (Python controller of the scheme), some missing."""
+    rep = ct.record_closed_loop(gen.problem, X0, PRIOR, STEPS, solver_options=gen.solver_options,
+                                solver=gen.qp_solver, warn=False, scheme=gen.scheme)
+    Y = rep.y.copy()
+    Y[list(NAN_AT), 0] = np.nan
+    return Y
+
+
+def _python(gen, Y, **per_step):
+    """The Python controller of ``gen``'s scheme on ``Y``: inputs and estimates; ``per_step``:
+    keyword arguments of step() as {k: value}."""
+    py, _ = ct._reference(gen.problem, PRIOR, gen.solver_options, gen.qp_solver, gen.scheme)
+    U, XH = [], []
+    for k, y in enumerate(Y):
+        U.append(py.step(y, **{n: v[k] for n, v in per_step.items() if k in v}))
+        XH.append(py.x_hat)
+    return np.array(U), np.array(XH)
+
+
+def _table(Ts, columns):
+    """FMPy input table: one row per sample t_k = k Ts."""
+    n = len(next(iter(columns.values())))
+    sig = np.zeros(n, dtype=[("time", float)] + [(c, float) for c in columns])
+    sig["time"] = np.arange(n) * Ts
+    for c, v in columns.items():
+        sig[c] = v
+    return sig
+
+
+def _simulate(path, gen, columns, start_values=None):
+    """fmpy.simulate_fmu over the table's samples; (u, x_hat, status, faults) of the doSteps
+    (the row after t_k's doStep, t_k + Ts, holds u_k)."""
+    m = gen.problem.model
+    n = len(next(iter(columns.values())))
+    outs = [f"u[{i + 1}]" for i in range(m.nu)] + [f"x_hat[{i + 1}]" for i in range(m.nx)]
+    res = fmpy.simulate_fmu(str(path), stop_time=n * m.Ts, output_interval=m.Ts,
+                            input=_table(m.Ts, columns), start_values=start_values or {},
+                            output=outs + ["status", "faults"])
+    assert len(res) == n + 1 and np.allclose(res["time"], np.arange(n + 1) * m.Ts)
+    U = np.column_stack([res[c] for c in outs[:m.nu]])
+    XH = np.column_stack([res[c] for c in outs[m.nu:]])
+    return U, XH, res["status"], res["faults"]
+
+
+def _y_columns(Y):
+    return {f"y[{i + 1}]": Y[:, i] for i in range(Y.shape[1])}
+
+
+@pytest.mark.parametrize("which", ["simultaneous", "independent", "single"])
+def test_fmpy_validates_the_fmu(which, request):
+    _, path = request.getfixturevalue(which)
+    assert validate_fmu(str(path)) == []
+
+
+def test_fmu_holds_model_description_sources_and_binary(simultaneous):
+    gen, path = simultaneous
+    names = set(zipfile.ZipFile(path).namelist())
+    assert {"modelDescription.xml", "binaries/linux64/vdp.so", "sources/fmu/rtm_fmi2.c",
+            "sources/fmu/Makefile", "sources/fmu/rtm_fmu_config.h", "sources/vdp_controller.h",
+            "sources/runtime/rtm_step.c", "sources/Makefile"} <= names
+    assert not [n for n in names if n.endswith((".o", ".a")) or "/build" in n]
+    assert not [n for n in names if n.split("/")[-1].startswith("fmi2")]   # FMPy's headers
+    md = fmpy.read_model_description(str(path))
+    assert md.coSimulation.canBeInstantiatedOnlyOncePerProcess
+    assert md.defaultExperiment.stepSize == str(gen.problem.model.Ts)
+    kinds = {v.name: (v.causality, v.type) for v in md.modelVariables}
+    assert kinds["y[1]"] == ("input", "Real") and kinds["u[1]"] == ("output", "Real")
+    assert kinds["x_hat[2]"] == ("output", "Real") and kinds["status"] == ("output", "Integer")
+    assert kinds["faults"] == ("output", "Integer") and kinds["x_prior[1]"][0] == "parameter"
+
+
+def test_variables_follow_the_layout():
+    gen = types.SimpleNamespace(problem=_problem(), x_prior=np.array([0.25, -0.5]))
+    variables, first = cf.fmu_variables(gen)
+    assert [v.vr for v in variables] == list(range(len(variables)))
+    assert variables[first["x_prior"] + 1].start == -0.5
+    assert variables[first["u"]].name == "u[1]" and variables[first["u"]].start is None
+    assert first["n_real"] == first["x_hat"] + 2 == first["status"]
+
+
+@pytest.mark.parametrize("which, tol", [("simultaneous", 1e-9), ("independent", 1e-9),
+                                        ("single", 1e-3)])
+def test_fmpy_simulation_equals_the_python_controller(which, tol, request):
+    gen, path = request.getfixturevalue(which)
+    Y = _measurements(gen)
+    U_py, XH_py = _python(gen, Y)
+    U, XH, status, faults = _simulate(path, gen, _y_columns(Y))
+    assert np.max(np.abs(U[1:] - U_py)) <= tol
+    assert np.max(np.abs(XH[1:] - XH_py)) <= 10 * tol
+    assert np.all(U[0] == 0) and np.all(XH[0] == PRIOR)          # u_{-1}, the prior
+    missing = np.zeros(STEPS, bool)
+    missing[list(NAN_AT)] = True
+    assert np.array_equal(faults[1:] & 1 == 1, missing)            # measurement_nonfinite
+    assert set(status[1:]) == {0}
+
+
+def test_references_and_u_applied_inputs(simultaneous):
+    gen, path = simultaneous
+    Y = _measurements(gen)
+    x_ref = np.zeros((STEPS, 2))
+    x_ref[20:, 0] = 0.5                                   # a set point change at k = 20
+    ua = np.zeros(STEPS)
+    ua[1:] = 0.8 * _python(gen, Y)[0][:-1, 0]             # an actuator giving 80 % of u_{k-1}
+    U_py, _ = _python(gen, Y, x_ref={20: x_ref[20]}, u_applied={k: [ua[k]] for k in range(1, STEPS)})
+    cols = dict(_y_columns(Y), **{"x_ref[1]": x_ref[:, 0], "x_ref[2]": x_ref[:, 1],
+                                  "u_applied[1]": ua})
+    U, _, _, _ = _simulate(path, gen, cols, start_values={"use_u_applied": True})
+    # k = 0: u_applied is u_{-1} = 0, as Python's default
+    assert np.max(np.abs(U[1:] - U_py)) <= 1e-9
+    assert np.max(np.abs(U[21:, 0] - _python(gen, Y)[0][20:, 0])) > 1e-2   # the inputs mattered
+
+
+def _slave(path, tmp_path):
+    d = fmpy.extract(str(path), unzipdir=str(tmp_path / "unzipped"))
+    md = fmpy.read_model_description(d)
+    return lambda name: FMU2Slave(guid=md.guid, unzipDirectory=d,
+                                  modelIdentifier=md.coSimulation.modelIdentifier,
+                                  instanceName=name), md
+
+
+def _vr(md, name):
+    return next(v.valueReference for v in md.modelVariables if v.name == name)
+
+
+def _start(s, md, Ts, y):
+    """Instantiate and initialise ``s``, then one doStep from 0 on y; returns u[1]."""
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    s.setReal([_vr(md, "y[1]")], [y])
+    s.doStep(0.0, Ts)
+    return s.getReal([_vr(md, "u[1]")])[0]
+
+
+def test_wrong_step_size_is_an_fmi_error_and_the_instance_goes_on(simultaneous, tmp_path, capfd):
+    gen, path = simultaneous
+    make, md = _slave(path, tmp_path)
+    Ts = gen.problem.model.Ts
+    s = make("a")
+    u0 = _start(s, md, Ts, 0.3)
+    with pytest.raises(FMICallException) as e:
+        s.doStep(Ts, 0.5 * Ts)
+    assert e.value.status == 3                                      # fmi2Error
+    s.setReal([_vr(md, "y[1]")], [0.2])
+    s.doStep(Ts, Ts)                                                # the next sample still runs
+    u1 = s.getReal([_vr(md, "u[1]")])[0]
+    s.terminate()
+    s.freeInstance()
+    py, _ = ct._reference(gen.problem, PRIOR, gen.solver_options, gen.qp_solver)
+    assert abs(u0 - py.step([0.3])[0]) <= 1e-9 and abs(u1 - py.step([0.2])[0]) <= 1e-9
+    assert "step size must be the controller's sample time" in capfd.readouterr().out
+
+
+def test_second_instance_is_refused_and_reinstantiation_works(simultaneous, tmp_path, capfd):
+    gen, path = simultaneous
+    make, md = _slave(path, tmp_path)
+    Ts = gen.problem.model.Ts
+    a, b = make("a"), make("b")
+    u_a = _start(a, md, Ts, 0.3)
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        b.instantiate()
+    assert "one static instance per process" in capfd.readouterr().out
+    a.doStep(Ts, Ts)
+    a.terminate()
+    a.freeInstance()
+    assert _start(b, md, Ts, 0.3) == u_a                               # a fresh controller again
+    b.terminate()
+    b.freeInstance()
+
+
+def test_export_refuses_bad_arguments(simultaneous, tmp_path):
+    gen, _ = simultaneous
+    with pytest.raises(ValueError, match="fmi_version"):
+        gen.export_fmu(tmp_path / "x.fmu", fmi_version=3)
+    with pytest.raises(ValueError, match="path must end in .fmu"):
+        gen.export_fmu(tmp_path / "x.zip")
+    p = _problem().replace(offset_free="input")
+    with pytest.raises(ValueError, match="augmented state"):
+        cf.write_fmu(types.SimpleNamespace(problem=p, prefix="vdp_"), tmp_path / "x.fmu", ".")
+    with pytest.raises(TypeError, match="gen must be"):
+        cf.write_fmu(object(), tmp_path / "x.fmu", ".")
+
+
+def test_cli_codegen_writes_a_valid_fmu(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "rtmhempc.cli", "codegen", "--example", "vdp",
+                        "--steps", "5", "--fmu", "vdp.fmu"], cwd=tmp_path, capture_output=True,
+                       text=True)
+    assert r.returncode == 0, r.stderr
+    assert "FMU vdp.fmu" in r.stdout
+    assert validate_fmu(str(tmp_path / "vdp.fmu")) == []
