@@ -105,8 +105,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t
                                const fmi2String categories[])
 {
     fmu_instance *c = checked(comp);
-    (void)nCategories;
-    (void)categories;
+    (void)nCategories; (void)categories;
     if (!c) return fmi2Error;
     c->logging = loggingOn != fmi2False;
     return fmi2OK;
@@ -118,8 +117,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               fmi2Boolean loggingOn)
 {
     fmu_instance probe;           /* logs through the caller's logger before an instance exists */
-    (void)fmuResourceLocation;
-    (void)visible;
+    (void)fmuResourceLocation; (void)visible;
     memset(&probe, 0, sizeof probe);
     if (functions) probe.cb = *functions;
     strncpy(probe.name, instanceName ? instanceName : "", RTM_FMU_NAME_LEN - 1);
@@ -161,23 +159,26 @@ fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined,
                                fmi2Boolean stopTimeDefined, fmi2Real stopTime)
 {
     fmu_instance *c = checked(comp);
-    (void)toleranceDefined;
-    (void)tolerance;
-    (void)stopTimeDefined;
-    (void)stopTime;
+    (void)toleranceDefined; (void)tolerance; (void)stopTimeDefined; (void)stopTime;
     if (!c) return fmi2Error;
     if (c->mode != MODE_INSTANTIATED) return wrong_mode(c, "fmi2SetupExperiment");
     c->last_time = startTime;
     return fmi2OK;
 }
 
-fmi2Status fmi2EnterInitializationMode(fmi2Component comp)
+/* a mode change from -> to (fn: the FMI call, for the message) */
+static fmi2Status transition(fmi2Component comp, fmu_mode from, fmu_mode to, const char *fn)
 {
     fmu_instance *c = checked(comp);
     if (!c) return fmi2Error;
-    if (c->mode != MODE_INSTANTIATED) return wrong_mode(c, "fmi2EnterInitializationMode");
-    c->mode = MODE_INIT;
+    if (c->mode != from) return wrong_mode(c, fn);
+    c->mode = to;
     return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component comp)
+{
+    return transition(comp, MODE_INSTANTIATED, MODE_INIT, "fmi2EnterInitializationMode");
 }
 
 /* the outputs from the controller's state: u = its last input, x_hat its estimate */
@@ -224,11 +225,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
 
 fmi2Status fmi2Terminate(fmi2Component comp)
 {
-    fmu_instance *c = checked(comp);
-    if (!c) return fmi2Error;
-    if (c->mode != MODE_STEP) return wrong_mode(c, "fmi2Terminate");
-    c->mode = MODE_TERMINATED;
-    return fmi2OK;
+    return transition(comp, MODE_STEP, MODE_TERMINATED, "fmi2Terminate");
 }
 
 fmi2Status fmi2Reset(fmi2Component comp)
@@ -262,11 +259,28 @@ static fmi2Status unknown_vr(const fmu_instance *c, const char *fn)
     return fmi2Error;
 }
 
+/* the instance of a getter/setter call with valid arrays, else NULL (logged) */
+static fmu_instance *access(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                            const void *value, const char *fn)
+{
+    fmu_instance *c = checked(comp);
+    return (c && !bad_refs(c, vr, nvr, value, fn)) ? c : NULL;
+}
+
+/* a type with no variable the call may access (String; Integer setters) */
+static fmi2Status no_variable(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                              const void *value, const char *fn)
+{
+    fmu_instance *c = access(comp, vr, nvr, value, fn);
+    if (!c) return fmi2Error;
+    return nvr ? unknown_vr(c, fn) : fmi2OK;
+}
+
 fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                        fmi2Real value[])
 {
-    fmu_instance *c = checked(comp);
-    if (!c || bad_refs(c, vr, nvr, value, "fmi2GetReal")) return fmi2Error;
+    fmu_instance *c = access(comp, vr, nvr, value, "fmi2GetReal");
+    if (!c) return fmi2Error;
     for (size_t i = 0; i < nvr; ++i) {
         if (vr[i] >= RTM_FMU_N_REAL) return unknown_vr(c, "fmi2GetReal");
         value[i] = c->r[vr[i]];
@@ -277,8 +291,8 @@ fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Integer value[])
 {
-    fmu_instance *c = checked(comp);
-    if (!c || bad_refs(c, vr, nvr, value, "fmi2GetInteger")) return fmi2Error;
+    fmu_instance *c = access(comp, vr, nvr, value, "fmi2GetInteger");
+    if (!c) return fmi2Error;
     for (size_t i = 0; i < nvr; ++i) {
         if (vr[i] == RTM_FMU_VR_STATUS) value[i] = c->status;
         else if (vr[i] == RTM_FMU_VR_FAULTS) value[i] = c->faults;
@@ -291,24 +305,22 @@ fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], siz
 fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Boolean value[])
 {
-    fmu_instance *c = checked(comp);
-    if (!c || bad_refs(c, vr, nvr, value, "fmi2GetBoolean")) return fmi2Error;
-    for (size_t i = 0; i < nvr; ++i) {
+    fmu_instance *c = access(comp, vr, nvr, value, "fmi2GetBoolean");
+    if (!c) return fmi2Error;
+    for (size_t i = 0; i < nvr; ++i)
         if (vr[i] != RTM_FMU_VR_USE_U_APPLIED) return unknown_vr(c, "fmi2GetBoolean");
-        value[i] = c->use_u_applied;
-    }
+    for (size_t i = 0; i < nvr; ++i) value[i] = c->use_u_applied;   /* the one Boolean */
     return fmi2OK;
 }
 
 fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                          fmi2String value[])
 {
-    fmu_instance *c = checked(comp);
-    if (!c || bad_refs(c, vr, nvr, value, "fmi2GetString")) return fmi2Error;
-    return nvr ? unknown_vr(c, "fmi2GetString") : fmi2OK;
+    return no_variable(comp, vr, nvr, value, "fmi2GetString");
 }
 
 /* parameters (x_prior, u_prev, use_u_applied) are fixed: set before fmi2ExitInitializationMode */
+#define FIXED_SETTABLE(c) ((c)->mode == MODE_INSTANTIATED || (c)->mode == MODE_INIT)
 static int is_parameter_real(fmi2ValueReference vr)
 {
     return vr >= RTM_FMU_VR_X_PRIOR && vr < RTM_FMU_VR_U;
@@ -317,11 +329,11 @@ static int is_parameter_real(fmi2ValueReference vr)
 fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                        const fmi2Real value[])
 {
-    fmu_instance *c = checked(comp);
-    if (!c || bad_refs(c, vr, nvr, value, "fmi2SetReal")) return fmi2Error;
+    fmu_instance *c = access(comp, vr, nvr, value, "fmi2SetReal");
+    if (!c) return fmi2Error;
     for (size_t i = 0; i < nvr; ++i) {          /* every check before anything changes */
         if (vr[i] >= RTM_FMU_VR_U) return unknown_vr(c, "fmi2SetReal (not an input or parameter)");
-        if (is_parameter_real(vr[i]) && c->mode != MODE_INSTANTIATED && c->mode != MODE_INIT)
+        if (is_parameter_real(vr[i]) && !FIXED_SETTABLE(c))
             return wrong_mode(c, "fmi2SetReal of a fixed parameter");
     }
     for (size_t i = 0; i < nvr; ++i) c->r[vr[i]] = value[i];
@@ -331,20 +343,17 @@ fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[])
 {
-    fmu_instance *c = checked(comp);
-    if (!c || bad_refs(c, vr, nvr, value, "fmi2SetInteger")) return fmi2Error;
-    return nvr ? unknown_vr(c, "fmi2SetInteger (outputs only)") : fmi2OK;
+    return no_variable(comp, vr, nvr, value, "fmi2SetInteger");
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Boolean value[])
 {
-    fmu_instance *c = checked(comp);
-    if (!c || bad_refs(c, vr, nvr, value, "fmi2SetBoolean")) return fmi2Error;
+    fmu_instance *c = access(comp, vr, nvr, value, "fmi2SetBoolean");
+    if (!c) return fmi2Error;
     for (size_t i = 0; i < nvr; ++i) {
         if (vr[i] != RTM_FMU_VR_USE_U_APPLIED) return unknown_vr(c, "fmi2SetBoolean");
-        if (c->mode != MODE_INSTANTIATED && c->mode != MODE_INIT)
-            return wrong_mode(c, "fmi2SetBoolean of a fixed parameter");
+        if (!FIXED_SETTABLE(c)) return wrong_mode(c, "fmi2SetBoolean of a fixed parameter");
     }
     for (size_t i = 0; i < nvr; ++i) c->use_u_applied = value[i] != fmi2False;
     return fmi2OK;
@@ -353,9 +362,7 @@ fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], siz
 fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                          const fmi2String value[])
 {
-    fmu_instance *c = checked(comp);
-    if (!c || bad_refs(c, vr, nvr, value, "fmi2SetString")) return fmi2Error;
-    return nvr ? unknown_vr(c, "fmi2SetString") : fmi2OK;
+    return no_variable(comp, vr, nvr, value, "fmi2SetString");
 }
 
 /* ---- unsupported capabilities (declared false in modelDescription.xml) ------------------ */
@@ -389,25 +396,20 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size)
 {
-    (void)s;
-    (void)size;
+    (void)s; (void)size;
     return unsupported(c, "fmi2SerializedFMUstateSize");
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size)
 {
-    (void)s;
-    (void)b;
-    (void)size;
+    (void)s; (void)b; (void)size;
     return unsupported(c, "fmi2SerializeFMUstate");
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t size,
                                    fmi2FMUstate *s)
 {
-    (void)b;
-    (void)size;
-    (void)s;
+    (void)b; (void)size; (void)s;
     return unsupported(c, "fmi2DeSerializeFMUstate");
 }
 
@@ -415,12 +417,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
                                         size_t nu, const fmi2ValueReference vk[], size_t nk,
                                         const fmi2Real dvk[], fmi2Real dvu[])
 {
-    (void)vu;
-    (void)nu;
-    (void)vk;
-    (void)nk;
-    (void)dvk;
-    (void)dvu;
+    (void)vu; (void)nu; (void)vk; (void)nk; (void)dvk; (void)dvu;
     return unsupported(c, "fmi2GetDirectionalDerivative");
 }
 
@@ -428,20 +425,14 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
                                        size_t nvr, const fmi2Integer order[],
                                        const fmi2Real value[])
 {
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
+    (void)vr; (void)nvr; (void)order; (void)value;
     return unsupported(c, "fmi2SetRealInputDerivatives");
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
                                         size_t nvr, const fmi2Integer order[], fmi2Real value[])
 {
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
+    (void)vr; (void)nvr; (void)order; (void)value;
     return unsupported(c, "fmi2GetRealOutputDerivatives");
 }
 
@@ -533,43 +524,42 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
     return st;
 }
 
-/* ---- status inquiry ----------------------------------------------------------------------- */
+/* ---- status inquiry (doStep is synchronous: never pending, never terminating) ---------- */
+static fmu_instance *inquiry(fmi2Component comp, const void *value, int known_kind)
+{
+    return (value && known_kind) ? checked(comp) : NULL;
+}
+
 fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status *value)
 {
-    fmu_instance *c = checked(comp);
-    if (!c || !value || s != fmi2DoStepStatus) return fmi2Discard;
-    *value = fmi2OK;                  /* doStep is synchronous: never pending */
+    if (!inquiry(comp, value, s == fmi2DoStepStatus)) return fmi2Discard;
+    *value = fmi2OK;
     return fmi2OK;
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real *value)
 {
-    fmu_instance *c = checked(comp);
-    if (!c || !value || s != fmi2LastSuccessfulTime) return fmi2Discard;
+    fmu_instance *c = inquiry(comp, value, s == fmi2LastSuccessfulTime);
+    if (!c) return fmi2Discard;
     *value = c->last_time;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Boolean *value)
+{
+    if (!inquiry(comp, value, s == fmi2Terminated)) return fmi2Discard;
+    *value = fmi2False;
     return fmi2OK;
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Integer *value)
 {
-    (void)comp;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Boolean *value)
-{
-    fmu_instance *c = checked(comp);
-    if (!c || !value || s != fmi2Terminated) return fmi2Discard;
-    *value = fmi2False;
-    return fmi2OK;
+    (void)comp; (void)s; (void)value;
+    return fmi2Discard;             /* no Integer status in co-simulation */
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2String *value)
 {
-    (void)comp;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
+    (void)comp; (void)s; (void)value;
+    return fmi2Discard;             /* fmi2PendingStatus: never pending */
 }

@@ -233,10 +233,18 @@ def _xml_variable(v, index):
             f"      {elem}\n    </ScalarVariable>\n")
 
 
+def _version():
+    """The installed rtmhempc's version (the package root is not imported from here)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("rtmhempc")
+    except PackageNotFoundError:
+        return "(source checkout)"
+
+
 def model_description(gen, variables, guid):
     """``modelDescription.xml`` (FMI 2.0, co-simulation) of ``gen``."""
-    from .. import __version__
-
     ident = _model_identifier(gen)
     p = gen.problem
     scheme = getattr(gen, "scheme", "simultaneous")
@@ -248,7 +256,7 @@ def model_description(gen, variables, guid):
             f"Nc={p.Nc}, QP solver {gen.qp_solver}); one doStep per sample")
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription fmiVersion="2.0" modelName={quoteattr(ident)} guid="{guid}"
-  description={quoteattr(desc)} generationTool="rtmhempc {__version__}"
+  description={quoteattr(desc)} generationTool="rtmhempc {_version()}"
   variableNamingConvention="structured" numberOfEventIndicators="0">
   <CoSimulation modelIdentifier="{ident}" needsExecutionTool="false"
     canHandleVariableCommunicationStepSize="false" canInterpolateInputs="false"
