@@ -6,6 +6,7 @@ solver and options) to 1e-9 in double and 1e-3 in float, with NaN measurements m
 the library; the output after the doStep from t_k is u_k. Bad calls (a wrong step size, a second
 instance) are FMI errors, and the instance goes on.
 """
+import shutil
 import subprocess
 import sys
 import types
@@ -147,6 +148,25 @@ def test_fmpy_simulation_equals_the_python_controller(which, tol, request):
     missing[list(NAN_AT)] = True
     assert np.array_equal(faults[1:] & 1 == 1, missing)            # measurement_nonfinite
     assert set(status[1:]) == {0}
+
+
+def test_sources_rebuild_the_binary_with_their_makefile(simultaneous, tmp_path):
+    """The FMU's sources/fmu/Makefile builds (here with clang, warnings as errors) a binary that
+    FMPy runs to the same inputs."""
+    gen, path = simultaneous
+    d = tmp_path / "unzipped"
+    zipfile.ZipFile(path).extractall(d)
+    subprocess.run(["make", "-s", "-j2", "-C", d / "sources" / "fmu", "CC=clang",
+                    f"FMI_INCLUDE={cf.fmi_headers()}"], check=True, capture_output=True)
+    so = d / "sources" / "fmu" / "build" / "vdp.so"
+    nm = subprocess.run(["nm", "-D", "--defined-only", so], check=True, capture_output=True,
+                        text=True).stdout
+    assert {"fmi2Instantiate", "fmi2DoStep", "fmi2GetReal", "fmi2FreeInstance"} <= \
+        {line.split()[-1] for line in nm.splitlines()}
+    shutil.copyfile(so, d / "binaries" / "linux64" / "vdp.so")
+    Y = _measurements(gen)
+    U, _, _, _ = _simulate(d, gen, _y_columns(Y))
+    assert np.max(np.abs(U[1:] - _python(gen, Y)[0])) <= 1e-9
 
 
 def test_references_and_u_applied_inputs(simultaneous):
