@@ -16,12 +16,13 @@ import fmpy
 import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi2 import FMU2Slave, fmi2True, fmi2Warning
 from fmpy.validation import validate_fmu
 
 import rtmhempc as rm
 from rtmhempc.codegen import fmu as cf
 from rtmhempc.codegen import target as ct
+from test_parameters import load_schedule, loaded_vdp_problem
 
 X0, PRIOR, STEPS = np.array([1.5, -1.0]), np.zeros(2), 60
 NAN_AT = (5, 17, 18, 40)         # samples whose measurement is missing (NaN)
@@ -183,6 +184,43 @@ def test_references_and_u_applied_inputs(simultaneous):
     # k = 0: u_applied is u_{-1} = 0, as Python's default
     assert np.max(np.abs(U[1:] - U_py)) <= 1e-9
     assert np.max(np.abs(U[21:, 0] - _python(gen, Y)[0][20:, 0])) > 1e-2   # the inputs mattered
+
+
+def test_known_parameters_are_inputs(tmp_path):
+    """p[1..n_p] inputs reach set_parameter every doStep: the loaded van der Pol of
+    tests/test_parameters.py with its load schedule, against the Python controller's step(y, p=)."""
+    problem = loaded_vdp_problem()
+    gen = rm.codegen.generate(problem, tmp_path / "gen", prefix="vdpload_", x_prior=PRIOR,
+                              verbose=False)
+    path = gen.export_fmu(tmp_path / "vdpload.fmu")
+    assert validate_fmu(str(path)) == []
+    m, P = problem.model, load_schedule(STEPS)
+    py, _ = ct._reference(problem, PRIOR, gen.solver_options, gen.qp_solver)
+    x, Y, U_py = X0.copy(), [], []
+    for k in range(STEPS):
+        Y.append(np.asarray(m.h(x, P[k]), float).reshape(-1))
+        U_py.append(py.step(Y[-1], p=P[k]))
+        x = np.asarray(m.Fp(x, U_py[-1], P[k]), float).reshape(-1)
+    cols = dict(_y_columns(np.array(Y)), **{"p[1]": P[:, 0], "p[2]": P[:, 1]})
+    U, _, _, _ = _simulate(path, gen, cols)
+    assert np.max(np.abs(U[1:] - np.array(U_py))) <= 1e-9
+    U0, _, _, _ = _simulate(path, gen, _y_columns(np.array(Y)))          # p = 0 throughout
+    assert np.max(np.abs(U0[1:] - np.array(U_py))) > 1e-2
+
+
+def test_refused_reference_is_a_warning_and_kept(simultaneous, tmp_path):
+    gen, path = simultaneous
+    make, md = _slave(path, tmp_path)
+    Ts = gen.problem.model.Ts
+    s = make("a")
+    u0 = _start(s, md, Ts, 0.3)
+    s.setReal([_vr(md, "y[1]"), _vr(md, "x_ref[1]")], [0.2, 10.0])     # outside x_bounds
+    assert s.fmi2DoStep(s.component, Ts, Ts, fmi2True) == fmi2Warning
+    u1 = s.getReal([_vr(md, "u[1]")])[0]
+    s.terminate()
+    s.freeInstance()
+    py, _ = ct._reference(gen.problem, PRIOR, gen.solver_options, gen.qp_solver)
+    assert abs(u0 - py.step([0.3])[0]) <= 1e-9 and abs(u1 - py.step([0.2])[0]) <= 1e-9
 
 
 def _slave(path, tmp_path):
