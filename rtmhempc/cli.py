@@ -383,10 +383,10 @@ def _add_codegen(sub):
         import tempfile
 
         if args.out is None and args.fmu is None:
-            raise SystemExit("rtmhempc codegen: --out DIR is required (unless --fmu FILE.fmu)")
+            raise ValueError("--out DIR is required (unless --fmu FILE.fmu is given)")
         if args.fmu is not None and args.target != "host":
-            raise SystemExit("rtmhempc codegen: --fmu needs --target host (the FMU's binary is "
-                             "built for Linux x86_64)")
+            raise ValueError("--fmu needs --target host (the FMU's binary is built for Linux "
+                             "x86_64)")
         st = _with_modes(_setup(args, lambda a: _Setup(*example_problem(a.example, a.Ne, a.Nc))),
                          args)
         if args.out is not None:

@@ -295,6 +295,16 @@ def test_export_refuses_bad_arguments(simultaneous, tmp_path):
         cf.write_fmu(object(), tmp_path / "x.fmu", ".")
 
 
+@pytest.mark.parametrize("argv, message", [
+    ([], "--out DIR is required"),
+    (["--fmu", "x.fmu", "--target", "cortex-m4"], "--fmu needs --target host")])
+def test_cli_codegen_refuses_bad_fmu_arguments(argv, message, capsys):
+    from rtmhempc.cli import main
+
+    assert main(["codegen", "--example", "vdp", *argv]) == 2
+    assert message in capsys.readouterr().err
+
+
 def test_cli_codegen_writes_a_valid_fmu(tmp_path):
     r = subprocess.run([sys.executable, "-m", "rtmhempc.cli", "codegen", "--example", "vdp",
                         "--steps", "5", "--fmu", "vdp.fmu"], cwd=tmp_path, capture_output=True,

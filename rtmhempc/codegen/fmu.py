@@ -96,11 +96,11 @@ def _u_prev_start(problem):
     return np.zeros(nu) if b is None else np.clip(np.zeros(nu), b.lower, b.upper)
 
 
-def _block(out, name, n, causality, starts, description, typ="Real"):
-    """Append ``name[1..n]`` (vr consecutive from ``len(out)``)."""
+def _block(out, name, n, causality, starts, description):
+    """Append the Reals ``name[1..n]`` (vr consecutive from ``len(out)``)."""
     for i in range(n):
         start = None if starts is None else float(starts[i])
-        out.append(FMUVariable(f"{name}[{i + 1}]", len(out), typ, causality, start,
+        out.append(FMUVariable(f"{name}[{i + 1}]", len(out), "Real", causality, start,
                                f"{description} ({i + 1} of {n})"))
 
 
@@ -161,7 +161,10 @@ def _tree_files(root):
         names = sorted(p.name for p in d.iterdir())
         for name in sorted(set(names) - skip(str(d), names)):
             p = d / name
-            walk(p) if p.is_dir() else files.append(p.relative_to(root))
+            if p.is_dir():
+                walk(p)
+            else:
+                files.append(p.relative_to(root))
     walk(Path(root))
     return files
 

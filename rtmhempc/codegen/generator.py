@@ -310,10 +310,25 @@ class GeneratedCode:
         return CController(self, lib, x_prior=x_prior, u_prev=u_prev)
 
     def export_fmu(self, path, fmi_version=2, cc="gcc", opt="-O2", jobs=2):
-        """Write an FMI 2.0 co-simulation FMU of this controller to ``path`` (``.fmu``) and
-        return its path: model description, sources and a Linux x86_64 binary built now with
-        ``cc`` and the FMI headers of the installed FMPy (:mod:`rtmhempc.codegen.fmu`,
-        docs/fmu.md)."""
+        """Write an FMI 2.0 co-simulation FMU of this controller (docs/fmu.md).
+
+        The FMU holds the model description, the sources and a Linux x86_64 binary built now
+        from them with the FMI headers of the installed FMPy (:mod:`rtmhempc.codegen.fmu`).
+
+        Parameters
+        ----------
+        path : str or Path
+            The ``.fmu`` file to write (its directory is created).
+        fmi_version : int
+            2 (FMI 2.0; the only one).
+        cc, opt, jobs
+            Compiler, optimisation flag and parallel jobs of the binary's build.
+
+        Returns
+        -------
+        Path
+            ``path``.
+        """
         from .fmu import write_fmu
 
         return write_fmu(self, path, CODEGEN_DIR / "fmu", fmi_version=fmi_version, cc=cc,
