@@ -9,11 +9,12 @@ from .codegen import budget
 from .model import Model
 from .problem import Bounds, Problem
 from .controllers import IndependentController, SimultaneousController, StepInfo
+from .estimator import Estimator, MPCController
 from .nlp import NLPController
 from .sim import ClosedLoop, closed_loop
 from .validate import ValidationReport, validate   # rm.validate is the function
 
 __all__ = ["Model", "Problem", "Bounds", "SimultaneousController", "IndependentController",
-           "NLPController", "StepInfo", "ClosedLoop", "closed_loop", "examples", "validate",
+           "Estimator", "MPCController", "NLPController", "StepInfo", "ClosedLoop", "closed_loop", "examples", "validate",
            "ValidationReport"]
 __version__ = "0.1.0"

@@ -218,6 +218,23 @@ class Condenser(FixedPattern):
         """``Model.window``'s ``sens`` argument for a window of ``ne`` estimation stages."""
         return (ne, self.iw0, self.iu0, self.nz)
 
+    def set_bounds(self, name, bounds):
+        """Run-time box ``name`` (``"x"``, ``"u"``, ``"du"``; :mod:`rtmhempc.online`):
+        new sides on the components that have rows (the pattern is kept; ``bounds`` None or
+        infinite there: the rows stay, unbounded)."""
+        attr = {"x": ("xi", "xlo", "xup"), "u": ("ui", "ulo", "uup"), "du": ("di", "dlo", "dup")}
+        idx_name, lo_name, up_name = attr[name]
+        idx = getattr(self, idx_name)
+        if not len(idx):
+            return
+        n = self.nx if name == "x" else self.nu
+        lo = np.full(n, -np.inf) if bounds is None else bounds.lower
+        up = np.full(n, np.inf) if bounds is None else bounds.upper
+        setattr(self, lo_name, np.where(np.isfinite(lo[idx]), lo[idx], -INF))
+        setattr(self, up_name, np.where(np.isfinite(up[idx]), up[idx], INF))
+        if name != "x":
+            self._static_rows()
+
     # -- fixed structure -------------------------------------------------------
     def _static_rows(self):
         """Rows of A that never change (W, U, dU, pin) and their constant bounds."""
@@ -307,7 +324,7 @@ class Condenser(FixedPattern):
         X, Fv, Aj, _, hX, C, M = mdl.window(N, n_out, self._sens(ne))(
             x0bar, Uall.T, Wall.T, self.box_lo, self.box_hi,
             None if Ps is None else np.asarray(Ps).T, None if Po is None else np.asarray(Po)[:n_out].T,
-            None if U_out is None else np.asarray(U_out, float).reshape(-1, nu)[:n_out].T)
+            None if U_out is None else np.asarray(U_out, float).reshape(len(U_out), nu)[:n_out].T)
         X = np.asarray(X).T                                     # (N+1, nx)
         Fv = np.asarray(Fv).T                                   # (N, nx)
         Aj = np.asarray(Aj).reshape(nx, N, nx).transpose(1, 0, 2)

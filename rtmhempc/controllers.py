@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .condense import INF
+from .online import RUNTIME_BOUNDS, RuntimeBounds, check_late
 from .qp import make_backend
 from .reference import Reference
 from .sanity import check_start, describe_nonfinite
@@ -208,6 +209,16 @@ class _Window:
         self.Uo = self.Uo[-(ne + 1):]
         return ne
 
+    def fill_late(self, late):
+        """Put late measurements ``[(d, y_{k-d})]`` into the window (after this step's push):
+        each fills the missing entries of its sample; measured entries are kept."""
+        for d, y in late:
+            j = len(self.Y) - 1 - d
+            fill = ~self.mask[j] & np.isfinite(y)
+            if fill.any():
+                self.Y[j] = np.where(fill, y, self.Y[j])
+                self.mask[j] = self.mask[j] | fill
+
     @property
     def U(self):
         """The inputs applied at the window's past stages k-ne..k-1: the input held at each
@@ -284,9 +295,10 @@ def check_definite(qp, role):
         raise ValueError(f"the condensed Hessian of the first QP ({role}) is singular: smallest "
                          f"eigenvalue {eig.min():.3g} against largest {eig.max():.3g}; some decision "
                          "variable has no (or a negligible) cost, e.g. Rc = 0 with nothing else "
-                         "weighting the inputs, phi = 1 in the simultaneous problem, or weights "
-                         "spanning more than 1e13. Give every input and state a positive weight "
-                         "within a few decades of the others")
+                         "weighting the inputs, or weights spanning more than 1e13 (give every "
+                         "input and state a positive weight within a few decades of the others); "
+                         "a simultaneous problem with phi = 1 plans inputs at no cost: for "
+                         "estimation alone use rtmhempc.Estimator (Problem(Nc=0))")
 
 
 class _LTVSolver:
@@ -459,6 +471,11 @@ class _LTVSolver:
         return X
 
 
+def _tagged(tag, status):
+    """The fault of a QP status: ``qp_<status>``, or ``<tag>_<status>`` for a part of a step."""
+    return f"{tag}_{status}" if tag else f"qp_{status}"
+
+
 def _arguments(local_vars):
     """A constructor's arguments (its ``locals()`` on entry), kept for pickling."""
     return {k: v for k, v in local_vars.items() if k not in ("self", "__class__")}
@@ -523,6 +540,7 @@ class _Base:
         self.model = problem.model
         self.window = _Window(problem, x_prior, u_prev)
         self.reference = Reference(problem)
+        self.bounds = RuntimeBounds(problem, self._n_phys)
         self.last = None
         self._lock = threading.Lock()
         w = self.window
@@ -530,7 +548,7 @@ class _Base:
 
     # -- transactions, pickling ---------------------------------------------------------
     def _state_objects(self):
-        objs = [self, self.window]
+        objs = [self, self.window, self.bounds]
         for v in list(vars(self).values()):
             if isinstance(v, _LTVSolver):
                 objs += [v, v.cond] + ([v.cond.base] if hasattr(v.cond, "base") else [])
@@ -628,21 +646,37 @@ class _Base:
 
     def _clip_input(self, u, u_prev):
         """Project an input onto U and the dU box around ``u_prev``."""
-        p = self.problem
-        if p.du_bounds is not None:
-            u = np.clip(u, u_prev + p.du_bounds.lower, u_prev + p.du_bounds.upper)
-        if p.u_bounds is not None:
-            u = np.clip(u, p.u_bounds.lower, p.u_bounds.upper)
+        du, ub = self.bounds.current["du"], self.bounds.current["u"]
+        if du is not None:
+            u = np.clip(u, u_prev + du.lower, u_prev + du.upper)
+        if ub is not None:
+            u = np.clip(u, ub.lower, ub.upper)
         return u
 
-    def _start(self, y, u_applied, x_ref, u_ref, p, p_preview):
-        """Check a step's references and parameters, then push ``y``: ``(ref, p, p_preview, t0,
-        ne, faults)``. Nothing is pushed when an argument is refused."""
+    def _start(self, y, u_applied, x_ref, u_ref, p, p_preview, y_late=None, bounds=None):
+        """Check a step's references, parameters, late measurements and bounds, then push
+        ``y``: ``(ref, p, p_preview, t0, ne, faults)``. Nothing is pushed when an argument is
+        refused (and the transaction undoes the rest)."""
         ref = self._updated_reference(x_ref, u_ref)
         p, p_preview = self._checked_parameters(p, p_preview)
+        late = check_late(y_late, self.model.ny, self.problem.Ne, self.window.k)
+        changed = self.bounds.updated(**(bounds or {}))
         t0, ne, faults = self._begin(y, u_applied)
+        self.window.fill_late(late)
+        self._apply_bounds(changed)
         self.reference = ref
         return ref, p, p_preview, t0, ne, faults
+
+    def _apply_bounds(self, changed):
+        """Make the run-time boxes ``changed`` (name -> Bounds or None) current in every QP."""
+        if not changed:
+            return
+        self.bounds.current = {**self.bounds.current, **changed}
+        for sv in vars(self).values():
+            if isinstance(sv, _LTVSolver):
+                cond = getattr(sv.cond, "base", sv.cond)
+                for name, b in changed.items():
+                    cond.set_bounds(name, b)
 
     def _begin(self, y, u_applied):
         t0 = time.perf_counter()
@@ -656,6 +690,79 @@ class _Base:
                 raise ValueError("u_applied must be finite")
         ne = self.window.push(y, mask, u_applied)
         return t0, ne, faults
+
+    # -- the two QPs of the independent scheme (also Estimator and MPCController) ------
+    def _mhe_part(self, solver, ne, P_past, P_out, faults, tag):
+        """The estimation QP on the window: ``(x_hat, (z, qp, QP status) or None after a fallback,
+        (iterations, QPs, solve time))``; shifts the nominal, the prior and the arrival weight."""
+        w = self.window
+        Y, mask, U = w.data()
+        ne_next = min(w.k + 1, w.Ne)
+        z, qp, res, nqp, iters, st = solver.solve(ne, Y, mask, U, w.prior, w.P_inv, w.u_last,
+                                                  params=(P_past, P_out), U_out=w.held())
+        est = (z, qp, res.status)
+        if z is None:
+            faults.append(_tagged(tag, res.status))
+            z, res, est = qp.zbar, None, None
+        window = self.problem.Ne > 0   # Ne = 0: the next prior is a prediction (_predict_prior)
+        X = solver.advance(z, qp, res, ne, w.shift if window else 0, ne_next)
+        if w.shift and window:
+            self._arrival_step(X[0], U[0] if ne else w.u_last)
+            w.prior = X[1].copy()
+        return X[ne].copy(), est, (iters, nqp, st)
+
+    def _mpc_part(self, solver, x, ref, P_ctrl, faults, tag):
+        """The control QP with ``x_k`` pinned at ``x``: ``(u, (z, qp, QP status) or None after a
+        fallback,
+        (iterations, QPs, solve time))``; sets the plan and shifts the nominal."""
+        w, m = self.window, self.model
+        z, qp, res, nqp, iters, st = solver.solve(
+            0, np.zeros((0, m.ny)), np.zeros((0, m.ny), bool), np.zeros((0, m.nu)), x, w.P_inv,
+            w.u_last, x_pin=x, ref=ref, params=(P_ctrl, np.zeros((0, m.n_p))))
+        ctl = (z, qp, res.status)
+        iu0 = solver.cond.iu0
+        if z is None:
+            faults.append(_tagged(tag, res.status))
+            z, res, ctl = qp.zbar, None, None
+            u = self._clip_input(solver.ubar[0], w.u_last)
+        else:
+            u = self._clip_input(z[iu0:iu0 + solver.nu], w.u_last)
+        faults.extend(solver.cond.step_faults)
+        if self.problem.disturbance == "worst_case":
+            self._worst_case_w = getattr(qp, "wc_w", None) if res is not None else None
+        self._plan = z[iu0:].reshape(-1, solver.nu).copy()
+        solver.advance(z, qp, res, 0, 1, 0)
+        return u, ctl, (iters, nqp, st)
+
+    def _predict_prior(self, solver, x_hat, u, p):
+        """Without a backward window (Ne = 0): the arrival step at ``(x_hat, u)`` and the next
+        prior and nominal ``x_{k+1|k} = F(x_hat, u, p)``, held finite inside the box (the
+        nominal of ``solver``, if one is given)."""
+        self._arrival_step(x_hat, u)
+        pred = np.asarray(self.model.Fp(x_hat, u, p), float).reshape(-1)
+        lo, hi = self.problem.state_box()
+        pred = np.clip(np.nan_to_num(pred, nan=0.0, posinf=hi.max(), neginf=lo.min()), lo, hi)
+        self.window.prior = pred.copy()
+        if solver is not None:
+            solver.x0bar = pred
+
+    @staticmethod
+    def _solver_faults(parts, status, faults):
+        """Re-linearisation, inaccuracy and softening of the step's QPs (``(tag, solver)``)
+        added to ``faults``; ``(status, violation)``."""
+        for tag, sv in parts:
+            if sv.relinearised:
+                faults.append(f"{tag}_relinearised" if tag else "relinearised")
+        if any(sv.inaccurate for _, sv in parts):
+            faults.append("qp_inaccurate")
+        violation = 0.0
+        for tag, sv in parts:
+            if sv.softened is not None:
+                faults += [_tagged(tag, sv.softened[0]), f"{tag}_softened" if tag else "softened"]
+                violation += sv.softened[1]
+                if status == "ok":
+                    status = "softened"
+        return status, violation
 
     def _finish(self, t0, u, x_hat, status, qp_status, iters, nqp, solve_time, costs, faults,
                 violation=0.0):
@@ -724,7 +831,8 @@ class SimultaneousController(_Base):
         self.last = None
 
     @transactional
-    def step(self, y, u_applied=None, *, x_ref=None, u_ref=None, p=None, p_preview=None):
+    def step(self, y, u_applied=None, *, x_ref=None, u_ref=None, p=None, p_preview=None,
+             x_bounds=None, u_bounds=None, du_bounds=None, y_late=None):
         """Push ``y_k`` and return ``u_k`` (nu,).
 
         Parameters
@@ -745,11 +853,19 @@ class SimultaneousController(_Base):
         p_preview : array_like (Nc, n_p), optional
             Their forecast over the control stages ``k..k+Nc-1`` for this step
             (default: ``p_k`` held over the window).
+        x_bounds, u_bounds, du_bounds : (lower, upper), optional
+            New boxes from this step on, held until changed; only components
+            bounded in the problem may be bounded (:mod:`rtmhempc.online`).
+        y_late : dict, optional
+            ``{d: y_{k-d}}``, measurements that arrive ``d`` samples late
+            (``1 <= d <= Ne``): they fill the missing entries of their sample.
 
         A refused argument (``TypeError``/``ValueError`` naming it) leaves the
         controller unchanged.
         """
-        ref, p, p_preview, t0, ne, faults = self._start(y, u_applied, x_ref, u_ref, p, p_preview)
+        ref, p, p_preview, t0, ne, faults = self._start(
+            y, u_applied, x_ref, u_ref, p, p_preview, y_late,
+            dict(x=x_bounds, u=u_bounds, du=du_bounds))
         ref = self._cost_reference(ref, self._x_hat)     # offset-free: d_hat of step k-1
         w, s = self.window, self.solver
         P_out, P_past, P_ctrl = w.push_parameters(p, p_preview, self.problem.Nc)
@@ -829,64 +945,25 @@ class IndependentController(_Base):
         self.last = None
 
     @transactional
-    def step(self, y, u_applied=None, *, x_ref=None, u_ref=None, p=None, p_preview=None):
+    def step(self, y, u_applied=None, *, x_ref=None, u_ref=None, p=None, p_preview=None,
+             x_bounds=None, u_bounds=None, du_bounds=None, y_late=None):
         """Push ``y_k`` and return ``u_k`` (nu,); see :meth:`SimultaneousController.step`."""
-        ref, p, p_preview, t0, ne, faults = self._start(y, u_applied, x_ref, u_ref, p, p_preview)
+        ref, p, p_preview, t0, ne, faults = self._start(
+            y, u_applied, x_ref, u_ref, p, p_preview, y_late,
+            dict(x=x_bounds, u=u_bounds, du=du_bounds))
         P_out, P_past, P_ctrl = self.window.push_parameters(p, p_preview, self.problem.Nc)
         w = self.window
-        Y, mask, U = w.data()
-        ne_next = min(w.k + 1, w.Ne)
-        ze, qe, re, n1, it1, st1 = self.mhe.solve(ne, Y, mask, U, w.prior, w.P_inv, w.u_last,
-                                                  params=(P_past, P_out), U_out=w.held())
-        status, qp_status = "ok", "solved"
-        if ze is None:
-            faults.append(f"mhe_{re.status}")
-            ze, re, status, qp_status = qe.zbar, None, "fallback", "failed"
-        window = self.problem.Ne > 0   # Ne = 0: the MHE's next prior is a prediction (below)
-        Xe = self.mhe.advance(ze, qe, re, ne, w.shift if window else 0, ne_next)
-        x_hat = Xe[ne].copy()
-        if w.shift and window:
-            self._arrival_step(Xe[0], U[0] if ne else w.u_last)
-            w.prior = Xe[1].copy()
+        x_hat, est, st_e = self._mhe_part(self.mhe, ne, P_past, P_out, faults, "mhe")
         ref = self._cost_reference(ref, x_hat)           # offset-free: this step's d_hat
-        zc, qc, rc, n2, it2, st2 = self.mpc.solve(0, Y[:0], mask[:0], U[:0], x_hat, w.P_inv,
-                                                  w.u_last, x_pin=x_hat, ref=ref,
-                                                  params=(P_ctrl, P_out[:0]))
-        mpc = self.mpc
-        if zc is None:
-            faults.append(f"mpc_{rc.status}")
-            zc, rc, status, qp_status = qc.zbar, None, "fallback", "failed"
-            u = self._clip_input(mpc.ubar[0], w.u_last)
-        else:
-            u = self._clip_input(zc[mpc.cond.iu0:mpc.cond.iu0 + mpc.nu], w.u_last)
-        faults.extend(mpc.cond.step_faults)
-        for tag, sv in (("mhe", self.mhe), ("mpc", mpc)):
-            if sv.relinearised:
-                faults.append(f"{tag}_relinearised")
-        if not window:
+        u, ctl, st_c = self._mpc_part(self.mpc, x_hat, ref, P_ctrl, faults, "mpc")
+        if self.problem.Ne == 0:
             # no backward window: x_{k+1|k} = F(x_hat, u_k) is the next prior and MHE nominal
             # (what X[1] of the simultaneous problem is); the arrival step uses u_k too
-            self._arrival_step(x_hat, u)
-            pred = np.asarray(self.model.Fp(x_hat, u, P_ctrl[0]), float).reshape(-1)
-            c = self.mhe.cond
-            pred = np.clip(np.nan_to_num(pred, nan=0.0, posinf=c.box_hi.max(), neginf=c.box_lo.min()),
-                           c.box_lo, c.box_hi)
-            w.prior = pred.copy()
-            self.mhe.x0bar = pred
-        if self.problem.disturbance == "worst_case":
-            self._worst_case_w = getattr(qc, "wc_w", None) if rc is not None else None
-        costs = (qe.costs(ze)[0], qc.costs(zc)[1]) if status == "ok" else (np.nan, np.nan)
-        violation = 0.0
-        if self.mhe.inaccurate or self.mpc.inaccurate:
-            faults.append("qp_inaccurate")
-        for tag, sv in (("mhe", self.mhe), ("mpc", self.mpc)):
-            if sv.softened is not None:
-                faults += [f"{tag}_{sv.softened[0]}", f"{tag}_softened"]
-                violation += sv.softened[1]
-                if status == "ok":
-                    status = "softened"
-
-        self._plan = zc[mpc.cond.iu0:].reshape(-1, mpc.nu).copy()
-        mpc.advance(zc, qc, rc, 0, 1, 0)
-        return self._finish(t0, u, x_hat, status, qp_status, it1 + it2, n1 + n2, st1 + st2,
-                            costs, faults, violation)
+            self._predict_prior(self.mhe, x_hat, u, P_ctrl[0])
+        ok = est is not None and ctl is not None
+        status, qp_status = ("ok", "solved") if ok else ("fallback", "failed")
+        costs = (est[1].costs(est[0])[0], ctl[1].costs(ctl[0])[1]) if ok else (np.nan, np.nan)
+        status, violation = self._solver_faults(((("mhe", self.mhe), ("mpc", self.mpc))),
+                                                status, faults)
+        return self._finish(t0, u, x_hat, status, qp_status, st_e[0] + st_c[0],
+                            st_e[1] + st_c[1], st_e[2] + st_c[2], costs, faults, violation)

@@ -23,7 +23,9 @@ from .problem import Problem
 __all__ = ["cubic_model", "cubic_problem", "van_der_pol_model", "van_der_pol_problem",
            "PAPER_PHI", "CUBIC_SETS", "cart_pole_model", "cart_pole_problem", "cart_pole_case",
            "rotating_masses_model", "rotating_masses_problem", "rotating_masses_case",
-           "CART_POLE_X0", "ROTATING_MASSES_X0", "cstr_model", "cstr_problem", "CSTR_X0", "CSTR_U0"]
+           "CART_POLE_X0", "ROTATING_MASSES_X0", "cstr_model", "cstr_problem", "CSTR_X0", "CSTR_U0",
+           "batch_reactor_model", "batch_reactor_problem", "batch_reactor_case",
+           "batch_reactor_data", "BATCH_REACTOR_X0", "BATCH_REACTOR_PRIOR"]
 
 #: phi used by the paper for Ne = 2, 5, 10, 20 in example 2.
 PAPER_PHI = {2: 0.95, 5: 0.95, 10: 0.85, 20: 0.65}
@@ -332,3 +334,64 @@ def cstr_problem(Ne=10, Nc=20, phi=0.5, **overrides):
                 u_ref=CSTR_U0)
     args.update(overrides)
     return Problem(cstr_model(), Ne, Nc, phi, **args)
+
+
+#: the batch reactor's rate constants (Haseltine & Rawlings 2005; Rawlings & Mayne Ex. 4.27)
+BATCH_REACTOR_K = (0.5, 0.05, 0.2, 0.01)
+#: RT of its pressure sensor, true initial state, the estimator's (poor) prior, noise levels
+BATCH_REACTOR_RT = 32.84
+BATCH_REACTOR_X0 = (0.5, 0.05, 0.0)
+BATCH_REACTOR_PRIOR = (1.0, 0.0, 4.0)
+BATCH_REACTOR_SIGMA = dict(w=0.001, v=0.25, p=0.5)
+
+
+def batch_reactor_model(Ts=0.25, substeps=1):
+    """The classic MHE test case: a batch reactor ``A <-> B + C``, ``2B <-> C``.
+
+    States ``(cA, cB, cC)``; ``r1 = k1 cA - k2 cB cC``, ``r2 = k3 cB^2 - k4 cC``,
+    ``dcA = -r1``, ``dcB = r1 - 2 r2``, ``dcC = r1 + r2``; no input (``nu = 0``); one
+    pressure sensor ``y = RT (cA + cB + cC)``, RT = 32.84 (Haseltine & Rawlings 2005;
+    Rawlings & Mayne 2009, Example 4.27).
+    """
+    k1, k2, k3, k4 = BATCH_REACTOR_K
+
+    def f(x, u):
+        r1 = k1 * x[0] - k2 * x[1] * x[2]
+        r2 = k3 * x[1] ** 2 - k4 * x[2]
+        return [-r1, r1 - 2 * r2, r1 + r2]
+
+    return Model(f, lambda x: BATCH_REACTOR_RT * (x[0] + x[1] + x[2]), 3, 0, 1, Ts=Ts,
+                 substeps=substeps, name="batch_reactor")
+
+
+def batch_reactor_problem(Ne=10, arrival="ekf", constrained=True, **overrides):
+    """The estimation problem of the batch reactor (``Nc = 0``): ``P0 = sigma_p^2 I``,
+    ``Qe = sigma_w^-2 I``, ``Re = sigma_v^-2`` (sigma 0.5, 0.001, 0.25); ``x >= 0`` when
+    ``constrained``. ``Ne = 0`` with ``arrival="ekf"`` and no bounds is the EKF."""
+    s = BATCH_REACTOR_SIGMA
+    args = dict(P0=s["p"] ** 2, Qe=s["w"] ** -2, Re=s["v"] ** -2, arrival=arrival)
+    if constrained:
+        args["x_bounds"] = (0.0, None)
+    args.update(overrides)
+    return Problem(batch_reactor_model(), Ne, 0, 1.0, **args)
+
+
+def batch_reactor_case(**overrides):
+    """``(problem, x0, x_prior)`` of the batch reactor (see :func:`batch_reactor_problem`)."""
+    return (batch_reactor_problem(**overrides), np.array(BATCH_REACTOR_X0),
+            np.array(BATCH_REACTOR_PRIOR))
+
+
+def batch_reactor_data(steps=80, seed=0):
+    """A run of the batch reactor: ``(X (steps, 3), Y (steps, 1))`` from ``x0``, with
+    ``x_{k+1} = F(x_k) + w_k``, ``y_k = h(x_k) + v_k``, Gaussian ``w`` and ``v`` of the
+    case's standard deviations (``numpy.random.default_rng(seed)``)."""
+    m = batch_reactor_model()
+    rng = np.random.default_rng(seed)
+    s = BATCH_REACTOR_SIGMA
+    X = np.zeros((steps, 3))
+    X[0] = BATCH_REACTOR_X0
+    for k in range(1, steps):
+        X[k] = np.asarray(m.F(X[k - 1], np.zeros(0)), float).ravel() + s["w"] * rng.standard_normal(3)
+    Y = BATCH_REACTOR_RT * X.sum(axis=1, keepdims=True) + s["v"] * rng.standard_normal((steps, 1))
+    return X, Y

@@ -98,6 +98,8 @@ class Model:
         ``u_{-1}`` the controller's ``u_prev``), so the loop stays causal.
     nx, nu, ny : int
         Declared dimensions; checked against what ``f`` and ``h`` return.
+        ``nu = 0``: a plant without input (``u`` is an empty vector), for an
+        estimator (:class:`rtmhempc.Estimator`, ``Problem(Nc=0)``).
     Ts : float
         Sample time in seconds (> 0).
     continuous : bool, optional
@@ -136,7 +138,7 @@ class Model:
         if not callable(h):
             raise TypeError("h must be callable h(x)")
         self.nx = _positive_int("nx", nx)
-        self.nu = _positive_int("nu", nu)
+        self.nu = _positive_int("nu", nu, minimum=0)   # nu = 0: a plant without input (rtmhempc.Estimator)
         self.ny = _positive_int("ny", ny)
         if isinstance(Ts, bool) or not isinstance(Ts, numbers.Real) or not np.isfinite(Ts) or Ts <= 0:
             raise ValueError(f"Ts must be a finite positive number, got {Ts!r}")

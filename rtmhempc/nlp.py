@@ -14,8 +14,9 @@ import casadi as ca
 import numpy as np
 
 from .controllers import _Base, _arguments, transactional
+from .estimator import held_input
 
-__all__ = ["NLPController", "IPOPT_DEFAULTS", "make_controller", "METHODS"]
+__all__ = ["NLPController", "NLPEstimator", "NLPMPCController", "IPOPT_DEFAULTS", "make_controller", "METHODS"]
 
 IPOPT_DEFAULTS = {"print_level": 0, "sb": "yes", "tol": 1e-10, "acceptable_tol": 1e-8,
                   "max_iter": 500}
@@ -24,11 +25,14 @@ IPOPT_DEFAULTS = {"print_level": 0, "sb": "yes", "tol": 1e-10, "acceptable_tol":
 class _WindowNLP:
     """The NLP for one backward-window length ``ne``."""
 
-    def __init__(self, problem, ne, ipopt_options):
+    def __init__(self, problem, ne, ipopt_options, estimation=False):
+        """``estimation``: False the problem's NLP, True Psi_E alone (Nc = 0), None Psi_C alone
+        (phi = 0; with ne = 0 the MPC's)."""
         p, mdl = problem, problem.model
-        nx, nu, ny, Nc = mdl.nx, mdl.nu, mdl.ny, p.Nc
+        nx, nu, ny = mdl.nx, mdl.nu, mdl.ny
+        Nc = 0 if estimation else p.Nc          # estimation: Psi_E alone, no control window
         self.ne, self.nx, self.nu, N = ne, nx, nu, ne + Nc
-        self.phi = p.phi
+        self.phi = 1.0 if estimation else (0.0 if estimation is None else p.phi)
         X = ca.SX.sym("X", nx, N + 1)
         W = ca.SX.sym("W", nx, ne)
         U = ca.SX.sym("U", nu, Nc)
@@ -76,7 +80,7 @@ class _WindowNLP:
             g += V
             lbg.append(np.tile(p.v_bounds.lower, ne + 1))
             ubg.append(np.tile(p.v_bounds.upper, ne + 1))
-        if p.du_bounds is not None:
+        if p.du_bounds is not None and Nc:
             g.append(U[:, 0] - up)
             for i in range(1, Nc):
                 g.append(U[:, i] - U[:, i - 1])
@@ -95,7 +99,7 @@ class _WindowNLP:
         dec = ca.vertcat(ca.vec(X), ca.vec(W), ca.vec(U), extra)
         par = ca.vertcat(prior, ca.vec(Pinv), ca.vec(Y), ca.vec(mask), ca.vec(Ua), up,
                          ca.vec(Xr), ca.vec(Xw), ca.vec(Ur), ca.vec(Ps), ca.vec(Po), ca.vec(Uo))
-        f = p.phi * psiE + (1 - p.phi) * psiC
+        f = self.phi * psiE + (1 - self.phi) * psiC
         opts = {"ipopt": dict(ipopt_options), "print_time": False, "error_on_fail": False}
         self.solver = ca.nlpsol(f"mhempc_nlp{ne}", "ipopt",
                                 {"x": dec, "p": par, "f": f, "g": ca.vertcat(*g)}, opts)
@@ -139,7 +143,7 @@ class _WindowNLP:
         X = sol[:nx * (N + 1)].reshape(N + 1, nx)
         W = sol[nx * (N + 1):nx * (N + 1 + ne)].reshape(ne, nx)
         a = nx * (N + 1 + ne)
-        U = sol[a:a + nu * (N - ne)].reshape(-1, nu)
+        U = sol[a:a + nu * (N - ne)].reshape(N - ne, nu)
         return X, W, U
 
     def extra(self, sol):
@@ -159,13 +163,15 @@ class NLPController(_Base):
     u_prev : array_like (nu,), optional
     """
 
+    _estimation = False
+
     def __init__(self, problem, x_prior, ipopt_options=None, u_prev=None):
         self._ctor = _arguments(locals())
         self._init_common(problem, x_prior, u_prev, 1, 0.0)
         self.ipopt_options = dict(IPOPT_DEFAULTS)
         self.ipopt_options.update(ipopt_options or {})
         # every window length's NLP is built here, so no step pays for a build
-        self._nlps = {ne: _WindowNLP(self.problem, ne, self.ipopt_options)
+        self._nlps = {ne: _WindowNLP(self.problem, ne, self.ipopt_options, self._estimation)
                       for ne in range(problem.Ne + 1)}
         self.reset()
 
@@ -180,7 +186,7 @@ class NLPController(_Base):
         """
         w = self.window
         w.reset(w.x_prior0 if x_prior is None else x_prior, w.u_prev0 if u_prev is None else u_prev)
-        Nc = self.problem.Nc
+        Nc = 0 if self._estimation else self.problem.Nc
         self._guess = None
         self._extra = None
         self._x_hat = w.prior.copy()
@@ -198,7 +204,11 @@ class NLPController(_Base):
         X, W, U = self._guess
         s = 1 if ne == len(W) else 0          # window start moved
         Xn = X[s:]
-        xn = np.clip(np.asarray(self.model.Fp(Xn[-1], U[-1], self._P_ctrl[-1])).reshape(1, -1),
+        if len(U):
+            un, pn = U[-1], self._P_ctrl[-1]
+        else:                                  # estimation: the input held, p_k
+            un, pn = self.window.data()[2][-1] if ne else self.window.u_last, self.window.p_last
+        xn = np.clip(np.asarray(self.model.Fp(Xn[-1], un, pn)).reshape(1, -1),
                      *self.problem.state_box())
         Xn = np.vstack([Xn, xn])[:nlp.N + 1]
         Wn = np.vstack([W[s:], np.zeros((1, self.model.nx))])[:ne]
@@ -215,16 +225,30 @@ class NLPController(_Base):
         """Push ``y_k`` and return ``u_k`` (nu,); see :meth:`SimultaneousController.step`."""
         ref, p, p_preview, t0, ne, faults = self._start(y, u_applied, x_ref, u_ref, p, p_preview)
         ref = self._cost_reference(ref, self._x_hat)     # offset-free: d_hat of step k-1
+        P_out, P_past, P_ctrl = self.window.push_parameters(p, p_preview, self.problem.Nc)
+        X, U, u, ok, costs, stats, st = self._solve(ne, ref, P_out, P_past, P_ctrl, faults)
+        if self.window.shift:
+            self._arrival_step(X[0], self.window.data()[2][0] if ne else u)
+            self.window.prior = X[1].copy()
+        self._plan = U.copy()
+        return self._finish(t0, u, X[ne].copy(), "ok" if ok else "fallback",
+                            str(stats.get("return_status")), int(stats.get("iter_count", 0)), 1, st,
+                            costs, faults)
+
+    def _solve(self, ne, ref, P_out, P_past, P_ctrl, faults):
+        """One NLP on the current window: ``(X, U, u, ok, costs, stats, solve time)``; the
+        next initial guess is kept (the solution, or the shifted guess after a failure)."""
         w = self.window
         nlp = self._nlp(ne)
-        P_out, P_past, P_ctrl = w.push_parameters(p, p_preview, self.problem.Nc)
+        nc = nlp.N - ne                        # 0 for the estimation NLP
         self._P_ctrl = P_ctrl
         Y, mask, Ua = w.data()
         par = np.concatenate([w.prior, w.P_inv.ravel(order="F"),
                               np.where(mask, Y, 0.0).T.ravel(order="F"),
                               mask.astype(float).T.ravel(order="F"), Ua.T.ravel(order="F"), w.u_last,
-                              ref.x_filled.ravel(), ref.weighted.astype(float).ravel(),
-                              ref.u.ravel(), np.vstack([P_past, P_ctrl]).ravel(), P_out.ravel(),
+                              ref.x_filled[:nc + 1].ravel(),
+                              ref.weighted[:nc + 1].astype(float).ravel(), ref.u[:nc].ravel(),
+                              np.vstack([P_past, P_ctrl[:nc]]).ravel(), P_out.ravel(),
                               w.held().ravel()])
         lbg, ubg = nlp.lbg.copy(), nlp.ubg.copy()
         if nlp.v_rows is not None and not mask.all():
@@ -241,9 +265,8 @@ class NLPController(_Base):
         ok = bool(stats.get("success")) and np.all(np.isfinite(zsol))
         X, W, U = nlp.split(zsol)
         if ok:
-            u = self._clip_input(U[0], w.u_last)
+            u = self._clip_input(U[0], w.u_last) if len(U) else w.u_last
             costs = tuple(float(c) for c in nlp.costs(zsol, par))
-            status = "ok"
             self._guess = (X, W, U)
             self._extra = nlp.extra(zsol).copy()
             if nlp.n_wc:
@@ -252,16 +275,120 @@ class NLPController(_Base):
             faults.append("nlp_" + str(stats.get("return_status")))
             g = self._initial_guess(nlp, ne)
             X, W, U = nlp.split(g)
-            u = self._clip_input(U[0], w.u_last)
-            costs, status = (np.nan, np.nan), "fallback"
+            u = self._clip_input(U[0], w.u_last) if len(U) else w.u_last
+            costs = (np.nan, np.nan)
             self._guess = (X, W, U)
             self._worst_case_w = None
-        if w.shift:
-            self._arrival_step(X[0], Ua[0] if ne else u)
-            w.prior = X[1].copy()
+        return X, U, u, ok, costs, stats, st
+
+
+class NLPMPCController(_Base):
+    """The control NLP (Psi_C alone, ``x_k`` fixed at the measured state) solved by IPOPT: the
+    reference of :class:`~rtmhempc.MPCController`.
+
+    Parameters
+    ----------
+    problem : Problem
+    x0 : array_like (nx,), optional
+        State of the first initial guess (default zero).
+    ipopt_options : dict, optional
+        Merged into ``IPOPT_DEFAULTS``.
+    u_prev : array_like (nu,), optional
+    """
+
+    def __init__(self, problem, x0=None, ipopt_options=None, u_prev=None):
+        self._ctor = _arguments(locals())
+        nx = problem.model.nx
+        self._init_common(problem, np.zeros(nx) if x0 is None else x0, u_prev, 1, 0.0)
+        opts = dict(IPOPT_DEFAULTS, **(ipopt_options or {}))
+        self._nlp = _WindowNLP(self.problem, 0, opts, estimation=None)   # phi = 0, ne = 0
+        self.reset()
+
+    @transactional
+    def reset(self, x0=None, u_prev=None):
+        """Start again from sample 0 (references are kept)."""
+        w = self.window
+        w.reset(w.x_prior0 if x0 is None else x0, w.u_prev0 if u_prev is None else u_prev)
+        self._plan = np.tile(self._clip_input(w.u_last, w.u_last), (self.problem.Nc, 1))
+        self._x_hat = w.prior.copy()
+        self.last = None
+
+    @transactional
+    def step(self, x, *, x_ref=None, u_ref=None, p=None, p_preview=None):
+        """Return ``u_k`` for the measured state ``x_k``; see :meth:`rtmhempc.MPCController.step`."""
+        t0 = time.perf_counter()
+        w, nlp, Nc = self.window, self._nlp, self.problem.Nc
+        x = np.asarray(x, float).reshape(self.model.nx)
+        ref = self._updated_reference(x_ref, u_ref)
+        p, p_preview = self._checked_parameters(p, p_preview)
+        self.reference = ref
+        if p is not None:
+            w.p_last = p
+        P = np.tile(w.p_last, (Nc, 1)) if p_preview is None else p_preview
+        nx, nu = self.model.nx, self.model.nu
+        par = np.concatenate([x, np.eye(nx).ravel(), np.zeros(self.model.ny), np.ones(self.model.ny),
+                              np.zeros(0), w.u_last, ref.x_filled.ravel(),
+                              ref.weighted.astype(float).ravel(), ref.u.ravel(), P.ravel(),
+                              np.zeros(self.model.n_p), np.zeros(nu)])
+        U0 = np.vstack([self._plan[1:], self._plan[-1:]]) if w.k else self._plan
+        X0 = self.model.simulate(x, U0, box=self.problem.state_box(), P=P)
+        lbx, ubx = nlp.lbx.copy(), nlp.ubx.copy()
+        lbx[:nx] = ubx[:nx] = x                   # x_k is measured
+        ts = time.perf_counter()
+        sol = nlp.solver(x0=np.concatenate([X0.ravel(), U0.ravel(), np.zeros(nlp.n_extra)]),
+                         p=par, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+        st = time.perf_counter() - ts
+        stats = nlp.solver.stats()
+        zsol = np.asarray(sol["x"]).reshape(-1)
+        ok = bool(stats.get("success")) and np.all(np.isfinite(zsol))
+        _, _, U = nlp.split(zsol if ok else np.concatenate([X0.ravel(), U0.ravel(),
+                                                           np.zeros(nlp.n_extra)]))
+        u = self._clip_input(U[0], w.u_last)
+        costs = (0.0, float(nlp.costs(zsol, par)[1])) if ok else (np.nan, np.nan)
         self._plan = U.copy()
-        return self._finish(t0, u, X[ne].copy(), status, str(stats.get("return_status")),
-                            int(stats.get("iter_count", 0)), 1, st, costs, faults)
+        faults = [] if ok else ["nlp_" + str(stats.get("return_status"))]
+        return self._finish(t0, u, x.copy(), "ok" if ok else "fallback",
+                            str(stats.get("return_status")), int(stats.get("iter_count", 0)), 1, st,
+                            costs, faults)
+
+
+class NLPEstimator(NLPController):
+    """The estimation NLP (Psi_E alone) solved by IPOPT: the reference of :class:`~rtmhempc.Estimator`.
+
+    Parameters
+    ----------
+    problem : Problem
+        As for :class:`~rtmhempc.Estimator` (its control part is ignored).
+    x_prior : array_like (nx,)
+    ipopt_options : dict, optional
+        Merged into ``IPOPT_DEFAULTS``.
+    u_prev : array_like (nu,), optional
+        The input held before sample 0.
+    """
+
+    _estimation = True
+    #: ``step`` returns the estimate (rtmhempc.sim.closed_loop)
+    estimates_only = True
+
+    @transactional
+    def step(self, y, u_applied=None, *, p=None, y_late=None):
+        """Push ``y_k`` and return ``x_{k|k}`` (nx,); see :meth:`rtmhempc.Estimator.step`."""
+        w = self.window
+        held = held_input(w, u_applied, self.model.nu)
+        if self.problem.Ne == 0 and w.k > 0:
+            self._predict_prior(None, self._x_hat, held, w.p_last)
+            self._guess = None
+        _, p, _, t0, ne, faults = self._start(y, held, None, None, p, None, y_late)
+        P_out, P_past, P_ctrl = w.push_parameters(p, None, 0)
+        X, U, _, ok, costs, stats, st = self._solve(ne, self.reference, P_out, P_past, P_ctrl,
+                                                    faults)
+        if w.shift and self.problem.Ne:
+            self._arrival_step(X[0], w.data()[2][0] if ne else held)
+            w.prior = X[1].copy()
+        self._finish(t0, held, X[ne].copy(), "ok" if ok else "fallback",
+                     str(stats.get("return_status")), int(stats.get("iter_count", 0)), 1, st,
+                     (costs[0], 0.0), faults)
+        return self.x_hat
 
 
 #: names accepted by :func:`make_controller`

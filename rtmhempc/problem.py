@@ -57,6 +57,8 @@ def _weight(name, value, n, definite=False):
         M = np.diag(M)
     elif M.shape != (n, n):
         raise ValueError(f"{name} has shape {M.shape}, expected ({n}, {n})")
+    if n == 0:                                   # Model(nu=0): an empty input weight
+        return np.zeros((0, 0))
     if not np.all(np.isfinite(M)):
         raise ValueError(f"{name} must be finite")
     if np.abs(M).max(initial=0.0) > MAX_WEIGHT:
@@ -237,7 +239,9 @@ class Problem:
     Ne : int
         Estimation (backward) window, >= 0 samples.
     Nc : int
-        Control (forward) window, >= 1 samples.
+        Control (forward) window, >= 0 samples. ``Nc = 0``: an estimation
+        problem (:class:`rtmhempc.Estimator`; the control weights are then
+        optional and unused).
     phi : float
         Estimation/control trade-off in [0, 1].
     P0 : float or array_like
@@ -245,9 +249,10 @@ class Problem:
     Qe, Re : float or array_like
         Weights of the estimated process noise (nx) and output residual (ny).
     Qc, Rc : float or array_like
-        Control stage weights on the state (nx) and input (nu).
+        Control stage weights on the state (nx) and input (nu); required
+        when ``Nc > 0``.
     S : float, array_like or "dare"
-        Terminal weight; ``"dare"`` solves the discrete Riccati equation of
+        Terminal weight (required when ``Nc > 0``); ``"dare"`` solves the discrete Riccati equation of
         the model linearised at ``(x_ref, u_ref)`` with ``Qc, Rc``.
     x_bounds, u_bounds, du_bounds, w_bounds, v_bounds, terminal_bounds : (lower, upper), optional
         Boxes on the states (both windows), inputs, input increments, estimated
@@ -313,7 +318,7 @@ class Problem:
     ``augmentation`` None.
     """
 
-    def __init__(self, model, Ne, Nc, phi, P0, Qe, Re, Qc, Rc, S,
+    def __init__(self, model, Ne, Nc, phi, P0, Qe, Re, Qc=None, Rc=None, S=None,
                  x_bounds=None, u_bounds=None, du_bounds=None, w_bounds=None, v_bounds=None,
                  x_ref=None, u_ref=None, disturbance="none", Qwc=None, arrival="fixed",
                  terminal_bounds=None, arrival_options=None, nominal_bounds=None,
@@ -324,7 +329,8 @@ class Problem:
         self.model = model
         nx, nu, ny = model.nx, model.nu, model.ny
         self.Ne = _positive_int("Ne", Ne, minimum=0)
-        self.Nc = _positive_int("Nc", Nc, minimum=1)
+        self.Nc = _positive_int("Nc", Nc, minimum=0)
+        Qc, Rc, S = self._control_weights(model, Qc, Rc, S)
         if isinstance(phi, bool) or not isinstance(phi, numbers.Real) or not np.isfinite(phi):
             raise TypeError(f"phi must be a real number in [0, 1], got {phi!r}")
         if not 0.0 <= phi <= 1.0:
@@ -398,6 +404,22 @@ class Problem:
             self.arrival_options = _arrival_options(self, arrival, arrival_options)
         self.P0_inv = np.linalg.inv(self.P0)
         self._build_core()
+
+    def _control_weights(self, model, Qc, Rc, S):
+        """``(Qc, Rc, S)``: required with a control window; zero by default without one
+        (``Nc = 0``, an estimation problem)."""
+        if self.Nc == 0:
+            return (np.zeros((model.nx, model.nx)) if Qc is None else Qc,
+                    np.zeros((model.nu, model.nu)) if Rc is None else Rc,
+                    np.zeros((model.nx, model.nx)) if S is None else S)
+        if model.nu == 0:
+            raise ValueError(f"Nc = {self.Nc}: a control window needs an input, the model has "
+                             "nu = 0; an estimation problem has Nc = 0 (rtmhempc.Estimator)")
+        for name, v in (("Qc", Qc), ("Rc", Rc), ("S", S)):
+            if v is None:
+                raise ValueError(f"{name} is required with a control window (Nc = {self.Nc} > 0); "
+                                 "only an estimation problem (Nc = 0) may omit the control weights")
+        return Qc, Rc, S
 
     def _augmentation_args(self, model, offset_free, theta_prior, P0_theta, Q_theta, theta_bounds,
                            P0_d, Q_d):

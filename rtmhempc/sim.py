@@ -81,12 +81,14 @@ def _u_prev(controller, nu):
 
 
 def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progress=False,
-                references=None, parameters=None, measured=True, preview=False):
+                references=None, parameters=None, measured=True, preview=False, inputs=None):
     """Run ``steps`` samples of ``controller`` on ``plant`` from the true state ``x0``.
 
     Parameters
     ----------
     controller : object with ``step(y)``, ``x_hat`` and ``last``
+        A controller, or an estimator (``estimates_only`` True: :class:`~rtmhempc.Estimator`,
+        its generated twin): it is given ``u_applied`` and the plant runs with ``inputs``.
     x0 : array_like (nx,)
     steps : int
     w, v : callable ``(rng, n) -> ndarray``, optional
@@ -108,6 +110,8 @@ def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progr
     preview : bool
         Also give ``p_preview = p_{k..k+Nc-1}`` (the last value repeated past the run;
         array ``parameters`` only).
+    inputs : array_like (steps, nu), optional
+        The plant's inputs when ``controller`` is an estimator (default zero).
     """
     if plant is None and getattr(controller, "augmentation", None) is not None:
         raise ValueError("plant: a controller that estimates parameters or a disturbance "
@@ -148,7 +152,11 @@ def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progr
             if preview:
                 Nc = controller.problem.Nc
                 kw["p_preview"] = Pa[np.minimum(np.arange(k, k + Nc), len(Pa) - 1)]
-        U[k] = controller.step(Y[k], **kw)
+        if getattr(controller, "estimates_only", False):
+            controller.step(Y[k], None if k == 0 else U[k - 1], **kw)
+            U[k] = 0.0 if inputs is None else np.asarray(inputs, float).reshape(steps, nu)[k]
+        else:
+            U[k] = controller.step(Y[k], **kw)
         XH[k] = controller.x_hat
         XR[k] = controller.x_ref[0] if hasattr(controller, "x_ref") else 0.0
         info.append(controller.last)

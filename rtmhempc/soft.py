@@ -72,7 +72,7 @@ def _max_weight(problem):
     mats = [problem.P0_inv, problem.Qe, problem.Re, problem.Qc, problem.Rc, problem.S]
     if problem.Rd is not None:
         mats.append(problem.Rd)
-    return max(float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T)))) for M in mats)
+    return max(float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T)))) for M in mats if M.size)
 
 
 def _v_residual_map(qp, base, v_rows, slack_rows, n):

@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .controllers import IndependentController, SimultaneousController
-from .nlp import NLPController
+from .estimator import Estimator
+from .nlp import NLPController, NLPEstimator
 from .sim import closed_loop, reference_at
 
 __all__ = ["validate", "ValidationReport"]
@@ -148,7 +149,13 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
     Returns
     -------
     ValidationReport
+        For an estimation problem (``Nc = 0``): :class:`~rtmhempc.Estimator` against
+        :class:`~rtmhempc.nlp.NLPEstimator` (``du`` zero, the cost gap of ``Psi_E``), closed
+        loops ``"estimator"`` and ``"nlp"`` with the plant's input at zero.
     """
+    if problem.Nc == 0:
+        return _validate_estimation(problem, x0, x_prior, steps, seed, w, v, sqp_iterations,
+                                    solver_options, ipopt_options, solver, parameters, plant)
     if plant is None and problem.augmentation is not None:
         raise ValueError("plant: a problem with estimated parameters (n_theta > 0) or offset_free "
                          "has no default plant; pass plant=Model(...), the system it controls")
@@ -211,3 +218,35 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
 def save_json(report, path):
     with open(path, "w") as fh:
         json.dump(report.to_dict(), fh, indent=1, sort_keys=True)
+
+
+def _validate_estimation(problem, x0, x_prior, steps, seed, w, v, sqp_iterations, solver_options,
+                         ipopt_options, solver, parameters, plant):
+    """:func:`validate` of an estimation problem: the LTV estimator against the NLP one."""
+    mdl = problem.model if plant is None else plant
+    kw = dict(sqp_iterations=sqp_iterations, solver=solver, solver_options=solver_options)
+    ltv, nlp = Estimator(problem, x_prior, **kw), NLPEstimator(problem, x_prior, ipopt_options)
+    rng = np.random.default_rng(seed)
+    x, scale = np.asarray(x0, float), (mdl.Ts if mdl.continuous else 1.0)
+    Pa = None if parameters is None else np.asarray(parameters, float).reshape(steps, mdl.n_p)
+    dx, gap, viol = [], [], []
+    xviol = _violation_fn(problem.core)
+    for k in range(steps):
+        pk = mdl.p_zero() if Pa is None else Pa[k]
+        u0 = np.zeros(mdl.nu)
+        y = mdl.output(x, u0, pk) + (v(rng, mdl.ny) if v else 0.0)
+        kp = {} if Pa is None else {"p": pk}
+        dx.append(float(np.max(np.abs(ltv.step(y, **kp) - nlp.step(y, **kp)))))
+        f_ltv, f_nlp = ltv.last.cost_estimation, nlp.last.cost_estimation
+        gap.append((f_ltv - f_nlp) / max(abs(f_nlp), 1e-12))
+        viol.append(xviol(ltv.x_hat))
+        x = np.asarray(mdl.Fp(x, u0, pk)).reshape(-1) + scale * (w(rng, mdl.nx) if w else 0.0)
+    closed = {name: closed_loop(E(problem, x_prior, **ekw), x0, steps, w=w, v=v, seed=seed,
+                                parameters=Pa, plant=plant)
+              for name, E, ekw in (("estimator", Estimator, kw),
+                                   ("nlp", NLPEstimator, dict(ipopt_options=ipopt_options)))}
+    settings = dict(model=mdl.name, Ne=problem.Ne, Nc=0, phi=1.0, steps=steps, seed=seed,
+                    sqp_iterations=sqp_iterations, x0=list(map(float, x0)),
+                    x_prior=list(map(float, x_prior)), x_violation=_violation_fn(problem))
+    return ValidationReport(np.zeros(steps), np.array(dx), np.array(gap), np.array(viol), closed,
+                            settings)

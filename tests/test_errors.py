@@ -63,7 +63,7 @@ def test_model_discrete_and_substeps():
 @pytest.mark.parametrize("kw,exc,match", [
     (dict(model="m"), TypeError, "model must be"),
     (dict(Ne=-1), ValueError, "Ne must be >= 0"),
-    (dict(Nc=0), ValueError, "Nc must be >= 1"),
+    (dict(Nc=-1), ValueError, "Nc must be >= 0"),
     (dict(Nc=2.0), TypeError, "Nc must be an integer"),
     (dict(phi=1.5), ValueError, "phi must be in"),
     (dict(phi="a"), TypeError, "phi must be"),

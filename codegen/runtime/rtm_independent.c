@@ -122,6 +122,19 @@ TOP(status) TOP(set_parameter_preview)(const real *p_preview)
     return RTM_OK;
 }
 
+TOP(status) TOP(set_bounds)(const real *x_lo, const real *x_up, const real *u_lo,
+                            const real *u_up, const real *du_lo, const real *du_up)
+{   /* the MPC checks every box; the MHE (the same generated x box) takes the state box */
+    if ((int)MPC(set_bounds)(x_lo, x_up, u_lo, u_up, du_lo, du_up) != RTM_OK)
+        return RTM_BAD_ARGUMENT;
+    return (TOP(status))MHE(set_bounds)(x_lo, x_up, 0, 0, 0, 0);
+}
+
+TOP(status) TOP(add_late_measurement)(int d, const real *y)
+{
+    return (TOP(status))MHE(add_late_measurement)(d, y);
+}
+
 const real *TOP(parameter)(void) { return MPC(parameter)(); }
 const real *TOP(x_ref)(void) { return MPC(x_ref)(); }
 const real *TOP(u_ref)(void) { return MPC(u_ref)(); }

@@ -26,6 +26,11 @@ enum { RTM_ROW_XE = 0, RTM_ROW_XC, RTM_ROW_XT, RTM_ROW_V, RTM_ROW_W, RTM_ROW_U, 
 /* the pin x_k = x_pin of the independent scheme's MPC (RTM_ROLE 2; after the modes' 7..9) */
 #define RTM_ROW_PIN 10
 
+/* run-time boxes (rtm_bounds.c): the current lower/upper sides of x, u, du (+-RTM_INF: none) */
+enum { RTM_BOX_X = 0, RTM_BOX_U = 1, RTM_BOX_DU = 2 };
+const real *RTM(box_lower)(int box);
+const real *RTM(box_upper)(int box);
+
 /* RTM_ROLE (<prefix>config.h): 0 the simultaneous QP; the independent scheme's 1 MHE (Nc = 0,
  * phi = 1) and 2 MPC (Ne = 0, phi = 0, x_k pinned), condense.Condenser's roles */
 #define RTM_ROLE_SIMULTANEOUS 0
@@ -107,16 +112,16 @@ extern const real RTM(d_LP)[RTM_NX * RTM_NX];     /* sqrt(P0^-1) */
 extern const real RTM(d_LQe)[RTM_NX * RTM_NX];
 extern const real RTM(d_LRe)[RTM_NY * RTM_NY];
 extern const real RTM(d_LQc)[RTM_NX * RTM_NX];
-extern const real RTM(d_LRc)[RTM_NU * RTM_NU];
+extern const real RTM(d_LRc)[];
 extern const real RTM(d_LS)[RTM_NX * RTM_NX];
-extern const real RTM(d_Rd)[RTM_NU * RTM_NU], RTM(d_LRd)[RTM_NU * RTM_NU];   /* input rate (zero: none) */
+extern const real RTM(d_Rd)[], RTM(d_LRd)[];   /* input rate (zero: none) */
 extern const real RTM(d_x_ref)[RTM_NX];   /* initial set point (unweighted states: 0) */
-extern const real RTM(d_u_ref)[RTM_NU];
+extern const real RTM(d_u_ref)[];
 extern const real RTM(d_x_lo)[RTM_NX], RTM(d_x_up)[RTM_NX];   /* x_bounds, +-RTM_INF when absent */
 extern const int32_t RTM(d_x_w)[RTM_NX];         /* 1: state weighted (x_ref not NaN at generation) */
 extern const real RTM(d_box_lo)[RTM_NX], RTM(d_box_hi)[RTM_NX];   /* nominal rollout box */
-extern const real RTM(d_u_lo)[RTM_NU], RTM(d_u_up)[RTM_NU];     /* +-RTM_INF when absent */
-extern const real RTM(d_du_lo)[RTM_NU], RTM(d_du_up)[RTM_NU];
+extern const real RTM(d_u_lo)[], RTM(d_u_up)[];     /* +-RTM_INF when absent */
+extern const real RTM(d_du_lo)[], RTM(d_du_up)[];
 extern const real RTM(d_row_lo)[RTM_MBUF], RTM(d_row_up)[RTM_MBUF];
 extern const int32_t RTM(d_row_kind)[RTM_MBUF], RTM(d_row_node)[RTM_MBUF];
 extern const int32_t RTM(d_row_comp)[RTM_MBUF], RTM(d_row_col)[RTM_MBUF];

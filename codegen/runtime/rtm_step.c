@@ -55,6 +55,8 @@ static struct {
     int status;
     int qp_status;
     int faults;
+    real late[NE > 0 ? NE * NY : 1];       /* add_late_measurement(d, y): y_{k-d}, for the next step */
+    unsigned char late_on[NE > 0 ? NE * NY : 1];
 } S;
 
 static RTM(qp_t) QP;
@@ -98,14 +100,16 @@ const char *RTM(qp_status_message)(int status)
 }
 
 static void clip_input(const real *u, const real *u_prev, real *out)
-{
+{   /* onto the current boxes (rtm_bounds.c) */
+    const real *ulo = RTM(box_lower)(RTM_BOX_U), *uup = RTM(box_upper)(RTM_BOX_U);
+    const real *dlo = RTM(box_lower)(RTM_BOX_DU), *dup = RTM(box_upper)(RTM_BOX_DU);
     for (int i = 0; i < NU; ++i) {
         real v = u[i];
-        const real lo = u_prev[i] + RTM(d_du_lo)[i], up = u_prev[i] + RTM(d_du_up)[i];
+        const real lo = u_prev[i] + dlo[i], up = u_prev[i] + dup[i];
         if (RTM_HAS_DU) { v = v < lo ? lo : v; v = v > up ? up : v; }
         if (RTM_HAS_U) {
-            v = v < RTM(d_u_lo)[i] ? RTM(d_u_lo)[i] : v;
-            v = v > RTM(d_u_up)[i] ? RTM(d_u_up)[i] : v;
+            v = v < ulo[i] ? ulo[i] : v;
+            v = v > uup[i] ? uup[i] : v;
         }
         out[i] = v;
     }
@@ -160,6 +164,7 @@ RTM(status) RTM(init)(const real *x_prior, const real *u_prev)
     S.faults = 0;
     S.costs[0] = S.costs[1] = 0;
     S.violation = 0;
+    for (int i = 0; i < (NE > 0 ? NE * NY : 1); ++i) S.late_on[i] = 0;
     if (S.initialised) RTM(parameter_reset)();   /* a restart forgets p (set before the first step: kept) */
     S.initialised = 1;
     RTM(arrival_init)();                   /* P = P0 (rtm_arrival.c) */
@@ -204,8 +209,42 @@ static void push(const real *y, const real *u_applied)
         if (!ok) S.faults |= RTM_FAULT_MEASUREMENT_NONFINITE;
     }
     ++S.nY;
+#if RTM_NE > 0                             /* late measurements fill their sample's missing entries */
+    for (int d = 1; d <= NE; ++d) {
+        const int j = S.nY - 1 - d;
+        for (int i = 0; i < NY; ++i) {
+            unsigned char *on = &S.late_on[(d - 1) * NY + i];
+            if (*on && j >= 0 && !S.mask[j * NY + i]) {
+                S.Y[j * NY + i] = S.late[(d - 1) * NY + i];
+                S.mask[j * NY + i] = 1;
+            }
+            *on = 0;
+        }
+    }
+#endif
 }
 #endif
+
+/* A measurement of sample k-d (1 <= d <= Ne, k the next step's sample) that arrived late: its
+ * finite entries fill the missing ones of that sample when the next step pushes y_k (online.py).
+ * BAD_ARGUMENT (nothing kept) for NULL y, d outside 1..Ne or before sample 0, and in a tree
+ * without an estimation window. */
+RTM(status) RTM(add_late_measurement)(int d, const real *y)
+{
+#if RTM_ROLE != RTM_ROLE_CONTROL && RTM_NE > 0
+    if (!y || d < 1 || d > NE || d > S.k) return RTM_BAD_ARGUMENT;
+    for (int i = 0; i < NY; ++i)
+        if (isfinite(y[i])) {
+            S.late[(d - 1) * NY + i] = y[i];
+            S.late_on[(d - 1) * NY + i] = 1;
+        }
+    return RTM_OK;
+#else
+    (void)d;
+    (void)y;
+    return RTM_BAD_ARGUMENT;
+#endif
+}
 
 #if RTM_USES_OSQP
 static int map_qp_status(OSQPInt flag, OSQPInt val)
@@ -474,6 +513,39 @@ RTM(status) RTM(step_pinned)(const real *x_pin, real *u)
      * IndependentController (the simultaneous step uses k-1's) */
     for (int i = 0; i < NX; ++i) S.x0bar[i] = S.prior[i] = S.x_hat[i] = x_pin[i];
     return step_core(0, 0, u);
+}
+#endif
+
+#if RTM_ROLE == RTM_ROLE_CONTROL
+/* The state-feedback MPC (rtmhempc.MPCController.step): u_k for the measured state x_k. */
+RTM(status) RTM(step_state)(const real *x, real *u)
+{
+    return RTM(step_pinned)(x, u);
+}
+#endif
+
+#if RTM_ROLE == RTM_ROLE_ESTIMATION && RTM_NE == 0
+void RTM(predict)(const real *x_hat, const real *u, const real *p);
+#endif
+
+#if RTM_ROLE == RTM_ROLE_ESTIMATION
+/* The estimator (rtmhempc.Estimator.step): push y_k with u_applied = u_{k-1} (held until given
+ * again; NULL = the held one) and write x_{k|k}. Without a window (Ne = 0) the prior is first
+ * predicted from x_{k-1|k-1}, the held input and p_{k-1}. */
+RTM(status) RTM(estimate)(const real *y, const real *u_applied, real *x_hat)
+{
+    real none[NU > 0 ? NU : 1];
+    RTM(status) st;
+    if (!y || !x_hat || (u_applied && !all_finite(u_applied, NU))) return RTM_BAD_ARGUMENT;
+    if (!S.initialised) (void)RTM(init)(0, 0);
+    if (u_applied)
+        for (int i = 0; i < NU; ++i) S.u_last[i] = u_applied[i];
+#if RTM_NE == 0
+    if (S.k > 0) RTM(predict)(S.x_hat, S.u_last, RTM(p_node)(0));
+#endif
+    st = RTM(step_applied)(y, S.u_last, none);
+    for (int i = 0; i < NX; ++i) x_hat[i] = S.x_hat[i];
+    return st;
 }
 #endif
 

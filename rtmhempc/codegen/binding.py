@@ -18,9 +18,11 @@ import numpy as np
 
 from .modes import FAULT_BITS as MODE_FAULT_BITS
 from ..controllers import StepInfo, check_measurement, check_parameters, _vector_arg
+from ..online import RUNTIME_BOUNDS, RuntimeBounds, check_late
 from ..reference import Reference
 
-__all__ = ["compile_objects", "build_shared", "CController", "BuildError", "FAULT_BITS"]
+__all__ = ["compile_objects", "build_shared", "CController", "CEstimator", "CMPCController",
+           "binding_class", "BuildError", "FAULT_BITS"]
 
 _QP_STATUS = ("solved", "solved_inaccurate", "max_iter_reached", "infeasible", "failed", "none",
               "nonfinite")
@@ -113,7 +115,10 @@ class CController:
                 "set_parameter": (ctypes.c_int, [R]), "set_parameter_preview": (ctypes.c_int, [R]),
                 "status_message": (ctypes.c_char_p, [ctypes.c_int]),
                 "arrival_weight": (None, [R]), "worst_case_w": (R, []),
-                "theta_hat": (R, []), "d_hat": (R, [])}
+                "theta_hat": (R, []), "d_hat": (R, []),
+                "set_bounds": (ctypes.c_int, [R] * 6),
+                "add_late_measurement": (ctypes.c_int, [ctypes.c_int, R])}
+        sigs.update(self._role_sigs(R))
         for name, (res, args) in sigs.items():
             fn = getattr(L, p + name)
             fn.restype, fn.argtypes = res, args
@@ -130,7 +135,12 @@ class CController:
             x_prior = aug.prior(x_prior)
         self.x_prior0 = _vector_arg("x_prior", gen.x_prior if x_prior is None else x_prior, m.nx)
         self.u_prev0 = np.zeros(m.nu) if u_prev is None else _vector_arg("u_prev", u_prev, m.nu)
+        self.bounds = RuntimeBounds(self.problem, self._n_phys)
         self.reset()
+
+    def _role_sigs(self, R):
+        """Entry points of this kind of tree besides the common ones (none here)."""
+        return {}
 
     def _ptr(self, a):
         return a.ctypes.data_as(ctypes.POINTER(self._real))
@@ -250,34 +260,43 @@ class CController:
                 raise ValueError(f"p_preview refused by the generated code (non-finite in "
                                  f"{self.generated.precision})")
 
-    def step(self, y, u_applied=None, *, x_ref=None, u_ref=None, p=None, p_preview=None):
-        """Push ``y_k`` and return ``u_k`` (nu,); non-finite entries are missing.
+    def _set_bounds(self, changed):
+        """``<prefix>set_bounds`` with boxes validated by :class:`rtmhempc.online.RuntimeBounds`."""
+        if not changed:
+            return
+        sides = []
+        for name in RUNTIME_BOUNDS:
+            if name not in changed:
+                sides += [None, None]
+                continue
+            b, n = changed[name], self.bounds.n[name]
+            lo = np.full(n, -np.inf) if b is None else b.lower
+            up = np.full(n, np.inf) if b is None else b.upper
+            sides += [np.ascontiguousarray(lo, self._dtype), np.ascontiguousarray(up, self._dtype)]
+        st = self._f["set_bounds"](*[None if a is None else self._ptr(a) for a in sides])
+        if st != 0:
+            raise ValueError(f"bounds refused by the generated code: {self.status_message(st)}")
+        self.bounds.current = {**self.bounds.current, **changed}
 
-        ``u_applied``, when given, is the input really applied at k-1 (the
-        estimation window uses it), as in the Python controllers. ``x_ref``,
-        ``u_ref``: new references (as :meth:`SimultaneousController.step`),
-        through ``<prefix>set_reference``; NaN in ``x_ref`` only on the states
-        whose generation-time ``x_ref`` was NaN. ``p``, ``p_preview``: known parameters
-        (``set_parameter``, ``set_parameter_preview``), as the Python controllers.
-        """
-        t0 = time.perf_counter()
-        y, mask = check_measurement(y, self.model.ny)
-        ua = None
-        if u_applied is not None:
-            ua = _vector_arg("u_applied", u_applied, self.model.nu)
-            if not np.all(np.isfinite(ua)):
-                raise ValueError("u_applied must be finite")
-            self._ua[:] = ua
-        check_parameters(self.problem, p, p_preview)   # every check before the C changes
-        self._set_reference(x_ref, u_ref)   # last check: a refused y/u_applied changes nothing
-        self._set_parameters(p, p_preview)
+    def _add_late(self, late):
+        """``<prefix>add_late_measurement`` for each validated ``(d, y)``."""
+        for d, y in late:
+            a = np.ascontiguousarray(y, self._dtype)
+            if self._f["add_late_measurement"](int(d), self._ptr(a)) != 0:
+                raise ValueError(f"y_late[{d}] refused by the generated code")
+
+    def _run(self, call, y, ua, late, changed):
+        """Write ``y``, hand the late values and bounds to the C, run ``call`` (the step);
+        ``(status, C time)``."""
+        self._set_bounds(changed)
+        self._add_late(late)
         self._y[:] = y
-        k = self._f["sample"]()
         t1 = time.perf_counter()
-        st = self._f["step_applied"](self._ptr(self._y), None if ua is None else self._ptr(self._ua),
-                                     self._ptr(self._u))
-        t2 = time.perf_counter()
-        u = self._u.astype(float)
+        st = call()
+        return st, time.perf_counter() - t1
+
+    def _record(self, k, t0, st, dt, u):
+        """``last`` after a step (statuses, faults, costs read from the C)."""
         self._f["last_costs"](self._ptr(self._psi))
         qp = _QP_STATUS[self._f["last_qp_status"]()]
         bits = self._f["last_faults"]()
@@ -286,6 +305,104 @@ class CController:
         violation = float(self._f["last_violation"]()) if status == "softened" else 0.0
         nqp = 2 if getattr(self.generated, "scheme", "simultaneous") == "independent" else 1
         self.last = StepInfo(k, u.copy(), self.x_hat, status, qp, self._f["last_iterations"](), nqp,
-                             t2 - t1, time.perf_counter() - t0, float(self._psi[0]),
+                             dt, time.perf_counter() - t0, float(self._psi[0]),
                              float(self._psi[1]), faults, violation)
+
+    def _applied(self, u_applied):
+        """``u_applied`` validated and written to the C buffer (None kept)."""
+        if u_applied is None:
+            return None
+        ua = _vector_arg("u_applied", u_applied, self.model.nu)
+        if not np.all(np.isfinite(ua)):
+            raise ValueError("u_applied must be finite")
+        self._ua[:] = ua
+        return ua
+
+    def step(self, y, u_applied=None, *, x_ref=None, u_ref=None, p=None, p_preview=None,
+             x_bounds=None, u_bounds=None, du_bounds=None, y_late=None):
+        """Push ``y_k`` and return ``u_k`` (nu,); non-finite entries are missing.
+
+        ``u_applied``, when given, is the input really applied at k-1 (the
+        estimation window uses it), as in the Python controllers. ``x_ref``,
+        ``u_ref``: new references (as :meth:`SimultaneousController.step`),
+        through ``<prefix>set_reference``; NaN in ``x_ref`` only on the states
+        whose generation-time ``x_ref`` was NaN. ``p``, ``p_preview``: known parameters
+        (``set_parameter``, ``set_parameter_preview``), as the Python controllers.
+        ``x_bounds``, ``u_bounds``, ``du_bounds`` (``<prefix>set_bounds``) and ``y_late``
+        (``<prefix>add_late_measurement``) as :meth:`SimultaneousController.step`.
+        """
+        t0 = time.perf_counter()
+        y, mask = check_measurement(y, self.model.ny)
+        ua = self._applied(u_applied)
+        check_parameters(self.problem, p, p_preview)   # every check before the C changes
+        k = self._f["sample"]()
+        late = check_late(y_late, self.model.ny, self.problem.Ne, k)
+        changed = self.bounds.updated(x=x_bounds, u=u_bounds, du=du_bounds)
+        self._set_reference(x_ref, u_ref)   # last check: a refused y/u_applied changes nothing
+        self._set_parameters(p, p_preview)
+        st, dt = self._run(lambda: self._f["step_applied"](
+            self._ptr(self._y), None if ua is None else self._ptr(self._ua), self._ptr(self._u)),
+            y, ua, late, changed)
+        u = self._u.astype(float)
+        self._record(k, t0, st, dt, u)
         return u
+
+
+class CEstimator(CController):
+    """A generated estimator (``generate()`` of a problem with ``Nc = 0``): the API of
+    :class:`rtmhempc.Estimator` over ``<prefix>estimate``; ``step(y)`` returns ``x_hat``."""
+
+    #: ``step`` returns the estimate (rtmhempc.sim.closed_loop)
+    estimates_only = True
+
+    def _role_sigs(self, R):
+        return {"estimate": (ctypes.c_int, [R, R, R])}
+
+    def step(self, y, u_applied=None, *, p=None, y_late=None, x_bounds=None):
+        """Push ``y_k`` and return ``x_{k|k}``; see :meth:`rtmhempc.Estimator.step`."""
+        t0 = time.perf_counter()
+        y, _ = check_measurement(y, self.model.ny)
+        ua = self._applied(u_applied)
+        check_parameters(self.problem, p, None)
+        k = self._f["sample"]()
+        late = check_late(y_late, self.model.ny, self.problem.Ne, k)
+        changed = self.bounds.updated(x=x_bounds)
+        self._set_parameters(p, None)
+        xh = np.zeros(self.model.nx, self._dtype)
+        st, dt = self._run(lambda: self._f["estimate"](
+            self._ptr(self._y), None if ua is None else self._ptr(self._ua), self._ptr(xh)),
+            y, ua, late, changed)
+        self._record(k, t0, st, dt, self._read("u_last", self.model.nu))
+        return self.x_hat
+
+
+class CMPCController(CController):
+    """A generated state-feedback MPC (``generate(..., scheme="mpc")``): the API of
+    :class:`rtmhempc.MPCController` over ``<prefix>step_state``."""
+
+    def _role_sigs(self, R):
+        return {"step_state": (ctypes.c_int, [R, R])}
+
+    def step(self, x, *, x_ref=None, u_ref=None, p=None, p_preview=None, x_bounds=None,
+             u_bounds=None, du_bounds=None):
+        """Return ``u_k`` for the measured state ``x_k``; see :meth:`rtmhempc.MPCController.step`."""
+        t0 = time.perf_counter()
+        x = _vector_arg("x", x, self.model.nx)
+        if not np.all(np.isfinite(x)):
+            raise ValueError("x must be finite (a state-feedback controller needs the whole state)")
+        check_parameters(self.problem, p, p_preview)
+        changed = self.bounds.updated(x=x_bounds, u=u_bounds, du=du_bounds)
+        self._set_reference(x_ref, u_ref)
+        self._set_parameters(p, p_preview)
+        xs = np.ascontiguousarray(x, self._dtype)
+        k = self._f["sample"]()
+        st, dt = self._run(lambda: self._f["step_state"](self._ptr(xs), self._ptr(self._u)),
+                           np.zeros(self.model.ny), None, [], changed)
+        u = self._u.astype(float)
+        self._record(k, t0, st, dt, u)
+        return u
+
+
+def binding_class(scheme):
+    """The binding of a generated tree of ``generate(..., scheme=scheme)``."""
+    return {"estimator": CEstimator, "mpc": CMPCController}.get(scheme, CController)

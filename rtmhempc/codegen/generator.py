@@ -84,11 +84,11 @@ SOFTEN_DEFAULT = {"host": True, "cortex-m4": True}
 
 ROW_KINDS = {"x_est": 0, "x_ctl": 1, "x_term": 2, "v": 3, "w": 4, "u": 5, "du": 6, "pin": 10}
 #: ``generate(scheme=...)``
-SCHEMES = ("simultaneous", "independent")
+SCHEMES = ("simultaneous", "independent", "estimator", "mpc")
 #: RTM_ROLE of a generated tree (rtm_internal.h): condense.Condenser's roles
 ROLES = ("simultaneous", "estimation", "control")
 RUNTIME_FILES = ("rtm_internal.h", "rtm_condense.c", "rtm_step.c", "rtm_linsys.h", "rtm_linsys.c",
-                 "rtm_reference.c", "rtm_parameter.c", "rtm_daqp.c", "rtm_daqp_shim.c",
+                 "rtm_reference.c", "rtm_parameter.c", "rtm_bounds.c", "rtm_daqp.c", "rtm_daqp_shim.c",
                  "float_math.h") + MODE_FILES
 #: QP solvers of the hard QP (``generate(qp_solver=...)``)
 QP_SOLVERS = ("daqp", "osqp")
@@ -304,10 +304,10 @@ class GeneratedCode:
         ``x_prior`` and ``u_prev`` start the controller (default: the generation's prior and
         ``u_{-1} = 0``, which ``init()`` refuses when U excludes 0: give ``u_prev`` then).
         """
-        from .binding import build_shared, CController
+        from .binding import build_shared, binding_class
 
         lib = build_shared(self, build_dir, cc=cc, opt=opt, jobs=jobs)
-        return CController(self, lib, x_prior=x_prior, u_prev=u_prev)
+        return binding_class(self.scheme)(self, lib, x_prior=x_prior, u_prev=u_prev)
 
     def export_fmu(self, path, fmi_version=2, cc="gcc", opt="-O2", jobs=2):
         """Write an FMI 2.0 co-simulation FMU of this controller (docs/fmu.md).
@@ -482,9 +482,12 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         :func:`rtmhempc.codegen.size.estimate`) exceeds them, before anything is compiled.
     verbose : bool
         Print the sizes (nz, m, estimated static bytes by section).
-    scheme : {"simultaneous", "independent"}
+    scheme : {"simultaneous", "independent", "estimator", "mpc"}
         ``"simultaneous"`` (default): :class:`~rtmhempc.SimultaneousController`'s one QP per
-        step. ``"independent"``: :class:`~rtmhempc.IndependentController`, the MHE QP
+        step; for a problem with ``Nc = 0`` the default is ``"estimator"``:
+        :class:`~rtmhempc.Estimator` (``<prefix>estimate(y, u_applied, x_hat)``; its
+        ``build()`` has ``step(y)`` return ``x_hat``). ``"mpc"``:
+        :class:`~rtmhempc.MPCController` (``<prefix>step_state(x, u)``). ``"independent"``: :class:`~rtmhempc.IndependentController`, the MHE QP
         (phi = 1) then the MPC QP (phi = 0, x_k pinned at the MHE's estimate), generated as
         two sub-controllers ``<prefix>mhe_`` (``out_dir/mhe``) and ``<prefix>mpc_``
         (``out_dir/mpc``), each with its own condensing data and solver workspaces, behind
@@ -504,6 +507,11 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     _check(problem, precision, prefix, sqp_iterations, disturbance, arrival)
     if scheme not in SCHEMES:
         raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
+    if problem.Nc == 0 and scheme == "simultaneous":    # an estimation problem: the estimator
+        scheme = "estimator"
+    if problem.Nc == 0 and scheme != "estimator":
+        raise ValueError(f"scheme={scheme!r}: the problem has Nc = 0 (no control window); "
+                         "an estimation problem generates scheme='estimator'")
     if scheme == "independent" and has_w_box(problem):
         raise ValueError("scheme='independent' is generated without the worst case's W box: "
                          "disturbance='worst_case' with w_bounds needs scheme='simultaneous' "
@@ -531,8 +539,13 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
             linsys, qp_solver, daqp_source)
     if scheme == "independent":
         gen = _write_independent(problem, Path(out_dir), *args)
+    elif scheme == "estimator":     # the independent scheme's MHE, public
+        gen = _write_tree(_estimation_part(problem), Path(out_dir), *args, role="estimation")
+    elif scheme == "mpc":           # the independent scheme's MPC, public
+        gen = _write_tree(_control_part(problem), Path(out_dir), *args, role="control")
     else:
         gen = _write_tree(problem, Path(out_dir), *args)
+    gen.scheme = scheme
     gen.target = target
     gen.sizes = report_sizes(gen, target, flash, ram, verbose)
     return gen
@@ -616,7 +629,9 @@ def _write_tree(problem, out, precision, prefix, solver_options, x_prior, soften
                 n_d=aug.n_d if aug else 0)
     _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_solver, soften,
                   role, sopts)
-    _write_public_header(out, prefix, precision, dims)
+    _write_public_header(out, prefix, precision, dims,
+                         scheme={"estimation": "estimator", "control": "mpc"}.get(role, role),
+                         role=role)
     _write_data(out, problem, cond, prefix, precision, sc, linsys, qp_solver)
     write_modes_header(out, problem, prefix, _fmt(precision), cond)
     _write_build_files(out, prefix, precision, qp_solver, soften)
@@ -629,6 +644,19 @@ def _write_tree(problem, out, precision, prefix, solver_options, x_prior, soften
                         linsys, qp_solver)
     gen.target = target
     return gen
+
+
+def _control_part(problem):
+    """The problem of an MPC tree: no arrival cost (phi = 0), so no arrival update."""
+    return problem if problem.arrival == "fixed" else \
+        problem.replace(arrival="fixed", arrival_options=None)
+
+
+def _estimation_part(problem):
+    """The problem of an MHE tree: no future disturbances (worstcase.make_condenser: the worst
+    case is the MPC's)."""
+    return problem if problem.disturbance == "none" else \
+        problem.replace(disturbance="none", Qwc=None)
 
 
 def _write_independent(problem, out, precision, prefix, solver_options, x_prior, soften, target,
@@ -645,12 +673,7 @@ def _write_independent(problem, out, precision, prefix, solver_options, x_prior,
                   f"{prefix}modes.h"):
         if (out / stale).exists():
             (out / stale).unlink()
-    # the MPC has no arrival cost (phi = 0): its tree runs no arrival update; the MHE has no
-    # future disturbances (worstcase.make_condenser: the worst case is the MPC's)
-    ctl = problem if problem.arrival == "fixed" else \
-        problem.replace(arrival="fixed", arrival_options=None)
-    est = problem if problem.disturbance == "none" else \
-        problem.replace(disturbance="none", Qwc=None)
+    ctl, est = _control_part(problem), _estimation_part(problem)
     rest = (solver_options, x_prior, soften, target, soft_solver_options, linsys, qp_solver,
             daqp_source)
     parts = (_write_tree(est, out / "mhe", precision, f"{prefix}mhe_", *rest,
@@ -1167,11 +1190,31 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f'#include "{prefix}modes.h"\n')
 
 
-def _write_public_header(out, prefix, precision, dims, scheme="simultaneous"):
+def _role_prototypes(p, role):
+    """The entry points of an estimator tree (role "estimation") or an MPC tree ("control")."""
+    if role == "estimation":
+        return f"""
+/* The estimator (rtmhempc.Estimator.step): push y_k (ny; NaN/Inf = missing) with u_applied
+ * (nu) = the input applied over [t_{{k-1}}, t_k), held until given again (NULL = the held one),
+ * write x_{{k|k}} (nx) to x_hat. BAD_ARGUMENT (nothing done) for NULL y/x_hat or a non-finite
+ * u_applied. */
+{p}status {p}estimate(const {p}real *y, const {p}real *u_applied, {p}real *x_hat);
+"""
+    if role == "control":
+        return f"""
+/* The state-feedback MPC (rtmhempc.MPCController.step): u_k (nu) for the measured state x_k
+ * (nx). BAD_ARGUMENT (nothing done) for NULL or non-finite x, NULL u. */
+{p}status {p}step_state(const {p}real *x, {p}real *u);
+"""
+    return ""
+
+
+def _write_public_header(out, prefix, precision, dims, scheme="simultaneous", role="simultaneous"):
     p, P = prefix, prefix.upper()
     ctype = "double" if precision == "double" else "float"
-    what = "simultaneous MHE-MPC controller" if scheme == "simultaneous" else \
-        "independent MHE + MPC controller (MHE QP, then MPC QP)"
+    what = {"simultaneous": "simultaneous MHE-MPC controller",
+            "independent": "independent MHE + MPC controller (MHE QP, then MPC QP)",
+            "estimator": "moving-horizon estimator", "mpc": "state-feedback MPC controller"}[scheme]
     text = f"""/*
  * {p}controller.h -- public API of the generated {what}.
  * Generated by rtmhempc.codegen; allocation-free, one static instance.
@@ -1250,6 +1293,18 @@ enum {{
  * BAD_ARGUMENT (nothing changed) for a non-finite value or a NULL p. */
 {p}status {p}set_parameter(const {p}real *p);
 {p}status {p}set_parameter_preview(const {p}real *p_preview);
+/* Run-time boxes from the next step on, held until changed (init() keeps them): the lower and
+ * upper sides of x (nx), u (nu) and du (nu); NULL = that side unchanged, +-INFINITY (or beyond
+ * +-1e30) = none. BAD_ARGUMENT (nothing changed) for NaN, lower > upper, a rate box without 0,
+ * or a finite side on a component that had no bound at generation (its constraint rows do not
+ * exist). The softened QP softens the new boxes. */
+{p}status {p}set_bounds(const {p}real *x_lo, const {p}real *x_up, const {p}real *u_lo,
+                        const {p}real *u_up, const {p}real *du_lo, const {p}real *du_up);
+/* A measurement y (ny) of sample k-d that arrived late, 1 <= d <= Ne (k: the next step's
+ * sample): its finite entries fill the missing ones of that sample at the next step.
+ * BAD_ARGUMENT (nothing kept) for a NULL y, d outside 1..Ne or before sample 0, or no window. */
+{p}status {p}add_late_measurement(int d, const {p}real *y);
+{_role_prototypes(p, role)}
 const {p}real *{p}parameter(void);     /* the held p_k */
 const {p}real *{p}x_ref(void);         /* current x_ref ((Nc+1) x nx) */
 const {p}real *{p}u_ref(void);         /* current u_ref (Nc x nu) */
@@ -1397,7 +1452,7 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
 
 #: the runtime's C compiled in every build (then the modes' files, modes.RUNTIME_FILES)
 _CORE_RUNTIME_SRC = ("rtm_condense.c", "rtm_step.c", "rtm_linsys.c", "rtm_reference.c",
-                     "rtm_parameter.c")
+                     "rtm_parameter.c", "rtm_bounds.c")
 
 
 def _write_readme(out, prefix, precision, inc_dirs, fall, m4, runtime_src):

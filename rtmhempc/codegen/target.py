@@ -237,7 +237,8 @@ def build_cortex_m4_firmware(gens, build_dir, replays, x_priors=None, user_sourc
     Each tree is compiled on its own (its flags; its own copy of DAQP/OSQP, every symbol of
     which carries the tree's prefix), then linked with the user's sources and a generated
     ``main`` (``<build_dir>/firmware_main.c``): ``<prefix>init`` for every controller, then at
-    every sample ``k`` ``<prefix>step`` of each controller (in the order given) on its own
+    every sample ``k`` ``<prefix>step`` of each controller (``<prefix>estimate`` of an
+    estimator tree, whose printed ``u`` is ``x_hat``) (in the order given) on its own
     measurement ``y_k`` while it has one. Over semihosting it prints, for controller ``j``,
     ``U<j> <k> <status> <hex words of u>`` and ``I<j> <k> <instructions>``, at the end
     ``STACK <bytes>``; :func:`run_cortex_m4` parses that.
@@ -309,13 +310,16 @@ def build_cortex_m4_firmware(gens, build_dir, replays, x_priors=None, user_sourc
         r, P, n = f"{g.prefix}real", g.prefix, f"rtm_fw{j}"
         data += [f'#include "{P}controller.h"',
                  *_replay_arrays(g, Y, xp, ctype=r, name=n, U=Ua)]
+        # an estimator tree prints x_hat (nx) where a controller prints u (nu)
+        est = getattr(g, "scheme", "") == "estimator"
+        nout, fn = (g.dims["nx"], "estimate") if est else (g.dims["nu"], "step_applied")
         calls.append(f"""    if (k < {n}_steps) {{
-        {r} u[{g.dims['nu']}];
+        {r} u[{nout}];
         const uint64_t t0 = rt_insn_counter();
         const {r} *ua = {n}_applied && k > 0 ? &{n}_u[(k - 1) * {g.dims['nu']}] : 0;
-        const int st = (int){P}step_applied(&{n}_y[k * {g.dims['ny']}], ua, u);
+        const int st = (int){P}{fn}(&{n}_y[k * {g.dims['ny']}], ua, u);
         const uint64_t t1 = rt_insn_counter();
-        put_step({j}, k, st, u, sizeof u / {g.dims['nu']}, {g.dims['nu']}, t1 - t0);
+        put_step({j}, k, st, u, sizeof u / {nout}, {nout}, t1 - t0);
     }}""")
     inits = "\n".join(f"    if ((int){g.prefix}init(rtm_fw{j}_x_prior, 0) != 0) return 1;"
                       for j, g in enumerate(gens))
@@ -336,8 +340,9 @@ def build_cortex_m4_firmware(gens, build_dir, replays, x_priors=None, user_sourc
     inc = [f"-I{g.out_dir}" for g in gens]
     res = _link_firmware(build_dir, name, objs, [main, *user_sources], inc, opt,
                          {u: list(user_flags) for u in user_sources})
-    res.controllers = [M4Result(res.elf, 0, 0, 0, nu=g.dims["nu"], precision=g.precision,
-                                prefix=g.prefix) for g in gens]
+    res.controllers = [M4Result(res.elf, 0, 0, 0, precision=g.precision, prefix=g.prefix,
+                                nu=g.dims["nx" if getattr(g, "scheme", "") == "estimator"
+                                          else "nu"]) for g in gens]
     return res
 
 
