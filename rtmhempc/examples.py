@@ -342,16 +342,17 @@ BATCH_REACTOR_K = (0.5, 0.05, 0.2, 0.01)
 BATCH_REACTOR_RT = 32.84
 BATCH_REACTOR_X0 = (0.5, 0.05, 0.0)
 BATCH_REACTOR_PRIOR = (1.0, 0.0, 4.0)
-BATCH_REACTOR_SIGMA = dict(w=0.001, v=0.25, p=0.5)
+BATCH_REACTOR_SIGMA = dict(w=0.001, v=0.25, p=0.5, analyser=0.01)
 
 
-def batch_reactor_model(Ts=0.25, substeps=1):
+def batch_reactor_model(Ts=0.25, substeps=1, analyser=False):
     """The classic MHE test case: a batch reactor ``A <-> B + C``, ``2B <-> C``.
 
     States ``(cA, cB, cC)``; ``r1 = k1 cA - k2 cB cC``, ``r2 = k3 cB^2 - k4 cC``,
     ``dcA = -r1``, ``dcB = r1 - 2 r2``, ``dcC = r1 + r2``; no input (``nu = 0``); one
     pressure sensor ``y = RT (cA + cB + cC)``, RT = 32.84 (Haseltine & Rawlings 2005;
-    Rawlings & Mayne 2009, Example 4.27).
+    Rawlings & Mayne 2009, Example 4.27). ``analyser``: a second output ``cA`` (a composition
+    analyser; not in the published case, for the multi-rate and late-measurement examples).
     """
     k1, k2, k3, k4 = BATCH_REACTOR_K
 
@@ -360,20 +361,24 @@ def batch_reactor_model(Ts=0.25, substeps=1):
         r2 = k3 * x[1] ** 2 - k4 * x[2]
         return [-r1, r1 - 2 * r2, r1 + r2]
 
-    return Model(f, lambda x: BATCH_REACTOR_RT * (x[0] + x[1] + x[2]), 3, 0, 1, Ts=Ts,
-                 substeps=substeps, name="batch_reactor")
+    def h(x):
+        y = [BATCH_REACTOR_RT * (x[0] + x[1] + x[2])]
+        return y + [x[0]] if analyser else y
+
+    return Model(f, h, 3, 0, 2 if analyser else 1, Ts=Ts, substeps=substeps, name="batch_reactor")
 
 
-def batch_reactor_problem(Ne=10, arrival="ekf", constrained=True, **overrides):
+def batch_reactor_problem(Ne=10, arrival="ekf", constrained=True, analyser=False, **overrides):
     """The estimation problem of the batch reactor (``Nc = 0``): ``P0 = sigma_p^2 I``,
-    ``Qe = sigma_w^-2 I``, ``Re = sigma_v^-2`` (sigma 0.5, 0.001, 0.25); ``x >= 0`` when
-    ``constrained``. ``Ne = 0`` with ``arrival="ekf"`` and no bounds is the EKF."""
+    ``Qe = sigma_w^-2 I``, ``Re = sigma_v^-2`` (sigma 0.5, 0.001, 0.25; the analyser's 0.01);
+    ``x >= 0`` when ``constrained``. ``Ne = 0`` with ``arrival="ekf"`` and no bounds is the EKF."""
     s = BATCH_REACTOR_SIGMA
-    args = dict(P0=s["p"] ** 2, Qe=s["w"] ** -2, Re=s["v"] ** -2, arrival=arrival)
+    Re = [s["v"] ** -2, s["analyser"] ** -2] if analyser else s["v"] ** -2
+    args = dict(P0=s["p"] ** 2, Qe=s["w"] ** -2, Re=Re, arrival=arrival)
     if constrained:
         args["x_bounds"] = (0.0, None)
     args.update(overrides)
-    return Problem(batch_reactor_model(), Ne, 0, 1.0, **args)
+    return Problem(batch_reactor_model(analyser=analyser), Ne, 0, 1.0, **args)
 
 
 def batch_reactor_case(**overrides):
@@ -382,10 +387,11 @@ def batch_reactor_case(**overrides):
             np.array(BATCH_REACTOR_PRIOR))
 
 
-def batch_reactor_data(steps=80, seed=0):
-    """A run of the batch reactor: ``(X (steps, 3), Y (steps, 1))`` from ``x0``, with
+def batch_reactor_data(steps=80, seed=0, analyser=False):
+    """A run of the batch reactor: ``(X (steps, 3), Y (steps, ny))`` from ``x0``, with
     ``x_{k+1} = F(x_k) + w_k``, ``y_k = h(x_k) + v_k``, Gaussian ``w`` and ``v`` of the
-    case's standard deviations (``numpy.random.default_rng(seed)``)."""
+    case's standard deviations (``numpy.random.default_rng(seed)``); ``analyser``: the second
+    output (``cA``) too, drawn after the first run's noise (the pressures are the same)."""
     m = batch_reactor_model()
     rng = np.random.default_rng(seed)
     s = BATCH_REACTOR_SIGMA
@@ -394,4 +400,6 @@ def batch_reactor_data(steps=80, seed=0):
     for k in range(1, steps):
         X[k] = np.asarray(m.F(X[k - 1], np.zeros(0)), float).ravel() + s["w"] * rng.standard_normal(3)
     Y = BATCH_REACTOR_RT * X.sum(axis=1, keepdims=True) + s["v"] * rng.standard_normal((steps, 1))
+    if analyser:
+        Y = np.hstack([Y, X[:, :1] + s["analyser"] * rng.standard_normal((steps, 1))])
     return X, Y
