@@ -389,6 +389,10 @@ def _add_codegen(sub):
                              "x86_64)")
         st = _with_modes(_setup(args, lambda a: _Setup(*example_problem(a.example, a.Ne, a.Nc))),
                          args)
+        if st.problem.Nc == 0:
+            raise ValueError("codegen --problem: an estimation problem (Nc = 0) has no input for "
+                             "this command's closed loop; generate its estimator with "
+                             "rtmhempc.codegen.generate(problem, out_dir) (docs/estimation.md)")
         if args.out is not None:
             return run_codegen(args, st.problem, st.x0, st.x_prior)
         with tempfile.TemporaryDirectory(prefix="rtmhempc_codegen_") as tmp:

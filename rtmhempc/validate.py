@@ -87,7 +87,8 @@ class ValidationReport:
             for i in range(nx):
                 ax[i].plot(r.t, r.x[:, i], label=f"{n}")
                 ax[i].set_ylabel(f"x{i + 1}")
-            ax[nx].step(r.t[:-1], r.u[:, 0], where="post", label=n)
+            if r.u.shape[1]:                 # an estimator's plant may have no input
+                ax[nx].step(r.t[:-1], r.u[:, 0], where="post", label=n)
             ax[nx + 1].semilogy(1e3 * r.step_times, label=n)
         r = next(iter(self.closed.values()), None)
         if r is not None and r.x_ref is not None and np.any(np.nan_to_num(r.x_ref) != 0):

@@ -6,7 +6,7 @@ import pytest
 import rtmhempc as rm
 
 CORE = [rm.Model, rm.Problem, rm.SimultaneousController, rm.IndependentController, rm.NLPController,
-        rm.closed_loop, rm.validate]
+        rm.Estimator, rm.MPCController, rm.closed_loop, rm.validate]
 
 
 @pytest.mark.parametrize("obj", CORE, ids=lambda o: o.__name__)
@@ -16,7 +16,8 @@ def test_entry_points_have_numpydoc_parameters(obj):
 
 
 def test_public_methods_documented():
-    for cls in (rm.SimultaneousController, rm.IndependentController, rm.NLPController):
+    for cls in (rm.SimultaneousController, rm.IndependentController, rm.NLPController,
+                rm.Estimator, rm.MPCController):
         for name in ("step", "reset"):
             assert inspect.getdoc(getattr(cls, name)), f"{cls.__name__}.{name}"
     for name in rm.__all__:

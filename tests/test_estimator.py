@@ -142,3 +142,22 @@ def test_mpc_controller_regulates_van_der_pol_and_matches_the_nlp():
         mpc.step([np.nan, 0.0])
     with pytest.raises(ValueError, match="offset_free"):
         rm.MPCController(p.replace(offset_free="input"))
+
+
+def test_cli_problem_file_with_an_estimation_problem(tmp_path, capsys):
+    """A --problem file returning an estimation problem (Nc = 0, nu = 0): validate compares the
+    Estimator with the NLP; codegen (whose loop needs an input) refuses naming the way."""
+    import json
+
+    from rtmhempc.cli import main
+
+    f = tmp_path / "reactor.py"
+    f.write_text("import rtmhempc as rm\n\ndef make():\n    return rm.examples.batch_reactor_case()\n")
+    rep = tmp_path / "v.json"
+    assert main(["validate", "--problem", f"{f}:make", "--steps", "8", "--out", str(tmp_path),
+                 "--json", str(rep)]) == 0
+    d = json.loads(rep.read_text())
+    assert set(d["closed_loop"]) == {"estimator", "nlp"}
+    assert d["per_step"]["abs_dx_hat"]["max"] < 5e-3
+    assert main(["codegen", "--problem", f"{f}:make", "--out", str(tmp_path / "cg")]) != 0
+    assert "rtmhempc.codegen.generate(problem" in capsys.readouterr().err

@@ -185,7 +185,7 @@ int RTM(arrival_update)(const real *x_first, const real *u_first, const real *u_
                                                                  : RTM_OUTPUT_SZ_RES];
     static casadi_int iw[RTM_STAGE_SZ_IW + RTM_OUTPUT_SZ_IW + 1];
     static casadi_real w[RTM_STAGE_SZ_W + RTM_OUTPUT_SZ_W + 1];
-    real xn[NX], Ac[NX * NX], Bc[NX * NU], hx[NY], Cc[NY * NX];   /* CasADi: column-major */
+    real xn[NX], Ac[NX * NX], Bc[NX * NUB], hx[NY], Cc[NY * NX];   /* CasADi: column-major */
     real Pn[NX * NX], Cm[NY * NX], PCt[NX * NY], Sm[NY * NY], Ls[NY * NY], K[NX * NY];
     real lam = 1;
     int idx[NY], m = 0;

@@ -10,8 +10,6 @@
 #include <math.h>
 #include "rtm_internal.h"
 
-#define NUB (NU > 0 ? NU : 1)
-
 static struct {
     int set;                               /* 0: still the generated boxes */
     real lo[3][NX > NUB ? NX : NUB];

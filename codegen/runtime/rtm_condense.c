@@ -140,7 +140,7 @@ static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, 
     static casadi_real *res[RTM_STAGE_SZ_RES];
     static casadi_int iw[RTM_STAGE_SZ_IW > 0 ? RTM_STAGE_SZ_IW : 1];
     static casadi_real w[RTM_STAGE_SZ_W > 0 ? RTM_STAGE_SZ_W : 1];
-    real xn[NX], Aj[NX * NX], Bj[NX * NU];   /* column-major Jacobians */
+    real xn[NX], Aj[NX * NX], Bj[NX * NUB];   /* column-major Jacobians */
     real d[NX];
     /* one node only (the MHE of Ne = 0 in the independent scheme): no stage */
     const int N = RTM_NNODE > 1 ? ne + NC : 0;

@@ -100,6 +100,7 @@ static inline void rtm_axpy(real *restrict y, const real *restrict x, real alpha
 /* short names for the runtime's own .c files (not exported: the public header does not include this) */
 #define NX RTM_NX
 #define NU RTM_NU
+#define NUB (RTM_NU > 0 ? RTM_NU : 1)   /* arrays sized by nu: one entry when nu = 0 (C99) */
 #define NY RTM_NY
 #define NE RTM_NE
 #define NC RTM_NC
@@ -206,7 +207,7 @@ typedef struct {
                                                 (no copy of C_j M_j: RTM(cm), the cost) */
     real rho[(RTM_NE + 1) * RTM_NY];
     unsigned char mask[(RTM_NE + 1) * RTM_NY];
-    real u_prev[RTM_NU];                     /* u_{-1} of the input-rate term */
+    real u_prev[NUB];                        /* u_{-1} of the input-rate term */
     real zbar[RTM_NZ];
     real H[RTM_HBUF];                        /* NZ x NZ, upper triangle used (and the
                                                 softened QP's packed factor) */

@@ -54,7 +54,7 @@ const real *RTM(u_ref)(void) { return USER_U; }
 void RTM(apply_target)(const real *x_hat)
 {
     const real *d = &x_hat[RTM_NXP + RTM_NTHETA];
-    real tx[RTM_NXP], tu[NU];
+    real tx[RTM_NXP], tu[NUB];
     for (int i = 0; i < RTM_NXP; ++i) {
         real s = 0;
         for (int j = 0; j < RTM_ND; ++j) s += RTM(d_Tx)[i * RTM_ND + j] * d[j];

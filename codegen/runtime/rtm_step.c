@@ -35,9 +35,9 @@ static struct {
     real Y[(NE + 1) * NY];
     unsigned char mask[(NE + 1) * NY];
     real U[RTM_UBUF];
-    real Uo[(NE + 1) * NU];                /* input held at each node's sample: u_{j-1} */
+    real Uo[(NE + 1) * NUB];               /* input held at each node's sample: u_{j-1} */
     real prior[NX];
-    real u_last[NU];
+    real u_last[NUB];
     real x0bar[NX];
     real wbar[RTM_WBUF];
     real ubar[RTM_NCUBUF];
@@ -141,7 +141,7 @@ static void restart_scaling(OSQPSolver *sv)
 
 RTM(status) RTM(init)(const real *x_prior, const real *u_prev)
 {
-    real u0[NU];
+    real u0[NUB];
     if ((x_prior && !all_finite(x_prior, NX)) || (u_prev && !all_finite(u_prev, NU)))
         return RTM_BAD_ARGUMENT;
     if (u_prev && RTM_HAS_U)               /* as Python: an input U never allowed is refused */
@@ -534,7 +534,7 @@ void RTM(predict)(const real *x_hat, const real *u, const real *p);
  * predicted from x_{k-1|k-1}, the held input and p_{k-1}. */
 RTM(status) RTM(estimate)(const real *y, const real *u_applied, real *x_hat)
 {
-    real none[NU > 0 ? NU : 1];
+    real none[NUB];
     RTM(status) st;
     if (!y || !x_hat || (u_applied && !all_finite(u_applied, NU))) return RTM_BAD_ARGUMENT;
     if (!S.initialised) (void)RTM(init)(0, 0);
@@ -559,7 +559,7 @@ void RTM(predict)(const real *x_hat, const real *u, const real *p)
     static casadi_real *res[RTM_STAGE_SZ_RES];
     static casadi_int iw[RTM_STAGE_SZ_IW > 0 ? RTM_STAGE_SZ_IW : 1];
     static casadi_real w[RTM_STAGE_SZ_W > 0 ? RTM_STAGE_SZ_W : 1];
-    real xn[NX], A[NX * NX], B[NX * NU];
+    real xn[NX], A[NX * NX], B[NX * NUB];
     real hmax = RTM(d_box_hi)[0], lmin = RTM(d_box_lo)[0];
 #if RTM_ARRIVAL
     S.faults |= RTM(arrival_update)(x_hat, u, S.Uo, S.prior, S.Y, S.mask);
