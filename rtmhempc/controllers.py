@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .condense import INF
-from .online import RUNTIME_BOUNDS, RuntimeBounds, check_late
+from .online import RuntimeBounds, check_late
 from .qp import make_backend
 from .reference import Reference
 from .sanity import check_start, describe_nonfinite
@@ -693,8 +693,8 @@ class _Base:
 
     # -- the two QPs of the independent scheme (also Estimator and MPCController) ------
     def _mhe_part(self, solver, ne, P_past, P_out, faults, tag):
-        """The estimation QP on the window: ``(x_hat, (z, qp, QP status) or None after a fallback,
-        (iterations, QPs, solve time))``; shifts the nominal, the prior and the arrival weight."""
+        """The estimation QP on the window: ``(x_hat, (z, qp, QP status) or None after a
+        fallback, (iterations, QPs, solve time))``; shifts the nominal, prior and arrival weight."""
         w = self.window
         Y, mask, U = w.data()
         ne_next = min(w.k + 1, w.Ne)
@@ -713,8 +713,7 @@ class _Base:
 
     def _mpc_part(self, solver, x, ref, P_ctrl, faults, tag):
         """The control QP with ``x_k`` pinned at ``x``: ``(u, (z, qp, QP status) or None after a
-        fallback,
-        (iterations, QPs, solve time))``; sets the plan and shifts the nominal."""
+        fallback, (iterations, QPs, solve time))``; sets the plan and shifts the nominal."""
         w, m = self.window, self.model
         z, qp, res, nqp, iters, st = solver.solve(
             0, np.zeros((0, m.ny)), np.zeros((0, m.ny), bool), np.zeros((0, m.nu)), x, w.P_inv,

@@ -18,7 +18,7 @@ import numbers
 
 import numpy as np
 
-from .problem import Bounds, _bounds
+from .problem import _bounds
 
 __all__ = ["check_late", "RuntimeBounds", "RUNTIME_BOUNDS"]
 
@@ -136,23 +136,3 @@ class RuntimeBounds:
         lo[:self.n_phys] = -np.inf if b is None else b.lower
         up[:self.n_phys] = np.inf if b is None else b.upper
         return (lo, up)
-
-    def box(self, name):
-        """``(lower, upper)`` of a box now, +-inf where absent."""
-        b, n = self.current[name], self.n[name]
-        if b is None:
-            return np.full(n, -np.inf), np.full(n, np.inf)
-        return b.lower, b.upper
-
-    def contains_u(self, u):
-        """True when ``u`` lies in the current input box."""
-        b = self.current["u"]
-        return b is None or b.contains(u)
-
-
-def as_bounds(lo, up):
-    """A Bounds of two arrays, None when nothing is finite."""
-    lo, up = np.asarray(lo, float), np.asarray(up, float)
-    if not (np.isfinite(lo) | np.isfinite(up)).any():
-        return None
-    return Bounds(lo, up)

@@ -102,7 +102,8 @@ class ValidationReport:
         ax[nx + 2].set_xlabel("sample")
         for a in ax:
             a.grid(True, alpha=0.3)
-            a.legend(fontsize=7, loc="upper right")
+            if a.get_legend_handles_labels()[0]:
+                a.legend(fontsize=7, loc="upper right")
         ax[0].set_title("rtmhempc validation: LTV-QP vs full NLP")
         fig.tight_layout()
         fig.savefig(path, dpi=110)
