@@ -103,7 +103,31 @@ def _y_columns(Y):
     return {f"y[{i + 1}]": Y[:, i] for i in range(Y.shape[1])}
 
 
-@pytest.mark.parametrize("which", ["simultaneous", "independent", "single"])
+@pytest.fixture(scope="module")
+def estimator(tmp_path_factory):
+    """The estimator of van der Pol (Nc = 0, nu = 1: u_applied inputs)."""
+    d = tmp_path_factory.mktemp("fmu_est")
+    p = rm.examples.van_der_pol_problem(Ne=8, Nc=0, phi=1.0)
+    gen = rm.codegen.generate(p, d / "gen", prefix="vest_", x_prior=PRIOR, verbose=False)
+    return gen, gen.export_fmu(d / "vest.fmu")
+
+
+@pytest.fixture(scope="module")
+def reactor(tmp_path_factory):
+    """The batch reactor's MHE (nu = 0: no u_applied)."""
+    d = tmp_path_factory.mktemp("fmu_br")
+    p, _, xp = rm.examples.batch_reactor_case()
+    gen = rm.codegen.generate(p, d / "gen", prefix="br_", x_prior=xp, verbose=False)
+    return gen, gen.export_fmu(d / "br.fmu")
+
+
+@pytest.fixture(scope="module")
+def state_feedback(tmp_path_factory):
+    return _export(tmp_path_factory, "fmu_mpc", scheme="mpc")
+
+
+@pytest.mark.parametrize("which", ["simultaneous", "independent", "single", "estimator",
+                                   "reactor", "state_feedback"])
 def test_fmpy_validates_the_fmu(which, request):
     _, path = request.getfixturevalue(which)
     assert validate_fmu(str(path)) == []
@@ -128,11 +152,23 @@ def test_fmu_holds_model_description_sources_and_binary(simultaneous):
 
 def test_variables_follow_the_layout():
     gen = types.SimpleNamespace(problem=_problem(), x_prior=np.array([0.25, -0.5]))
-    variables, first = cf.fmu_variables(gen)
+    variables, first, sizes = cf.fmu_variables(gen)
     assert [v.vr for v in variables] == list(range(len(variables)))
     assert variables[first["x_prior"] + 1].start == -0.5
     assert variables[first["u"]].name == "u[1]" and variables[first["u"]].start is None
     assert first["n_real"] == first["x_hat"] + 2 == first["status"]
+    assert sizes["x"] == 0 and sizes["y"] == 1 and variables[-1].name == "use_u_applied"
+
+
+@pytest.mark.parametrize("scheme, names", [
+    ("estimator", ["y[1]", "u_applied[1]", "x_prior[1]", "x_prior[2]", "x_hat[1]", "x_hat[2]"]),
+    ("mpc", ["x[1]", "x[2]", "x_ref[1]", "x_ref[2]", "u_ref[1]", "x0[1]", "x0[2]", "u_prev[1]",
+             "u[1]"])])
+def test_variables_of_the_estimator_and_state_feedback_kinds(scheme, names):
+    gen = types.SimpleNamespace(problem=_problem(), x_prior=PRIOR, scheme=scheme)
+    variables, first, sizes = cf.fmu_variables(gen)
+    assert [v.name for v in variables] == names + ["status", "faults", "iterations"]
+    assert sum(sizes.values()) == first["n_real"] == len(names)
 
 
 @pytest.mark.parametrize("which, tol", [("simultaneous", 1e-9), ("independent", 1e-9),
@@ -149,6 +185,109 @@ def test_fmpy_simulation_equals_the_python_controller(which, tol, request):
     missing[list(NAN_AT)] = True
     assert np.array_equal(faults[1:] & 1 == 1, missing)            # measurement_nonfinite
     assert set(status[1:]) == {0}
+
+
+def _estimator_python(gen, Y, UA):
+    py = rm.Estimator(gen.problem, gen.x_prior, solver=gen.qp_solver,
+                      solver_options=gen.solver_options)
+    return np.array([py.step(y, None if UA is None else UA[k]) for k, y in enumerate(Y)])
+
+
+def _estimator_run(gen, path, Y, UA):
+    """fmpy.simulate_fmu of an estimator FMU: x_hat, status and faults of the doSteps."""
+    cols = _y_columns(Y)
+    if UA is not None:
+        cols.update({f"u_applied[{i + 1}]": UA[:, i] for i in range(UA.shape[1])})
+    m, n = gen.problem.model, len(Y)
+    outs = [f"x_hat[{i + 1}]" for i in range(m.nx)]
+    res = fmpy.simulate_fmu(str(path), stop_time=n * m.Ts, output_interval=m.Ts,
+                            input=_table(m.Ts, cols), output=outs + ["status", "faults"])
+    assert len(res) == n + 1
+    return np.column_stack([res[c] for c in outs]), res["status"], res["faults"]
+
+
+def test_estimator_fmu_equals_the_python_estimator(estimator):
+    """van der Pol's estimator (Nc = 0) on 40 recorded samples, 3 measurements missing, the
+    applied input u_{k-1} as the u_applied input: x_hat = rm.Estimator's to 1e-9."""
+    gen, path = estimator
+    m, rng = gen.problem.model, np.random.default_rng(3)
+    n, x = 40, X0.copy()
+    UA = np.array([[0.0]] + [[np.sin(0.3 * k)] for k in range(1, n)])   # u over [t_{k-1}, t_k)
+    Y = np.zeros((n, 1))
+    for k in range(n):
+        if k > 0:
+            x = np.asarray(m.F(x, UA[k]), float).ravel()
+        Y[k] = np.asarray(m.h(x), float).ravel() + 0.01 * rng.standard_normal(1)
+    Y[[4, 11, 12], 0] = np.nan
+    XH_py = _estimator_python(gen, Y, UA)
+    XH, status, faults = _estimator_run(gen, path, Y, UA)
+    assert np.max(np.abs(XH[1:] - XH_py)) <= 1e-9
+    assert np.all(XH[0] == PRIOR) and set(status[1:]) == {0}
+    assert np.array_equal(np.flatnonzero(faults[1:] & 1), [4, 11, 12])
+    XH0, _, _ = _estimator_run(gen, path, Y, np.zeros_like(UA))          # u_applied matters
+    assert np.max(np.abs(XH0[1:] - XH_py)) > 1e-2
+
+
+def test_reactor_estimator_fmu_without_input_equals_python(reactor):
+    """The batch reactor MHE (nu = 0, x >= 0) on 30 samples of its recorded data."""
+    gen, path = reactor
+    _, Y = rm.examples.batch_reactor_data(30, seed=0)
+    XH, status, _ = _estimator_run(gen, path, Y, None)
+    assert np.max(np.abs(XH[1:] - _estimator_python(gen, Y, None))) <= 1e-9
+    assert not {v.name for v in fmpy.read_model_description(str(path)).modelVariables} & \
+        {"u_applied[1]", "u[1]", "x_ref[1]", "use_u_applied"}
+
+
+def _mpc_loop(gen, n, x_ref_at=None):
+    """Python MPCController from X0 on the plant: the states, its inputs, the x_ref rows."""
+    m = gen.problem.model
+    py = rm.MPCController(gen.problem, gen.x_prior, solver=gen.qp_solver,
+                          solver_options=gen.solver_options)
+    X, U, R, x = [], [], np.zeros((n, m.nx)), X0.copy()
+    for k in range(n):
+        if x_ref_at is not None and k >= x_ref_at:
+            R[k, 0] = 0.5
+        X.append(x)
+        U.append(py.step(x, x_ref=R[k] if k == x_ref_at else None))
+        x = np.asarray(m.F(x, U[-1]), float).ravel()
+    return np.array(X), np.array(U), R
+
+
+def test_state_feedback_fmu_equals_the_python_mpc(state_feedback):
+    """scheme="mpc": the states of a recorded Python closed loop as the x inputs, a set point
+    change at k = 15 through x_ref: u = rm.MPCController's to 1e-9."""
+    gen, path = state_feedback
+    m, n = gen.problem.model, 30
+    X, U_py, R = _mpc_loop(gen, n, x_ref_at=15)
+    cols = {f"x[{i + 1}]": X[:, i] for i in range(m.nx)}
+    cols.update({f"x_ref[{i + 1}]": R[:, i] for i in range(m.nx)})
+    res = fmpy.simulate_fmu(str(path), stop_time=n * m.Ts, output_interval=m.Ts,
+                            input=_table(m.Ts, cols), output=["u[1]", "status", "faults"])
+    assert np.max(np.abs(res["u[1]"][1:] - U_py[:, 0])) <= 1e-9
+    assert set(res["status"][1:]) == {0}
+    assert np.max(np.abs(U_py[15:, 0] - _mpc_loop(gen, n)[1][15:, 0])) > 1e-2   # x_ref mattered
+
+
+def test_non_finite_state_is_an_fmi_error_and_the_mpc_goes_on(state_feedback, tmp_path, capfd):
+    gen, path = state_feedback
+    make, md = _slave(path, tmp_path)
+    Ts, s = gen.problem.model.Ts, make("a")
+    vx, vu = [_vr(md, "x[1]"), _vr(md, "x[2]")], [_vr(md, "u[1]")]
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    s.setReal(vx, [np.nan, 0.0])
+    with pytest.raises(FMICallException) as e:
+        s.doStep(0.0, Ts)
+    assert e.value.status == 3
+    s.setReal(vx, list(X0))
+    s.doStep(0.0, Ts)
+    u = s.getReal(vu)[0]
+    s.terminate()
+    s.freeInstance()
+    assert abs(u - _mpc_loop(gen, 1)[1][0, 0]) <= 1e-9
+    assert "x must be finite" in capfd.readouterr().out
 
 
 def test_sources_rebuild_the_binary_with_their_makefile(simultaneous, tmp_path):

@@ -1,18 +1,22 @@
 /*
  * rtm_fmi2.c -- FMI 2.0 co-simulation interface of a generated rtmhempc controller.
  *
- * Hand-written and identical for every controller: everything problem-specific (the prefix,
- * the dimensions, the value references, the GUID, the sample time) comes from the generated
- * "rtm_fmu_config.h" (rtmhempc.codegen.fmu). The controller is the tree's one static
- * instance, so this FMU has one instance per process (canBeInstantiatedOnlyOncePerProcess):
- * a second fmi2Instantiate before fmi2FreeInstance returns NULL with a logger message.
+ * Hand-written and identical for every controller: everything problem-specific (the kind, the
+ * prefix, the dimensions, the value references, the GUID, the sample time) comes from the
+ * generated "rtm_fmu_config.h" (rtmhempc.codegen.fmu). RTM_FMU_KIND selects the step: the
+ * output-feedback controller (step_applied: y -> u, x_hat), the estimator (estimate: y,
+ * u_applied -> x_hat) or the state-feedback MPC (step_state: x -> u). The controller is the
+ * tree's one static instance, so this FMU has one instance per process
+ * (canBeInstantiatedOnlyOncePerProcess): a second fmi2Instantiate before fmi2FreeInstance
+ * returns NULL with a logger message.
  *
  * Step semantics (docs/fmu.md): fmi2DoStep(t_k, Ts) runs one controller step on the inputs set
  * before the call (y_k, and u_applied, the references and p when given) and writes u_k, x_hat =
  * x_{k|k}, status, faults and iterations to the outputs, which hold them until the next doStep:
  * the outputs read after the doStep from t_k are the input to apply on [t_k, t_k + Ts). The
  * step size must be the sample time (relative tolerance RTM_FMU_TS_RTOL); another is an
- * fmi2Error that changes nothing. Non-finite y entries are missing measurements.
+ * fmi2Error that changes nothing. Non-finite y entries are missing measurements; a non-finite
+ * u_applied (when used) or x (state feedback) is an fmi2Error that changes nothing.
  */
 #include <math.h>
 #include <stddef.h>
@@ -31,11 +35,13 @@ typedef CTRL(real) real;
  * communication points, a few ulps off the sample time */
 #define RTM_FMU_TS_RTOL 1e-6
 #define RTM_FMU_NAME_LEN 64
-#define RTM_FMU_NXR (RTM_FMU_REF ? RTM_FMU_NX : 0)   /* x_ref inputs */
-#define RTM_FMU_NUR (RTM_FMU_REF ? RTM_FMU_NU : 0)   /* u_ref inputs */
+#define RTM_FMU_KIND_CONTROLLER 0
+#define RTM_FMU_KIND_ESTIMATOR 1
+#define RTM_FMU_KIND_MPC 2
+#define RTM_FMU_DIM(n) ((n) > 0 ? (n) : 1)           /* C99 has no empty arrays */
+#define RTM_FMU_NREF (RTM_FMU_N_X_REF + RTM_FMU_N_U_REF)  /* x_ref, u_ref inputs (consecutive) */
 #define RTM_FMU_NXREF_TRAJ ((RTM_FMU_NC + 1) * RTM_FMU_NX)
 #define RTM_FMU_NUREF_TRAJ (RTM_FMU_NC * RTM_FMU_NU)
-#define RTM_FMU_NP1 (RTM_FMU_NP > 0 ? RTM_FMU_NP : 1)
 
 typedef enum { MODE_INSTANTIATED, MODE_INIT, MODE_STEP, MODE_TERMINATED } fmu_mode;
 
@@ -47,16 +53,18 @@ typedef struct {
     fmi2Real r[RTM_FMU_N_REAL];        /* every Real variable, indexed by value reference */
     fmi2Integer status, faults, iterations;
     fmi2Boolean use_u_applied;
-    fmi2Real ref_applied[RTM_FMU_NX + RTM_FMU_NU];   /* x_ref, u_ref last handed to the C */
+    fmi2Real ref_applied[RTM_FMU_DIM(RTM_FMU_NREF)];   /* x_ref, u_ref last handed to the C */
     fmi2Real last_time;                /* end of the last doStep */
 } fmu_instance;
 
 static fmu_instance the_instance;
 static int in_use;
 /* the references of the generated code, read before any instance changes them */
+#if RTM_FMU_REF
 static int have_default_ref;
 static real default_x_ref[RTM_FMU_NXREF_TRAJ];
 static real default_u_ref[RTM_FMU_NUREF_TRAJ];
+#endif
 
 static void logmsg(const fmu_instance *c, fmi2Status st, const char *category, const char *msg)
 {
@@ -85,12 +93,8 @@ static fmi2Status wrong_mode(const fmu_instance *c, const char *fn)
 
 static void set_defaults(fmu_instance *c)
 {
-    for (int i = 0; i < RTM_FMU_N_REAL; ++i) c->r[i] = 0;
-    for (int i = 0; i < RTM_FMU_NX; ++i) c->r[RTM_FMU_VR_X_PRIOR + i] = rtm_fmu_x_prior_start[i];
-    for (int i = 0; i < RTM_FMU_NXR; ++i) c->r[RTM_FMU_VR_X_REF + i] = rtm_fmu_x_ref_start[i];
-    for (int i = 0; i < RTM_FMU_NUR; ++i) c->r[RTM_FMU_VR_U_REF + i] = rtm_fmu_u_ref_start[i];
-    for (int i = 0; i < RTM_FMU_NXR + RTM_FMU_NUR; ++i)
-        c->ref_applied[i] = c->r[RTM_FMU_VR_X_REF + i];
+    for (int i = 0; i < RTM_FMU_N_REAL; ++i) c->r[i] = rtm_fmu_start[i];
+    for (int i = 0; i < RTM_FMU_NREF; ++i) c->ref_applied[i] = c->r[RTM_FMU_VR_X_REF + i];
     c->status = c->faults = c->iterations = 0;
     c->use_u_applied = fmi2False;
     c->mode = MODE_INSTANTIATED;
@@ -137,11 +141,13 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                "fmi2Instantiate: GUID differs from the binary's (" RTM_FMU_GUID ")");
         return NULL;
     }
+#if RTM_FMU_REF
     if (!have_default_ref) {
         memcpy(default_x_ref, CTRL(x_ref)(), sizeof default_x_ref);
         memcpy(default_u_ref, CTRL(u_ref)(), sizeof default_u_ref);
         have_default_ref = 1;
     }
+#endif
     the_instance = probe;
     the_instance.logging = loggingOn != fmi2False;
     set_defaults(&the_instance);
@@ -185,8 +191,8 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component comp)
 static void read_outputs(fmu_instance *c)
 {
     const real *u = CTRL(u_last)(), *x = CTRL(x_hat)();
-    for (int i = 0; i < RTM_FMU_NU; ++i) c->r[RTM_FMU_VR_U + i] = (fmi2Real)u[i];
-    for (int i = 0; i < RTM_FMU_NX; ++i) c->r[RTM_FMU_VR_X_HAT + i] = (fmi2Real)x[i];
+    for (int i = 0; i < RTM_FMU_N_U; ++i) c->r[RTM_FMU_VR_U + i] = (fmi2Real)u[i];
+    for (int i = 0; i < RTM_FMU_N_X_HAT; ++i) c->r[RTM_FMU_VR_X_HAT + i] = (fmi2Real)x[i];
     c->status = (fmi2Integer)CTRL(last_status)();
     c->faults = (fmi2Integer)CTRL(last_faults)();
     c->iterations = (fmi2Integer)CTRL(last_iterations)();
@@ -200,19 +206,21 @@ static void to_real(real *dst, const fmi2Real *src, int n)
 fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
 {
     fmu_instance *c = checked(comp);
-    real xp[RTM_FMU_NX], up[RTM_FMU_NU];
+    real xp[RTM_FMU_DIM(RTM_FMU_NX)], up[RTM_FMU_DIM(RTM_FMU_NU)];
     if (!c) return fmi2Error;
     if (c->mode != MODE_INIT) return wrong_mode(c, "fmi2ExitInitializationMode");
     /* a fresh controller: the generated references again (a previous instance may have set
      * others), then init() (which also forgets a previous p) */
+#if RTM_FMU_REF
     if (CTRL(set_reference)(default_x_ref, default_u_ref) != 0) {
         logmsg(c, fmi2Error, "logStatusError", "fmi2ExitInitializationMode: set_reference "
                "refused the generated references");
         return fmi2Error;
     }
-    to_real(xp, &c->r[RTM_FMU_VR_X_PRIOR], RTM_FMU_NX);
-    to_real(up, &c->r[RTM_FMU_VR_U_PREV], RTM_FMU_NU);
-    if (CTRL(init)(xp, up) != 0) {
+#endif
+    to_real(xp, &c->r[RTM_FMU_VR_X_PRIOR], RTM_FMU_N_X_PRIOR);
+    to_real(up, &c->r[RTM_FMU_VR_U_PREV], RTM_FMU_N_U_PREV);   /* estimator: none, zeros */
+    if (CTRL(init)(xp, RTM_FMU_N_U_PREV ? up : NULL) != 0) {
         logmsg(c, fmi2Error, "logStatusError", "fmi2ExitInitializationMode: init refused "
                "x_prior/u_prev (non-finite in the controller's precision, or u_prev outside "
                "the input bounds)");
@@ -305,12 +313,16 @@ fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], siz
 fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Boolean value[])
 {
+#if RTM_FMU_HAS_USE_U_APPLIED
     fmu_instance *c = access(comp, vr, nvr, value, "fmi2GetBoolean");
     if (!c) return fmi2Error;
     for (size_t i = 0; i < nvr; ++i)
         if (vr[i] != RTM_FMU_VR_USE_U_APPLIED) return unknown_vr(c, "fmi2GetBoolean");
     for (size_t i = 0; i < nvr; ++i) value[i] = c->use_u_applied;   /* the one Boolean */
     return fmi2OK;
+#else
+    return no_variable(comp, vr, nvr, value, "fmi2GetBoolean");
+#endif
 }
 
 fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
@@ -322,7 +334,7 @@ fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size
 /* parameters (x_prior, u_prev, use_u_applied) are fixed: set before fmi2ExitInitializationMode */
 #define FIXED_SETTABLE(c) ((c)->mode == MODE_INSTANTIATED || (c)->mode == MODE_INIT)
 static int is_parameter_real(fmi2ValueReference vr)
-{
+{                                  /* RTM_FMU_VR_U: the first output (u may have no entries) */
     return vr >= RTM_FMU_VR_X_PRIOR && vr < RTM_FMU_VR_U;
 }
 
@@ -349,6 +361,7 @@ fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], siz
 fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Boolean value[])
 {
+#if RTM_FMU_HAS_USE_U_APPLIED
     fmu_instance *c = access(comp, vr, nvr, value, "fmi2SetBoolean");
     if (!c) return fmi2Error;
     for (size_t i = 0; i < nvr; ++i) {
@@ -357,6 +370,9 @@ fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], siz
     }
     for (size_t i = 0; i < nvr; ++i) c->use_u_applied = value[i] != fmi2False;
     return fmi2OK;
+#else
+    return no_variable(comp, vr, nvr, value, "fmi2SetBoolean");
+#endif
 }
 
 fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
@@ -453,32 +469,36 @@ static int all_finite(const fmi2Real *v, int n)
  * references); fmi2Warning and the old references kept when the C refuses them */
 static fmi2Status apply_references(fmu_instance *c)
 {
-    static real xr[RTM_FMU_NXREF_TRAJ > 0 ? RTM_FMU_NXREF_TRAJ : 1];
-    static real ur[RTM_FMU_NUREF_TRAJ > 0 ? RTM_FMU_NUREF_TRAJ : 1];
+#if RTM_FMU_REF
+    static real xr[RTM_FMU_DIM(RTM_FMU_NXREF_TRAJ)];
+    static real ur[RTM_FMU_DIM(RTM_FMU_NUREF_TRAJ)];
     const fmi2Real *in = &c->r[RTM_FMU_VR_X_REF];
     int changed = 0;
-    if (!RTM_FMU_REF) return fmi2OK;
-    for (int i = 0; i < RTM_FMU_NXR + RTM_FMU_NUR; ++i)
+    for (int i = 0; i < RTM_FMU_NREF; ++i)
         if (in[i] != c->ref_applied[i]) changed = 1;
     if (!changed) return fmi2OK;
     for (int j = 0; j <= RTM_FMU_NC; ++j)
-        for (int i = 0; i < RTM_FMU_NXR; ++i) xr[j * RTM_FMU_NX + i] = (real)in[i];
+        for (int i = 0; i < RTM_FMU_N_X_REF; ++i) xr[j * RTM_FMU_NX + i] = (real)in[i];
     for (int j = 0; j < RTM_FMU_NC; ++j)
-        for (int i = 0; i < RTM_FMU_NUR; ++i) ur[j * RTM_FMU_NU + i] = (real)in[RTM_FMU_NXR + i];
-    if (!all_finite(in, RTM_FMU_NXR + RTM_FMU_NUR) || CTRL(set_reference)(xr, ur) != 0) {
+        for (int i = 0; i < RTM_FMU_N_U_REF; ++i)
+            ur[j * RTM_FMU_NU + i] = (real)in[RTM_FMU_N_X_REF + i];
+    if (!all_finite(in, RTM_FMU_NREF) || CTRL(set_reference)(xr, ur) != 0) {
         logmsg(c, fmi2Warning, "logStatusWarning", "fmi2DoStep: x_ref/u_ref refused by the "
                "controller (non-finite, x_ref outside the state bounds on a weighted state, or "
                "u_ref outside the input bounds): the previous references are kept");
         return fmi2Warning;
     }
-    for (int i = 0; i < RTM_FMU_NXR + RTM_FMU_NUR; ++i) c->ref_applied[i] = in[i];
+    for (int i = 0; i < RTM_FMU_NREF; ++i) c->ref_applied[i] = in[i];
+#else
+    (void)c;
+#endif
     return fmi2OK;
 }
 
 /* known parameters p_k (inputs p[1..n_p]), handed to the C every step */
 static fmi2Status apply_parameters(fmu_instance *c)
 {
-    real p[RTM_FMU_NP1];
+    real p[RTM_FMU_DIM(RTM_FMU_NP)];
     if (RTM_FMU_NP == 0) return fmi2OK;
     to_real(p, &c->r[RTM_FMU_VR_P], RTM_FMU_NP);
     if (!all_finite(&c->r[RTM_FMU_VR_P], RTM_FMU_NP) || CTRL(set_parameter)(p) != 0) {
@@ -489,11 +509,48 @@ static fmi2Status apply_parameters(fmu_instance *c)
     return fmi2OK;
 }
 
+/* the message of a doStep refused for its inputs (nothing done), else NULL */
+static const char *refused_inputs(const fmu_instance *c)
+{
+#if RTM_FMU_KIND == RTM_FMU_KIND_MPC
+    if (!all_finite(&c->r[RTM_FMU_VR_X], RTM_FMU_N_X))
+        return "fmi2DoStep: x must be finite (state feedback needs the whole state); nothing done";
+#elif RTM_FMU_KIND == RTM_FMU_KIND_ESTIMATOR
+    if (!all_finite(&c->r[RTM_FMU_VR_U_APPLIED], RTM_FMU_N_U_APPLIED))
+        return "fmi2DoStep: u_applied must be finite; nothing done";
+#else
+    if (c->use_u_applied && !all_finite(&c->r[RTM_FMU_VR_U_APPLIED], RTM_FMU_N_U_APPLIED))
+        return "fmi2DoStep: u_applied must be finite (use_u_applied is true); nothing done";
+#endif
+    return NULL;
+}
+
+/* one step of the controller of RTM_FMU_KIND on the inputs; its status */
+static int controller_step(const fmu_instance *c)
+{
+    real in[RTM_FMU_DIM(RTM_FMU_NX > RTM_FMU_NY ? RTM_FMU_NX : RTM_FMU_NY)];
+    real ua[RTM_FMU_DIM(RTM_FMU_NU)], out[RTM_FMU_DIM(RTM_FMU_NX > RTM_FMU_NU ? RTM_FMU_NX
+                                                                              : RTM_FMU_NU)];
+    to_real(ua, &c->r[RTM_FMU_VR_U_APPLIED], RTM_FMU_N_U_APPLIED);
+#if RTM_FMU_KIND == RTM_FMU_KIND_MPC
+    (void)ua;
+    to_real(in, &c->r[RTM_FMU_VR_X], RTM_FMU_N_X);
+    return CTRL(step_state)(in, out);
+#else
+    to_real(in, &c->r[RTM_FMU_VR_Y], RTM_FMU_N_Y);       /* NaN/Inf: missing, as the C step */
+#if RTM_FMU_KIND == RTM_FMU_KIND_ESTIMATOR
+    return CTRL(estimate)(in, RTM_FMU_N_U_APPLIED ? ua : NULL, out);   /* always u_applied */
+#else
+    return CTRL(step_applied)(in, c->use_u_applied ? ua : NULL, out);
+#endif
+#endif
+}
+
 fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
     fmu_instance *c = checked(comp);
-    real y[RTM_FMU_NY], ua[RTM_FMU_NU], u[RTM_FMU_NU];
+    const char *refused;
     fmi2Status st = fmi2OK, s2;
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!c) return fmi2Error;
@@ -503,17 +560,15 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
                "be the controller's sample time (DefaultExperiment stepSize); nothing done");
         return fmi2Error;
     }
-    if (c->use_u_applied && !all_finite(&c->r[RTM_FMU_VR_U_APPLIED], RTM_FMU_NU)) {
-        logmsg(c, fmi2Error, "logStatusError",
-               "fmi2DoStep: u_applied must be finite (use_u_applied is true); nothing done");
+    refused = refused_inputs(c);
+    if (refused) {
+        logmsg(c, fmi2Error, "logStatusError", refused);
         return fmi2Error;
     }
     st = apply_references(c);
     s2 = apply_parameters(c);
     if (s2 > st) st = s2;
-    to_real(y, &c->r[RTM_FMU_VR_Y], RTM_FMU_NY);        /* NaN/Inf: missing, as the C step */
-    to_real(ua, &c->r[RTM_FMU_VR_U_APPLIED], RTM_FMU_NU);
-    if (CTRL(step_applied)(y, c->use_u_applied ? ua : NULL, u) == 2) {   /* BAD_ARGUMENT */
+    if (controller_step(c) == 2) {                                   /* BAD_ARGUMENT */
         logmsg(c, fmi2Error, "logStatusError", "fmi2DoStep: the controller refused the step");
         return fmi2Error;
     }

@@ -6,7 +6,12 @@
   ``x_ref[1..nx]`` and ``u_ref[1..nu]``, the known parameters ``p[1..n_p]``; the fixed
   parameters ``x_prior``, ``u_prev``, ``use_u_applied``; the outputs ``u[1..nu]``,
   ``x_hat[1..nx]``, ``status``, ``faults`` (bit mask) and ``iterations``; the sample time as
-  the fixed communication step (``DefaultExperiment stepSize``);
+  the fixed communication step (``DefaultExperiment stepSize``). An estimator tree
+  (``scheme="estimator"``, ``Problem(Nc=0)``) has the inputs ``y``, ``u_applied`` (nu > 0),
+  ``p``, the parameter ``x_prior`` and the outputs ``x_hat``, ``status``, ``faults``,
+  ``iterations``; a state-feedback tree (``scheme="mpc"``) the inputs ``x[1..nx]``,
+  ``x_ref``, ``u_ref``, ``p``, the parameters ``x0``, ``u_prev`` and the outputs ``u``,
+  ``status``, ``faults``, ``iterations``;
 * ``sources/``: the generated tree, the FMI wrapper (``fmu/rtm_fmi2.c``, the repository's
   ``codegen/fmu``) and its Makefile (``make -C sources/fmu FMI_INCLUDE=<dir>``);
 * ``binaries/linux64/<modelIdentifier>.so``, built at export by that Makefile with the FMI
@@ -29,8 +34,8 @@ import numpy as np
 
 from .binding import run
 
-__all__ = ["FMI_VERSIONS", "fmi_headers", "fmu_variables", "model_description", "write_fmu",
-           "FMUVariable"]
+__all__ = ["BLOCKS", "FMI_VERSIONS", "KINDS", "fmi_headers", "fmu_variables", "model_description",
+           "write_fmu", "FMUVariable"]
 
 #: ``export_fmu(fmi_version=...)``
 FMI_VERSIONS = (2,)
@@ -104,37 +109,71 @@ def _block(out, name, n, causality, starts, description):
                                f"{description} ({i + 1} of {n})"))
 
 
+#: the FMU kind of each ``generate(scheme=...)``: ``RTM_FMU_KIND`` of rtm_fmu_config.h
+KINDS = {"simultaneous": 0, "independent": 0, "estimator": 1, "mpc": 2}
+#: the Real blocks in value-reference order: inputs, parameters, outputs (``RTM_FMU_VR_*`` and
+#: ``RTM_FMU_N_*`` of rtm_fmu_config.h; a block a kind does not have has zero entries)
+BLOCKS = ("y", "x", "u_applied", "x_ref", "u_ref", "p", "x_prior", "u_prev", "u", "x_hat")
+
+
+def _scheme(gen):
+    return getattr(gen, "scheme", "simultaneous")
+
+
+def _real_blocks(gen):
+    """``{key: (name, n, causality, starts, description)}`` of ``gen``'s FMU kind."""
+    p = gen.problem
+    m = p.model
+    nx, nu, ny = m.nx, m.nu, m.ny
+    kind = KINDS[_scheme(gen)]
+    xr = np.where(np.isfinite(p.x_ref), p.x_ref, 0.0)
+    ua = ("input applied over [t_{k-1}, t_k) (u_{k-1}; at k = 0 the one before the start)"
+          if kind == 1 else "input really applied at k-1 (read when use_u_applied is true)")
+    out = "controller input u_k, to apply on [t_k, t_k + Ts)"
+    blocks = {
+        "y": ("y", ny * (kind != 2), "input", np.zeros(ny), "measurement y_k (NaN/Inf: missing)"),
+        "x": ("x", nx * (kind == 2), "input", np.zeros(nx), "measured state x_k (finite)"),
+        "u_applied": ("u_applied", nu * (kind != 2), "input", np.zeros(nu), ua),
+        "x_ref": ("x_ref", nx * (kind != 1), "input", xr, "state reference over the control "
+                  "window (ignored on the states not weighted at generation)"),
+        "u_ref": ("u_ref", nu * (kind != 1), "input", p.u_ref,
+                  "input reference over the control window"),
+        "p": ("p", m.n_p, "input", np.zeros(m.n_p), "known parameter p_k"),
+        "x_prior": ("x0" if kind == 2 else "x_prior", nx, "parameter", gen.x_prior,
+                    "state the first QP is set up at (init)" if kind == 2
+                    else "prior of x_0 (init)"),
+        "u_prev": ("u_prev", nu * (kind != 1), "parameter", _u_prev_start(p),
+                   "input u_{-1} before the first step (init)"),
+        "u": ("u", nu * (kind != 1), "output", None, out),
+        "x_hat": ("x_hat", nx * (kind != 2), "output", None, "estimate x_{k|k}"),
+    }
+    return kind, blocks
+
+
 def fmu_variables(gen):
-    """The FMU's variables of ``gen`` in value-reference order, and the first vr of each block.
+    """The FMU's variables of ``gen`` in value-reference order, the first vr of each block and
+    the block sizes.
+
+    The kind follows ``gen.scheme`` (:data:`KINDS`): the controller (simultaneous,
+    independent), the estimator (no references, ``u``, ``u_prev``, ``use_u_applied``) or the
+    state-feedback MPC (input ``x`` instead of ``y``; no ``u_applied``, ``x_hat``,
+    ``use_u_applied``; the init state is ``x0``).
 
     Returns
     -------
     variables : list of FMUVariable
     first : dict
-        ``{"y": vr, "u_applied": ..., "x_ref", "u_ref", "p", "x_prior", "u_prev", "u",
-        "x_hat", "status", "faults", "iterations", "use_u_applied", "n_real": ...}``: the
-        ``RTM_FMU_VR_*`` of ``rtm_fmu_config.h``.
+        ``{"y": vr, "x": ..., "u_applied", "x_ref", "u_ref", "p", "x_prior", "u_prev", "u",
+        "x_hat", "status", "faults", "iterations", "use_u_applied" (controller kind only),
+        "n_real": ...}``: the ``RTM_FMU_VR_*`` of ``rtm_fmu_config.h``.
+    sizes : dict
+        ``{block: entries}`` of :data:`BLOCKS` (``RTM_FMU_N_*``).
     """
-    p = gen.problem
-    m = p.model
-    nx, nu, ny = m.nx, m.nu, m.ny
-    xr = np.where(np.isfinite(p.x_ref), p.x_ref, 0.0)
-    blocks = [
-        ("y", ny, "input", np.zeros(ny), "measurement y_k (NaN/Inf: missing)"),
-        ("u_applied", nu, "input", np.zeros(nu),
-         "input really applied at k-1 (read when use_u_applied is true)"),
-        ("x_ref", nx, "input", xr, "state reference over the control window (ignored on "
-                                   "the states not weighted at generation)"),
-        ("u_ref", nu, "input", p.u_ref, "input reference over the control window"),
-        ("p", m.n_p, "input", np.zeros(m.n_p), "known parameter p_k"),
-        ("x_prior", nx, "parameter", gen.x_prior, "prior of x_0 (init)"),
-        ("u_prev", nu, "parameter", _u_prev_start(p), "input u_{-1} before the first step (init)"),
-        ("u", nu, "output", None, "controller input u_k, to apply on [t_k, t_k + Ts)"),
-        ("x_hat", nx, "output", None, "estimate x_{k|k}"),
-    ]
-    out, first = [], {}
-    for name, n, causality, starts, desc in blocks:
-        first[name] = len(out)
+    kind, blocks = _real_blocks(gen)
+    out, first, sizes = [], {}, {}
+    for key in BLOCKS:
+        name, n, causality, starts, desc = blocks[key]
+        first[key], sizes[key] = len(out), n
         _block(out, name, n, causality, starts, desc)
     first["n_real"] = len(out)
     for name, desc in (("status", "step status: 0 ok, 1 fallback, 2 bad argument, 3 softened"),
@@ -142,10 +181,11 @@ def fmu_variables(gen):
                        ("iterations", "QP solver iterations of the step")):
         first[name] = len(out)
         out.append(FMUVariable(name, len(out), "Integer", "output", None, desc))
-    first["use_u_applied"] = len(out)
-    out.append(FMUVariable("use_u_applied", len(out), "Boolean", "parameter", False,
-                           "pass u_applied to the controller (false: the input it returned)"))
-    return out, first
+    if kind == 0:
+        first["use_u_applied"] = len(out)
+        out.append(FMUVariable("use_u_applied", len(out), "Boolean", "parameter", False,
+                               "pass u_applied to the controller (false: the input it returned)"))
+    return out, first, sizes
 
 
 def _model_identifier(gen):
@@ -189,30 +229,35 @@ def _c_array(name, values):
     return f"static const fmi2Real {name}[{len(vals)}] = {{{', '.join(map(_c_double, vals))}}};\n"
 
 
-def _config_header(gen, variables, first, guid):
+def _config_header(gen, variables, first, sizes, guid):
     """``rtm_fmu_config.h``: what the hand-written wrapper needs of this controller."""
     p, m = gen.problem, gen.problem.model
-    starts = {b: [v.start for v in variables if v.name.startswith(b + "[")]
-              for b in ("x_prior", "x_ref", "u_ref")}
+    kind = KINDS[_scheme(gen)]
+    reals = [v for v in variables if v.type == "Real"]
+    starts = [0.0 if v.start is None else v.start for v in reals]
     vr = "".join(f"#define RTM_FMU_VR_{k.upper()} {first[k]}\n" for k in first if k != "n_real")
+    n = "".join(f"#define RTM_FMU_N_{k.upper()} {sizes[k]}\n" for k in BLOCKS)
     return f"""/* rtm_fmu_config.h -- generated by rtmhempc.codegen.fmu for {gen.prefix}: the FMU's
- * dimensions, value references and start values (rtm_fmi2.c is the same for every FMU). */
+ * kind, dimensions, value references and start values (rtm_fmi2.c is the same for every FMU). */
 #ifndef RTM_FMU_CONFIG_H
 #define RTM_FMU_CONFIG_H
 
 #define RTM_FMU_PREFIX {gen.prefix}
 #define RTM_FMU_CONTROLLER_H "{gen.prefix}controller.h"
 #define RTM_FMU_GUID "{guid}"
+#define RTM_FMU_KIND {kind}         /* 0 controller, 1 estimator, 2 state-feedback MPC */
 #define RTM_FMU_TS {float(m.Ts)!r}
 #define RTM_FMU_NX {m.nx}
 #define RTM_FMU_NU {m.nu}
 #define RTM_FMU_NY {m.ny}
 #define RTM_FMU_NP {m.n_p}
 #define RTM_FMU_NC {p.Nc}
-#define RTM_FMU_REF 1          /* x_ref/u_ref inputs */
+#define RTM_FMU_REF {int(sizes["x_ref"] + sizes["u_ref"] > 0)}          /* x_ref/u_ref inputs */
+#define RTM_FMU_HAS_USE_U_APPLIED {int("use_u_applied" in first)}
 #define RTM_FMU_N_REAL {first['n_real']}
-{vr}
-{_c_array('rtm_fmu_x_prior_start', starts['x_prior'])}{_c_array('rtm_fmu_x_ref_start', starts['x_ref'])}{_c_array('rtm_fmu_u_ref_start', starts['u_ref'])}
+{vr}{n}
+/* start values of the Reals (outputs: 0), indexed by value reference */
+{_c_array('rtm_fmu_start', starts)}
 #endif /* RTM_FMU_CONFIG_H */
 """
 
@@ -250,12 +295,14 @@ def model_description(gen, variables, guid):
     """``modelDescription.xml`` (FMI 2.0, co-simulation) of ``gen``."""
     ident = _model_identifier(gen)
     p = gen.problem
-    scheme = getattr(gen, "scheme", "simultaneous")
+    scheme = _scheme(gen)
+    what = {"estimator": "moving-horizon estimator", "mpc": "state-feedback MPC controller"}.get(
+        scheme, f"{scheme} MHE-MPC controller")
     body = "".join(_xml_variable(v, i + 1) for i, v in enumerate(variables))
     outs = [i + 1 for i, v in enumerate(variables) if v.causality == "output"]
     unknowns = "".join(f'      <Unknown index="{i}" dependencies=""/>\n' for i in outs)
     initial = "".join(f'      <Unknown index="{i}"/>\n' for i in outs)
-    desc = (f"rtmhempc {scheme} MHE-MPC controller {gen.prefix} ({gen.precision}, Ne={p.Ne}, "
+    desc = (f"rtmhempc {what} {gen.prefix} ({gen.precision}, Ne={p.Ne}, "
             f"Nc={p.Nc}, QP solver {gen.qp_solver}); one doStep per sample")
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription fmiVersion="2.0" modelName={quoteattr(ident)} guid="{guid}"
@@ -285,13 +332,14 @@ def model_description(gen, variables, guid):
 """
 
 
-def _stage_sources(gen, wrapper_dir, src, variables, first, guid):
+def _stage_sources(gen, wrapper_dir, src, variables, first, sizes, guid):
     """``src`` = the tree (no build outputs) + ``fmu/`` (wrapper, Makefile, config)."""
     shutil.copytree(gen.out_dir, src, ignore=shutil.ignore_patterns(*_BUILD_OUTPUTS))
     (src / "fmu").mkdir()
     for f in ("rtm_fmi2.c", "Makefile"):
         shutil.copyfile(Path(wrapper_dir) / f, src / "fmu" / f)
-    (src / "fmu" / "rtm_fmu_config.h").write_text(_config_header(gen, variables, first, guid))
+    (src / "fmu" / "rtm_fmu_config.h").write_text(_config_header(gen, variables, first, sizes,
+                                                                            guid))
     (src / "fmu" / "config.mk").write_text(
         f"# generated by rtmhempc.codegen.fmu\nPREFIX := {gen.prefix}\n"
         f"MODEL_ID := {_model_identifier(gen)}\n")
@@ -320,13 +368,13 @@ def write_fmu(gen, path, wrapper_dir, fmi_version=2, cc="gcc", opt="-O2", jobs=2
     path = Path(path)
     if path.suffix != ".fmu":
         raise ValueError(f"path must end in .fmu, got {str(path)!r}")
-    variables, first = fmu_variables(gen)
+    variables, first, sizes = fmu_variables(gen)
     guid = _guid(gen, wrapper_dir, variables)
     ident = _model_identifier(gen)
     with tempfile.TemporaryDirectory(prefix="rtm_fmu_") as tmp:
         root = Path(tmp)
         src = root / "sources"
-        _stage_sources(gen, wrapper_dir, src, variables, first, guid)
+        _stage_sources(gen, wrapper_dir, src, variables, first, sizes, guid)
         run(["make", "-s", f"-j{max(1, int(jobs))}", "-C", src / "fmu", f"FMI_INCLUDE={headers}",
               f"CC={cc}", f"OPT={opt}"])
         (root / "binaries" / PLATFORM).mkdir(parents=True)

@@ -314,6 +314,9 @@ class GeneratedCode:
 
         The FMU holds the model description, the sources and a Linux x86_64 binary built now
         from them with the FMI headers of the installed FMPy (:mod:`rtmhempc.codegen.fmu`).
+        The variables follow the scheme: a controller (``y`` -> ``u``, ``x_hat``), an estimator
+        (``scheme="estimator"``: ``y``, ``u_applied`` -> ``x_hat``) or a state-feedback MPC
+        (``scheme="mpc"``: ``x`` -> ``u``).
 
         Parameters
         ----------
