@@ -175,16 +175,19 @@ def mpc_ocp(spec, F, tpl, ca):
 
 
 def mhe_ocp(spec, F, h, tpl, ca):
-    """The MHE: state x, "input" w, parameters the applied u and a stage flag s; dynamics
-    ``x+ = s F(x, u) + (1 - s) x + w`` (s = 0 on padding stages, see :class:`MHE`); stage
+    """The MHE: state x, "input" w (nw values), parameters the applied u and a stage flag s;
+    dynamics ``x+ = s F(x, u) + (1 - s) x + G w`` (s = 0 on padding stages, see :class:`MHE`;
+    ``G`` the spec's noise channels, the identity when absent); stage
     residual ``[h(x) - y_j; w; x - prior]``, terminal ``[h(x) - y_k; x - prior]``, whose weights
     the loop sets per step (``Re``, ``Qe``, ``P0^-1`` on the window's first node only)."""
     nx, nu, Ts, Ne = spec["nx"], spec["nu"], spec["Ts"], spec["Ne"]
-    x, w, u, s = ca.SX.sym("x", nx), ca.SX.sym("w", nx), ca.SX.sym("u", nu), ca.SX.sym("s")
+    nw = spec.get("nw", nx)
+    x, w, u, s = ca.SX.sym("x", nx), ca.SX.sym("w", nw), ca.SX.sym("u", nu), ca.SX.sym("s")
+    Gw = w if spec.get("G") is None else ca.mtimes(ca.DM(np.array(spec["G"], float)), w)
     m = tpl.AcadosModel()
     m.name = "rtm_peer_mhe"
     m.x, m.u, m.p = x, w, ca.vertcat(u, s)
-    m.disc_dyn_expr = s * F(x, u) + (1 - s) * x + w
+    m.disc_dyn_expr = s * F(x, u) + (1 - s) * x + Gw
     m.cost_y_expr = ca.vertcat(h(x), w, x)
     m.cost_y_expr_e = ca.vertcat(h(x), x)
     ocp = tpl.AcadosOcp()
@@ -194,8 +197,8 @@ def mhe_ocp(spec, F, h, tpl, ca):
     ny = spec["ny"]
     c = ocp.cost
     c.cost_type = c.cost_type_e = "NONLINEAR_LS"
-    c.W = np.eye(ny + 2 * nx)
-    c.yref = np.zeros(ny + 2 * nx)
+    c.W = np.eye(ny + nw + nx)
+    c.yref = np.zeros(ny + nw + nx)
     c.W_e = np.eye(ny + nx)
     c.yref_e = np.zeros(ny + nx)
     k = ocp.constraints
@@ -204,7 +207,7 @@ def mhe_ocp(spec, F, h, tpl, ca):
         k.idxbx_0, k.lbx_0, k.ubx_0 = xi, xlo, xup
         k.idxbx, k.lbx, k.ubx = xi, xlo, xup
         k.idxbx_e, k.lbx_e, k.ubx_e = xi, xlo, xup
-    wi, wlo, wup = _finite(_bound(spec["w_bounds"], nx))
+    wi, wlo, wup = _finite(_bound(spec["w_bounds"], nw))
     if len(wi):
         k.idxbu, k.lbu, k.ubu = wi, wlo, wup
     return ocp
@@ -273,6 +276,7 @@ class MHE:
     def __init__(self, solver, spec, F):
         self.s, self.F = solver, F
         self.nx, self.nu, self.ny, self.N, self.Ts = (spec[k] for k in ("nx", "nu", "ny", "Ne", "Ts"))
+        self.nw = spec.get("nw", self.nx)
         self.Re, self.Qe = np.array(spec["Re"]), np.array(spec["Qe"])
         self.Pinv = np.array(spec["P0_inv"])
 
@@ -283,7 +287,7 @@ class MHE:
         for i in range(self.N + 1):
             self.s.set(i, "x", self.prior)
         for i in range(self.N):
-            self.s.set(i, "u", np.zeros(self.nx))
+            self.s.set(i, "u", np.zeros(self.nw))
 
     def _weights(self, ne):
         """Stage weights, parameters' defaults and bounds for a window of ``ne`` stages."""
@@ -300,7 +304,7 @@ class MHE:
 
     def step(self, y, u_applied):
         """Push ``y_k`` (and ``u_{k-1}``), solve, return ``x_hat_{k|k}`` and the status."""
-        s, N, nx = self.s, self.N, self.nx
+        s, N, nx, nw = self.s, self.N, self.nx, self.nw
         if self.k > 0:
             self.U.append(np.array(u_applied, float))
         self.Y.append(np.array(y, float))
@@ -310,17 +314,17 @@ class MHE:
             self._weights(ne)
             self.ne_set = ne
         first = N - ne
-        zero_w = np.zeros(nx)
+        zero_w, zero_x = np.zeros(nw), np.zeros(nx)
         for i in range(N):
             j = i - first
             if j < 0:
-                s.set(i, "yref", np.zeros(self.ny + 2 * nx))
+                s.set(i, "yref", np.zeros(self.ny + nw + nx))
                 s.set(i, "p", np.zeros(self.nu + 1))
             else:
                 s.set(i, "yref", np.concatenate([self.Y[j], zero_w,
-                                                 self.prior if j == 0 else zero_w]))
+                                                 self.prior if j == 0 else zero_x]))
                 s.set(i, "p", np.append(self.U[j], 1.0))
-        s.set(N, "yref", np.concatenate([self.Y[ne], self.prior if ne == 0 else zero_w]))
+        s.set(N, "yref", np.concatenate([self.Y[ne], self.prior if ne == 0 else zero_x]))
         status = s.solve()
         X = [s.get(i, "x") for i in range(N + 1)]
         self.W = [s.get(i, "u") for i in range(N)]
@@ -335,7 +339,7 @@ class MHE:
         s, N = self.s, self.N
         for i in range(N):
             s.set(i, "x", self.X[i + 1])
-            s.set(i, "u", self.W[i + 1] if i + 1 < N else np.zeros(self.nx))
+            s.set(i, "u", self.W[i + 1] if i + 1 < N else np.zeros(self.nw))
         s.set(N, "x", np.asarray(self.F(self.X[N], u_k)).reshape(-1))
 
 

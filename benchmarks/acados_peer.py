@@ -172,6 +172,8 @@ def unsupported(problem):
             why.append(attr)
     if not np.all(np.isfinite(problem.x_ref)):
         why.append("a non-finite x_ref")
+    if getattr(problem, "u_blocks", None) is not None:
+        why.append("u_blocks")
     return ", ".join(why) + (" not stated in the acados OCPs" if why else "")
 
 
@@ -206,7 +208,8 @@ def problem_spec(problem, x0, x_prior, steps, noise, seed=0, u_prev=None,
     mat = lambda M: np.asarray(M, float).tolist()  # noqa: E731
     return dict(
         nx=nx, nu=nu, ny=ny, Ts=float(m.Ts), continuous=bool(m.continuous),
-        Ne=int(problem.Ne), Nc=int(problem.Nc),
+        Ne=int(problem.Ne), Nc=int(problem.Nc), nw=int(getattr(problem, "nw", nx)),
+        G=None if getattr(problem, "G", None) is None else mat(problem.G),   # x+ = F + G w
         F=function_tape(m.F), h=function_tape(m.h),
         P0_inv=mat(problem.P0_inv), Qe=mat(problem.Qe), Re=mat(problem.Re), Qc=mat(problem.Qc),
         Rc=mat(problem.Rc), S=mat(problem.S), x_ref=mat(problem.x_ref), u_ref=mat(problem.u_ref),

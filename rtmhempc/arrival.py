@@ -112,6 +112,8 @@ def update(problem, P_inv, x_first, prior, y, mask, u_first, u_held=None):
     P = 0.5 * (P + P.T)
     R = np.linalg.inv(problem.Re)
     Q = np.linalg.inv(problem.Qe)
+    if problem.G is not None:             # the noise enters through G: covariance G Qe^-1 G'
+        Q = problem.G @ Q @ problem.G.T
     u_held = np.zeros(mdl.nu) if u_held is None else np.asarray(u_held, float)
     p0 = mdl.p_zero()
     C = np.asarray(mdl.hpu_x(x_first, u_held, p0)).reshape(mdl.ny, nx)

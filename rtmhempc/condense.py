@@ -1,6 +1,8 @@
 """Condensing: the LTV approximation of one window as a dense QP in ``z``.
 
-``z = [x_{k-ne}; w_{k-ne..k-1} (padded to Ne); u_{k..k+Nc-1}]``. States are
+``z = [x_{k-ne}; w_{k-ne..k-1} (padded to Ne); u_{k..k+Nc-1}]``, ``nw`` noise
+components per stage (``Problem(G=...)``: ``x+ = F(x, u) + G w``; nx without)
+and one input per block of ``Problem(u_blocks=...)`` (per sample without). States are
 eliminated, ``x_n = M_n z + m_n``, linearised at the nodes of a nominal
 rollout (held inside the state box, so it may have defects where an
 unstable nominal would leave it; ``m`` carries them). The QP is
@@ -15,7 +17,8 @@ That keeps one OSQP workspace valid for the whole run.
 Row order (each block only for the components with a finite bound):
 X on estimation nodes 0..Ne, X on control nodes 1..Nc, terminal box on node
 Nc, V on estimation nodes 0..Ne, W on w_0..w_{Ne-1}, U on u_0..u_{Nc-1},
-dU on u_0..u_{Nc-1} (u_{-1} is the last applied input), and, for the MPC of
+dU on u_0..u_{Nc-1} (u_{-1} is the last applied input; with u_blocks: U and dU
+once per block), and, for the MPC of
 the independent scheme, nx rows pinning x_k to the given estimate.
 """
 from __future__ import annotations
@@ -157,12 +160,22 @@ class Condenser(FixedPattern):
         self.phi = {"simultaneous": problem.phi, "estimation": 1.0, "control": 0.0}[role]
         self.pin = role == "control"
         Ne, Nc = self.Ne, self.Nc
-        self.nz = nx + Ne * nx + Nc * nu
+        #: noise channels (None: the identity) and components per stage
+        self.G, self.nw = problem.G, problem.nw
+        #: input blocks: their number, the block of each control stage, the blocks' first stages
+        lengths = (problem.u_blocks or (1,) * Nc) if Nc else ()
+        self.nb = len(lengths)
+        self.u_block = np.repeat(np.arange(self.nb), lengths).astype(int)
+        self.u_start = np.cumsum((0,) + tuple(lengths))[:-1].astype(int)
+        self.blocked = problem.u_blocks is not None and Nc > 0
+        nw, nb = self.nw, self.nb
+        self.nz = nx + Ne * nw + nb * nu
         self.iw0 = nx
-        self.iu0 = nx + Ne * nx
+        self.iu0 = nx + Ne * nw
         #: variable scales of z (Problem.x_scale/u_scale): the solver works in z / zscale
-        self.zscale = np.concatenate([problem.x_scale, np.tile(problem.x_scale, Ne),
-                                      np.tile(problem.u_scale, Nc)])
+        w_scale = problem.x_scale if self.G is None else np.ones(nw)
+        self.zscale = np.concatenate([problem.x_scale, np.tile(w_scale, Ne),
+                                      np.tile(problem.u_scale, nb)])
 
         self.LQe, self.LRe = psd_sqrt(problem.Qe), psd_sqrt(problem.Re)
         self.LQc, self.LRc, self.LS = psd_sqrt(problem.Qc), psd_sqrt(problem.Rc), psd_sqrt(problem.S)
@@ -175,8 +188,8 @@ class Condenser(FixedPattern):
         self.di, self.dlo, self.dup = _box_rows(problem.du_bounds if Nc else None)
         nb = lambda idx, n: len(idx) * n  # noqa: E731
         sizes = [("x_est", nb(self.xi, Ne + 1)), ("x_ctl", nb(self.xi, Nc)), ("x_term", len(self.ti)),
-                 ("v", nb(self.vi, Ne + 1)), ("w", nb(self.wi, Ne)), ("u", nb(self.ui, Nc)),
-                 ("du", nb(self.di, Nc)), ("pin", nx if self.pin else 0)]
+                 ("v", nb(self.vi, Ne + 1)), ("w", nb(self.wi, Ne)), ("u", nb(self.ui, self.nb)),
+                 ("du", nb(self.di, self.nb)), ("pin", nx if self.pin else 0)]
         self.blocks, off = {}, 0
         for name, n in sizes:
             self.blocks[name] = slice(off, off + n)
@@ -190,15 +203,16 @@ class Condenser(FixedPattern):
         nu = self.nu
         self._Ju = np.zeros((Nc * nu, self.nz))
         for i in range(Nc):
-            self._Ju[i * nu:(i + 1) * nu, self.iu0 + i * nu:self.iu0 + (i + 1) * nu] = self.LRc
+            c = self.iu0 + self.u_block[i] * nu
+            self._Ju[i * nu:(i + 1) * nu, c:c + nu] = self.LRc
         # what _hessian adds per block: L'L of the block residuals, and thin factors of Qc, S
         self._QeQe, self._RcRc = self.LQe.T @ self.LQe, self.LRc.T @ self.LRc
         self._thin = (thin_factor(problem.Qc), thin_factor(problem.S))
         self._JR = None            # input-rate rows LRd (u_i - u_{i-1}), Problem(Rd=...)
         if problem.Rd is not None and Nc:
             self.LRd = psd_sqrt(problem.Rd)
-            self._JR = np.zeros((Nc * nu, self.nz))
-            for i in range(Nc):
+            self._JR = np.zeros((self.nb * nu, self.nz))
+            for i in range(self.nb):                           # between blocks
                 c = self.iu0 + i * nu
                 self._JR[i * nu:(i + 1) * nu, c:c + nu] = self.LRd
                 if i:
@@ -216,7 +230,29 @@ class Condenser(FixedPattern):
 
     def _sens(self, ne):
         """``Model.window``'s ``sens`` argument for a window of ``ne`` estimation stages."""
-        return (ne, self.iw0, self.iu0, self.nz)
+        if self.G is None and not self.blocked:
+            return (ne, self.iw0, self.iu0, self.nz)
+        G = None if self.G is None else tuple(map(tuple, self.G.tolist()))
+        blk = tuple(self.u_block.tolist()) if self.blocked else None
+        return (ne, self.iw0, self.iu0, self.nz, G, blk)
+
+    def u_nominal(self, ubar):
+        """``(ub, Uc)``: the nominal inputs of z's blocks (each block's first stage of the
+        ``(Nc, nu)`` plan ``ubar``) and of the control stages (held within blocks)."""
+        ubar = np.asarray(ubar, float).reshape(self.Nc, self.nu)
+        if not self.blocked:
+            return ubar, ubar
+        ub = ubar[self.u_start]
+        return ub, ub[self.u_block]
+
+    def u_plan(self, zu):
+        """The ``(Nc, nu)`` plan of z's input part ``zu`` (each block's input repeated)."""
+        zu = np.asarray(zu).reshape(self.nb, self.nu)
+        return zu[self.u_block] if self.blocked else zu
+
+    def noise_states(self, w):
+        """``G w`` per stage of a ``(n, nw)`` noise sequence (``w`` itself without G)."""
+        return w if self.G is None else w @ self.G.T
 
     def set_bounds(self, name, bounds):
         """Run-time box ``name`` (``"x"``, ``"u"``, ``"du"``; :mod:`rtmhempc.online`):
@@ -238,17 +274,17 @@ class Condenser(FixedPattern):
     # -- fixed structure -------------------------------------------------------
     def _static_rows(self):
         """Rows of A that never change (W, U, dU, pin) and their constant bounds."""
-        nx, nu, Ne, Nc, nz = self.nx, self.nu, self.Ne, self.Nc, self.nz
+        nx, nu, nw, Ne, nb, nz = self.nx, self.nu, self.nw, self.Ne, self.nb, self.nz
         rows, lo, up = [], [], []
         for j in range(Ne):
             for c, lw, uw in zip(self.wi, self.wlo, self.wup):
-                r = np.zeros(nz); r[self.iw0 + j * nx + c] = 1.0
+                r = np.zeros(nz); r[self.iw0 + j * nw + c] = 1.0
                 rows.append(r); lo.append(lw); up.append(uw)
-        for i in range(Nc):
+        for i in range(nb):
             for c, lu, uu in zip(self.ui, self.ulo, self.uup):
                 r = np.zeros(nz); r[self.iu0 + i * nu + c] = 1.0
                 rows.append(r); lo.append(lu); up.append(uu)
-        for i in range(Nc):
+        for i in range(nb):
             for c, ld, ud in zip(self.di, self.dlo, self.dup):
                 r = np.zeros(nz); r[self.iu0 + i * nu + c] = 1.0
                 if i > 0:
@@ -268,11 +304,11 @@ class Condenser(FixedPattern):
         S = np.zeros((self.m_rows, nz), bool)
 
         def dep_est(j):  # est node j depends on x0 and w_0..w_{j-1}
-            d = np.zeros(nz, bool); d[:nx + j * nx] = True
+            d = np.zeros(nz, bool); d[:nx + j * self.nw] = True
             return d
 
-        def dep_ctl(i):  # control node i on x0, every w and u_0..u_{i-1}
-            d = np.zeros(nz, bool); d[:self.iu0 + i * self.nu] = True
+        def dep_ctl(i):  # control node i on x0, every w and the blocks of u_0..u_{i-1}
+            d = np.zeros(nz, bool); d[:self.u_col_end(i)] = True
             return d
 
         r = 0
@@ -287,6 +323,10 @@ class Condenser(FixedPattern):
         S[r:] = self.A_static != 0
         self._set_pattern(S)
 
+    def u_col_end(self, i):
+        """End of the input columns that control node ``i`` depends on (u_0..u_{i-1})."""
+        return self.iu0 + (self.u_block[i - 1] + 1) * self.nu if i else self.iu0
+
     # -- per step --------------------------------------------------------------
     def build(self, ne, x0bar, wbar, ubar, Y, U_applied, prior, P_inv, u_prev, x_pin=None,
               Y_mask=None, ref=None, params=None, U_out=None):
@@ -296,8 +336,9 @@ class Condenser(FixedPattern):
         ----------
         ne : int
             Current backward-window length (``min(k, Ne)``).
-        x0bar : (nx,) nominal first node; wbar : (ne, nx); ubar : (Nc, nu)
-            Nominal decision variables (the shifted previous solution).
+        x0bar : (nx,) nominal first node; wbar : (ne, nw); ubar : (Nc, nu)
+            Nominal decision variables (the shifted previous solution); with input
+            blocks each block's first stage gives its nominal input.
         Y : (ne+1, ny) measurements; U_applied : (ne, nu) applied inputs.
         prior : (nx,) arrival prior; P_inv : (nx, nx) arrival weight.
         u_prev : (nu,) last applied input (for dU); x_pin : (nx,) for role "control".
@@ -317,8 +358,10 @@ class Condenser(FixedPattern):
         mdl = self.problem.model
         N = ne + Nc
         x0bar = np.clip(x0bar, self.box_lo, self.box_hi)
-        Uall = np.vstack([U_applied.reshape(ne, nu), ubar.reshape(Nc, nu)])
-        Wall = np.vstack([wbar.reshape(ne, nx), np.zeros((Nc, nx))])
+        ub, Uc = self.u_nominal(ubar)
+        Uall = np.vstack([U_applied.reshape(ne, nu), Uc])
+        wbar = np.asarray(wbar, float).reshape(ne, self.nw)
+        Wall = np.vstack([self.noise_states(wbar), np.zeros((Nc, nx))])
         n_out = 0 if self.role == "control" else ne + 1
         Ps, Po = (None, None) if params is None else params
         X, Fv, Aj, _, hX, C, M = mdl.window(N, n_out, self._sens(ne))(
@@ -333,12 +376,13 @@ class Condenser(FixedPattern):
 
         zbar = np.zeros(nz)
         zbar[:nx] = x0bar
-        zbar[self.iw0:self.iw0 + ne * nx] = wbar.reshape(-1)
-        zbar[self.iu0:] = ubar.reshape(-1)
+        zbar[self.iw0:self.iw0 + ne * self.nw] = wbar.reshape(-1)
+        zbar[self.iu0:] = ub.reshape(-1)
 
         # x_{n+1} = Fv_n + A_n (x_n - X_n) [+ B_n (u_i - ubar_i) | + w_n]  =>  x_n = M_n z + m_n
         # i.e. x_n = X_n + M_n (z - zbar) + D_n, D_{n+1} = A_n D_n + defect_n (zero unless clipped);
-        # M_{n+1} = A_n M_n + [I at w_n | B_n at u_n] comes from the window call (Model.window)
+        # M_{n+1} = A_n M_n + [G at w_n | B_n at u_n's block] comes from the window call
+        # (Model.window)
         m = X - M @ zbar
         defect = Fv + Wall - X[1:]
         if np.any(defect):
@@ -364,7 +408,7 @@ class Condenser(FixedPattern):
             rv = (rho @ self.LRe.T).reshape(-1)
             rp = LP @ prior
             JE = np.vstack([Ja, self._Jw(ne), Jv])
-            rE = np.concatenate([rp, np.zeros(ne * nx), rv])
+            rE = np.concatenate([rp, np.zeros(ne * self.nw), rv])
             est = (LPLP, LP.T @ rp, Jv, rv)
         if self.role != "estimation":
             ref = self.reference0 if ref is None else ref
@@ -380,7 +424,7 @@ class Condenser(FixedPattern):
             Jt = np.concatenate([(Tq @ Mc[:Nc]).reshape(-1, nz), Ts @ Mc[Nc]])
             rt = np.concatenate([(Tq @ ex[:Nc, :, None]).reshape(-1), Ts @ ex[Nc]])
             if self._JR is not None:                          # rate rows, u_{-1} = u_prev
-                rR = np.concatenate([self.LRd @ u_prev, np.zeros((Nc - 1) * nu)])
+                rR = np.concatenate([self.LRd @ u_prev, np.zeros((self.nb - 1) * nu)])
                 J.append(self._JR)
                 r.append(rR)
                 Jt = np.concatenate([Jt, self._JR])
@@ -426,7 +470,7 @@ class Condenser(FixedPattern):
         the state residuals go through the thin factors of ``Qc`` and ``S``. Dense
         products only where the rows are dense, each one BLAS call.
         """
-        nx, nu, nz, Nc, phi = self.nx, self.nu, self.nz, self.Nc, self.phi
+        nx, nu, nw, nz, phi = self.nx, self.nu, self.nw, self.nz, self.phi
         H = np.zeros((nz, nz))
         g = np.zeros(nz)
         if phi > 0 and est is not None:
@@ -435,10 +479,10 @@ class Condenser(FixedPattern):
             H[:nx, :nx] += wt * LPLP
             g[:nx] -= wt * gp
             if ne:
-                b = slice(self.iw0, self.iw0 + ne * nx)
+                b = slice(self.iw0, self.iw0 + ne * nw)
                 r = np.arange(ne)
-                H[b, b].reshape(ne, nx, ne, nx)[r, :, r, :] += wt * self._QeQe
-            ce = self.iw0 + ne * nx                          # outputs depend on x0 and w_0..w_{ne-1}
+                H[b, b].reshape(ne, nw, ne, nw)[r, :, r, :] += wt * self._QeQe
+            ce = self.iw0 + ne * nw                          # outputs depend on x0 and w_0..w_{ne-1}
             Jv = np.ascontiguousarray(Jv[:, :ce])
             H[:ce, :ce] += wt * (Jv.T @ Jv)
             g[:ce] -= wt * (Jv.T @ rv)
@@ -448,10 +492,17 @@ class Condenser(FixedPattern):
             H += wt * (Jt.T @ Jt)
             g -= wt * (Jt.T @ rt)
             b = slice(self.iu0, nz)
-            r = np.arange(Nc)
-            H[b, b].reshape(Nc, nu, Nc, nu)[r, :, r, :] += wt * self._RcRc
+            nb = self.nb
+            r = np.arange(nb)
+            if self.blocked:    # a block holds its input over its stages: their sum
+                lengths = np.bincount(self.u_block, minlength=nb).astype(float)
+                H[b, b].reshape(nb, nu, nb, nu)[r, :, r, :] += \
+                    wt * lengths[:, None, None] * self._RcRc
+                gu = np.add.reduceat(gu.reshape(-1, nu), self.u_start, axis=0).reshape(-1)
+            else:
+                H[b, b].reshape(nb, nu, nb, nu)[r, :, r, :] += wt * self._RcRc
             g[b] -= wt * gu
-        pad = np.arange(self.iw0 + ne * nx, self.iu0)           # padded w: decoupled, at zero
+        pad = np.arange(self.iw0 + ne * nw, self.iu0)           # padded w: decoupled, at zero
         H[pad, pad] += 1.0
         return H, g
 
@@ -465,10 +516,10 @@ class Condenser(FixedPattern):
     def _Jw(self, ne):
         """Residual rows of the process-noise cost for a window of ``ne`` (cached)."""
         if ne not in self._Jw_cache:
-            nx = self.nx
-            Jw = np.zeros((ne * nx, self.nz))
+            nw = self.nw
+            Jw = np.zeros((ne * nw, self.nz))
             for j in range(ne):
-                Jw[j * nx:(j + 1) * nx, self.iw0 + j * nx:self.iw0 + (j + 1) * nx] = self.LQe
+                Jw[j * nw:(j + 1) * nw, self.iw0 + j * nw:self.iw0 + (j + 1) * nw] = self.LQe
             self._Jw_cache[ne] = Jw
         return self._Jw_cache[ne]
 
@@ -544,9 +595,9 @@ class Condenser(FixedPattern):
         b = self.blocks["w"]
         for j in range(self.Ne):
             rows += list(range(b.start + j * len(self.wi), b.start + (j + 1) * len(self.wi)))
-            cols += [self.iw0 + j * self.nx + c for c in self.wi]
+            cols += [self.iw0 + j * self.nw + c for c in self.wi]
         b = self.blocks["u"]
-        for i in range(self.Nc):
+        for i in range(self.nb):
             rows += list(range(b.start + i * len(self.ui), b.start + (i + 1) * len(self.ui)))
             cols += [self.iu0 + i * self.nu + c for c in self.ui]
         return np.array(rows, int), np.array(cols, int)
@@ -572,9 +623,9 @@ class Condenser(FixedPattern):
             keys += [("v", j - ne, c) if j <= ne else None for c in self.vi]
         for j in range(self.Ne):
             keys += [("w", j - ne, c) if j < ne else None for c in self.wi]
-        for i in range(self.Nc):
+        for i in range(self.nb):
             keys += [("u", i, c) for c in self.ui]
-        for i in range(self.Nc):
+        for i in range(self.nb):
             keys += [("du", i, c) for c in self.di]
         keys += [("pin", 1, c) for c in range(self.nx if self.pin else 0)]
         return keys

@@ -310,6 +310,8 @@ class _LTVSolver:
         self.sqp_iterations, self.sqp_tol = sqp_iterations, sqp_tol
         c = self.cond
         self.nx, self.nu = c.nx, c.nu
+        self.plain = getattr(c, "base", c)    # the plain Condenser (z's layout)
+        self.nw = self.plain.nw
         self._solver_args = (solver, options)
         self.soft = None          # softened QP + its own workspace, built when first needed
         self.softened = None      # (hard status, violation) of the last solve, None if hard
@@ -332,7 +334,7 @@ class _LTVSolver:
         if reset_state is not None:
             reset_state()
         self.x0bar = x0bar.copy()
-        self.wbar = np.zeros((0, self.nx))
+        self.wbar = np.zeros((0, self.nw))
         self.ubar = np.tile(ubar, (c.Nc, 1))
         self.good = (self.x0bar.copy(), self.ubar.copy())   # last nominal with a finite QP
         self.y_prev, self.ne_prev = None, None
@@ -353,9 +355,9 @@ class _LTVSolver:
             backend.prepare(sc.soften(qp))
 
     def split(self, z, ne):
-        c = self.cond
-        return (z[:c.nx], z[c.iw0:c.iw0 + ne * c.nx].reshape(ne, c.nx),
-                z[c.iu0:].reshape(c.Nc, c.nu))
+        """``(x_{k-ne}, w (ne, nw), plan (Nc, nu))`` of a solution ``z`` (blocks expanded)."""
+        c, nw = self.plain, self.nw
+        return (z[:c.nx], z[c.iw0:c.iw0 + ne * nw].reshape(ne, nw), c.u_plan(z[c.iu0:c.nz]))
 
     def solve(self, ne, Y, mask, U, prior, P_inv, u_prev, x_pin=None, ref=None, params=None,
               U_out=None):
@@ -464,7 +466,7 @@ class _LTVSolver:
             z = np.nan_to_num(z, nan=0.0, posinf=0.0, neginf=0.0)
         x0, w, u = self.split(z, ne)
         self.x0bar = X[shift].copy()
-        self.wbar = np.vstack([w[shift:], np.zeros((1, self.nx))])[:ne_next]
+        self.wbar = np.vstack([w[shift:], np.zeros((1, self.nw))])[:ne_next]
         if self.cond.Nc:
             self.ubar = np.vstack([u[1:], u[-1:]])
         self.y_prev, self.ne_prev = (res.y.copy() if res is not None else None), ne
@@ -729,7 +731,7 @@ class _Base:
         faults.extend(solver.cond.step_faults)
         if self.problem.disturbance == "worst_case":
             self._worst_case_w = getattr(qp, "wc_w", None) if res is not None else None
-        self._plan = z[iu0:].reshape(-1, solver.nu).copy()
+        self._plan = solver.split(z, 0)[2].copy()
         solver.advance(z, qp, res, 0, 1, 0)
         return u, ctl, (iters, nqp, st)
 
@@ -902,7 +904,7 @@ class SimultaneousController(_Base):
         if w.shift:
             self._arrival_step(X[0], U[0] if ne else u)
             w.prior = X[1].copy()
-        self._plan = z[s.cond.iu0:].reshape(-1, s.nu).copy()
+        self._plan = s.split(z, ne)[2].copy()
         return self._finish(t0, u, X[ne].copy(), status, qp_status, iters, nqp, st, costs, faults,
                             violation)
 

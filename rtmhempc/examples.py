@@ -1,4 +1,4 @@
-"""The paper's two examples, with its weights and bounds, and two test plants.
+"""The paper's two examples, with its weights and bounds, and test plants.
 
 The test plants are not from the paper: a cart-pole (unstable, 4 states) and
 the rotating oscillating masses of do-mpc's examples (stiff, 8 states). They
@@ -25,7 +25,8 @@ __all__ = ["cubic_model", "cubic_problem", "van_der_pol_model", "van_der_pol_pro
            "rotating_masses_model", "rotating_masses_problem", "rotating_masses_case",
            "CART_POLE_X0", "ROTATING_MASSES_X0", "cstr_model", "cstr_problem", "CSTR_X0", "CSTR_U0",
            "batch_reactor_model", "batch_reactor_problem", "batch_reactor_case",
-           "batch_reactor_data", "BATCH_REACTOR_X0", "BATCH_REACTOR_PRIOR"]
+           "batch_reactor_data", "BATCH_REACTOR_X0", "BATCH_REACTOR_PRIOR",
+           "quadrotor_model", "quadrotor_problem", "quadrotor_case", "QUADROTOR_X0"]
 
 #: phi used by the paper for Ne = 2, 5, 10, 20 in example 2.
 PAPER_PHI = {2: 0.95, 5: 0.95, 10: 0.85, 20: 0.65}
@@ -403,3 +404,90 @@ def batch_reactor_data(steps=80, seed=0, analyser=False):
     if analyser:
         Y = np.hstack([Y, X[:, :1] + s["analyser"] * rng.standard_normal((steps, 1))])
     return X, Y
+
+
+#: quadrotor constants: mass [kg], inertia diagonal [kg m^2], gravity [m/s^2]
+QUADROTOR_MASS, QUADROTOR_INERTIA, GRAVITY = 0.5, (4.856e-3, 4.856e-3, 8.801e-3), 9.81
+#: the quadrotor's start: 1 m off in x and y, 0.5 m low, yawed 0.3 rad, at rest
+QUADROTOR_X0 = (1.0, -1.0, -0.5, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def quadrotor_model(Ts=0.05, substeps=2):
+    """A 12-state rigid-body quadrotor: position, Euler angles, velocities, body rates.
+
+    States ``(x, y, z, roll, pitch, yaw, vx, vy, vz, p, q, r)`` (m, rad, m/s in the
+    world frame, rad/s in the body frame); inputs ``(T - m g, tau_x, tau_y, tau_z)``
+    (thrust above hover in N, body torques in N m), so hover at rest is
+    ``x = 0, u = 0``; outputs the position and the Euler angles (ny = 6). Z-Y-X
+    Euler angles, ``m = 0.5 kg``, ``J = diag(4.856e-3, 4.856e-3, 8.801e-3)``;
+    ``Ts = 0.05 s`` with two RK4 substeps.
+    """
+    m, (jx, jy, jz), g = QUADROTOR_MASS, QUADROTOR_INERTIA, GRAVITY
+
+    def f(x, u):
+        ph, th, ps = x[3], x[4], x[5]
+        p, q, r = x[9], x[10], x[11]
+        cph, sph, cth, sth, cps, sps = ca.cos(ph), ca.sin(ph), ca.cos(th), ca.sin(th), \
+            ca.cos(ps), ca.sin(ps)
+        a = (m * g + u[0]) / m                  # specific thrust along the body z axis
+        return [x[6], x[7], x[8],
+                p + (sph * q + cph * r) * sth / cth, cph * q - sph * r, (sph * q + cph * r) / cth,
+                a * (cph * sth * cps + sph * sps), a * (cph * sth * sps - sph * cps),
+                a * cph * cth - g,
+                (u[1] + (jy - jz) * q * r) / jx, (u[2] + (jz - jx) * p * r) / jy,
+                (u[3] + (jx - jy) * p * q) / jz]
+
+    return Model(f, lambda x: [x[0], x[1], x[2], x[3], x[4], x[5]], 12, 4, 6, Ts=Ts,
+                 substeps=substeps, name="quadrotor")
+
+
+def quadrotor_problem(Ne=10, Nc=15, phi=0.5, Ts=0.05, noise="all", u_blocks=None, **overrides):
+    """The quadrotor brought to hover at the origin, with bounds on 8 states and the inputs.
+
+    Costs ``Qc = diag(10 I3, 2 I3, I3, 0.1 I3)`` (position, angles, velocities,
+    rates), ``Rc = diag(0.1, 100, 100, 100)``, ``S = "dare"``; estimation
+    ``P0 = 1``, ``Re = 1e4`` (position and angles measured), ``Qe = 1e3``.
+    Bounds: roll and pitch within 0.5 rad, speeds within 3 m/s, rates within
+    3 rad/s; thrust within 4 N of hover, torques within (0.1, 0.1, 0.05) N m.
+
+    Parameters
+    ----------
+    Ne, Nc : int
+        Estimation and control windows.
+    phi : float
+        Estimation/control trade-off.
+    Ts : float
+        Sample time [s].
+    noise : {"all", "velocities"}
+        Where the estimated process noise enters: every state (``G`` = I,
+        nw = 12) or the 6 velocity and rate states (``G = [0; I6]``, nw = 6).
+    u_blocks : sequence of int, optional
+        Input blocking (``Problem(u_blocks=...)``), e.g. ``[1, 1, 2, 3, 4, 4]``.
+    **overrides
+        Any other :class:`Problem` argument, replacing the defaults above.
+
+    Returns
+    -------
+    Problem
+    """
+    if noise not in ("all", "velocities"):
+        raise ValueError(f"noise must be 'all' or 'velocities', got {noise!r}")
+    inf = np.inf
+    G = None if noise == "all" else np.vstack([np.zeros((6, 6)), np.eye(6)])
+    args = dict(P0=1.0, Qe=1e3, Re=1e4, Qc=np.diag([10.0] * 3 + [2.0] * 3 + [1.0] * 3 + [0.1] * 3),
+                Rc=np.diag([0.1, 100.0, 100.0, 100.0]), S="dare",
+                x_bounds=([-inf] * 3 + [-0.5, -0.5, -inf] + [-3.0] * 6,
+                          [inf] * 3 + [0.5, 0.5, inf] + [3.0] * 6),
+                u_bounds=([-4.0, -0.1, -0.1, -0.05], [4.0, 0.1, 0.1, 0.05]), G=G, u_blocks=u_blocks)
+    args.update(overrides)
+    return Problem(quadrotor_model(Ts), Ne, Nc, phi, **args)
+
+
+def quadrotor_case(**overrides):
+    """``(problem, x0, x_prior)`` of the quadrotor's benchmark loop.
+
+    The true state starts at :data:`QUADROTOR_X0`, the estimator at hover at
+    the origin; keyword ``overrides`` go to :func:`quadrotor_problem` (e.g.
+    ``noise="velocities", u_blocks=[1, 1, 2, 3, 4, 4]``).
+    """
+    return quadrotor_problem(**overrides), np.array(QUADROTOR_X0), np.zeros(12)

@@ -363,10 +363,11 @@ class Model:
         inputs held at the output nodes, nu x n_out, for a model with feed-through; zero
         when omitted): one compiled call per
         step instead of one per stage (or per function) from Python. With
-        ``sens = (ne, iw0, iu0, nz)`` also the condensing sensitivities
+        ``sens = (ne, iw0, iu0, nz[, G, blocks])`` also the condensing sensitivities
         ``M`` ((N+1) x nx x nz): ``M_0 = [I 0]``, ``M_{n+1} = A_n M_n + E_n`` with
-        ``E_n`` the identity at column ``iw0 + n nx`` (``n < ne``, the noise) or
-        ``B_n`` at ``iu0 + (n - ne) nu`` (the inputs) — the recursion of
+        ``E_n`` the noise channels ``G`` (the identity by default) at column
+        ``iw0 + n nw`` (``n < ne``) or ``B_n`` at ``iu0 + b nu`` (the inputs, ``b``
+        the block of control stage ``n - ne``, itself by default) — the recursion of
         ``Condenser.build``, evaluated in CasADi instead of N NumPy products.
         """
         key = ("win", N, n_out, sens)
@@ -404,18 +405,25 @@ class Model:
             self._traj_cache[key] = call
         return self._traj_cache[key]
 
-    def _sensitivities(self, A, B, N, ne, iw0, iu0, nz):
-        """SX ((N+1) nx x nz): the stacked M_n of ``window(..., sens)``."""
+    def _sensitivities(self, A, B, N, ne, iw0, iu0, nz, G=None, blocks=None):
+        """SX ((N+1) nx x nz): the stacked M_n of ``window(..., sens)``.
+
+        ``G`` (rows of the noise channels, None: the identity) and ``blocks`` (the
+        input block of each control stage, None: one per stage) are the optional
+        fifth and sixth entries of ``sens``.
+        """
         nx, nu = self.nx, self.nu
+        E = ca.SX.eye(nx) if G is None else ca.SX(ca.DM(np.array(G, float)))
+        nw = E.shape[1]
         Mn = ca.horzcat(ca.SX.eye(nx), ca.SX(nx, nz - nx))
         Ms = [Mn]
         for n in range(N):
             Mn = A[:, n * nx:(n + 1) * nx] @ Mn
             if n < ne:
-                c = iw0 + n * nx
-                Mn[:, c:c + nx] = Mn[:, c:c + nx] + ca.SX.eye(nx)
+                c = iw0 + n * nw
+                Mn[:, c:c + nw] = Mn[:, c:c + nw] + E
             else:
-                c = iu0 + (n - ne) * nu
+                c = iu0 + (n - ne if blocks is None else blocks[n - ne]) * nu
                 Mn[:, c:c + nu] = Mn[:, c:c + nu] + B[:, n * nu:(n + 1) * nu]
             Ms.append(Mn)
         return ca.vertcat(*Ms)

@@ -31,10 +31,12 @@ class _WindowNLP:
         p, mdl = problem, problem.model
         nx, nu, ny = mdl.nx, mdl.nu, mdl.ny
         Nc = 0 if estimation else p.Nc          # estimation: Psi_E alone, no control window
-        self.ne, self.nx, self.nu, N = ne, nx, nu, ne + Nc
+        nw = p.nw
+        self.ne, self.nx, self.nu, self.nw, N = ne, nx, nu, nw, ne + Nc
         self.phi = 1.0 if estimation else (0.0 if estimation is None else p.phi)
         X = ca.SX.sym("X", nx, N + 1)
-        W = ca.SX.sym("W", nx, ne)
+        W = ca.SX.sym("W", nw, ne)
+        Gw = W if p.G is None else ca.mtimes(ca.DM(p.G), W)   # x+ = F(x, u) + G w
         U = ca.SX.sym("U", nu, Nc)
         prior = ca.SX.sym("prior", nx)
         Pinv = ca.SX.sym("Pinv", nx, nx)
@@ -53,7 +55,7 @@ class _WindowNLP:
         g, lbg, ubg = [], [], []
         for j in range(ne):
             psiE += ca.dot(W[:, j], ca.mtimes(p.Qe, W[:, j]))
-            g.append(X[:, j + 1] - mdl.Fp(X[:, j], Ua[:, j], Ps[:, j]) - W[:, j])
+            g.append(X[:, j + 1] - mdl.Fp(X[:, j], Ua[:, j], Ps[:, j]) - Gw[:, j])
         V = []
         for j in range(ne + 1):
             r = mask[:, j] * (Y[:, j] - mdl.hpu(X[:, j], Uo[:, j], Po[:, j]))
@@ -86,12 +88,19 @@ class _WindowNLP:
                 g.append(U[:, i] - U[:, i - 1])
             lbg.append(np.tile(p.du_bounds.lower, Nc))
             ubg.append(np.tile(p.du_bounds.upper, Nc))
+        if p.u_blocks is not None and Nc:         # the input held within a block
+            starts = np.cumsum((0,) + p.u_blocks[:-1])
+            held = [i for i in range(1, Nc) if i not in starts]
+            for i in held:
+                g.append(U[:, i] - U[:, i - 1])
+            lbg.append(np.zeros(nu * len(held)))
+            ubg.append(np.zeros(nu * len(held)))
         extra, self.n_extra, self.n_wc = ca.SX(0, 1), 0, 0
         if p.disturbance == "worst_case":         # inner max by its KKT conditions (worstcase.py)
             from .worstcase import nlp_worst_case
             wc = nlp_worst_case(p, X[:, ne], U, Xr, Xw, Ur)
             psiC, extra = wc["psiC"] + rate, wc["vars"]
-            self.n_extra, self.n_wc = extra.numel(), nx * Nc
+            self.n_extra, self.n_wc = extra.numel(), nw * Nc
             g += wc["g"]
             lbg.append(wc["lbg"])
             ubg.append(wc["ubg"])
@@ -112,7 +121,7 @@ class _WindowNLP:
         if p.terminal_bounds is not None:
             lx[N] = np.maximum(lx[N], p.terminal_bounds.lower)
             ux[N] = np.minimum(ux[N], p.terminal_bounds.upper)
-        lw = np.full((ne, nx), -inf); uw = np.full((ne, nx), inf)
+        lw = np.full((ne, nw), -inf); uw = np.full((ne, nw), inf)
         if p.w_bounds is not None:
             lw[:], uw[:] = p.w_bounds.lower, p.w_bounds.upper
         lu = np.full((Nc, nu), -inf); uu = np.full((Nc, nu), inf)
@@ -139,10 +148,10 @@ class _WindowNLP:
         return self.phi * pe + (1 - self.phi) * pc, pe, pc
 
     def split(self, sol):
-        nx, nu, N, ne = self.nx, self.nu, self.N, self.ne
+        nx, nu, nw, N, ne = self.nx, self.nu, self.nw, self.N, self.ne
         X = sol[:nx * (N + 1)].reshape(N + 1, nx)
-        W = sol[nx * (N + 1):nx * (N + 1 + ne)].reshape(ne, nx)
-        a = nx * (N + 1 + ne)
+        W = sol[nx * (N + 1):nx * (N + 1) + nw * ne].reshape(ne, nw)
+        a = nx * (N + 1) + nw * ne
         U = sol[a:a + nu * (N - ne)].reshape(N - ne, nu)
         return X, W, U
 
@@ -211,13 +220,13 @@ class NLPController(_Base):
         xn = np.clip(np.asarray(self.model.Fp(Xn[-1], un, pn)).reshape(1, -1),
                      *self.problem.state_box())
         Xn = np.vstack([Xn, xn])[:nlp.N + 1]
-        Wn = np.vstack([W[s:], np.zeros((1, self.model.nx))])[:ne]
+        Wn = np.vstack([W[s:], np.zeros((1, W.shape[1]))])[:ne]
         Un = np.vstack([U[1:], U[-1:]])
         En = np.zeros(nlp.n_extra)
         if nlp.n_wc and self._extra is not None and len(self._extra) == nlp.n_extra:
-            nx = self.model.nx
-            wc = self._extra[:nlp.n_wc].reshape(-1, nx)
-            En[:nlp.n_wc] = np.vstack([wc[1:], np.zeros((1, nx))]).ravel()
+            nw = self.problem.nw
+            wc = self._extra[:nlp.n_wc].reshape(-1, nw)
+            En[:nlp.n_wc] = np.vstack([wc[1:], np.zeros((1, nw))]).ravel()
         return np.concatenate([Xn.ravel(), Wn.ravel(), Un.ravel(), En])
 
     @transactional
@@ -270,7 +279,7 @@ class NLPController(_Base):
             self._guess = (X, W, U)
             self._extra = nlp.extra(zsol).copy()
             if nlp.n_wc:
-                self._worst_case_w = self._extra[:nlp.n_wc].reshape(-1, self.model.nx).copy()
+                self._worst_case_w = self._extra[:nlp.n_wc].reshape(-1, self.problem.nw).copy()
         else:
             faults.append("nlp_" + str(stats.get("return_status")))
             g = self._initial_guess(nlp, ne)

@@ -152,6 +152,43 @@ def _bounds(name, value, n):
     return Bounds(lo, up)
 
 
+def _channels(G, nx):
+    """``Problem(G=...)``: None (the identity) or a finite (nx, nw) matrix, nw >= 1."""
+    if G is None:
+        return None
+    try:
+        M = np.asarray(G, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError("G must be an (nx, nw) array of numbers") from None
+    if M.ndim != 2 or M.shape[0] != nx or M.shape[1] < 1:
+        raise ValueError(f"G has shape {M.shape}, expected ({nx}, nw) with nw >= 1 "
+                         "(x+ = F(x, u) + G w)")
+    if not np.all(np.isfinite(M)):
+        raise ValueError("G must be finite")
+    if np.linalg.matrix_rank(M) < M.shape[1]:
+        raise ValueError(f"G ({nx} x {M.shape[1]}) has dependent columns: two noise channels "
+                         "move the states the same way; drop one")
+    return M.copy()
+
+
+def _blocks(u_blocks, Nc):
+    """``Problem(u_blocks=...)``: None or a tuple of positive ints summing to ``Nc``."""
+    if u_blocks is None:
+        return None
+    try:
+        b = [int(v) for v in u_blocks]
+        exact = all(float(v) == int(v) and not isinstance(v, bool) for v in u_blocks)
+    except (TypeError, ValueError):
+        raise TypeError(f"u_blocks must be a sequence of positive ints, got {u_blocks!r}") from None
+    if not exact:
+        raise TypeError(f"u_blocks must be a sequence of positive ints, got {list(u_blocks)!r}")
+    if not b or min(b) < 1:
+        raise ValueError(f"u_blocks must be positive block lengths, got {b}")
+    if sum(b) != Nc:
+        raise ValueError(f"u_blocks {b} sum to {sum(b)}, expected Nc = {Nc}")
+    return tuple(b)
+
+
 def psd_sqrt(M):
     """Symmetric square root ``L`` with ``L.T @ L = M`` (PSD ``M``)."""
     w, V = np.linalg.eigh(M)
@@ -162,16 +199,19 @@ def psd_sqrt(M):
 CONCAVITY_TOL = 1e-9
 
 
-def gamma_w(A_list, nx):
-    """``Gamma_w``: ``(Nc+1, nx, Nc*nx)``, ``d x_i / d w`` on the control window.
+def gamma_w(A_list, nx, G=None):
+    """``Gamma_w``: ``(Nc+1, nx, Nc*nw)``, ``d x_i / d w`` on the control window.
 
-    ``A_list`` holds the stage Jacobians ``A_0..A_{Nc-1}`` of the control window.
+    ``A_list`` holds the stage Jacobians ``A_0..A_{Nc-1}`` of the control window;
+    ``G`` (nx, nw) the noise channels (None: the identity, nw = nx).
     """
     Nc = len(A_list)
-    Gam = np.zeros((Nc + 1, nx, Nc * nx))
+    nw = nx if G is None else G.shape[1]
+    E = np.eye(nx) if G is None else G
+    Gam = np.zeros((Nc + 1, nx, Nc * nw))
     for i in range(1, Nc + 1):
         Gam[i] = A_list[i - 1] @ Gam[i - 1]
-        Gam[i][:, (i - 1) * nx:i * nx] += np.eye(nx)
+        Gam[i][:, (i - 1) * nw:i * nw] += E
     return Gam
 
 
@@ -190,7 +230,7 @@ def concavity(problem, A_list=None):
     if A_list is None:
         A = np.asarray(m.Fp_x(problem.x_ref_point, problem.u_ref, m.p_zero()))
         A_list = [A] * Nc
-    Gam = gamma_w(A_list, nx)
+    Gam = gamma_w(A_list, nx, problem.G)
     G = _weighted_rows(Gam, psd_sqrt(problem.Qc), psd_sqrt(problem.S), m.nu)
     Qblk = np.kron(np.eye(Nc), problem.Qwc)
     return Qblk - G.T @ G, G, Qblk
@@ -247,7 +287,7 @@ class Problem:
     P0 : float or array_like
         Initial arrival covariance (its inverse weights the arrival cost), PD.
     Qe, Re : float or array_like
-        Weights of the estimated process noise (nx) and output residual (ny).
+        Weights of the estimated process noise (nw) and output residual (ny).
     Qc, Rc : float or array_like
         Control stage weights on the state (nx) and input (nu); required
         when ``Nc > 0``.
@@ -309,6 +349,17 @@ class Problem:
         a larger ``Q_d`` make ``d_hat`` slower; the simultaneous scheme with
         ``offset_free="output"`` needs a slow one (docs/tracking.md).
 
+    G : array_like (nx, nw), optional
+        Process-noise channels: the model is ``x+ = F(x, u) + G w`` with ``nw``
+        noise components (``Qe``, ``w_bounds`` and ``Qwc`` are then of size
+        ``nw``). Default None: the identity (noise on every state, nw = nx).
+    u_blocks : sequence of int, optional
+        Input blocking: positive lengths summing to ``Nc``; the planned input
+        is held within a block, so the QP has one input per block (input
+        bounds once per block, ``du_bounds`` and ``Rd`` between blocks).
+        Default None: every sample its own block. ``plan`` still holds ``Nc``
+        inputs.
+
     Notes
     -----
     With ``n_theta > 0`` or ``offset_free``, :attr:`core` is the problem of
@@ -323,7 +374,8 @@ class Problem:
                  x_ref=None, u_ref=None, disturbance="none", Qwc=None, arrival="fixed",
                  terminal_bounds=None, arrival_options=None, nominal_bounds=None,
                  x_scale=None, u_scale=None, Rd=None, offset_free=None, theta_prior=None,
-                 P0_theta=None, Q_theta=None, theta_bounds=None, P0_d=None, Q_d=None):
+                 P0_theta=None, Q_theta=None, theta_bounds=None, P0_d=None, Q_d=None,
+                 G=None, u_blocks=None):
         if not isinstance(model, Model):
             raise TypeError(f"model must be an rtmhempc.Model, got {type(model).__name__}")
         self.model = model
@@ -337,7 +389,10 @@ class Problem:
             raise ValueError(f"phi must be in [0, 1], got {phi}")
         self.phi = float(phi)
         self.P0 = _weight("P0", P0, nx, definite=True)
-        self.Qe = _weight("Qe", Qe, nx)
+        self.G = _channels(G, nx)
+        self.nw = nx if self.G is None else self.G.shape[1]
+        self.u_blocks = _blocks(u_blocks, self.Nc)
+        self.Qe = _weight("Qe", Qe, self.nw)
         self.Re = _weight("Re", Re, ny)
         self.Qc = _weight("Qc", Qc, nx)
         self.Rc = _weight("Rc", Rc, nu)
@@ -353,7 +408,7 @@ class Problem:
             raise ValueError(f"du_bounds {self.du_bounds} exclude 0: the input could never be held "
                              "constant (every step would have to move it), so no plan is feasible "
                              "for long; a rate box must contain 0")
-        self.w_bounds = _bounds("w_bounds", w_bounds, nx)
+        self.w_bounds = _bounds("w_bounds", w_bounds, self.nw)
         self.v_bounds = _bounds("v_bounds", v_bounds, ny)
         self.terminal_bounds = _bounds("terminal_bounds", terminal_bounds, nx)
         self.nominal_bounds = _bounds("nominal_bounds", nominal_bounds, nx)
@@ -387,7 +442,7 @@ class Problem:
             if self._core_model is not None:
                 raise ValueError("disturbance='worst_case' is not supported with estimated "
                                  "parameters (n_theta > 0) or offset_free")
-            self.Qwc = _weight("Qwc", Qwc, nx, definite=True)
+            self.Qwc = _weight("Qwc", Qwc, self.nw, definite=True)
             check_qwc(self)
         if arrival not in ARRIVAL_MODES:
             raise ValueError(f"arrival must be one of {ARRIVAL_MODES}, got {arrival!r}")
@@ -501,7 +556,7 @@ class Problem:
         w_b = None
         if self.w_bounds is not None or np.isfinite(w_lo_th).any():
             w_b = box(self.w_bounds, np.concatenate([w_lo_th, -np.full(nd, np.inf)]),
-                      np.concatenate([w_up_th, np.full(nd, np.inf)]))
+                      np.concatenate([w_up_th, np.full(nd, np.inf)]), n=self.nw)
         core = Problem(
             self._core_model, self.Ne, self.Nc, self.phi, block_diag(*parts_P0),
             block_diag(*parts_Qe), self.Re, block_diag(self.Qc, zero), self.Rc,
@@ -514,7 +569,8 @@ class Problem:
             arrival_options=self.arrival_options or None,
             nominal_bounds=None if self.nominal_bounds is None else box(self.nominal_bounds,
                                                                         aug_lo, aug_up),
-            x_scale=np.concatenate([self.x_scale, np.ones(na)]), u_scale=self.u_scale, Rd=self.Rd)
+            x_scale=np.concatenate([self.x_scale, np.ones(na)]), u_scale=self.u_scale, Rd=self.Rd,
+            G=None if self.G is None else block_diag(self.G, np.eye(na)), u_blocks=self.u_blocks)
         core.augmentation_theta_prior = self.theta_prior
         Tx, Tu = target_maps(core, nx, m.nu, J, self.offset_free)
         aug = Augmentation(nx, J, nd, self.offset_free, self.theta_prior, Tx, Tu)
@@ -570,7 +626,7 @@ class Problem:
                     u_scale=self.u_scale, Rd=self.Rd, offset_free=self.offset_free,
                     theta_prior=self.theta_prior if self.model.n_theta else None,
                     P0_theta=self.P0_theta, Q_theta=self.Q_theta, theta_bounds=self.theta_bounds,
-                    P0_d=self.P0_d, Q_d=self.Q_d)
+                    P0_d=self.P0_d, Q_d=self.Q_d, G=self.G, u_blocks=self.u_blocks)
         args.update(changes)
         return Problem(**args)
 

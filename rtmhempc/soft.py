@@ -80,10 +80,11 @@ def _v_residual_map(qp, base, v_rows, slack_rows, n):
     slacks of ``slack_rows`` (the outlier part of a softened V row leaves the residual too), or
     None when the residual has no measurement part."""
     JE, ne, ny = qp.JE, qp.ne, base.ny
-    if JE.shape[0] != base.nx + ne * base.nx + (ne + 1) * ny:
+    nw = getattr(base, "base", base).nw                   # noise components per stage
+    if JE.shape[0] != base.nx + ne * nw + (ne + 1) * ny:
         return None
     E = np.zeros((JE.shape[0], len(slack_rows)))          # d(JE z_soft)/d slack
-    r0 = base.nx + ne * base.nx
+    r0 = base.nx + ne * nw
     nv = len(base.vi)
     pos = {r: i for i, r in enumerate(slack_rows)}
     for j in range(ne + 1):

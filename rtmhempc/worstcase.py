@@ -130,7 +130,7 @@ class WorstCaseCondenser(FixedPattern):
     duality with one. Exposes the same interface to the controllers and the
     QP back ends (``build``, ``csc``, ``values``, ``warm_primal``, ``primal``,
     ``dual_shift``); ``worst_case_w`` is the maximiser ``(Nc, nx)`` of the
-    last solve, ``step_faults`` the faults of the last build.
+    last solve (``(Nc, nw)`` with ``Problem(G=...)``), ``step_faults`` the faults of the last build.
     """
 
     def __init__(self, problem, role="simultaneous"):
@@ -141,13 +141,14 @@ class WorstCaseCondenser(FixedPattern):
         for a in ("nx", "nu", "ny", "Ne", "Nc", "phi", "pin", "iw0", "iu0", "LQc", "LS",
                   "box_lo", "box_hi"):
             setattr(self, a, getattr(base, a))
-        nx, Nc = self.nx, self.Nc
-        self.nw = Nc * nx
+        Nc = self.Nc
+        self.nws = nws = problem.nw           # noise components per stage (Problem(G=...))
+        self.nw = Nc * nws
         self.Qblk = np.kron(np.eye(Nc), problem.Qwc)
         self.scale = max(1.0, float(np.abs(np.linalg.eigvalsh(problem.Qwc)).max()))
         self.nzb, self.mb = base.nz, base.m_rows
         self.box = problem.w_bounds is not None
-        self.worst_case_w = np.zeros((Nc, nx))
+        self.worst_case_w = np.zeros((Nc, nws))
         self.step_faults = ()
         self._x_last = None
         if not self.box:
@@ -192,7 +193,7 @@ class WorstCaseCondenser(FixedPattern):
 
     def reset_state(self):
         """Forget the previous solve (warm start of the maximiser): a restarted run is fresh."""
-        self.worst_case_w = np.zeros((self.Nc, self.nx))
+        self.worst_case_w = np.zeros((self.Nc, self.nws))
         self.step_faults = ()
         self._x_last = None
 
@@ -209,7 +210,7 @@ class WorstCaseCondenser(FixedPattern):
         """``(H_w, G, concave)`` at the QP's own linearisation; ``concave`` is None when the
         linearisation is not finite (the step then falls back as "qp_nonfinite")."""
         ne, Nc = qp.ne, self.Nc
-        Gam = gamma_w(list(qp.Aj[ne:ne + Nc]), self.nx)
+        Gam = gamma_w(list(qp.Aj[ne:ne + Nc]), self.nx, self.problem.G)
         # G: the w-columns of JC's rows, weighted like them (LC drops unweighted references);
         # the input and input-rate rows do not depend on w
         Gx = np.einsum("nab,nbw->naw", qp.LC, Gam).reshape(-1, self.nw)
@@ -231,7 +232,7 @@ class WorstCaseCondenser(FixedPattern):
         # H is non-finite too (its M holds the same Jacobians) and _finite_qp refuses it
         self.step_faults = () if concave or concave is None else ("worst_case_nonconcave",)
         JC, rC = qp.JC, qp.rC
-        nx, Nc = self.nx, self.Nc
+        nws, Nc = self.nws, self.Nc
         if not self.box:
             if active:
                 Kw = np.linalg.solve(Hw, G.T)            # w* = Kw (JC z - rC)
@@ -243,7 +244,7 @@ class WorstCaseCondenser(FixedPattern):
             else:
                 H, g = qp.H, qp.g
                 wmap = (np.zeros((self.nw, self.nzb)), np.zeros(self.nw))
-            out = _as_wcqp(qp, H=H, g=g, wc_G=G, wc_Qblk=self.Qblk, wc_w=np.zeros((Nc, nx)),
+            out = _as_wcqp(qp, H=H, g=g, wc_G=G, wc_Qblk=self.Qblk, wc_w=np.zeros((Nc, nws)),
                            wc_map=wmap, wc_active=active)
             return out
         nzb, nz, iw, ilp, ilm = self.nzb, self.nz, self.iw, self.ilp, self.ilm
@@ -278,7 +279,7 @@ class WorstCaseCondenser(FixedPattern):
         A[self.r_box + np.arange(len(self.ib)), iw + self.ib] = 1.0
         lo[self.r_box:], up[self.r_box:] = self.blo, self.bup
         return _as_wcqp(qp, H=H, g=g, A=A, l=lo, u=up, wc_G=G, wc_Qblk=self.Qblk,
-                        wc_w=np.zeros((Nc, nx)), wc_active=active)
+                        wc_w=np.zeros((Nc, nws)), wc_active=active)
 
     def warm_primal(self, qp):
         if not self.box:
@@ -286,8 +287,8 @@ class WorstCaseCondenser(FixedPattern):
         x = np.zeros(self.nz)
         x[:self.nzb] = qp.zbar
         if self._x_last is not None:
-            w = self._x_last[self.iw:self.ilp].reshape(self.Nc, self.nx)
-            x[self.iw:self.ilp] = np.vstack([w[1:], np.zeros((1, self.nx))]).reshape(-1)
+            w = self._x_last[self.iw:self.ilp].reshape(self.Nc, self.nws)
+            x[self.iw:self.ilp] = np.vstack([w[1:], np.zeros((1, self.nws))]).reshape(-1)
         return x
 
     def primal(self, x, qp):
@@ -300,7 +301,7 @@ class WorstCaseCondenser(FixedPattern):
         else:
             Kz, kr = qp.wc_map
             w = Kz @ z - kr
-        qp.wc_w = w.reshape(self.Nc, self.nx)
+        qp.wc_w = w.reshape(self.Nc, self.nws)
         self.worst_case_w = qp.wc_w.copy()
         return z
 
@@ -320,23 +321,24 @@ def nlp_worst_case(problem, xk, U, Xr=None, Xw=None, Ur=None, tau=1e-10):
     point, every state weighted).
     """
     p, mdl = problem, problem.model
-    nx, Nc = mdl.nx, p.Nc
+    nx, Nc, nwc = mdl.nx, p.Nc, p.nw
     if Xr is None:
         Xr = ca.DM(np.tile(p.x_ref_point[:, None], (1, Nc + 1)))
         Xw = ca.DM(np.tile(np.isfinite(p.x_ref).astype(float)[:, None], (1, Nc + 1)))
         Ur = ca.DM(np.tile(p.u_ref[:, None], (1, Nc)))
-    Wc = ca.SX.sym("Wc", nx, Nc)
+    Wc = ca.SX.sym("Wc", nwc, Nc)
+    Gw = Wc if p.G is None else ca.mtimes(ca.DM(p.G), Wc)
     xw, psi = xk, 0
     for i in range(Nc):
         ex, eu = Xw[:, i] * (xw - Xr[:, i]), U[:, i] - Ur[:, i]
         psi += ca.dot(ex, ca.mtimes(p.Qc, ex)) + ca.dot(eu, ca.mtimes(p.Rc, eu)) \
             - ca.dot(Wc[:, i], ca.mtimes(p.Qwc, Wc[:, i]))
-        xw = mdl.F(xw, U[:, i]) + Wc[:, i]
+        xw = mdl.F(xw, U[:, i]) + Gw[:, i]
     eN = Xw[:, Nc] * (xw - Xr[:, Nc])
     psi += ca.dot(eN, ca.mtimes(p.S, eN))
     w = ca.vec(Wc)
     grad = ca.gradient(psi, w)
-    nw = nx * Nc
+    nw = nwc * Nc
     if p.w_bounds is None:
         return dict(psiC=psi, vars=w, g=[grad], lbg=np.zeros(nw), ubg=np.zeros(nw),
                     lbx=np.full(nw, -np.inf), ubx=np.full(nw, np.inf), n_lam=0)

@@ -12,10 +12,11 @@
 #include <math.h>
 #include "rtm_internal.h"
 
-/* last nonzero column + 1 of M_n (node n of a window with ne estimation stages) */
+/* last nonzero column + 1 of M_n (node n of a window with ne estimation stages): x_{k-ne},
+ * the ne noises, the blocks of the control stages before n */
 static int col_end(int n, int ne)
 {
-    return n <= ne ? NX + n * NX : IU0 + (n - ne) * NU;
+    return n <= ne ? NX + n * NWS : IU0 + (RTM_UBLK(n - ne - 1) + 1) * NU;
 }
 
 /* H[a][b] += wt * sum_i J[i][a] J[i][b] (a <= b < ncol), g[a] -= wt * sum_i J[i][a] r[i]:
@@ -62,7 +63,7 @@ static inline real cm_entry(const RTM(qp_t) *qp, int j, int i, int col)
 {
     const real *c = &qp->C[(j * NY + i) * NX], *m = &qp->M[j * NX * NZ + col];
     real s = 0;
-    if (!qp->mask[j * NY + i] || col >= NX + j * NX) return 0;
+    if (!qp->mask[j * NY + i] || col >= NX + j * NWS) return 0;
     for (int k = 0; k < NX; ++k) s += c[k] * m[k * NZ];
     return s;
 }
@@ -104,17 +105,18 @@ static void mat_vec(real *out, const real *L, const real *v, int n)
 }
 
 #if RTM_HAS_RD
-/* input rate sum_i |LRd (u_i - u_{i-1})|^2 (u_{-1} = u_prev) as H, g blocks: Rd on the diagonal
- * blocks (twice but for the last), -Rd on the upper off-diagonal ones, g_0 -= wt Rd u_prev */
+/* input rate sum_i |LRd (u_i - u_{i-1})|^2 (u_{-1} = u_prev; i over the input blocks) as H, g
+ * blocks: Rd on the diagonal blocks (twice but for the last), -Rd on the upper off-diagonal
+ * ones, g_0 -= wt Rd u_prev */
 static void add_rate(real *H, real *g, const real *u_prev, real wt)
 {
     const real *Rd = RTM(d_Rd);
-    for (int i = 0; i < NC; ++i) {
+    for (int i = 0; i < NB; ++i) {
         const int c = IU0 + i * NU;
-        const real dw = i + 1 < NC ? 2 * wt : wt;
+        const real dw = i + 1 < NB ? 2 * wt : wt;
         for (int a = 0; a < NU; ++a) {
             for (int b = a; b < NU; ++b) H[(c + a) * NZ + c + b] += dw * Rd[a * NU + b];
-            if (i + 1 < NC)
+            if (i + 1 < NB)
                 for (int b = 0; b < NU; ++b) H[(c + a) * NZ + c + NU + b] -= wt * Rd[a * NU + b];
         }
     }
@@ -141,7 +143,7 @@ static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, 
     static casadi_int iw[RTM_STAGE_SZ_IW > 0 ? RTM_STAGE_SZ_IW : 1];
     static casadi_real w[RTM_STAGE_SZ_W > 0 ? RTM_STAGE_SZ_W : 1];
     real xn[NX], Aj[NX * NX], Bj[NX * NUB];   /* column-major Jacobians */
-    real d[NX];
+    real d[NX], gw[NX];
     /* one node only (the MHE of Ne = 0 in the independent scheme): no stage */
     const int N = RTM_NNODE > 1 ? ne + NC : 0;
 
@@ -154,7 +156,8 @@ static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, 
         qp->m[i] = 0;
     }
     for (int n = 0; n < N; ++n) {
-        const real *un = n < ne ? &U[n * NU] : &ubar[(n - ne) * NU];
+        /* a control stage's nominal input: its block's (the block's first stage of ubar) */
+        const real *un = n < ne ? &U[n * NU] : &ubar[RTM_USTART(RTM_UBLK(n - ne)) * NU];
         arg[0] = &qp->X[n * NX];
         arg[1] = un;
         arg[2] = RTM(p_stage)(n, ne);      /* known parameters (NULL: none) */
@@ -170,8 +173,18 @@ static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, 
         real *Mn1 = &qp->M[(n + 1) * NX * NZ];
         const int ce = col_end(n, ne);
         for (int i = 0; i < NX; ++i) d[i] = qp->m[n * NX + i] - qp->X[n * NX + i];
+        for (int i = 0; i < NX; ++i) {     /* the nominal noise on the states: G w (w without G) */
+#if RTM_HAS_G
+            real s = 0;
+            if (n < ne)
+                for (int k = 0; k < NWS; ++k) s += RTM(d_G)[i * NWS + k] * wbar[n * NWS + k];
+            gw[i] = s;
+#else
+            gw[i] = n < ne ? wbar[n * NX + i] : 0;
+#endif
+        }
         for (int i = 0; i < NX; ++i) {
-            real v = xn[i] + (n < ne ? wbar[n * NX + i] : 0);
+            real v = xn[i] + gw[i];
             v = v < RTM(d_box_lo)[i] ? RTM(d_box_lo)[i] : v;
             v = v > RTM(d_box_hi)[i] ? RTM(d_box_hi)[i] : v;
             qp->X[(n + 1) * NX + i] = v;
@@ -183,11 +196,15 @@ static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, 
                     for (int k = 0; k < NX; ++k) s += Aj[i + k * NX] * Mn[k * NZ + c];
                 Mn1[i * NZ + c] = s;
             }
-            if (n < ne) {
+            if (n < ne) {                  /* E_n = G at w_n's columns (the identity without) */
+#if RTM_HAS_G
+                for (int k = 0; k < NWS; ++k) Mn1[i * NZ + IW0 + n * NWS + k] += RTM(d_G)[i * NWS + k];
+#else
                 Mn1[i * NZ + IW0 + n * NX + i] += 1;
-            } else {
+#endif
+            } else {                       /* E_n = B_n at the columns of u_n's block */
                 for (int k = 0; k < NU; ++k) {
-                    Mn1[i * NZ + IU0 + (n - ne) * NU + k] += Bj[i + k * NX];
+                    Mn1[i * NZ + IU0 + RTM_UBLK(n - ne) * NU + k] += Bj[i + k * NX];
                     mi -= Bj[i + k * NX] * un[k];
                 }
             }
@@ -243,7 +260,7 @@ static void cost(RTM(qp_t) *qp, int ne, const real *prior)
         mat_vec(r, RTM_LP, prior, NX);
         add_block(H, g, 0, RTM_LP, r, NX, wt);
         for (int i = 0; i < NX; ++i) r[i] = 0;
-        for (int j = 0; j < ne; ++j) add_block(H, g, IW0 + j * NX, RTM(d_LQe), r, NX, wt);
+        for (int j = 0; j < ne; ++j) add_block(H, g, IW0 + j * NWS, RTM(d_LQe), r, NWS, wt);
         for (int j = 0; j <= ne; ++j) {
             for (int i = 0; i < NY; ++i)   /* J = LRe (C_j M_j), as mat_rows */
                 for (int c = 0; c < NZ; ++c) {
@@ -268,14 +285,14 @@ static void cost(RTM(qp_t) *qp, int ne, const real *prior)
         }
         for (int i = 0; i < NC; ++i) {     /* u_ref read every step: it changes at run time */
             mat_vec(r, RTM(d_LRc), &RTM(ref_u)[i * NU], NU);
-            add_block(H, g, IU0 + i * NU, RTM(d_LRc), r, NU, wt);
+            add_block(H, g, IU0 + RTM_UBLK(i) * NU, RTM(d_LRc), r, NU, wt);   /* stage i's block */
         }
 #if RTM_HAS_RD
         add_rate(H, g, qp->u_prev, wt);
 #endif
     }
     for (int j = ne; j < NE; ++j)          /* padded w: decoupled, at zero */
-        for (int i = 0; i < NX; ++i) H[(IW0 + j * NX + i) * (NZ + 1)] += 1;
+        for (int i = 0; i < NWS; ++i) H[(IW0 + j * NWS + i) * (NZ + 1)] += 1;
 #if RTM_ROLE == RTM_ROLE_CONTROL           /* a pinned state without cost (condense.py): */
     for (int i = 0; i < NX; ++i)           /* + (z_i - x_pin_i)^2 / 2, zero on the pin */
         if (!(H[i * (NZ + 1)] > 0)) {
@@ -359,9 +376,10 @@ void RTM(condense)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, c
     for (int i = 0; i < NZ; ++i) qp->zbar[i] = 0;
     for (int i = 0; i < NX; ++i) qp->zbar[i] = x0c[i];
 #if RTM_NE > 0
-    for (int i = 0; i < ne * NX; ++i) qp->zbar[IW0 + i] = wbar[i];
+    for (int i = 0; i < ne * NWS; ++i) qp->zbar[IW0 + i] = wbar[i];
 #endif
-    for (int i = 0; i < NC * NU; ++i) qp->zbar[IU0 + i] = ubar[i];
+    for (int b = 0; b < NB; ++b)           /* a block's nominal input: its first stage's */
+        for (int i = 0; i < NU; ++i) qp->zbar[IU0 + b * NU + i] = ubar[RTM_USTART(b) * NU + i];
     rollout(qp, ne, x0c, wbar, ubar, U);
 #if RTM_ROLE != RTM_ROLE_CONTROL           /* the MPC of the independent scheme has no outputs */
     outputs(qp, ne, Y, mask, Uo);
@@ -400,11 +418,11 @@ static real sqnorm_L(const real *L, const real *e, int n)
 void RTM(costs)(const RTM(qp_t) *qp, const real *z, const real *X, const real *prior, real *psi)
 {
     const int ne = qp->ne;
-    real e[NX > NY ? (NX > NU ? NX : NU) : (NY > NU ? NY : NU)];
+    real e[NX > NY ? (NX > NU ? NX : NU) : (NY > NU ? NY : NU)];   /* NWS <= NX (G full rank) */
     real pe = 0, pc = 0;
     for (int i = 0; i < NX; ++i) e[i] = z[i] - prior[i];
     pe += sqnorm_L(RTM_LP, e, NX);
-    for (int j = 0; j < ne; ++j) pe += sqnorm_L(RTM(d_LQe), &z[IW0 + j * NX], NX);
+    for (int j = 0; j < ne; ++j) pe += sqnorm_L(RTM(d_LQe), &z[IW0 + j * NWS], NWS);
     for (int j = 0; j <= ne; ++j) {
         for (int i = 0; i < NY; ++i) {
             real s = 0;                    /* C_j M_j z = C_j (x_j - m_j) */
@@ -420,11 +438,11 @@ void RTM(costs)(const RTM(qp_t) *qp, const real *z, const real *X, const real *p
         pc += sqnorm_L(i < NC ? RTM(d_LQc) : RTM(d_LS), e, NX);
     }
     for (int i = 0; i < NC; ++i) {
-        for (int c = 0; c < NU; ++c) e[c] = z[IU0 + i * NU + c] - RTM(ref_u)[i * NU + c];
+        for (int c = 0; c < NU; ++c) e[c] = z[IU0 + RTM_UBLK(i) * NU + c] - RTM(ref_u)[i * NU + c];
         pc += sqnorm_L(RTM(d_LRc), e, NU);
     }
 #if RTM_HAS_RD
-    for (int i = 0; i < NC; ++i) {
+    for (int i = 0; i < NB; ++i) {         /* between blocks */
         for (int c = 0; c < NU; ++c)
             e[c] = z[IU0 + i * NU + c] - (i ? z[IU0 + (i - 1) * NU + c] : qp->u_prev[c]);
         pc += sqnorm_L(RTM(d_LRd), e, NU);

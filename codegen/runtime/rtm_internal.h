@@ -107,10 +107,24 @@ static inline void rtm_axpy(real *restrict y, const real *restrict x, real alpha
 #define NZ RTM_NZ
 #define IW0 RTM_IW0
 #define IU0 RTM_IU0
+#define NWS RTM_NWS     /* noise components per stage (Problem(G=...); NX without) */
+#define NB RTM_NB       /* input blocks (Problem(u_blocks=...); NC without) */
 
 /* ---- constant data (<prefix>data.c) ---- */
 extern const real RTM(d_LP)[RTM_NX * RTM_NX];     /* sqrt(P0^-1) */
-extern const real RTM(d_LQe)[RTM_NX * RTM_NX];
+extern const real RTM(d_LQe)[RTM_NWS * RTM_NWS];
+#if RTM_HAS_G
+extern const real RTM(d_G)[RTM_NX * RTM_NWS];    /* noise channels: x+ = F(x, u) + G w */
+#endif
+#if RTM_BLOCKED
+extern const int32_t RTM(d_u_block)[RTM_NC];     /* input block of each control stage */
+extern const int32_t RTM(d_u_start)[RTM_NB];     /* first control stage of each block */
+#define RTM_UBLK(i) ((int)RTM(d_u_block)[i])
+#define RTM_USTART(b) ((int)RTM(d_u_start)[b])
+#else
+#define RTM_UBLK(i) (i)
+#define RTM_USTART(b) (b)
+#endif
 extern const real RTM(d_LRe)[RTM_NY * RTM_NY];
 extern const real RTM(d_LQc)[RTM_NX * RTM_NX];
 extern const real RTM(d_LRc)[];

@@ -704,14 +704,14 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
 #if RTM_NE > 0
     for (int j = 0; j < ne_next; ++j) {
         const int src = j + shift;
-        for (int i = 0; i < NX; ++i) S.wbar[j * NX + i] = src < ne ? S.z[IW0 + src * NX + i] : 0;
+        for (int i = 0; i < NWS; ++i) S.wbar[j * NWS + i] = src < ne ? S.z[IW0 + src * NWS + i] : 0;
     }
 #else
     (void)ne_next;
 #endif
-    for (int j = 0; j < NC; ++j) {
+    for (int j = 0; j < NC; ++j) {         /* the plan shifted, each block's input held */
         const int src = j + 1 < NC ? j + 1 : NC - 1;
-        for (int i = 0; i < NU; ++i) S.ubar[j * NU + i] = S.z[IU0 + src * NU + i];
+        for (int i = 0; i < NU; ++i) S.ubar[j * NU + i] = S.z[IU0 + RTM_UBLK(src) * NU + i];
     }
     S.ne_prev = ne;
     if (shift) {
@@ -720,7 +720,8 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
 #endif
         for (int i = 0; i < NX; ++i) S.prior[i] = S.Xs[NX + i];
     }
-    for (int i = 0; i < NC * NU; ++i) S.plan[i] = S.z[IU0 + i];
+    for (int j = 0; j < NC; ++j)
+        for (int i = 0; i < NU; ++i) S.plan[j * NU + i] = S.z[IU0 + RTM_UBLK(j) * NU + i];
     for (int i = 0; i < NX; ++i) S.x_hat[i] = S.Xs[ne * NX + i];
 #if RTM_NC > 0                             /* the MHE (Nc = 0) writes no input */
     for (int i = 0; i < NU; ++i) S.u_last[i] = u[i];

@@ -1101,6 +1101,11 @@ def _daqp_settings_init(opts):
     return "{" + ", ".join(items) + "}"
 
 
+def _plain(cond):
+    """The plain condenser of ``cond`` (z's layout; ``cond`` may wrap it for the worst case)."""
+    return getattr(cond, "base", cond)
+
+
 def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_solver="osqp",
                   soften=False, role="simultaneous", soft_opts=None):
     P = prefix.upper()
@@ -1124,12 +1129,14 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_NX {dims['nx']}", f"#define RTM_NU {dims['nu']}", f"#define RTM_NY {dims['ny']}",
         f"#define RTM_NE {dims['Ne']}", f"#define RTM_NC {dims['Nc']}", f"#define RTM_NZ {dims['nz']}",
         f"#define RTM_IW0 {cond.iw0}", f"#define RTM_IU0 {cond.iu0}",
+        f"#define RTM_NWS {_plain(cond).nw}", f"#define RTM_HAS_G {0 if cond.G is None else 1}",
+        f"#define RTM_NB {cond.nb}", f"#define RTM_BLOCKED {1 if cond.blocked else 0}",
         f"#define RTM_M {dims['m']}", f"#define RTM_MBUF {max(dims['m'], 1)}",
         f"#define RTM_NNZA {dims['nnz_A']}", f"#define RTM_NNZA_BUF {max(dims['nnz_A'], 1)}",
         f"#define RTM_AXBUF {1 if daqp else max(dims['nnz_A'], 1)}",   # A's values kept (OSQP)
         f"#define RTM_NNZP {dims['nnz_P']}",
         f"#define RTM_UBUF {max(dims['Ne'] * dims['nu'], 1)}",
-        f"#define RTM_WBUF {max(dims['Ne'] * dims['nx'], 1)}",
+        f"#define RTM_WBUF {max(dims['Ne'] * _plain(cond).nw, 1)}",
         f"#define RTM_PHI {repr_float(cond.phi, 17)}",
         f"#define RTM_ROLE {ROLES.index(role)}   /* {role} */",
         f"#define RTM_NCUBUF {max(dims['Nc'] * dims['nu'], 1)}",
@@ -1370,6 +1377,11 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
         arr(nm, np.asarray(M).ravel())
     Rd = np.zeros((nu, nu)) if problem.Rd is None else problem.Rd
     arr("Rd", Rd.ravel())
+    if cond.G is not None:
+        arr("G", cond.G.ravel())
+    if cond.blocked:
+        arr("u_block", cond.u_block, "i")
+        arr("u_start", cond.u_start, "i")
     arr("LRd", psd_sqrt(Rd).ravel())
     arr("x_ref", problem.x_ref_point)
     arr("u_ref", problem.u_ref)
@@ -1406,9 +1418,9 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
     rows("x_ctl", range(1, Nc + 1), cond.xi, cond.xlo, cond.xup)
     rows("x_term", [Nc], cond.ti, cond.tlo, cond.tup)
     rows("v", range(Ne + 1), cond.vi, cond.vlo, cond.vup)
-    rows("w", range(Ne), cond.wi, cond.wlo, cond.wup, lambda n, c: cond.iw0 + n * nx + c)
-    rows("u", range(Nc), cond.ui, cond.ulo, cond.uup, lambda n, c: cond.iu0 + n * nu + c)
-    rows("du", range(Nc), cond.di, cond.dlo, cond.dup, lambda n, c: cond.iu0 + n * nu + c)
+    rows("w", range(Ne), cond.wi, cond.wlo, cond.wup, lambda n, c: cond.iw0 + n * _plain(cond).nw + c)
+    rows("u", range(cond.nb), cond.ui, cond.ulo, cond.uup, lambda n, c: cond.iu0 + n * nu + c)
+    rows("du", range(cond.nb), cond.di, cond.dlo, cond.dup, lambda n, c: cond.iu0 + n * nu + c)
     pin = range(nx) if getattr(cond, "pin", False) else []     # the independent MPC's x_k
     rows("pin", [0], pin, np.zeros(nx), np.zeros(nx), lambda n, c: c)
     mb = len(kinds)                               # the base QP's rows; then the modes' rows

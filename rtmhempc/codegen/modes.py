@@ -51,6 +51,10 @@ def check_modes(problem, disturbance, arrival):
     They default to the problem's and must equal them when given (the Python
     reference controllers read them from the problem).
     """
+    if problem.G is not None and problem.disturbance == "worst_case":
+        raise ValueError("generate: Problem(G=...) with disturbance='worst_case' has no generated "
+                         "C (the C maximiser takes the noise on every state); use G=None or "
+                         "the Python controllers")
     for name, given, own in (("disturbance", disturbance, problem.disturbance),
                              ("arrival", arrival, problem.arrival)):
         if given is not None and given != own:
@@ -151,7 +155,8 @@ def data_parts(problem, prefix, fr, carray):
     if problem.arrival != "fixed":
         sym = lambda M: 0.5 * (M + M.T)  # noqa: E731
         arr("P0", sym(np.linalg.inv(problem.P0_inv)))
-        arr("Qinv", np.linalg.inv(problem.Qe))      # as arrival.update: inv(Qe), inv(Re)
+        Qinv = np.linalg.inv(problem.Qe)            # as arrival.update: inv(Qe), inv(Re)
+        arr("Qinv", Qinv if problem.G is None else problem.G @ Qinv @ problem.G.T)
         arr("Rinv", np.linalg.inv(problem.Re))
     if problem.disturbance == "worst_case":
         arr("Qwc", problem.Qwc)
