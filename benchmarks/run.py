@@ -17,8 +17,12 @@ Prints a table and writes docs/benchmarks.md and docs/img/benchmarks*.png:
    Hessian plus forming it (H = J'J) from the condensing residual Jacobians;
 5. the peer: acados (SQP-RTI + FULL_CONDENSING_HPIPM, benchmarks/acados_peer.py)
    on the same vdp loop, MPC alone and MHE + MPC, against our generated C;
-6. the cart-pole and the rotating masses (rtmhempc.examples' benchmark cases):
-   Python, generated C and NLPController.
+6. the cart-pole, the rotating masses and the quadrotor (rtmhempc.examples'
+   benchmark cases): Python, generated C, NLPController and acados.
+
+    python benchmarks/run.py --cases quadrotor "rotating masses"
+
+runs section 6 alone for the named cases and prints its table (docs are not written).
 
 The QP solvers are parameters (``--solvers``, ``--c-solvers``); by default
 the controllers' and the code generator's default solver and OSQP.
@@ -59,6 +63,7 @@ NOISE = (uniform_noise(0.0, 0.25), uniform_noise(0.0, 0.025))
 CASES = {
     "cart-pole": ("cart_pole_case", uniform_noise(-0.005, 0.005), 80),
     "rotating masses": ("rotating_masses_case", uniform_noise(-0.01, 0.01), 40),
+    "quadrotor": ("quadrotor_case", uniform_noise(-0.01, 0.01), 40),
 }
 
 
@@ -397,7 +402,7 @@ def case_rows(label, fn_name, vnoise, nsteps, solvers, py_default, c_solvers, c_
 
 def md_cases(md, cases):
     """Section 5 of the report: the other benchmark plants."""
-    md("## 5. Cart-pole and rotating masses (`rtmhempc.examples`' benchmark cases)\n")
+    md("## 5. Cart-pole, rotating masses and quadrotor (`rtmhempc.examples`' benchmark cases)\n")
     md("Each case's `(problem, x0, x_prior)` from `rtmhempc.examples.<name>_case()`, output noise "
        "as the case documents, no process noise; generated C: the C `step()` call alone. "
        "\"fallbacks\": steps that applied the shifted previous plan; \"not ok\": fallback or "
@@ -520,10 +525,27 @@ def main(argv=None):
     ap.add_argument("--no-acados", action="store_true", help="leave the acados peer out")
     ap.add_argument("--acados-venv", default=None,
                     help=f"the acados venv (default {acados_peer.venv_dir()})")
+    ap.add_argument("--cases", nargs="+", choices=sorted(CASES),
+                    help="only the benchmark cases' section for these cases, printed")
     args = ap.parse_args(argv)
     global BUILD_ROOT
     with tempfile.TemporaryDirectory(prefix="rtm_bench_") as BUILD_ROOT:
+        if args.cases:
+            return _run_cases(args, py_default, c_default)
         return _run(args, py_default, c_default)
+
+
+def _run_cases(args, py_default, c_default):
+    """Section 6 alone for ``args.cases``, its markdown printed."""
+    warnings.simplefilter("ignore")
+    solvers = solver_list(args.solvers, py_default)
+    c_solvers = solver_list(args.c_solvers, c_default)
+    cases = {label: case_rows(label, *CASES[label], solvers, py_default, c_solvers, c_default,
+                              args) for label in args.cases}
+    lines = []
+    md_cases(lines.append, cases)
+    print("\n".join(lines))
+    return cases
 
 
 def _run(args, py_default, c_default):
@@ -625,7 +647,7 @@ def _run(args, py_default, c_default):
     print("[4/6] peer: acados on the same vdp loop")
     peer = peer_rows(p, steps, rows, c_default, args)
 
-    print("[5/6] cart-pole and rotating masses")
+    print("[5/6] cart-pole, rotating masses and quadrotor")
     cases = {label: case_rows(label, *spec, solvers, py_default, c_solvers, c_default, args)
              for label, spec in CASES.items()}
 
