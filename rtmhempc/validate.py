@@ -192,7 +192,9 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
         wnlp, par = nlp._last_data
         Ua = np.array(ltv.window.U).reshape(ne, cm.nu)
         Ps = None if Pa is None else np.vstack([Pa[k - ne:k], np.tile(pk, (len(U), 1))])
-        Xr = cm.simulate(x0h, np.vstack([Ua, U]), np.vstack([W, np.zeros((len(U), cm.nx))]), P=Ps)
+        Gc = problem.core.G                  # the noise channels: the states see G w
+        Wx = W if Gc is None else W @ Gc.T
+        Xr = cm.simulate(x0h, np.vstack([Ua, U]), np.vstack([Wx, np.zeros((len(U), cm.nx))]), P=Ps)
         f_ltv = wnlp.objective(Xr, W, U, par)[0]
         f_nlp = nlp.last.cost_estimation * problem.phi + nlp.last.cost_control * (1 - problem.phi)
         gap.append((f_ltv - f_nlp) / max(abs(f_nlp), 1e-12))

@@ -189,8 +189,63 @@ def test_c_equals_python_1e9(tmp_path, name):
         x = np.asarray(p.model.F(x, up)).ravel()
 
 
+@pytest.mark.parametrize("scheme,kw", [
+    ("simultaneous", dict(disturbance="worst_case", Qwc=2e4, u_blocks=[2, 3, 5])),
+    ("independent", dict(G=G_VDP, Qe=50.0, u_blocks=[2, 3, 5]))], ids=["worst_case", "independent"])
+def test_c_blocks_worst_case_and_independent_equal_python(tmp_path, scheme, kw):
+    """Blocks under the C maximiser; G and blocks in the independent scheme's two QPs."""
+    p = rm.examples.van_der_pol_problem(Ne=10, Nc=10, **kw)
+    g = rm.codegen.generate(p, tmp_path / "gen", precision="double", prefix="vb_",
+                            x_prior=[0, 0], verbose=False, scheme=scheme)
+    c = g.build(x_prior=[0, 0])
+    Py = rm.IndependentController if scheme == "independent" else rm.SimultaneousController
+    py = Py(p, [0, 0], solver=g.qp_solver, solver_options=g.solver_options)
+    x = np.array([1.5, -1.0])
+    for k in range(30):
+        y = np.asarray(p.model.h(x)).ravel()
+        up, uc = py.step(y), c.step(y)
+        assert py.last.status == "ok" and c.last.status == "ok", k
+        np.testing.assert_allclose(uc, up, atol=1e-9, err_msg=f"u at step {k}")
+        np.testing.assert_allclose(c.plan, py.plan, atol=1e-9, err_msg=f"plan at step {k}")
+        x = np.asarray(p.model.F(x, up)).ravel()
+
+
 def test_codegen_refuses_channels_with_the_worst_case(tmp_path):
     p = rm.examples.van_der_pol_problem(Ne=3, Nc=4, disturbance="worst_case", Qwc=2e4,
                                         G=G_VDP, Qe=50.0)
     with pytest.raises(ValueError, match=r"Problem\(G=...\) with disturbance='worst_case'"):
         rm.codegen.generate(p, tmp_path / "gen")
+
+
+def test_validate_with_channels_and_blocks():
+    """validate() rolls the LTV solution out through G (its cost gap is the NLP's, not garbage)."""
+    p = _vdp(G=G_VDP, Qe=50.0, u_blocks=[1, 1, 3, 3])
+    r = rm.validate(p, [1.5, -1.0], [0.0, 0.0], steps=10, sqp_iterations=1).summary()["per_step"]
+    assert r["abs_du"]["max"] < 1e-2 and r["rel_cost_gap"]["max"] < 5e-2
+    assert r["violation"]["max"] <= 1e-9
+
+
+def test_m4_float_quadrotor_channels_and_blocks_under_qemu(tmp_path):
+    """The quadrotor with noise on its 6 velocity/rate states and u_blocks = [1, 1, 2, 3, 4, 4],
+    float on the Cortex-M4F under QEMU: no fallback, the inputs of the double Python twin to
+    5e-2; flash and RAM as measured (dense DAQP, softened QP on: RAM 527 608 B, flash 126 436 B
+    on 100 steps; the bounds here guard against growth)."""
+    import shutil
+    from rtmhempc.codegen import target as ct
+
+    if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
+        pytest.fail("arm-none-eabi-gcc and qemu-system-arm are required for the Cortex-M4 "
+                    "tests (apt: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
+    p, x0, xp = rm.examples.quadrotor_case(noise="velocities", u_blocks=[1, 1, 2, 3, 4, 4])
+    assert p.nw == 6 and len(p.u_blocks) == 6
+    g = rm.codegen.generate(p, tmp_path / "gen", precision="float", prefix="quad_",
+                            target="cortex-m4", x_prior=xp, verbose=False)
+    assert g.dims["nz"] == 12 + 10 * 6 + 6 * 4
+    cl = ct.record_closed_loop(p, x0, xp, 40, solver_options=g.solver_options, solver=g.qp_solver)
+    res = ct.build_cortex_m4(g, tmp_path / "m4", cl.y, x_prior=xp)
+    ct.run_cortex_m4(res, p.model.nu, "float", timeout=1200)
+    rep = res.report(cl.u)
+    assert rep["steps"] == 40 and rep["fallback_steps"] == 0, rep
+    assert rep["max_abs_u_diff"] <= 5e-2, rep
+    assert rep["flash_bytes"] <= 512 * 1024, rep
+    assert rep["ram_bytes"] <= 560_000, rep
