@@ -545,7 +545,7 @@ def _run_cases(args, py_default, c_default):
     lines = []
     md_cases(lines.append, cases)
     print("\n".join(lines))
-    return cases
+    return 0
 
 
 def _run(args, py_default, c_default):
