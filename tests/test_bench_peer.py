@@ -116,3 +116,15 @@ def test_solver_rows_follow_the_default():
         run.supported_kwargs(rm.codegen.generate, nonsense=1, precision="double")
     assert run.supported_kwargs(rm.codegen.generate, linsys=None, precision="float") == \
         {"precision": "float"}
+
+
+def test_spec_states_the_noise_channels_and_refuses_input_blocks():
+    """The peer's MHE takes w of size nw through G (x+ = F + G w); blocks are not stated."""
+    G = [[0.3], [1.0]]
+    p = rm.examples.van_der_pol_problem(G=G, Qe=50.0)
+    spec = peer.problem_spec(p, [1.5, -1.0], [0.0, 0.0], 3, NOISE)
+    assert spec["nw"] == 1 and spec["G"] == G and np.shape(spec["Qe"]) == (1, 1)
+    plain = peer.problem_spec(rm.examples.van_der_pol_problem(), [1.5, -1.0], [0.0, 0.0], 3, NOISE)
+    assert plain["nw"] == 2 and plain["G"] is None
+    with pytest.raises(ValueError, match="u_blocks not stated"):
+        peer.problem_spec(p.replace(u_blocks=[5, 5]), [1.5, -1.0], [0.0, 0.0], 3, NOISE)
