@@ -210,11 +210,39 @@ def test_c_blocks_worst_case_and_independent_equal_python(tmp_path, scheme, kw):
         x = np.asarray(p.model.F(x, up)).ravel()
 
 
-def test_codegen_refuses_channels_with_the_worst_case(tmp_path):
-    p = rm.examples.van_der_pol_problem(Ne=3, Nc=4, disturbance="worst_case", Qwc=2e4,
-                                        G=G_VDP, Qe=50.0)
-    with pytest.raises(ValueError, match=r"Problem\(G=...\) with disturbance='worst_case'"):
-        rm.codegen.generate(p, tmp_path / "gen")
+@pytest.mark.parametrize("box", [None, (-0.008, 0.008)], ids=["closed_form", "w_box"])
+def test_c_worst_case_with_channels_equals_python(tmp_path, box):
+    """The C maximiser with w of nw through G (Gamma_w = A Gamma_w + G): u and w* as Python
+    (1e-9 in closed form with DAQP; 1e-6 with a binding W box through OSQP, whose dualised QP
+    reaches the cap on a few steps here: the C falls back on the same steps as Python)."""
+    from rtmhempc.worstcase import concavity
+
+    make = lambda **kw: rm.examples.van_der_pol_problem(G=G_VDP, Qe=50.0, **kw)  # noqa: E731
+    _, Gw, _ = concavity(make(disturbance="worst_case", Qwc=1e9))
+    p = make(disturbance="worst_case", Qwc=2.0 * np.linalg.eigvalsh(Gw.T @ Gw).max(),
+             w_bounds=box)
+    g = rm.codegen.generate(p, tmp_path / "gen", precision="double", prefix="wg_",
+                            x_prior=[0, 0], verbose=False,
+                            solver_options=None)
+    c = g.build(x_prior=[0, 0])
+    py = rm.SimultaneousController(p, [0, 0], solver=g.qp_solver, solver_options=g.solver_options)
+    x = np.array([1.5, -1.0])
+    tol = 1e-9 if box is None else 1e-6
+    ok, wmax = 0, 0.0
+    for k in range(30):
+        y = np.asarray(p.model.h(x)).ravel()
+        up, uc = py.step(y), c.step(y)
+        assert py.last.status == c.last.status, (k, py.last.faults, c.last.faults)
+        np.testing.assert_allclose(uc, up, atol=tol, err_msg=f"u at step {k}")
+        assert c.worst_case_w.shape == (10, 1)
+        if py.last.status == "ok":
+            ok += 1
+            np.testing.assert_allclose(c.worst_case_w, py.worst_case_w, atol=tol, err_msg=f"w {k}")
+            wmax = max(wmax, float(np.abs(c.worst_case_w).max()))
+        x = np.asarray(p.model.F(x, up)).ravel()
+    assert ok >= (30 if box is None else 25), ok
+    if box is not None:
+        assert np.isclose(wmax, box[1], rtol=1e-6)            # the box binds
 
 
 def test_validate_with_channels_and_blocks():

@@ -275,7 +275,7 @@ void RTM(costs)(const RTM(qp_t) *qp, const real *z, const real *X, const real *p
 void RTM(worst_case_init)(void);
 #if RTM_WORST_CASE
 /* ---- worst-case disturbances (rtm_worstcase.c) ---- */
-extern const real RTM(d_Qwc)[RTM_NX * RTM_NX];
+extern const real RTM(d_Qwc)[RTM_NWS * RTM_NWS];
 #if RTM_WC_BOX
 extern const real RTM(d_wc_lo)[RTM_NW], RTM(d_wc_up)[RTM_NW];   /* the maximiser's box */
 extern const int32_t RTM(d_wc_ip)[], RTM(d_wc_im)[];   /* w with an upper/lower side */

@@ -49,7 +49,8 @@ static const real *weight_sqrt(int i) { return i < NC ? RTM(d_LQc) : RTM(d_LS); 
 static int linearised(const RTM(qp_t) *qp, real *Hw)
 {
     real *Gam = W.Gam;
-    /* Gam_0 = 0, Gam_{i+1} = A_i Gam_i + [I at w_i] (qp->Ac column-major) */
+    /* Gam_0 = 0, Gam_{i+1} = A_i Gam_i + [G at w_i] (qp->Ac column-major; G = I without
+     * Problem(G=...), NWS = NX noise components per stage) */
     for (int i = 0; i < NX * NW; ++i) Gam[i] = 0;
     for (int i = 0; i < NC; ++i) {
         const real *A = &qp->Ac[i * NX * NX];
@@ -58,9 +59,14 @@ static int linearised(const RTM(qp_t) *qp, real *Hw)
         for (int a = 0; a < NX; ++a)
             for (int col = 0; col < NW; ++col) {
                 real s = 0;
-                if (col < i * NX)
+                if (col < i * NWS)
                     for (int k = 0; k < NX; ++k) s += A[a + k * NX] * Gi[k * NW + col];
+#if RTM_HAS_G
+                if (col >= i * NWS && col < (i + 1) * NWS) s += RTM(d_G)[a * NWS + col - i * NWS];
+                Gn[a * NW + col] = s;
+#else
                 Gn[a * NW + col] = s + (col == i * NX + a ? 1 : 0);
+#endif
             }
     }
     for (int i = 0; i <= NC; ++i) {                /* G_i = L_i Gam_i */
@@ -76,7 +82,7 @@ static int linearised(const RTM(qp_t) *qp, real *Hw)
         for (int q = 0; q <= p; ++q) {
             real s = 0;
             for (int r = 0; r < (NC + 1) * NX; ++r) s += W.G[r * NW + p] * W.G[r * NW + q];
-            if (p / NX == q / NX) s = RTM(d_Qwc)[(p % NX) * NX + q % NX] - s;
+            if (p / NWS == q / NWS) s = RTM(d_Qwc)[(p % NWS) * NWS + q % NWS] - s;
             else s = -s;
             Hw[p * NW + q] = Hw[q * NW + p] = s;
         }
@@ -102,7 +108,7 @@ static void coupling(const RTM(qp_t) *qp)
                 for (int col = 0; col < NZB; ++col) Jrow[col] += lk * qp->M[(n * NX + k) * NZ + col];
                 r += lk * (RTM(ref_x)[i * NX + k] - qp->m[n * NX + k]);
             }
-            for (int p = 0; p < i * NX; ++p) {    /* G_i is zero beyond w_{i-1} */
+            for (int p = 0; p < i * NWS; ++p) {   /* G_i is zero beyond w_{i-1} */
                 const real gp = W.G[(i * NX + a) * NW + p];
                 if (gp == 0) continue;
                 for (int col = 0; col < NZB; ++col) W.F[p * NZ + col] += gp * Jrow[col];
@@ -167,7 +173,7 @@ int RTM(worst_case_build)(RTM(qp_t) *qp)
         }
     /* primal warm start of w: the last maximiser shifted by one stage (warm_primal) */
     for (int p = 0; p < NW; ++p)
-        qp->zbar[RTM_WC_IW + p] = W.have_last && p + NX < NW ? W.last[p + NX] : 0;
+        qp->zbar[RTM_WC_IW + p] = W.have_last && p + NWS < NW ? W.last[p + NWS] : 0;
     refresh_Px(qp, RTM_WC_ILP);
     return concave ? 0 : RTM_FAULT_WORST_CASE_NONCONCAVE;
 }
@@ -255,9 +261,9 @@ void RTM(worst_case_finish)(const RTM(qp_t) *qp, const real *z, const real *X, i
                 }
             }
             for (int j = 0; j < NC; ++j)
-                for (int a = 0; a < NX; ++a)
-                    for (int b = 0; b < NX; ++b)
-                        d -= w[j * NX + a] * RTM(d_Qwc)[a * NX + b] * w[j * NX + b];
+                for (int a = 0; a < NWS; ++a)
+                    for (int b = 0; b < NWS; ++b)
+                        d -= w[j * NWS + a] * RTM(d_Qwc)[a * NWS + b] * w[j * NWS + b];
             psi[1] += d;
         }
     }

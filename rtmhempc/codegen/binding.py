@@ -192,9 +192,9 @@ class CController:
 
     @property
     def worst_case_w(self):
-        """Maximising future disturbances of the last step (Nc x nx), as the Python controllers."""
-        nx = self.model.nx
-        return self._read("worst_case_w", self.problem.Nc * nx).reshape(-1, nx)
+        """Maximising future disturbances of the last step (Nc x nw), as the Python controllers."""
+        nw = self.problem.core.nw
+        return self._read("worst_case_w", self.problem.Nc * nw).reshape(-1, nw)
 
     @property
     def arrival_weight(self):

@@ -1332,7 +1332,8 @@ int {p}last_faults(void);
 /* arrival weight P^-1 of x_{{k-Ne}} used by the next step (nx x nx, row-major); constant
  * P0^-1 unless arrival="ekf"/"adaptive" */
 void {p}arrival_weight({p}real *P_inv);
-/* maximising future disturbances w_{{k..k+Nc-1|k}} of the last step (Nc x nx, row-major);
+/* maximising future disturbances w_{{k..k+Nc-1|k}} of the last step (Nc x nw, row-major;
+ * nw = nx unless Problem(G=...));
  * zeros unless disturbance="worst_case" (and after a step that lost concavity, softened or
  * fell back) */
 const {p}real *{p}worst_case_w(void);

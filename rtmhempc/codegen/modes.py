@@ -51,10 +51,6 @@ def check_modes(problem, disturbance, arrival):
     They default to the problem's and must equal them when given (the Python
     reference controllers read them from the problem).
     """
-    if problem.G is not None and problem.disturbance == "worst_case":
-        raise ValueError("generate: Problem(G=...) with disturbance='worst_case' has no generated "
-                         "C (the C maximiser takes the noise on every state); use G=None or "
-                         "the Python controllers")
     for name, given, own in (("disturbance", disturbance, problem.disturbance),
                              ("arrival", arrival, problem.arrival)):
         if given is not None and given != own:
@@ -124,7 +120,7 @@ def write_modes_header(out, problem, prefix, fr, cond=None):
                       f"#define RTM_ARR_DEAD_ZONE {fr(opt['dead_zone'])}"]
     if wc:
         scale = max(1.0, float(np.abs(np.linalg.eigvalsh(problem.Qwc)).max()))
-        nw = problem.Nc * problem.model.nx
+        nw = problem.Nc * problem.nw                 # Problem(G=...): nw per stage
         lines += [f"#define RTM_NW {nw}", f"#define RTM_NWBUF {max(nw, 1)}",
                   f"#define RTM_WC_TAU {fr(CONCAVITY_TOL * scale)}   /* H_w > tau I: concave */",
                   f"#define RTM_WC_BOX {1 if has_w_box(problem) else 0}"]
