@@ -453,11 +453,11 @@ def quadrotor_problem(Ne=10, Nc=15, phi=0.5, Ts=0.05, noise="all", u_blocks=None
     Parameters
     ----------
     Ne, Nc : int
-        Estimation and control windows.
+        Estimation and control windows, in samples of ``Ts``.
     phi : float
-        Estimation/control trade-off.
+        Estimation/control trade-off (``Problem``'s ``phi``).
     Ts : float
-        Sample time [s].
+        Sample time [s] (two RK4 substeps each).
     noise : {"all", "velocities"}
         Where the estimated process noise enters: every state (``G`` = I,
         nw = 12) or the 6 velocity and rate states (``G = [0; I6]``, nw = 6).
