@@ -28,6 +28,9 @@ SOFTEN_ON = ("infeasible", "failed")
 #: QP statuses reported as the fault "qp_inaccurate" (the solver stopped at its cap or its
 #: tolerance was not met): never a silent "ok"
 INACCURATE = ("solved_inaccurate", "max_iter_reached")
+#: consecutive estimator fallbacks from which every further one re-anchors the arrival
+#: (:meth:`_Base._estimator_outcome`; the generated C's ``RTM_REANCHOR_AFTER``)
+REANCHOR_AFTER = 2
 
 
 @dataclass
@@ -198,6 +201,7 @@ class _Window:
         self.prior = x_prior.copy()
         self.P_inv = self.problem.P0_inv.copy()
         self.u_last = u_prev.copy()
+        self.fails = 0                        # consecutive estimator fallbacks
 
     def push(self, y, mask, u_applied):
         held = self.u_last if u_applied is None else u_applied   # u_prev at k = 0
@@ -458,7 +462,9 @@ class _LTVSolver:
         """Shift the solution into the next step's nominal (and remember the dual)."""
         X = qp.states(z)
         self.repaired = not (np.all(np.isfinite(X)) and np.all(np.isfinite(z)))
-        if self.repaired:   # keep the nominal finite so the next steps can recover
+        if self.repaired or res is None:
+            # keep the nominal finite so the next steps can recover; a fallback's states (the
+            # rollout of the nominal, which may diverge) never leave the state box
             lo, hi = self.cond.box_lo, self.cond.box_hi
             X = np.clip(np.nan_to_num(X, nan=0.0, posinf=hi.max(), neginf=lo.min()), lo, hi)
             z = np.nan_to_num(z, nan=0.0, posinf=0.0, neginf=0.0)
@@ -678,6 +684,32 @@ class _Base:
                 for name, b in changed.items():
                     cond.set_bounds(name, b)
 
+    def _estimator_outcome(self, est, solved):
+        """After the estimation QP of a step: True when the arrival was re-anchored.
+
+        A solved step resets the count of consecutive fallbacks; from the
+        :data:`REANCHOR_AFTER`-th consecutive fallback on, each re-anchors: the prior's
+        physical states (the nominal's prediction from the last solved estimate) clipped into
+        the state box, ``theta`` and ``d`` back to their priors (``theta_prior``, 0), the
+        arrival weight back to ``P0^-1`` and the nominal that prior with ``w = 0``. A window
+        whose linearisation diverges (a parameter pushed to its bound by an outlier makes the
+        RK4 rollout unstable) is thereby rebuilt around a point whose rollout stays bounded.
+        """
+        w = self.window
+        if solved:
+            w.fails = 0
+            return False
+        w.fails += 1
+        if w.fails < REANCHOR_AFTER or self.problem.Ne == 0:
+            return False
+        n = self._n_phys
+        prior = np.concatenate([w.prior[:n], w.x_prior0[n:]])
+        w.prior = np.clip(prior, est.cond.box_lo, est.cond.box_hi)
+        w.P_inv = self.problem.P0_inv.copy()
+        est.x0bar = w.prior.copy()
+        est.wbar = np.zeros_like(est.wbar)
+        return True
+
     def _begin(self, y, u_applied):
         t0 = time.perf_counter()
         y, mask = check_measurement(y, self.model.ny)
@@ -709,6 +741,8 @@ class _Base:
         if w.shift and window:
             self._arrival_step(X[0], U[0] if ne else w.u_last)
             w.prior = X[1].copy()
+        if self._estimator_outcome(solver, est is not None):
+            faults.append(f"{tag}_reanchored" if tag else "reanchored")
         return X[ne].copy(), est, (iters, nqp, st)
 
     def _mpc_part(self, solver, x, ref, P_ctrl, faults, tag):
@@ -902,6 +936,8 @@ class SimultaneousController(_Base):
         if w.shift:
             self._arrival_step(X[0], U[0] if ne else u)
             w.prior = X[1].copy()
+        if self._estimator_outcome(s, status != "fallback"):
+            faults.append("reanchored")
         self._plan = z[s.cond.iu0:].reshape(-1, s.nu).copy()
         return self._finish(t0, u, X[ne].copy(), status, qp_status, iters, nqp, st, costs, faults,
                             violation)

@@ -57,6 +57,8 @@ static struct {
     int faults;
     real late[NE > 0 ? NE * NY : 1];       /* add_late_measurement(d, y): y_{k-d}, for the next step */
     unsigned char late_on[NE > 0 ? NE * NY : 1];
+    int fails;                             /* consecutive fallbacks (estimation roles) */
+    real anchor[NX];                       /* the prior of init(): theta_prior, d = 0 */
 } S;
 
 static RTM(qp_t) QP;
@@ -152,8 +154,9 @@ RTM(status) RTM(init)(const real *x_prior, const real *u_prev)
     for (int i = 0; i < NX; ++i) S.prior[i] = x_prior ? x_prior[i] : 0;
     for (int i = 0; i < NU; ++i) S.u_last[i] = u_prev ? u_prev[i] : 0;
     clip_input(S.u_last, S.u_last, u0);
-    for (int i = 0; i < NX; ++i) S.x0bar[i] = S.x_hat[i] = S.prior[i];
+    for (int i = 0; i < NX; ++i) S.x0bar[i] = S.x_hat[i] = S.anchor[i] = S.prior[i];
     for (int i = 0; i < RTM_WBUF; ++i) S.wbar[i] = 0;
+    S.fails = 0;
     for (int j = 0; j < NC; ++j)
         for (int i = 0; i < NU; ++i) S.ubar[j * NU + i] = S.plan[j * NU + i] = u0[i];
     S.have_dual = 0;
@@ -456,15 +459,26 @@ static int unconstrained(real *z)
 }
 #endif
 
+static real clip_state(real v, int i)
+{
+    v = v < RTM(d_box_lo)[i] ? RTM(d_box_lo)[i] : v;
+    return v > RTM(d_box_hi)[i] ? RTM(d_box_hi)[i] : v;
+}
+
 /* advance(): a non-finite nominal is repaired like Python (nan -> 0, +-inf -> the box's
- * extreme, all nodes clipped into the box; z: non-finite -> 0) */
-static void repair_nominal(int nnode)
+ * extreme, all nodes clipped into the box; z: non-finite -> 0); after a fallback (the
+ * nominal's rollout, which may diverge) the nodes are clipped into the box too */
+static void repair_nominal(int nnode, int fallback)
 {
     int bad = 0;
     real hmax = RTM(d_box_hi)[0], lmin = RTM(d_box_lo)[0];
     for (int i = 0; i < nnode * NX; ++i) bad |= !isfinite(S.Xs[i]);
     for (int i = 0; i < NZ; ++i) bad |= !isfinite(S.z[i]);
-    if (!bad) return;
+    if (!bad) {
+        if (fallback)
+            for (int i = 0; i < nnode * NX; ++i) S.Xs[i] = clip_state(S.Xs[i], i % NX);
+        return;
+    }
     S.faults |= RTM_FAULT_NOMINAL_NONFINITE;
     for (int i = 1; i < NX; ++i) {
         hmax = RTM(d_box_hi)[i] > hmax ? RTM(d_box_hi)[i] : hmax;
@@ -474,11 +488,31 @@ static void repair_nominal(int nnode)
         for (int i = 0; i < NX; ++i) {
             real v = S.Xs[n * NX + i];
             v = isnan(v) ? 0 : (isinf(v) ? (v > 0 ? hmax : lmin) : v);
-            v = v < RTM(d_box_lo)[i] ? RTM(d_box_lo)[i] : v;
-            S.Xs[n * NX + i] = v > RTM(d_box_hi)[i] ? RTM(d_box_hi)[i] : v;
+            S.Xs[n * NX + i] = clip_state(v, i);
         }
     for (int i = 0; i < NZ; ++i) if (!isfinite(S.z[i])) S.z[i] = 0;
 }
+
+#if RTM_ROLE != RTM_ROLE_CONTROL && RTM_NE > 0
+/* _Base._estimator_outcome: a solved step resets the count of consecutive fallbacks; from the
+ * RTM_REANCHOR_AFTER-th consecutive fallback on, each re-anchors the arrival: prior = (its
+ * physical states, theta and d of init()'s prior) clipped into the box, P = P0, nominal =
+ * that prior with w = 0 */
+static void estimator_outcome(int ok)
+{
+    if (ok) {
+        S.fails = 0;
+        return;
+    }
+    if (S.fails < INT_MAX) ++S.fails;
+    if (S.fails < RTM_REANCHOR_AFTER) return;
+    for (int i = 0; i < NX; ++i)
+        S.prior[i] = S.x0bar[i] = clip_state(i < RTM_NXP ? S.prior[i] : S.anchor[i], i);
+    for (int i = 0; i < RTM_WBUF; ++i) S.wbar[i] = 0;
+    RTM(arrival_init)();
+    S.faults |= RTM_FAULT_REANCHORED;
+}
+#endif
 
 static RTM(status) step_core(const real *y, const real *u_applied, real *u);
 
@@ -692,7 +726,7 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
 #if RTM_WORST_CASE                         /* w*(z); reported as Python for status OK only */
     RTM(worst_case_finish)(&QP, S.z, S.Xs, ok, ok && !softened, S.costs);
 #endif
-    repair_nominal(ne + NC + 1);
+    repair_nominal(ne + NC + 1, !ok);
 
     /* shift into the next nominal */
     shift = S.k >= NE ? 1 : 0;
@@ -722,6 +756,9 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
     }
     for (int i = 0; i < NC * NU; ++i) S.plan[i] = S.z[IU0 + i];
     for (int i = 0; i < NX; ++i) S.x_hat[i] = S.Xs[ne * NX + i];
+#if RTM_ROLE != RTM_ROLE_CONTROL && RTM_NE > 0
+    estimator_outcome(ok);
+#endif
 #if RTM_NC > 0                             /* the MHE (Nc = 0) writes no input */
     for (int i = 0; i < NU; ++i) S.u_last[i] = u[i];
 #endif

@@ -9,6 +9,9 @@ controllers' API (``step``, ``x_hat``, ``plan``, ``last``, ``reset``,
 from __future__ import annotations
 
 import ctypes
+import itertools
+import os
+import shutil
 import subprocess
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -30,7 +33,8 @@ _STATUS = ("ok", "fallback", "bad_argument", "softened")
 #: fault bits of <prefix>last_faults() -> StepInfo.faults names (Python's, in its order)
 FAULT_BITS = ((1, "measurement_nonfinite"), (2, "qp_infeasible"), (4, "qp_failed"),
               (8, "qp_max_iter_reached"), (16, "qp_nonfinite"), (32, "softened"),
-              (64, "nominal_nonfinite"), (128, "qp_inaccurate")) + MODE_FAULT_BITS
+              (64, "nominal_nonfinite"), (128, "qp_inaccurate")) + MODE_FAULT_BITS + \
+    ((1024, "reanchored"),)
 
 
 class BuildError(RuntimeError):
@@ -80,11 +84,38 @@ def build_shared(gen, build_dir=None, cc="gcc", opt="-O2", jobs=2):
     return lib
 
 
+_LOADS = itertools.count()
+
+
+def load_private(lib_path):
+    """Load a private copy of the shared library ``lib_path``: its own static instance.
+
+    The generated C keeps the controller's state in static storage, and the dynamic loader
+    hands out one instance per file: a library loaded twice by path is the same object (two
+    controllers would share one state, and a library rebuilt at the same path would never be
+    loaded again: the process would keep running the old one). Each call copies the file to
+    a unique name beside it, loads the copy and removes it (the loaded mapping stays valid),
+    so every controller runs the library as it is on disk now, with its own state.
+    """
+    lib_path = Path(lib_path)
+    if not lib_path.is_file():
+        raise FileNotFoundError(f"lib_path: no shared library at {lib_path}")
+    copy = lib_path.with_name(f".{lib_path.stem}.{os.getpid()}.{next(_LOADS)}{lib_path.suffix}")
+    shutil.copyfile(lib_path, copy)
+    try:
+        return ctypes.CDLL(str(copy))
+    finally:
+        copy.unlink()
+
+
 class CController:
     """A generated controller loaded from its shared library.
 
     Same API as :class:`rtmhempc.SimultaneousController` (``step(y)``,
     ``x_hat``, ``plan``, ``last``, ``reset()``, ``model``, ``problem``).
+    Every controller loads a private copy of the library (:func:`load_private`):
+    two controllers of one tree have separate states, and a tree rebuilt in the
+    same process runs its new library.
     ``last.solve_time`` is the time of the whole C step (the C code has no
     clock); ``last.step_time`` includes the ctypes call.
 
@@ -99,7 +130,7 @@ class CController:
     def __init__(self, gen, lib_path, x_prior=None, u_prev=None):
         self.generated, self.lib_path = gen, Path(lib_path)
         self.problem, self.model = gen.problem, gen.problem.model
-        self._lib = ctypes.CDLL(str(self.lib_path))
+        self._lib = load_private(self.lib_path)   # its own instance, the file as it is now
         self._real = ctypes.c_double if gen.precision == "double" else ctypes.c_float
         self._dtype = np.float64 if gen.precision == "double" else np.float32
         p, L, R = gen.prefix, self._lib, ctypes.POINTER(self._real)

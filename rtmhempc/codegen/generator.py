@@ -35,6 +35,7 @@ import numpy as np
 from .size import MemoryBudgetWarning, check_budget, report_sizes
 from .vendor_osqp import prefix_osqp
 from ..condense import INF
+from ..controllers import REANCHOR_AFTER
 from ..problem import Problem, psd_sqrt
 from .modes import (RUNTIME_FILES as MODE_FILES, check_modes, condenser, data_parts,
                             extra_rows, has_w_box, write_modes_header)
@@ -1163,6 +1164,8 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_FAULT_QP_NONFINITE {P}FAULT_QP_NONFINITE",
         f"#define RTM_FAULT_SOFTENED {P}FAULT_SOFTENED",
         f"#define RTM_FAULT_NOMINAL_NONFINITE {P}FAULT_NOMINAL_NONFINITE",
+        f"#define RTM_FAULT_REANCHORED {P}FAULT_REANCHORED",
+        f"#define RTM_REANCHOR_AFTER {REANCHOR_AFTER}",
         f"#define RTM_SOFTEN {1 if dims['ns'] else 0}",
         f"#define RTM_NS {dims['ns']}", f"#define RTM_NSBUF {max(dims['ns'], 1)}",
         f"#define RTM_NSV {len(cond.vi) * (cond.Ne + 1) if dims['ns'] else 0}",
@@ -1273,6 +1276,7 @@ enum {{
 #define {P}FAULT_QP_INACCURATE 128         /* "qp_inaccurate": the QP solved inaccurately */
 #define {P}FAULT_WORST_CASE_NONCONCAVE 256 /* "worst_case_nonconcave": H_w not > 0, w = 0 */
 #define {P}FAULT_ARRIVAL_NONFINITE 512     /* "arrival_nonfinite": arrival weight kept */
+#define {P}FAULT_REANCHORED 1024           /* "reanchored": repeated fallbacks, arrival reset */
 
 /* Start at sample 0 with prior x_prior (nx) and u_{{-1}} = u_prev (nu); NULL = zeros. Every later
  * output equals a fresh instance's bit for bit. BAD_ARGUMENT (nothing done) for a non-finite
