@@ -75,10 +75,10 @@ def arrival_options(problem, mode, options):
             raise ValueError(f"arrival_options['lambda_min'] must be in (0, 1], got {out['lambda_min']}")
         if out["dead_zone"] < 0:
             raise ValueError(f"arrival_options['dead_zone'] must be >= 0, got {out['dead_zone']}")
+    from .problem import _check_definite
+
     for name, M in (("Qe", problem.Qe), ("Re", problem.Re)):
-        if np.linalg.eigvalsh(M).min() <= 1e-12 * max(1.0, np.abs(M).max()):
-            raise ValueError(f"arrival={mode!r} uses {name}^-1 as a covariance: {name} must be "
-                             f"positive definite")
+        _check_definite(name, M, f"arrival={mode!r} uses {name}^-1 as a covariance")
     return out
 
 

@@ -486,6 +486,10 @@ def _run_budget(args):
 
     st = _with_modes(_setup(args, _budget_example), args)
     p = st.problem
+    meas = None
+    if args.measurements is not None:     # checked before any C is generated
+        from .codegen.target import load_measurements
+        meas = load_measurements(args.measurements, p.model.ny)
     bud = p.model.Ts if args.budget is None else args.budget
     rep = budget.check(p, args.target, clock=args.clock, budget=bud, max_iter=args.max_iter,
                        steps=args.steps, precision=args.precision, build_dir=args.build_dir,
@@ -494,7 +498,7 @@ def _run_budget(args):
                        solver_options={"unconstrained_first": not args.osqp_every_step},
                        x0=np.asarray(st.x0, float), x_prior=np.asarray(st.x_prior, float),
                        noise=(st.w, st.v) if st.w is not None else None,
-                       measurements=args.measurements, qp_solver=args.qp_solver,
+                       measurements=meas, qp_solver=args.qp_solver,
                        scheme=args.scheme)
     print(rep.table())
     if args.json:

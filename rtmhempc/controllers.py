@@ -124,12 +124,13 @@ def _vector_arg(name, value, n):
 
 def check_measurement(y, ny):
     """Validate a measurement: shape errors raise; non-finite entries are returned masked."""
-    if np.iscomplexobj(y):
-        raise TypeError("y must be real, got complex values")
     try:
-        arr = np.asarray(y, dtype=float)
+        complex_ = np.iscomplexobj(y)
+        arr = None if complex_ else np.asarray(y, dtype=float)
     except (TypeError, ValueError):
         raise TypeError(f"y must be a numeric array of {ny} entries, got {type(y).__name__}") from None
+    if complex_:
+        raise TypeError("y must be real, got complex values")
     if arr.ndim > 1 and arr.size == ny:
         arr = arr.reshape(-1)
     if arr.ndim == 0 and ny == 1:
@@ -809,6 +810,57 @@ class _Base:
         return u.copy()
 
 
+#: samples of the self-test of ``offset_free="output"`` in the simultaneous scheme, and the
+#: range its response ratio must lie in (1: the estimate converged to the offset)
+OUTPUT_D_SAMPLES, OUTPUT_D_RATIO = 60, (0.25, 1.75)
+
+
+def check_output_disturbance(problem, solver="daqp", options=None):
+    """Refuse ``offset_free="output"`` where the simultaneous scheme's estimate runs away.
+
+    In the simultaneous QP the control cost pulls ``x_hat`` towards the target ``x_s``; with an
+    output disturbance the estimation then explains the data by a larger ``d_hat``, which
+    moves ``x_s`` further. Whether that loop settles depends on the window, ``phi`` and the
+    weights (van der Pol with ``P0_d = 0.01, Q_d = 1e4``: right at ``Ne = 10``, at ``Ne = 4``
+    ``d_hat`` drifts away from the offset and ``x2`` settled at 0.031 against 0.5). The test:
+    the controller on its own model from ``(x_ref, u_ref)`` for :data:`OUTPUT_D_SAMPLES`
+    samples, with and without a small constant output offset ``delta``; the difference of the
+    two ``d_hat`` over ``delta`` (1 when the estimate found the offset) must lie in
+    :data:`OUTPUT_D_RATIO`, else ``ValueError``. Inconclusive runs (a step not ``ok``, a model
+    with ``theta``: no plant) are not refused.
+    """
+    m = problem.model
+    if problem.offset_free != "output" or m.n_theta or problem.Ne == 0:
+        return
+    x0 = problem.x_ref_point
+    ub = problem.u_bounds
+    u0 = problem.u_ref if ub is None else np.clip(problem.u_ref, ub.lower, ub.upper)
+    y0 = m.output(x0, u0)
+    delta = 1e-3 * np.maximum(1.0, np.abs(y0))
+    d_end = []
+    for off in (0.0, delta):
+        c = SimultaneousController(problem, x0, solver=solver, solver_options=options,
+                                   u_prev=u0, _self_test=False)
+        x, u = np.array(x0, float), u0
+        for _ in range(OUTPUT_D_SAMPLES):
+            u = c.step(m.output(x, u) + off)
+            if c.last.status != "ok":
+                return
+            x = np.asarray(m.Fp(x, u, m.p_zero()), float).reshape(-1)
+        d_end.append(c.d_hat)
+    ratio = (d_end[1] - d_end[0]) / delta
+    lo, hi = OUTPUT_D_RATIO
+    if np.all((ratio >= lo) & (ratio <= hi)):
+        return
+    raise ValueError(
+        f"offset_free='output' with the SimultaneousController: on its own model at (x_ref, "
+        f"u_ref) a constant output offset gives d_hat = {np.round(ratio, 3).tolist()} x the "
+        f"offset after {OUTPUT_D_SAMPLES} samples (1 = found; outside {list(OUTPUT_D_RATIO)}: "
+        "the control cost pulls the estimate away, and the loop settles off its reference). "
+        f"Use the IndependentController, a longer window (Ne = {problem.Ne} now), a slower "
+        "disturbance (smaller P0_d, larger Q_d) or offset_free='input' (docs/tracking.md)")
+
+
 class SimultaneousController(_Base):
     """Simultaneous MHE-MPC: one condensed LTV QP per step (DAQP by default).
 
@@ -843,11 +895,13 @@ class SimultaneousController(_Base):
     """
 
     def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="daqp",
-                 solver_options=None, u_prev=None):
+                 solver_options=None, u_prev=None, _self_test=True):
         self._ctor = _arguments(locals())
         self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
         self.solver = _LTVSolver(self.problem, "simultaneous", solver, solver_options, sqp_iterations, sqp_tol)
         self.reset()
+        if _self_test:
+            check_output_disturbance(problem, solver, solver_options)
 
     @transactional
     def reset(self, x_prior=None, u_prev=None):

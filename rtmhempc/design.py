@@ -59,7 +59,16 @@ SQP = dict(sqp_iterations=15, sqp_tol=1e-8)
 
 
 def _ctrl(controller, problem, x_prior):
+    if problem.model.n_theta:
+        raise ValueError("problem: the design runs the closed loop on the problem's own model as "
+                         "the plant, which a model with estimated parameters (n_theta > 0) is "
+                         "not; design the horizons on the model with theta fixed (n_theta = 0)")
     return CONTROLLERS[controller](problem, x_prior, **SQP)
+
+
+def _plant_step(model, x, u):
+    """The design's plant: the problem's model, known parameters zero (the controller's default)."""
+    return np.asarray(model.Fp(x, u, model.p_zero()), float).reshape(-1)
 
 
 def nc_formula(L, delta=1.0, delta_w=0.1):
@@ -312,6 +321,8 @@ def control_horizon(make, x0, x_prior, controller="simultaneous", N_max=30, step
             try:
                 u = ctrl.step(p.model.output(x, u) + vk)
             except Exception:          # a diverged plant makes the LTV data non-finite
+                if k == 0:             # not a divergence: the problem itself does not run
+                    raise
                 diverged.append(N)
                 break
             info = ctrl.last
@@ -330,7 +341,7 @@ def control_horizon(make, x0, x_prior, controller="simultaneous", N_max=30, step
                 Xi = _ref_error(p, p.model.simulate(xh, ctrl.plan)[-1])
                 om.append(float(Xi @ p.S @ Xi) / lc)
             wk = w(rng, p.model.nx) if w is not None else 0.0
-            x = np.asarray(p.model.F(x, u)).reshape(-1) + scale * wk
+            x = _plant_step(p.model, x, u) + scale * wk
             if not np.all(np.isfinite(x)) or np.max(np.abs(x)) > 1e3:
                 diverged.append(N)
                 break
@@ -411,7 +422,7 @@ def estimation_horizon(make, x0, x_prior, controller="simultaneous", Nc=10, Ne=3
             if abs(xh) >= x_tol:
                 Ks.append(-float(u[0]) / xh)
             wk = w(rng, 1) if w is not None else 0.0
-            x = np.asarray(p.model.F(x, u)).reshape(-1) + scale * wk
+            x = _plant_step(p.model, x, u) + scale * wk
         if source == "fixed":
             K_min = min(Ks) if Ks else float("nan")
         Pi_end, Pi_max = Pinv_hist[-1], max(Pinv_hist)

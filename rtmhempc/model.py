@@ -298,13 +298,19 @@ class Model:
         """The parameter vector used where none is given: zeros (n_p,)."""
         return np.zeros(self.n_p)
 
-    def output(self, x, u=None, p=None):
-        """``h(x, u, p)`` as a vector (ny,); ``u`` (the input held when y is sampled) and ``p``
-        default to zeros (``u`` matters only with feed-through)."""
+    def output(self, x, u=None, p=None, theta=None):
+        """``h(x, u, p)`` (``h(x, u, p, theta)`` with estimated parameters) as a vector (ny,);
+        ``u`` (the input held when y is sampled), ``p`` and ``theta`` default to zeros (``u``
+        matters only with feed-through)."""
         u = np.zeros(self.nu) if u is None else u
         p = self.p_zero() if p is None else p
-        return np.asarray(self.hpu(np.asarray(x, float), np.asarray(u, float),
-                                   np.asarray(p, float)), float).reshape(-1)
+        args = [np.asarray(a, float) for a in (x, u, p)]
+        if self.n_theta:
+            th = np.zeros(self.n_theta) if theta is None else np.asarray(theta, float)
+            return np.asarray(self._hth(*args, th), float).reshape(-1)
+        if theta is not None:
+            raise ValueError("theta: the model has no estimated parameters (n_theta = 0)")
+        return np.asarray(self.hpu(*args), float).reshape(-1)
 
     # -- pickling: CasADi Functions pickle, bare SX expressions and the compiled caches do not
     _PLAIN = ("nx", "nu", "ny", "Ts", "continuous", "substeps", "name", "n_p", "n_theta")

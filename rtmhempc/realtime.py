@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .sim import reference_at
+from .sim import check_references, reference_at
 
 __all__ = ["RealtimeResult", "run", "has_display"]
 
@@ -72,9 +72,14 @@ class _Plant:
         self.t = 0.0
         self.events = []          # pending (t, u) input changes, sorted by time
         self.log_t, self.log_x, self.log_u = [0.0], [self.x.copy()], [self.u.copy()]
+        if model.n_theta:
+            raise ValueError("plant_model: a model with estimated parameters (n_theta > 0) is "
+                             "not a plant; give the plant with its parameters fixed")
+        self.p = model.p_zero()   # known parameters: zero, as the controller's default p
         if model.continuous:
             x, u, w, h = model.x_sym, model.u_sym, ca.SX.sym("w", model.nx), ca.SX.sym("h")
-            f = ca.Function("f", [x, u, w], [model.f_expr + w])
+            f = ca.Function("f", [x, u, w], [ca.substitute(model.f_expr, model.p_sym,
+                                                           ca.DM(self.p)) + w])
             k1 = f(x, u, w)
             k2 = f(x + h / 2 * k1, u, w)
             k3 = f(x + h / 2 * k2, u, w)
@@ -82,7 +87,7 @@ class _Plant:
             self._rk4 = ca.Function("rk4", [x, u, w, h], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
             self.dt_max = float(dt_max)
         else:
-            self._F = model.F
+            self._F = model.Fp
             self._next_sample = model.Ts
 
     def schedule(self, t, u):
@@ -106,7 +111,7 @@ class _Plant:
         else:  # discrete plant: x changes at multiples of Ts
             Ts = self.model.Ts
             while self._next_sample <= t1 + 1e-12:
-                self.x = np.asarray(self._F(self.x, self.u)).reshape(-1) + self.w
+                self.x = np.asarray(self._F(self.x, self.u, self.p)).reshape(-1) + self.w
                 self._next_sample += Ts
         self.t = t1
 
@@ -429,6 +434,7 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
 
     if overrun not in _POLICIES:
         raise ValueError(f"overrun must be one of {_POLICIES}, got {overrun!r}")
+    check_references(references)
     aug = getattr(controller, "augmentation", None)
     if plant_model is None and aug is not None:
         raise ValueError("plant_model: a controller that estimates parameters or a disturbance "

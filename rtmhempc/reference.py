@@ -15,19 +15,30 @@ must be finite. Finite entries must lie inside ``x_bounds`` / ``u_bounds``.
 """
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
-__all__ = ["Reference", "load_schedule"]
+__all__ = ["Reference", "load_schedule", "REFERENCE_LIMIT"]
+
+#: largest magnitude of a reference entry: the QP's infinity (``condense.INF``, "no bound"),
+#: which the generated code also refuses beyond
+REFERENCE_LIMIT = 1e30
 
 
 def _trajectory(name, value, rows, n, allow_nan):
     """A set point (n,) or a trajectory (rows, n) as a (rows, n) float array."""
-    if np.iscomplexobj(value):
-        raise TypeError(f"{name} must be real, got complex values")
     try:
+        if np.iscomplexobj(value):
+            raise TypeError(f"{name} must be real, got complex values")
         a = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a numeric array of shape ({n},) or ({rows}, {n})") from None
+    except (TypeError, ValueError) as exc:
+        if "complex" in str(exc):
+            raise
+        kind = ValueError if "inhomogeneous" in str(exc) or "sequence" in str(exc) else TypeError
+        what = "is ragged (rows of different lengths)" if kind is ValueError else \
+            "must be numeric"
+        raise kind(f"{name} {what}: expected an array of shape ({n},) or ({rows}, {n})") from None
     if a.ndim == 0 and n == 1:
         a = a.reshape(1)
     if a.shape == (n,):
@@ -39,6 +50,12 @@ def _trajectory(name, value, rows, n, allow_nan):
         what = "finite or NaN (NaN: state not weighted)" if allow_nan else "finite"
         raise ValueError(f"{name} must be {what}; entry {tuple(int(i) for i in np.argwhere(bad)[0])} "
                          f"is {a[bad][0]}")
+    with np.errstate(invalid="ignore"):
+        huge = np.abs(a) > REFERENCE_LIMIT
+    if huge.any():
+        raise ValueError(f"{name}: entry {tuple(int(i) for i in np.argwhere(huge)[0])} is "
+                         f"{a[huge][0]:g}, beyond {REFERENCE_LIMIT:g} (the QP's infinity: no "
+                         "reference that large is meaningful)")
     return a
 
 
@@ -128,22 +145,35 @@ def load_schedule(path, problem):
     if not isinstance(raw, dict):
         raise ValueError(f"reference schedule {path}: expected an object of sample -> references")
     out, ref = {}, Reference(problem)
-    for key in sorted(raw, key=lambda s: int(s) if str(s).lstrip("-").isdigit() else 0):
-        try:
-            k = int(key)
-        except ValueError:
-            raise ValueError(f"reference schedule {path}: sample {key!r} is not an integer") from None
+    bad = [key for key in raw if not _SAMPLE.match(str(key))]
+    if bad:
+        raise ValueError(f"reference schedule {path}: sample {bad[0]!r} is not a sample index "
+                         "(an integer >= 0 written in digits, without sign or leading zeros)")
+    for key in sorted(raw, key=int):
+        k = int(key)
         entry = raw[key]
-        if k < 0 or not isinstance(entry, dict) or not entry or set(entry) - {"x_ref", "u_ref"}:
-            raise ValueError(f"reference schedule {path}: sample {key!r} needs a sample >= 0 and "
-                             f"an object with x_ref and/or u_ref")
+        if not isinstance(entry, dict) or not entry or set(entry) - {"x_ref", "u_ref"}:
+            raise ValueError(f"reference schedule {path}, sample {k}: expected an object with "
+                             f"x_ref and/or u_ref, got {entry!r}")
         kw = {}
         for name, val in entry.items():
-            a = np.array(val, dtype=object)
-            kw[name] = np.where(a == None, np.nan, a).astype(float)  # noqa: E711 (JSON null)
+            kw[name] = _json_array(val, f"reference schedule {path}, sample {k}, {name}")
         try:
             ref = ref.updated(**kw)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"reference schedule {path}, sample {k}: {exc}") from None
         out[k] = kw
     return out
+
+
+_SAMPLE = re.compile(r"^(0|[1-9][0-9]*)$")
+
+
+def _json_array(val, where):
+    """A JSON number list (``null``: NaN) as a float array; ValueError saying ``where``."""
+    try:
+        a = np.array(val, dtype=object)
+        return np.where(a == None, np.nan, a).astype(float)  # noqa: E711 (JSON null)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: expected numbers (null: not weighted) in a list or a list "
+                         f"of equal-length rows, got {val!r}") from None

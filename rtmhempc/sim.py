@@ -61,6 +61,31 @@ def uniform_noise(low, high):
     return lambda rng, n: rng.uniform(low, high, n)
 
 
+def check_references(references):
+    """Validate a reference schedule argument (``references`` of :func:`closed_loop`).
+
+    None, a callable ``k -> dict``, or a mapping whose keys are sample indices (ints >= 0)
+    and whose values are dicts with ``x_ref`` and/or ``u_ref``; anything else raises
+    ``TypeError``/``ValueError`` naming ``references`` and the offending entry (the values
+    themselves are checked by the controller's ``step()``).
+    """
+    from collections.abc import Mapping
+
+    if references is None or callable(references):
+        return
+    if not isinstance(references, Mapping):
+        raise TypeError(f"references must be a mapping {{k: {{'x_ref': ..., 'u_ref': ...}}}} of "
+                        f"sample indices or a callable k -> dict, got {type(references).__name__}"
+                        " (a list of references: key them by their sample, e.g. dict(enumerate(...)))")
+    for k, kw in references.items():
+        if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)) or k < 0:
+            raise ValueError(f"references: key {k!r} is not a sample index (an int >= 0); "
+                             "an entry at another key would never be applied")
+        if not isinstance(kw, Mapping) or set(kw) - {"x_ref", "u_ref"}:
+            raise ValueError(f"references[{k}]: expected a dict with x_ref and/or u_ref, "
+                             f"got {kw!r}")
+
+
 def reference_at(references, k):
     """``step()`` keyword arguments of sample ``k`` from a reference schedule.
 
@@ -117,6 +142,7 @@ def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progr
         raise ValueError("plant: a controller that estimates parameters or a disturbance "
                          "(n_theta > 0 or offset_free) has no default plant; pass plant=Model(...), "
                          "the system it controls")
+    check_references(references)
     model = plant if plant is not None else controller.model
     rng = np.random.default_rng(seed)
     nx, ny, nu = model.nx, model.ny, model.nu

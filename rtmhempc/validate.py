@@ -19,7 +19,7 @@ import numpy as np
 from .controllers import IndependentController, SimultaneousController
 from .estimator import Estimator
 from .nlp import NLPController, NLPEstimator
-from .sim import closed_loop, reference_at
+from .sim import check_references, closed_loop, reference_at
 
 __all__ = ["validate", "ValidationReport"]
 
@@ -177,6 +177,7 @@ def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterati
         from tqdm import tqdm
         it = tqdm(it, desc="validate (per step)", leave=False)
     Pa = None if parameters is None else np.asarray(parameters, float).reshape(steps, mdl.n_p)
+    check_references(references)
     for k in it:
         pk = mdl.p_zero() if Pa is None else Pa[k]
         # the input held at the sample (feed-through): the last applied, u_prev = 0 at k = 0

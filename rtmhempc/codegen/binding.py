@@ -254,10 +254,22 @@ class CController:
         nu = self.model.nu
         return self._read("u_ref", self.problem.Nc * nu).reshape(-1, nu)
 
-    def _set_reference(self, x_ref, u_ref):
-        """Validate as the Python controllers, then ``<prefix>set_reference`` (full trajectories)."""
+    def _in_precision(self, name, a):
+        """``a`` in the code's precision (contiguous); ValueError naming ``name`` when a value
+        overflows it (1e39 in float): checked before anything is applied."""
+        with np.errstate(over="ignore"):
+            r = np.ascontiguousarray(a, self._dtype)
+        bad = np.isfinite(np.asarray(a, float)) & ~np.isfinite(r)
+        if bad.any():
+            raise ValueError(f"{name}: {np.asarray(a, float)[bad][0]:g} overflows the generated "
+                             f"code's {self.generated.precision}; nothing was changed")
+        return r
+
+    def _reference_arrays(self, x_ref, u_ref):
+        """Validate as the Python controllers: the full trajectories for
+        ``<prefix>set_reference`` (None: kept)."""
         if x_ref is None and u_ref is None:
-            return
+            return None, None
         a, Nc = self.augmentation, self.problem.Nc
         if a is not None and x_ref is not None:
             x_ref = a.pad_x_ref(x_ref, Nc + 1)
@@ -270,26 +282,33 @@ class CController:
                 raise ValueError("x_ref: the generated code weights the states whose x_ref was not "
                                  f"NaN at generation ({self._x_w.tolist()}); NaN elsewhere, or a "
                                  "value there, needs a regenerated controller")
-            xr = np.ascontiguousarray(ref.x_filled, self._dtype)
-        ur = None if u_ref is None else np.ascontiguousarray(ref.u, self._dtype)
-        st = self._f["set_reference"](None if xr is None else self._ptr(xr),
-                                      None if ur is None else self._ptr(ur))
-        if st != 0:
-            raise ValueError(f"x_ref/u_ref refused by the generated code: {self.status_message(st)}")
+            xr = self._in_precision("x_ref", ref.x_filled)
+        ur = None if u_ref is None else self._in_precision("u_ref", ref.u)
+        return xr, ur
 
-    def _set_parameters(self, p, p_preview):
-        """``<prefix>set_parameter`` / ``set_parameter_preview`` (validated as Python)."""
+    def _setters(self, x_ref, u_ref, p, p_preview):
+        """Every check of a step's references and parameters, in the code's precision, before
+        any is applied: the C calls of the accepted ones (a refused call changes nothing)."""
+        xr, ur = self._reference_arrays(x_ref, u_ref)
         p, p_preview = check_parameters(self.problem, p, p_preview)
-        if p is not None:
-            a = np.ascontiguousarray(p, self._dtype)
-            if self._f["set_parameter"](self._ptr(a)) != 0:
-                raise ValueError(f"p refused by the generated code (non-finite in "
-                                 f"{self.generated.precision})")
-        if p_preview is not None:
-            a = np.ascontiguousarray(p_preview, self._dtype)
-            if self._f["set_parameter_preview"](self._ptr(a)) != 0:
-                raise ValueError(f"p_preview refused by the generated code (non-finite in "
-                                 f"{self.generated.precision})")
+        pa = None if p is None else self._in_precision("p", p)
+        pp = None if p_preview is None else self._in_precision("p_preview", p_preview)
+        calls = []
+        if xr is not None or ur is not None:
+            calls.append(("set_reference", (None if xr is None else self._ptr(xr),
+                                            None if ur is None else self._ptr(ur)), (xr, ur)))
+        if pa is not None:
+            calls.append(("set_parameter", (self._ptr(pa),), pa))
+        if pp is not None:
+            calls.append(("set_parameter_preview", (self._ptr(pp),), pp))
+        return calls
+
+    def _apply(self, calls):
+        for name, args, _keep in calls:   # _keep: the arrays stay alive during the call
+            st = self._f[name](*args)
+            if st != 0:   # every refusal of the C is checked above: a bug if it happens
+                raise RuntimeError(f"{self.generated.prefix}{name} refused validated data: "
+                                   f"{self.status_message(st)}")
 
     def _set_bounds(self, changed):
         """``<prefix>set_bounds`` with boxes validated by :class:`rtmhempc.online.RuntimeBounds`."""
@@ -365,12 +384,11 @@ class CController:
         t0 = time.perf_counter()
         y, mask = check_measurement(y, self.model.ny)
         ua = self._applied(u_applied)
-        check_parameters(self.problem, p, p_preview)   # every check before the C changes
+        calls = self._setters(x_ref, u_ref, p, p_preview)   # every check before the C changes
         k = self._f["sample"]()
         late = check_late(y_late, self.model.ny, self.problem.Ne, k)
         changed = self.bounds.updated(x=x_bounds, u=u_bounds, du=du_bounds)
-        self._set_reference(x_ref, u_ref)   # last check: a refused y/u_applied changes nothing
-        self._set_parameters(p, p_preview)
+        self._apply(calls)
         st, dt = self._run(lambda: self._f["step_applied"](
             self._ptr(self._y), None if ua is None else self._ptr(self._ua), self._ptr(self._u)),
             y, ua, late, changed)
@@ -394,11 +412,11 @@ class CEstimator(CController):
         t0 = time.perf_counter()
         y, _ = check_measurement(y, self.model.ny)
         ua = self._applied(u_applied)
-        check_parameters(self.problem, p, None)
+        calls = self._setters(None, None, p, None)
         k = self._f["sample"]()
         late = check_late(y_late, self.model.ny, self.problem.Ne, k)
         changed = self.bounds.updated(x=x_bounds)
-        self._set_parameters(p, None)
+        self._apply(calls)
         xh = np.zeros(self.model.nx, self._dtype)
         st, dt = self._run(lambda: self._f["estimate"](
             self._ptr(self._y), None if ua is None else self._ptr(self._ua), self._ptr(xh)),
@@ -421,11 +439,10 @@ class CMPCController(CController):
         x = _vector_arg("x", x, self.model.nx)
         if not np.all(np.isfinite(x)):
             raise ValueError("x must be finite (a state-feedback controller needs the whole state)")
-        check_parameters(self.problem, p, p_preview)
+        calls = self._setters(x_ref, u_ref, p, p_preview)   # every check before the C changes
         changed = self.bounds.updated(x=x_bounds, u=u_bounds, du=du_bounds)
-        self._set_reference(x_ref, u_ref)
-        self._set_parameters(p, p_preview)
-        xs = np.ascontiguousarray(x, self._dtype)
+        xs = self._in_precision("x", x)
+        self._apply(calls)
         k = self._f["sample"]()
         st, dt = self._run(lambda: self._f["step_state"](self._ptr(xs), self._ptr(self._u)),
                            np.zeros(self.model.ny), None, [], changed)

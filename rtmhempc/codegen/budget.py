@@ -52,7 +52,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["CPI_MODELS", "BudgetReport", "fit_counts", "fit_active_set", "verdict", "measure",
-           "check", "replay_measurements", "default_cap"]
+           "check", "replay_measurements", "default_cap", "NO_ITERATIONS"]
 
 #: Cycles-per-instruction models: (optimistic, worst); the verdict uses the worst.
 CPI_MODELS = {
@@ -172,7 +172,9 @@ class BudgetReport:
             f"  verdict: {ok}, margin {self.margin * 1e3:+.4g} ms "
             f"({100 * self.margin / self.budget:+.1f} % of the budget)",
             f"  largest {_CAP_NAME[self.qp_solver]} that fits: {self.suggested_max_iter} (zero "
-            f"margin: re-check at the chosen cap, capped steps change the replay)",
+            f"margin: re-check at the chosen cap, capped steps change the replay)"
+            if self.suggested_max_iter >= 0 else
+            f"  largest {_CAP_NAME[self.qp_solver]} that fits: unknown (no iteration measured)",
         ]
         if self.refused:
             lines.append(f"  verdict refused: {self.refused}")
@@ -249,12 +251,23 @@ def verdict(instructions, iterations, clock, budget, max_iter, cpi=(1.0, 1.5), t
     else:
         sug = int(max_iter) if fit["a_worst"] <= cyc else 0
     sug = max(sug, 0)
-    return BudgetReport(target, float(clock), float(budget), (lo, hi), int(max_iter), int(ins.size),
+    unpriced = its.max() < 1    # no step ran the solver: its iterations have no measured cost
+    rep = BudgetReport(target, float(clock), float(budget), (lo, hi), int(max_iter), int(ins.size),
                         int(ins.max()), float(np.median(ins)), int(its.max()), float(np.median(its)),
                         int(np.sum(its >= max_iter)), fit["a"], fit["b"], fit["a_worst"], fit["r2"],
                         bound, float(ins.max()) * hi / clock, t_bound, bool(t_bound <= budget),
                         budget - t_bound, sug, method, precision, problem or {},
                         qp_solver=qp_solver)
+    if unpriced:
+        rep.passed, rep.suggested_max_iter, rep.refused = False, -1, NO_ITERATIONS
+    return rep
+
+
+#: why a verdict is refused when the replay never ran the QP solver
+NO_ITERATIONS = ("no step of the replay ran the QP solver (0 iterations in every step: the "
+                 "unconstrained shortcut or x0 = prior without noise), so the cost of its "
+                 "iterations is unmeasured and the bound at the cap would price them at 0; "
+                 "replay a transient (an x0 away from the prior, noise, or recorded measurements)")
 
 
 # --- measurement on generated code ---------------------------------------------------------
@@ -596,7 +609,8 @@ def check(problem, target="host", clock=None, budget=0.01, max_iter=None, steps=
                   qp_solver, r["solver_instructions"], qps=2 if scheme == "independent" else 1)
     rep.nonok_steps = int(np.sum(np.asarray(r["status"]) != 0))
     if not replay.ok:
-        rep.passed, rep.refused = False, "; ".join(replay.warnings)
+        rep.passed = False
+        rep.refused = "; ".join(([rep.refused] if rep.refused else []) + list(replay.warnings))
     for N in horizons:
         pN = problem_factory(N)
         rpN = replay if measurements is not None else \

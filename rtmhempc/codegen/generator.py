@@ -35,7 +35,7 @@ import numpy as np
 from .size import MemoryBudgetWarning, check_budget, report_sizes
 from .vendor_osqp import prefix_osqp
 from ..condense import INF
-from ..controllers import REANCHOR_AFTER
+from ..controllers import REANCHOR_AFTER, check_output_disturbance
 from ..problem import Problem, psd_sqrt
 from .modes import (RUNTIME_FILES as MODE_FILES, check_modes, condenser, data_parts,
                             extra_rows, has_w_box, write_modes_header)
@@ -539,6 +539,8 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
                          "(use qp_solver='daqp', which is invariant to them)")
     if target not in SOFTEN_DEFAULT:
         raise ValueError(f"target must be one of {sorted(SOFTEN_DEFAULT)}, got {target!r}")
+    if scheme == "simultaneous":   # the Python controller's refusal of a runaway d_hat
+        check_output_disturbance(problem, qp_solver)
     args = (precision, prefix, solver_options, x_prior, soften, target, soft_solver_options,
             linsys, qp_solver, daqp_source)
     if scheme == "independent":

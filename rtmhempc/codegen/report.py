@@ -142,6 +142,8 @@ def run_codegen(args, p=None, x0=None, x_prior=None):
         raise ValueError("--problem: a model with estimated parameters (n_theta > 0) is not a plant "
                          "to run the C and Python controllers on; give --measurements FILE "
                          "(outputs recorded on the plant)")
+    if meas is not None:          # checked before any C is generated
+        meas = ct.load_measurements(meas, p.model.ny)
     name = getattr(args, "problem", None) or args.example
     out = Path(args.out)
     prefix = None if getattr(args, "problem", None) else f"{args.example}_"   # None: the model's name
@@ -174,7 +176,8 @@ def run_codegen(args, p=None, x0=None, x_prior=None):
     if meas is not None:
         replay = ct.reference_on_measurements(p, meas, x_prior, solver_options=ref_opts,
                                               solver=gen.qp_solver, warn=False, scheme=scheme)
-        report.update(measurements=str(meas), steps=replay.steps, **_replay_summary(replay))
+        report.update(measurements=str(args.measurements), steps=replay.steps,
+                      **_replay_summary(replay))
     if args.target == "host":
         c = gen.build(out / "build")
         print(f"built {c.lib_path}")

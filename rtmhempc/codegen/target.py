@@ -735,7 +735,14 @@ def load_measurements(path, ny):
     if not path.is_file():
         raise ValueError(f"measurements file {str(path)!r} does not exist")
     if path.suffix == ".npy":
-        Y = np.load(path, allow_pickle=False)
+        try:
+            Y = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"measurements file {str(path)!r} is not a NumPy .npy array "
+                             f"({exc.__class__.__name__}: {str(exc)[:80]}); write it with "
+                             "numpy.save, or give a text file the suffix .csv") from None
+        if Y.dtype.kind not in "biuf":
+            raise ValueError(f"measurements file {str(path)!r} holds {Y.dtype} values, not numbers")
     elif path.suffix in (".csv", ".txt"):
         lines = [ln for ln in path.read_text().splitlines() if ln.strip() and
                  not ln.lstrip().startswith("#")]
