@@ -504,6 +504,8 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     GeneratedCode
         (an :class:`IndependentCode` for ``scheme="independent"``)
     """
+    if isinstance(problem, Problem) and scheme == "simultaneous":
+        check_output_disturbance(problem, qp_solver or "daqp")   # the Python controller's refusal
     if isinstance(problem, Problem):    # estimated parameters / offset-free: the augmented state
         problem = problem.core
     if prefix is None and isinstance(problem, Problem):    # a valid prefix from any model name
@@ -539,8 +541,6 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
                          "(use qp_solver='daqp', which is invariant to them)")
     if target not in SOFTEN_DEFAULT:
         raise ValueError(f"target must be one of {sorted(SOFTEN_DEFAULT)}, got {target!r}")
-    if scheme == "simultaneous":   # the Python controller's refusal of a runaway d_hat
-        check_output_disturbance(problem, qp_solver)
     args = (precision, prefix, solver_options, x_prior, soften, target, soft_solver_options,
             linsys, qp_solver, daqp_source)
     if scheme == "independent":
