@@ -75,7 +75,7 @@ def arrival_options(problem, mode, options):
             raise ValueError(f"arrival_options['lambda_min'] must be in (0, 1], got {out['lambda_min']}")
         if out["dead_zone"] < 0:
             raise ValueError(f"arrival_options['dead_zone'] must be >= 0, got {out['dead_zone']}")
-    from .problem import _check_definite
+    from .sanity import check_definite_blocks as _check_definite
 
     for name, M in (("Qe", problem.Qe), ("Re", problem.Re)):
         _check_definite(name, M, f"arrival={mode!r} uses {name}^-1 as a covariance")

@@ -10,6 +10,7 @@ import numbers
 import numpy as np
 
 from .model import Model, _positive_int
+from .sanity import check_definite_blocks as _check_definite
 
 __all__ = ["Problem", "Bounds"]
 
@@ -75,34 +76,6 @@ def _weight(name, value, n, definite=False):
     if eig.min() < -1e-10 * scale:
         raise ValueError(f"{name} must be positive semidefinite (smallest eigenvalue {eig.min():.3g})")
     return M
-
-
-#: an eigenvalue of a block of a definite weight at most this times the block's largest one
-#: counts as zero (numerically singular)
-DEFINITE_RTOL = 1e-12
-
-
-def _check_definite(name, M, why=""):
-    """Refuse ``M`` unless positive definite, block by block: the decoupled blocks of a
-    block-diagonal weight (a diagonal one: each entry) are judged each against its own
-    largest eigenvalue, so ``blockdiag(1e5, 1e-8)`` is definite; the message says whether
-    an eigenvalue is not positive or only negligible next to its block's largest (``why``:
-    appended to the message)."""
-    from scipy.sparse.csgraph import connected_components
-
-    n_blocks, label = connected_components(M != 0, directed=False)
-    for b in range(n_blocks):
-        idx = np.flatnonzero(label == b)
-        eig = np.linalg.eigvalsh(M[np.ix_(idx, idx)])
-        tail = f" ({why})" if why else ""
-        if eig.min() <= 0:
-            raise ValueError(f"{name} must be positive definite{tail}: smallest eigenvalue "
-                             f"{eig.min():.3g} (entries {idx.tolist()})")
-        if eig.min() <= DEFINITE_RTOL * eig.max():
-            raise ValueError(f"{name} must be positive definite{tail}: it is numerically "
-                             f"singular, smallest eigenvalue {eig.min():.3g} against its largest "
-                             f"{eig.max():.3g} (ratio below {DEFINITE_RTOL:g}, entries "
-                             f"{idx.tolist()}); make the block better conditioned")
 
 
 def _array(name, value, n, what="must be a number or an array of numbers"):

@@ -4,13 +4,14 @@ A controller built on a model it cannot linearise, or on an RK4 discretisation t
 unstable where the continuous model is stable, used to be accepted and then fail in the
 loop (a bare solver exception, or a silent divergence). These checks refuse it with a
 ``ValueError`` that says what is wrong and where, and for an unstable RK4 step which
-``substeps`` make it stable.
+``substeps`` make it stable; and the block-wise definiteness test of a Problem's weights.
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["rk4_gain", "stable_substeps", "check_start", "describe_nonfinite"]
+__all__ = ["rk4_gain", "stable_substeps", "check_start", "describe_nonfinite", "check_definite_blocks",
+           "DEFINITE_RTOL"]
 
 #: largest number of RK4 sub-steps suggested (beyond it Ts is the problem)
 MAX_SUBSTEPS = 10**6
@@ -90,3 +91,31 @@ def check_start(model, x, u):
         raise ValueError(f"the RK4 discretisation is unstable {where}: df/dx has stable "
                          f"eigenvalues down to {lam.real.min():.4g} 1/s but one RK4 step of "
                          f"{h:.4g} s amplifies them by {gains.max():.4g}; {fix}")
+
+
+#: an eigenvalue of a block of a definite weight at most this times the block's largest one
+#: counts as zero (numerically singular)
+DEFINITE_RTOL = 1e-12
+
+
+def check_definite_blocks(name, M, why=""):
+    """Refuse ``M`` unless positive definite, block by block: the decoupled blocks of a
+    block-diagonal weight (a diagonal one: each entry) are judged each against its own
+    largest eigenvalue, so ``blockdiag(1e5, 1e-8)`` is definite; the message says whether
+    an eigenvalue is not positive or only negligible next to its block's largest (``why``:
+    appended to the message)."""
+    from scipy.sparse.csgraph import connected_components
+
+    n_blocks, label = connected_components(M != 0, directed=False)
+    for b in range(n_blocks):
+        idx = np.flatnonzero(label == b)
+        eig = np.linalg.eigvalsh(M[np.ix_(idx, idx)])
+        tail = f" ({why})" if why else ""
+        if eig.min() <= 0:
+            raise ValueError(f"{name} must be positive definite{tail}: smallest eigenvalue "
+                             f"{eig.min():.3g} (entries {idx.tolist()})")
+        if eig.min() <= DEFINITE_RTOL * eig.max():
+            raise ValueError(f"{name} must be positive definite{tail}: it is numerically "
+                             f"singular, smallest eigenvalue {eig.min():.3g} against its largest "
+                             f"{eig.max():.3g} (ratio below {DEFINITE_RTOL:g}, entries "
+                             f"{idx.tolist()}); make the block better conditioned")
