@@ -36,9 +36,11 @@ def _trajectory(name, value, rows, n, allow_nan):
         if "complex" in str(exc):
             raise
         kind = ValueError if "inhomogeneous" in str(exc) or "sequence" in str(exc) else TypeError
-        what = "is ragged (rows of different lengths)" if kind is ValueError else \
-            "must be numeric"
-        raise kind(f"{name} {what}: expected an array of shape ({n},) or ({rows}, {n})") from None
+        if kind is TypeError:
+            raise TypeError(f"{name} must be a numeric array of shape ({n},) or ({rows}, {n})") \
+                from None
+        raise ValueError(f"{name} is ragged (rows of different lengths): expected an array of "
+                         f"shape ({n},) or ({rows}, {n})") from None
     if a.ndim == 0 and n == 1:
         a = a.reshape(1)
     if a.shape == (n,):
@@ -147,8 +149,8 @@ def load_schedule(path, problem):
     out, ref = {}, Reference(problem)
     bad = [key for key in raw if not _SAMPLE.match(str(key))]
     if bad:
-        raise ValueError(f"reference schedule {path}: sample {bad[0]!r} is not a sample index "
-                         "(an integer >= 0 written in digits, without sign or leading zeros)")
+        raise ValueError(f"reference schedule {path}: sample {bad[0]!r} is not an integer sample "
+                         "index (>= 0, in digits: no sign, fraction or leading zeros)")
     for key in sorted(raw, key=int):
         k = int(key)
         entry = raw[key]

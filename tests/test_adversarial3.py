@@ -232,9 +232,9 @@ def test_small_definite_weights_accepted_and_messages_honest():
     ({"0": {"x_ref": [[0, 1], [2]]}}, r"sample 0, x_ref: expected numbers"),
     ({"0": {"x_ref": ["a", 1]}}, r"sample 0, x_ref: expected numbers"),
     ({"0": {"u_ref": {"a": 1}}}, r"sample 0, u_ref: expected numbers"),
-    ({"-1": {"x_ref": [0, 0.1]}}, r"sample '-1' is not a sample index"),
-    ({"2.5": {"x_ref": [0, 0.1]}}, r"sample '2.5' is not a sample index"),
-    ({"0": {"x_ref": [0, 0.1]}, "-0": {"x_ref": [0, 0.2]}}, r"sample '-0' is not a sample"),
+    ({"-1": {"x_ref": [0, 0.1]}}, r"sample '-1' is not an integer sample index"),
+    ({"2.5": {"x_ref": [0, 0.1]}}, r"sample '2.5' is not an integer sample index"),
+    ({"0": {"x_ref": [0, 0.1]}, "-0": {"x_ref": [0, 0.2]}}, r"sample '-0' is not an integer sample"),
     ({"3": [0, 1]}, r"sample 3: expected an object with x_ref and/or u_ref"),
 ])
 def test_schedule_messages_name_file_sample_argument(tmp_path, content, msg):
