@@ -822,7 +822,7 @@ def check_output_disturbance(problem, solver="daqp", options=None):
     output disturbance the estimation then explains the data by a larger ``d_hat``, which
     moves ``x_s`` further. Whether that loop settles depends on the window, ``phi`` and the
     weights (van der Pol with ``P0_d = 0.01, Q_d = 1e4``: right at ``Ne = 10``, at ``Ne = 4``
-    ``d_hat`` drifts away from the offset and ``x2`` settled at 0.031 against 0.5). The test:
+    ``d_hat`` drifts away from the offset and ``x2`` settled at -0.08 against 0.5). The test:
     the controller on its own model from ``(x_ref, u_ref)`` for :data:`OUTPUT_D_SAMPLES`
     samples, with and without a small constant output offset ``delta``; the difference of the
     two ``d_hat`` over ``delta`` (1 when the estimate found the offset) must lie in
