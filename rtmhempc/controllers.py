@@ -28,6 +28,9 @@ SOFTEN_ON = ("infeasible", "failed")
 #: QP statuses reported as the fault "qp_inaccurate" (the solver stopped at its cap or its
 #: tolerance was not met): never a silent "ok"
 INACCURATE = ("solved_inaccurate", "max_iter_reached")
+#: consecutive estimator fallbacks from which every further one re-anchors the arrival
+#: (:meth:`_Base._estimator_outcome`; the generated C's ``RTM_REANCHOR_AFTER``)
+REANCHOR_AFTER = 2
 
 
 @dataclass
@@ -121,12 +124,13 @@ def _vector_arg(name, value, n):
 
 def check_measurement(y, ny):
     """Validate a measurement: shape errors raise; non-finite entries are returned masked."""
-    if np.iscomplexobj(y):
-        raise TypeError("y must be real, got complex values")
     try:
-        arr = np.asarray(y, dtype=float)
+        complex_ = np.iscomplexobj(y)
+        arr = None if complex_ else np.asarray(y, dtype=float)
     except (TypeError, ValueError):
         raise TypeError(f"y must be a numeric array of {ny} entries, got {type(y).__name__}") from None
+    if complex_:
+        raise TypeError("y must be real, got complex values")
     if arr.ndim > 1 and arr.size == ny:
         arr = arr.reshape(-1)
     if arr.ndim == 0 and ny == 1:
@@ -198,6 +202,7 @@ class _Window:
         self.prior = x_prior.copy()
         self.P_inv = self.problem.P0_inv.copy()
         self.u_last = u_prev.copy()
+        self.fails = 0                        # consecutive estimator fallbacks
 
     def push(self, y, mask, u_applied):
         held = self.u_last if u_applied is None else u_applied   # u_prev at k = 0
@@ -460,7 +465,9 @@ class _LTVSolver:
         """Shift the solution into the next step's nominal (and remember the dual)."""
         X = qp.states(z)
         self.repaired = not (np.all(np.isfinite(X)) and np.all(np.isfinite(z)))
-        if self.repaired:   # keep the nominal finite so the next steps can recover
+        if self.repaired or res is None:
+            # keep the nominal finite so the next steps can recover; a fallback's states (the
+            # rollout of the nominal, which may diverge) never leave the state box
             lo, hi = self.cond.box_lo, self.cond.box_hi
             X = np.clip(np.nan_to_num(X, nan=0.0, posinf=hi.max(), neginf=lo.min()), lo, hi)
             z = np.nan_to_num(z, nan=0.0, posinf=0.0, neginf=0.0)
@@ -680,6 +687,32 @@ class _Base:
                 for name, b in changed.items():
                     cond.set_bounds(name, b)
 
+    def _estimator_outcome(self, est, solved):
+        """After the estimation QP of a step: True when the arrival was re-anchored.
+
+        A solved step resets the count of consecutive fallbacks; from the
+        :data:`REANCHOR_AFTER`-th consecutive fallback on, each re-anchors: the prior's
+        physical states (the nominal's prediction from the last solved estimate) clipped into
+        the state box, ``theta`` and ``d`` back to their priors (``theta_prior``, 0), the
+        arrival weight back to ``P0^-1`` and the nominal that prior with ``w = 0``. A window
+        whose linearisation diverges (a parameter pushed to its bound by an outlier makes the
+        RK4 rollout unstable) is thereby rebuilt around a point whose rollout stays bounded.
+        """
+        w = self.window
+        if solved:
+            w.fails = 0
+            return False
+        w.fails += 1
+        if w.fails < REANCHOR_AFTER or self.problem.Ne == 0:
+            return False
+        n = self._n_phys
+        prior = np.concatenate([w.prior[:n], w.x_prior0[n:]])
+        w.prior = np.clip(prior, est.cond.box_lo, est.cond.box_hi)
+        w.P_inv = self.problem.P0_inv.copy()
+        est.x0bar = w.prior.copy()
+        est.wbar = np.zeros_like(est.wbar)
+        return True
+
     def _begin(self, y, u_applied):
         t0 = time.perf_counter()
         y, mask = check_measurement(y, self.model.ny)
@@ -711,6 +744,8 @@ class _Base:
         if w.shift and window:
             self._arrival_step(X[0], U[0] if ne else w.u_last)
             w.prior = X[1].copy()
+        if self._estimator_outcome(solver, est is not None):
+            faults.append(f"{tag}_reanchored" if tag else "reanchored")
         return X[ne].copy(), est, (iters, nqp, st)
 
     def _mpc_part(self, solver, x, ref, P_ctrl, faults, tag):
@@ -777,6 +812,57 @@ class _Base:
         return u.copy()
 
 
+#: samples of the self-test of ``offset_free="output"`` in the simultaneous scheme, and the
+#: range its response ratio must lie in (1: the estimate converged to the offset)
+OUTPUT_D_SAMPLES, OUTPUT_D_RATIO = 60, (0.25, 1.75)
+
+
+def check_output_disturbance(problem, solver="daqp", options=None):
+    """Refuse ``offset_free="output"`` where the simultaneous scheme's estimate runs away.
+
+    In the simultaneous QP the control cost pulls ``x_hat`` towards the target ``x_s``; with an
+    output disturbance the estimation then explains the data by a larger ``d_hat``, which
+    moves ``x_s`` further. Whether that loop settles depends on the window, ``phi`` and the
+    weights (van der Pol with ``P0_d = 0.01, Q_d = 1e4``: right at ``Ne = 10``, at ``Ne = 4``
+    ``d_hat`` drifts away from the offset and ``x2`` settled at -0.08 against 0.5). The test:
+    the controller on its own model from ``(x_ref, u_ref)`` for :data:`OUTPUT_D_SAMPLES`
+    samples, with and without a small constant output offset ``delta``; the difference of the
+    two ``d_hat`` over ``delta`` (1 when the estimate found the offset) must lie in
+    :data:`OUTPUT_D_RATIO`, else ``ValueError``. Inconclusive runs (a step not ``ok``, a model
+    with ``theta``: no plant) are not refused.
+    """
+    m = problem.model
+    if problem.offset_free != "output" or m.n_theta or problem.Ne == 0:
+        return
+    x0 = problem.x_ref_point
+    ub = problem.u_bounds
+    u0 = problem.u_ref if ub is None else np.clip(problem.u_ref, ub.lower, ub.upper)
+    y0 = m.output(x0, u0)
+    delta = 1e-3 * np.maximum(1.0, np.abs(y0))
+    d_end = []
+    for off in (0.0, delta):
+        c = SimultaneousController(problem, x0, solver=solver, solver_options=options,
+                                   u_prev=u0, _self_test=False)
+        x, u = np.array(x0, float), u0
+        for _ in range(OUTPUT_D_SAMPLES):
+            u = c.step(m.output(x, u) + off)
+            if c.last.status != "ok":
+                return
+            x = np.asarray(m.Fp(x, u, m.p_zero()), float).reshape(-1)
+        d_end.append(c.d_hat)
+    ratio = (d_end[1] - d_end[0]) / delta
+    lo, hi = OUTPUT_D_RATIO
+    if np.all((ratio >= lo) & (ratio <= hi)):
+        return
+    raise ValueError(
+        f"offset_free='output' with the SimultaneousController: on its own model at (x_ref, "
+        f"u_ref) a constant output offset gives d_hat = {np.round(ratio, 3).tolist()} x the "
+        f"offset after {OUTPUT_D_SAMPLES} samples (1 = found; outside {list(OUTPUT_D_RATIO)}: "
+        "the control cost pulls the estimate away, and the loop settles off its reference). "
+        f"Use the IndependentController, a longer window (Ne = {problem.Ne} now), a slower "
+        "disturbance (smaller P0_d, larger Q_d) or offset_free='input' (docs/tracking.md)")
+
+
 class SimultaneousController(_Base):
     """Simultaneous MHE-MPC: one condensed LTV QP per step (DAQP by default).
 
@@ -811,11 +897,13 @@ class SimultaneousController(_Base):
     """
 
     def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="daqp",
-                 solver_options=None, u_prev=None):
+                 solver_options=None, u_prev=None, _self_test=True):
         self._ctor = _arguments(locals())
         self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
         self.solver = _LTVSolver(self.problem, "simultaneous", solver, solver_options, sqp_iterations, sqp_tol)
         self.reset()
+        if _self_test:
+            check_output_disturbance(problem, solver, solver_options)
 
     @transactional
     def reset(self, x_prior=None, u_prev=None):
@@ -904,6 +992,8 @@ class SimultaneousController(_Base):
         if w.shift:
             self._arrival_step(X[0], U[0] if ne else u)
             w.prior = X[1].copy()
+        if self._estimator_outcome(s, status != "fallback"):
+            faults.append("reanchored")
         self._plan = s.split(z, ne)[2].copy()
         return self._finish(t0, u, X[ne].copy(), status, qp_status, iters, nqp, st, costs, faults,
                             violation)

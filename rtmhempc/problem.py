@@ -10,6 +10,7 @@ import numbers
 import numpy as np
 
 from .model import Model, _positive_int
+from .sanity import check_definite_blocks as _check_definite
 
 __all__ = ["Problem", "Bounds"]
 
@@ -70,8 +71,8 @@ def _weight(name, value, n, definite=False):
     M = 0.5 * (M + M.T)
     eig = np.linalg.eigvalsh(M)
     scale = max(1.0, np.abs(eig).max())
-    if definite and eig.min() <= 1e-12 * scale:
-        raise ValueError(f"{name} must be positive definite (smallest eigenvalue {eig.min():.3g})")
+    if definite:
+        _check_definite(name, M)
     if eig.min() < -1e-10 * scale:
         raise ValueError(f"{name} must be positive semidefinite (smallest eigenvalue {eig.min():.3g})")
     return M
