@@ -257,6 +257,8 @@ def _finite_qp(qp):
     """True when the condensed QP data is usable: H, g, A finite, bounds not NaN and
     ``l <= u`` once clipped to +-INF (what the solver sees; huge but finite entries are
     left to OSQP's equilibration, which copes with them better than a fallback)."""
+    if getattr(qp, "structured", False):
+        return qp.finite()
     if not (np.isfinite(qp.H).all() and np.isfinite(qp.g).all() and np.isfinite(qp.A).all()):
         return False
     if np.isnan(qp.l).any() or np.isnan(qp.u).any():
@@ -281,6 +283,16 @@ def check_definite(qp, role):
     """Refuse a condensed Hessian that is singular (to double precision) on the variables the
     equality rows leave free: some direction has no cost (e.g. ``Rc = 0`` with nothing else on
     the inputs, or weights 1e300 next to 1e-2), so the QP's solution is not unique."""
+    if getattr(qp, "structured", False):
+        from .riccati import definite
+
+        if not definite(qp.stage_qp):
+            raise ValueError(f"the multistage QP of the first step ({role}) is singular: a Riccati "
+                             "pivot is not positive definite, so some decision variable has no (or "
+                             "a negligible) cost, e.g. Rc = 0 with nothing else weighting the "
+                             "inputs or phi = 1 in the simultaneous problem. Give every input and "
+                             "state a positive weight")
+        return
     n = len(qp.g)
     fixed = np.zeros(n, bool)
     for r in np.flatnonzero(qp.l == qp.u):   # rows that pin one variable (the MPC's x_k)
@@ -305,7 +317,11 @@ class _LTVSolver:
     """One condenser + one QP workspace + the nominal (shifted) solution."""
 
     def __init__(self, problem, role, solver, options, sqp_iterations, sqp_tol):
-        self.cond = make_condenser(problem, role)
+        if solver == "riccati":
+            from .stages import StageCondenser
+            self.cond = StageCondenser(problem, role)
+        else:
+            self.cond = make_condenser(problem, role)
         self.backend = make_backend(self.cond, solver, options)   # validates the options now
         self.sqp_iterations, self.sqp_tol = sqp_iterations, sqp_tol
         c = self.cond

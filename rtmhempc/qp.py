@@ -17,7 +17,7 @@ from scipy.linalg.lapack import dpotrf, dpotrs   # LAPACK directly: scipy's wrap
 from .condense import INF
 
 __all__ = ["QPResult", "OSQPBackend", "QpsolversBackend", "make_backend", "OSQP_DEFAULTS",
-           "unconstrained_minimiser", "DAQPBackend", "DAQP_DEFAULTS"]
+           "unconstrained_minimiser", "DAQPBackend", "DAQP_DEFAULTS", "RiccatiBackend"]
 
 # scaling=2: OSQP re-runs its Ruiz equilibration on every matrix update (10 passes: 28 % of a
 # generated step on the host). Without it (0) the step is cheapest but ill-conditioned long
@@ -436,9 +436,72 @@ class DAQPBackend:
         return QPResult(x, y, status, int(info["iterations"]), dt)
 
 
+class RiccatiBackend:
+    """The structured path's solver (:mod:`rtmhempc.riccati`) on a stage QP
+    (:class:`rtmhempc.stages.StageQP`): the unconstrained Riccati solution when it meets every
+    bound, else a Riccati-factored primal-dual interior point with a fixed iteration cap.
+
+    ``options``: ``riccati.RICCATI_DEFAULTS`` (``iter_limit``, ``tol``, ``unconstrained_first``).
+    The result's ``y`` is empty (the interior point takes no dual warm start); a softened QP's
+    ``x`` is ``[z; sig]``.
+    """
+
+    name = "riccati"
+
+    def __init__(self, condenser, options=None):
+        from .riccati import RICCATI_DEFAULTS
+
+        self.condenser = condenser
+        self.options = dict(RICCATI_DEFAULTS)
+        for key, val in (options or {}).items():
+            if key not in RICCATI_DEFAULTS:
+                raise ValueError(f"solver_options: {key!r} is not a setting of the riccati "
+                                 f"solver; known: {sorted(RICCATI_DEFAULTS)}")
+            self.options[key] = val
+        it, tol, mu_tol = (self.options[k] for k in ("iter_limit", "tol", "mu_tol"))
+        if isinstance(it, bool) or not isinstance(it, (int, np.integer)) or it < 1:
+            raise ValueError(f"solver_options: iter_limit must be an integer >= 1, got {it!r}")
+        if isinstance(tol, bool) or not isinstance(tol, (int, float, np.floating)) \
+                or not 0 < tol < 1:
+            raise ValueError(f"solver_options: tol must be a number in (0, 1), got {tol!r}")
+        if isinstance(mu_tol, bool) or not isinstance(mu_tol, (int, float, np.floating)) \
+                or not 0 < mu_tol < 1:
+            raise ValueError(f"solver_options: mu_tol must be a number in (0, 1), got {mu_tol!r}")
+        self.unconstrained_first = _pop_unconstrained_first(dict(self.options), True)
+        self.solver = True   # no workspace to set up
+
+    def reset(self):
+        pass
+
+    def prepare(self, qp):
+        pass
+
+    def solve(self, qp, x0=None, y0=None):
+        from .riccati import solve
+
+        t0 = time.perf_counter()
+        n = len(qp.zbar)
+        if qp.infeasible:
+            return QPResult(np.full(n, np.nan), np.zeros(0), "infeasible", 0, 0.0)
+        o = self.options
+        sol = solve(qp.stage_qp, o["iter_limit"], o["tol"], o["mu_tol"], self.unconstrained_first)
+        dt = time.perf_counter() - t0
+        if sol.xs is None:
+            return QPResult(np.full(n, np.nan), np.zeros(0), sol.status, sol.iterations, dt)
+        z = qp.to_z(sol.xs, sol.qs)
+        if qp.soft:
+            z = np.concatenate([z, sol.sig])
+        return QPResult(z, np.zeros(0), sol.status, sol.iterations, dt)
+
+
 def make_backend(condenser, solver="osqp", options=None):
     if not isinstance(solver, str):
         raise TypeError(f"solver must be a string, got {type(solver).__name__}")
+    if getattr(condenser, "structured", False) != (solver == "riccati"):
+        raise ValueError(f"solver {solver!r} does not take a "
+                         f"{type(condenser).__name__}'s QP")
+    if solver == "riccati":
+        return RiccatiBackend(condenser, options)
     if solver == "osqp":
         return OSQPBackend(condenser, options)
     if solver == "daqp":

@@ -53,7 +53,8 @@ import numpy as np
 from .condense import INF, CondensedQP, FixedPattern
 
 __all__ = ["SoftCondenser", "DAQPSoftCondenser", "soft_condenser", "SOFT_PENALTY",
-           "SOFT_BLOCKS", "SOFT_SETTINGS"]
+           "SOFT_BLOCKS", "SOFT_SETTINGS", "soft_rates",
+           "StructuredSoftening"]
 
 #: rho = SOFT_PENALTY * (largest weight of the problem)
 SOFT_PENALTY = 1e2
@@ -63,7 +64,8 @@ SOFT_OSQP = dict(eps_abs=1e-5, eps_rel=1e-5, max_iter=20000, unconstrained_first
 #: shortcut cannot apply, so it is not tried; a softened step of van der Pol takes 11-30
 #: working-set changes with DAQPSoftCondenser (114-129 with slack pairs), a cold start can take
 #: more than the hard QP's cap of 60, so it keeps DAQP's earlier 1000)
-SOFT_SETTINGS = {"osqp": SOFT_OSQP, "daqp": dict(unconstrained_first=False, iter_limit=1000)}
+SOFT_SETTINGS = {"osqp": SOFT_OSQP, "daqp": dict(unconstrained_first=False, iter_limit=1000),
+                 "riccati": dict(unconstrained_first=False, iter_limit=50)}
 #: row blocks of the hard QP that are softened
 SOFT_BLOCKS = ("x_est", "x_ctl", "x_term", "v")
 
@@ -73,6 +75,20 @@ def _max_weight(problem):
     if problem.Rd is not None:
         mats.append(problem.Rd)
     return max(float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T)))) for M in mats if M.size)
+
+
+def soft_rates(problem, phi, vlo, vup):
+    """``(rho, rho_v)``: the L1 rate of a softened state row and of a softened V row.
+
+    ``rho = SOFT_PENALTY * max weight`` (exact penalty); ``rho_v = 2 phi lambda_max(Re) max|V|``,
+    the pull of a measurement at the edge of V (at least 1e-6). ``vlo, vup``: the finite V box
+    sides (``-INF``/``INF`` where there is none).
+    """
+    rho = SOFT_PENALTY * max(_max_weight(problem), 1.0)
+    vmax = max(np.max(np.abs(vlo[vlo > -INF]), initial=0.0),
+               np.max(np.abs(vup[vup < INF]), initial=0.0))
+    lre = float(np.max(np.linalg.eigvalsh(problem.Re)))
+    return rho, max(2 * phi * lre * max(vmax, 1e-3), 1e-6)
 
 
 def _v_residual_map(qp, base, v_rows, slack_rows, n):
@@ -116,16 +132,12 @@ class SoftCondenser(FixedPattern):
                 if b in base.blocks]
         self.rows = np.concatenate(rows).astype(int) if rows else np.zeros(0, int)
         self.ns = len(self.rows)
-        self.rho = SOFT_PENALTY * max(_max_weight(self.problem), 1.0)
+        self.rho, rho_v = soft_rates(self.problem, self.phi, base.vlo, base.vup)
         vb = base.blocks.get("v", slice(0, 0))
         self.v_rows = np.arange(vb.start, vb.stop)
         rates = np.full(self.ns, self.rho)
         if len(self.v_rows):
-            vmax = max(np.max(np.abs(base.vlo[base.vlo > -INF]), initial=0.0),
-                       np.max(np.abs(base.vup[base.vup < INF]), initial=0.0))
-            lre = float(np.max(np.linalg.eigvalsh(self.problem.Re)))
-            rho_v = 2 * self.phi * lre * max(vmax, 1e-3)
-            rates[np.isin(self.rows, self.v_rows)] = max(rho_v, 1e-6)
+            rates[np.isin(self.rows, self.v_rows)] = rho_v
         self.rates = np.concatenate([rates, rates])
         self._pattern_ready = False
 
@@ -309,4 +321,28 @@ class DAQPSoftCondenser(SoftCondenser):
 def soft_condenser(cond, solver):
     """The softened QP of ``cond`` for a back end: :class:`DAQPSoftCondenser` for ``"daqp"``,
     else :class:`SoftCondenser` (slack pairs)."""
+    if getattr(cond, "structured", False):
+        return StructuredSoftening()
     return DAQPSoftCondenser(cond) if solver == "daqp" else SoftCondenser(cond)
+
+
+class StructuredSoftening:
+    """The softened QP of the structured path: the stage QP's own softened form
+    (:meth:`rtmhempc.stages.StageQP.softened`); its solution is ``[z; sig]``, ``sig`` the soft
+    sides' violations."""
+
+    structured = True
+
+    def __init__(self):
+        self.nz = None
+
+    def soften(self, qp):
+        self.nz = len(qp.zbar)
+        return qp.softened()
+
+    def warm_primal(self, qp_hard, x_hard):
+        return x_hard
+
+    def split(self, x):
+        """``(z, violation)``: the hard QP's variables and the sum of the slacks."""
+        return x[:self.nz], float(np.sum(np.maximum(x[self.nz:], 0.0)))
