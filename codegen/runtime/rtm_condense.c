@@ -12,6 +12,8 @@
 #include <math.h>
 #include "rtm_internal.h"
 
+#if !RTM_QP_RICCATI                        /* the structured path keeps the stages (rtm_riccati.c) */
+
 /* last nonzero column + 1 of M_n (node n of a window with ne estimation stages) */
 static int col_end(int n, int ne)
 {
@@ -433,3 +435,5 @@ void RTM(costs)(const RTM(qp_t) *qp, const real *z, const real *X, const real *p
     psi[0] = pe;
     psi[1] = pc;
 }
+
+#endif /* !RTM_QP_RICCATI */

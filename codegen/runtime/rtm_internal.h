@@ -132,7 +132,9 @@ extern const rtm_idx RTM(d_A_i)[RTM_NNZA_BUF];
  * CSC entry p goes (rtm_linsys.c) */
 extern const int32_t RTM(d_A_c0)[RTM_MBUF], RTM(d_A_c1)[RTM_MBUF], RTM(d_A_off)[RTM_MBUF];
 extern const int32_t RTM(d_A_pos)[RTM_NNZA_BUF];
+#if !RTM_QP_RICCATI
 extern const rtm_idx RTM(d_dual_map)[(RTM_NE + 1) * RTM_MBUF];
+#endif
 
 /* ---- arrival cost (rtm_arrival.c): the weight P^-1 = LP' LP read by the condensing ---- */
 #if RTM_ARRIVAL
@@ -159,12 +161,12 @@ extern const rtm_idx RTM(d_daqp_brow)[RTM_NZ], RTM(d_daqp_grow)[RTM_DAQP_MGBUF];
 extern const rtm_idx RTM(d_daqp_gidx)[RTM_MBUF];
 extern const int32_t RTM(d_daqp_bpos)[RTM_NZ];   /* CSC entry of z_i's bound row (-1: none) */
 extern const int32_t RTM(d_daqp_status)[RTM_DAQP_EF_MAX - RTM_DAQP_EF_MIN + 1];
-#else
+#elif RTM_USES_OSQP
 /* ---- OSQP workspace (osqp/<prefix>qp_workspace.c) ---- */
 extern OSQPSolver RTM(qp_solver);
 #endif
 
-#if RTM_SOFTEN && !RTM_QP_DAQP
+#if RTM_SOFTEN && RTM_USES_OSQP
 /* ---- softened QP (rtmhempc/soft.py): z_soft = [z; s+; s-], slack pair k on row k < RTM_NS ---- */
 extern const real RTM(d_s_rate)[RTM_NSBUF];    /* L1 rate of slack pair k */
 extern OSQPSolver RTM(sqp_solver);              /* osqp/<prefix>sqp_workspace.c */
@@ -271,6 +273,23 @@ int RTM(worst_case_build)(RTM(qp_t) *qp);
 /* After the solve: w*(z) when solved, Psi_C += its terms; the accessor reports w if report. */
 void RTM(worst_case_finish)(const RTM(qp_t) *qp, const real *z, const real *X, int solved,
                             int report, real *psi);
+#endif
+
+#if RTM_QP_RICCATI
+/* ---- the structured path (rtm_riccati.c): the multistage QP of one window ---- */
+/* Linearise along the nominal and keep the stages (stages.StageCondenser.build); sets qp's
+ * ne, X (the nominal), zbar, u_prev. */
+void RTM(riccati_build)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar,
+                        const real *ubar, const real *Y, const unsigned char *mask, const real *U,
+                        const real *Uo, const real *prior, const real *u_prev);
+/* 1 when the stage data is finite (controllers._finite_qp) */
+int RTM(riccati_finite)(void);
+/* Solve the hard (soft = 0) or softened (1) stage QP: z, the iterations and the violation (sum
+ * of the soft sides' slacks); an RTM_QP_* status. */
+int RTM(riccati_solve)(int soft, real *z, int *iterations, real *violation);
+/* States of all nodes at z and (Psi_E, Psi_C) of the LTV model there. */
+void RTM(riccati_states)(const real *z, real *X);
+void RTM(riccati_costs)(const real *z, const real *X, real *psi);
 #endif
 
 #if RTM_QP_DAQP

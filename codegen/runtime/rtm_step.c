@@ -61,7 +61,7 @@ static struct {
 
 static RTM(qp_t) QP;
 
-#if RTM_SOFTEN && !RTM_QP_DAQP
+#if RTM_SOFTEN && RTM_USES_OSQP
 #define NS RTM_NS
 #define NSOFT RTM_NSOFT
 #define MSOFT RTM_MSOFT
@@ -172,10 +172,10 @@ RTM(status) RTM(init)(const real *x_prior, const real *u_prev)
     /* back to the initial solver state so that a restarted run repeats the first one */
 #if RTM_QP_DAQP
     RTM(daqp_reset)();
-#else
+#elif RTM_USES_OSQP
     (void)osqp_update_rho(&RTM(qp_solver), (OSQPFloat)RTM_RHO0);
 #endif
-#if RTM_SOFTEN && !RTM_QP_DAQP
+#if RTM_SOFTEN && RTM_USES_OSQP
     (void)osqp_update_rho(&RTM(sqp_solver), (OSQPFloat)RTM_RHO0);
 #endif
     return RTM_OK;
@@ -264,6 +264,7 @@ static int map_qp_status(OSQPInt flag, OSQPInt val)
 }
 #endif
 
+#if !RTM_QP_RICCATI
 static int finite_qp(void)
 {   /* _finite_qp: H, g, A finite, bounds not NaN, l <= u (already clipped to +-INF) */
     for (int i = 0; i < NZ; ++i)
@@ -276,6 +277,7 @@ static int finite_qp(void)
         if (isnan(QP.l[r]) || isnan(QP.u[r]) || QP.l[r] > QP.u[r]) return 0;
     return 1;
 }
+#endif
 
 /* controllers.INACCURATE: the solver stopped at its cap or short of its tolerance */
 static int inaccurate(int qp_status)
@@ -314,7 +316,7 @@ static int solve_soft(int ne)
     S.qp_status = st;
     return 1;
 }
-#elif RTM_SOFTEN
+#elif RTM_SOFTEN && RTM_USES_OSQP
 /* SoftCondenser.soften: A_soft = [A, D, -D; 0, I], l = [l; 0], u = [u; INF],
  * q = [g; rate; rate], H_soft = H plus, for the V slacks (phi > 0), the slack in the
  * residual of Psi_E: |LRe (C M z - rho + s e_c)|^2 at the slack's node. */
@@ -397,7 +399,7 @@ static int solve_soft(int ne)
 }
 #endif
 
-#if RTM_UNCONSTRAINED_FIRST
+#if RTM_UNCONSTRAINED_FIRST && !RTM_QP_RICCATI
 static int has_equality_row(void)
 {
     for (int r = 0; r < RTM_M; ++r)
@@ -406,7 +408,7 @@ static int has_equality_row(void)
 }
 #endif
 
-#if RTM_UNCONSTRAINED_FIRST || RTM_QP_DAQP
+#if (RTM_UNCONSTRAINED_FIRST && !RTM_QP_RICCATI) || RTM_QP_DAQP
 /* H = U'U: the upper Cholesky factor in place of QP.H's upper triangle (nothing reads H after
  * this: OSQP gets QP.Px, DAQP the factor); 0 when H is not positive definite. diag(H) is kept
  * in S.hdiag (DAQP's scaling). */
@@ -427,7 +429,7 @@ static int factor_H(void)
 }
 #endif
 
-#if RTM_UNCONSTRAINED_FIRST
+#if RTM_UNCONSTRAINED_FIRST && !RTM_QP_RICCATI
 /* qp.unconstrained_minimiser, given the factor U of H: z = -H^-1 g; 1 when l <= A z <= u,
  * i.e. z is the QP's solution with all multipliers zero. */
 static int unconstrained(real *z)
@@ -594,6 +596,37 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
     RTM(parameter_push)();                 /* p_k joins the window (rtm_parameter.c) */
     ne = S.k < NE ? S.k : NE;
 
+#if RTM_QP_RICCATI
+#if RTM_ND
+    RTM(apply_target)(S.x_hat);            /* offset-free: d_hat of step k-1 (Python alike) */
+#endif
+    RTM(riccati_build)(&QP, ne, S.x0bar, S.wbar, S.ubar, S.Y, S.mask, S.U, S.Uo, S.prior, S.u_last);
+    S.iterations = 0;
+    ok = 0;
+    if (!RTM(riccati_finite)()) {
+        S.qp_status = RTM_QP_NONFINITE;
+    } else {
+        real viol;
+        S.qp_status = RTM(riccati_solve)(0, S.z, &S.iterations, &viol);
+        ok = S.qp_status == RTM_QP_SOLVED || S.qp_status == RTM_QP_SOLVED_INACCURATE;
+        if (inaccurate(S.qp_status)) S.faults |= RTM_FAULT_QP_INACCURATE;
+#if RTM_SOFTEN
+        if (!ok && (S.qp_status == RTM_QP_INFEASIBLE || S.qp_status == RTM_QP_FAILED)) {
+            const int hard = S.qp_status;
+            int it = 0;
+            const int st = RTM(riccati_solve)(1, S.z, &it, &viol);
+            S.iterations += it;
+            if (st == RTM_QP_SOLVED || st == RTM_QP_SOLVED_INACCURATE) {
+                if (inaccurate(st)) S.faults |= RTM_FAULT_QP_INACCURATE;
+                S.violation = viol;
+                S.qp_status = st;
+                ok = softened = 1;
+                S.faults |= qp_fault(hard) | RTM_FAULT_SOFTENED;
+            }
+        }
+#endif
+    }
+#else
     /* warm start of the dual: rows follow their (kind, time, component) key */
     if (S.have_dual) {
         const int t = S.ne_prev < ne ? S.ne_prev : NE;
@@ -666,6 +699,7 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
         }
 #endif
     }
+#endif /* RTM_QP_RICCATI */
 
     if (ok) {
         /* project onto U and dU: the QP meets them only to its tolerance */
@@ -683,10 +717,17 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
         S.have_dual = 0;
         S.status = RTM_FALLBACK;
     }
+#if RTM_QP_RICCATI
+    RTM(riccati_states)(S.z, S.Xs);
+    if (ok) {
+        RTM(riccati_costs)(S.z, S.Xs, S.costs);
+    } else {
+#else
     RTM(states)(&QP, S.z, S.Xs);
     if (ok) {
         RTM(costs)(&QP, S.z, S.Xs, S.prior, S.costs);
     } else {
+#endif
         S.costs[0] = S.costs[1] = (real)NAN;
     }
 #if RTM_WORST_CASE                         /* w*(z); reported as Python for status OK only */

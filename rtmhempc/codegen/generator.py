@@ -89,9 +89,9 @@ SCHEMES = ("simultaneous", "independent", "estimator", "mpc")
 ROLES = ("simultaneous", "estimation", "control")
 RUNTIME_FILES = ("rtm_internal.h", "rtm_condense.c", "rtm_step.c", "rtm_linsys.h", "rtm_linsys.c",
                  "rtm_reference.c", "rtm_parameter.c", "rtm_bounds.c", "rtm_daqp.c", "rtm_daqp_shim.c",
-                 "float_math.h") + MODE_FILES
+                 "rtm_riccati.c", "float_math.h") + MODE_FILES
 #: QP solvers of the hard QP (``generate(qp_solver=...)``)
-QP_SOLVERS = ("daqp", "osqp")
+QP_SOLVERS = ("daqp", "osqp", "riccati")
 #: RTM_QP_* codes of the public header's QP status enum (binding._QP_STATUS order)
 QP_STATUS_CODES = {"solved": 0, "solved_inaccurate": 1, "max_iter_reached": 2, "infeasible": 3,
                    "failed": 4}
@@ -153,6 +153,52 @@ def daqp_codegen_settings(solver_options=None):
                          "bound the work with iter_limit")
     opts["unconstrained_first"] = uf
     return opts
+
+
+#: stopping rule of the structured path in float (the double one, 1e-10 / 1e-16, is below the
+#: round-off of float: every constrained step would end at the cap)
+RICCATI_FLOAT = dict(tol=1e-5, mu_tol=1e-9)
+
+
+def riccati_codegen_settings(solver_options=None, precision="double"):
+    """Settings of the generated structured path: ``riccati.RICCATI_DEFAULTS`` (what
+    ``RiccatiBackend`` uses in Python; in float :data:`RICCATI_FLOAT` over them), then
+    ``solver_options`` (validated as the back end)."""
+    from ..qp import RiccatiBackend
+
+    if solver_options is not None and not isinstance(solver_options, dict):
+        raise TypeError("solver_options must be a dict of riccati settings")
+    base = dict(RICCATI_FLOAT) if precision == "float" else {}
+    be = RiccatiBackend(None, dict(base, **(solver_options or {})))
+    return dict(be.options, unconstrained_first=be.unconstrained_first)
+
+
+def _riccati_config(cond, opts, soft_opts, riccati):
+    """``RTM_RC_*`` of the structured path (rtm_riccati.c): the stage sizes it is compiled
+    for, the sides' buffer, the soft rates, the iteration caps and tolerances."""
+    if not riccati:
+        return ["#define RTM_QP_RICCATI 0"]
+    from ..riccati import SOFT_REGULARISATION
+    from ..soft import soft_rates
+
+    nx, nu, Ne, Nc = cond.nx, cond.nu, cond.Ne, cond.Nc
+    rate = bool(Nc) and (cond.problem.Rd is not None or len(cond.di) > 0)
+    nv = len(cond.vi)
+    nqm = max(nx if Ne else 0, nu if Nc else 0) + nv
+    x_rate, v_rate = soft_rates(cond.problem, cond.phi, cond.vlo, cond.vup)
+    fr = lambda v: repr_float(v, 17)  # noqa: E731
+    so = soft_opts or opts
+    return ["#define RTM_QP_RICCATI 1",
+            f"#define RTM_RC_RATE {1 if rate else 0}",
+            f"#define RTM_RC_NXM {nx + (nu if rate else 0)}",
+            f"#define RTM_RC_NQM {max(nqm, 1)}",
+            f"#define RTM_RC_NV {nv}",
+            f"#define RTM_RC_SBUF {max(2 * cond.m_rows + 2 * nv * (Ne + 1), 1)}",
+            f"#define RTM_RC_XRATE {fr(x_rate)}", f"#define RTM_RC_VRATE {fr(v_rate)}",
+            f"#define RTM_RC_REG {fr(SOFT_REGULARISATION)}",
+            f"#define RTM_RC_ITER {int(opts['iter_limit'])}",
+            f"#define RTM_RC_SOFT_ITER {int(so['iter_limit'])}",
+            f"#define RTM_RC_TOL {fr(opts['tol'])}", f"#define RTM_RC_MU_TOL {fr(opts['mu_tol'])}"]
 
 
 def _fmt(precision):
@@ -264,7 +310,7 @@ class GeneratedCode:
     @property
     def osqp_library_sources(self):
         """OSQP's library (every symbol renamed ``<prefix>osqp__*``): compiled per controller."""
-        if self.qp_solver == "daqp":
+        if self.qp_solver != "osqp":
             return []
         return sorted((self.out_dir / "osqp" / "src").glob("*.c"))
 
@@ -528,10 +574,14 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     if qp_solver not in QP_SOLVERS:
         raise ValueError(f"qp_solver must be one of {QP_SOLVERS} or None, got {qp_solver!r}")
     daqp = qp_solver == "daqp"
+    if qp_solver == "riccati" and problem.disturbance == "worst_case":
+        raise ValueError("qp_solver='riccati' (the structured path) does not take "
+                         "disturbance='worst_case': its maximisation over the future w is "
+                         "generated on the dense path; use qp_solver='daqp' (or 'osqp')")
     if daqp and has_w_box(problem):
         raise ValueError("qp_solver='daqp': the worst case with a W box (its dualised QP) is "
                          "generated for OSQP only; pass qp_solver='osqp' (or None)")
-    if not daqp and not (np.all(problem.x_scale == 1) and np.all(problem.u_scale == 1)):
+    if qp_solver == "osqp" and not (np.all(problem.x_scale == 1) and np.all(problem.u_scale == 1)):
         # DAQP's Jacobi scaling makes the variable scales drop out (D already normalises
         # every column); OSQP's iterates depend on them and the C does not apply them
         raise ValueError("qp_solver='osqp' in generated code needs x_scale = u_scale = 1 "
@@ -559,9 +609,13 @@ def _write_tree(problem, out, precision, prefix, solver_options, x_prior, soften
     """One controller's tree in ``out`` (``generate``'s arguments, checked); ``role`` as
     :class:`rtmhempc.condense.Condenser`: the independent scheme's sub-controllers."""
     daqp = qp_solver == "daqp"
+    riccati = qp_solver == "riccati"
     cond = condenser(problem, role)
     if daqp:
         opts = daqp_codegen_settings(solver_options)
+        osqp_opts = None
+    elif riccati:
+        opts = riccati_codegen_settings(solver_options, precision)
         osqp_opts = None
     else:
         opts = codegen_defaults(precision)
@@ -599,7 +653,9 @@ def _write_tree(problem, out, precision, prefix, solver_options, x_prior, soften
         linsys = None
     elif (out / "daqp").exists():
         shutil.rmtree(out / "daqp")
-    if not daqp:
+    if riccati:
+        linsys = None
+    if qp_solver == "osqp":
         _write_osqp(cond, qp0, osqp_opts, out / "osqp", prefix, precision)
         if linsys == "dense":
             _use_dense_linsys(out / "osqp" / f"{prefix}qp_workspace.c", f"{prefix}qp_")
@@ -616,6 +672,10 @@ def _write_tree(problem, out, precision, prefix, solver_options, x_prior, soften
                             f"{'DAQP' if daqp else 'OSQP'} settings")
         if daqp:
             sc, sopts = _soft_daqp(cond, solver_options, soft_solver_options)
+        elif riccati:
+            from ..soft import SOFT_SETTINGS
+            sopts = riccati_codegen_settings(dict(solver_options or {}, **SOFT_SETTINGS["riccati"],
+                                                  **(soft_solver_options or {})), precision)
         else:
             sc, sopts = _write_soft_osqp(cond, qp0, osqp_opts, out, prefix, precision,
                                          soft_solver_options)
@@ -624,8 +684,9 @@ def _write_tree(problem, out, precision, prefix, solver_options, x_prior, soften
     for f in RUNTIME_FILES:
         shutil.copyfile(RUNTIME_DIR / f, out / "runtime" / f)
     dims = dict(nx=nx, nu=nu, ny=ny, Ne=cond.Ne, Nc=cond.Nc, nz=cond.nz, m=cond.m_rows,
-                nnz_A=int(len(cond.A_rows)), nnz_P=int(len(cond.P_rows)),
-                ns=sc.ns if sc else 0, nnz_A_soft=int(len(sc.A_rows)) if sc and not daqp else 0,
+                nnz_A=0 if riccati else int(len(cond.A_rows)),
+                nnz_P=0 if riccati else int(len(cond.P_rows)),
+                ns=sc.ns if sc else (1 if riccati and soften else 0), nnz_A_soft=int(len(sc.A_rows)) if sc and not daqp else 0,
                 nnz_P_soft=int(len(sc.P_rows)) if sc and not daqp else 0,
                 nt=sc.nt if sc and daqp else 0,
                 nxp=aug.nx if aug else nx, n_theta=aug.n_theta if aug else 0,
@@ -1105,6 +1166,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
                   soften=False, role="simultaneous", soft_opts=None):
     P = prefix.upper()
     daqp = qp_solver == "daqp"
+    riccati = qp_solver == "riccati"
     mg = len(_daqp_layout(cond)[1]) if daqp else 0
     nt = dims.get("nt", 0)
     nsoftc = dims["ns"] if daqp and soften else 0   # soft constraints: rows, slack bounds
@@ -1126,7 +1188,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_IW0 {cond.iw0}", f"#define RTM_IU0 {cond.iu0}",
         f"#define RTM_M {dims['m']}", f"#define RTM_MBUF {max(dims['m'], 1)}",
         f"#define RTM_NNZA {dims['nnz_A']}", f"#define RTM_NNZA_BUF {max(dims['nnz_A'], 1)}",
-        f"#define RTM_AXBUF {1 if daqp else max(dims['nnz_A'], 1)}",   # A's values kept (OSQP)
+        f"#define RTM_AXBUF {1 if daqp or riccati else max(dims['nnz_A'], 1)}",   # A's values (OSQP)
         f"#define RTM_NNZP {dims['nnz_P']}",
         f"#define RTM_UBUF {max(dims['Ne'] * dims['nu'], 1)}",
         f"#define RTM_WBUF {max(dims['Ne'] * dims['nx'], 1)}",
@@ -1136,7 +1198,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_INF {repr_float(INF, 17)}",
         f"#define RTM_RHO0 {repr_float(opts.get('rho', 0.1), 17)}",
         f"#define RTM_LINSYS_DENSE {1 if linsys == 'dense' else 0}",
-        f"#define RTM_PROF {max(_row_profile(cond)[4], 1)}",
+        f"#define RTM_PROF {1 if riccati else max(_row_profile(cond)[4], 1)}",
         f"#define RTM_UNCONSTRAINED_FIRST {1 if opts.get('unconstrained_first', True) else 0}",
         f"#define RTM_HAS_U {has(problem.u_bounds)}", f"#define RTM_HAS_DU {has(problem.du_bounds)}",
         f"#define RTM_HAS_RD {0 if problem.Rd is None or not cond.Nc else 1}",
@@ -1172,19 +1234,20 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_NNZAS {max(dims['nnz_A_soft'], 1)}",
         f"#define RTM_FAULT_QP_INACCURATE {P}FAULT_QP_INACCURATE",
         f"#define RTM_QP_DAQP {1 if daqp else 0}",
-        f"#define RTM_USES_OSQP {0 if daqp else 1}",
-        f"#define RTM_NNZP_BUF {1 if daqp else dims['nz'] * (dims['nz'] + 1) // 2}",
+        f"#define RTM_USES_OSQP {1 if qp_solver == 'osqp' else 0}",
+        f"#define RTM_NNZP_BUF {1 if daqp or riccati else dims['nz'] * (dims['nz'] + 1) // 2}",
         f"#define RTM_NT {nt}", f"#define RTM_NSOFTC {nsoftc}",
         f"#define RTM_V0 {cond.blocks['v'].start if 'v' in cond.blocks else 0}",
-        f"#define RTM_HBUF {_hbuf(dims['nz'], nt, nsoftc, mg) if daqp else dims['nz'] ** 2}",
+        f"#define RTM_HBUF {_hbuf(dims['nz'], nt, nsoftc, mg) if daqp else (1 if riccati else dims['nz'] ** 2)}",
         f"#define RTM_DAQP_REG {repr_float(DAQP_REGULARISATION, 17)}",
         f"#define RTM_DAQP_SOFT_SETTINGS "
         f"{_daqp_settings_init(soft_opts) if daqp and soft_opts else '{0}'}",
         f"#define RTM_DAQP_MG {mg}", f"#define RTM_DAQP_MGBUF {max(mg, 1)}",
         f"#define RTM_DAQP_M_SHARED {1 if m_shared else 0}",
-        f"#define RTM_MSTORE {_mstore(cond, dims, mg, m_shared)}",
+        f"#define RTM_MSTORE {1 if riccati else _mstore(cond, dims, mg, m_shared)}",
         f"#define RTM_DAQP_EF_MIN {min(_DAQP_STATUS)}", f"#define RTM_DAQP_EF_MAX {max(_DAQP_STATUS)}",
         f"#define RTM_DAQP_SETTINGS {_daqp_settings_init(opts) if daqp else '{0}'}",
+        *_riccati_config(cond, opts, soft_opts, riccati),
         "", f"#endif /* {guard} */", ""]
     (out / f"{prefix}config.h").write_text("\n".join(lines))
     (out / "rtm_config.h").write_text(
@@ -1427,8 +1490,10 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
             raise RuntimeError(f"static row {r} does not match the condenser")
     arr("row_kind", kinds, "i"); arr("row_node", nodes, "i"); arr("row_comp", comps, "i")
     arr("row_col", cols, "i"); arr("row_lo", lo); arr("row_up", up)
-    arr("A_p", cond.A_indptr, "i")
-    arr("A_i", cond.A_rows, "x")
+    riccati = qp_solver == "riccati"
+    # the structured path reads the rows, not the dense pattern (nor the dual map)
+    arr("A_p", np.zeros(cond.nz + 1) if riccati else cond.A_indptr, "i")
+    arr("A_i", [0] if riccati else cond.A_rows, "x")
     if linsys == "dense":
         c0, c1, off, pos, _ = _row_profile(cond)
         arr("A_c0", c0, "i"); arr("A_c1", c1, "i"); arr("A_off", off, "i"); arr("A_pos", pos, "i")
@@ -1441,7 +1506,8 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
                             for ef in range(lo_ef, hi_ef + 1)], "i")
     maps = [cond.dual_shift(t, t + 1) for t in range(Ne)] + [cond.dual_shift(Ne, Ne)]
     # no rows (the MHE of a problem with input bounds only): RTM_MBUF = 1 padding row per map
-    arr("dual_map", np.concatenate(maps) if cond.m_rows else np.full(Ne + 1, -1), "x")
+    if not riccati:
+        arr("dual_map", np.concatenate(maps) if cond.m_rows else np.full(Ne + 1, -1), "x")
     if sc is not None and qp_solver == "daqp":
         if sc.ns:
             w = np.zeros(cond.m_rows)             # L1 rate of each softened row (0: hard)
@@ -1455,7 +1521,7 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
 
 #: the runtime's C compiled in every build (then the modes' files, modes.RUNTIME_FILES)
 _CORE_RUNTIME_SRC = ("rtm_condense.c", "rtm_step.c", "rtm_linsys.c", "rtm_reference.c",
-                     "rtm_parameter.c", "rtm_bounds.c")
+                     "rtm_parameter.c", "rtm_bounds.c", "rtm_riccati.c")
 
 
 def _write_readme(out, prefix, precision, inc_dirs, fall, m4, runtime_src):
@@ -1513,7 +1579,7 @@ def _write_build_files(out, prefix, precision, qp_solver="osqp", soften=True):
     fsrc = "-include runtime/float_math.h -fsingle-precision-constant" if precision == "float" else ""
     fall = "-fsingle-precision-constant" if precision == "float" else ""
     daqp = qp_solver == "daqp"
-    osqp = not daqp
+    osqp = qp_solver == "osqp"
     inc_dirs = ". runtime" + (" osqp osqp/inc/public osqp/inc/private" if osqp else "") + \
         (" daqp/include" if daqp else "")
     names = f"daqp/{prefix}daqp_names.h"

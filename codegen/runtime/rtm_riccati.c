@@ -1,0 +1,944 @@
+/*
+ * rtm_riccati.c -- the structured path (qp_solver="riccati"): the window's LTV QP kept as a
+ * multistage QP and solved by the Riccati recursion (rtmhempc/stages.py, rtmhempc/riccati.py).
+ *
+ * Stages n = 0..N (N = ne + Nc): state x_n (nx, plus u_{i-1} after the first control stage
+ * when the problem has input-rate terms), input q_n (w_n in the estimation window, u_i in the
+ * control window, none at the last node; a softened V row adds its slack t to its node's
+ * input), dynamics x_{n+1} = A_n x_n + B_n q_n + b_n from the condenser's linearisation along
+ * the nominal (one CasADi call per stage, as rtm_condense.c), stage costs from the residual
+ * blocks, and the QP's rows as sides G z - h >= 0 of their stage (the row tables of the dense
+ * pattern, read per step). The solve: the unconstrained Riccati pass, which is the solution when
+ * it meets every side; else a Mehrotra predictor-corrector interior point whose Newton step is
+ * one Riccati recursion on H + G' D G (the sides' slacks and multipliers, and a soft side's
+ * slack, eliminated per side), with the fixed cap RTM_RC_ITER (RTM_RC_SOFT_ITER softened).
+ * Every array is static and sized by the stage count: memory O(N (nx + nq)^2).
+ * No allocation, no recursion.
+ */
+#include <math.h>
+#include "rtm_internal.h"
+
+#if RTM_QP_RICCATI
+
+#define NXM RTM_RC_NXM                     /* largest stage state */
+#define NQM RTM_RC_NQM                     /* largest stage input (softened V slacks included) */
+#define NW (NXM + NQM)
+#define NST (NE + NC + 1)
+#define SBUF RTM_RC_SBUF                   /* sides of the softened QP (the most) */
+#define NV RTM_RC_NV                       /* V rows per output node */
+
+typedef struct {                          /* one side: G row (sparse part + C_j row) and h */
+    int n;                                 /* stage */
+    int c1, c2;                            /* columns of [x_n; q_n] (-1: none) */
+    real a1, a2;
+    int v;                                 /* C row (node * NY + comp) times av (-1: none) */
+    real av;
+    real h;
+    real rate;                             /* L1 rate of a soft side, < 0: hard */
+} side_t;
+
+static struct {
+    int ne, N, soft, infeasible;
+    int nx[NST], nq[NST], nq0[NST], toff[NST];
+    real prior[NX], u_prev[NU];
+    /* linearisation (rtm_condense.c's rollout / outputs) */
+    real Al[NST * NX * NX], Bl[NST * NX * NU], fl[NST * NX];   /* column-major A, B; f = b */
+    real C[(NE + 1) * NY * NX], rv[(NE + 1) * NY];
+    unsigned char mask[(NE + 1) * NY];
+    /* the multistage QP */
+    real Q[NST][NXM * NXM], S[NST][NQM * NXM], R[NST][NQM * NQM], q[NST][NXM], r[NST][NQM];
+    real A[NST][NXM * NXM], B[NST][NXM * NQM], b[NST][NXM];
+    real x0[NX];
+    real reg;
+    int ns;
+    side_t sd[SBUF];
+    /* the Newton system's matrices and its Riccati factorisation */
+    real Qt[NST][NXM * NXM], St[NST][NQM * NXM], Rt[NST][NQM * NQM], qt[NST][NXM], rt[NST][NQM];
+    real bt[NST][NXM];
+    real P[NST][NXM * NXM], p[NST][NXM], K[NST][NQM * NXM], k[NST][NQM];
+    /* iterates and steps */
+    real x[NST][NXM], u[NST][NQM], nu[NST][NXM];
+    real dx[NST][NXM], du[NST][NQM], dnu[NST][NXM];
+    real gx[NST][NXM], gu[NST][NQM];      /* dual residuals */
+    real s1[SBUF], l1[SBUF], s2[SBUF], l2[SBUF], sig[SBUF];
+    real ds1[SBUF], dl1[SBUF], ds2[SBUF], dl2[SBUF], dsig[SBUF];
+    real rp1[SBUF], rp2[SBUF], rds[SBUF], rc1[SBUF], rc2[SBUF], gz[SBUF];
+    real Dh[SBUF], fh[SBUF], T[SBUF], e1[SBUF], e2[SBUF];
+} W;
+
+/* ---- small dense kernels (row-major, leading dimension given) ---- */
+
+static real dotv(const real *a, const real *b, int n)
+{
+    return rtm_dot(a, b, n);
+}
+
+/* y (m) = M (m x n, ld) x */
+static void matvec(const real *M, int ld, const real *x, real *y, int m, int n)
+{
+    for (int i = 0; i < m; ++i) y[i] = dotv(M + i * ld, x, n);
+}
+
+/* y (n) += M' x, M m x n (ld) */
+static void matvec_t_add(const real *M, int ld, const real *x, real *y, int m, int n)
+{
+    for (int i = 0; i < m; ++i) rtm_axpy(y, M + i * ld, x[i], n);
+}
+
+/* Lower Cholesky factor of the n x n M (ld) into L (n x n contiguous); 0 if not definite */
+static int chol(const real *M, int ld, real *L, int n)
+{
+    real tmp[NXM > NQM ? NXM * NXM : NQM * NQM];
+    for (int i = 0; i < n; ++i)
+        for (int j = 0; j < n; ++j) tmp[i * n + j] = M[i * ld + j];
+    return rtm_chol(tmp, 0, L, n);
+}
+
+/* x = M^-1 x with M = L L' */
+static void chol_solve(const real *L, real *x, int n)
+{
+    for (int i = 0; i < n; ++i) x[i] = (x[i] - dotv(L + i * n, x, i)) / L[i * n + i];
+    for (int i = n - 1; i >= 0; --i) {
+        real s = x[i];
+        for (int j = i + 1; j < n; ++j) s -= L[j * n + i] * x[j];
+        x[i] = s / L[i * n + i];
+    }
+}
+
+/* ---- the equality-constrained LQ problem (riccati.lq_solve) on Qt, St, Rt, qt, rt, A, B, bt:
+ * x, u, nu; x0 given (pin) or free. 0 when a pivot is not positive definite or not finite ---- */
+static int lq_solve(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real *x0)
+{
+    static real PA[NXM * NXM], PB[NXM * NQM], Qh[NXM * NXM], Sh[NQM * NXM], Rh[NQM * NQM];
+    static real L[NXM > NQM ? NXM * NXM : NQM * NQM];
+    real c[NXM], qh[NXM], rh[NQM], col[NQM];
+    const int N = W.N;
+    for (int n = N; n >= 0; --n) {
+        const int nx = W.nx[n], nq = W.nq[n];
+        for (int i = 0; i < nx; ++i) {
+            for (int j = 0; j < nx; ++j) Qh[i * NXM + j] = W.Qt[n][i * NXM + j];
+            qh[i] = W.qt[n][i];
+        }
+        for (int i = 0; i < nq; ++i) {
+            for (int j = 0; j < nx; ++j) Sh[i * NXM + j] = W.St[n][i * NXM + j];
+            for (int j = 0; j < nq; ++j) Rh[i * NQM + j] = W.Rt[n][i * NQM + j];
+            rh[i] = W.rt[n][i];
+        }
+        if (n < N) {                       /* + A'PA, B'PA, B'PB, A'c, B'c with c = P b + p */
+            const int nx1 = W.nx[n + 1];
+            const real *P1 = W.P[n + 1], *A = W.A[n], *B = W.B[n];
+            for (int i = 0; i < nx1; ++i) {
+                for (int j = 0; j < nx; ++j) PA[i * NXM + j] = 0;
+                for (int j = 0; j < nq; ++j) PB[i * NQM + j] = 0;
+                for (int t = 0; t < nx1; ++t) {
+                    const real pit = P1[i * NXM + t];
+                    if (pit == 0) continue;
+                    rtm_axpy(PA + i * NXM, A + t * NXM, pit, nx);
+                    rtm_axpy(PB + i * NQM, B + t * NQM, pit, nq);
+                }
+                c[i] = dotv(P1 + i * NXM, W.bt[n], nx1) + W.p[n + 1][i];
+            }
+            for (int t = 0; t < nx1; ++t) {
+                const real *At = A + t * NXM, *Bt = B + t * NQM;
+                const real *PAt = PA + t * NXM, *PBt = PB + t * NQM;
+                for (int i = 0; i < nx; ++i)
+                    if (At[i] != 0) {
+                        rtm_axpy(Qh + i * NXM, PAt, At[i], nx);
+                        qh[i] += At[i] * c[t];
+                    }
+                for (int i = 0; i < nq; ++i)
+                    if (Bt[i] != 0) {
+                        rtm_axpy(Sh + i * NXM, PAt, Bt[i], nx);
+                        rtm_axpy(Rh + i * NQM, PBt, Bt[i], nq);
+                        rh[i] += Bt[i] * c[t];
+                    }
+            }
+        }
+        for (int i = 0; i < nx; ++i) {
+            for (int j = 0; j < nx; ++j) W.P[n][i * NXM + j] = Qh[i * NXM + j];
+            W.p[n][i] = qh[i];
+        }
+        if (nq) {
+            if (!chol(Rh, NQM, L, nq)) return 0;
+            for (int j = 0; j < nx; ++j) {     /* K = -Rh^-1 Sh, column by column */
+                for (int i = 0; i < nq; ++i) col[i] = Sh[i * NXM + j];
+                chol_solve(L, col, nq);
+                for (int i = 0; i < nq; ++i) W.K[n][i * NXM + j] = -col[i];
+            }
+            for (int i = 0; i < nq; ++i) col[i] = rh[i];
+            chol_solve(L, col, nq);
+            for (int i = 0; i < nq; ++i) W.k[n][i] = -col[i];
+            for (int i = 0; i < nq; ++i) {     /* P += Sh' K, p += Sh' k */
+                rtm_axpy(W.p[n], Sh + i * NXM, W.k[n][i], nx);
+                for (int a = 0; a < nx; ++a)
+                    rtm_axpy(W.P[n] + a * NXM, W.K[n] + i * NXM, Sh[i * NXM + a], nx);
+            }
+        }
+        for (int i = 0; i < nx; ++i) {
+            for (int j = 0; j < i; ++j) {
+                const real v = (W.P[n][i * NXM + j] + W.P[n][j * NXM + i]) / 2;
+                W.P[n][i * NXM + j] = W.P[n][j * NXM + i] = v;
+            }
+            if (!isfinite(W.p[n][i])) return 0;
+            for (int j = 0; j < nx; ++j) if (!isfinite(W.P[n][i * NXM + j])) return 0;
+        }
+    }
+    if (x0) {
+        for (int i = 0; i < W.nx[0]; ++i) x[0][i] = x0[i];
+    } else {
+        if (!chol(W.P[0], NXM, L, W.nx[0])) return 0;
+        for (int i = 0; i < W.nx[0]; ++i) x[0][i] = -W.p[0][i];
+        chol_solve(L, x[0], W.nx[0]);
+    }
+    for (int n = 0; n <= N; ++n) {
+        const int nx = W.nx[n], nq = W.nq[n];
+        matvec(W.K[n], NXM, x[n], u[n], nq, nx);
+        for (int i = 0; i < nq; ++i) u[n][i] += W.k[n][i];
+        if (n < N) {
+            const int nx1 = W.nx[n + 1];
+            for (int i = 0; i < nx1; ++i)
+                x[n + 1][i] = dotv(W.A[n] + i * NXM, x[n], nx) + dotv(W.B[n] + i * NQM, u[n], nq)
+                              + W.bt[n][i];
+            matvec(W.P[n + 1], NXM, x[n + 1], nu[n], nx1, nx1);
+            for (int i = 0; i < nx1; ++i) nu[n][i] += W.p[n + 1][i];
+        }
+    }
+    return 1;
+}
+
+/* ---- the stage QP of one window (stages.StageCondenser.build, StageQP._assemble) ---- */
+
+static void clear_stage(int n)
+{
+    for (int i = 0; i < NXM * NXM; ++i) W.Q[n][i] = W.A[n][i] = 0;
+    for (int i = 0; i < NQM * NXM; ++i) W.S[n][i] = 0;
+    for (int i = 0; i < NQM * NQM; ++i) W.R[n][i] = 0;
+    for (int i = 0; i < NXM * NQM; ++i) W.B[n][i] = 0;
+    for (int i = 0; i < NXM; ++i) W.q[n][i] = W.b[n][i] = 0;
+    for (int i = 0; i < NQM; ++i) W.r[n][i] = 0;
+}
+
+/* residual block wt |L (v - ref)|^2 on n entries at offset off of stage n's x (x = 1) or q:
+ * 2 wt L'L into Q or R, -2 wt L'L ref into q or r (ref NULL: zero) */
+static void add_block(int n, int x, int off, const real *L, const real *ref, int m, real wt)
+{
+    real lr[NXM > NY ? (NXM > NQM ? NXM : NQM) : (NY > NQM ? NY : NQM)];
+    real *H = x ? W.Q[n] : W.R[n], *g = x ? W.q[n] : W.r[n];
+    const int ld = x ? NXM : NQM;
+    for (int i = 0; i < m; ++i) lr[i] = ref ? dotv(L + i * m, ref, m) : 0;
+    for (int a = 0; a < m; ++a) {
+        real ga = 0;
+        for (int i = 0; i < m; ++i) ga += L[i * m + a] * lr[i];
+        g[off + a] -= 2 * wt * ga;
+        for (int c = 0; c < m; ++c) {
+            real s = 0;
+            for (int i = 0; i < m; ++i) s += L[i * m + a] * L[i * m + c];
+            H[(off + a) * ld + off + c] += 2 * wt * s;
+        }
+    }
+}
+
+/* roll out and linearise (rtm_condense.c rollout, without the state maps) */
+static void linearise(int ne, const real *x0c, const real *wbar, const real *ubar, const real *U,
+                      real *X)
+{
+    static const casadi_real *arg[RTM_STAGE_SZ_ARG];
+    static casadi_real *res[RTM_STAGE_SZ_RES];
+    static casadi_int iw[RTM_STAGE_SZ_IW > 0 ? RTM_STAGE_SZ_IW : 1];
+    static casadi_real w[RTM_STAGE_SZ_W > 0 ? RTM_STAGE_SZ_W : 1];
+    real xn[NX];
+    const int N = ne + NC;
+    for (int i = 0; i < NX; ++i) X[i] = x0c[i];
+    for (int n = 0; n < N; ++n) {
+        const real *un = n < ne ? &U[n * NU] : &ubar[(n - ne) * NU];
+        real *An = &W.Al[n * NX * NX], *Bn = &W.Bl[n * NX * NU];
+        arg[0] = &X[n * NX];
+        arg[1] = un;
+        arg[2] = RTM(p_stage)(n, ne);
+        res[0] = xn;
+        res[1] = An;
+        res[2] = Bn;
+        RTM_STAGE(arg, res, iw, w, 0);
+        for (int i = 0; i < NX; ++i) {
+            real v = xn[i] + (n < ne ? wbar[n * NX + i] : 0), f = xn[i];
+            v = v < RTM(d_box_lo)[i] ? RTM(d_box_lo)[i] : v;
+            X[(n + 1) * NX + i] = v > RTM(d_box_hi)[i] ? RTM(d_box_hi)[i] : v;
+            for (int t = 0; t < NX; ++t) f -= An[i + t * NX] * X[n * NX + t];
+            if (n >= ne)
+                for (int t = 0; t < NU; ++t) f -= Bn[i + t * NX] * un[t];
+            W.fl[n * NX + i] = f;
+        }
+    }
+}
+
+#if RTM_ROLE != RTM_ROLE_CONTROL
+static void outputs(int ne, const real *X, const real *Y, const unsigned char *mask,
+                    const real *Uo)
+{
+    static const casadi_real *arg[RTM_OUTPUT_SZ_ARG];
+    static casadi_real *res[RTM_OUTPUT_SZ_RES];
+    static casadi_int iw[RTM_OUTPUT_SZ_IW > 0 ? RTM_OUTPUT_SZ_IW : 1];
+    static casadi_real w[RTM_OUTPUT_SZ_W > 0 ? RTM_OUTPUT_SZ_W : 1];
+    real hx[NY], Cc[NY * NX];
+    for (int j = 0; j <= ne; ++j) {
+        arg[0] = &X[j * NX];
+        arg[1] = &Uo[j * NU];
+        arg[2] = RTM(p_node)(j);
+        res[0] = hx;
+        res[1] = Cc;
+        RTM_OUTPUT(arg, res, iw, w, 0);
+        for (int i = 0; i < NY; ++i) {
+            const int on = mask[j * NY + i] != 0;
+            real r = Y[j * NY + i] - hx[i];
+            for (int t = 0; t < NX; ++t) {
+                W.C[(j * NY + i) * NX + t] = Cc[i + t * NY];
+                r += Cc[i + t * NY] * X[j * NX + t];
+            }
+            W.rv[j * NY + i] = on ? r : 0;
+            W.mask[j * NY + i] = (unsigned char)on;
+        }
+    }
+}
+#endif
+
+static void dynamics(void)
+{
+    const int ne = W.ne;
+    for (int n = 0; n < W.N; ++n) {
+        const real *An = &W.Al[n * NX * NX], *Bn = &W.Bl[n * NX * NU];
+        for (int i = 0; i < NX; ++i) {
+            for (int t = 0; t < NX; ++t) W.A[n][i * NXM + t] = An[i + t * NX];
+            W.b[n][i] = W.fl[n * NX + i];
+            if (n < ne) {
+                W.B[n][i * NQM + i] = 1;
+            } else {
+                for (int t = 0; t < NU; ++t) W.B[n][i * NQM + t] = Bn[i + t * NX];
+            }
+        }
+#if RTM_RC_RATE                            /* the next node carries u_i */
+        if (n >= ne)
+            for (int t = 0; t < NU; ++t) W.B[n][(NX + t) * NQM + t] = 1;
+#endif
+    }
+}
+
+#if RTM_ROLE != RTM_ROLE_CONTROL
+static void estimation_costs(void)
+{
+    const real phi = (real)RTM_PHI;
+    add_block(0, 1, 0, RTM_LP, W.prior, NX, phi);
+    for (int n = 0; n < W.ne; ++n) add_block(n, 0, 0, RTM(d_LQe), 0, NX, phi);
+    for (int j = 0; j <= W.ne; ++j) {      /* |LRe (C_j x_j - r_j)|^2, masked outputs off */
+        real J[NY * NX], lr[NY];
+        for (int i = 0; i < NY; ++i) {
+            real s = 0;
+            for (int a = 0; a < NX; ++a) {
+                real v = 0;
+                for (int t = 0; t < NY; ++t)
+                    v += RTM(d_LRe)[i * NY + t] * (W.mask[j * NY + t] ? W.C[(j * NY + t) * NX + a] : 0);
+                J[i * NX + a] = v;
+            }
+            for (int t = 0; t < NY; ++t) s += RTM(d_LRe)[i * NY + t] * W.rv[j * NY + t];
+            lr[i] = s;
+        }
+        for (int i = 0; i < NY; ++i) {
+            rtm_axpy(W.q[j], J + i * NX, -2 * phi * lr[i], NX);
+            for (int a = 0; a < NX; ++a)
+                rtm_axpy(W.Q[j] + a * NXM, J + i * NX, 2 * phi * J[i * NX + a], NX);
+        }
+    }
+}
+#endif
+
+#if RTM_NC > 0
+static void control_costs(void)
+{
+    const real wt = (real)(1 - RTM_PHI);
+    for (int i = 0; i <= NC; ++i)
+        add_block(W.ne + i, 1, 0, i < NC ? RTM(d_LQc) : RTM(d_LS), &RTM(ref_x)[i * NX], NX, wt);
+    for (int i = 0; i < NC; ++i) {
+        const int n = W.ne + i;
+        add_block(n, 0, 0, RTM(d_LRc), &RTM(ref_u)[i * NU], NU, wt);
+#if RTM_HAS_RD                              /* |LRd (u_i - u_{i-1})|^2, u_{-1} = u_prev */
+        add_block(n, 0, 0, RTM(d_LRd), i ? 0 : W.u_prev, NU, wt);
+        if (i) {
+            add_block(n, 1, NX, RTM(d_LRd), 0, NU, wt);
+            for (int a = 0; a < NU; ++a)
+                for (int c = 0; c < NU; ++c) W.S[n][a * NXM + NX + c] -= 2 * wt * RTM(d_Rd)[a * NU + c];
+        }
+#endif
+    }
+}
+#endif
+
+static void add_side(int n, int c1, real a1, int c2, real a2, int v, real av, real h, real rate)
+{
+    side_t *s = &W.sd[W.ns++];
+    s->n = n; s->c1 = c1; s->a1 = a1; s->c2 = c2; s->a2 = a2; s->v = v; s->av = av;
+    s->h = h; s->rate = W.soft ? rate : -1;
+}
+
+/* both finite sides of lo <= a1 z[c1] + a2 z[c2] + av C_v x <= up */
+static void add_row(int n, int c1, real a1, int c2, real a2, int v, real av, real lo, real up,
+                    real rate)
+{
+    if (lo > -(real)RTM_INF) add_side(n, c1, a1, c2, a2, v, av, lo, rate);
+    if (up < (real)RTM_INF) add_side(n, c1, -a1, c2, -a2, v, -av, -up, rate);
+}
+
+/* the rows of the dense pattern (d_row_*) as sides of their stage; the pinned x_0's own rows
+ * are constants: met (dropped) or infeasible */
+static void sides(void)
+{
+    const int ne = W.ne;
+    W.ns = 0;
+    W.infeasible = 0;
+    for (int r = 0; r < RTM_M; ++r) {
+        const int node = RTM(d_row_node)[r], c = RTM(d_row_comp)[r];
+        const real lo = RTM(d_row_lo)[r], up = RTM(d_row_up)[r];
+        int n;
+        switch (RTM(d_row_kind)[r]) {
+        case RTM_ROW_XE:
+        case RTM_ROW_XC:
+        case RTM_ROW_XT:
+            n = RTM(d_row_kind)[r] == RTM_ROW_XE ? node : ne + node;
+            if (RTM(d_row_kind)[r] == RTM_ROW_XE && node > ne) break;
+            if (RTM_ROLE == RTM_ROLE_CONTROL && n == 0 && !W.soft) {
+                if (W.x0[c] < lo || W.x0[c] > up) W.infeasible = 1;
+                break;
+            }
+            add_row(n, c, 1, -1, 0, -1, 0, lo, up, (real)RTM_RC_XRATE);
+            break;
+        case RTM_ROW_V:
+            if (node > ne || !W.mask[node * NY + c]) break;
+            {
+                const int k = RTM(d_row_comp)[r] >= 0 ? r - RTM_V0 - node * NV : 0;   /* V index */
+                const real l = W.rv[node * NY + c] - up, u = W.rv[node * NY + c] - lo;
+                if (W.soft && W.nq[node] > W.nq0[node]) {   /* l <= C x + t <= u hard, t soft */
+                    const int tc = W.nx[node] + W.nq0[node] + k;
+                    add_row(node, tc, 1, -1, 0, node * NY + c, 1, l, u, -1);
+                    add_row(node, tc, 1, -1, 0, -1, 0, 0, 0, (real)RTM_RC_VRATE);
+                } else {
+                    add_row(node, -1, 0, -1, 0, node * NY + c, 1, l, u, (real)RTM_RC_VRATE);
+                }
+            }
+            break;
+        case RTM_ROW_W:
+            if (node < ne) add_row(node, W.nx[node] + c, 1, -1, 0, -1, 0, lo, up, -1);
+            break;
+        case RTM_ROW_U:
+            n = ne + node;
+            add_row(n, W.nx[n] + c, 1, -1, 0, -1, 0, lo, up, -1);
+            break;
+        case RTM_ROW_DU:
+            n = ne + node;
+            if (node == 0)
+                add_row(n, W.nx[n] + c, 1, -1, 0, -1, 0, lo + W.u_prev[c], up + W.u_prev[c], -1);
+            else
+                add_row(n, W.nx[n] + c, 1, NX + c, -1, -1, 0, lo, up, -1);
+            break;
+        default:                           /* the pin: x_0 given */
+            break;
+        }
+    }
+}
+
+/* the softened V rows' slacks t (phi > 0): columns of their node's input, in the residual */
+static void soft_slacks(void)
+{
+#if RTM_ROLE != RTM_ROLE_CONTROL && NV > 0
+    const real phi = (real)RTM_PHI;
+    if (!(RTM_PHI > 0)) return;
+    for (int j = 0; j <= W.ne; ++j) {
+        const int o = W.nq0[j], nx = W.nx[j];
+        real Jx[NY * NX], lr[NY], E[NY * NV];
+        W.nq[j] = o + NV;
+        for (int i = 0; i < NY; ++i) {     /* J = LRe Cm, E = LRe[:, vi] (present rows) */
+            lr[i] = 0;
+            for (int t = 0; t < NY; ++t) lr[i] += RTM(d_LRe)[i * NY + t] * W.rv[j * NY + t];
+            for (int a = 0; a < NX; ++a) {
+                real v = 0;
+                for (int t = 0; t < NY; ++t)
+                    v += RTM(d_LRe)[i * NY + t] * (W.mask[j * NY + t] ? W.C[(j * NY + t) * NX + a] : 0);
+                Jx[i * NX + a] = v;
+            }
+            for (int k = 0; k < NV; ++k) {
+                const int c = RTM(d_row_comp)[RTM_V0 + j * NV + k];
+                E[i * NV + k] = W.mask[j * NY + c] ? RTM(d_LRe)[i * NY + c] : 0;
+            }
+        }
+        for (int a = 0; a < NV; ++a) {
+            real ga = 0;
+            for (int i = 0; i < NY; ++i) ga += E[i * NV + a] * lr[i];
+            W.r[j][o + a] -= 2 * phi * ga;
+            for (int c = 0; c < nx; ++c) {
+                real s = 0;
+                for (int i = 0; i < NY; ++i) s += E[i * NV + a] * (c < NX ? Jx[i * NX + c] : 0);
+                W.S[j][(o + a) * NXM + c] += 2 * phi * s;
+            }
+            for (int c = 0; c < NV; ++c) {
+                real s = 0;
+                for (int i = 0; i < NY; ++i) s += E[i * NV + a] * E[i * NV + c];
+                W.R[j][(o + a) * NQM + o + c] += 2 * phi * s;
+            }
+        }
+    }
+#endif
+}
+
+/* stage sizes, costs, dynamics and sides of the stored linearisation (hard or softened) */
+static void assemble(int soft)
+{
+    const int ne = W.ne, N = W.N;
+    real dmax = 1;
+    W.soft = soft;
+    for (int n = 0; n <= N; ++n) {
+        W.nx[n] = NX + (RTM_RC_RATE && n > ne ? NU : 0);
+        W.nq0[n] = W.nq[n] = n < ne ? NX : (n < N ? NU : 0);
+        clear_stage(n);
+    }
+#if RTM_ROLE != RTM_ROLE_CONTROL
+    estimation_costs();
+#endif
+#if RTM_NC > 0
+    control_costs();
+#endif
+    if (soft) soft_slacks();
+    dynamics();
+    for (int n = 0; n <= N; ++n) {
+        for (int i = 0; i < W.nx[n]; ++i) dmax = W.Q[n][i * NXM + i] > dmax ? W.Q[n][i * NXM + i] : dmax;
+        for (int i = 0; i < W.nq[n]; ++i) dmax = W.R[n][i * NQM + i] > dmax ? W.R[n][i * NQM + i] : dmax;
+    }
+    W.reg = (real)RTM_RC_REG * dmax;
+    for (int n = 0; n <= N; ++n)           /* a slack t without a cost (a missing measurement) */
+        for (int i = W.nq0[n]; i < W.nq[n]; ++i)
+            if (!(W.R[n][i * NQM + i] > 0)) W.R[n][i * NQM + i] += W.reg;
+    sides();
+}
+
+/* ---- the interior point (riccati.solve / _interior_point) ---- */
+
+/* G row of side k at stage vector (x, u): value */
+static real side_val(const side_t *s, const real *x, const real *u)
+{
+    const int nx = W.nx[s->n];
+    real v = 0;
+    if (s->c1 >= 0) v += s->a1 * (s->c1 < nx ? x[s->c1] : u[s->c1 - nx]);
+    if (s->c2 >= 0) v += s->a2 * (s->c2 < nx ? x[s->c2] : u[s->c2 - nx]);
+    if (s->v >= 0) v += s->av * dotv(&W.C[s->v * NX], x, NX);
+    return v;
+}
+
+/* gx, gu of its stage += w * G row */
+static void side_grad(const side_t *s, real w, real *gx, real *gu)
+{
+    const int nx = W.nx[s->n];
+    if (s->c1 >= 0) { if (s->c1 < nx) gx[s->c1] += w * s->a1; else gu[s->c1 - nx] += w * s->a1; }
+    if (s->c2 >= 0) { if (s->c2 < nx) gx[s->c2] += w * s->a2; else gu[s->c2 - nx] += w * s->a2; }
+    if (s->v >= 0) rtm_axpy(gx, &W.C[s->v * NX], w * s->av, NX);
+}
+
+/* the stage Hessian blocks (Qt, St, Rt) += w * G row' G row */
+static void side_outer(const side_t *s, real w)
+{
+    int idx[NX + 2];
+    real val[NX + 2];
+    int m = 0;
+    const int n = s->n, nx = W.nx[n];
+    if (s->v >= 0)
+        for (int a = 0; a < NX; ++a) { idx[m] = a; val[m++] = s->av * W.C[s->v * NX + a]; }
+    if (s->c1 >= 0) { idx[m] = s->c1; val[m++] = s->a1; }
+    if (s->c2 >= 0) { idx[m] = s->c2; val[m++] = s->a2; }
+    for (int i = 0; i < m; ++i)
+        for (int j = 0; j < m; ++j) {
+            const int a = idx[i], c = idx[j];
+            const real v = w * val[i] * val[j];
+            if (a < nx && c < nx) W.Qt[n][a * NXM + c] += v;
+            else if (a >= nx && c < nx) W.St[n][(a - nx) * NXM + c] += v;
+            else if (a >= nx && c >= nx) W.Rt[n][(a - nx) * NQM + c - nx] += v;
+        }
+}
+
+static void copy_stage_data(void)
+{
+    for (int n = 0; n <= W.N; ++n) {
+        for (int i = 0; i < NXM * NXM; ++i) W.Qt[n][i] = W.Q[n][i];
+        for (int i = 0; i < NQM * NXM; ++i) W.St[n][i] = W.S[n][i];
+        for (int i = 0; i < NQM * NQM; ++i) W.Rt[n][i] = W.R[n][i];
+        for (int i = 0; i < NXM; ++i) { W.qt[n][i] = W.q[n][i]; W.bt[n][i] = W.b[n][i]; }
+        for (int i = 0; i < NQM; ++i) W.rt[n][i] = W.r[n][i];
+    }
+}
+
+/* dual residuals gx, gu (x_0's absent with a given x_0: zeroed) */
+static void dual_residual(void)
+{
+    for (int n = 0; n <= W.N; ++n) {
+        const int nx = W.nx[n], nq = W.nq[n];
+        matvec(W.Q[n], NXM, W.x[n], W.gx[n], nx, nx);
+        matvec_t_add(W.S[n], NXM, W.u[n], W.gx[n], nq, nx);
+        matvec(W.S[n], NXM, W.x[n], W.gu[n], nq, nx);
+        for (int i = 0; i < nq; ++i) W.gu[n][i] += dotv(W.R[n] + i * NQM, W.u[n], nq) + W.r[n][i];
+        for (int i = 0; i < nx; ++i) W.gx[n][i] += W.q[n][i];
+        if (n < W.N) {
+            matvec_t_add(W.A[n], NXM, W.nu[n], W.gx[n], W.nx[n + 1], nx);
+            matvec_t_add(W.B[n], NQM, W.nu[n], W.gu[n], W.nx[n + 1], nq);
+        }
+        if (n > 0)
+            for (int i = 0; i < nx; ++i) W.gx[n][i] -= W.nu[n - 1][i];
+    }
+    for (int k = 0; k < W.ns; ++k) side_grad(&W.sd[k], -W.l1[k], W.gx[W.sd[k].n], W.gu[W.sd[k].n]);
+    if (RTM_ROLE == RTM_ROLE_CONTROL)
+        for (int i = 0; i < W.nx[0]; ++i) W.gx[0][i] = 0;
+}
+
+static real absmax(real m, real v)
+{
+    v = RTM_FABS(v);
+    return v > m ? v : m;
+}
+
+/* one Newton step (riccati._newton) with complementarity residuals rc1, rc2; 0 on failure */
+static int newton(void)
+{
+    copy_stage_data();
+    for (int n = 0; n <= W.N; ++n) {
+        for (int i = 0; i < W.nx[n]; ++i) W.qt[n][i] = W.gx[n][i];
+        for (int i = 0; i < W.nq[n]; ++i) W.rt[n][i] = W.gu[n][i];
+        if (n < W.N)
+            for (int i = 0; i < W.nx[n + 1]; ++i)
+                W.bt[n][i] = dotv(W.A[n] + i * NXM, W.x[n], W.nx[n])
+                             + dotv(W.B[n] + i * NQM, W.u[n], W.nq[n]) + W.b[n][i] - W.x[n + 1][i];
+    }
+    for (int k = 0; k < W.ns; ++k) {
+        const side_t *s = &W.sd[k];
+        const real D1 = W.l1[k] / W.s1[k];
+        W.e1[k] = (W.rc1[k] + W.l1[k] * W.rp1[k]) / W.s1[k];
+        if (s->rate >= 0) {
+            const real D2 = W.l2[k] / W.s2[k];
+            W.e2[k] = (W.rc2[k] + W.l2[k] * W.rp2[k]) / W.s2[k];
+            W.T[k] = W.reg + D1 + D2;
+            W.Dh[k] = D1 * (W.reg + D2) / W.T[k];
+            W.fh[k] = W.e1[k] - D1 * (W.rds[k] + W.e1[k] + W.e2[k]) / W.T[k];
+        } else {
+            W.Dh[k] = D1;
+            W.fh[k] = W.e1[k];
+        }
+        side_outer(s, W.Dh[k]);
+        side_grad(s, W.fh[k], W.qt[s->n], W.rt[s->n]);
+    }
+    {
+        static const real zero[NX];
+        if (!lq_solve(W.dx, W.du, W.dnu, RTM_ROLE == RTM_ROLE_CONTROL ? zero : 0)) return 0;
+    }
+    for (int k = 0; k < W.ns; ++k) {
+        const side_t *s = &W.sd[k];
+        const real D1 = W.l1[k] / W.s1[k];
+        W.gz[k] = side_val(s, W.dx[s->n], W.du[s->n]);
+        W.dsig[k] = s->rate >= 0 ? -(W.rds[k] + W.e1[k] + W.e2[k] + D1 * W.gz[k]) / W.T[k] : 0;
+        W.ds1[k] = W.gz[k] + W.dsig[k] + W.rp1[k];
+        W.dl1[k] = -(W.rc1[k] + W.l1[k] * W.ds1[k]) / W.s1[k];
+        W.ds2[k] = s->rate >= 0 ? W.dsig[k] + W.rp2[k] : 0;
+        W.dl2[k] = s->rate >= 0 ? -(W.rc2[k] + W.l2[k] * W.ds2[k]) / W.s2[k] : 0;
+    }
+    return 1;
+}
+
+/* largest step in (0, 1] keeping s1, l1 (and the soft sides' s2, l2) nonnegative */
+static real max_step(void)
+{
+    real a = 1;
+    for (int k = 0; k < W.ns; ++k) {
+        if (W.ds1[k] < 0 && -W.s1[k] / W.ds1[k] < a) a = -W.s1[k] / W.ds1[k];
+        if (W.dl1[k] < 0 && -W.l1[k] / W.dl1[k] < a) a = -W.l1[k] / W.dl1[k];
+        if (W.sd[k].rate < 0) continue;
+        if (W.ds2[k] < 0 && -W.s2[k] / W.ds2[k] < a) a = -W.s2[k] / W.ds2[k];
+        if (W.dl2[k] < 0 && -W.l2[k] / W.dl2[k] < a) a = -W.l2[k] / W.dl2[k];
+    }
+    return a;
+}
+
+static int verdict(real rd, real rp, real mu)
+{
+    const real rt = RTM_SQRT((real)RTM_RC_TOL);
+    if (rd <= rt && rp <= rt && mu <= RTM_SQRT((real)RTM_RC_MU_TOL)) return RTM_QP_SOLVED_INACCURATE;
+    if (rp > rt) return RTM_QP_INFEASIBLE;
+    return RTM_QP_MAX_ITER;
+}
+
+/* residuals of the current iterate: returns mu, writes the relative dual / primal residuals */
+static real residuals(real gscale, real pscale, real *res_d, real *res_p)
+{
+    real rd = 0, rp = 0, comp = 0;
+    int mt = 0;
+    dual_residual();
+    for (int n = 0; n <= W.N; ++n) {
+        for (int i = 0; i < W.nx[n]; ++i) rd = absmax(rd, W.gx[n][i]);
+        for (int i = 0; i < W.nq[n]; ++i) rd = absmax(rd, W.gu[n][i]);
+        if (n < W.N)
+            for (int i = 0; i < W.nx[n + 1]; ++i)
+                rp = absmax(rp, dotv(W.A[n] + i * NXM, W.x[n], W.nx[n])
+                                + dotv(W.B[n] + i * NQM, W.u[n], W.nq[n]) + W.b[n][i]
+                                - W.x[n + 1][i]);
+    }
+    for (int k = 0; k < W.ns; ++k) {
+        const side_t *s = &W.sd[k];
+        const int soft = s->rate >= 0;
+        W.rds[k] = soft ? W.reg * W.sig[k] + s->rate - W.l1[k] - W.l2[k] : 0;
+        W.rp1[k] = side_val(s, W.x[s->n], W.u[s->n]) - s->h + W.sig[k] - W.s1[k];
+        W.rp2[k] = soft ? W.sig[k] - W.s2[k] : 0;
+        rd = absmax(rd, W.rds[k]);
+        rp = absmax(absmax(rp, W.rp1[k]), W.rp2[k]);
+        comp += W.s1[k] * W.l1[k] + (soft ? W.s2[k] * W.l2[k] : 0);
+        mt += 1 + soft;
+    }
+    *res_d = rd / gscale;
+    *res_p = rp / pscale;
+    return comp / (mt ? mt : 1) / gscale;
+}
+
+static void scales(real *gscale, real *pscale)
+{
+    real g = 1, p = 1;
+    for (int n = 0; n <= W.N; ++n) {
+        for (int i = 0; i < W.nx[n]; ++i) {
+            g = absmax(g, W.q[n][i]);
+            for (int j = 0; j < W.nx[n]; ++j) g = absmax(g, W.Q[n][i * NXM + j]);
+        }
+        for (int i = 0; i < W.nq[n]; ++i) {
+            g = absmax(g, W.r[n][i]);
+            for (int j = 0; j < W.nq[n]; ++j) g = absmax(g, W.R[n][i * NQM + j]);
+        }
+        if (n < W.N)
+            for (int i = 0; i < W.nx[n + 1]; ++i) p = absmax(p, W.b[n][i]);
+    }
+    for (int k = 0; k < W.ns; ++k) {
+        p = absmax(p, W.sd[k].h);
+        g = W.sd[k].rate > g ? W.sd[k].rate : g;
+    }
+    *gscale = g;
+    *pscale = p;
+}
+
+/* riccati.solve: the unconstrained pass, then the interior point; an RTM_QP_* status */
+static int solve(int iter_limit, int unconstrained_first, int *iterations)
+{
+    real gscale, pscale, res_d, res_p, mu, res_p0 = 0;
+    int feasible = 1, it = 0, status = RTM_QP_MAX_ITER;
+    *iterations = 0;
+    copy_stage_data();
+    if (!lq_solve(W.x, W.u, W.nu, RTM_ROLE == RTM_ROLE_CONTROL ? W.x0 : 0)) return RTM_QP_FAILED;
+    for (int k = 0; k < W.ns; ++k) {
+        const side_t *s = &W.sd[k];
+        W.gz[k] = side_val(s, W.x[s->n], W.u[s->n]) - s->h;
+        feasible &= W.gz[k] >= 0;
+    }
+    if (W.ns == 0 || (unconstrained_first && feasible)) {
+        for (int k = 0; k < W.ns; ++k) W.sig[k] = 0;
+        return RTM_QP_SOLVED;
+    }
+    for (int k = 0; k < W.ns; ++k) {       /* the interior point's start */
+        const int soft = W.sd[k].rate >= 0;
+        const real c = W.gz[k];
+        W.sig[k] = soft ? (c < 0 ? -c : 0) + 1 : 0;
+        W.s1[k] = c + W.sig[k] > 1 ? c + W.sig[k] : 1;
+        W.l1[k] = soft ? W.sd[k].rate / 2 : 1;
+        W.s2[k] = soft ? W.sig[k] : 1;
+        W.l2[k] = soft ? W.sd[k].rate / 2 : 0;
+    }
+    scales(&gscale, &pscale);
+    for (;;) {
+        int v;
+        real a, mu_aff = 0, cen;
+        int mt = 0;
+        mu = residuals(gscale, pscale, &res_d, &res_p);
+        if (res_d <= (real)RTM_RC_TOL && res_p <= (real)RTM_RC_TOL && mu <= (real)RTM_RC_MU_TOL) {
+            status = RTM_QP_SOLVED;
+            break;
+        }
+        v = verdict(res_d, res_p, mu);
+        if (it == 0) res_p0 = res_p;
+        if (it >= iter_limit) {
+            status = v == RTM_QP_INFEASIBLE && res_p < res_p0 / 10 ? RTM_QP_MAX_ITER : v;
+            break;
+        }
+        for (int k = 0; k < W.ns; ++k) {   /* predictor */
+            W.rc1[k] = W.s1[k] * W.l1[k];
+            W.rc2[k] = W.sd[k].rate >= 0 ? W.s2[k] * W.l2[k] : 0;
+        }
+        if (!newton()) { status = v == RTM_QP_MAX_ITER ? RTM_QP_FAILED : v; break; }
+        a = max_step();
+        for (int k = 0; k < W.ns; ++k) {
+            mu_aff += (W.s1[k] + a * W.ds1[k]) * (W.l1[k] + a * W.dl1[k]);
+            if (W.sd[k].rate >= 0) mu_aff += (W.s2[k] + a * W.ds2[k]) * (W.l2[k] + a * W.dl2[k]);
+            mt += 1 + (W.sd[k].rate >= 0);
+        }
+        mu_aff /= mt;
+        cen = mu_aff / (mu * gscale);
+        cen = cen * cen * cen;
+        for (int k = 0; k < W.ns; ++k) {   /* corrector */
+            W.rc1[k] = W.s1[k] * W.l1[k] + W.ds1[k] * W.dl1[k] - cen * mu * gscale;
+            W.rc2[k] = W.sd[k].rate >= 0 ? W.s2[k] * W.l2[k] + W.ds2[k] * W.dl2[k] - cen * mu * gscale : 0;
+        }
+        if (!newton()) { status = v == RTM_QP_MAX_ITER ? RTM_QP_FAILED : v; break; }
+        a = (real)0.995 * max_step();
+        for (int n = 0; n <= W.N; ++n) {
+            rtm_axpy(W.x[n], W.dx[n], a, W.nx[n]);
+            rtm_axpy(W.u[n], W.du[n], a, W.nq[n]);
+            if (n < W.N) rtm_axpy(W.nu[n], W.dnu[n], a, W.nx[n + 1]);
+        }
+        for (int k = 0; k < W.ns; ++k) {
+            W.sig[k] += a * W.dsig[k];
+            W.s1[k] += a * W.ds1[k];
+            W.l1[k] += a * W.dl1[k];
+            if (W.sd[k].rate >= 0) { W.s2[k] += a * W.ds2[k]; W.l2[k] += a * W.dl2[k]; }
+        }
+        ++it;
+    }
+    *iterations = it;
+    if (status == RTM_QP_SOLVED || status == RTM_QP_SOLVED_INACCURATE)
+        for (int n = 0; n <= W.N; ++n) {
+            for (int i = 0; i < W.nx[n]; ++i) if (!isfinite(W.x[n][i])) return RTM_QP_FAILED;
+            for (int i = 0; i < W.nq[n]; ++i) if (!isfinite(W.u[n][i])) return RTM_QP_FAILED;
+        }
+    return status;
+}
+
+static int stage_data_finite(void)
+{
+    for (int n = 0; n <= W.N; ++n) {
+        for (int i = 0; i < NXM * NXM; ++i) if (!isfinite(W.Q[n][i]) || !isfinite(W.A[n][i])) return 0;
+        for (int i = 0; i < NQM * NXM; ++i) if (!isfinite(W.S[n][i])) return 0;
+        for (int i = 0; i < NXM * NQM; ++i) if (!isfinite(W.B[n][i])) return 0;
+        for (int i = 0; i < NQM * NQM; ++i) if (!isfinite(W.R[n][i])) return 0;
+        for (int i = 0; i < NXM; ++i) if (!isfinite(W.q[n][i]) || !isfinite(W.b[n][i])) return 0;
+        for (int i = 0; i < NQM; ++i) if (!isfinite(W.r[n][i])) return 0;
+    }
+    for (int k = 0; k < W.ns; ++k) if (isnan(W.sd[k].h)) return 0;
+    for (int i = 0; i < (NE + 1) * NY * NX; ++i) if (!isfinite(W.C[i])) return 0;
+    return 1;
+}
+
+/* z of the stage solution (StageQP.to_z) */
+static void to_z(real *z)
+{
+    for (int i = 0; i < NZ; ++i) z[i] = 0;
+    for (int i = 0; i < NX; ++i) z[i] = W.x[0][i];
+    for (int n = 0; n < W.ne; ++n)
+        for (int i = 0; i < NX; ++i) z[IW0 + n * NX + i] = W.u[n][i];
+    for (int j = 0; j < NC; ++j)
+        for (int i = 0; i < NU; ++i) z[IU0 + j * NU + i] = W.u[W.ne + j][i];
+}
+
+void RTM(riccati_build)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar,
+                        const real *ubar, const real *Y, const unsigned char *mask, const real *U,
+                        const real *Uo, const real *prior, const real *u_prev)
+{
+    real x0c[NX];
+    W.ne = qp->ne = ne;
+    W.N = ne + NC;
+    for (int i = 0; i < NX; ++i) {
+        real v = x0bar[i];
+        v = v < RTM(d_box_lo)[i] ? RTM(d_box_lo)[i] : v;
+        x0c[i] = v > RTM(d_box_hi)[i] ? RTM(d_box_hi)[i] : v;
+        W.prior[i] = W.x0[i] = prior[i];   /* role control: prior = x_pin */
+    }
+    for (int i = 0; i < NU; ++i) W.u_prev[i] = qp->u_prev[i] = u_prev[i];
+    for (int i = 0; i < NZ; ++i) qp->zbar[i] = 0;
+    for (int i = 0; i < NX; ++i) qp->zbar[i] = x0c[i];
+#if RTM_NE > 0
+    for (int i = 0; i < ne * NX; ++i) qp->zbar[IW0 + i] = wbar[i];
+#endif
+    for (int i = 0; i < NC * NU; ++i) qp->zbar[IU0 + i] = ubar[i];
+    linearise(ne, x0c, wbar, ubar, U, qp->X);
+#if RTM_ROLE != RTM_ROLE_CONTROL
+    outputs(ne, qp->X, Y, mask, Uo);
+#else
+    (void)Y;
+    (void)mask;
+    (void)Uo;
+    for (int i = 0; i < (NE + 1) * NY; ++i) { W.mask[i] = 0; W.rv[i] = 0; }
+    for (int i = 0; i < (NE + 1) * NY * NX; ++i) W.C[i] = 0;
+#endif
+    assemble(0);
+}
+
+int RTM(riccati_finite)(void)
+{
+    return stage_data_finite();
+}
+
+int RTM(riccati_solve)(int soft, real *z, int *iterations, real *violation)
+{
+    int st;
+    *violation = 0;
+    if (soft) assemble(1);
+    else if (W.infeasible) { *iterations = 0; return RTM_QP_INFEASIBLE; }
+    st = solve(soft ? RTM_RC_SOFT_ITER : RTM_RC_ITER, soft ? 0 : RTM_UNCONSTRAINED_FIRST,
+               iterations);
+    if (soft) assemble(0);                 /* the hard stages for states() and costs() */
+    if (st != RTM_QP_SOLVED && st != RTM_QP_SOLVED_INACCURATE) return st;
+    to_z(z);
+    for (int k = 0; k < W.ns; ++k) *violation += W.sig[k] > 0 ? W.sig[k] : 0;
+    return st;
+}
+
+/* states of all nodes at z by the hard stage dynamics (StageQP.states) */
+void RTM(riccati_states)(const real *z, real *X)
+{
+    real x[NXM], xn[NXM], q[NQM];
+    for (int i = 0; i < NX; ++i) x[i] = z[i];
+    for (int n = 0; n <= W.N; ++n) {
+        for (int i = 0; i < NX; ++i) X[n * NX + i] = x[i];
+        if (n == W.N) break;
+        for (int i = 0; i < W.nq[n]; ++i)
+            q[i] = n < W.ne ? z[IW0 + n * NX + i] : z[IU0 + (n - W.ne) * NU + i];
+        for (int i = 0; i < W.nx[n + 1]; ++i) {
+            real v = W.b[n][i];
+            for (int t = 0; t < W.nx[n]; ++t) v += W.A[n][i * NXM + t] * x[t];
+            for (int t = 0; t < W.nq[n]; ++t) v += W.B[n][i * NQM + t] * q[t];
+            xn[i] = v;
+        }
+        for (int i = 0; i < W.nx[n + 1]; ++i) x[i] = xn[i];
+    }
+}
+
+/* (Psi_E, Psi_C) at z (StageQP.costs), X the states at z */
+void RTM(riccati_costs)(const real *z, const real *X, real *psi)
+{
+    real e[NX > NY ? (NX > NU ? NX : NU) : (NY > NU ? NY : NU)], le[NX > NY ? (NX > NU ? NX : NU) : (NY > NU ? NY : NU)];
+    real pe = 0, pc = 0;
+    const int ne = W.ne;
+#define SQN(L, n, acc) do { matvec(L, n, e, le, n, n); acc += dotv(le, le, n); } while (0)
+    if (RTM_ROLE != RTM_ROLE_CONTROL) {
+        for (int i = 0; i < NX; ++i) e[i] = z[i] - W.prior[i];
+        SQN(RTM_LP, NX, pe);
+        for (int j = 0; j < ne; ++j) {
+            for (int i = 0; i < NX; ++i) e[i] = z[IW0 + j * NX + i];
+            SQN(RTM(d_LQe), NX, pe);
+        }
+        for (int j = 0; j <= ne; ++j) {
+            for (int i = 0; i < NY; ++i)
+                e[i] = W.mask[j * NY + i] ? dotv(&W.C[(j * NY + i) * NX], &X[j * NX], NX) - W.rv[j * NY + i] : 0;
+            SQN(RTM(d_LRe), NY, pe);
+        }
+    }
+    for (int i = 0; i <= NC && NC > 0; ++i) {
+        for (int c = 0; c < NX; ++c) e[c] = X[(ne + i) * NX + c] - RTM(ref_x)[i * NX + c];
+        SQN(i < NC ? RTM(d_LQc) : RTM(d_LS), NX, pc);
+    }
+    for (int i = 0; i < NC; ++i) {
+        for (int c = 0; c < NU; ++c) e[c] = z[IU0 + i * NU + c] - RTM(ref_u)[i * NU + c];
+        SQN(RTM(d_LRc), NU, pc);
+#if RTM_HAS_RD
+        for (int c = 0; c < NU; ++c)
+            e[c] = z[IU0 + i * NU + c] - (i ? z[IU0 + (i - 1) * NU + c] : W.u_prev[c]);
+        SQN(RTM(d_LRd), NU, pc);
+#endif
+    }
+#undef SQN
+    psi[0] = pe;
+    psi[1] = pc;
+}
+
+#endif /* RTM_QP_RICCATI */
