@@ -313,7 +313,7 @@ def _add_sim(sub):
 
 
 def _solver_variant_args(sp):
-    sp.add_argument("--qp-solver", choices=["daqp", "osqp"], default=None,
+    sp.add_argument("--qp-solver", choices=["daqp", "osqp", "riccati"], default=None,
                     help="QP solver of the generated C (default daqp, the dense active set; "
                          "osqp for the worst case with a W box)")
     sp.add_argument("--linsys", choices=["dense", "qdldl"], default="dense",

@@ -589,6 +589,15 @@ class _Base:
                             "first step: it is rebuilt from its constructor arguments)")
         return (_rebuild, (type(self), dict(self._ctor)))
 
+    def _resolve_solver(self, solver):
+        """The QP solver's name: ``"auto"`` resolved by :func:`rtmhempc.stages.default_solver`
+        (kept as ``qp_solver``)."""
+        if isinstance(solver, str) and solver == "auto":
+            from .stages import default_solver
+            solver = default_solver(self.problem)
+        self.qp_solver = solver
+        return solver
+
     def _checked_parameters(self, p, p_preview):
         """``(p, p_preview)`` validated (None kept); ValueError/TypeError name the argument."""
         return check_parameters(self.problem, p, p_preview)
@@ -792,7 +801,7 @@ class _Base:
 
 
 class SimultaneousController(_Base):
-    """Simultaneous MHE-MPC: one condensed LTV QP per step (DAQP by default).
+    """Simultaneous MHE-MPC: one LTV QP per step (dense DAQP or the structured path).
 
     Parameters
     ----------
@@ -805,9 +814,14 @@ class SimultaneousController(_Base):
     sqp_tol : float, optional
         Stop the SQP loop early when ``max|z - zbar|`` falls below it.
     solver : str, optional
-        ``"daqp"`` (default: dense dual active-set, persistent workspace,
-        warm-started active set), ``"osqp"`` (ADMM, persistent warm-started
-        workspace) or any qpsolvers name (cold solve per step, for comparisons).
+        ``"auto"`` (default): ``"daqp"`` or ``"riccati"`` by the measured rule of
+        :func:`rtmhempc.stages.default_solver` (``qp_solver`` tells which); ``"daqp"``: the
+        dense condensed QP by DAQP's dual active set (persistent workspace, warm-started
+        active set); ``"riccati"``: the structured path, the window kept as a multistage QP
+        (:mod:`rtmhempc.stages`) and solved by the Riccati recursion and a Riccati-factored
+        interior point (:mod:`rtmhempc.riccati`; refuses ``disturbance="worst_case"``);
+        ``"osqp"`` (ADMM, persistent warm-started workspace) or any qpsolvers name (cold
+        solve per step, for comparisons).
     solver_options : dict, optional
         Settings passed to the solver (defaults: ``qp.DAQP_DEFAULTS``,
         ``qp.OSQP_DEFAULTS``).
@@ -824,10 +838,11 @@ class SimultaneousController(_Base):
     'ok'
     """
 
-    def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="daqp",
+    def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="auto",
                  solver_options=None, u_prev=None):
         self._ctor = _arguments(locals())
         self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
+        solver = self._resolve_solver(solver)
         self.solver = _LTVSolver(self.problem, "simultaneous", solver, solver_options, sqp_iterations, sqp_tol)
         self.reset()
 
@@ -939,10 +954,11 @@ class IndependentController(_Base):
         As for :class:`SimultaneousController`, applied to both QPs.
     """
 
-    def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="daqp",
+    def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="auto",
                  solver_options=None, u_prev=None):
         self._ctor = _arguments(locals())
         self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
+        solver = self._resolve_solver(solver)
         self.mhe = _LTVSolver(self.problem, "estimation", solver, solver_options, sqp_iterations, sqp_tol)
         self.mpc = _LTVSolver(self.problem, "control", solver, solver_options, sqp_iterations, sqp_tol)
         self.reset()

@@ -33,7 +33,31 @@ from .reference import Reference
 from .riccati import SOFT_REGULARISATION, MultistageQP
 from .soft import soft_rates
 
-__all__ = ["StageCondenser", "StageQP"]
+__all__ = ["StageCondenser", "StageQP", "default_solver", "STRUCTURED_NX", "STRUCTURED_N"]
+
+#: the default solver (``solver="auto"``, ``generate(qp_solver=None)``) takes the structured path
+#: for plants of at least this many states (the augmented ones included) ...
+STRUCTURED_NX = 8
+#: ... or windows of at least this many stages (Ne + Nc): the condensed Hessian of an unstable
+#: plant grows with the square of the horizon's growth factor (docs/structured.md)
+STRUCTURED_N = 60
+
+
+def default_solver(problem):
+    """``"riccati"`` or ``"daqp"``: the QP solver ``solver="auto"`` picks for ``problem``.
+
+    The rule, measured in docs/structured.md: the structured path for ``nx >= STRUCTURED_NX``
+    (where its step costs less than condensing, even when the unconstrained shortcut applies)
+    and for ``Ne + Nc >= STRUCTURED_N`` (long horizons, where the dense Hessian of an unstable
+    plant is singular to double precision); dense DAQP otherwise, and always for
+    ``disturbance="worst_case"`` (its maximisation is a dense problem).
+    """
+    core = problem.core
+    if core.disturbance == "worst_case":
+        return "daqp"
+    if core.model.nx >= STRUCTURED_NX or core.Ne + core.Nc >= STRUCTURED_N:
+        return "riccati"
+    return "daqp"
 
 
 class _Block:

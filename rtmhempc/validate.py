@@ -119,7 +119,7 @@ def _violation_fn(problem):
 
 
 def validate(problem, x0, x_prior, steps=60, seed=0, w=None, v=None, sqp_iterations=1,
-             solver_options=None, ipopt_options=None, progress=False, solver="daqp",
+             solver_options=None, ipopt_options=None, progress=False, solver="auto",
              references=None, parameters=None, plant=None):
     """Run the LTV-QP against the NLP, per step and in closed loop.
 

@@ -111,7 +111,7 @@ static int lq_solve(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real 
 {
     static real PA[NXM * NXM], PB[NXM * NQM], Qh[NXM * NXM], Sh[NQM * NXM], Rh[NQM * NQM];
     static real L[NXM > NQM ? NXM * NXM : NQM * NQM];
-    real c[NXM], qh[NXM], rh[NQM], col[NQM];
+    real c[NXM] = {0}, qh[NXM] = {0}, rh[NQM] = {0}, col[NQM] = {0};
     const int N = W.N;
     for (int n = N; n >= 0; --n) {
         const int nx = W.nx[n], nq = W.nq[n];
@@ -824,8 +824,10 @@ static void to_z(real *z)
 {
     for (int i = 0; i < NZ; ++i) z[i] = 0;
     for (int i = 0; i < NX; ++i) z[i] = W.x[0][i];
+#if RTM_NE > 0
     for (int n = 0; n < W.ne; ++n)
         for (int i = 0; i < NX; ++i) z[IW0 + n * NX + i] = W.u[n][i];
+#endif
     for (int j = 0; j < NC; ++j)
         for (int i = 0; i < NU; ++i) z[IU0 + j * NU + i] = W.u[W.ne + j][i];
 }

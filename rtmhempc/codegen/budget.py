@@ -163,7 +163,7 @@ class BudgetReport:
             f"{self.max_iter}, hit in {self.hit_cap_steps})",
             f"  instructions/step: median {self.instructions_median:,.0f}, max {self.instructions_max:,}",
             (f"  fit: instructions = {self.a:,.0f} + {self.b:,.0f} * iterations (r2 {self.r2:.3f}); "
-             if self.qp_solver == "osqp" else
+             if self.qp_solver in ("osqp", "riccati") else
              f"  DAQP iterations: worst measured cost per iteration {self.b:,.0f} "
              f"(fixed part median {self.a:,.0f}); ") +
             f"worst fixed part {self.a_worst:,.0f}",
@@ -192,12 +192,15 @@ class BudgetReport:
         return d
 
 
-_CAP_NAME = {"osqp": "max_iter", "daqp": "iter_limit"}
+_CAP_NAME = {"osqp": "max_iter", "daqp": "iter_limit", "riccati": "iter_limit"}
 _CAP_MEANING = {
     "osqp": "OSQP (ADMM); the cap max_iter bounds the ADMM iterations, each of equal cost "
             "(two triangular solves and products with A)",
     "daqp": "DAQP (dense dual active set); the cap iter_limit bounds the working-set changes "
             "(one constraint added or removed each), each priced at the worst one measured",
+    "riccati": "structured path (Riccati-factored interior point); the cap iter_limit bounds "
+               "the interior-point iterations, each of equal cost (two Riccati recursions over "
+               "the stages and the sides' updates)",
 }
 
 
@@ -239,7 +242,7 @@ def verdict(instructions, iterations, clock, budget, max_iter, cpi=(1.0, 1.5), t
         raise ValueError(f"qp_solver must be one of {sorted(_CAP_NAME)}, got {qp_solver!r}")
     ins = np.asarray(instructions, float).ravel()
     its = np.asarray(iterations, int).ravel()
-    fit = fit_counts(ins, its) if qp_solver == "osqp" else \
+    fit = fit_counts(ins, its) if qp_solver in ("osqp", "riccati") else \
         fit_active_set(ins, its, solver_instructions)
     bound = max(fit["a_worst"] + fit["b"] * qps * max_iter, float(ins.max()))
     t_bound = bound * hi / clock
@@ -484,9 +487,9 @@ def _solver_of(problem, qp_solver):
     """The generated code's QP solver: ``qp_solver``, or generate's default for ``problem``."""
     if qp_solver is not None:
         return qp_solver
-    from .modes import has_w_box
+    from .generator import default_qp_solver
 
-    return "osqp" if has_w_box(problem) else "daqp"
+    return default_qp_solver(problem)
 
 
 def default_cap(qp_solver):
@@ -495,6 +498,8 @@ def default_cap(qp_solver):
 
     if qp_solver == "daqp":
         return int(codegen.daqp_codegen_settings()["iter_limit"])
+    if qp_solver == "riccati":
+        return int(codegen.riccati_codegen_settings()["iter_limit"])
     return int(codegen.codegen_defaults("double")["max_iter"])
 
 
@@ -505,6 +510,9 @@ def _generated_options(qp_solver, precision, solver_options, max_iter):
     if qp_solver == "daqp":
         opts = codegen.daqp_codegen_settings(solver_options)
         opts["iter_limit"] = int(max_iter)
+    elif qp_solver == "riccati":
+        opts = codegen.riccati_codegen_settings(dict(solver_options or {}, iter_limit=int(max_iter)),
+                                                precision)
     else:
         opts = codegen.codegen_defaults(precision)
         opts.update(solver_options or {})

@@ -160,6 +160,14 @@ def daqp_codegen_settings(solver_options=None):
 RICCATI_FLOAT = dict(tol=1e-5, mu_tol=1e-9)
 
 
+def default_qp_solver(problem):
+    """``generate(qp_solver=None)``: the rule of ``solver="auto"``
+    (:func:`rtmhempc.stages.default_solver`), but OSQP for the worst case with a W box."""
+    from ..stages import default_solver
+
+    return "osqp" if has_w_box(problem) else default_solver(problem)
+
+
 def riccati_codegen_settings(solver_options=None, precision="double"):
     """Settings of the generated structured path: ``riccati.RICCATI_DEFAULTS`` (what
     ``RiccatiBackend`` uses in Python; in float :data:`RICCATI_FLOAT` over them), then
@@ -503,9 +511,15 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         ``soft.SOFT_OSQP`` (what ``SimultaneousController`` uses); e.g. a lower
         ``max_iter`` to bound a softened step's time (then it differs from Python).
 
-    qp_solver : {"daqp", "osqp"}, optional
-        Solver of the hard QP (default None: ``"daqp"``, but ``"osqp"`` for the worst case
-        with a W box, whose dualised QP is generated for OSQP only). ``"daqp"``: DAQP's dense dual
+    qp_solver : {"daqp", "osqp", "riccati"}, optional
+        Solver of the hard QP (default None: the rule of the Python controllers'
+        ``solver="auto"``, :func:`rtmhempc.stages.default_solver`, but ``"osqp"`` for the worst
+        case with a W box, whose dualised QP is generated for OSQP only). ``"riccati"``: the
+        structured path (``runtime/rtm_riccati.c``: the window as a multistage QP, the
+        Riccati recursion and a Riccati-factored interior point with the cap ``iter_limit``,
+        static memory linear in the horizon; ``solver_options`` over
+        ``riccati.RICCATI_DEFAULTS``, in float over :data:`RICCATI_FLOAT`); Python's
+        ``solver="riccati"`` gives the same answers. ``"daqp"``: DAQP's dense dual
         active-set method (``runtime/rtm_daqp.c``; C sources from the pinned
         PyPI sdist, :mod:`rtmhempc.codegen.vendor_daqp`), the QP of
         :class:`rtmhempc.qp.DAQPBackend` with ``solver_options`` over
@@ -569,8 +583,8 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     check_budget("ram", ram)
     if linsys not in LINSYS:
         raise ValueError(f"linsys must be one of {LINSYS}, got {linsys!r}")
-    if qp_solver is None:    # DAQP, but the W-box worst case's dualised QP is OSQP's
-        qp_solver = "osqp" if has_w_box(problem) else "daqp"
+    if qp_solver is None:    # the Python default's rule; the W-box worst case's QP is OSQP's
+        qp_solver = default_qp_solver(problem)
     if qp_solver not in QP_SOLVERS:
         raise ValueError(f"qp_solver must be one of {QP_SOLVERS} or None, got {qp_solver!r}")
     daqp = qp_solver == "daqp"

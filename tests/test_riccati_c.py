@@ -1,0 +1,120 @@
+"""The structured path in generated C (``generate(qp_solver="riccati")``, runtime/rtm_riccati.c)
+against Python's ``solver="riccati"``: closed loops equal to 1e-6 in double (measured 5e-14),
+float close; the independent scheme; softened steps; static memory linear in the horizon; the
+refusals; the default rule."""
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import rtmhempc as rm
+from rtmhempc.codegen.size import estimate
+from rtmhempc.stages import STRUCTURED_N, STRUCTURED_NX, default_solver
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "data"))
+import quadrotor12  # noqa: E402
+
+
+def _side_by_side(problem, c, py, x0, xp, steps):
+    c.reset(xp, None)
+    x = np.asarray(x0, float)
+    du, dx, infos = [], [], []
+    for _ in range(steps):
+        y = np.asarray(problem.model.h(x), float).reshape(-1)
+        up, uc = py.step(y), c.step(y)
+        du.append(np.abs(up - uc).max())
+        dx.append(np.abs(py.x_hat - c.x_hat).max())
+        infos.append((py.last, c.last))
+        x = np.asarray(problem.model.F(x, up), float).reshape(-1)
+    return np.array(du), np.array(dx), infos
+
+
+CASES = {"vdp": lambda: (rm.examples.van_der_pol_problem(), [1.5, -1.0], [0.0, 0.0]),
+         "rotating masses": rm.examples.rotating_masses_case}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_c_closed_loop_equals_python(name, tmp_path):
+    p, x0, xp = CASES[name]()
+    g = rm.codegen.generate(p, tmp_path / "g", prefix="rc_", x_prior=xp, qp_solver="riccati",
+                            verbose=False)
+    assert g.qp_solver == "riccati" and not (g.out_dir / "daqp").exists() \
+        and not (g.out_dir / "osqp").exists()
+    py = rm.SimultaneousController(p, xp, solver="riccati")
+    du, dx, infos = _side_by_side(p, g.build(), py, x0, xp, 30)
+    assert du.max() < 1e-6 and dx.max() < 1e-6
+    assert [i.iterations for i, _ in infos] == [i.iterations for _, i in infos]
+    assert any(i.iterations > 0 for i, _ in infos)      # the interior point ran in C too
+
+
+def test_c_float_is_close_to_double_python(tmp_path):
+    p, x0, xp = CASES["vdp"]()
+    g = rm.codegen.generate(p, tmp_path / "g", precision="float", prefix="rcf_", x_prior=xp,
+                            qp_solver="riccati", verbose=False)
+    py = rm.SimultaneousController(p, xp, solver="riccati")
+    du, dx, infos = _side_by_side(p, g.build(), py, x0, xp, 30)
+    assert du.max() < 1e-3 and all(c.status == "ok" for _, c in infos)
+
+
+def test_c_independent_scheme_equals_python(tmp_path):
+    p, x0, xp = CASES["vdp"]()
+    g = rm.codegen.generate(p, tmp_path / "g", prefix="rci_", x_prior=xp, qp_solver="riccati",
+                            scheme="independent", verbose=False)
+    py = rm.IndependentController(p, xp, solver="riccati")
+    du, dx, _ = _side_by_side(p, g.build(), py, x0, xp, 25)
+    assert du.max() < 1e-6 and dx.max() < 1e-6
+
+
+def test_c_softened_steps_equal_python(tmp_path):
+    """An infeasible hard QP (a V box no state in X explains): both solve the softened stage QP
+    (V slacks in the residual) and report it."""
+    p = rm.examples.van_der_pol_problem(Ne=5, Nc=5, x_bounds=([-0.5, -0.5], [0.5, 0.5]),
+                                        v_bounds=([-0.1], [0.1]))
+    g = rm.codegen.generate(p, tmp_path / "g", prefix="rcs_", qp_solver="riccati",
+                            verbose=False)
+    c = g.build()
+    c.reset([0.0, 0.0], None)
+    py = rm.SimultaneousController(p, [0.0, 0.0], solver="riccati")
+    for y in (0.3, 0.9, 1.2, 0.2):
+        up, uc = py.step([y]), c.step([y])
+        assert py.last.status == c.last.status
+        assert np.abs(up - uc).max() < 1e-6
+        assert abs(py.last.violation - c.last.violation) < 1e-6
+    assert c.last.status == "softened" and "qp_infeasible" in c.last.faults
+
+
+def test_static_ram_grows_linearly_with_the_horizon(tmp_path):
+    """The 12-state plant's M4F float tree: the structured path's RAM at Ne = Nc = 40 is at most
+    2.3 times the one at 20 (the dense path: ~3.9)."""
+    ram = {}
+    for N in (20, 40):
+        p, _, xp = quadrotor12.make(Ne=N, Nc=N)
+        g = rm.codegen.generate(p, tmp_path / f"q{N}", precision="float", prefix=f"q{N}_",
+                                qp_solver="riccati", target="cortex-m4", verbose=False)
+        ram[N] = estimate(g, "cortex-m4").ram_bytes
+    assert ram[40] / ram[20] <= 2.3
+
+
+def test_refusals(tmp_path):
+    p = rm.examples.van_der_pol_problem(Ne=3, Nc=4, disturbance="worst_case", Qwc=1e6)
+    with pytest.raises(ValueError, match="riccati.*worst_case"):
+        rm.codegen.generate(p, tmp_path / "g", qp_solver="riccati", verbose=False)
+    with pytest.raises(ValueError, match="iter_limit"):
+        rm.codegen.generate(rm.examples.van_der_pol_problem(), tmp_path / "h",
+                            qp_solver="riccati", solver_options=dict(iter_limit=0), verbose=False)
+
+
+def test_default_rule_keeps_the_small_examples_dense():
+    assert default_solver(rm.examples.van_der_pol_problem()) == "daqp"
+    assert default_solver(rm.examples.cubic_problem("S02", Ne=30, Nc=20)) == "daqp"
+    assert default_solver(rm.examples.cart_pole_case()[0]) == "daqp"
+    assert default_solver(rm.examples.rotating_masses_case()[0]) == "riccati"     # nx = 8
+    assert default_solver(rm.examples.cart_pole_case(Nc=60)[0]) == "riccati"      # Ne + Nc = 70
+    assert default_solver(rm.examples.cubic_problem("S02", Ne=30, Nc=70)) == "riccati"
+    wc = rm.examples.van_der_pol_problem(Ne=30, Nc=40, disturbance="worst_case", Qwc=1e9)
+    assert default_solver(wc) == "daqp"
+    assert STRUCTURED_NX == 8 and STRUCTURED_N == 60
+    c = rm.SimultaneousController(rm.examples.cart_pole_case(Nc=60)[0],
+                                  rm.examples.cart_pole_case()[2])
+    assert c.qp_solver == "riccati"
