@@ -56,6 +56,8 @@ static struct {
     real Qt[NST][NXM * NXM], St[NST][NQM * NXM], Rt[NST][NQM * NQM], qt[NST][NXM], rt[NST][NQM];
     real bt[NST][NXM];
     real P[NST][NXM * NXM], p[NST][NXM], K[NST][NQM * NXM], k[NST][NQM];
+    real Lr[NST][NQM * NQM], L0[NXM * NXM];   /* Cholesky factors of the pivots (kept for the
+                                                 corrector's solve: one factorisation per step) */
     /* iterates and steps */
     real x[NST][NXM], u[NST][NQM], nu[NST][NXM];
     real dx[NST][NXM], du[NST][NQM], dnu[NST][NXM];
@@ -105,12 +107,13 @@ static void chol_solve(const real *L, real *x, int n)
     }
 }
 
+static void forward(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real *x0);
+
 /* ---- the equality-constrained LQ problem (riccati.lq_solve) on Qt, St, Rt, qt, rt, A, B, bt:
  * x, u, nu; x0 given (pin) or free. 0 when a pivot is not positive definite or not finite ---- */
 static int lq_solve(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real *x0)
 {
     static real PA[NXM * NXM], PB[NXM * NQM], Qh[NXM * NXM], Sh[NQM * NXM], Rh[NQM * NQM];
-    static real L[NXM > NQM ? NXM * NXM : NQM * NQM];
     real c[NXM] = {0}, qh[NXM] = {0}, rh[NQM] = {0}, col[NQM] = {0};
     const int N = W.N;
     for (int n = N; n >= 0; --n) {
@@ -127,31 +130,47 @@ static int lq_solve(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real 
         if (n < N) {                       /* + A'PA, B'PA, B'PB, A'c, B'c with c = P b + p */
             const int nx1 = W.nx[n + 1];
             const real *P1 = W.P[n + 1], *A = W.A[n], *B = W.B[n];
+            /* the noise stages' B is the identity (x+ = ... + w): B'PA = PA, B'PB = P */
+            const int eye = n < W.ne && nq >= nx1 && nx1 == NX;
             for (int i = 0; i < nx1; ++i) {
                 for (int j = 0; j < nx; ++j) PA[i * NXM + j] = 0;
-                for (int j = 0; j < nq; ++j) PB[i * NQM + j] = 0;
                 for (int t = 0; t < nx1; ++t) {
                     const real pit = P1[i * NXM + t];
-                    if (pit == 0) continue;
-                    rtm_axpy(PA + i * NXM, A + t * NXM, pit, nx);
-                    rtm_axpy(PB + i * NQM, B + t * NQM, pit, nq);
+                    if (pit != 0) rtm_axpy(PA + i * NXM, A + t * NXM, pit, nx);
+                }
+                if (!eye) {
+                    for (int j = 0; j < nq; ++j) PB[i * NQM + j] = 0;
+                    for (int t = 0; t < nx1; ++t) {
+                        const real pit = P1[i * NXM + t];
+                        if (pit != 0) rtm_axpy(PB + i * NQM, B + t * NQM, pit, nq);
+                    }
                 }
                 c[i] = dotv(P1 + i * NXM, W.bt[n], nx1) + W.p[n + 1][i];
             }
             for (int t = 0; t < nx1; ++t) {
-                const real *At = A + t * NXM, *Bt = B + t * NQM;
-                const real *PAt = PA + t * NXM, *PBt = PB + t * NQM;
+                const real *At = A + t * NXM, *PAt = PA + t * NXM;
                 for (int i = 0; i < nx; ++i)
                     if (At[i] != 0) {
                         rtm_axpy(Qh + i * NXM, PAt, At[i], nx);
                         qh[i] += At[i] * c[t];
                     }
-                for (int i = 0; i < nq; ++i)
-                    if (Bt[i] != 0) {
-                        rtm_axpy(Sh + i * NXM, PAt, Bt[i], nx);
-                        rtm_axpy(Rh + i * NQM, PBt, Bt[i], nq);
-                        rh[i] += Bt[i] * c[t];
-                    }
+            }
+            if (eye) {
+                for (int i = 0; i < nx1; ++i) {
+                    rtm_axpy(Sh + i * NXM, PA + i * NXM, 1, nx);
+                    rtm_axpy(Rh + i * NQM, P1 + i * NXM, 1, nx1);
+                    rh[i] += c[i];
+                }
+            } else {
+                for (int t = 0; t < nx1; ++t) {
+                    const real *Bt = B + t * NQM, *PAt = PA + t * NXM, *PBt = PB + t * NQM;
+                    for (int i = 0; i < nq; ++i)
+                        if (Bt[i] != 0) {
+                            rtm_axpy(Sh + i * NXM, PAt, Bt[i], nx);
+                            rtm_axpy(Rh + i * NQM, PBt, Bt[i], nq);
+                            rh[i] += Bt[i] * c[t];
+                        }
+                }
             }
         }
         for (int i = 0; i < nx; ++i) {
@@ -159,6 +178,7 @@ static int lq_solve(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real 
             W.p[n][i] = qh[i];
         }
         if (nq) {
+            real *L = W.Lr[n];
             if (!chol(Rh, NQM, L, nq)) return 0;
             for (int j = 0; j < nx; ++j) {     /* K = -Rh^-1 Sh, column by column */
                 for (int i = 0; i < nq; ++i) col[i] = Sh[i * NXM + j];
@@ -183,12 +203,48 @@ static int lq_solve(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real 
             for (int j = 0; j < nx; ++j) if (!isfinite(W.P[n][i * NXM + j])) return 0;
         }
     }
+    if (!x0 && !chol(W.P[0], NXM, W.L0, W.nx[0])) return 0;
+    forward(x, u, nu, x0);
+    return 1;
+}
+
+/* the same LQ problem with new linear terms qt, rt (the corrector's): the vector part of the
+ * backward recursion on the kept factorisation, then the forward pass; 0 if not finite */
+static int lq_resolve(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real *x0)
+{
+    real c[NXM] = {0}, qh[NXM] = {0}, rh[NQM] = {0};
+    const int N = W.N;
+    for (int n = N; n >= 0; --n) {
+        const int nx = W.nx[n], nq = W.nq[n];
+        for (int i = 0; i < nx; ++i) qh[i] = W.qt[n][i];
+        for (int i = 0; i < nq; ++i) rh[i] = W.rt[n][i];
+        if (n < N) {                       /* + A'c, B'c with c = P b + p */
+            const int nx1 = W.nx[n + 1];
+            for (int i = 0; i < nx1; ++i) c[i] = dotv(W.P[n + 1] + i * NXM, W.bt[n], nx1) + W.p[n + 1][i];
+            matvec_t_add(W.A[n], NXM, c, qh, nx1, nx);
+            matvec_t_add(W.B[n], NQM, c, rh, nx1, nq);
+        }
+        for (int i = 0; i < nx; ++i) W.p[n][i] = qh[i];
+        if (nq) {                          /* k = -Rh^-1 rh, p += Sh' k = K' rh */
+            for (int i = 0; i < nq; ++i) W.k[n][i] = -rh[i];
+            chol_solve(W.Lr[n], W.k[n], nq);
+            matvec_t_add(W.K[n], NXM, rh, W.p[n], nq, nx);
+        }
+        for (int i = 0; i < nx; ++i) if (!isfinite(W.p[n][i])) return 0;
+    }
+    forward(x, u, nu, x0);
+    return 1;
+}
+
+/* forward pass: x_0 (given, or -P_0^-1 p_0), q_n = K_n x_n + k_n, the dynamics, the multipliers */
+static void forward(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real *x0)
+{
+    const int N = W.N;
     if (x0) {
         for (int i = 0; i < W.nx[0]; ++i) x[0][i] = x0[i];
     } else {
-        if (!chol(W.P[0], NXM, L, W.nx[0])) return 0;
         for (int i = 0; i < W.nx[0]; ++i) x[0][i] = -W.p[0][i];
-        chol_solve(L, x[0], W.nx[0]);
+        chol_solve(W.L0, x[0], W.nx[0]);
     }
     for (int n = 0; n <= N; ++n) {
         const int nx = W.nx[n], nq = W.nq[n];
@@ -203,7 +259,6 @@ static int lq_solve(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real 
             for (int i = 0; i < nx1; ++i) nu[n][i] += W.p[n + 1][i];
         }
     }
-    return 1;
 }
 
 /* ---- the stage QP of one window (stages.StageCondenser.build, StageQP._assemble) ---- */
@@ -598,10 +653,12 @@ static real absmax(real m, real v)
     return v > m ? v : m;
 }
 
-/* one Newton step (riccati._newton) with complementarity residuals rc1, rc2; 0 on failure */
-static int newton(void)
+/* one Newton step (riccati._newton) with complementarity residuals rc1, rc2; 0 on failure.
+ * factor: build and factorise H + G' D G (the predictor); else reuse it (the corrector: D is
+ * the same, only the linear terms change) */
+static int newton(int factor)
 {
-    copy_stage_data();
+    if (factor) copy_stage_data();
     for (int n = 0; n <= W.N; ++n) {
         for (int i = 0; i < W.nx[n]; ++i) W.qt[n][i] = W.gx[n][i];
         for (int i = 0; i < W.nq[n]; ++i) W.rt[n][i] = W.gu[n][i];
@@ -624,12 +681,14 @@ static int newton(void)
             W.Dh[k] = D1;
             W.fh[k] = W.e1[k];
         }
-        side_outer(s, W.Dh[k]);
+        if (factor) side_outer(s, W.Dh[k]);
         side_grad(s, W.fh[k], W.qt[s->n], W.rt[s->n]);
     }
     {
         static const real zero[NX];
-        if (!lq_solve(W.dx, W.du, W.dnu, RTM_ROLE == RTM_ROLE_CONTROL ? zero : 0)) return 0;
+        const real *x0 = RTM_ROLE == RTM_ROLE_CONTROL ? zero : 0;
+        if (!(factor ? lq_solve(W.dx, W.du, W.dnu, x0) : lq_resolve(W.dx, W.du, W.dnu, x0)))
+            return 0;
     }
     for (int k = 0; k < W.ns; ++k) {
         const side_t *s = &W.sd[k];
@@ -766,7 +825,7 @@ static int solve(int iter_limit, int unconstrained_first, int *iterations)
             W.rc1[k] = W.s1[k] * W.l1[k];
             W.rc2[k] = W.sd[k].rate >= 0 ? W.s2[k] * W.l2[k] : 0;
         }
-        if (!newton()) { status = v == RTM_QP_MAX_ITER ? RTM_QP_FAILED : v; break; }
+        if (!newton(1)) { status = v == RTM_QP_MAX_ITER ? RTM_QP_FAILED : v; break; }
         a = max_step();
         for (int k = 0; k < W.ns; ++k) {
             mu_aff += (W.s1[k] + a * W.ds1[k]) * (W.l1[k] + a * W.dl1[k]);
@@ -780,7 +839,7 @@ static int solve(int iter_limit, int unconstrained_first, int *iterations)
             W.rc1[k] = W.s1[k] * W.l1[k] + W.ds1[k] * W.dl1[k] - cen * mu * gscale;
             W.rc2[k] = W.sd[k].rate >= 0 ? W.s2[k] * W.l2[k] + W.ds2[k] * W.dl2[k] - cen * mu * gscale : 0;
         }
-        if (!newton()) { status = v == RTM_QP_MAX_ITER ? RTM_QP_FAILED : v; break; }
+        if (!newton(0)) { status = v == RTM_QP_MAX_ITER ? RTM_QP_FAILED : v; break; }
         a = (real)0.995 * max_step();
         for (int n = 0; n <= W.N; ++n) {
             rtm_axpy(W.x[n], W.dx[n], a, W.nx[n]);
