@@ -232,7 +232,7 @@ def cond_table(steps):
     for name, (p, x0, xp, w, v) in cases().items():
         row = dict(case=name, nz=None)
         for kind, cls in (("sim", rm.SimultaneousController), ("ind", rm.IndependentController)):
-            ctrl = cls(p, xp)
+            ctrl = cls(p, xp, solver="daqp")      # the dense condensed H is what is measured
             qps = record(ctrl)
             r = run_loop(ctrl, x0, steps, w or _zero, v, np.random.default_rng(0),
                          diverge_at=2.0 if name.startswith("cubic S02") else np.inf)
@@ -263,7 +263,8 @@ def VARIANTS(problem):  # noqa: N802 (a table, computed per problem)
     return (("default (DAQP)", None, "daqp"),
             ("solver='osqp'", None, "osqp"),
             ("pre-stabilised, K = LQR at the origin (DAQP)", lqr_gain(problem), "daqp"),
-            ("pre-stabilised, K_i = TV-LQR along the nominal (DAQP)", "riccati", "daqp"))
+            ("pre-stabilised, K_i = TV-LQR along the nominal (DAQP)", "riccati", "daqp"),
+            ("structured path (solver='riccati', docs/structured.md)", None, "riccati"))
 
 
 def closed_loop_effect(seeds, steps_s02, steps_vdp):

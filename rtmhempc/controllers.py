@@ -814,8 +814,8 @@ class SimultaneousController(_Base):
     sqp_tol : float, optional
         Stop the SQP loop early when ``max|z - zbar|`` falls below it.
     solver : str, optional
-        ``"auto"`` (default): ``"daqp"`` or ``"riccati"`` by the measured rule of
-        :func:`rtmhempc.stages.default_solver` (``qp_solver`` tells which); ``"daqp"``: the
+        ``"auto"`` (default): ``"daqp"``, or ``"riccati"`` for ``Ne + Nc >= 60`` (the measured
+        rule of :func:`rtmhempc.stages.default_solver`; ``qp_solver`` tells which); ``"daqp"``: the
         dense condensed QP by DAQP's dual active set (persistent workspace, warm-started
         active set); ``"riccati"``: the structured path, the window kept as a multistage QP
         (:mod:`rtmhempc.stages`) and solved by the Riccati recursion and a Riccati-factored

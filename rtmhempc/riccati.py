@@ -17,8 +17,9 @@ side it is the solution (KKT with all multipliers zero), the common step in regu
 Mehrotra predictor-corrector interior point (Rao, Wright and Rawlings 1998; HPIPM's algorithm)
 starts from it: each Newton step eliminates the slacks and multipliers per side (a soft side's
 ``sig`` too, in closed form) and leaves an equality-constrained LQ problem with the Hessian
-``H + G' D G``, solved by one backward Riccati and one forward pass: ``O(N (nx + nq)^3)`` per
-iteration and ``O(N (nx + nq)^2)`` memory. The same algorithm runs in the generated C
+``H + G' D G``, solved by one backward Riccati and one forward pass; the corrector reuses the
+predictor's factorisation (same ``D``) and solves only the vector recursion: ``O(N (nx + nq)^3)``
+per iteration and ``O(N (nx + nq)^2)`` memory. The same algorithm runs in the generated C
 (``codegen/runtime/rtm_riccati.c``).
 """
 from __future__ import annotations
@@ -100,15 +101,17 @@ def _chol(M):
         return None
 
 
-def lq_solve(Q, S, R, q, r, A, B, b, x0=None):
+def lq_solve(Q, S, R, q, r, A, B, b, x0=None, factors=None):
     """Equality-constrained LQ problem by the Riccati recursion.
 
     Returns ``(xs, qs, nus)`` (``nus[n]`` the multiplier of the dynamics of stage ``n``), or None
     when a pivot ``R_n + B_n' P_{n+1} B_n`` (or ``P_0`` for a free ``x_0``) is not positive
-    definite or not finite.
+    definite or not finite. ``factors`` (a dict, optional) receives the factorisation for
+    :func:`lq_resolve`.
     """
     N = len(A)
     P, p, K, k = [None] * (N + 1), [None] * (N + 1), [None] * (N + 1), [None] * (N + 1)
+    fac = [None] * (N + 1)
     for n in range(N, -1, -1):
         if n == N:
             Qh, Sh, Rh, qh, rh = Q[n], S[n], R[n], q[n], r[n]
@@ -121,7 +124,7 @@ def lq_solve(Q, S, R, q, r, A, B, b, x0=None):
             qh = q[n] + A[n].T @ c
             rh = r[n] + B[n].T @ c
         if Rh.shape[0]:
-            f = _chol(Rh)
+            f = fac[n] = _chol(Rh)
             if f is None:
                 return None
             K[n], k[n] = -cho_solve(f, Sh), -cho_solve(f, rh)
@@ -132,13 +135,43 @@ def lq_solve(Q, S, R, q, r, A, B, b, x0=None):
         P[n] = 0.5 * (Pn + Pn.T)
         if not (np.isfinite(P[n]).all() and np.isfinite(p[n]).all()):
             return None
+    f0 = None
     if x0 is None:
-        f = _chol(P[0])
-        if f is None:
+        f0 = _chol(P[0])
+        if f0 is None:
             return None
-        x = -cho_solve(f, p[0])
-    else:
-        x = np.asarray(x0, float)
+    if factors is not None:
+        factors.update(P=P, K=K, fac=fac, f0=f0)
+    return _forward(P, p, K, k, A, B, b, x0, f0)
+
+
+def lq_resolve(factors, q, r, A, B, b, x0=None):
+    """The LQ problem of :func:`lq_solve`'s ``factors`` with new linear terms ``q, r`` and
+    offsets ``b``: the vector part of the backward recursion (``p_n = qh + K_n' rh``) and the
+    forward pass. None when not finite."""
+    P, K, fac = factors["P"], factors["K"], factors["fac"]
+    N = len(A)
+    p, k = [None] * (N + 1), [None] * (N + 1)
+    for n in range(N, -1, -1):
+        qh, rh = q[n], r[n]
+        if n < N:
+            c = P[n + 1] @ b[n] + p[n + 1]
+            qh, rh = qh + A[n].T @ c, rh + B[n].T @ c
+        if len(rh):
+            k[n] = -cho_solve(fac[n], rh)
+            p[n] = qh + K[n].T @ rh
+        else:
+            k[n], p[n] = np.zeros(0), qh
+        if not np.isfinite(p[n]).all():
+            return None
+    return _forward(P, p, K, k, A, B, b, x0, factors["f0"])
+
+
+def _forward(P, p, K, k, A, B, b, x0, f0):
+    """``x_0`` (given, or ``-P_0^-1 p_0``), ``q_n = K_n x_n + k_n``, the dynamics and the
+    multipliers ``nu_n = P_{n+1} x_{n+1} + p_{n+1}``."""
+    N = len(A)
+    x = -cho_solve(f0, p[0]) if x0 is None else np.asarray(x0, float)
     xs, qs, nus = [], [], []
     for n in range(N + 1):
         xs.append(x)
@@ -193,11 +226,13 @@ def _dual_residual(qp, xs, qs, nus, lam):
     return out
 
 
-def _newton(qp, sd, rd, rdyn, rds, rp1, rp2, rc1, rc2, s1, l1, s2, l2):
-    """One Newton step of the interior point: ``(dxs, dqs, dnus, dsig)`` or None.
+def _newton(qp, sd, rd, rdyn, rds, rp1, rp2, rc1, rc2, s1, l1, s2, l2, factors):
+    """One Newton step of the interior point: ``(dxs, dqs, dnus, dsig, ...)`` or None.
 
     The sides' slacks and multipliers (and a soft side's ``sig``) are eliminated per side; what
     is left is the LQ problem with ``H + G' diag(Dh) G`` and the linear term ``rd + G' f``.
+    ``factors``: an empty dict (the predictor) receives the factorisation; a filled one (the
+    corrector, same ``D``) is reused, only the linear terms change.
     """
     D1 = l1 / s1
     e1 = (rc1 + l1 * rp1) / s1
@@ -208,20 +243,22 @@ def _newton(qp, sd, rd, rdyn, rds, rp1, rp2, rc1, rc2, s1, l1, s2, l2):
     Dh = np.where(soft, D1 * (qp.reg + D2) / T, D1)
     f = np.where(soft, e1 - D1 * (rds + e1 + e2) / T, e1)
     Q, S, R, qv, rv = [], [], [], [], []
+    reuse = bool(factors)
     for n in range(qp.N + 1):
         nx = qp.Q[n].shape[0]
         Gn = qp.G[n]
-        Dn, fn = sd.split(Dh, n), sd.split(f, n)
-        W = Gn.T @ (Dn[:, None] * Gn)
-        lin = Gn.T @ fn
+        lin = Gn.T @ sd.split(f, n)
         rx, rq = rd[n]
-        Q.append(qp.Q[n] + W[:nx, :nx])
-        S.append(qp.S[n] + W[nx:, :nx])
-        R.append(qp.R[n] + W[nx:, nx:])
         qv.append((rx if len(rx) else 0.0) + lin[:nx])
         rv.append(rq + lin[nx:])
-    sol = lq_solve(Q, S, R, qv, rv, qp.A, qp.B, rdyn,
-                   None if qp.x0 is None else np.zeros(qp.Q[0].shape[0]))
+        if not reuse:
+            W = Gn.T @ (sd.split(Dh, n)[:, None] * Gn)
+            Q.append(qp.Q[n] + W[:nx, :nx])
+            S.append(qp.S[n] + W[nx:, :nx])
+            R.append(qp.R[n] + W[nx:, nx:])
+    x0 = None if qp.x0 is None else np.zeros(qp.Q[0].shape[0])
+    sol = lq_resolve(factors, qv, rv, qp.A, qp.B, rdyn, x0) if reuse else \
+        lq_solve(Q, S, R, qv, rv, qp.A, qp.B, rdyn, x0, factors)
     if sol is None:
         return None
     dxs, dqs, dnus = sol
@@ -328,7 +365,9 @@ def _interior_point(qp, sd, xs, qs, nus, c, iter_limit, tol, mu_tol):
                 else verdict
             break
         args = (rd, rdyn, rds, rp1, rp2)
-        aff = _newton(qp, sd, *args, s1 * l1, np.where(soft, s2 * l2, 0.0), s1, l1, s2, l2)
+        factors = {}
+        aff = _newton(qp, sd, *args, s1 * l1, np.where(soft, s2 * l2, 0.0), s1, l1, s2, l2,
+                      factors)
         if aff is None:      # a pivot lost definiteness (the barrier's weights at the round-off)
             status = "failed" if verdict == "max_iter_reached" else verdict
             break
@@ -340,7 +379,7 @@ def _interior_point(qp, sd, xs, qs, nus, c, iter_limit, tol, mu_tol):
         cen = (mu_aff / mu) ** 3
         rc1 = s1 * l1 + ds1 * dl1 - cen * mu
         rc2 = np.where(soft, s2 * l2 + ds2 * dl2 - cen * mu, 0.0)
-        step = _newton(qp, sd, *args, rc1, rc2, s1, l1, s2, l2)
+        step = _newton(qp, sd, *args, rc1, rc2, s1, l1, s2, l2, factors)
         if step is None:
             status = "failed" if verdict == "max_iter_reached" else verdict
             break

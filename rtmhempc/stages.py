@@ -35,26 +35,38 @@ from .soft import soft_rates
 
 __all__ = ["StageCondenser", "StageQP", "default_solver", "STRUCTURED_NX", "STRUCTURED_N"]
 
-#: the default solver (``solver="auto"``, ``generate(qp_solver=None)``) takes the structured path
-#: for plants of at least this many states (the augmented ones included) ...
+#: the generated C's default (``generate(qp_solver=None)``) takes the structured path for plants
+#: of at least this many states (the augmented ones included) ...
 STRUCTURED_NX = 8
-#: ... or windows of at least this many stages (Ne + Nc): the condensed Hessian of an unstable
-#: plant grows with the square of the horizon's growth factor (docs/structured.md)
+#: ... and both defaults (``solver="auto"`` too) for windows of at least this many stages
+#: (Ne + Nc): the condensed Hessian of an unstable plant grows with the square of the horizon's
+#: growth factor (docs/structured.md)
 STRUCTURED_N = 60
 
 
-def default_solver(problem):
-    """``"riccati"`` or ``"daqp"``: the QP solver ``solver="auto"`` picks for ``problem``.
+def default_solver(problem, generated=False):
+    """``"riccati"`` or ``"daqp"``: the QP solver the default picks for ``problem``.
 
-    The rule, measured in docs/structured.md: the structured path for ``nx >= STRUCTURED_NX``
-    (where its step costs less than condensing, even when the unconstrained shortcut applies)
-    and for ``Ne + Nc >= STRUCTURED_N`` (long horizons, where the dense Hessian of an unstable
-    plant is singular to double precision); dense DAQP otherwise, and always for
-    ``disturbance="worst_case"`` (its maximisation is a dense problem).
+    The rule, measured in docs/structured.md: the structured path for ``Ne + Nc >= STRUCTURED_N``
+    (long horizons, where the dense Hessian of an unstable plant is singular to double
+    precision) and, in generated C (``generated=True``), for ``nx >= STRUCTURED_NX`` too (there
+    its step takes fewer instructions than condensing, the unconstrained shortcut included; the
+    Python reference loops over the stages in NumPy and stays slower than the dense Python
+    path); dense DAQP otherwise, and always for ``disturbance="worst_case"`` (its
+    maximisation is a dense problem).
+
+    Parameters
+    ----------
+    problem : Problem
+    generated : bool
+        The rule of ``generate(qp_solver=None)`` (else of ``solver="auto"``).
     """
     core = problem.core
     if core.disturbance == "worst_case":
         return "daqp"
+    if core.Ne + core.Nc >= STRUCTURED_N or (generated and core.model.nx >= STRUCTURED_NX):
+        return "riccati"
+    return "daqp"
     if core.model.nx >= STRUCTURED_NX or core.Ne + core.Nc >= STRUCTURED_N:
         return "riccati"
     return "daqp"

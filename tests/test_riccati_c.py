@@ -105,16 +105,20 @@ def test_refusals(tmp_path):
                             qp_solver="riccati", solver_options=dict(iter_limit=0), verbose=False)
 
 
-def test_default_rule_keeps_the_small_examples_dense():
-    assert default_solver(rm.examples.van_der_pol_problem()) == "daqp"
-    assert default_solver(rm.examples.cubic_problem("S02", Ne=30, Nc=20)) == "daqp"
-    assert default_solver(rm.examples.cart_pole_case()[0]) == "daqp"
-    assert default_solver(rm.examples.rotating_masses_case()[0]) == "riccati"     # nx = 8
-    assert default_solver(rm.examples.cart_pole_case(Nc=60)[0]) == "riccati"      # Ne + Nc = 70
-    assert default_solver(rm.examples.cubic_problem("S02", Ne=30, Nc=70)) == "riccati"
+def test_default_rule_keeps_the_small_examples_dense(tmp_path):
+    for p in (rm.examples.van_der_pol_problem(), rm.examples.cubic_problem("S02", Ne=30, Nc=20),
+              rm.examples.cart_pole_case()[0]):
+        assert default_solver(p) == default_solver(p, generated=True) == "daqp"
+    masses = rm.examples.rotating_masses_case()[0]                     # nx = 8
+    assert default_solver(masses) == "daqp" and default_solver(masses, generated=True) == "riccati"
+    for p in (rm.examples.cart_pole_case(Nc=60)[0],                     # Ne + Nc = 70
+              rm.examples.cubic_problem("S02", Ne=30, Nc=70)):
+        assert default_solver(p) == default_solver(p, generated=True) == "riccati"
     wc = rm.examples.van_der_pol_problem(Ne=30, Nc=40, disturbance="worst_case", Qwc=1e9)
-    assert default_solver(wc) == "daqp"
+    assert default_solver(wc, generated=True) == "daqp"
     assert STRUCTURED_NX == 8 and STRUCTURED_N == 60
     c = rm.SimultaneousController(rm.examples.cart_pole_case(Nc=60)[0],
                                   rm.examples.cart_pole_case()[2])
     assert c.qp_solver == "riccati"
+    g = rm.codegen.generate(masses, tmp_path / "g", prefix="rmd_", verbose=False)
+    assert g.qp_solver == "riccati"

@@ -161,11 +161,11 @@ RICCATI_FLOAT = dict(tol=1e-5, mu_tol=1e-9)
 
 
 def default_qp_solver(problem):
-    """``generate(qp_solver=None)``: the rule of ``solver="auto"``
-    (:func:`rtmhempc.stages.default_solver`), but OSQP for the worst case with a W box."""
+    """``generate(qp_solver=None)``: :func:`rtmhempc.stages.default_solver` for generated code,
+    but OSQP for the worst case with a W box."""
     from ..stages import default_solver
 
-    return "osqp" if has_w_box(problem) else default_solver(problem)
+    return "osqp" if has_w_box(problem) else default_solver(problem, generated=True)
 
 
 def riccati_codegen_settings(solver_options=None, precision="double"):
@@ -512,9 +512,10 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         ``max_iter`` to bound a softened step's time (then it differs from Python).
 
     qp_solver : {"daqp", "osqp", "riccati"}, optional
-        Solver of the hard QP (default None: the rule of the Python controllers'
-        ``solver="auto"``, :func:`rtmhempc.stages.default_solver`, but ``"osqp"`` for the worst
-        case with a W box, whose dualised QP is generated for OSQP only). ``"riccati"``: the
+        Solver of the hard QP (default None: the measured rule of
+        :func:`rtmhempc.stages.default_solver` for generated code, the structured path for
+        ``nx >= 8`` or ``Ne + Nc >= 60``, else ``"daqp"``; ``"osqp"`` for the worst case with
+        a W box, whose dualised QP is generated for OSQP only). ``"riccati"``: the
         structured path (``runtime/rtm_riccati.c``: the window as a multistage QP, the
         Riccati recursion and a Riccati-factored interior point with the cap ``iter_limit``,
         static memory linear in the horizon; ``solver_options`` over
