@@ -28,7 +28,7 @@ import scipy.sparse as sp
 from .problem import psd_sqrt
 from .reference import Reference
 
-__all__ = ["Condenser", "CondensedQP", "INF"]
+__all__ = ["Condenser", "CondensedQP", "INF", "RoleLayout"]
 
 INF = 1e30  # OSQP_INFTY: what "no bound" becomes in the QP
 
@@ -131,7 +131,34 @@ class FixedPattern:
         return qp.H[self.P_rows, self.P_cols], qp.A[self.A_rows, self.A_cols]
 
 
-class Condenser(FixedPattern):
+class RoleLayout:
+    """What a role of a problem's window fixes for its QP: sizes, ``z``'s layout, the weights'
+    square roots and the box rows (shared by the dense and the structured condenser)."""
+
+    def _role_layout(self, problem, role):
+        if role not in ("simultaneous", "estimation", "control"):
+            raise ValueError(f"role must be simultaneous, estimation or control, got {role!r}")
+        self.problem, self.role = problem, role
+        mdl = problem.model
+        nx, nu, ny = mdl.nx, mdl.nu, mdl.ny
+        self.nx, self.nu, self.ny = nx, nu, ny
+        self.Ne = Ne = 0 if role == "control" else problem.Ne
+        self.Nc = Nc = 0 if role == "estimation" else problem.Nc
+        self.phi = {"simultaneous": problem.phi, "estimation": 1.0, "control": 0.0}[role]
+        self.pin = role == "control"
+        self.nz = nx + Ne * nx + Nc * nu
+        self.iw0, self.iu0 = nx, nx + Ne * nx
+        self.LQe, self.LRe = psd_sqrt(problem.Qe), psd_sqrt(problem.Re)
+        self.LQc, self.LRc, self.LS = psd_sqrt(problem.Qc), psd_sqrt(problem.Rc), psd_sqrt(problem.S)
+        self.xi, self.xlo, self.xup = _box_rows(problem.x_bounds)
+        self.ti, self.tlo, self.tup = _box_rows(problem.terminal_bounds if Nc else None)
+        self.vi, self.vlo, self.vup = _box_rows(problem.v_bounds if role != "control" else None)
+        self.wi, self.wlo, self.wup = _box_rows(problem.w_bounds if Ne else None)
+        self.ui, self.ulo, self.uup = _box_rows(problem.u_bounds if Nc else None)
+        self.di, self.dlo, self.dup = _box_rows(problem.du_bounds if Nc else None)
+
+
+class Condenser(FixedPattern, RoleLayout):
     """Builds the condensed QP of a problem in one of three roles.
 
     Parameters
@@ -146,33 +173,11 @@ class Condenser(FixedPattern):
     step_faults = ()
 
     def __init__(self, problem, role="simultaneous"):
-        if role not in ("simultaneous", "estimation", "control"):
-            raise ValueError(f"role must be simultaneous, estimation or control, got {role!r}")
-        self.problem, self.role = problem, role
-        mdl = problem.model
-        nx, nu, ny = mdl.nx, mdl.nu, mdl.ny
-        self.nx, self.nu, self.ny = nx, nu, ny
-        self.Ne = 0 if role == "control" else problem.Ne
-        self.Nc = 0 if role == "estimation" else problem.Nc
-        self.phi = {"simultaneous": problem.phi, "estimation": 1.0, "control": 0.0}[role]
-        self.pin = role == "control"
-        Ne, Nc = self.Ne, self.Nc
-        self.nz = nx + Ne * nx + Nc * nu
-        self.iw0 = nx
-        self.iu0 = nx + Ne * nx
+        self._role_layout(problem, role)
+        nx, nu, Ne, Nc = self.nx, self.nu, self.Ne, self.Nc
         #: variable scales of z (Problem.x_scale/u_scale): the solver works in z / zscale
         self.zscale = np.concatenate([problem.x_scale, np.tile(problem.x_scale, Ne),
                                       np.tile(problem.u_scale, Nc)])
-
-        self.LQe, self.LRe = psd_sqrt(problem.Qe), psd_sqrt(problem.Re)
-        self.LQc, self.LRc, self.LS = psd_sqrt(problem.Qc), psd_sqrt(problem.Rc), psd_sqrt(problem.S)
-
-        self.xi, self.xlo, self.xup = _box_rows(problem.x_bounds)
-        self.ti, self.tlo, self.tup = _box_rows(problem.terminal_bounds if Nc else None)
-        self.vi, self.vlo, self.vup = _box_rows(problem.v_bounds if role != "control" else None)
-        self.wi, self.wlo, self.wup = _box_rows(problem.w_bounds if Ne else None)
-        self.ui, self.ulo, self.uup = _box_rows(problem.u_bounds if Nc else None)
-        self.di, self.dlo, self.dup = _box_rows(problem.du_bounds if Nc else None)
         nb = lambda idx, n: len(idx) * n  # noqa: E731
         sizes = [("x_est", nb(self.xi, Ne + 1)), ("x_ctl", nb(self.xi, Nc)), ("x_term", len(self.ti)),
                  ("v", nb(self.vi, Ne + 1)), ("w", nb(self.wi, Ne)), ("u", nb(self.ui, Nc)),

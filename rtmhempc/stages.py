@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .condense import INF, _box_rows
+from .condense import INF, RoleLayout
 from .problem import psd_sqrt
 from .reference import Reference
 from .riccati import SOFT_REGULARISATION, MultistageQP
@@ -281,7 +281,7 @@ class StageQP:
         return not any(np.isnan(v).any() for v in sq.h)
 
 
-class StageCondenser:
+class StageCondenser(RoleLayout):
     """Builds the multistage QP of a problem in one of the condenser's three roles.
 
     Parameters
@@ -301,33 +301,14 @@ class StageCondenser:
     structured = True
 
     def __init__(self, problem, role="simultaneous"):
-        if role not in ("simultaneous", "estimation", "control"):
-            raise ValueError(f"role must be simultaneous, estimation or control, got {role!r}")
         if problem.disturbance == "worst_case" and role != "estimation":
             raise ValueError("solver='riccati' (the structured path) does not take "
                              "disturbance='worst_case': its maximisation over the future w is "
                              "solved on the dense path; use solver='daqp' (or 'osqp')")
-        self.problem, self.role = problem, role
-        mdl = problem.model
-        nx, nu, ny = mdl.nx, mdl.nu, mdl.ny
-        self.nx, self.nu, self.ny = nx, nu, ny
-        self.Ne = 0 if role == "control" else problem.Ne
-        self.Nc = 0 if role == "estimation" else problem.Nc
-        self.phi = {"simultaneous": problem.phi, "estimation": 1.0, "control": 0.0}[role]
-        self.pin = role == "control"
-        Ne, Nc = self.Ne, self.Nc
-        self.nz = nx + Ne * nx + Nc * nu
-        self.iw0, self.iu0 = nx, nx + Ne * nx
+        self._role_layout(problem, role)
+        mdl, Ne, Nc = problem.model, self.Ne, self.Nc
         self.zscale = np.ones(self.nz)      # the Riccati recursion needs no variable scaling
-        self.LQe, self.LRe = psd_sqrt(problem.Qe), psd_sqrt(problem.Re)
-        self.LQc, self.LRc, self.LS = psd_sqrt(problem.Qc), psd_sqrt(problem.Rc), psd_sqrt(problem.S)
         self.LRd = psd_sqrt(problem.Rd) if problem.Rd is not None and Nc else None
-        self.xi, self.xlo, self.xup = _box_rows(problem.x_bounds)
-        self.ti, self.tlo, self.tup = _box_rows(problem.terminal_bounds if Nc else None)
-        self.vi, self.vlo, self.vup = _box_rows(problem.v_bounds if role != "control" else None)
-        self.wi, self.wlo, self.wup = _box_rows(problem.w_bounds if Ne else None)
-        self.ui, self.ulo, self.uup = _box_rows(problem.u_bounds if Nc else None)
-        self.di, self.dlo, self.dup = _box_rows(problem.du_bounds if Nc else None)
         #: nodes after the first control stage carry u_{i-1} (input-rate terms present)
         self.rate = bool(Nc) and (self.LRd is not None or len(self.di) > 0)
         self.box_lo, self.box_hi = problem.state_box()

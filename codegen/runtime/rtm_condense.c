@@ -138,10 +138,6 @@ static real clampinf(real v)
 static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, const real *ubar,
                     const real *U)
 {
-    static const casadi_real *arg[RTM_STAGE_SZ_ARG];
-    static casadi_real *res[RTM_STAGE_SZ_RES];
-    static casadi_int iw[RTM_STAGE_SZ_IW > 0 ? RTM_STAGE_SZ_IW : 1];
-    static casadi_real w[RTM_STAGE_SZ_W > 0 ? RTM_STAGE_SZ_W : 1];
     real xn[NX], Aj[NX * NX], Bj[NX * NUB];   /* column-major Jacobians */
     real d[NX];
     /* one node only (the MHE of Ne = 0 in the independent scheme): no stage */
@@ -157,13 +153,7 @@ static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, 
     }
     for (int n = 0; n < N; ++n) {
         const real *un = n < ne ? &U[n * NU] : &ubar[(n - ne) * NU];
-        arg[0] = &qp->X[n * NX];
-        arg[1] = un;
-        arg[2] = RTM(p_stage)(n, ne);      /* known parameters (NULL: none) */
-        res[0] = xn;
-        res[1] = Aj;
-        res[2] = Bj;
-        RTM_STAGE(arg, res, iw, w, 0);
+        rtm_stage_eval(&qp->X[n * NX], un, RTM(p_stage)(n, ne), xn, Aj, Bj);
 #if RTM_WORST_CASE                           /* the maximiser needs the control stages' A */
         if (n >= ne)
             for (int i = 0; i < NX * NX; ++i) qp->Ac[(n - ne) * NX * NX + i] = Aj[i];
@@ -202,19 +192,10 @@ static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, 
 /* h and C at (X_j, u_{j-1}): the held input Uo is data (feed-through changes only the constants) */
 static void outputs(RTM(qp_t) *qp, int ne, const real *Y, const unsigned char *mask, const real *Uo)
 {
-    static const casadi_real *arg[RTM_OUTPUT_SZ_ARG];
-    static casadi_real *res[RTM_OUTPUT_SZ_RES];
-    static casadi_int iw[RTM_OUTPUT_SZ_IW > 0 ? RTM_OUTPUT_SZ_IW : 1];
-    static casadi_real w[RTM_OUTPUT_SZ_W > 0 ? RTM_OUTPUT_SZ_W : 1];
     real hx[NY], C[NY * NX];   /* column-major */
 
     for (int j = 0; j <= ne; ++j) {
-        arg[0] = &qp->X[j * NX];
-        arg[1] = &Uo[j * NU];
-        arg[2] = RTM(p_node)(j);
-        res[0] = hx;
-        res[1] = C;
-        RTM_OUTPUT(arg, res, iw, w, 0);
+        rtm_output_eval(&qp->X[j * NX], &Uo[j * NU], RTM(p_node)(j), hx, C);
         for (int i = 0; i < NY; ++i) {
             const int on = mask[j * NY + i] != 0;
             real cd = 0;
@@ -351,19 +332,7 @@ void RTM(condense)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, c
                    const real *prior, const real *u_prev)
 {
     real x0c[NX];
-    qp->ne = ne;
-    for (int i = 0; i < NU; ++i) qp->u_prev[i] = u_prev[i];   /* the rate term's u_{-1} */
-    for (int i = 0; i < NX; ++i) {          /* nominal first node clipped to the box */
-        real v = x0bar[i];
-        v = v < RTM(d_box_lo)[i] ? RTM(d_box_lo)[i] : v;
-        x0c[i] = v > RTM(d_box_hi)[i] ? RTM(d_box_hi)[i] : v;
-    }
-    for (int i = 0; i < NZ; ++i) qp->zbar[i] = 0;
-    for (int i = 0; i < NX; ++i) qp->zbar[i] = x0c[i];
-#if RTM_NE > 0
-    for (int i = 0; i < ne * NX; ++i) qp->zbar[IW0 + i] = wbar[i];
-#endif
-    for (int i = 0; i < NC * NU; ++i) qp->zbar[IU0 + i] = ubar[i];
+    rtm_nominal_start(qp, ne, x0bar, wbar, ubar, u_prev, x0c);
     rollout(qp, ne, x0c, wbar, ubar, U);
 #if RTM_ROLE != RTM_ROLE_CONTROL           /* the MPC of the independent scheme has no outputs */
     outputs(qp, ne, Y, mask, Uo);

@@ -84,6 +84,38 @@ static inline int rtm_chol(const real *A, real shift, real *L, int n)
     return 1;
 }
 
+/* One stage of the model (CasADi): xn = F(x, u, p) and its column-major Jacobians A, B */
+static inline void rtm_stage_eval(const real *x, const real *u, const real *p, real *xn, real *A,
+                                  real *B)
+{
+    static const casadi_real *arg[RTM_STAGE_SZ_ARG];
+    static casadi_real *res[RTM_STAGE_SZ_RES];
+    static casadi_int iw[RTM_STAGE_SZ_IW > 0 ? RTM_STAGE_SZ_IW : 1];
+    static casadi_real w[RTM_STAGE_SZ_W > 0 ? RTM_STAGE_SZ_W : 1];
+    arg[0] = x;
+    arg[1] = u;
+    arg[2] = p;                            /* known parameters (NULL: none) */
+    res[0] = xn;
+    res[1] = A;
+    res[2] = B;
+    RTM_STAGE(arg, res, iw, w, 0);
+}
+
+/* The output map (CasADi): hx = h(x, u, p) and its column-major Jacobian C = dh/dx */
+static inline void rtm_output_eval(const real *x, const real *u, const real *p, real *hx, real *C)
+{
+    static const casadi_real *arg[RTM_OUTPUT_SZ_ARG];
+    static casadi_real *res[RTM_OUTPUT_SZ_RES];
+    static casadi_int iw[RTM_OUTPUT_SZ_IW > 0 ? RTM_OUTPUT_SZ_IW : 1];
+    static casadi_real w[RTM_OUTPUT_SZ_W > 0 ? RTM_OUTPUT_SZ_W : 1];
+    arg[0] = x;
+    arg[1] = u;
+    arg[2] = p;
+    res[0] = hx;
+    res[1] = C;
+    RTM_OUTPUT(arg, res, iw, w, 0);
+}
+
 /* y += alpha x */
 static inline void rtm_axpy(real *restrict y, const real *restrict x, real alpha, int n)
 {
@@ -248,6 +280,28 @@ static inline real rtm_a(const RTM(qp_t) *qp, int p, int col)
     case RTM_ROW_V: return node <= ne ? RTM(cm)(qp, node, c, col) : 0;
     default: return col == RTM(d_row_col)[r] ? 1 : -1;
     }
+}
+
+/* Start of a step's QP (both paths): qp's ne, u_prev and zbar from the nominal, whose first
+ * node x0c is x0bar clipped into the state box */
+static inline void rtm_nominal_start(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar,
+                                     const real *ubar, const real *u_prev, real *x0c)
+{
+    qp->ne = ne;
+    for (int i = 0; i < RTM_NU; ++i) qp->u_prev[i] = u_prev[i];   /* the rate term's u_{-1} */
+    for (int i = 0; i < RTM_NX; ++i) {
+        real v = x0bar[i];
+        v = v < RTM(d_box_lo)[i] ? RTM(d_box_lo)[i] : v;
+        x0c[i] = v > RTM(d_box_hi)[i] ? RTM(d_box_hi)[i] : v;
+    }
+    for (int i = 0; i < RTM_NZ; ++i) qp->zbar[i] = 0;
+    for (int i = 0; i < RTM_NX; ++i) qp->zbar[i] = x0c[i];
+#if RTM_NE > 0
+    for (int i = 0; i < ne * RTM_NX; ++i) qp->zbar[RTM_IW0 + i] = wbar[i];
+#else
+    (void)wbar;
+#endif
+    for (int i = 0; i < RTM_NC * RTM_NU; ++i) qp->zbar[RTM_IU0 + i] = ubar[i];
 }
 
 /* Linearise along the nominal (x0bar, wbar, ubar) and condense (Condenser.build). U: the

@@ -297,23 +297,13 @@ static void add_block(int n, int x, int off, const real *L, const real *ref, int
 static void linearise(int ne, const real *x0c, const real *wbar, const real *ubar, const real *U,
                       real *X)
 {
-    static const casadi_real *arg[RTM_STAGE_SZ_ARG];
-    static casadi_real *res[RTM_STAGE_SZ_RES];
-    static casadi_int iw[RTM_STAGE_SZ_IW > 0 ? RTM_STAGE_SZ_IW : 1];
-    static casadi_real w[RTM_STAGE_SZ_W > 0 ? RTM_STAGE_SZ_W : 1];
     real xn[NX];
     const int N = ne + NC;
     for (int i = 0; i < NX; ++i) X[i] = x0c[i];
     for (int n = 0; n < N; ++n) {
         const real *un = n < ne ? &U[n * NU] : &ubar[(n - ne) * NU];
         real *An = &W.Al[n * NX * NX], *Bn = &W.Bl[n * NX * NU];
-        arg[0] = &X[n * NX];
-        arg[1] = un;
-        arg[2] = RTM(p_stage)(n, ne);
-        res[0] = xn;
-        res[1] = An;
-        res[2] = Bn;
-        RTM_STAGE(arg, res, iw, w, 0);
+        rtm_stage_eval(&X[n * NX], un, RTM(p_stage)(n, ne), xn, An, Bn);
         for (int i = 0; i < NX; ++i) {
             real v = xn[i] + (n < ne ? wbar[n * NX + i] : 0), f = xn[i];
             v = v < RTM(d_box_lo)[i] ? RTM(d_box_lo)[i] : v;
@@ -330,18 +320,9 @@ static void linearise(int ne, const real *x0c, const real *wbar, const real *uba
 static void outputs(int ne, const real *X, const real *Y, const unsigned char *mask,
                     const real *Uo)
 {
-    static const casadi_real *arg[RTM_OUTPUT_SZ_ARG];
-    static casadi_real *res[RTM_OUTPUT_SZ_RES];
-    static casadi_int iw[RTM_OUTPUT_SZ_IW > 0 ? RTM_OUTPUT_SZ_IW : 1];
-    static casadi_real w[RTM_OUTPUT_SZ_W > 0 ? RTM_OUTPUT_SZ_W : 1];
     real hx[NY], Cc[NY * NX];
     for (int j = 0; j <= ne; ++j) {
-        arg[0] = &X[j * NX];
-        arg[1] = &Uo[j * NU];
-        arg[2] = RTM(p_node)(j);
-        res[0] = hx;
-        res[1] = Cc;
-        RTM_OUTPUT(arg, res, iw, w, 0);
+        rtm_output_eval(&X[j * NX], &Uo[j * NU], RTM(p_node)(j), hx, Cc);
         for (int i = 0; i < NY; ++i) {
             const int on = mask[j * NY + i] != 0;
             real r = Y[j * NY + i] - hx[i];
@@ -896,21 +877,11 @@ void RTM(riccati_build)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wb
                         const real *Uo, const real *prior, const real *u_prev)
 {
     real x0c[NX];
-    W.ne = qp->ne = ne;
+    W.ne = ne;
     W.N = ne + NC;
-    for (int i = 0; i < NX; ++i) {
-        real v = x0bar[i];
-        v = v < RTM(d_box_lo)[i] ? RTM(d_box_lo)[i] : v;
-        x0c[i] = v > RTM(d_box_hi)[i] ? RTM(d_box_hi)[i] : v;
-        W.prior[i] = W.x0[i] = prior[i];   /* role control: prior = x_pin */
-    }
-    for (int i = 0; i < NU; ++i) W.u_prev[i] = qp->u_prev[i] = u_prev[i];
-    for (int i = 0; i < NZ; ++i) qp->zbar[i] = 0;
-    for (int i = 0; i < NX; ++i) qp->zbar[i] = x0c[i];
-#if RTM_NE > 0
-    for (int i = 0; i < ne * NX; ++i) qp->zbar[IW0 + i] = wbar[i];
-#endif
-    for (int i = 0; i < NC * NU; ++i) qp->zbar[IU0 + i] = ubar[i];
+    rtm_nominal_start(qp, ne, x0bar, wbar, ubar, u_prev, x0c);
+    for (int i = 0; i < NX; ++i) W.prior[i] = W.x0[i] = prior[i];   /* control: prior = x_pin */
+    for (int i = 0; i < NU; ++i) W.u_prev[i] = u_prev[i];
     linearise(ne, x0c, wbar, ubar, U, qp->X);
 #if RTM_ROLE != RTM_ROLE_CONTROL
     outputs(ne, qp->X, Y, mask, Uo);

@@ -557,22 +557,12 @@ RTM(status) RTM(estimate)(const real *y, const real *u_applied, real *x_hat)
  * (IndependentController.step), NaN -> 0 and +-Inf -> the box's extremes, clipped into it. */
 void RTM(predict)(const real *x_hat, const real *u, const real *p)
 {
-    static const casadi_real *arg[RTM_STAGE_SZ_ARG];
-    static casadi_real *res[RTM_STAGE_SZ_RES];
-    static casadi_int iw[RTM_STAGE_SZ_IW > 0 ? RTM_STAGE_SZ_IW : 1];
-    static casadi_real w[RTM_STAGE_SZ_W > 0 ? RTM_STAGE_SZ_W : 1];
     real xn[NX], A[NX * NX], B[NX * NUB];
     real hmax = RTM(d_box_hi)[0], lmin = RTM(d_box_lo)[0];
 #if RTM_ARRIVAL
     S.faults |= RTM(arrival_update)(x_hat, u, S.Uo, S.prior, S.Y, S.mask);
 #endif
-    arg[0] = x_hat;
-    arg[1] = u;
-    arg[2] = p;
-    res[0] = xn;
-    res[1] = A;
-    res[2] = B;
-    RTM_STAGE(arg, res, iw, w, 0);
+    rtm_stage_eval(x_hat, u, p, xn, A, B);
     for (int i = 1; i < NX; ++i) {
         hmax = RTM(d_box_hi)[i] > hmax ? RTM(d_box_hi)[i] : hmax;
         lmin = RTM(d_box_lo)[i] < lmin ? RTM(d_box_lo)[i] : lmin;
