@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import rtmhempc as rm
-from rtmhempc.codegen.size import estimate
+from rtmhempc.codegen.size import estimate, riccati_workspace
 from rtmhempc.stages import STRUCTURED_N, STRUCTURED_NX, default_solver
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "data"))
@@ -92,7 +92,12 @@ def test_static_ram_grows_linearly_with_the_horizon(tmp_path):
         p, _, xp = quadrotor12.make(Ne=N, Nc=N)
         g = rm.codegen.generate(p, tmp_path / f"q{N}", precision="float", prefix=f"q{N}_",
                                 qp_solver="riccati", target="cortex-m4", verbose=False)
-        ram[N] = estimate(g, "cortex-m4").ram_bytes
+        est = estimate(g, "cortex-m4")
+        ram[N] = est.ram_bytes
+        # the size module's formula of the stage workspace is what the preprocessed tree holds
+        formula, text = riccati_workspace(g, 4)
+        assert abs(formula - est.by_file["runtime/rtm_riccati.c"][".bss"]) <= 0.01 * formula
+        assert "stage workspace" in est.note and f"N+1 = {2 * N + 1}" in text
     assert ram[40] / ram[20] <= 2.3
 
 

@@ -53,7 +53,9 @@ static struct {
     int ns;
     side_t sd[SBUF];
     /* the Newton system's matrices and its Riccati factorisation */
-    real Qt[NST][NXM * NXM], St[NST][NQM * NXM], Rt[NST][NQM * NQM], qt[NST][NXM], rt[NST][NQM];
+    real qt[NST][NXM], rt[NST][NQM];       /* the Newton system's linear terms (its Hessian
+                                              H_n + G_n' D G_n is formed in the recursion) */
+    int soff[NST + 1], sord[SBUF];         /* the sides of stage n: sord[soff[n] .. soff[n+1]) */
     real bt[NST][NXM];
     real P[NST][NXM * NXM], p[NST][NXM], K[NST][NQM * NXM], k[NST][NQM];
     real Lr[NST][NQM * NQM], L0[NXM * NXM];   /* Cholesky factors of the pivots (kept for the
@@ -109,9 +111,13 @@ static void chol_solve(const real *L, real *x, int n)
 
 static void forward(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real *x0);
 
-/* ---- the equality-constrained LQ problem (riccati.lq_solve) on Qt, St, Rt, qt, rt, A, B, bt:
- * x, u, nu; x0 given (pin) or free. 0 when a pivot is not positive definite or not finite ---- */
-static int lq_solve(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real *x0)
+static void side_outer(const side_t *s, real w, real *Qh, real *Sh, real *Rh);
+
+/* ---- the equality-constrained LQ problem (riccati.lq_solve) on the stage Hessians (plus
+ * G' D G of the sides when with_sides), qt, rt, A, B, bt: x, u, nu; x0 given (pin) or free.
+ * 0 when a pivot is not positive definite or not finite ---- */
+static int lq_solve(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real *x0,
+                    int with_sides)
 {
     static real PA[NXM * NXM], PB[NXM * NQM], Qh[NXM * NXM], Sh[NQM * NXM], Rh[NQM * NQM];
     real c[NXM] = {0}, qh[NXM] = {0}, rh[NQM] = {0}, col[NQM] = {0};
@@ -119,14 +125,17 @@ static int lq_solve(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real 
     for (int n = N; n >= 0; --n) {
         const int nx = W.nx[n], nq = W.nq[n];
         for (int i = 0; i < nx; ++i) {
-            for (int j = 0; j < nx; ++j) Qh[i * NXM + j] = W.Qt[n][i * NXM + j];
+            for (int j = 0; j < nx; ++j) Qh[i * NXM + j] = W.Q[n][i * NXM + j];
             qh[i] = W.qt[n][i];
         }
         for (int i = 0; i < nq; ++i) {
-            for (int j = 0; j < nx; ++j) Sh[i * NXM + j] = W.St[n][i * NXM + j];
-            for (int j = 0; j < nq; ++j) Rh[i * NQM + j] = W.Rt[n][i * NQM + j];
+            for (int j = 0; j < nx; ++j) Sh[i * NXM + j] = W.S[n][i * NXM + j];
+            for (int j = 0; j < nq; ++j) Rh[i * NQM + j] = W.R[n][i * NQM + j];
             rh[i] = W.rt[n][i];
         }
+        if (with_sides)
+            for (int t = W.soff[n]; t < W.soff[n + 1]; ++t)
+                side_outer(&W.sd[W.sord[t]], W.Dh[W.sord[t]], Qh, Sh, Rh);
         if (n < N) {                       /* + A'PA, B'PA, B'PB, A'c, B'c with c = P b + p */
             const int nx1 = W.nx[n + 1];
             const real *P1 = W.P[n + 1], *A = W.A[n], *B = W.B[n];
@@ -477,6 +486,14 @@ static void sides(void)
             break;
         }
     }
+    for (int n = 0; n <= NST; ++n) W.soff[n] = 0;   /* the sides by stage (counting sort) */
+    for (int k = 0; k < W.ns; ++k) ++W.soff[W.sd[k].n + 1];
+    for (int n = 0; n < NST; ++n) W.soff[n + 1] += W.soff[n];
+    {
+        int pos[NST];
+        for (int n = 0; n < NST; ++n) pos[n] = W.soff[n];
+        for (int k = 0; k < W.ns; ++k) W.sord[pos[W.sd[k].n]++] = k;
+    }
 }
 
 /* the softened V rows' slacks t (phi > 0): columns of their node's input, in the residual */
@@ -574,8 +591,8 @@ static void side_grad(const side_t *s, real w, real *gx, real *gu)
     if (s->v >= 0) rtm_axpy(gx, &W.C[s->v * NX], w * s->av, NX);
 }
 
-/* the stage Hessian blocks (Qt, St, Rt) += w * G row' G row */
-static void side_outer(const side_t *s, real w)
+/* a stage's Hessian blocks (Qh, Sh: ld NXM, Rh: ld NQM) += w * G row' G row */
+static void side_outer(const side_t *s, real w, real *Qh, real *Sh, real *Rh)
 {
     int idx[NX + 2];
     real val[NX + 2];
@@ -589,18 +606,15 @@ static void side_outer(const side_t *s, real w)
         for (int j = 0; j < m; ++j) {
             const int a = idx[i], c = idx[j];
             const real v = w * val[i] * val[j];
-            if (a < nx && c < nx) W.Qt[n][a * NXM + c] += v;
-            else if (a >= nx && c < nx) W.St[n][(a - nx) * NXM + c] += v;
-            else if (a >= nx && c >= nx) W.Rt[n][(a - nx) * NQM + c - nx] += v;
+            if (a < nx && c < nx) Qh[a * NXM + c] += v;
+            else if (a >= nx && c < nx) Sh[(a - nx) * NXM + c] += v;
+            else if (a >= nx && c >= nx) Rh[(a - nx) * NQM + c - nx] += v;
         }
 }
 
 static void copy_stage_data(void)
 {
     for (int n = 0; n <= W.N; ++n) {
-        for (int i = 0; i < NXM * NXM; ++i) W.Qt[n][i] = W.Q[n][i];
-        for (int i = 0; i < NQM * NXM; ++i) W.St[n][i] = W.S[n][i];
-        for (int i = 0; i < NQM * NQM; ++i) W.Rt[n][i] = W.R[n][i];
         for (int i = 0; i < NXM; ++i) { W.qt[n][i] = W.q[n][i]; W.bt[n][i] = W.b[n][i]; }
         for (int i = 0; i < NQM; ++i) W.rt[n][i] = W.r[n][i];
     }
@@ -662,13 +676,12 @@ static int newton(int factor)
             W.Dh[k] = D1;
             W.fh[k] = W.e1[k];
         }
-        if (factor) side_outer(s, W.Dh[k]);
         side_grad(s, W.fh[k], W.qt[s->n], W.rt[s->n]);
     }
     {
         static const real zero[NX];
         const real *x0 = RTM_ROLE == RTM_ROLE_CONTROL ? zero : 0;
-        if (!(factor ? lq_solve(W.dx, W.du, W.dnu, x0) : lq_resolve(W.dx, W.du, W.dnu, x0)))
+        if (!(factor ? lq_solve(W.dx, W.du, W.dnu, x0, 1) : lq_resolve(W.dx, W.du, W.dnu, x0)))
             return 0;
     }
     for (int k = 0; k < W.ns; ++k) {
@@ -767,7 +780,7 @@ static int solve(int iter_limit, int unconstrained_first, int *iterations)
     int feasible = 1, it = 0, status = RTM_QP_MAX_ITER;
     *iterations = 0;
     copy_stage_data();
-    if (!lq_solve(W.x, W.u, W.nu, RTM_ROLE == RTM_ROLE_CONTROL ? W.x0 : 0)) return RTM_QP_FAILED;
+    if (!lq_solve(W.x, W.u, W.nu, RTM_ROLE == RTM_ROLE_CONTROL ? W.x0 : 0, 0)) return RTM_QP_FAILED;
     for (int k = 0; k < W.ns; ++k) {
         const side_t *s = &W.sd[k];
         W.gz[k] = side_val(s, W.x[s->n], W.u[s->n]) - s->h;

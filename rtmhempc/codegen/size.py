@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 __all__ = ["SizeEstimate", "estimate", "report_sizes", "check_budget", "CODE_MODEL",
-           "MemoryBudgetWarning"]
+           "MemoryBudgetWarning", "riccati_workspace"]
 
 
 class MemoryBudgetWarning(UserWarning):
@@ -59,6 +59,31 @@ DAQP_TEXT_DELTA = 33950 - 23400
 #: ``.text`` of OSQP's library alone, added back when a DAQP build keeps it for the softened QP
 #: (estimated: OSQP's share of the fixed part above)
 OSQP_LIBRARY_TEXT = 14000
+
+#: ``.text`` of a structured tree (qp_solver="riccati": no OSQP, no DAQP, rtm_condense.c and
+#: rtm_linsys.c compiled out) against the fixed part above: van der Pol float, arm-none-eabi-gcc
+#: -O2 -mfpu=fpv4-sp-d16, objects' .text: rtm_riccati.o 15 672 + rtm_step.o 2 787 against
+#: rtm_condense.o 5 124 + rtm_linsys.o 2 418 + rtm_step.o 5 628 + OSQP_LIBRARY_TEXT
+RICCATI_TEXT_DELTA = 15672 + 2787 - (5124 + 2418 + 5628 + 14000)
+
+
+def riccati_workspace(gen, real_bytes):
+    """``(bytes, formula)``: the static stage workspace of a structured tree (rtm_riccati.c),
+    linear in the stage count ``N + 1 = Ne + Nc + 1``, from its ``RTM_RC_*`` sizes."""
+    cfg = (Path(gen.out_dir) / f"{gen.prefix}config.h").read_text()
+    d = {k: int(v) for k, v in re.findall(r"#define RTM_(\w+) (-?\d+)\s", cfg)}
+    n1, nx, nu, ny, ne = d["NE"] + d["NC"] + 1, d["NX"], d["NU"], d["NY"], d["NE"]
+    xm, qm, sb = d["RC_NXM"], d["RC_NQM"], d["RC_SBUF"]
+    per_stage = (nx * nx + nx * nu + nx + 3 * xm * xm + 3 * xm * qm + 2 * qm * qm + 10 * xm
+                 + 6 * qm)
+    reals = n1 * per_stage + sb * (5 + 21) + (ne + 1) * ny * (nx + 1) + xm * xm + 2 * nx + nu + 1
+    ints = 5 * n1 + 5 * sb + 6
+    nbytes = reals * real_bytes + 4 * ints + (ne + 1) * ny
+    formula = (f"stage workspace {nbytes:,} B = {real_bytes} B x [(N+1) (nx^2 + nx nu + nx + "
+               f"3 nxm^2 + 3 nxm nqm + 2 nqm^2 + 10 nxm + 6 nqm) + 26 sides + ...] with N+1 = "
+               f"{n1}, nxm = {xm}, nqm = {qm}, sides = {sb}")
+    return nbytes, formula
+
 
 _BASE = {"char": 1, "signed char": 1, "unsigned char": 1, "_Bool": 1, "short": 2, "int": 4,
          "float": 4, "double": 8, "long long": 8, "void": 1}
@@ -382,12 +407,18 @@ def estimate(gen, target=None, cc=None):
     for k, v in cm["lib"].items():
         sec[k] += v
     fixed = cm["fixed"]
-    if getattr(gen, "qp_solver", "osqp") == "daqp":
+    qp_solver = getattr(gen, "qp_solver", "osqp")
+    if qp_solver == "daqp":
         fixed += DAQP_TEXT_DELTA
+    elif qp_solver == "riccati":
+        fixed += RICCATI_TEXT_DELTA
     sec[".text"] = int(fixed + cm["per_model_stmt"] * model_stmts)
     sec = {k: sec[k] for k in (".text", ".rodata", ".data", ".bss")}
-    note = (f".text = {fixed} B (runtime + {gen.qp_solver.upper()}) + {cm['per_model_stmt']:g} B x "
+    note = (f".text = {fixed} B (runtime + {qp_solver.upper()}) + {cm['per_model_stmt']:g} B x "
             f"{model_stmts} model statements; C library allowance {cm['lib']} (CODE_MODEL)")
+    if qp_solver == "riccati":
+        note += "; " + riccati_workspace(gen, types.size["double" if gen.precision == "double"
+                                                         else "float"])[1]
     return SizeEstimate(target, gen.precision, int(gen.dims["nz"]), int(gen.dims["m"]), sec,
                         files, note)
 
