@@ -127,3 +127,28 @@ def test_default_rule_keeps_the_small_examples_dense(tmp_path):
     assert c.qp_solver == "riccati"
     g = rm.codegen.generate(masses, tmp_path / "g", prefix="rmd_", verbose=False)
     assert g.qp_solver == "riccati"
+
+
+def test_m4_float_cart_pole_structured_fits_with_the_softened_qp(tmp_path):
+    """The cart-pole (Ne 10, Nc 15), float on the Cortex-M4F under QEMU, structured path with the
+    softened QP on: no fallback, within 1e-3 of double Python, flash <= 128 KiB, RAM (data + bss
+    + stack) <= 96 KiB (measured 45 160 B flash, 71 620 B RAM, 1.73 M instructions worst)."""
+    import shutil
+
+    import rtmhempc.codegen.target as ct
+
+    if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
+        pytest.fail("arm-none-eabi-gcc and qemu-system-arm are required for the Cortex-M4 "
+                    "tests (apt: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
+    p, x0, xp = rm.examples.cart_pole_case()
+    g = rm.codegen.generate(p, tmp_path / "gen", precision="float", prefix="cps_", x_prior=xp,
+                            target="cortex-m4", qp_solver="riccati", verbose=False)
+    assert g.soften
+    cl = ct.record_closed_loop(p, x0, xp, 80, solver_options=g.solver_options, solver="riccati",
+                               noise=(None, rm.sim.uniform_noise(-0.005, 0.005)))
+    res = ct.build_cortex_m4(g, tmp_path / "m4", cl.y, xp)
+    ct.run_cortex_m4(res, 1, "float")
+    rep = res.report(cl.u)
+    assert rep["steps"] == 80 and rep["fallback_steps"] == 0, rep
+    assert rep["max_abs_u_diff"] <= 1e-3, rep
+    assert res.flash_bytes <= 128 * 1024 and res.ram_bytes <= 96 * 1024, res.sections
