@@ -157,6 +157,25 @@ class RoleLayout:
         self.ui, self.ulo, self.uup = _box_rows(problem.u_bounds if Nc else None)
         self.di, self.dlo, self.dup = _box_rows(problem.du_bounds if Nc else None)
 
+    def set_bounds(self, name, bounds):
+        """Run-time box ``name`` (``"x"``, ``"u"``, ``"du"``; :mod:`rtmhempc.online`):
+        new sides on the components that have rows (the pattern is kept; ``bounds`` None or
+        infinite there: the rows stay, unbounded)."""
+        attr = {"x": ("xi", "xlo", "xup"), "u": ("ui", "ulo", "uup"), "du": ("di", "dlo", "dup")}
+        idx_name, lo_name, up_name = attr[name]
+        idx = getattr(self, idx_name)
+        if not len(idx):
+            return
+        n = self.nx if name == "x" else self.nu
+        lo = np.full(n, -np.inf) if bounds is None else bounds.lower
+        up = np.full(n, np.inf) if bounds is None else bounds.upper
+        setattr(self, lo_name, np.where(np.isfinite(lo[idx]), lo[idx], -INF))
+        setattr(self, up_name, np.where(np.isfinite(up[idx]), up[idx], INF))
+        self._bounds_changed(name)
+
+    def _bounds_changed(self, name):
+        """What a layout derives from the boxes (the dense condenser: its static rows)."""
+
 
 class Condenser(FixedPattern, RoleLayout):
     """Builds the condensed QP of a problem in one of three roles.
@@ -223,20 +242,7 @@ class Condenser(FixedPattern, RoleLayout):
         """``Model.window``'s ``sens`` argument for a window of ``ne`` estimation stages."""
         return (ne, self.iw0, self.iu0, self.nz)
 
-    def set_bounds(self, name, bounds):
-        """Run-time box ``name`` (``"x"``, ``"u"``, ``"du"``; :mod:`rtmhempc.online`):
-        new sides on the components that have rows (the pattern is kept; ``bounds`` None or
-        infinite there: the rows stay, unbounded)."""
-        attr = {"x": ("xi", "xlo", "xup"), "u": ("ui", "ulo", "uup"), "du": ("di", "dlo", "dup")}
-        idx_name, lo_name, up_name = attr[name]
-        idx = getattr(self, idx_name)
-        if not len(idx):
-            return
-        n = self.nx if name == "x" else self.nu
-        lo = np.full(n, -np.inf) if bounds is None else bounds.lower
-        up = np.full(n, np.inf) if bounds is None else bounds.upper
-        setattr(self, lo_name, np.where(np.isfinite(lo[idx]), lo[idx], -INF))
-        setattr(self, up_name, np.where(np.isfinite(up[idx]), up[idx], INF))
+    def _bounds_changed(self, name):
         if name != "x":
             self._static_rows()
 

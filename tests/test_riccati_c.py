@@ -152,3 +152,21 @@ def test_m4_float_cart_pole_structured_fits_with_the_softened_qp(tmp_path):
     assert rep["steps"] == 80 and rep["fallback_steps"] == 0, rep
     assert rep["max_abs_u_diff"] <= 1e-3, rep
     assert res.flash_bytes <= 128 * 1024 and res.ram_bytes <= 96 * 1024, res.sections
+
+
+def test_runtime_bounds_on_the_structured_path(tmp_path):
+    """The run-time bounds schedule of tests/test_bounds.py (u tightened, the rate, a state box
+    the state violates: softened, everything back): the structured path follows it as the dense
+    one in Python (1e-6 in u, same statuses) and its C as its Python (1e-9)."""
+    from test_bounds import _run, _vdp
+
+    p = _vdp(x_bounds=([-5, -5], [5, 5]))
+    ud, Sd = _run(rm.SimultaneousController(p, [0.0, 0.0], solver="daqp"), p)
+    ur, Sr = _run(rm.SimultaneousController(p, [0.0, 0.0], solver="riccati"), p)
+    assert Sd == Sr and "softened" in Sr
+    np.testing.assert_allclose(ur, ud, atol=1e-6, rtol=0)
+    g = rm.codegen.generate(p, tmp_path / "gen", prefix="rb_", qp_solver="riccati",
+                            verbose=False)
+    uc, Sc = _run(g.build(build_dir=tmp_path / "build"), p)
+    assert Sc == Sr
+    np.testing.assert_allclose(uc, ur, atol=1e-9, rtol=0)

@@ -277,11 +277,8 @@ static void constraints(RTM(qp_t) *qp, int ne, const real *u_prev, const real *x
     const real inf = (real)RTM_INF;
     for (int r = 0; r < RTM_M; ++r) {
         const int node = RTM(d_row_node)[r], c = RTM(d_row_comp)[r], kind = RTM(d_row_kind)[r];
-        /* the run-time boxes (rtm_bounds.c) on x (both windows), u and du; the rest as generated */
-        const int box = kind == RTM_ROW_XE || kind == RTM_ROW_XC ? RTM_BOX_X :
-                        (kind == RTM_ROW_U ? RTM_BOX_U : (kind == RTM_ROW_DU ? RTM_BOX_DU : -1));
-        const real lo = box >= 0 ? RTM(box_lower)(box)[c] : RTM(d_row_lo)[r];
-        const real up = box >= 0 ? RTM(box_upper)(box)[c] : RTM(d_row_up)[r];
+        real lo, up;
+        rtm_row_bounds(r, &lo, &up);       /* the run-time boxes on x, u, du (rtm_bounds.c) */
         real l = -inf, u = inf;
         int n;
         switch (kind) {

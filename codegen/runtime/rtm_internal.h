@@ -282,6 +282,17 @@ static inline real rtm_a(const RTM(qp_t) *qp, int p, int col)
     }
 }
 
+/* The sides (lo, up) of dense-pattern row r: the run-time boxes (rtm_bounds.c) on the state rows
+ * of both windows, the input and input-rate rows; the other rows as generated */
+static inline void rtm_row_bounds(int r, real *lo, real *up)
+{
+    const int kind = RTM(d_row_kind)[r], c = RTM(d_row_comp)[r];
+    const int box = kind == RTM_ROW_XE || kind == RTM_ROW_XC ? RTM_BOX_X :
+                    (kind == RTM_ROW_U ? RTM_BOX_U : (kind == RTM_ROW_DU ? RTM_BOX_DU : -1));
+    *lo = box >= 0 ? RTM(box_lower)(box)[c] : RTM(d_row_lo)[r];
+    *up = box >= 0 ? RTM(box_upper)(box)[c] : RTM(d_row_up)[r];
+}
+
 /* Start of a step's QP (both paths): qp's ne, u_prev and zbar from the nominal, whose first
  * node x0c is x0bar clipped into the state box */
 static inline void rtm_nominal_start(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar,

@@ -440,8 +440,9 @@ static void sides(void)
     W.infeasible = 0;
     for (int r = 0; r < RTM_M; ++r) {
         const int node = RTM(d_row_node)[r], c = RTM(d_row_comp)[r];
-        const real lo = RTM(d_row_lo)[r], up = RTM(d_row_up)[r];
+        real lo, up;
         int n;
+        rtm_row_bounds(r, &lo, &up);       /* the run-time boxes on x, u, du (rtm_bounds.c) */
         switch (RTM(d_row_kind)[r]) {
         case RTM_ROW_XE:
         case RTM_ROW_XC:
