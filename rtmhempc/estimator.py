@@ -67,10 +67,11 @@ class Estimator(_Base):
     #: ``step`` returns the estimate, not an input (rtmhempc.sim.closed_loop)
     estimates_only = True
 
-    def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="daqp",
+    def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="auto",
                  solver_options=None, u_prev=None):
         self._ctor = _arguments(locals())
         self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
+        solver = self._resolve_solver(solver)
         self.mhe = _LTVSolver(self.problem, "estimation", solver, solver_options, sqp_iterations,
                               sqp_tol)
         self.reset()
@@ -156,7 +157,7 @@ class MPCController(_Base):
     'ok'
     """
 
-    def __init__(self, problem, x0=None, sqp_iterations=1, sqp_tol=0.0, solver="daqp",
+    def __init__(self, problem, x0=None, sqp_iterations=1, sqp_tol=0.0, solver="auto",
                  solver_options=None, u_prev=None):
         self._ctor = _arguments(locals())
         if getattr(problem, "augmentation", None) is not None:
@@ -168,6 +169,7 @@ class MPCController(_Base):
         nx = getattr(getattr(problem, "model", None), "nx", 0)
         self._init_common(problem, np.zeros(nx) if x0 is None else x0, u_prev, sqp_iterations,
                           sqp_tol)
+        solver = self._resolve_solver(solver)
         self.mpc = _LTVSolver(self.problem, "control", solver, solver_options, sqp_iterations,
                               sqp_tol)
         self.reset()
