@@ -314,8 +314,9 @@ def _add_sim(sub):
 
 def _solver_variant_args(sp):
     sp.add_argument("--qp-solver", choices=["daqp", "osqp", "riccati"], default=None,
-                    help="QP solver of the generated C (default daqp, the dense active set; "
-                         "osqp for the worst case with a W box)")
+                    help="QP solver of the generated C (default: riccati, the structured path, "
+                         "for nx >= 8 or Ne + Nc >= 60, else daqp, the dense active set; osqp for "
+                         "the worst case with a W box)")
     sp.add_argument("--linsys", choices=["dense", "qdldl"], default="dense",
                     help="OSQP linear-system solver of the generated QP (default dense)")
     sp.add_argument("--osqp-every-step", action="store_true",
