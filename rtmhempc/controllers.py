@@ -262,6 +262,8 @@ def _finite_qp(qp):
     """True when the condensed QP data is usable: H, g, A finite, bounds not NaN and
     ``l <= u`` once clipped to +-INF (what the solver sees; huge but finite entries are
     left to OSQP's equilibration, which copes with them better than a fallback)."""
+    if getattr(qp, "structured", False):
+        return qp.finite()
     if not (np.isfinite(qp.H).all() and np.isfinite(qp.g).all() and np.isfinite(qp.A).all()):
         return False
     if np.isnan(qp.l).any() or np.isnan(qp.u).any():
@@ -286,6 +288,16 @@ def check_definite(qp, role):
     """Refuse a condensed Hessian that is singular (to double precision) on the variables the
     equality rows leave free: some direction has no cost (e.g. ``Rc = 0`` with nothing else on
     the inputs, or weights 1e300 next to 1e-2), so the QP's solution is not unique."""
+    if getattr(qp, "structured", False):
+        from .riccati import definite
+
+        if not definite(qp.stage_qp):
+            raise ValueError(f"the multistage QP of the first step ({role}) is singular: a Riccati "
+                             "pivot is not positive definite, so some decision variable has no (or "
+                             "a negligible) cost, e.g. Rc = 0 with nothing else weighting the "
+                             "inputs or phi = 1 in the simultaneous problem. Give every input and "
+                             "state a positive weight")
+        return
     n = len(qp.g)
     fixed = np.zeros(n, bool)
     for r in np.flatnonzero(qp.l == qp.u):   # rows that pin one variable (the MPC's x_k)
@@ -310,7 +322,11 @@ class _LTVSolver:
     """One condenser + one QP workspace + the nominal (shifted) solution."""
 
     def __init__(self, problem, role, solver, options, sqp_iterations, sqp_tol):
-        self.cond = make_condenser(problem, role)
+        if solver == "riccati":
+            from .stages import StageCondenser
+            self.cond = StageCondenser(problem, role)
+        else:
+            self.cond = make_condenser(problem, role)
         self.backend = make_backend(self.cond, solver, options)   # validates the options now
         self.sqp_iterations, self.sqp_tol = sqp_iterations, sqp_tol
         c = self.cond
@@ -581,6 +597,15 @@ class _Base:
                             "and build the controller inside the worker (or pickle it before its "
                             "first step: it is rebuilt from its constructor arguments)")
         return (_rebuild, (type(self), dict(self._ctor)))
+
+    def _resolve_solver(self, solver):
+        """The QP solver's name: ``"auto"`` resolved by :func:`rtmhempc.stages.default_solver`
+        (kept as ``qp_solver``)."""
+        if isinstance(solver, str) and solver == "auto":
+            from .stages import default_solver
+            solver = default_solver(self.problem)
+        self.qp_solver = solver
+        return solver
 
     def _checked_parameters(self, p, p_preview):
         """``(p, p_preview)`` validated (None kept); ValueError/TypeError name the argument."""
@@ -864,7 +889,7 @@ def check_output_disturbance(problem, solver="daqp", options=None):
 
 
 class SimultaneousController(_Base):
-    """Simultaneous MHE-MPC: one condensed LTV QP per step (DAQP by default).
+    """Simultaneous MHE-MPC: one LTV QP per step (dense DAQP or the structured path).
 
     Parameters
     ----------
@@ -877,9 +902,14 @@ class SimultaneousController(_Base):
     sqp_tol : float, optional
         Stop the SQP loop early when ``max|z - zbar|`` falls below it.
     solver : str, optional
-        ``"daqp"`` (default: dense dual active-set, persistent workspace,
-        warm-started active set), ``"osqp"`` (ADMM, persistent warm-started
-        workspace) or any qpsolvers name (cold solve per step, for comparisons).
+        ``"auto"`` (default): ``"daqp"``, or ``"riccati"`` for ``Ne + Nc >= 60`` (the measured
+        rule of :func:`rtmhempc.stages.default_solver`; ``qp_solver`` tells which); ``"daqp"``: the
+        dense condensed QP by DAQP's dual active set (persistent workspace, warm-started
+        active set); ``"riccati"``: the structured path, the window kept as a multistage QP
+        (:mod:`rtmhempc.stages`) and solved by the Riccati recursion and a Riccati-factored
+        interior point (:mod:`rtmhempc.riccati`; refuses ``disturbance="worst_case"``);
+        ``"osqp"`` (ADMM, persistent warm-started workspace) or any qpsolvers name (cold
+        solve per step, for comparisons).
     solver_options : dict, optional
         Settings passed to the solver (defaults: ``qp.DAQP_DEFAULTS``,
         ``qp.OSQP_DEFAULTS``).
@@ -896,10 +926,11 @@ class SimultaneousController(_Base):
     'ok'
     """
 
-    def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="daqp",
+    def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="auto",
                  solver_options=None, u_prev=None, _self_test=True):
         self._ctor = _arguments(locals())
         self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
+        solver = self._resolve_solver(solver)
         self.solver = _LTVSolver(self.problem, "simultaneous", solver, solver_options, sqp_iterations, sqp_tol)
         self.reset()
         if _self_test:
@@ -1015,10 +1046,11 @@ class IndependentController(_Base):
         As for :class:`SimultaneousController`, applied to both QPs.
     """
 
-    def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="daqp",
+    def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="auto",
                  solver_options=None, u_prev=None):
         self._ctor = _arguments(locals())
         self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
+        solver = self._resolve_solver(solver)
         self.mhe = _LTVSolver(self.problem, "estimation", solver, solver_options, sqp_iterations, sqp_tol)
         self.mpc = _LTVSolver(self.problem, "control", solver, solver_options, sqp_iterations, sqp_tol)
         self.reset()

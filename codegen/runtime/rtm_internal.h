@@ -84,6 +84,38 @@ static inline int rtm_chol(const real *A, real shift, real *L, int n)
     return 1;
 }
 
+/* One stage of the model (CasADi): xn = F(x, u, p) and its column-major Jacobians A, B */
+static inline void rtm_stage_eval(const real *x, const real *u, const real *p, real *xn, real *A,
+                                  real *B)
+{
+    static const casadi_real *arg[RTM_STAGE_SZ_ARG];
+    static casadi_real *res[RTM_STAGE_SZ_RES];
+    static casadi_int iw[RTM_STAGE_SZ_IW > 0 ? RTM_STAGE_SZ_IW : 1];
+    static casadi_real w[RTM_STAGE_SZ_W > 0 ? RTM_STAGE_SZ_W : 1];
+    arg[0] = x;
+    arg[1] = u;
+    arg[2] = p;                            /* known parameters (NULL: none) */
+    res[0] = xn;
+    res[1] = A;
+    res[2] = B;
+    RTM_STAGE(arg, res, iw, w, 0);
+}
+
+/* The output map (CasADi): hx = h(x, u, p) and its column-major Jacobian C = dh/dx */
+static inline void rtm_output_eval(const real *x, const real *u, const real *p, real *hx, real *C)
+{
+    static const casadi_real *arg[RTM_OUTPUT_SZ_ARG];
+    static casadi_real *res[RTM_OUTPUT_SZ_RES];
+    static casadi_int iw[RTM_OUTPUT_SZ_IW > 0 ? RTM_OUTPUT_SZ_IW : 1];
+    static casadi_real w[RTM_OUTPUT_SZ_W > 0 ? RTM_OUTPUT_SZ_W : 1];
+    arg[0] = x;
+    arg[1] = u;
+    arg[2] = p;
+    res[0] = hx;
+    res[1] = C;
+    RTM_OUTPUT(arg, res, iw, w, 0);
+}
+
 /* y += alpha x */
 static inline void rtm_axpy(real *restrict y, const real *restrict x, real alpha, int n)
 {
@@ -146,7 +178,9 @@ extern const rtm_idx RTM(d_A_i)[RTM_NNZA_BUF];
  * CSC entry p goes (rtm_linsys.c) */
 extern const int32_t RTM(d_A_c0)[RTM_MBUF], RTM(d_A_c1)[RTM_MBUF], RTM(d_A_off)[RTM_MBUF];
 extern const int32_t RTM(d_A_pos)[RTM_NNZA_BUF];
+#if !RTM_QP_RICCATI
 extern const rtm_idx RTM(d_dual_map)[(RTM_NE + 1) * RTM_MBUF];
+#endif
 
 /* ---- arrival cost (rtm_arrival.c): the weight P^-1 = LP' LP read by the condensing ---- */
 #if RTM_ARRIVAL
@@ -173,12 +207,12 @@ extern const rtm_idx RTM(d_daqp_brow)[RTM_NZ], RTM(d_daqp_grow)[RTM_DAQP_MGBUF];
 extern const rtm_idx RTM(d_daqp_gidx)[RTM_MBUF];
 extern const int32_t RTM(d_daqp_bpos)[RTM_NZ];   /* CSC entry of z_i's bound row (-1: none) */
 extern const int32_t RTM(d_daqp_status)[RTM_DAQP_EF_MAX - RTM_DAQP_EF_MIN + 1];
-#else
+#elif RTM_USES_OSQP
 /* ---- OSQP workspace (osqp/<prefix>qp_workspace.c) ---- */
 extern OSQPSolver RTM(qp_solver);
 #endif
 
-#if RTM_SOFTEN && !RTM_QP_DAQP
+#if RTM_SOFTEN && RTM_USES_OSQP
 /* ---- softened QP (rtmhempc/soft.py): z_soft = [z; s+; s-], slack pair k on row k < RTM_NS ---- */
 extern const real RTM(d_s_rate)[RTM_NSBUF];    /* L1 rate of slack pair k */
 extern OSQPSolver RTM(sqp_solver);              /* osqp/<prefix>sqp_workspace.c */
@@ -262,6 +296,40 @@ static inline real rtm_a(const RTM(qp_t) *qp, int p, int col)
     }
 }
 
+/* The sides (lo, up) of dense-pattern row r: the run-time boxes (rtm_bounds.c) on the state rows
+ * of both windows, the input and input-rate rows; the other rows as generated */
+static inline void rtm_row_bounds(int r, real *lo, real *up)
+{
+    const int kind = RTM(d_row_kind)[r], c = RTM(d_row_comp)[r];
+    const int box = kind == RTM_ROW_XE || kind == RTM_ROW_XC ? RTM_BOX_X :
+                    (kind == RTM_ROW_U ? RTM_BOX_U : (kind == RTM_ROW_DU ? RTM_BOX_DU : -1));
+    *lo = box >= 0 ? RTM(box_lower)(box)[c] : RTM(d_row_lo)[r];
+    *up = box >= 0 ? RTM(box_upper)(box)[c] : RTM(d_row_up)[r];
+}
+
+/* Start of a step's QP (both paths): qp's ne, u_prev and zbar from the nominal, whose first
+ * node x0c is x0bar clipped into the state box */
+static inline void rtm_nominal_start(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar,
+                                     const real *ubar, const real *u_prev, real *x0c)
+{
+    qp->ne = ne;
+    for (int i = 0; i < RTM_NU; ++i) qp->u_prev[i] = u_prev[i];   /* the rate term's u_{-1} */
+    for (int i = 0; i < RTM_NX; ++i) {
+        real v = x0bar[i];
+        v = v < RTM(d_box_lo)[i] ? RTM(d_box_lo)[i] : v;
+        x0c[i] = v > RTM(d_box_hi)[i] ? RTM(d_box_hi)[i] : v;
+    }
+    for (int i = 0; i < RTM_NZ; ++i) qp->zbar[i] = 0;
+    for (int i = 0; i < RTM_NX; ++i) qp->zbar[i] = x0c[i];
+#if RTM_NE > 0
+    for (int i = 0; i < ne * NWS; ++i) qp->zbar[RTM_IW0 + i] = wbar[i];
+#else
+    (void)wbar;
+#endif
+    for (int b = 0; b < NB; ++b)           /* a block's nominal input: its first stage's */
+        for (int i = 0; i < RTM_NU; ++i) qp->zbar[RTM_IU0 + b * RTM_NU + i] = ubar[RTM_USTART(b) * RTM_NU + i];
+}
+
 /* Linearise along the nominal (x0bar, wbar, ubar) and condense (Condenser.build). U: the
  * applied inputs of the ne past stages; Uo: the ne+1 inputs held at the output nodes. */
 void RTM(condense)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, const real *ubar,
@@ -285,6 +353,23 @@ int RTM(worst_case_build)(RTM(qp_t) *qp);
 /* After the solve: w*(z) when solved, Psi_C += its terms; the accessor reports w if report. */
 void RTM(worst_case_finish)(const RTM(qp_t) *qp, const real *z, const real *X, int solved,
                             int report, real *psi);
+#endif
+
+#if RTM_QP_RICCATI
+/* ---- the structured path (rtm_riccati.c): the multistage QP of one window ---- */
+/* Linearise along the nominal and keep the stages (stages.StageCondenser.build); sets qp's
+ * ne, X (the nominal), zbar, u_prev. */
+void RTM(riccati_build)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar,
+                        const real *ubar, const real *Y, const unsigned char *mask, const real *U,
+                        const real *Uo, const real *prior, const real *u_prev);
+/* 1 when the stage data is finite (controllers._finite_qp) */
+int RTM(riccati_finite)(void);
+/* Solve the hard (soft = 0) or softened (1) stage QP: z, the iterations and the violation (sum
+ * of the soft sides' slacks); an RTM_QP_* status. */
+int RTM(riccati_solve)(int soft, real *z, int *iterations, real *violation);
+/* States of all nodes at z and (Psi_E, Psi_C) of the LTV model there. */
+void RTM(riccati_states)(const real *z, real *X);
+void RTM(riccati_costs)(const real *z, const real *X, real *psi);
 #endif
 
 #if RTM_QP_DAQP
