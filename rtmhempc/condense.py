@@ -168,6 +168,24 @@ class RoleLayout:
         self.ui, self.ulo, self.uup = _box_rows(problem.u_bounds if Nc else None)
         self.di, self.dlo, self.dup = _box_rows(problem.du_bounds if Nc else None)
 
+    def u_nominal(self, ubar):
+        """``(ub, Uc)``: the nominal inputs of z's blocks (each block's first stage of the
+        ``(Nc, nu)`` plan ``ubar``) and of the control stages (held within blocks)."""
+        ubar = np.asarray(ubar, float).reshape(self.Nc, self.nu)
+        if not self.blocked:
+            return ubar, ubar
+        ub = ubar[self.u_start]
+        return ub, ub[self.u_block]
+
+    def u_plan(self, zu):
+        """The ``(Nc, nu)`` plan of z's input part ``zu`` (each block's input repeated)."""
+        zu = np.asarray(zu).reshape(self.nb, self.nu)
+        return zu[self.u_block] if self.blocked else zu
+
+    def noise_states(self, w):
+        """``G w`` per stage of a ``(n, nw)`` noise sequence (``w`` itself without G)."""
+        return w if self.G is None else w @ self.G.T
+
     def set_bounds(self, name, bounds):
         """Run-time box ``name`` (``"x"``, ``"u"``, ``"du"``; :mod:`rtmhempc.online`):
         new sides on the components that have rows (the pattern is kept; ``bounds`` None or
@@ -258,24 +276,6 @@ class Condenser(FixedPattern, RoleLayout):
         G = None if self.G is None else tuple(map(tuple, self.G.tolist()))
         blk = tuple(self.u_block.tolist()) if self.blocked else None
         return (ne, self.iw0, self.iu0, self.nz, G, blk)
-
-    def u_nominal(self, ubar):
-        """``(ub, Uc)``: the nominal inputs of z's blocks (each block's first stage of the
-        ``(Nc, nu)`` plan ``ubar``) and of the control stages (held within blocks)."""
-        ubar = np.asarray(ubar, float).reshape(self.Nc, self.nu)
-        if not self.blocked:
-            return ubar, ubar
-        ub = ubar[self.u_start]
-        return ub, ub[self.u_block]
-
-    def u_plan(self, zu):
-        """The ``(Nc, nu)`` plan of z's input part ``zu`` (each block's input repeated)."""
-        zu = np.asarray(zu).reshape(self.nb, self.nu)
-        return zu[self.u_block] if self.blocked else zu
-
-    def noise_states(self, w):
-        """``G w`` per stage of a ``(n, nw)`` noise sequence (``w`` itself without G)."""
-        return w if self.G is None else w @ self.G.T
 
     def _bounds_changed(self, name):
         if name != "x":
