@@ -23,8 +23,8 @@ actual start ``t_start``, calls ``controller.step(y)`` and records
   of the last on-time plan: element ``j`` after ``j`` ticks without a fresh
   result, clamped to the plan's end). The controller is told what was
   really applied through ``step(y, u_applied=...)`` at the next tick when
-  it supports it (the Python controllers do; the generated C one does not,
-  which is counted in ``uninformed``).
+  it supports it (the Python controllers and the generated C one do; a
+  controller whose ``step`` has no such argument is counted in ``uninformed``).
 
 A tick that starts late (an earlier step overran) is run late; a tick whose
 whole slot has already passed is skipped (``skip_late``): the overrun policy

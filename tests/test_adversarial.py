@@ -281,21 +281,37 @@ def test_concurrent_steps_refused_not_corrupting():
             try:
                 c.step([0.1])
                 done.append(1)
-            except RuntimeError as exc:
-                assert "another thread" in str(exc)
-                errors.append(1)
-            except Exception as exc:  # noqa: BLE001 - any other error is the bug
+            except Exception as exc:  # noqa: BLE001 - checked in the main thread below
                 errors.append(exc)
-                raise
 
     ts = [threading.Thread(target=worker) for _ in range(2)]
     for t in ts:
         t.start()
     for t in ts:
         t.join()
-    assert all(e == 1 for e in errors)
+    # every error a refusal naming the cause (asserted here: an assert in a worker only warns)
+    assert all(isinstance(e, RuntimeError) and "another thread" in str(e) for e in errors), errors
+    assert len(done) + len(errors) == 200
     assert c.window.k == len(done) and c.last.k == len(done) - 1
     assert len(c.window.Y) == min(len(done), p.Ne + 1)
+    # a step entered while one is surely running (held inside it) is refused, deterministically
+    inside, release, out = threading.Event(), threading.Event(), []
+    save = c._save
+
+    def held_save():
+        inside.set()
+        release.wait(10)
+        return save()
+
+    c._save = held_save
+    t = threading.Thread(target=lambda: out.append(c.step([0.1])))
+    t.start()
+    assert inside.wait(10)
+    with pytest.raises(RuntimeError, match="another thread"):
+        c.step([0.1])
+    release.set()
+    t.join()
+    assert len(out) == 1 and c.window.k == len(done) + 1
 
 
 @pytest.mark.parametrize("cls", [rm.SimultaneousController, rm.IndependentController])

@@ -81,11 +81,13 @@ def test_cortex_m4_counts_against_168mhz_budget(vdp, tmp_path):
     assert rep.precision == "float"
     assert rep.instructions_max <= 11.2e6
     assert rep.passed and rep.suggested_max_iter >= 200
-    # the default cap (500) does not fit the bound: the verdict says so
-    rep500 = budget.verdict(np.full(2, rep.a_worst), [0, 1], 168e6, 0.1, 500)
-    assert rep500.a_worst == rep.a_worst
-    fail = budget.verdict([rep.a_worst, rep.a_worst + rep.b], [0, 1], 168e6, 0.1, 500)
-    assert not fail.passed
+    # the default cap (500) does not fit the bound: the verdict on the measured fit (its fixed
+    # part and cost per iteration) priced at 500 iterations says FAIL, and suggests the same cap
+    assert rep.a_worst + 500 * rep.b > 11.2e6 >= rep.a_worst + 200 * rep.b
+    rep500 = budget.verdict([rep.a_worst, rep.a_worst + rep.b], [0, 1], 168e6, 0.1, 500)
+    assert rep500.bound_instructions == pytest.approx(rep.a_worst + 500 * rep.b)
+    assert not rep500.passed and rep500.margin < 0 and "FAIL" in rep500.table()
+    assert rep500.suggested_max_iter == rep.suggested_max_iter < 500
 
 
 def test_active_set_fit_prices_every_iteration_at_the_worst():

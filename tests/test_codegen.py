@@ -318,7 +318,9 @@ def test_m4_float_fits_budget(m4_vdp_float):
     est = g.sizes
     assert abs(est.flash_bytes - res.flash_bytes) < 0.05 * res.flash_bytes, (est, res.sections)
     assert abs(est.ram_bytes - (res.data_bytes + res.bss_bytes)) < 0.02 * res.ram_bytes
-    for o in sorted((g.out_dir.parent / "m4" / "obj").glob("*.o")):
+    objs = sorted((g.out_dir.parent / "m4" / "obj").glob("*.o"))
+    assert len(objs) >= len(g.project_sources + g.model_sources + g.workspace_sources), objs
+    for o in objs:
         und = set(run(["arm-none-eabi-nm", "-u", o]).split())
         assert not (und & ALLOCATORS), o.name
         assert not any(s.startswith("__aeabi_d") for s in und), f"soft double in {o.name}"

@@ -176,7 +176,9 @@ def test_m4_float_worst_case_adaptive_under_qemu(tmp_path):
     rep = res.report(cl.u)
     assert rep["steps"] == 100 and rep["fallback_steps"] == 0, rep
     assert rep["max_abs_u_diff"] <= 5e-2, rep
-    for o in sorted((tmp_path / "m4" / "obj").glob("*.o")):
+    objs = sorted((tmp_path / "m4" / "obj").glob("*.o"))
+    assert len(objs) >= len(g.project_sources + g.model_sources + g.workspace_sources), objs
+    for o in objs:
         und = set(run(["arm-none-eabi-nm", "-u", o]).split())
         assert not (und & ALLOCATORS), o.name
         assert not any(s.startswith("__aeabi_d") for s in und), f"soft double in {o.name}"

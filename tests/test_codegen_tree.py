@@ -225,7 +225,9 @@ def test_m4_firmware_float_vdp_double_plant_and_user_update_x(tmp_path):
         [s for s in solver if not s.startswith(("vdpf_", "plantd_"))]
     # every global a tree's object defines carries its prefix
     for g in (gv, gp):
-        for o in sorted((tmp_path / "fw" / g.prefix / "obj").glob("*.o")):
+        objs = sorted((tmp_path / "fw" / g.prefix / "obj").glob("*.o"))
+        assert len(objs) >= len(g.project_sources + g.model_sources + g.workspace_sources), objs
+        for o in objs:
             out = subprocess.run(["arm-none-eabi-nm", "-g", "--defined-only", str(o)], check=True,
                                  capture_output=True, text=True).stdout
             names = [ln.split()[-1] for ln in out.splitlines() if ln.strip()]

@@ -314,3 +314,61 @@ def test_restart_mid_run(cls):
         np.testing.assert_allclose(ctrl.step(y), fresh.step(y), atol=1e-8)
         np.testing.assert_allclose(ctrl.x_hat, fresh.x_hat, atol=1e-8)
     assert ctrl.last.k == 9
+
+
+def tank_problem():
+    """dx/dt = -sqrt(x) + u in [0, 10]: not differentiable at the state bound x = 0."""
+    import casadi as ca
+    m = rm.Model(lambda x, u: -ca.sqrt(x) + u, lambda x: x, 1, 1, 1, Ts=0.1, name="tank")
+    return rm.Problem(m, 5, 5, 0.5, P0=1.0, Qe=1.0, Re=1.0, Qc=1.0, Rc=1.0, S=1.0,
+                      x_bounds=(0.0, 10.0), u_bounds=(0.0, 5.0), x_ref=1.0, u_ref=1.0)
+
+
+@pytest.mark.parametrize("cls, name", [(rm.SimultaneousController, "relinearised"),
+                                       (rm.IndependentController, "mhe_relinearised"),
+                                       (rm.IndependentController, "mpc_relinearised")])
+def test_relinearised_fault_names(cls, name):
+    """docs/reliability.md: five y = -1 clip the estimate onto sqrt(0); the QP built there is not
+    finite, the step re-linearises at the last good nominal and says so (measured: the
+    simultaneous step at k = 6, the independent MPC at k = 2 and its MHE at k = 7)."""
+    p = tank_problem()
+    c = cls(p, [2.0])
+    x, seen = np.array([2.0]), []
+    for k in range(80):
+        y = np.array([-1.0]) if k < 5 else np.asarray(p.model.h(x)).reshape(-1)
+        u = c.step(y)
+        seen.append(c.last.faults)
+        assert c.last.status != "fallback" or name not in c.last.faults
+        x = np.clip(np.asarray(p.model.F(x, u)).reshape(-1), 0.0, 10.0)
+    hits = [k for k, f in enumerate(seen) if name in f]
+    assert hits and hits[0] < 10, seen
+    assert all(not f for f in seen[-10:]), seen[-10:]            # recovered: clean steps
+    assert abs(c.x_hat[0] - 1.0) < 0.05
+
+
+def test_nominal_nonfinite_fault_name():
+    """docs/reliability.md: a solution with infinite entries (a back end that claims success)
+    cannot seed the next nominal: it is repaired into the state box, fault nominal_nonfinite,
+    x_hat finite, and the next steps are clean."""
+    from rtmhempc.qp import QPResult
+
+    p = vdp(Ne=4, Nc=5)
+    c = rm.SimultaneousController(p, [0.0, 0.0])
+    solve, calls = c.solver.backend.solve, []
+
+    def inf_once(qp, *a, **k):
+        res = solve(qp, *a, **k)
+        calls.append(1)
+        return QPResult(np.full(len(qp.g), np.inf), res.y, "solved", 1, 0.0) \
+            if len(calls) == 4 else res
+
+    c.solver.backend.solve = inf_once
+    faults, u_prev = [], np.zeros(1)
+    for k in range(10):
+        u = c.step([0.1])
+        faults.append(c.last.faults)
+        assert in_bounds(p, u, u_prev) and np.all(np.isfinite(c.x_hat)), (k, u, c.x_hat)
+        u_prev = u
+    k4 = len(calls) >= 4 and [k for k, f in enumerate(faults) if "nominal_nonfinite" in f]
+    assert k4 and len(k4) == 1, faults
+    assert all(not f for f in faults[k4[0] + 1:]), faults

@@ -8,6 +8,8 @@ Tolerances: hard steps 1e-6 (as tests/test_codegen.py), softened steps 1e-5
 (measured: 2.4e-7 on the state-outside-X run, 5e-9 on the outlier run, same
 iteration counts); statuses and fault names equal step by step.
 """
+import subprocess
+
 import numpy as np
 import pytest
 
@@ -18,6 +20,8 @@ TOL_HARD, TOL_SOFT = 1e-6, 1e-5
 # qp_solver="daqp": C and Python solve the same softened QP with DAQP (soft.DAQPSoftCondenser);
 # measured 1.4e-13 on the state-outside-X run (tests/test_soft_daqp_c.py)
 TOL_DAQP_SOFT = 1e-6
+# capped steps: the same shifted plan, clipped; measured 9.9e-14 (DAQP cap 3), 0 (OSQP cap 1)
+TOL_CAP = 1e-12
 
 
 def vdp(**kw):
@@ -224,3 +228,68 @@ def test_c_daqp_proven_infeasible_goes_to_the_softened_qp(tmp_path):
     assert np.max(d) <= TOL_DAQP_SOFT, np.max(d)
     assert np.max(d[-10:]) <= TOL_HARD, d[-10:]
     assert np.max(np.abs(X[-10:])) < 0.1
+
+
+@pytest.mark.parametrize("qp_solver, cap", [("daqp", dict(iter_limit=3)), ("osqp", dict(max_iter=1))])
+def test_c_iteration_cap_fallback_equals_python(tmp_path, qp_solver, cap):
+    """docs/reliability.md, "Iteration cap reached": with the shortcut off and a small cap, a
+    capped step is FALLBACK / QP_MAX_ITER / FAULT_QP_MAX_ITER_REACHED (not softened), as
+    Python's step for step, the next step solves again (DAQP's cap of 3 mixes both)."""
+    opts = dict(TIGHT if qp_solver == "osqp" else {}, unconstrained_first=False, **cap)
+    p = vdp()
+    g = rm.codegen.generate(p, tmp_path / "gen", prefix="fcc_", qp_solver=qp_solver,
+                            solver_options=opts, verbose=False)
+    X, infos, d = pair(p, g.build(), [1.5, -1.0], 40, solver=qp_solver, opts=g.solver_options)
+    same_reports(infos)
+    capped = [k for k, (_, b) in enumerate(infos) if b.status == "fallback"]
+    assert len(capped) >= 20, capped
+    for k in capped:
+        assert infos[k][1].qp_status == "max_iter_reached", infos[k][1]
+        assert infos[k][1].faults == ("qp_max_iter_reached", "qp_inaccurate")
+    if qp_solver == "daqp":          # solved again after a capped step: 7 of 40 (measured)
+        assert any(b.status == "ok" for _, b in infos[capped[0]:]), [b.status for _, b in infos]
+    assert np.max(d) <= TOL_CAP, np.max(d)
+
+
+@pytest.mark.parametrize("soften", [True, False])
+def test_c_qp_failed_softened_or_fallback(tmp_path, soften):
+    """docs/reliability.md, "QP numerically failed": the hard QP of step 5 fails (C: the test
+    hook RTM_TEST_QP_FAIL_AT; Python: its back end returns "failed" at that step). With the
+    softened QP: SOFTENED with FAULT_QP_FAILED + FAULT_SOFTENED, equal to Python's; without:
+    FALLBACK with FAULT_QP_FAILED, the shifted plan clipped to U/dU; the next step solves."""
+    from rtmhempc.codegen.binding import CController, compile_objects
+    from rtmhempc.qp import QPResult
+
+    p = vdp(x_bounds=(-3.0, 3.0))
+    g = rm.codegen.generate(p, tmp_path / "gen", prefix="fqf_", soften=soften, verbose=False)
+    objs = compile_objects(g, tmp_path / "b", extra=["-fPIC", "-DRTM_TEST_QP_FAIL_AT=5"])
+    lib = tmp_path / "b" / "libfqf.so"
+    subprocess.run(["gcc", "-shared", "-o", str(lib), *map(str, objs), "-lm"], check=True)
+    c = CController(g, lib)
+    py = rm.SimultaneousController(p, [0.0, 0.0], solver_options=g.solver_options)
+    solve = py.solver.backend.solve
+
+    def fails_at_5(qp, *a, **k):
+        res = solve(qp, *a, **k)
+        if py.window.k == 5:
+            return QPResult(np.full(len(qp.g), np.nan), np.zeros(len(qp.l)), "failed", 3, 0.0)
+        return res
+
+    py.solver.backend.solve = fails_at_5
+    x = np.array([1.5, -1.0])
+    for k in range(10):
+        y = np.asarray(p.model.h(x), float).reshape(-1)
+        plan_prev, u_prev = c.plan.copy(), c.last.u if k else np.zeros(1)
+        up, uc = py.step(y), c.step(y)
+        if k != 5:
+            assert c.last.status == "ok" and c.last.faults == (), (k, c.last)
+        elif soften:
+            assert c.last.status == "softened" and c.last.faults == ("qp_failed", "softened")
+            assert (py.last.status, py.last.faults) == (c.last.status, c.last.faults)
+        else:
+            assert (c.last.status, c.last.qp_status, c.last.faults) == \
+                ("fallback", "failed", ("qp_failed",)), c.last
+            np.testing.assert_array_equal(uc, py._clip_input(plan_prev[1], u_prev))
+        if soften or k < 5:
+            assert np.max(np.abs(uc - up)) <= TOL_DAQP_SOFT, (k, uc, up)
+        x = np.asarray(p.model.F(x, up if soften else uc), float).reshape(-1)

@@ -211,7 +211,9 @@ def test_m4_float_builds_and_runs_under_qemu(tmp_path):
     rep = res.report(cl.u)
     assert rep["steps"] == 120 and rep["fallback_steps"] == 0, rep
     assert rep["max_abs_u_diff"] < 5e-3, rep
-    for o in sorted((tmp_path / "m4" / "obj").glob("*.o")):
+    objs = sorted((tmp_path / "m4" / "obj").glob("*.o"))
+    assert len(objs) >= len(g.project_sources + g.model_sources + g.workspace_sources), objs
+    for o in objs:
         und = subprocess.run(["arm-none-eabi-nm", "-u", str(o)], capture_output=True, text=True,
                              check=True).stdout.split()
         assert not any(s.startswith("__aeabi_d") for s in und), f"soft double in {o.name}"

@@ -124,8 +124,36 @@ def test_plan_policy_uses_next_plan_element(vdp50):
     slow = Recorder(inner, n=3, extra=0.03, clock=clk)
     res = realtime.run(slow, x0=[1.0, -0.5], rate=50, duration=0.6, overrun="plan",
                        clock=clk, sleep=clk.sleep, warmup=False)
+    np.testing.assert_array_equal(np.flatnonzero(res.miss), np.arange(2, 30, 3))
     for k in np.flatnonzero(res.miss):
-        np.testing.assert_allclose(res.u[k], slow.plans[k - 1][1])
+        np.testing.assert_array_equal(res.u[k], slow.plans[k - 1][1])
+
+
+def test_plan_policy_element_j_after_j_ticks_without_a_result(vdp50):
+    """Steps of 2.5 periods on every 4th call: a late step and the tick it overruns (skipped) get
+    elements 1 and 2 of the last on-time plan, the next late tick element j = ticks since it."""
+    clk = FakeClock()
+    plans = {}
+
+    class Recorder(SlowEvery):
+        def step(self, y, u_applied=None):
+            u = super().step(y, u_applied)
+            plans[len(self.u_applied) - 1] = self.inner.plan.copy()
+            return u
+
+    slow = Recorder(rm.SimultaneousController(vdp50, [0.0, 0.0]), n=4, extra=0.05, clock=clk)
+    res = realtime.run(slow, x0=[1.0, -0.5], rate=50, duration=1.0, overrun="plan",
+                       clock=clk, sleep=clk.sleep, warmup=False)
+    calls = np.flatnonzero(~res.skipped)              # tick of each step() call
+    fresh = [calls[c] for c in plans if not res.miss[calls[c]]]
+    ages = []
+    for k in np.flatnonzero(res.miss):
+        last = max(t for t in fresh if t < k)        # the last on-time tick before k
+        j = k - last
+        plan = plans[int(np.flatnonzero(calls == last)[0])]
+        np.testing.assert_array_equal(res.u[k], plan[min(j, len(plan) - 1)])
+        ages.append(j)
+    assert res.skipped.sum() > 0 and max(ages) >= 2, ages    # elements beyond 1 were applied
 
 
 def test_latency_applies_at_fixed_time(vdp50):
@@ -164,13 +192,16 @@ def test_discrete_plant_and_validation(vdp50):
 
 
 def test_discrete_plant_model():
-    mdl = rm.Model(lambda x, u: 0.9 * x + 0.1 * u, lambda x: x, 1, 1, 1, Ts=0.02, continuous=False)
-    p = rm.Problem(mdl, 3, 5, 0.5, P0=1.0, Qe=1.0, Re=1.0, Qc=1.0, Rc=1.0, S=1.0)
+    """A discrete plant that is unstable (x+ = 1.1 x + 0.1 u: 1.1^14 = 3.8 without control)
+    changes exactly by F at the multiples of Ts, and the controller regulates it."""
+    mdl = rm.Model(lambda x, u: 1.1 * x + 0.1 * u, lambda x: x, 1, 1, 1, Ts=0.02, continuous=False)
+    p = rm.Problem(mdl, 3, 5, 0.5, P0=1.0, Qe=1.0, Re=100.0, Qc=100.0, Rc=0.01, S=100.0)
     ctrl = rm.SimultaneousController(p, [0.0])
     clk = FakeClock()
     res = realtime.run(ctrl, x0=[1.0], rate=50, duration=0.3, clock=clk, sleep=clk.sleep)
     assert res.ticks == 15 and res.misses == 0
-    assert abs(res.x[-1, 0]) < abs(res.x[0, 0])
+    np.testing.assert_array_equal(res.x[1:, 0], 1.1 * res.x[:-1, 0] + 0.1 * res.u[:-1, 0])
+    assert abs(res.x[-1, 0]) < 1e-2 * abs(res.x[0, 0])     # measured 2.7e-4
 
 
 def test_cli_realtime(tmp_path):
@@ -269,3 +300,55 @@ def test_cli_realtime_reference_file(tmp_path):
     d = json.loads(js.read_text())
     assert d["series"]["x_ref"][4] == [0.0, 0.0] and d["series"]["x_ref"][9] == [None, 0.3]
     assert np.isfinite(d["tracking_mse"])
+
+
+class NoUApplied:
+    """A controller whose step() takes no ``u_applied`` (slow on every n-th call)."""
+
+    def __init__(self, inner, n, extra, clock):
+        self.inner, self.n, self.extra, self.clock, self.calls = inner, n, extra, clock, 0
+        self.model, self.problem = inner.model, inner.problem
+
+    def step(self, y):
+        self.calls += 1
+        u = self.inner.step(y)
+        if self.calls % self.n == 0:
+            self.clock.t += self.extra
+        return u
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+def test_generated_c_told_the_applied_input_others_counted_uninformed(vdp50, tmp_path):
+    """The generated C (its step takes u_applied) is told the overrun policy's input like the
+    Python controllers: no uninformed overrun; a controller without the argument: every miss
+    counted in uninformed (the JSON's uninformed_overruns)."""
+    c = rm.codegen.generate(vdp50, tmp_path / "gen", precision="double", prefix="rt_",
+                            verbose=False).build()
+    clk = FakeClock()
+    slow = SlowEvery(c, n=4, extra=0.025, clock=clk)
+    res = realtime.run(slow, x0=[1.0, -0.5], rate=50, duration=1.0, overrun="plan", clock=clk,
+                       sleep=clk.sleep, warmup=False)
+    assert res.misses == 12 and res.uninformed == 0 and res.controller == "SlowEvery"
+    for k in np.flatnonzero(res.miss[:-1]):
+        np.testing.assert_array_equal(slow.u_applied[k + 1], res.u[k])
+    clk = FakeClock()
+    res = realtime.run(NoUApplied(rm.SimultaneousController(vdp50, [0.0, 0.0]), 4, 0.025, clk),
+                       x0=[1.0, -0.5], rate=50, duration=1.0, overrun="plan", clock=clk,
+                       sleep=clk.sleep, warmup=False)
+    assert res.misses == 12 and res.uninformed == 12
+    assert res.stats()["uninformed_overruns"] == 12
+
+
+def test_cli_realtime_generated_c(tmp_path):
+    import json
+    from rtmhempc.cli import main
+    js = tmp_path / "rt.json"
+    rc = main(["realtime", "--example", "vdp", "--controller", "c", "--rate", "20", "--steps", "10",
+               "--Ne", "4", "--Nc", "5", "--out", str(tmp_path), "--json", str(js)])
+    assert rc == 0
+    d = json.loads(js.read_text())
+    assert d["controller"] == "CController" and d["ticks"] == 10
+    assert d["uninformed_overruns"] == 0 and np.isfinite(d["final_state"]).all()
+    assert (tmp_path / "realtime_vdp_c.png").exists()

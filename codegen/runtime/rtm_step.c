@@ -712,6 +712,11 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
             }
 #endif
         }
+#ifdef RTM_TEST_QP_FAIL_AT
+        /* test hook (tests/test_faults_c.py): the hard QP of step RTM_TEST_QP_FAIL_AT fails
+         * numerically, as a solver that returns an unusable solution */
+        if (S.k == RTM_TEST_QP_FAIL_AT) { ok = 0; S.qp_status = RTM_QP_FAILED; }
+#endif
         if (inaccurate(S.qp_status)) S.faults |= RTM_FAULT_QP_INACCURATE;
 #if RTM_SOFTEN
         if (!ok && (S.qp_status == RTM_QP_INFEASIBLE || S.qp_status == RTM_QP_FAILED)) {
