@@ -334,7 +334,7 @@ class _LTVSolver:
         self.plain = getattr(c, "base", c)    # the plain Condenser (z's layout)
         self.nw = self.plain.nw
         self._solver_args = (solver, options)
-        self.soft = None          # softened QP + its own workspace, built when first needed
+        self.soft = None          # softened QP + its own workspace, set up in reset()
         self.softened = None      # (hard status, violation) of the last solve, None if hard
         self.repaired = False     # the last advance() had to repair a non-finite nominal
         zs = getattr(self.cond, "base", self.cond).zscale

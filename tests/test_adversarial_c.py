@@ -145,15 +145,18 @@ def test_fault_names_match_python(vbox):
     c = CController(gen, lib)
     py = rm.SimultaneousController(p, [0.0, 0.0], solver=gen.qp_solver,
                                    solver_options=gen.solver_options)   # the C's solver
-    names = set()
+    names, status = set(), []
     for k in range(10):
         y = [1e300] if k in (0, 3) else [0.1]
         up, uc = py.step(y), c.step(y)
         names.update(c.last.faults)
+        status.append(c.last.status)
         assert (c.last.status, c.last.qp_status, c.last.faults) == \
             (py.last.status, py.last.qp_status, py.last.faults), k
-        np.testing.assert_allclose(uc, up, atol=1e-6)
-
+        np.testing.assert_allclose(uc, up, atol=1e-12, rtol=0)   # measured 9.9e-15
+    assert names == {"qp_nonfinite"}, names
+    # the outliers stay in the window (Ne = 4) up to k = 7: fallbacks, then solved again
+    assert status == ["fallback"] * 8 + ["ok"] * 2, status
 
 
 def _long_run_exe(gen, out, extra):

@@ -3,9 +3,10 @@
 Golden tests: the Python controller is the reference, the generated C must
 reproduce it, for both QP solvers (qp_solver="daqp", the default, against
 SimultaneousController(solver="daqp"); "osqp" against solver="osqp", both with
-eps_abs = eps_rel = 1e-9 and the same max_iter). Tolerances: double C inputs
-equal Python's to 1e-6 over 200 closed-loop steps; float C inputs within 2e-3
-(DAQP) / 5e-2 (OSQP) of the double Python path. The Cortex-M4F tests
+eps_abs = eps_rel = 1e-9 and the same max_iter). Tolerances, each a small multiple of the
+measured difference (written next to it): double C inputs equal Python's to 1e-11 (DAQP) /
+1e-10 (OSQP) over 200 closed-loop steps; float C inputs within 5e-4 (DAQP) / 1e-2 (OSQP) of
+the double Python path. The Cortex-M4F tests
 FAIL (never skip) when the arm toolchain or QEMU is missing.
 """
 import shutil
@@ -20,6 +21,11 @@ from rtmhempc.codegen import target as ct
 from rtmhempc.codegen.binding import compile_objects, run
 
 TIGHT = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=4000)
+#: double C vs Python, u over 200 steps: measured max 2.6e-13 (DAQP, vdp), 2.2e-12 (OSQP at eps
+#: 1e-9, vdp: the same iterations, round-off carried through them); the estimate 7.3e-17. A
+#: double build with 7-digit constants differs by 4.2e-7 in u and 1.7e-9 in x_hat.
+TOL_DOUBLE = {"daqp": 1e-11, "osqp": 1e-10}
+TOL_X_HAT = 1e-14
 ALLOCATORS = {"malloc", "calloc", "realloc", "free", "_malloc_r", "_free_r", "_calloc_r",
               "_realloc_r", "aligned_alloc", "posix_memalign"}
 
@@ -93,8 +99,8 @@ def test_double_vdp_matches_python_1e6(vdp_double):
     p, g, c = vdp_double
     Up, Uc, info = _closed_loop_pair(p, c, [1.5, -1.0], [0.0, 0.0], 200, g.solver_options,
                                      noise=0.01, nan_at=(30,))
-    assert np.max(np.abs(Up - Uc)) <= 1e-6
-    assert np.max(np.abs(info[-1][0].x_hat - info[-1][1].x_hat)) <= 1e-6
+    assert np.max(np.abs(Up - Uc)) <= TOL_DOUBLE[g.qp_solver]
+    assert np.max(np.abs(info[-1][0].x_hat - info[-1][1].x_hat)) <= TOL_X_HAT
     assert all(a.status == b.status for a, b in info)
     assert info[30][1].faults == ("measurement_nonfinite",)
     if g.qp_solver == "daqp":   # an active-set method: the same active sets, the same iterations
@@ -108,8 +114,8 @@ def test_double_three_state_matches_python_1e6(tri_double):
     p, g, c = tri_double
     Up, Uc, info = _closed_loop_pair(p, c, [1.0, -0.5, 0.3], [0.0, 0.0, 0.0], 200,
                                      g.solver_options, noise=0.005)
-    assert np.max(np.abs(Up - Uc)) <= 1e-6
-    assert np.max(np.abs(info[-1][0].x_hat - info[-1][1].x_hat)) <= 1e-6
+    assert np.max(np.abs(Up - Uc)) <= TOL_DOUBLE[g.qp_solver]    # measured 1.6e-14, 1.7e-14
+    assert np.max(np.abs(info[-1][0].x_hat - info[-1][1].x_hat)) <= TOL_X_HAT   # 5.2e-17
     assert np.all(np.abs(Uc) <= 1.0 + 1e-9)           # U bound
 
 
@@ -135,8 +141,9 @@ def test_binding_api_closed_loop(vdp_double):
 def test_float_regulates_and_tracks_double_python(vdp_float):
     p, g, c = vdp_float
     Up, Uc, info = _closed_loop_pair(p, c, [1.5, -1.0], [0.0, 0.0], 200, g.solver_options)
-    # DAQP: the same active sets, float round-off only (measured 5.4e-5); OSQP at 1e-6: 5e-2
-    assert np.max(np.abs(Up - Uc)) <= (2e-3 if g.qp_solver == "daqp" else 5e-2)
+    # DAQP: the same active sets, float round-off only (measured 5.4e-5); OSQP at eps 1e-6,
+    # stopping at other iterations than double (measured 8.5e-4)
+    assert np.max(np.abs(Up - Uc)) <= (5e-4 if g.qp_solver == "daqp" else 1e-2)
     assert all(b.status == "ok" for _, b in info)
     c.reset([0.0, 0.0], [0.0])
     cl = rm.closed_loop(c, [1.5, -1.0], 150)           # the float controller in the loop
@@ -174,17 +181,34 @@ def test_no_allocator_symbols_and_strict_warnings(vdp_double, vdp_float):
         assert "-Werror" in g.flags_for(g.project_sources[0])
 
 
-@pytest.mark.parametrize("qp_solver", ["daqp", "osqp"])
-def test_deterministic_generation(tmp_path, qp_solver):
-    p = rm.examples.cubic_problem(Ne=4, Nc=5)
-    a = rm.codegen.generate(p, tmp_path / "a", prefix="cu_", qp_solver=qp_solver)
-    b = rm.codegen.generate(p, tmp_path / "b", prefix="cu_", qp_solver=qp_solver)
-    names = ["cu_data.c", "cu_config.h", "cu_controller.h", "cu_model.c"]
-    names += ["osqp/cu_qp_workspace.c"] if qp_solver == "osqp" else \
-        ["daqp/cu_daqp_names.h", "daqp/src/utils.c", "daqp/LICENSE"]
-    for name in names:
-        assert (a.out_dir / name).read_text() == (b.out_dir / name).read_text(), name
-    assert "%" not in (a.out_dir / "cu_data.c").read_text()
+#: problems and settings whose generated trees must repeat byte for byte
+DETERMINISM = {
+    "cubic-daqp": (lambda: rm.examples.cubic_problem(Ne=4, Nc=5), dict(qp_solver="daqp")),
+    "cubic-osqp": (lambda: rm.examples.cubic_problem(Ne=4, Nc=5), dict(qp_solver="osqp")),
+    "vdp-float-m4": (lambda: rm.examples.van_der_pol_problem(Ne=4, Nc=5, v_bounds=(-0.5, 0.5)),
+                     dict(precision="float", target="cortex-m4", soften=True)),
+    "tri-ekf-rd": (lambda: three_state_problem(Ne=3, Nc=4).replace(arrival="ekf", Rd=0.5),
+                   dict(qp_solver="daqp")),
+    "vdp-worst-case": (lambda: rm.examples.van_der_pol_problem(Ne=3, Nc=3, disturbance="worst_case",
+                                                               Qwc=3e4), dict()),
+    "vdp-independent": (lambda: rm.examples.van_der_pol_problem(Ne=3, Nc=4),
+                        dict(scheme="independent")),
+}
+
+
+@pytest.mark.parametrize("case", sorted(DETERMINISM))
+def test_deterministic_generation(tmp_path, case):
+    """Two generations of one problem give the same tree: the same files, byte for byte."""
+    make, kw = DETERMINISM[case]
+    a = rm.codegen.generate(make(), tmp_path / "a", prefix="cu_", verbose=False, **kw)
+    b = rm.codegen.generate(make(), tmp_path / "b", prefix="cu_", verbose=False, **kw)
+    files = sorted(f.relative_to(a.out_dir) for f in a.out_dir.rglob("*") if f.is_file())
+    assert files == sorted(f.relative_to(b.out_dir) for f in b.out_dir.rglob("*") if f.is_file())
+    data = [f for f in files if f.name.endswith("data.c")]
+    assert len(files) >= 15 and data, files
+    for f in files:
+        assert (a.out_dir / f).read_bytes() == (b.out_dir / f).read_bytes(), f
+    assert not any("%" in (a.out_dir / f).read_text() for f in data)
 
 
 def test_two_controllers_link_into_one_binary(tmp_path, vdp_double, tri_double):
@@ -277,8 +301,8 @@ int main(void) {
         c.reset(np.zeros(2), np.zeros(1))
         u = [c.step([np.float32(1.5 - 0.05 * k) if j else 1.5 - 0.05 * k])[0] for k in range(30)]
         assert np.array_equal(out[:, j], np.asarray(u, float)) if j == 0 else \
-            np.allclose(out[:, j], u, rtol=0, atol=1e-6)
-    assert np.max(np.abs(out[:, 0] - out[:, 1])) < 2e-3
+            np.allclose(out[:, j], u, rtol=0, atol=1e-6)    # float printed with %.9g
+    assert np.max(np.abs(out[:, 0] - out[:, 1])) < 2e-4     # float vs double: measured 1.2e-5
 
 
 @pytest.fixture(scope="module", params=["daqp", "daqp-nosoft", "osqp"])
@@ -330,7 +354,8 @@ def test_m4_runs_under_qemu_and_matches_python(m4_vdp_float):
     g, cl, res = m4_vdp_float
     rep = res.report(cl.u)
     assert rep["steps"] >= 100
-    assert rep["max_abs_u_diff"] <= (2e-3 if g.qp_solver == "daqp" else 5e-2), rep
+    # measured 5.0e-5 (DAQP, with or without the softened QP), 4.7e-4 (OSQP)
+    assert rep["max_abs_u_diff"] <= (5e-4 if g.qp_solver == "daqp" else 5e-3), rep
     assert rep["fallback_steps"] == 0
     if g.qp_solver == "daqp":   # bounded worst step (OSQP: 13.9 M at its cap); measured 0.41 M
         assert rep["instructions_per_step_max"] <= 1_500_000, rep

@@ -3,9 +3,10 @@
 arrival="ekf" / "adaptive" (runtime/rtm_arrival.c) and disturbance="worst_case" without and
 with a W box (runtime/rtm_worstcase.c). The reference is the Python SimultaneousController with the
 generated code's QP solver and settings (``gen.solver_options``; OSQP at eps 1e-9 when the C
-solves with OSQP). Tolerances: double C = Python to 1e-6 in u, x_hat, the arrival
-weight (relative) and the worst-case w over 200 closed-loop steps; float C within 5e-2 of the
-double Python inputs and regulating. The Cortex-M4F test FAILS (never skips) without the arm
+solves with OSQP). Tolerances, each a small multiple of the measured difference (written next
+to it): double C = Python to 1e-11 (DAQP) / 1e-9 (OSQP at eps 1e-9) in u, x_hat, the arrival
+weight (relative), the worst-case w and the cost over 200 closed-loop steps; float C within a
+per-case bound of the double Python inputs and regulating. The Cortex-M4F test FAILS (never skips) without the arm
 toolchain and QEMU.
 """
 import inspect
@@ -28,6 +29,15 @@ CASES = {
 }
 #: a confident, wrong prior (x_prior = 0): the adaptive law forgets (lambda < 1) early on
 ARRIVAL = {"vdp": dict(P0=1e-2), "tri": dict(P0=1e-2)}
+#: double C vs Python over 200 steps, the largest of u, x_hat, P_inv (relative), w and the cost:
+#: measured 2.8e-13 (DAQP, worst_case vdp u), 1.8e-11 (OSQP at eps 1e-9: ekf / adaptive vdp u
+#: 1.4e-11, W box vdp 1.8e-11; the same iterations, round-off carried through them)
+TOL_DOUBLE = {"daqp": 1e-11, "osqp": 1e-9}
+#: float C vs double Python, u over 200 steps, measured per case (DAQP)
+TOL_FLOAT = {("vdp", "adaptive"): 5e-4,          # 3.4e-5
+             ("vdp", "worst_case"): 3e-3,        # 2.8e-4
+             ("tri", "ekf"): 5e-5,               # 2.4e-6
+             ("tri", "worst_case"): 3e-4}        # 2.0e-5
 
 
 def _generate(p, out, **kw):
@@ -95,8 +105,9 @@ def test_double_matches_python_1e6(tmp_path, name, mode, qp_solver):
     g = _generate(p, tmp_path / "gen", precision="double", prefix=f"{name}_", qp_solver=qp_solver)
     assert g.qp_solver == qp_solver
     d, infos, lam, wmax, _ = _pair(p, g.build(), x0, 200, noise)
-    assert d["u"] <= 1e-6 and d["x_hat"] <= 1e-6, d
-    assert d["P_inv"] <= 1e-6 and d["w"] <= 1e-6 and d["cost"] <= 1e-6, d
+    tol = TOL_DOUBLE[qp_solver]
+    assert d["u"] <= tol and d["x_hat"] <= tol, d
+    assert d["P_inv"] <= tol and d["w"] <= tol and d["cost"] <= tol, d
     assert all(a.status == b.status == "ok" for a, b in infos)
     assert all(set(b.faults) <= set(a.faults) for a, b in infos)
     if mode == "adaptive":
@@ -115,7 +126,7 @@ def test_float_tracks_python_and_regulates(tmp_path, name, mode):
     g = _generate(p, tmp_path / "gen", precision="float", prefix=f"{name}f_")
     c = g.build()
     d, infos, _, _, _ = _pair(p, c, x0, 200, noise)
-    assert d["u"] <= 5e-2, d
+    assert d["u"] <= TOL_FLOAT[name, mode], d
     assert all(b.status == "ok" for _, b in infos)
     c.reset(np.zeros(p.model.nx), np.zeros(p.model.nu))
     cl = rm.closed_loop(c, x0, 150)
@@ -140,7 +151,7 @@ def test_lost_concavity_is_reported_like_python(tmp_path):
     lost = 0
     for y in (0.7, 0.6, 0.5, 0.3, 0.1, 0.05):
         up, uc = py.step([y]), c.step([y])
-        assert np.abs(up - uc).max() <= 1e-6
+        assert np.abs(up - uc).max() <= 1e-14          # measured 1.1e-16
         a, b = "worst_case_nonconcave" in py.last.faults, "worst_case_nonconcave" in c.last.faults
         assert a == b
         lost += b
@@ -175,7 +186,12 @@ def test_m4_float_worst_case_adaptive_under_qemu(tmp_path):
     ct.run_cortex_m4(res, 1, "float")
     rep = res.report(cl.u)
     assert rep["steps"] == 100 and rep["fallback_steps"] == 0, rep
-    assert rep["max_abs_u_diff"] <= 5e-2, rep
+    assert rep["max_abs_u_diff"] <= 2e-3, rep              # measured 1.4e-4
+    # docs/codegen.md's "adaptive + worst_case" row: flash 55 544 B, RAM 47 788 B (measured with
+    # arm-none-eabi-gcc 12.2 -O2; RAM = .data + .bss + stack), asserted within 2 %
+    assert abs(res.flash_bytes - 55_544) <= 0.02 * 55_544, res.sections
+    assert abs(res.ram_bytes - 47_788) <= 0.02 * 47_788, (res.data_bytes, res.bss_bytes,
+                                                          res.stack_bytes)
     objs = sorted((tmp_path / "m4" / "obj").glob("*.o"))
     assert len(objs) >= len(g.project_sources + g.model_sources + g.workspace_sources), objs
     for o in objs:
@@ -214,7 +230,7 @@ def test_masked_measurements_and_reference_change(tmp_path):
         assert py.last.status == c.last.status == "ok"
         assert ("measurement_nonfinite" in c.last.faults) == (k in (3, 4, 9, 20))
         x = np.asarray(m.F(x, up), float).reshape(-1)
-    assert max(du, dx, dP, dw) <= 1e-6, (du, dx, dP, dw)
+    assert max(du, dx, dP, dw) <= 1e-13, (du, dx, dP, dw)   # measured 4.1e-15 (DAQP)
     assert x[0] > 0.1                              # moved towards the new reference (0.3)
 
 
@@ -234,7 +250,8 @@ def test_w_box_double_matches_python_1e6(tmp_path, name):
     assert g.linsys == "qdldl" and not g.soften            # forced for the dualised QP
     assert g.solver_options["scaling"] == 10               # WorstCaseCondenser.osqp_defaults
     d, infos, _, wmax, _ = _pair(p, g.build(), x0, 200, noise)
-    assert d["u"] <= 1e-6 and d["x_hat"] <= 1e-6 and d["w"] <= 1e-6 and d["cost"] <= 1e-6, d
+    tol = TOL_DOUBLE["osqp"]        # measured u 1.8e-11 (vdp) / 8.7e-12 (tri), x_hat 4.5e-13
+    assert d["u"] <= tol and d["x_hat"] <= tol and d["w"] <= tol and d["cost"] <= tol, d
     assert np.isclose(wmax, W_BOX[name][1], rtol=1e-6)    # the box binds
     assert all(a.status == b.status == "ok" for a, b in infos)
     assert [a.iterations for a, _ in infos] == [b.iterations for _, b in infos]
@@ -249,7 +266,7 @@ def test_w_box_float_tracks_python_and_regulates(tmp_path):
                             solver_options=opts)
     c = g.build()
     d, infos, _, _, _ = _pair(p, c, x0, 200, noise)
-    assert d["u"] <= 5e-2, d
+    assert d["u"] <= 5e-2, d                               # measured 4.75e-2
     assert all(b.status == "ok" for _, b in infos)
     c.reset([0.0, 0.0], [0.0])
     cl = rm.closed_loop(c, x0, 150)

@@ -372,3 +372,21 @@ def test_nominal_nonfinite_fault_name():
     k4 = len(calls) >= 4 and [k for k, f in enumerate(faults) if "nominal_nonfinite" in f]
     assert k4 and len(k4) == 1, faults
     assert all(not f for f in faults[k4[0] + 1:]), faults
+
+
+@pytest.mark.parametrize("solver", ["daqp", "osqp"])
+def test_softened_workspace_set_up_at_construction(solver):
+    """docs/reliability.md: the softened QP's workspace is set up with the hard one when the
+    controller is constructed (and at reset()), not at the first softened step."""
+    p = vdp(v_bounds=(-0.5, 0.5))
+    c = rm.SimultaneousController(p, [0.0, 0.0], solver=solver)
+    assert c.solver.soft is not None
+    sc, backend = c.solver.soft
+    assert backend.solver is not None                      # prepared before any step
+    for k in range(6):
+        c.step([50.0] if k == 3 else [0.1])                # an outlier: a softened step
+        if k == 3:
+            assert c.last.status == "softened", c.last
+    assert c.solver.soft[1] is backend and backend.solver is not None   # the same workspace
+    c.reset()
+    assert c.solver.soft is not None and c.solver.soft[1].solver is not None
