@@ -94,3 +94,5 @@ def test_ltv_and_nlp_reach_the_same_arrival_weight():
         nlp.step(y, u_applied=None)
         x = np.asarray(p.model.F(x, u)).ravel()
     assert np.allclose(ltv.window.P_inv, nlp.window.P_inv, rtol=1e-4)
+    # and both moved: the EKF recursion ran (P0^-1 = 1e-5 I)
+    assert np.abs(ltv.window.P_inv - p.P0_inv).max() > 1e3 * np.abs(p.P0_inv).max()

@@ -59,6 +59,12 @@ def test_condensed_equals_sparse(ne, missing):
     np.testing.assert_allclose(qp.states(z), Xs, atol=1e-6)
     # padded w of a short window stay at zero
     np.testing.assert_allclose(z[nx + ne * nx:cond.iu0], 0.0, atol=1e-9)
+    # the window's state rows: A z - l and u - A z are each state's distances to its box
+    b, n = cond.blocks["x_est"], (ne + 1) * 2
+    Xw, Az = qp.states(z)[:ne + 1], qp.A @ z
+    lo, up = np.asarray(p.x_bounds.lower), np.asarray(p.x_bounds.upper)
+    np.testing.assert_allclose((Az - qp.l)[b.start:b.start + n], (Xw - lo).ravel(), atol=1e-12)
+    np.testing.assert_allclose((qp.u - Az)[b.start:b.start + n], (up - Xw).ravel(), atol=1e-12)
 
 
 def test_pattern_is_fixed_across_window_lengths():

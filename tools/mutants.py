@@ -4,8 +4,8 @@ Each mutant is one textual change (``old`` -> ``new``, ``old`` found exactly onc
 the repository. It is applied to a temporary copy of the tree (the working tree is never
 changed), and the tests named for it run against that copy (``PYTHONPATH`` and the working
 directory point at the copy, so the generator copies the mutated C runtime too). A mutant is
-*killed* when those tests fail (pytest exit code 1), *survived* when they pass; any other exit
-code (a collection error, an interrupted run) is reported as an error, not as a kill.
+*killed* when one of those tests fails, *survived* when they pass; an error (the mutated C does
+not compile, a fixture or the collection raised, a timeout) is reported as such, not as a kill.
 
     python3 tools/mutants.py                 # every mutant, a killed/survived report
     python3 tools/mutants.py --list          # the mutants and their tests
@@ -81,11 +81,10 @@ MUTANTS = (
            ("tests/test_codegen.py::test_double_three_state_matches_python_1e6[daqp]",),
            "controllers.py: the input nominal not shifted by one sample"),
     Mutant("c-dropped-bound-row", "codegen/runtime/rtm_condense.c",
-           "        case RTM_ROW_DU:\n            l = lo + (node == 0 ? u_prev[c] : 0);\n"
-           "            u = up + (node == 0 ? u_prev[c] : 0);\n            break;\n",
-           "        case RTM_ROW_DU:\n            break;\n",
+           "            u = up + (node == 0 ? u_prev[c] : 0);\n",
+           "",
            ("tests/test_codegen.py::test_double_three_state_matches_python_1e6[daqp]",),
-           "rtm_condense.c: the input-rate rows left unbounded"),
+           "rtm_condense.c: the input-rate rows' upper bound dropped"),
     Mutant("py-dropped-bound-row", "rtmhempc/condense.py",
            "            lo[b.start:b.start + n] = (self.xlo - off).reshape(-1)\n",
            "",
@@ -108,10 +107,10 @@ MUTANTS = (
            ("tests/test_faults_c.py::test_c_iteration_cap_fallback_equals_python[daqp-cap0]",),
            "rtm_step.c: a capped solve reports no qp_max_iter_reached"),
     Mutant("c-measurement-mask-ignored", "codegen/runtime/rtm_condense.c",
-           "            if (node <= ne && qp->mask[node * NY + c]) {\n",
-           "            if (node <= ne) {\n",
-           ("tests/test_faults_c.py::test_c_true_state_outside_X_softened",),
-           "rtm_condense.c: a missing measurement's V row bounded anyway"),
+           "    if (!qp->mask[j * NY + i] || col >= NX + j * NX) return 0;\n",
+           "    if (col >= NX + j * NX) return 0;\n",
+           ("tests/test_codegen.py::test_double_vdp_matches_python_1e6[daqp]",),
+           "rtm_condense.c: a missing measurement's output row kept (as if y = h(x))"),
     Mutant("c-no-input-projection", "codegen/runtime/rtm_step.c",
            "        /* project onto U and dU: the QP meets them only to its tolerance */\n"
            "#if RTM_NC > 0\n        clip_input(&S.z[IU0], S.u_last, u);\n",
@@ -124,11 +123,11 @@ MUTANTS = (
            "",
            ("tests/test_tracking.py::test_bad_reference_refused_state_unchanged",),
            "reference.py: an input reference outside U accepted"),
-    Mutant("py-reference-nan-filled", "rtmhempc/reference.py",
-           "        return np.where(np.isfinite(self.x), self.x, 0.0)\n",
-           "        return np.where(np.isfinite(self.x), self.x, 1.0)\n",
+    Mutant("py-reference-nan-weighted", "rtmhempc/reference.py",
+           "        return np.isfinite(self.x)\n",
+           "        return np.ones(self.x.shape, bool)\n",
            ("tests/test_tracking.py::test_nan_reference_is_an_unweighted_state",),
-           "reference.py: the unweighted entries of x_ref filled with 1 instead of 0"),
+           "reference.py: a NaN (unweighted) entry of x_ref weighted, towards 0"),
 )
 
 
@@ -168,7 +167,11 @@ def run_mutant(mutant, workdir=None):
         tree = copy_tree(Path(d) / "tree")
         apply(mutant, tree)
         rc, tail = run_tests(tree, mutant.tests)
-    verdict = {1: "killed", 0: "survived"}.get(rc, "error")
+    # killed: a test failed on the mutant's behaviour; an error (e.g. the C no longer
+    # compiles, a fixture raised) is not a kill: the mutant must stay a valid program
+    summary = tail.splitlines()[-1] if tail else ""
+    verdict = "survived" if rc == 0 else \
+        "killed" if rc == 1 and " failed" in summary and " error" not in summary else "error"
     return dict(name=mutant.name, path=mutant.path, what=mutant.what, tests=list(mutant.tests),
                 verdict=verdict, exit_code=rc, seconds=round(time.time() - t0, 1), tail=tail)
 
