@@ -151,7 +151,7 @@ def test_lost_concavity_is_reported_like_python(tmp_path):
     lost = 0
     for y in (0.7, 0.6, 0.5, 0.3, 0.1, 0.05):
         up, uc = py.step([y]), c.step([y])
-        assert np.abs(up - uc).max() <= 1e-14          # measured 1.1e-16
+        assert np.abs(up - uc).max() <= 1e-13          # measured 1.8e-15
         a, b = "worst_case_nonconcave" in py.last.faults, "worst_case_nonconcave" in c.last.faults
         assert a == b
         lost += b

@@ -4,9 +4,10 @@ Each scenario mirrors one of tests/test_faults.py and runs the Python
 SimultaneousController and the C controller (through the ctypes binding) side
 by side on the Python closed loop, both with tight hard-QP tolerances (the
 softened workspace runs with ``soft.SOFT_OSQP``, eps 1e-5, on both sides).
-Tolerances: hard steps 1e-6 (as tests/test_codegen.py), softened steps 1e-5
-(measured: 2.4e-7 on the state-outside-X run, 5e-9 on the outlier run, same
-iteration counts); statuses and fault names equal step by step.
+Tolerances, each a small multiple of the measured difference: hard steps 1e-11 (measured
+5.2e-13, OSQP at eps 1e-9), softened steps 1e-7 (measured 4.0e-9 on the state-outside-X run,
+3.6e-9 on the outlier run, OSQP's softened workspace at eps 1e-5 on both sides, same iteration
+counts); statuses and fault names equal step by step.
 """
 import subprocess
 
@@ -16,10 +17,12 @@ import pytest
 import rtmhempc as rm
 
 TIGHT = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=4000)
-TOL_HARD, TOL_SOFT = 1e-6, 1e-5
+# hard: measured 5.2e-13 (u_applied run), 1.1e-13 (NaN bursts); x_hat 2.8e-14. Softened (OSQP
+# eps 1e-5 both sides): 4.0e-9 (state outside X), 3.6e-9 (outlier), 4.9e-12 (mismatch)
+TOL_HARD, TOL_SOFT = 1e-11, 1e-7
 # qp_solver="daqp": C and Python solve the same softened QP with DAQP (soft.DAQPSoftCondenser);
-# measured 1.4e-13 on the state-outside-X run (tests/test_soft_daqp_c.py)
-TOL_DAQP_SOFT = 1e-6
+# measured 1.3e-13 on the state-outside-X run
+TOL_DAQP_SOFT = 1e-11
 # capped steps: the same shifted plan, clipped; measured 9.9e-14 (DAQP cap 3), 0 (OSQP cap 1)
 TOL_CAP = 1e-12
 
@@ -87,7 +90,7 @@ def same_reports(infos):
 
 
 def test_c_u_applied_matches_python(vbox):
-    """Actuator gain 0.8 and offset 0.1: both told the applied input; C == Python to 1e-6."""
+    """Actuator gain 0.8 and offset 0.1: both told the applied input; C == Python to 1e-11."""
     p, c = vbox
     act = lambda k, u: 0.8 * u + 0.1 if 10 <= k < 40 else u  # noqa: E731
     X, infos, d = pair(p, c, [1.5, -1.0], 60, u_plant=act)
@@ -114,7 +117,7 @@ def test_c_true_state_outside_X_softened(xbox):
     for k in soft:
         a, b = infos[k]
         assert b.violation > 0 and b.faults == ("qp_infeasible", "softened")
-        assert abs(a.violation - b.violation) <= 1e-4 * max(1.0, a.violation)
+        assert abs(a.violation - b.violation) <= 1e-7 * max(1.0, a.violation)   # 6.8e-9
         assert d[k] <= TOL_SOFT, (k, d[k])
     assert np.max(d) <= TOL_SOFT
     assert all(b.violation == 0.0 for a, b in infos if b.status == "ok")
@@ -213,7 +216,7 @@ def test_c_float_softened_bounded(tmp_path):
 def test_c_daqp_proven_infeasible_goes_to_the_softened_qp(tmp_path):
     """qp_solver='daqp' (the default): a hard QP that DAQP proves infeasible (true state outside
     X) is followed in the same step by the softened QP, as Python's solver='daqp', through the
-    same DAQP workspace: inputs agree to 1e-6."""
+    same DAQP workspace: inputs agree to 1e-11 (measured 1.3e-13)."""
     p = vdp(v_bounds=(-0.5, 0.5), x_bounds=(-1.0, 1.0))
     g = rm.codegen.generate(p, tmp_path / "gen", prefix="fcd_")
     assert g.qp_solver == "daqp" and g.soften

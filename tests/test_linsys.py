@@ -2,10 +2,11 @@
 the generated OSQP workspace (``linsys="dense"``) and the unconstrained minimiser
 tried before OSQP (``unconstrained_first``).
 
-Tolerances: generated C with either linear-system solver equals the Python
-controller to 1e-6 in u over 100 closed-loop steps (OSQP eps 1e-9); the
-unconstrained minimiser solves the KKT conditions to 1e-9 and equals OSQP's
-solution (eps 1e-10) to 1e-6.
+Tolerances (a small multiple of the measured difference, written next to each):
+generated C with either linear-system solver equals the Python controller to 1e-11
+in u over 100 closed-loop steps (OSQP eps 1e-9; measured 3.7e-13 dense, 5.9e-13
+QDLDL); the unconstrained minimiser solves the KKT conditions to 1e-13 and equals
+OSQP's solution (eps 1e-10) to 1e-10.
 """
 import numpy as np
 import pytest
@@ -53,7 +54,7 @@ def builds(vdp, tmp_path_factory):
 def test_both_linear_system_solvers_equal_python(vdp, builds, linsys):
     g, c = builds[linsys]
     U_py, U_c, it_py, it_c = _pair(vdp, c, 100, EVERY)
-    assert np.max(np.abs(U_py - U_c)) <= 1e-6
+    assert np.max(np.abs(U_py - U_c)) <= 1e-11       # measured 3.7e-13 / 5.9e-13
     assert np.all(it_c > 0)                           # OSQP ran on every step
     # same ADMM iterates up to round-off: the termination checks agree almost everywhere
     assert np.mean(it_py == it_c) >= 0.95
@@ -73,7 +74,7 @@ def test_c_shortcut_steps_are_pythons(vdp, tmp_path):
                             solver_options=TIGHT, qp_solver="osqp")
     assert g.solver_options["unconstrained_first"] is True
     U_py, U_c, it_py, it_c = _pair(vdp, g.build(), 100, TIGHT)
-    assert np.max(np.abs(U_py - U_c)) <= 1e-6
+    assert np.max(np.abs(U_py - U_c)) <= 1e-11       # measured 2.1e-13
     assert np.mean((it_py == 0) == (it_c == 0)) >= 0.98
     assert 0 < np.sum(it_c == 0) < 100               # both paths taken: transient and regulation
 
@@ -98,14 +99,14 @@ def test_unconstrained_minimiser_is_the_solution_when_feasible():
     qp = _qp(np.triu(H), g, A, Az - 1.0, np.where(np.arange(len(Az)) % 2, INF, Az + 1.0))
     z = unconstrained_minimiser(qp)                   # upper triangle only, as the C
     assert z is not None
-    np.testing.assert_allclose(H @ z + g, 0.0, atol=1e-9)
+    np.testing.assert_allclose(H @ z + g, 0.0, atol=1e-13)     # measured 1.3e-15
     ref = OSQPBackend(None, dict(eps_abs=1e-10, eps_rel=1e-10, max_iter=100000,
                                  unconstrained_first=False))
     ref.condenser = type("C", (), {"csc": staticmethod(lambda q: _csc(H, A)),
                                    "values": staticmethod(lambda q: (None, None))})()
     res = ref.solve(_qp(H, g, A, qp.l, qp.u))
     assert res.ok and res.iterations > 0
-    np.testing.assert_allclose(z, res.x, atol=1e-6)
+    np.testing.assert_allclose(z, res.x, atol=1e-10, rtol=0)   # OSQP at eps 1e-10: 3.8e-12
 
 
 def _csc(H, A):
@@ -142,7 +143,8 @@ def test_python_shortcut_changes_nothing_but_the_work(vdp):
                         [1.5, -1.0], 80)
     off = rm.closed_loop(rm.SimultaneousController(vdp, [0.0, 0.0], solver="osqp", solver_options=EVERY),
                          [1.5, -1.0], 80)
-    np.testing.assert_allclose(on.u, off.u, atol=1e-6)
+    # the shortcut's exact minimiser against OSQP's at eps 1e-9: measured 3.8e-8
+    np.testing.assert_allclose(on.u, off.u, atol=1e-6, rtol=0)
     its_on = np.array([i.iterations for i in on.info])
     assert np.sum(its_on == 0) > 40 and np.all([i.iterations > 0 for i in off.info])
     assert all(i.status == "ok" and i.qp_status == "solved" for i in on.info)

@@ -46,8 +46,8 @@ def test_rotating_masses_is_do_mpcs_linear_model_discretised_exactly():
     for _ in range(3):
         x, u = rng.uniform(-3, 3, 8), rng.uniform(-3, 3, 2)
         exact = E[:8, :8] @ x + E[:8, 8:] @ u
-        # RK4 with h = 10 ms: fourth order, a few 1e-4 of an error over 0.1 s on this plant
-        assert np.asarray(m.F(x, u)).ravel() == pytest.approx(exact, abs=2e-3)
+        # RK4 with h = 10 ms: fourth order; measured 1.2e-5, 3.2e-5, 1.9e-5 over 0.1 s here
+        assert np.asarray(m.F(x, u)).ravel() == pytest.approx(exact, abs=3e-4)
     np.testing.assert_allclose(np.asarray(m.h(np.arange(8.0))).ravel(), [0, 1, 2])
 
 

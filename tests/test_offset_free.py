@@ -68,8 +68,8 @@ def test_target_maps():
     np.testing.assert_array_equal(a.Tx, [[0.0], [0.0]])
     b = problem(offset_free="output").augmentation
     # h_x dx = -d on x1, and the model's steady state: dx2 = 0, du = dx1 (x1 = u at rest)
-    np.testing.assert_allclose(b.Tx.ravel(), [-1.0, 0.0], atol=1e-9)
-    np.testing.assert_allclose(b.Tu.ravel(), [-1.0], atol=1e-9)
+    np.testing.assert_allclose(b.Tx.ravel(), [-1.0, 0.0], atol=1e-13, rtol=0)   # 1.8e-15
+    np.testing.assert_allclose(b.Tu.ravel(), [-1.0], atol=1e-13, rtol=0)        # 1.6e-15
 
 
 def test_validation_names_the_argument():
@@ -89,8 +89,9 @@ def test_validation_names_the_argument():
 
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_c_offset_free_equals_python(tmp_path, precision):
-    """Generated C (the target moved in apply_target): double = Python (DAQP both) to 1e-6 in u
-    over the 200 samples, float within 1e-2; both offset-free."""
+    """Generated C (the target moved in apply_target): double = Python (DAQP both) to 5e-11 in
+    u and d_hat over the 200 samples (measured 1.5e-12, 9.9e-13), float within 5e-3 / 3e-3
+    (measured 5.8e-4, 3.0e-4); both offset-free."""
     p = problem()
     g = rm.codegen.generate(p, tmp_path / "gen", precision=precision, prefix="osc_",
                             verbose=False)
@@ -98,9 +99,10 @@ def test_c_offset_free_equals_python(tmp_path, precision):
     py = rm.SimultaneousController(p, [0.0, 0.0], solver_options=g.solver_options)
     Xc, Uc = run(c)
     Xp, Up = run(py)
-    np.testing.assert_allclose(Uc, Up, atol=1e-6 if precision == "double" else 1e-2)
+    np.testing.assert_allclose(Uc, Up, atol=5e-11 if precision == "double" else 5e-3, rtol=0)
     assert abs(offset(Xc)) <= 0.01, offset(Xc)
-    np.testing.assert_allclose(c.d_hat, py.d_hat, atol=1e-6 if precision == "double" else 1e-2)
+    np.testing.assert_allclose(c.d_hat, py.d_hat, atol=5e-11 if precision == "double" else 3e-3,
+                               rtol=0)
     # set_reference keeps the user's reference; the cost's is moved by -d_hat
     np.testing.assert_allclose(c.u_ref, np.full((p.Nc, 1), R))
     c.step([R], x_ref=[0.5, 0.0], u_ref=[0.5])

@@ -86,8 +86,9 @@ def test_iterated_ltv_with_parameters_and_preview_equals_nlp():
             kw["p_preview"] = P[k:k + p.Nc]
         u = sqp.step(y, **kw)
         un = nlp.step(y, u_applied=u_prev, **kw)
-        np.testing.assert_allclose(u, un, atol=1e-5, err_msg=f"u at step {k}")
-        np.testing.assert_allclose(sqp.x_hat, nlp.x_hat, atol=1e-5)
+        # both converged (sqp_tol 1e-11, IPOPT tol 1e-12): measured 2.8e-12 in u, 6.2e-14 in x_hat
+        np.testing.assert_allclose(u, un, atol=1e-10, rtol=0, err_msg=f"u at step {k}")
+        np.testing.assert_allclose(sqp.x_hat, nlp.x_hat, atol=1e-12, rtol=0)
         u_prev = u
         x = np.asarray(p.model.F(x, u, P[k])).ravel()
 
@@ -114,7 +115,8 @@ def test_validate_with_parameters():
 @pytest.mark.parametrize("qp_solver", ["daqp", "osqp"])
 def test_c_parameters_equal_python(tmp_path, qp_solver):
     """Generated C with n_p = 2: set_parameter / set_parameter_preview through the binding's
-    step(y, p=, p_preview=) = Python (same QP solver) to 1e-6 over a run with load steps."""
+    step(y, p=, p_preview=) = Python (same QP solver) over a run with load steps: u to 1e-12,
+    x_hat to 1e-13 (measured 8.2e-14 and 3.4e-15, DAQP and OSQP at eps 1e-9 alike)."""
     from test_codegen import TIGHT
 
     p = loaded_vdp_problem(Ne=6, Nc=8)
@@ -131,8 +133,8 @@ def test_c_parameters_equal_python(tmp_path, qp_solver):
         if k % 5 == 0:
             kw["p_preview"] = P[np.minimum(np.arange(k, k + p.Nc), 99)]
         up, uc = py.step(y, **kw), c.step(y, **kw)
-        np.testing.assert_allclose(uc, up, atol=1e-6, err_msg=f"step {k}")
-        np.testing.assert_allclose(c.x_hat, py.x_hat, atol=1e-6)
+        np.testing.assert_allclose(uc, up, atol=1e-12, rtol=0, err_msg=f"step {k}")
+        np.testing.assert_allclose(c.x_hat, py.x_hat, atol=1e-13, rtol=0)
         x = np.asarray(p.model.F(x, up, P[k])).ravel()
     with pytest.raises(ValueError, match="p must be finite"):
         c.step([0.0], p=[np.inf, 0.0])
@@ -143,7 +145,7 @@ def test_c_parameters_equal_python(tmp_path, qp_solver):
     c.reset([0.0, 0.0], [0.0])
     py.reset()
     for k in range(5):
-        np.testing.assert_allclose(c.step([0.1]), py.step([0.1]), atol=1e-6)
+        np.testing.assert_allclose(c.step([0.1]), py.step([0.1]), atol=1e-12, rtol=0)  # 3.4e-14
     # the C loop rejects the measured load like Python's (mean |x| after the first step)
     errs = {}
     for measured in (True, False):

@@ -24,10 +24,10 @@ def test_rate_term_in_the_condensed_qp():
     wt = 2 * (1 - p0.phi)
     dH = np.zeros_like(q0.H)
     dH[iu:, iu:] = wt * 0.7 * D.T @ D
-    np.testing.assert_allclose(q1.H - q0.H, dH, atol=1e-9)
+    np.testing.assert_allclose(q1.H - q0.H, dH, atol=1e-13, rtol=0)     # measured 1.0e-15
     dg = np.zeros_like(q0.g)
     dg[iu] = -wt * 0.7 * 0.4
-    np.testing.assert_allclose(q1.g - q0.g, dg, atol=1e-9)
+    np.testing.assert_allclose(q1.g - q0.g, dg, atol=1e-13, rtol=0)     # measured 3.9e-16
     z = np.random.default_rng(0).standard_normal(len(q0.g))
     du = np.diff(np.concatenate([[0.4], z[iu:]]))
     assert np.isclose(q1.costs(z)[1] - q0.costs(z)[1], 0.7 * du @ du)
@@ -49,16 +49,18 @@ def test_iterated_ltv_with_rate_equals_nlp(disturbance):
                                     solver_options=TIGHT_OSQP)
     nlp = rm.NLPController(p, [0, 0], ipopt_options=dict(tol=1e-12))
     x, u_prev = np.array([1.2, -0.8]), None
-    tol = 1e-4 if wc else 1e-5      # worst case: the LTV linearises around w = 0 (O(|w*|^2))
+    # measured 1.1e-13 (both converged to tol 1e-11 / 1e-12) and, worst case, 8.7e-5: the LTV
+    # linearises around w = 0 (O(|w*|^2))
+    tol = 1e-4 if wc else 1e-11
     for k in range(15):
         y = np.asarray(p.model.h(x)).ravel()
         kw = dict(x_ref=[0.0, 0.3], u_ref=[0.6]) if k == 5 else {}
         u = sqp.step(y, **kw)
         un = nlp.step(y, u_applied=u_prev, **kw)
         assert nlp.last.status == "ok"
-        np.testing.assert_allclose(u, un, atol=tol, err_msg=f"u at step {k}")
-        if not wc:
-            np.testing.assert_allclose(sqp.last.cost_control, nlp.last.cost_control, rtol=1e-5)
+        np.testing.assert_allclose(u, un, atol=tol, rtol=0, err_msg=f"u at step {k}")
+        if not wc:   # measured 2.4e-13 relative
+            np.testing.assert_allclose(sqp.last.cost_control, nlp.last.cost_control, rtol=1e-11)
         u_prev = u
         x = np.asarray(p.model.F(x, u)).ravel()
 
@@ -99,8 +101,9 @@ def test_cstr_rate_weight_cuts_input_variation_tenfold(method):
 
 @pytest.mark.parametrize("which", ["tri", "cstr"])
 def test_c_rate_weight_equals_python(tmp_path, which):
-    """The generated C with Rd (two inputs) = Python to 1e-6 over a closed loop with a
-    reference change."""
+    """The generated C with Rd (two inputs) = Python (OSQP at eps 1e-9) over a closed loop with
+    a reference change: u to 1e-13 (tri, measured 1.6e-15) / 1e-8 (CSTR, measured 4.7e-10), the
+    control cost to 1e-8 relative (measured 1.7e-14 / 4.6e-10)."""
     from test_codegen import TIGHT, three_state_problem
 
     if which == "tri":
@@ -119,6 +122,7 @@ def test_c_rate_weight_equals_python(tmp_path, which):
         y = np.asarray(p.model.h(x)).ravel()
         ref = kw if k == steps // 2 else {}
         up, uc = py.step(y, **ref), c.step(y, **ref)
-        np.testing.assert_allclose(uc, up, atol=1e-6, err_msg=f"step {k}")
-        np.testing.assert_allclose(c.last.cost_control, py.last.cost_control, rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(uc, up, atol=1e-13 if which == "tri" else 1e-8, rtol=0,
+                                   err_msg=f"step {k}")
+        np.testing.assert_allclose(c.last.cost_control, py.last.cost_control, rtol=1e-8, atol=0)
         x = np.asarray(p.model.F(x, up)).ravel()

@@ -3,9 +3,10 @@
 With ``qp_solver="daqp"`` the C solves the softened QP in the hard QP's DAQP workspace, in the
 form of :class:`rtmhempc.soft.DAQPSoftCondenser` (DAQP soft constraints; one slack variable per
 V row whose slack enters Psi_E), as Python's ``solver="daqp"`` does. Double: softened steps
-equal Python's to 1e-6 (measured 1.4e-13 and 7e-12, same iteration counts); float: within
-1e-2 of double Python (measured 6e-6 for a start outside X, 2.4e-3 around a 1e3 outlier). The
-Cortex-M4F replay (QEMU) shows SOFTENED steps with Python's inputs.
+equal Python's to 1e-10 (measured 1.3e-13 and 3.7e-12, same iteration counts); float: within
+3e-4 of double Python for a start outside X (measured 2.6e-5), 1e-2 around a 1e3 outlier
+(measured 3.2e-3). The Cortex-M4F replay (QEMU) shows SOFTENED steps with Python's inputs
+(within 2e-3: measured 1.3e-4).
 """
 import numpy as np
 import pytest
@@ -14,7 +15,9 @@ import rtmhempc as rm
 import rtmhempc.codegen.target as ct
 from rtmhempc.soft import DAQPSoftCondenser, SoftCondenser
 
-TOL_DOUBLE, TOL_FLOAT = 1e-6, 1e-2
+#: measured: double 1.3e-13 (start outside X) / 3.7e-12 (outlier); float per case below
+TOL_DOUBLE = 1e-10
+TOL_FLOAT = {"x": 3e-4, "v": 1e-2, "m4": 2e-3}       # measured 2.6e-5, 3.2e-3, 1.3e-4
 
 
 def vdp(**kw):
@@ -61,7 +64,7 @@ def test_c_softened_steps_equal_python(gens, prec):
     infos, du, dx = side_by_side(p, c, [1.8, 1.8], 40)
     soft = [k for k, (a, b) in enumerate(infos) if b.status == "softened"]
     assert soft and soft[0] == 0 and len(soft) >= 5
-    tol = TOL_DOUBLE if prec == "double" else TOL_FLOAT
+    tol = TOL_DOUBLE if prec == "double" else TOL_FLOAT["x"]
     for a, b in infos:
         assert (a.status, a.faults) == (b.status, b.faults), (a, b)
         assert abs(a.violation - b.violation) <= tol * max(1.0, a.violation)
@@ -81,7 +84,7 @@ def test_c_outlier_softened_with_v_slacks_equal_python(gens, prec):
     assert soft == list(range(30, 30 + p.Ne + 1))
     assert [a.status for a, _ in infos] == [b.status for _, b in infos]
     assert all(b.violation > 900 for _, b in (infos[k] for k in soft))
-    assert np.max(du) <= (TOL_DOUBLE if prec == "double" else TOL_FLOAT), du
+    assert np.max(du) <= (TOL_DOUBLE if prec == "double" else TOL_FLOAT["v"]), du
 
 
 def test_daqp_softened_qp_is_the_slack_pair_qp():
@@ -149,7 +152,7 @@ def test_m4_qemu_replay_softened_steps_match_python(tmp_path):
     assert soft and soft[0] == 0 and 35 in soft, st_c
     rep = res.report(ref.u)
     assert rep["fallback_steps"] == 0 and rep["softened_steps"] == len(soft), rep
-    assert rep["max_abs_u_diff"] <= TOL_FLOAT, rep
+    assert rep["max_abs_u_diff"] <= TOL_FLOAT["m4"], rep
     # with the V box the softened QP has 11 slack variables and 53 soft constraints: measured
     # 51 604 B flash, 68 100 B RAM (without a V box, the budget test in test_codegen.py: 64 / 48 KiB)
     assert res.flash_bytes <= 64 * 1024 and res.ram_bytes <= 72 * 1024, rep

@@ -112,10 +112,13 @@ def test_constant_theta_and_random_walk():
     assert np.abs(ctrl.solution[2][:, 2]).max() > 0
 
 
-@pytest.mark.parametrize("precision, arrival", [("double", "ekf"), ("float", "ekf")])
+@pytest.mark.parametrize("precision, arrival", [("double", "ekf"), ("double", "fixed"),
+                                                ("float", "ekf")])
 def test_c_theta_equals_python(tmp_path, precision, arrival):
     """Generated C of the augmented problem: <prefix>theta_hat and the binding's theta_hat
-    equal Python's (DAQP both) to 1e-6 in double over the 100-sample run; |theta_hat - 1| < 0.05."""
+    equal Python's (DAQP both) to 1e-11 in double over the 100-sample run (measured 6.1e-13 in
+    u, 3.3e-13 in theta_hat with the EKF arrival), float within 5e-3 / 2e-3 (measured 4.2e-4 /
+    1.4e-4); |theta_hat - 1| < 0.05."""
     p = vdp_theta_problem(arrival=arrival)
     g = rm.codegen.generate(p, tmp_path / "gen", precision=precision, prefix="vdpth_",
                             verbose=False)
@@ -124,9 +127,9 @@ def test_c_theta_equals_python(tmp_path, precision, arrival):
     assert c.theta_hat.tolist() == [EPS_PRIOR] and c.x_hat.shape == (2,)
     th_c, u_c = run(c)
     th_p, u_p = run(py)
-    tol = 1e-6 if precision == "double" else 5e-3
-    np.testing.assert_allclose(u_c, u_p, atol=tol)
-    np.testing.assert_allclose(th_c, th_p, atol=tol)
+    tol_u, tol_th = (1e-11, 1e-11) if precision == "double" else (5e-3, 2e-3)
+    np.testing.assert_allclose(u_c, u_p, atol=tol_u, rtol=0)
+    np.testing.assert_allclose(th_c, th_p, atol=tol_th, rtol=0)
     assert abs(th_c[-1] - EPS_TRUE) < 0.05
     assert c.x_ref.shape == (11, 2)
     hdr = (tmp_path / "gen" / "vdpth_controller.h").read_text()

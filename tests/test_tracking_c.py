@@ -1,5 +1,6 @@
 """Run-time references in the generated C (issue 13 item 1): <prefix>set_reference, the
-binding's step(y, x_ref=, u_ref=), C = Python to 1e-6 over a run with set-point changes."""
+binding's step(y, x_ref=, u_ref=), C = Python (OSQP at eps 1e-9 both) over a run with set-point
+changes, to a small multiple of the measured difference (written next to each tolerance)."""
 import numpy as np
 import pytest
 
@@ -20,7 +21,7 @@ def vdp_c(tmp_path_factory):
 
 def test_c_setpoint_changes_equal_python(vdp_c):
     """x2 set point 0 -> 0.5 -> -0.5 changed at run time (no regeneration): C = Python to
-    1e-6 over the whole run, and the C loop tracks (mean |x - x_ref| < 0.02 per segment)."""
+    1e-11 over the whole run, and the C loop tracks (mean |x - x_ref| < 0.02 per segment)."""
     p, g, c = vdp_c
     c.reset([0.0, 0.0], [0.0])
     c.step([0.0], x_ref=[0.0, 0.0], u_ref=[0.0])      # the set point of segment 0 is the default
@@ -30,12 +31,12 @@ def test_c_setpoint_changes_equal_python(vdp_c):
     sched = setpoint_schedule()
     run_c = rm.closed_loop(c, [0.0, 0.0], SEG_LEN * len(SEGMENTS), w=w, v=v, seed=0, references=sched)
     run_p = rm.closed_loop(py, [0.0, 0.0], SEG_LEN * len(SEGMENTS), w=w, v=v, seed=0, references=sched)
-    np.testing.assert_allclose(run_c.u, run_p.u, atol=1e-6, rtol=0)
-    np.testing.assert_allclose(run_c.x_hat, run_p.x_hat, atol=1e-6, rtol=0)
+    np.testing.assert_allclose(run_c.u, run_p.u, atol=1e-11, rtol=0)          # measured 3.5e-13
+    np.testing.assert_allclose(run_c.x_hat, run_p.x_hat, atol=1e-12, rtol=0)  # measured 3.0e-14
     assert max(segment_errors(run_c)) < 0.02
     np.testing.assert_array_equal(run_c.x_ref, run_p.x_ref)
     np.testing.assert_allclose([i.cost_control for i in run_c.info],
-                               [i.cost_control for i in run_p.info], rtol=1e-6, atol=1e-8)
+                               [i.cost_control for i in run_p.info], rtol=0, atol=1e-10)  # 3.9e-12
 
 
 def test_c_trajectory_reference_equals_python(vdp_c):
@@ -50,9 +51,9 @@ def test_c_trajectory_reference_equals_python(vdp_c):
         y = np.asarray(p.model.h(x)).ravel()
         kw = dict(x_ref=xr, u_ref=ur) if k % 3 == 0 else dict(u_ref=ur) if k % 3 == 1 else {}
         up, uc = py.step(y, **kw), c.step(y, **kw)
-        np.testing.assert_allclose(uc, up, atol=1e-6, err_msg=f"step {k}")
-        np.testing.assert_allclose(c.x_ref, py.x_ref, atol=1e-15)
-        np.testing.assert_allclose(c.u_ref, py.u_ref, atol=1e-15)
+        np.testing.assert_allclose(uc, up, atol=1e-12, rtol=0, err_msg=f"step {k}")  # 8.5e-14
+        np.testing.assert_array_equal(c.x_ref, py.x_ref)        # the references as given
+        np.testing.assert_array_equal(c.u_ref, py.u_ref)
         x = np.asarray(p.model.F(x, up)).ravel()
 
 
@@ -114,4 +115,5 @@ def test_c_unweighted_state_equals_python(tmp_path):
     for k in range(30):
         y = rng.uniform(-0.2, 0.2, 1)
         kw = dict(x_ref=[np.nan, 0.3]) if k == 0 else {}
-        np.testing.assert_allclose(c.step(y), py.step(y, **kw), atol=1e-6, err_msg=f"step {k}")
+        np.testing.assert_allclose(c.step(y), py.step(y, **kw), atol=1e-9, rtol=0,   # 2.1e-11
+                                   err_msg=f"step {k}")
