@@ -248,7 +248,8 @@ def test_c_iteration_cap_fallback_equals_python(tmp_path, qp_solver, cap):
     assert len(capped) >= 20, capped
     for k in capped:
         assert infos[k][1].qp_status == "max_iter_reached", infos[k][1]
-        assert infos[k][1].faults == ("qp_max_iter_reached", "qp_inaccurate")
+        f = infos[k][1].faults     # from the second fallback in a row on: "reanchored" too
+        assert f[:2] == ("qp_max_iter_reached", "qp_inaccurate") and set(f[2:]) <= {"reanchored"}
     if qp_solver == "daqp":          # solved again after a capped step: 7 of 40 (measured)
         assert any(b.status == "ok" for _, b in infos[capped[0]:]), [b.status for _, b in infos]
     assert np.max(d) <= TOL_CAP, np.max(d)
