@@ -66,8 +66,9 @@ class CondensedQP:
         d = np.concatenate([d, np.ones(n - len(d))])
         dz = d[:self.M.shape[2]]
         return CondensedQP(self.H * d[:, None] * d[None, :], self.g * d, self.A * d[None, :],
-                           self.l, self.u, self.M * dz, self.m, self.JE * dz, self.rE,
-                           self.JC * dz, self.rC, self.ne, self.zbar / d, self.Aj, self.LC)
+                           self.l, self.u, self.M * dz, self.m, self.JE * d[:self.JE.shape[1]],
+                           self.rE, self.JC * d[:self.JC.shape[1]], self.rC, self.ne,
+                           self.zbar / d[:len(self.zbar)], self.Aj, self.LC)
 
     def states(self, z):
         """Predicted states ``x_n = M_n z + m_n`` of all window nodes (nodes x nx)."""

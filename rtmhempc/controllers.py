@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .condense import INF
+from .huber import huber_condenser
 from .online import RuntimeBounds, check_late
 from .qp import make_backend
 from .reference import Reference
@@ -323,10 +324,13 @@ class _LTVSolver:
 
     def __init__(self, problem, role, solver, options, sqp_iterations, sqp_tol):
         if solver == "riccati":
+            if problem.v_huber is not None:
+                raise ValueError("v_huber: the structured path (solver='riccati') has no Huber "
+                                 "measurement cost; use solver='daqp'")
             from .stages import StageCondenser
             self.cond = StageCondenser(problem, role)
         else:
-            self.cond = make_condenser(problem, role)
+            self.cond = huber_condenser(make_condenser(problem, role), solver)   # v_huber
         self.backend = make_backend(self.cond, solver, options)   # validates the options now
         self.sqp_iterations, self.sqp_tol = sqp_iterations, sqp_tol
         c = self.cond

@@ -22,6 +22,34 @@ IPOPT_DEFAULTS = {"print_level": 0, "sb": "yes", "tol": 1e-10, "acceptable_tol":
                   "max_iter": 500}
 
 
+class _HuberSplit:
+    """The outlier parts ``t = t+ - t-`` (``t+, t- >= 0``, ``ny x (ne + 1)`` each) of
+    ``Problem(v_huber=...)``: Psi_E's output term is ``||v - t||^2_Re + c'(t+ + t-)`` with
+    ``c = 2 diag(Re) delta`` (:mod:`rtmhempc.huber`), the same split as the QP; none without
+    ``v_huber`` or without an estimation cost (``phi = 0``, the MPC's NLP)."""
+
+    def __init__(self, problem, ne, phi):
+        ny = problem.model.ny
+        self.n = 0 if problem.v_huber is None or phi <= 0 else 2 * ny * (ne + 1)
+        if self.n:
+            from .huber import huber_rates
+            self.rate = huber_rates(problem)
+            self.tp = ca.SX.sym("tp", ny, ne + 1)
+            self.tm = ca.SX.sym("tm", ny, ne + 1)
+            self.vars = ca.vertcat(ca.vec(self.tp), ca.vec(self.tm))
+        self.ny = ny
+
+    def t(self, j):
+        return self.tp[:, j] - self.tm[:, j] if self.n else ca.SX.zeros(self.ny)
+
+    def cost(self, absolute=False):
+        """``sum c'(t+ + t-)`` (the smooth objective's) or ``sum c'|t+ - t-|`` (the cost)."""
+        if not self.n:
+            return 0
+        t = ca.fabs(self.tp - self.tm) if absolute else self.tp + self.tm
+        return ca.sum2(ca.mtimes(ca.DM(self.rate).T, t))
+
+
 class _WindowNLP:
     """The NLP for one backward-window length ``ne``."""
 
@@ -34,6 +62,7 @@ class _WindowNLP:
         nw = p.nw
         self.ne, self.nx, self.nu, self.nw, N = ne, nx, nu, nw, ne + Nc
         self.phi = 1.0 if estimation else (0.0 if estimation is None else p.phi)
+        self.Re = p.Re
         X = ca.SX.sym("X", nx, N + 1)
         W = ca.SX.sym("W", nw, ne)
         Gw = W if p.G is None else ca.mtimes(ca.DM(p.G), W)   # x+ = F(x, u) + G w
@@ -57,9 +86,11 @@ class _WindowNLP:
             psiE += ca.dot(W[:, j], ca.mtimes(p.Qe, W[:, j]))
             g.append(X[:, j + 1] - mdl.Fp(X[:, j], Ua[:, j], Ps[:, j]) - Gw[:, j])
         V = []
+        T = _HuberSplit(p, ne, self.phi)          # v_huber: v = s + t+ - t- (none: t = 0)
         for j in range(ne + 1):
             r = mask[:, j] * (Y[:, j] - mdl.hpu(X[:, j], Uo[:, j], Po[:, j]))
-            psiE += ca.dot(r, ca.mtimes(p.Re, r))
+            s = r - T.t(j)
+            psiE += ca.dot(s, ca.mtimes(p.Re, s))
             V.append(r)
         psiC = 0
         for i in range(Nc):
@@ -104,15 +135,22 @@ class _WindowNLP:
             g += wc["g"]
             lbg.append(wc["lbg"])
             ubg.append(wc["ubg"])
+        if T.n:                                   # the outlier parts are the extra variables
+            extra, self.n_extra = T.vars, T.n
+            wc = {"lbx": np.zeros(T.n), "ubx": np.full(T.n, np.inf)}
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         dec = ca.vertcat(ca.vec(X), ca.vec(W), ca.vec(U), extra)
         par = ca.vertcat(prior, ca.vec(Pinv), ca.vec(Y), ca.vec(mask), ca.vec(Ua), up,
                          ca.vec(Xr), ca.vec(Xw), ca.vec(Ur), ca.vec(Ps), ca.vec(Po), ca.vec(Uo))
-        f = self.phi * psiE + (1 - self.phi) * psiC
+        f = self.phi * (psiE + T.cost()) + (1 - self.phi) * psiC
         opts = {"ipopt": dict(ipopt_options), "print_time": False, "error_on_fail": False}
         self.solver = ca.nlpsol(f"mhempc_nlp{ne}", "ipopt",
                                 {"x": dec, "p": par, "f": f, "g": ca.vertcat(*g)}, opts)
-        self.costs = ca.Function("costs", [dec, par], [psiE, psiC])
+        # the reported Psi_E takes |t+ - t-|: IPOPT's relaxed bounds leave t+, t- a little below 0
+        self.costs = ca.Function("costs", [dec, par], [psiE + T.cost(absolute=True), psiC])
+        self.huber = T
+        if T.n:
+            self.residuals = ca.Function("residuals", [dec, par], [ca.horzcat(*V)])
         # variable bounds
         inf = np.inf
         lx = np.full((N + 1, nx), -inf); ux = np.full((N + 1, nx), inf)
@@ -136,16 +174,30 @@ class _WindowNLP:
     def objective(self, X, W, U, par, extra=None):
         """``phi Psi_E + (1 - phi) Psi_C`` and its parts at a given trajectory.
 
-        ``extra``: the worst-case variables (``disturbance="worst_case"``; zero by default).
+        ``extra``: the worst-case variables (``disturbance="worst_case"``; zero by default);
+        with ``v_huber`` the outlier parts, by default the best split of the trajectory's
+        residuals (:func:`rtmhempc.huber.huber_split`), so Psi_E is its Huber cost.
         """
         if extra is None:
             extra = np.zeros(self.n_extra)
+            if self.huber.n:
+                extra = self._best_split(X, W, U, par)
         extra = np.concatenate([np.asarray(extra, float).ravel(),
                                 np.zeros(self.n_extra - np.size(extra))])
         dec = np.concatenate([np.asarray(X).ravel(), np.asarray(W).ravel(), np.asarray(U).ravel(),
                               extra])
         pe, pc = (float(c) for c in self.costs(dec, par))
         return self.phi * pe + (1 - self.phi) * pc, pe, pc
+
+    def _best_split(self, X, W, U, par):
+        from .huber import huber_split
+
+        dec = np.concatenate([np.asarray(X).ravel(), np.asarray(W).ravel(), np.asarray(U).ravel(),
+                              np.zeros(self.n_extra)])
+        V = np.asarray(self.residuals(dec, par))                        # (ny, ne + 1)
+        T = np.stack([huber_split(V[:, j], self.Re, self.huber.rate) for j in range(V.shape[1])],
+                     axis=1)
+        return np.concatenate([np.maximum(T, 0).ravel(order="F"), np.maximum(-T, 0).ravel(order="F")])
 
     def split(self, sol):
         nx, nu, nw, N, ne = self.nx, self.nu, self.nw, self.N, self.ne

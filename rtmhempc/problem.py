@@ -114,6 +114,17 @@ def _no_trajectory(name, value, n, rows):
                          f"a trajectory ({rows}, {n}) goes to step({name}=...) (C: set_reference)")
 
 
+def _huber(name, value, n):
+    """The Huber threshold: None (least squares) or positive finite values, a scalar or n."""
+    if value is None:
+        return None
+    v = _array(name, value, n, "must be None, a positive number or an array of them (units of y)")
+    if not np.all(np.isfinite(v)) or np.any(v <= 0):
+        raise ValueError(f"{name} must be positive and finite (None: least squares), got "
+                         f"{v.tolist()}")
+    return v
+
+
 def _reference_point(value, n, Nc=None):
     """``x_ref``: finite or NaN (NaN = that state is not weighted)."""
     if value is None:
@@ -305,6 +316,13 @@ class Problem:
     Rd : float or array_like, optional
         Input-rate weight (nu): ``sum_j ||u_j - u_{j-1}||^2_Rd`` in Psi_C over
         the control window, ``u_{-1}`` the last applied input. Default none.
+    v_huber : float or array_like (ny,), optional
+        Huber threshold ``delta`` of the output residuals, in the units of
+        ``y``: a residual ``v`` of output ``i`` costs ``Re_ii v^2`` while
+        ``|v| <= delta_i`` and ``Re_ii (2 delta_i |v| - delta_i^2)`` beyond
+        (for a diagonal ``Re``; docs/robust-estimation.md), so one gross
+        outlier pulls the estimate with a bounded force. Default None: least
+        squares. A few noise standard deviations is a good choice.
     disturbance : {"none", "worst_case"}
         Treatment of the future disturbances (docs/worst-case.md).
     Qwc : float or array_like, optional
@@ -376,7 +394,7 @@ class Problem:
                  terminal_bounds=None, arrival_options=None, nominal_bounds=None,
                  x_scale=None, u_scale=None, Rd=None, offset_free=None, theta_prior=None,
                  P0_theta=None, Q_theta=None, theta_bounds=None, P0_d=None, Q_d=None,
-                 G=None, u_blocks=None):
+                 G=None, u_blocks=None, v_huber=None):
         if not isinstance(model, Model):
             raise TypeError(f"model must be an rtmhempc.Model, got {type(model).__name__}")
         self.model = model
@@ -411,6 +429,7 @@ class Problem:
                              "for long; a rate box must contain 0")
         self.w_bounds = _bounds("w_bounds", w_bounds, self.nw)
         self.v_bounds = _bounds("v_bounds", v_bounds, ny)
+        self.v_huber = _huber("v_huber", v_huber, ny)
         self.terminal_bounds = _bounds("terminal_bounds", terminal_bounds, nx)
         self.nominal_bounds = _bounds("nominal_bounds", nominal_bounds, nx)
         self.x_scale = _scale("x_scale", x_scale, nx)
@@ -444,6 +463,8 @@ class Problem:
                 raise ValueError("disturbance='worst_case' is not supported with estimated "
                                  "parameters (n_theta > 0) or offset_free")
             self.Qwc = _weight("Qwc", Qwc, self.nw, definite=True)
+            if self.v_huber is not None:
+                raise ValueError("v_huber is not supported with disturbance='worst_case'")
             check_qwc(self)
         if arrival not in ARRIVAL_MODES:
             raise ValueError(f"arrival must be one of {ARRIVAL_MODES}, got {arrival!r}")
@@ -571,7 +592,8 @@ class Problem:
             nominal_bounds=None if self.nominal_bounds is None else box(self.nominal_bounds,
                                                                         aug_lo, aug_up),
             x_scale=np.concatenate([self.x_scale, np.ones(na)]), u_scale=self.u_scale, Rd=self.Rd,
-            G=None if self.G is None else block_diag(self.G, np.eye(na)), u_blocks=self.u_blocks)
+            G=None if self.G is None else block_diag(self.G, np.eye(na)), u_blocks=self.u_blocks,
+            v_huber=self.v_huber)
         core.augmentation_theta_prior = self.theta_prior
         Tx, Tu = target_maps(core, nx, m.nu, J, self.offset_free)
         aug = Augmentation(nx, J, nd, self.offset_free, self.theta_prior, Tx, Tu)
@@ -627,7 +649,8 @@ class Problem:
                     u_scale=self.u_scale, Rd=self.Rd, offset_free=self.offset_free,
                     theta_prior=self.theta_prior if self.model.n_theta else None,
                     P0_theta=self.P0_theta, Q_theta=self.Q_theta, theta_bounds=self.theta_bounds,
-                    P0_d=self.P0_d, Q_d=self.Q_d, G=self.G, u_blocks=self.u_blocks)
+                    P0_d=self.P0_d, Q_d=self.Q_d, G=self.G, u_blocks=self.u_blocks,
+                    v_huber=self.v_huber)
         args.update(changes)
         return Problem(**args)
 

@@ -28,8 +28,9 @@ OSQP_DEFAULTS = dict(eps_abs=1e-6, eps_rel=1e-6, max_iter=4000, polishing=False,
                      warm_starting=True, verbose=False, check_termination=10, scaling=2)
 
 
-def unconstrained_minimiser(qp):
-    """``-H^-1 g`` when it satisfies ``l <= A z <= u``, else None.
+def unconstrained_minimiser(qp, feasible=True):
+    """``-H^-1 g`` when it satisfies ``l <= A z <= u`` (``feasible=False``: in any case), else
+    None.
 
     For a convex QP whose unconstrained minimiser is feasible, that minimiser
     *is* the solution (KKT with all multipliers zero): one Cholesky factorisation
@@ -46,12 +47,16 @@ def unconstrained_minimiser(qp):
     z = -z
     if info != 0 or not np.isfinite(z).all():
         return None
+    if not feasible:
+        return z
     Az = qp.A @ z
     return z if (Az >= qp.l).all() and (Az <= qp.u).all() else None
 
 
-def _unconstrained_result(qp, t0):
-    z = unconstrained_minimiser(qp)
+def _unconstrained_result(qp, t0, condenser=None):
+    # a QP family with its own shortcut (the Huber QP, rtmhempc.huber) finds it from this one
+    own = getattr(condenser, "unconstrained", None)
+    z = unconstrained_minimiser(qp) if own is None else own(qp, unconstrained_minimiser)
     if z is None:
         return None
     return QPResult(z, np.zeros(len(qp.l)), "solved", 0, time.perf_counter() - t0)
@@ -68,7 +73,7 @@ def _before_solver(backend, qp, t0):
     if np.any(np.maximum(qp.l, -INF) > np.minimum(qp.u, INF)):
         return QPResult(np.full(len(qp.g), np.nan), np.zeros(len(qp.l)), "failed", 0, 0.0)
     if backend.unconstrained_first:
-        res = _unconstrained_result(qp, t0)
+        res = _unconstrained_result(qp, t0, backend.condenser)
         if res is not None:
             if backend.solver is None:
                 backend.prepare(qp)
@@ -221,7 +226,7 @@ class QpsolversBackend:
         import scipy.sparse as sp
 
         if self.unconstrained_first:
-            res = _unconstrained_result(qp, time.perf_counter())
+            res = _unconstrained_result(qp, time.perf_counter(), self.condenser)
             if res is not None:
                 return res
         lo, up = qp.l, qp.u
@@ -281,6 +286,8 @@ _DAQP_STATUS = {1: "solved", 2: "solved", 4: "solved_inaccurate", -1: "infeasibl
 
 #: DAQP constraint-sense flags (daqp constants.h)
 DAQP_ACTIVE, DAQP_LOWER, DAQP_IMMUTABLE, DAQP_SOFT = 1, 2, 4, 8
+#: a soft constraint's slack is zero (its multiplier below the L1 rate); unset: the slack is free
+DAQP_SLACK_FIXED = 32
 
 
 class DAQPBackend:
@@ -353,6 +360,11 @@ class DAQPBackend:
             self.rate = np.where(self.cons >= 0, rate[np.maximum(self.cons, 0)], np.nan) \
                 if m else np.full(len(self.cons), np.nan)
             self.soft = np.isfinite(self.rate)
+        # soft equalities that start active with their slack fixed (the Huber QP's outlier
+        # parts: every measurement an inlier) unless the warm dual reached the L1 rate
+        fixed = getattr(self.condenser, "soft_fixed_start", None)
+        self.fixed_start = np.zeros(0, int) if fixed is None or self.soft is None else \
+            np.flatnonzero(np.isin(self.cons, fixed(n, m)) & (self.cons >= 0))
 
     def _data(self, qp):
         """DAQP's (H, f, A, bupper, blower) of the Jacobi-scaled QP, the scaling D and the
@@ -393,6 +405,28 @@ class DAQPBackend:
             sense[self.soft] = DAQP_SOFT
         self.solver.setup(H, f, A, up, lo, sense)
 
+    def _fixed_start(self, sense, qp, x0, y0):
+        """Mark ``fixed_start`` constraints (simple bounds of slack columns) active with their
+        slack fixed, unless their dual reached the L1 rate: then active with the slack free.
+        The dual is the condenser's ``dual_guess`` when it has one, else the warm one, or where
+        that is zero (a new measurement, a step after the shortcut) the one the gradient at the
+        warm primal ``x0`` implies, ``-(H x0 + g)``."""
+        c = self.fixed_start
+        if not len(c):
+            return
+        yc = np.zeros(len(c)) if y0 is None or not len(y0) else y0[self.cons[c]]
+        cold = yc == 0
+        guess = getattr(self.condenser, "dual_guess", lambda qp: None)(qp)
+        if guess is not None:
+            yc = guess[c - c[0]]
+        elif x0 is not None:
+            grad = qp.H[c[cold]] @ x0 + qp.g[c[cold]]
+            yc[cold] = -grad / qp.A[self.cons[c[cold]], c[cold]]
+        inside = np.abs(yc) < self.rate[c]
+        sense[c] |= DAQP_ACTIVE
+        sense[c[inside]] |= DAQP_SLACK_FIXED
+        sense[c[yc < 0]] |= DAQP_LOWER
+
     def solve(self, qp, x0=None, y0=None):
         t0 = time.perf_counter()
         res = _before_solver(self, qp, t0)
@@ -409,6 +443,7 @@ class DAQPBackend:
         if self.soft is not None:
             sense[(lo == up) & ~self.soft] = DAQP_ACTIVE | DAQP_IMMUTABLE
             sense[self.soft] |= DAQP_SOFT
+            self._fixed_start(sense, qp, x0, y0)
             # weights in the units of DAQP's constraint: a simple bound is the row over div
             scale = np.ones(len(up))
             scale[self.bcol] = div

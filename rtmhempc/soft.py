@@ -52,8 +52,8 @@ import numpy as np
 
 from .condense import INF, CondensedQP, FixedPattern
 
-__all__ = ["SoftCondenser", "DAQPSoftCondenser", "soft_condenser", "SOFT_PENALTY",
-           "SOFT_BLOCKS", "SOFT_SETTINGS", "soft_rates",
+__all__ = ["SoftCondenser", "DAQPSoftCondenser", "soft_condenser", "with_slacks",
+           "SOFT_PENALTY", "SOFT_BLOCKS", "SOFT_SETTINGS", "soft_rates",
            "StructuredSoftening"]
 
 #: rho = SOFT_PENALTY * (largest weight of the problem)
@@ -111,6 +111,56 @@ def _v_residual_map(qp, base, v_rows, slack_rows, n):
             E[r0 + j * ny:r0 + (j + 1) * ny, pos[row]] = base.LRe[:, c]
     Jz = JE[:, :n] if JE.shape[1] >= n else np.hstack([JE, np.zeros((JE.shape[0], n - JE.shape[1]))])
     return Jz, E
+
+
+def with_slacks(qp, nt, lo_t, up_t, phi=0.0, vmap=None, rows=None, linear=None,
+                residual=False):
+    """``qp`` with ``nt`` slack columns ``t`` appended (``[z; t]``, a ``CondensedQP``).
+
+    Parameters
+    ----------
+    qp : CondensedQP
+        The QP of ``n`` variables and ``m`` rows.
+    nt : int
+        Number of slack columns.
+    lo_t, up_t : (nt,) arrays
+        Bounds of the ``nt`` rows ``lo_t <= t <= up_t`` appended after the ``m`` rows.
+    phi : float
+        Weight of Psi_E in the objective.
+    vmap : (Jz, E), optional
+        Psi_E's residual is ``Jz z + E t - rE``: the couplings ``2 phi Jz'E``, ``2 phi E'E``
+        and ``-2 phi E'rE`` enter H and g. None: the slacks have no quadratic cost.
+    rows : (nt,) ints, optional
+        Hard row that each slack enters with coefficient 1 (``l <= a z + t <= u``).
+    linear : (nt,) array, optional
+        Linear cost of the slacks (an L1 rate on a slack that is ``>= 0``).
+    residual : bool
+        Keep ``[Jz, E]`` as the result's ``JE`` (a later softening sees the slacks in the
+        residual); else ``JE`` is the hard QP's.
+    """
+    n, m = len(qp.g), len(qp.l)
+    N = n + nt
+    A = np.zeros((m + nt, N))
+    A[:m, :n] = qp.A
+    if rows is not None:
+        A[rows, n + np.arange(nt)] = 1.0
+    A[m + np.arange(nt), n + np.arange(nt)] = 1.0
+    H = np.zeros((N, N))
+    H[:n, :n] = qp.H
+    g = np.concatenate([qp.g, np.zeros(nt) if linear is None else linear])
+    JE = qp.JE
+    if vmap is not None:
+        Jz, E = vmap
+        B = 2 * phi * (Jz.T @ E)
+        H[:n, n:] = B
+        H[n:, :n] = B.T
+        H[n:, n:] = 2 * phi * (E.T @ E)
+        g[n:] -= 2 * phi * (E.T @ qp.rE)
+        if residual:
+            JE = np.hstack([Jz, E])
+    zbar = np.concatenate([qp.zbar, np.zeros(nt)]) if len(qp.zbar) == n else np.zeros(N)
+    return CondensedQP(H, g, A, np.concatenate([qp.l, lo_t]), np.concatenate([qp.u, up_t]),
+                       qp.M, qp.m, JE, qp.rE, qp.JC, qp.rC, qp.ne, zbar, qp.Aj)
 
 
 class SoftCondenser(FixedPattern):
@@ -264,39 +314,30 @@ class DAQPSoftCondenser(SoftCondenser):
         """The softened QP of a hard condensed QP (a ``CondensedQP`` in ``[z; t]``)."""
         n, m, nt = len(qp.g), len(qp.l), self.nt
         self.n, self.m = n, m
-        N = n + nt
-        A = np.zeros((m + nt, N))
-        A[:m, :n] = qp.A
-        A[self.t_rows, n + np.arange(nt)] = 1.0
-        A[m + np.arange(nt), n + np.arange(nt)] = 1.0
-        lo = np.concatenate([qp.l, np.zeros(nt)])
-        up = np.concatenate([qp.u, np.zeros(nt)])
-        H = np.zeros((N, N))
-        H[:n, :n] = qp.H
-        g = np.concatenate([qp.g, np.zeros(nt)])
         vmap = _v_residual_map(qp, self.base, self.v_rows, self.t_rows, n) if nt else None
-        if vmap is not None:
-            Jz, E = vmap
-            B = 2 * self.phi * (Jz.T @ E)
-            H[:n, n:] = B
-            H[n:, :n] = B.T
-            H[n:, n:] = 2 * self.phi * (E.T @ E)
-            g[n:] = -2 * self.phi * (E.T @ qp.rE)
-        zbar = np.concatenate([qp.zbar, np.zeros(nt)]) if len(qp.zbar) == n else np.zeros(N)
-        sq = CondensedQP(H, g, A, lo, up, qp.M, qp.m, qp.JE, qp.rE, qp.JC, qp.rC, qp.ne,
-                         zbar, qp.Aj)
+        sq = with_slacks(qp, nt, np.zeros(nt), np.zeros(nt), self.phi, vmap, rows=self.t_rows)
         self._last = sq
         return sq
 
     def soft_rows(self, n, m):
         """``(rows, rates)``: the rows of a softened QP of ``n`` variables and ``m`` rows that
-        are DAQP soft constraints, and their L1 rates."""
-        return (np.concatenate([self.native_rows, m - self.nt + np.arange(self.nt)]),
-                np.concatenate([self.native_rates, self.t_rates]))
+        are DAQP soft constraints, and their L1 rates (with those of a hard QP that has soft
+        rows of its own, the Huber QP of :mod:`rtmhempc.huber`)."""
+        rows = [self.native_rows, m - self.nt + np.arange(self.nt)]
+        rates = [self.native_rates, self.t_rates]
+        inner = getattr(self.cond, "soft_rows", None)
+        if inner is not None:
+            r, w = inner(n - self.nt, m - self.nt)
+            rows.append(r)
+            rates.append(w)
+        return np.concatenate(rows), np.concatenate(rates)
 
     def slack_columns(self, n):
-        """Columns of the slack variables ``t`` in a softened QP of ``n`` variables."""
-        return np.arange(n - self.nt, n)
+        """Columns of the slack variables ``t`` in a softened QP of ``n`` variables (and the
+        hard QP's own slack columns, if it has any)."""
+        inner = getattr(self.cond, "slack_columns", None)
+        own = np.arange(n - self.nt, n)
+        return own if inner is None else np.concatenate([inner(n - self.nt), own])
 
     def bound_rows(self, n, m):
         """Simple-bound rows: all of the hard QP's (softened in place where they are state rows)
