@@ -4,9 +4,7 @@ A least-squares output residual gives one gross outlier an unbounded pull on
 the estimate. With ``v_huber`` the residual ``v_j = y_j - h(x_j)`` of every
 output node is split into an inlier part ``s_j`` and an outlier part ``t_j``,
 ``v_j = s_j + t_j``, and Psi_E's output term becomes
-
-    ||s_j||^2_Re + sum_i c_i |t_ji|,      c_i = 2 Re_ii delta_i.
-
+``||s_j||^2_Re + sum_i c_i abs(t_ji)`` with ``c_i = 2 Re_ii delta_i``.
 Minimised over ``t`` this is, for a diagonal ``Re``, ``sum_i Re_ii
 huber_delta_i(v_ji)`` with ``huber_d(v) = v^2`` for ``|v| <= d`` and ``2 d |v|
 - d^2`` beyond: quadratic near zero, linear (a bounded pull, ``2 Re_ii

@@ -246,3 +246,31 @@ def test_study_two_seeds_least_squares_falls_huber_does_not():
             assert ls["fell"], (scheme, seed)
             assert not hub["fell"] and hub["cap_steps"] == 0 and hub["fallback"] == 0, hub
             assert hub["max_iterations"] < 60
+
+
+def test_codegen_refuses_v_huber(tmp_path):
+    """No C runtime for the Huber cost yet: refused, never a least-squares tree."""
+    p, _, _ = _case(Ne=3, Nc=4)
+    with pytest.raises(ValueError, match="v_huber"):
+        rm.codegen.generate(p.replace(v_huber=0.02), tmp_path / "c")
+    assert not (tmp_path / "c").exists()
+
+
+def test_validation_holds_the_huber_ltv_qp_against_the_nlp():
+    """rm.validate on a Huber problem: the NLP's objective of the LTV solution takes the best
+    split of its residuals, so the cost gap is the LTV approximation's, not the missing L1 part."""
+    p, x0, xp = _case(Ne=4, Nc=6)
+    q = p.replace(v_huber=0.02)
+    hits = {7}
+
+    def v(rng, n):
+        v.k += 1
+        return rng.normal(0.0, 0.005, n) + (0.4 if v.k in hits else 0.0)
+    v.k = -1
+    rep = rm.validate(q, x0, xp, steps=12, v=v, sqp_iterations=1)
+    assert np.max(rep.dx_hat) < 0.01
+    # measured: |gap| <= 3e-4, 4e-6 while the outlier is in the window (with the least-squares
+    # objective of the same solution it would be ~10 there); never below the NLP's optimum by
+    # more than rounding
+    assert np.max(rep.cost_gap[7:]) < 1e-4 and np.max(rep.cost_gap) < 1e-3
+    assert np.min(rep.cost_gap) > -1e-5

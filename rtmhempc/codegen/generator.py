@@ -600,6 +600,11 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         raise ValueError("qp_solver='riccati' (the structured path) does not take "
                          "disturbance='worst_case': its maximisation over the future w is "
                          "generated on the dense path; use qp_solver='daqp' (or 'osqp')")
+    if problem.v_huber is not None:
+        # the Huber measurement cost (rtmhempc.huber) has no C runtime yet: refused rather than
+        # generating a least-squares controller that differs from the Python one
+        raise ValueError("v_huber: generated code does not support the Huber measurement cost "
+                         "yet; generate the problem with v_huber=None")
     if daqp and has_w_box(problem):
         raise ValueError("qp_solver='daqp': the worst case with a W box (its dualised QP) is "
                          "generated for OSQP only; pass qp_solver='osqp' (or None)")
