@@ -118,6 +118,10 @@ class HuberCondenser(FixedPattern):
 
     #: outlier-part columns per output and node (2: the pair t+, t-)
     columns_per_part = 2
+    #: OSQP settings of this QP family (qp.OSQPBackend): ADMM converges slowly on the pairs
+    #: (cart-pole, an outlier in the window: 8 000-16 000 iterations to eps 1e-6; DAQP takes
+    #: 5-40 working-set changes), so the cap of the least-squares QP (4 000) would stop it short
+    osqp_defaults = {"max_iter": 40000}
 
     def __init__(self, cond):
         self.cond = cond
