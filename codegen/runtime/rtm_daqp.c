@@ -24,6 +24,11 @@
  * here. DAQP's working set holds up to n + (number of soft constraints) rows,
  * which sizes L and the working-set vectors.
  *
+ * The Huber QP (RTM_NTH > 0; rtmhempc.huber.DAQPHuberCondenser) is the same slacked QP with
+ * one slack per output and node that enters no hard row (the outlier parts), warm-started,
+ * with the hard QP's settings; the softened QP of a Huber QP has both kinds of slacks,
+ * [z; t_huber; t_v].
+ *
  * Storage is static and sized by the generated config (no allocation); DAQP's
  * set-up routines in api.c (which allocate) are neither vendored nor called.
  */
@@ -38,15 +43,17 @@
 #define DMG RTM_DAQP_MG                  /* general rows */
 #define DMGB RTM_DAQP_MGBUF           /* max(DMG, 1): C99 has no empty arrays */
 #if RTM_SOFTEN
-#define NT RTM_NT                         /* slack variables of the softened QP */
+#define NT RTM_NT                         /* slack variables of the softened QP's V rows */
 #define NSC RTM_NSOFTC                    /* its soft constraints */
 #else
 #define NT 0
 #define NSC 0
 #endif
-#define DNS (DN + NT)                     /* variables of the largest QP (the softened one) */
+#define NTH RTM_NTH                       /* outlier parts of the Huber QP (rtm_huber.c) */
+#define SLACKED (RTM_SOFTEN || NTH > 0)   /* a QP with slack columns is solved */
+#define DNS (DN + NTH + NT)               /* variables of the largest QP: [z; t_huber; t_v] */
 #define DM (DNS + DMG)                    /* its constraints: DNS simple bounds first */
-#define DW (DNS + NSC)                    /* largest working set */
+#define DW (DNS + NSC + NTH)              /* largest working set */
 #define DRPS (DNS * (DNS + 1) / 2)        /* packed factor of the largest QP */
 /* DAQP's vectors that live only within one solve sit in qp->H behind the packed factor
  * (RTM_HBUF leaves room): lam, lam_star, D, xldl, zldl (DW + 1 each), xold, v (DNS), Mu */
@@ -68,7 +75,7 @@ static struct {
     int prox_mask[DNS];
     real d[DNS];                         /* Jacobi scaling of this step */
     real div[DNS];                       /* a d_i of the bound row a z_i of variable i */
-#if RTM_SOFTEN
+#if SLACKED
     c_float w[DM], rho[DM];              /* soft weights per constraint (both sides alike) */
     int state_hard, state_soft;          /* DAQP's persistent state bits of each QP */
 #endif
@@ -122,7 +129,7 @@ void RTM(daqp_reset)(void)
     work.outer_iter = 1;
     for (int i = 0; i < DM; ++i) W.sense[i] = W.scaling[i] = 0;
     reset_daqp_workspace(&work);
-#if RTM_SOFTEN
+#if SLACKED
     W.state_hard = W.state_soft = work.state;
 #endif
 }
@@ -158,7 +165,7 @@ static void restore_state_map(RTM(qp_t) *qp, int n)
 
 /* Form the LDP of the data in W / prob (n variables, DAQP's Rinv = the packed factor R) and
  * solve it; the RTM_QP_* status; z (NZ) and, for soft, t (NT, into t) on success. */
-static int ldp_core(int n, c_float *R, real *z, real *t, real *y, int *iterations)
+static int ldp_core(int n, c_float *R, real *z, real *t, real *y, real *ys, int *iterations)
 {
     c_float *tail = R + DRPS;
     int ef;
@@ -201,9 +208,11 @@ static int ldp_core(int n, c_float *R, real *z, real *t, real *y, int *iteration
     /* duals in the condenser's rows (daqp_extract_result: a wrong-signed multiplier of a hard
      * inequality is 0) */
     for (int r = 0; r < RTM_M; ++r) y[r] = 0;
+    if (ys) for (int i = DN; i < n; ++i) ys[i - DN] = 0;
     for (int k = 0; k < work.n_active; ++k) {
         const int id = work.WS[k], r = crow(id, n), sn = work.sense[id];
         real lam = work.lam_star[k];
+        if (ys && id >= DN && id < n) ys[id - DN] = lam / W.div[id];   /* a slack's bound */
         if (r < 0) continue;
         if (!(sn & (DAQP_IMMUTABLE | DAQP_SOFT)) && ((sn & DAQP_LOWER) ? lam > 0 : lam < 0))
             lam = 0;
@@ -212,7 +221,7 @@ static int ldp_core(int n, c_float *R, real *z, real *t, real *y, int *iteration
     return ef;
 }
 
-static int ldp_solve(RTM(qp_t) *qp, int n, c_float *R, real *z, real *t, real *y,
+static int ldp_solve(RTM(qp_t) *qp, int n, c_float *R, real *z, real *t, real *y, real *ys,
                      int *iterations)
 {
     int st;
@@ -221,7 +230,7 @@ static int ldp_solve(RTM(qp_t) *qp, int n, c_float *R, real *z, real *t, real *y
 #else
     (void)qp;
 #endif
-    st = ldp_core(n, R, z, t, y, iterations);
+    st = ldp_core(n, R, z, t, y, ys, iterations);
 #if RTM_DAQP_M_SHARED
     restore_state_map(qp, n);
 #endif
@@ -281,21 +290,21 @@ int RTM(daqp_solve)(RTM(qp_t) *qp, const real *hdiag, const real *y0, real *z, r
         }
         W.sense[i] = s;
     }
-#if RTM_SOFTEN
+#if SLACKED
     work.state = W.state_hard;
     work.rho_ls = work.rho_us = work.w_ls = work.w_us = 0;
 #endif
     work.settings = &settings;
     {
-        const int st = ldp_solve(qp, DN, R, z, 0, y, iterations);
-#if RTM_SOFTEN
+        const int st = ldp_solve(qp, DN, R, z, 0, y, 0, iterations);
+#if SLACKED
         W.state_hard = work.state;
 #endif
         return st;
     }
 }
 
-#if RTM_SOFTEN
+#if SLACKED
 /* 1 when hard row r is a DAQP soft constraint of the softened QP (a state row, or a V row
  * without a slack variable) */
 static int native_soft(int r)
@@ -305,46 +314,80 @@ static int native_soft(int r)
            (kind == RTM_ROW_V && NT == 0);
 }
 
-int RTM(daqp_solve_soft)(RTM(qp_t) *qp, real *z, real *y, int *iterations, real *violation)
+/* Slack q of a slacked QP [z; t_huber (NTH); t_v (NT)]: column c of LRe at output node `node`
+ * in Psi_E's residual; *row the hard row it enters with coefficient 1 (-1: none, an outlier
+ * part), *rate its L1 rate; 1 when it is on (its node in the window and measured, its V row
+ * not off), else it has no coupling */
+static int slack_of(const RTM(qp_t) *qp, int q, int *node, int *c, int *row, real *rate)
+{
+#if NTH > 0
+    if (q < NTH) {
+        *node = q / NY;
+        *c = q % NY;
+        *row = -1;
+        *rate = RTM(d_hub_rate)[*c];
+        return *node <= qp->ne && qp->mask[q];
+    }
+#endif
+#if RTM_SOFTEN && NT > 0
+    {
+        const real inf = (real)RTM_INF;
+        const int r = RTM_V0 + q - NTH;
+        *row = r;
+        *node = RTM(d_row_node)[r];
+        *c = RTM(d_row_comp)[r];
+        *rate = RTM(d_soft_w)[r];
+        return !(qp->l[r] <= -inf && qp->u[r] >= inf);
+    }
+#else
+    (void)qp; (void)q;
+    *node = *c = *row = -1;
+    *rate = 0;
+    return 0;
+#endif
+}
+
+/* The QP with ns slack columns (soft.with_slacks; H itself in qp->H, rows of NZ, scratch
+ * afterwards): the couplings B = 2 phi JE' E, C = 2 phi E' E and g_t = -2 phi E' rE of the
+ * slacks' columns E of LRe, every slack's bound 0 <= t <= 0 a DAQP soft constraint with its
+ * L1 rate. native: the softened QP (the state rows soft too, its own settings and state, cold);
+ * else the Huber QP (warm: y0 the hard rows', yt0 the outlier rows' duals, start their sense
+ * bits, rtm_huber.c). z, y (hard rows' duals), ys (the slacks' duals, or NULL), t (the
+ * slacks); returns an RTM_QP_* status. */
+static int slacked_solve(RTM(qp_t) *qp, int ns, int native, const real *y0, const real *yt0,
+                         const int *start, real *z, real *y, real *ys, real *t, int *iterations)
 {
     const real inf = (real)RTM_INF;
     const real phi2 = (real)(2 * RTM_PHI);
-    c_float *R = qp->H;                  /* H (rows of NZ) in, packed factor of H_soft~ out */
-    const int N = DNS;
-    real t[NT > 0 ? NT : 1];
+    c_float *R = qp->H;                  /* H (rows of NZ) in, packed factor of H_slacked~ out */
+    const int N = DN + ns;
+    real gt[NTH + NT > 0 ? NTH + NT : 1];
     real dmax = 0, reg;
     int st;
-    (void)phi2;                          /* used only with slack variables */
     *iterations = 0;
-    /* diag(H_soft) and, for the slack t of V row r = RTM_V0 + q, its couplings
-     * B = 2 phi JE' E (column of t), C = 2 phi E' E and g_t = -2 phi E' rE; E's column of t
-     * is LRe[:, c] in the residual rows of its node (zero when the row is off) */
     for (int i = 0; i < DN; ++i) {
         W.d[i] = qp->H[i * DN + i];
         dmax = W.d[i] > dmax ? W.d[i] : dmax;
     }
-#if RTM_NT > 0
-    real gt[NT];
-    for (int q = 0; q < NT; ++q) {
-        const int r = RTM_V0 + q, node = RTM(d_row_node)[r], c = RTM(d_row_comp)[r];
-        const int on = !(qp->l[r] <= -inf && qp->u[r] >= inf);
-        real cc = 0;
+    for (int q = 0; q < ns; ++q) {       /* diag(C) and g_t */
+        int node, c, row;
+        real rate, cc = 0;
+        const int on = slack_of(qp, q, &node, &c, &row, &rate);
         if (on)
             for (int i = 0; i < NY; ++i) cc += RTM(d_LRe)[i * NY + c] * RTM(d_LRe)[i * NY + c];
         gt[q] = on ? -phi2 * RTM(v_slack_r)(qp, node, c) : 0;
         W.d[DN + q] = phi2 * cc;
         dmax = W.d[DN + q] > dmax ? W.d[DN + q] : dmax;
     }
-#endif
     reg = (real)RTM_DAQP_REG * (dmax > 1 ? dmax : 1);
     for (int i = DN; i < N; ++i) if (!(W.d[i] > 0)) W.d[i] = reg;   /* a slack with no cost */
     for (int i = 0; i < N; ++i) W.d[i] = W.d[i] > 0 ? 1 / RTM_SQRT(W.d[i]) : 1;
     /* D H D packed by rows of N in place: row k's entry j moves from k NZ + j to
-     * P_k + j - k, P_k = k N - k (k - 1) / 2; P_k - k (NZ + 1) = k (2 NT - 1 - k) / 2, so rows
-     * k >= 2 NT - 1 move down (ascending order is safe) and rows below it move up (descending
+     * P_k + j - k, P_k = k N - k (k - 1) / 2; P_k - k (NZ + 1) = k (2 ns - 1 - k) / 2, so rows
+     * k >= 2 ns - 1 move down (ascending order is safe) and rows below it move up (descending
      * order is safe); the two groups' sources and destinations do not overlap */
     {
-        const int k0 = 2 * NT - 1;
+        const int k0 = 2 * ns - 1;
         for (int k = k0 > 0 ? k0 : 0; k < DN; ++k) {
             const int pk = k * N - k * (k - 1) / 2 - k;
             for (int j = k; j < DN; ++j) R[pk + j] = qp->H[k * DN + j] * W.d[k] * W.d[j];
@@ -354,26 +397,25 @@ int RTM(daqp_solve_soft)(RTM(qp_t) *qp, real *z, real *y, int *iterations, real 
             for (int j = DN - 1; j >= k; --j) R[pk + j] = qp->H[k * DN + j] * W.d[k] * W.d[j];
         }
     }
-#if RTM_NT > 0
-    for (int q = 0; q < NT; ++q) {       /* slack columns: B (z rows), C (slack rows) */
-        const int r = RTM_V0 + q, node = RTM(d_row_node)[r], c = RTM(d_row_comp)[r];
-        const int on = !(qp->l[r] <= -inf && qp->u[r] >= inf);
+    for (int q = 0; q < ns; ++q) {       /* slack columns: B (z rows), C (slack rows) */
+        int node, c, row;
+        real rate;
+        const int on = slack_of(qp, q, &node, &c, &row, &rate);
         const int col = DN + q;
         for (int a = 0; a < DN; ++a)
             R[a * N - a * (a - 1) / 2 + col - a] =
                 on ? phi2 * RTM(v_slack_z)(qp, node, c, a) * W.d[a] * W.d[col] : 0;
         for (int q2 = 0; q2 <= q; ++q2) {
-            const int r2 = RTM_V0 + q2, c2 = RTM(d_row_comp)[r2], row = DN + q2;
-            const int on2 = !(qp->l[r2] <= -inf && qp->u[r2] >= inf);
-            real v = 0;
-            if (on && on2 && RTM(d_row_node)[r2] == node)
+            int node2, c2, row2;
+            real rate2, v = 0;
+            const int on2 = slack_of(qp, q2, &node2, &c2, &row2, &rate2), r = DN + q2;
+            if (on && on2 && node2 == node)
                 for (int i = 0; i < NY; ++i) v += RTM(d_LRe)[i * NY + c] * RTM(d_LRe)[i * NY + c2];
             v *= phi2;
             if (q2 == q && !(v > 0)) v = reg;
-            R[row * N - row * (row - 1) / 2 + col - row] = v * W.d[row] * W.d[col];
+            R[r * N - r * (r - 1) / 2 + col - r] = v * W.d[r] * W.d[col];
         }
     }
-#endif
     /* upper Cholesky factor of the packed matrix, in place (right-looking, rows contiguous) */
     for (int k = 0; k < N; ++k) {
         c_float *Rk = R + k * N - k * (k - 1) / 2;   /* row k from its diagonal */
@@ -388,28 +430,38 @@ int RTM(daqp_solve_soft)(RTM(qp_t) *qp, real *z, real *y, int *iterations, real 
         }
     }
     fill_rows(qp, N);
-#if RTM_NT > 0
-    for (int q = 0; q < NT; ++q) {
-        const int gi = RTM(d_daqp_gidx)[RTM_V0 + q];
+    for (int q = 0; q < ns; ++q) {
+        int node, c, row;
+        real rate;
+        (void)slack_of(qp, q, &node, &c, &row, &rate);
         W.f[DN + q] = gt[q] * W.d[DN + q];
         W.div[DN + q] = W.d[DN + q];    /* the bound row of t is 1 t */
-        if (gi >= 0) W.A[gi * N + DN + q] = W.d[DN + q];
+        if (row >= 0 && RTM(d_daqp_gidx)[row] >= 0)
+            W.A[RTM(d_daqp_gidx)[row] * N + DN + q] = W.d[DN + q];
     }
-#endif
-    for (int i = 0; i < DM; ++i) {
+    for (int i = 0; i < N + DMG; ++i) {
         const int slack = i >= DN && i < N;
         const int r = crow(i, N);
         int s = 0, soft = 0;
         real rate = 0;
         W.bl[i] = -inf; W.bu[i] = inf;
         if (slack) {                     /* 0 <= t <= 0, soft */
+            int node, c, row;
+            const int q = i - DN;
+            (void)slack_of(qp, q, &node, &c, &row, &rate);
             W.bl[i] = W.bu[i] = 0;
             soft = 1;
-            rate = RTM(d_soft_w)[RTM_V0 + i - DN];
+            if (yt0 && q < NTH && yt0[q] > 0) s = DAQP_ACTIVE;
+            if (yt0 && q < NTH && yt0[q] < 0) s = DAQP_ACTIVE | DAQP_LOWER;
+            if (start && q < NTH) s |= start[q];
         } else if (r >= 0) {
             row_bounds(qp, i, r, N);
-            soft = native_soft(r);
-            rate = RTM(d_soft_w)[r];
+            if (y0 && y0[r] > 0) s = DAQP_ACTIVE;
+            if (y0 && y0[r] < 0) s = DAQP_ACTIVE | DAQP_LOWER;
+#if RTM_SOFTEN
+            soft = native && native_soft(r);
+            rate = soft ? RTM(d_soft_w)[r] : 0;
+#endif
             if (!soft && W.bl[i] == W.bu[i]) s = DAQP_ACTIVE | DAQP_IMMUTABLE;
         }
         if (soft) {                      /* in the units of the constraint: a bound is / div */
@@ -422,15 +474,39 @@ int RTM(daqp_solve_soft)(RTM(qp_t) *qp, real *z, real *y, int *iterations, real 
         }
         W.sense[i] = s;
     }
-    work.state = W.state_soft;
+    work.state = native ? W.state_soft : W.state_hard;
     work.rho_ls = work.rho_us = W.rho;
     work.w_ls = work.w_us = W.w;
-    work.settings = &soft_settings;
-    st = ldp_solve(qp, N, R, z, t, y, iterations);
-    W.state_soft = work.state;
+#if RTM_SOFTEN
+    work.settings = native ? &soft_settings : &settings;
+#else
+    work.settings = &settings;
+#endif
+    st = ldp_solve(qp, N, R, z, t, y, ys, iterations);
+    if (native) W.state_soft = work.state; else W.state_hard = work.state;
     work.rho_ls = work.rho_us = work.w_ls = work.w_us = 0;
+    return st;
+}
+#endif
+
+#if NTH > 0
+int RTM(daqp_solve_huber)(RTM(qp_t) *qp, const real *y0, const real *yt0, const int *start,
+                          real *z, real *y, real *yt, real *t, int *iterations)
+{
+    return slacked_solve(qp, NTH, 0, y0, yt0, start, z, y, yt, t, iterations);
+}
+#endif
+
+#if RTM_SOFTEN
+int RTM(daqp_solve_soft)(RTM(qp_t) *qp, real *z, real *y, int *iterations, real *violation)
+{
+    real t[NTH + NT > 0 ? NTH + NT : 1], ys[NTH + NT > 0 ? NTH + NT : 1];
+    const int st = slacked_solve(qp, NTH + NT, 1, 0, 0, 0, z, y, NTH > 0 ? ys : 0, t, iterations);
     if (st != RTM_QP_SOLVED && st != RTM_QP_SOLVED_INACCURATE) return st;
-    /* violation: the soft rows' distance to their bounds at z, and |t| */
+#if NTH > 0
+    RTM(huber_softened)(t, ys);          /* the outlier parts and their duals (cold rows) */
+#endif
+    /* violation: the soft rows' distance to their bounds at z, and |t| of the V slacks */
     {
         real az[RTM_MBUF], sum = 0;
         for (int r = 0; r < RTM_M; ++r) az[r] = 0;
@@ -442,7 +518,7 @@ int RTM(daqp_solve_soft)(RTM(qp_t) *qp, real *z, real *y, int *iterations, real 
             if (qp->l[r] - az[r] > 0) sum += qp->l[r] - az[r];
             if (az[r] - qp->u[r] > 0) sum += az[r] - qp->u[r];
         }
-        for (int q = 0; q < NT; ++q) sum += RTM_FABS(t[q]);
+        for (int q = NTH; q < NTH + NT; ++q) sum += RTM_FABS(t[q]);
         *violation = sum;
     }
     return st;

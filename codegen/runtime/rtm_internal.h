@@ -380,12 +380,37 @@ void RTM(daqp_reset)(void);
  * rows, OSQP's sign convention) and the iterations; returns an RTM_QP_* status. */
 int RTM(daqp_solve)(RTM(qp_t) *qp, const real *hdiag, const real *y0, real *z, real *y,
                     int *iterations);
+#if RTM_NTH > 0
+/* Solve the Huber QP of qp (rtm_huber.c: the outlier parts), given H itself in qp->H (rows of
+ * NZ; scratch afterwards), warm: y0 the hard rows' shifted duals, yt0 the outlier rows', start
+ * their DAQP sense bits; z, y, yt (the outlier rows' duals), t (the parts); an RTM_QP_* status. */
+int RTM(daqp_solve_huber)(RTM(qp_t) *qp, const real *y0, const real *yt0, const int *start,
+                          real *z, real *y, real *yt, real *t, int *iterations);
+#endif
 #if RTM_SOFTEN
 /* Solve the softened QP of qp (soft.DAQPSoftCondenser) cold, given H itself in qp->H (rows of
  * NZ; scratch afterwards): z, y (the hard rows' duals), the iterations and the violation (sum
  * of the slacks); returns an RTM_QP_* status. */
 int RTM(daqp_solve_soft)(RTM(qp_t) *qp, real *z, real *y, int *iterations, real *violation);
 #endif
+#endif
+
+/* ---- the Huber measurement cost (rtm_huber.c; RTM_NTH outlier parts, 0: least squares) ---- */
+void RTM(huber_reset)(void);
+#if RTM_NTH > 0
+extern const real RTM(d_hub_rate)[RTM_NY];   /* phi c_i, c_i = 2 Re_ii delta_i: the QP's rate */
+extern const real RTM(d_hub_cost)[RTM_NY];   /* c_i: Psi_E's */
+/* the outlier rows' warm duals for this step (before the solve) */
+void RTM(huber_shift)(int have_dual, int ne_prev, int ne);
+/* 1 when every part's pull at z (the least-squares QP's unconstrained minimiser) is within
+ * its rate; then, if feasible, the shortcut's solution has t = 0, else its duals start DAQP */
+int RTM(huber_inliers)(const RTM(qp_t) *qp, const real *z, int feasible);
+/* the Huber QP through DAQP (H itself in qp->H): z, y (the hard rows' duals), iterations */
+int RTM(huber_solve)(RTM(qp_t) *qp, const real *y0, real *z, real *y, int *iterations);
+/* the outlier parts and their duals of a softened solve (its first RTM_NTH slacks) */
+void RTM(huber_softened)(const real *t, const real *yt);
+/* Psi_E += the outlier parts' share (psi from RTM(costs) of the same z) */
+void RTM(huber_costs)(const RTM(qp_t) *qp, const real *z, real *psi);
 #endif
 
 #endif

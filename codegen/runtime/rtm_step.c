@@ -175,6 +175,7 @@ RTM(status) RTM(init)(const real *x_prior, const real *u_prev)
     /* back to the initial solver state so that a restarted run repeats the first one */
 #if RTM_QP_DAQP
     RTM(daqp_reset)();
+    RTM(huber_reset)();
 #elif RTM_USES_OSQP
     (void)osqp_update_rho(&RTM(qp_solver), (OSQPFloat)RTM_RHO0);
 #endif
@@ -467,6 +468,29 @@ static real clip_state(real v, int i)
     return v > RTM(d_box_hi)[i] ? RTM(d_box_hi)[i] : v;
 }
 
+#if RTM_UNCONSTRAINED_FIRST
+/* The unconstrained minimiser is the solution: feasible and, with the Huber cost, every
+ * outlier part's pull within its rate (HuberCondenser.unconstrained, rtm_huber.c) */
+static int shortcut(int feasible)
+{
+#if RTM_NTH > 0
+    return RTM(huber_inliers)(&QP, S.z, feasible) && feasible;
+#else
+    return feasible;
+#endif
+}
+#endif
+
+#if RTM_QP_DAQP && RTM_NTH > 0
+/* The Huber QP through DAQP: factor_H left U in QP.H, so the QP is condensed again (same
+ * nominal and window, so the same QP) to have H itself */
+static int huber_solve(int ne)
+{
+    RTM(condense)(&QP, ne, S.x0bar, S.wbar, S.ubar, S.Y, S.mask, S.U, S.Uo, S.prior, S.u_last);
+    return RTM(huber_solve)(&QP, S.y0, S.z, S.y_prev, &S.iterations);
+}
+#endif
+
 /* advance(): a non-finite nominal is repaired like Python (nan -> 0, +-inf -> the box's
  * extreme, all nodes clipped into the box; z: non-finite -> 0); after a fallback (the
  * nominal's rollout, which may diverge) the nodes are clipped into the box too */
@@ -660,6 +684,9 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
         for (int r = 0; r < RTM_M; ++r) S.y0[r] = 0;
     }
 
+#if RTM_NTH > 0
+    RTM(huber_shift)(S.have_dual, S.ne_prev, ne);   /* the outlier rows' warm duals */
+#endif
 #if RTM_ND
     RTM(apply_target)(S.x_hat);            /* offset-free: d_hat of step k-1 (Python alike) */
 #endif
@@ -676,7 +703,7 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
 #if RTM_UNCONSTRAINED_FIRST
         if (!has_equality_row()) {         /* an equality row: the solver's job (as Python) */
             factored = factor_H();
-            if (factored && unconstrained(S.z)) {   /* no bound active: the QP's solution */
+            if (factored && shortcut(unconstrained(S.z))) {   /* no bound active: the solution */
                 S.qp_status = RTM_QP_SOLVED;
                 ok = 1;
                 for (int r = 0; r < RTM_M; ++r) S.y_prev[r] = 0;
@@ -684,7 +711,11 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
         }
 #endif
         if (!ok) {
-#if RTM_QP_DAQP
+#if RTM_QP_DAQP && RTM_NTH > 0
+            if (factored < 0) factored = factor_H();
+            S.qp_status = factored ? huber_solve(ne) : RTM_QP_FAILED;
+            ok = S.qp_status == RTM_QP_SOLVED || S.qp_status == RTM_QP_SOLVED_INACCURATE;
+#elif RTM_QP_DAQP
             if (factored < 0) factored = factor_H();
             S.qp_status = factored ? RTM(daqp_solve)(&QP, S.hdiag, S.y0, S.z, S.y_prev,
                                                      &S.iterations)
@@ -750,6 +781,9 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
     RTM(states)(&QP, S.z, S.Xs);
     if (ok) {
         RTM(costs)(&QP, S.z, S.Xs, S.prior, S.costs);
+#if RTM_NTH > 0
+        RTM(huber_costs)(&QP, S.z, S.costs);
+#endif
     } else {
 #endif
         S.costs[0] = S.costs[1] = (real)NAN;

@@ -90,7 +90,7 @@ SCHEMES = ("simultaneous", "independent", "estimator", "mpc")
 ROLES = ("simultaneous", "estimation", "control")
 RUNTIME_FILES = ("rtm_internal.h", "rtm_condense.c", "rtm_step.c", "rtm_linsys.h", "rtm_linsys.c",
                  "rtm_reference.c", "rtm_parameter.c", "rtm_bounds.c", "rtm_daqp.c", "rtm_daqp_shim.c",
-                 "rtm_riccati.c", "float_math.h") + MODE_FILES
+                 "rtm_riccati.c", "rtm_huber.c", "float_math.h") + MODE_FILES
 #: QP solvers of the hard QP (``generate(qp_solver=...)``)
 QP_SOLVERS = ("daqp", "osqp", "riccati")
 #: RTM_QP_* codes of the public header's QP status enum (binding._QP_STATUS order)
@@ -600,11 +600,11 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         raise ValueError("qp_solver='riccati' (the structured path) does not take "
                          "disturbance='worst_case': its maximisation over the future w is "
                          "generated on the dense path; use qp_solver='daqp' (or 'osqp')")
-    if problem.v_huber is not None:
-        # the Huber measurement cost (rtmhempc.huber) has no C runtime yet: refused rather than
-        # generating a least-squares controller that differs from the Python one
-        raise ValueError("v_huber: generated code does not support the Huber measurement cost "
-                         "yet; generate the problem with v_huber=None")
+    if problem.v_huber is not None and not daqp:
+        # the Huber QP's C runtime (rtm_huber.c) is DAQP's (soft constraints); OSQP's pairs
+        # converge slowly (rtmhempc.huber.HuberCondenser), the structured path has none
+        raise ValueError("v_huber: generated code solves the Huber measurement cost with "
+                         "qp_solver='daqp' only")
     if daqp and has_w_box(problem):
         raise ValueError("qp_solver='daqp': the worst case with a W box (its dualised QP) is "
                          "generated for OSQP only; pass qp_solver='osqp' (or None)")
@@ -715,7 +715,7 @@ def _write_tree(problem, out, precision, prefix, solver_options, x_prior, soften
                 nnz_P=0 if riccati else int(len(cond.P_rows)),
                 ns=sc.ns if sc else (1 if riccati and soften else 0), nnz_A_soft=int(len(sc.A_rows)) if sc and not daqp else 0,
                 nnz_P_soft=int(len(sc.P_rows)) if sc and not daqp else 0,
-                nt=sc.nt if sc and daqp else 0,
+                nt=sc.nt if sc and daqp else 0, nth=_huber_parts(problem, cond),
                 nxp=aug.nx if aug else nx, n_theta=aug.n_theta if aug else 0,
                 n_d=aug.n_d if aug else 0)
     _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_solver, soften,
@@ -1145,6 +1145,14 @@ def _daqp_layout(cond, qp=None):
     return brow, grow, gidx, bpos
 
 
+def _huber_parts(problem, cond):
+    """Outlier parts of the Huber QP (``RTM_NTH``; rtmhempc.huber): (Ne + 1) ny when the
+    problem has ``v_huber`` and the role measures (phi > 0), else 0."""
+    if problem.v_huber is None or cond.role == "control" or cond.phi <= 0:
+        return 0
+    return (cond.Ne + 1) * cond.ny
+
+
 def _idx_max(cond):
     """Largest value of the rtm_idx tables (A's row indices, dual maps, DAQP layout)."""
     return max(cond.m_rows, cond.nz + 1)
@@ -1175,7 +1183,8 @@ def _daqp_m_shared(cond):
 def _mstore(cond, dims, mg, shared):
     """Entries of the condensed QP's state map buffer (``RTM_MSTORE``)."""
     m = (cond.Ne + cond.Nc + 1) * dims["nx"] * dims["nz"]
-    return max(m, max(mg, 1) * (dims["nz"] + dims.get("nt", 0))) if shared else m
+    n = dims["nz"] + dims.get("nt", 0) + dims.get("nth", 0)    # the largest QP's variables
+    return max(m, max(mg, 1) * n) if shared else m
 
 
 def _daqp_settings_init(opts):
@@ -1200,7 +1209,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
     daqp = qp_solver == "daqp"
     riccati = qp_solver == "riccati"
     mg = len(_daqp_layout(cond)[1]) if daqp else 0
-    nt = dims.get("nt", 0)
+    nt, nth = dims.get("nt", 0), dims.get("nth", 0)
     nsoftc = dims["ns"] if daqp and soften else 0   # soft constraints: rows, slack bounds
     m_shared = daqp and _daqp_m_shared(cond)
     guard = f"{P}CONFIG_H"
@@ -1274,7 +1283,8 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_NNZP_BUF {1 if daqp or riccati else dims['nz'] * (dims['nz'] + 1) // 2}",
         f"#define RTM_NT {nt}", f"#define RTM_NSOFTC {nsoftc}",
         f"#define RTM_V0 {cond.blocks['v'].start if 'v' in cond.blocks else 0}",
-        f"#define RTM_HBUF {_hbuf(dims['nz'], nt, nsoftc, mg) if daqp else (1 if riccati else dims['nz'] ** 2)}",
+        f"#define RTM_NTH {nth}   /* outlier parts of the Huber QP (rtm_huber.c) */",
+        f"#define RTM_HBUF {_hbuf(dims['nz'], nt + nth, nsoftc + nth, mg) if daqp else (1 if riccati else dims['nz'] ** 2)}",
         f"#define RTM_DAQP_REG {repr_float(DAQP_REGULARISATION, 17)}",
         f"#define RTM_DAQP_SOFT_SETTINGS "
         f"{_daqp_settings_init(soft_opts) if daqp and soft_opts else '{0}'}",
@@ -1551,6 +1561,10 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
     # no rows (the MHE of a problem with input bounds only): RTM_MBUF = 1 padding row per map
     if not riccati:
         arr("dual_map", np.concatenate(maps) if cond.m_rows else np.full(Ne + 1, -1), "x")
+    if _huber_parts(problem, cond):
+        from ..huber import huber_rates
+        arr("hub_rate", cond.phi * huber_rates(problem))   # the QP's L1 rate per output
+        arr("hub_cost", huber_rates(problem))              # Psi_E's
     if sc is not None and qp_solver == "daqp":
         if sc.ns:
             w = np.zeros(cond.m_rows)             # L1 rate of each softened row (0: hard)
@@ -1564,7 +1578,7 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
 
 #: the runtime's C compiled in every build (then the modes' files, modes.RUNTIME_FILES)
 _CORE_RUNTIME_SRC = ("rtm_condense.c", "rtm_step.c", "rtm_linsys.c", "rtm_reference.c",
-                     "rtm_parameter.c", "rtm_bounds.c", "rtm_riccati.c")
+                     "rtm_parameter.c", "rtm_bounds.c", "rtm_riccati.c", "rtm_huber.c")
 
 
 def _write_readme(out, prefix, precision, inc_dirs, fall, m4, runtime_src):
