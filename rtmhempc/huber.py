@@ -41,7 +41,7 @@ from .condense import INF, CondensedQP, FixedPattern
 from .soft import with_slacks
 
 __all__ = ["HuberCondenser", "DAQPHuberCondenser", "HuberQP", "huber_condenser", "huber",
-           "huber_rates", "huber_split"]
+           "huber_rates", "huber_split", "HUBER_RIDGE"]
 
 
 def huber(v, delta):
@@ -253,11 +253,27 @@ class HuberCondenser(FixedPattern):
         return np.concatenate([idx] + parts)
 
 
+#: ridge of the DAQP form's outlier parts, relative to their own weight: ``+ HUBER_RIDGE *
+#: 2 phi Re_ii t^2``. With a weak arrival weight, moving the window's first state and
+#: absorbing the change in every part costs almost nothing quadratically (the L1 rate holds
+#: it), so the Hessian is near singular: van der Pol's MHE (P0 = 1e5) has cond(D H D) 1.2e9,
+#: which a float Cholesky fails on; with the ridge 1.6e5. Beyond delta the pull then grows by
+#: HUBER_RIDGE |t| / delta of the rate (0.5 % for an outlier of 50 delta).
+HUBER_RIDGE = 1e-4
+
+
 class DAQPHuberCondenser(HuberCondenser):
     """The Huber QP in DAQP's form: one column ``t`` per output and node, ``0 <= t <= 0`` a
-    DAQP soft constraint with the L1 rate (``soft_rows``)."""
+    DAQP soft constraint with the L1 rate (``soft_rows``), and the ridge ``HUBER_RIDGE`` on
+    the parts' own weight (keeps the Hessian well conditioned for a float Cholesky)."""
 
     columns_per_part = 1
+
+    def build(self, *args, **kwargs):
+        qp = super().build(*args, **kwargs)
+        t = np.arange(self.nzb, self.nzb + self.nt)
+        qp.H[t, t] *= 1.0 + HUBER_RIDGE
+        return qp
 
     def _parts(self, E):
         z = np.zeros(self.nt)

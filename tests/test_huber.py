@@ -106,8 +106,32 @@ def _cvxpy_huber(qp, problem, phi):
     return z.value
 
 
+def _cvxpy_split(qp, problem, phi, ridge):
+    """The DAQP form's z: the explicit split v = s + t, phi sum Re_ii (s^2 + 2 delta_i |t| +
+    ridge t^2), the ridge of DAQPHuberCondenser (every part measured here)."""
+    import cvxpy as cp
+
+    hard = qp.hub_hard
+    _, H, g, J, r, sre, w, delta = _huber_objective(qp, problem, phi)
+    z, t = cp.Variable(len(g)), cp.Variable(len(w))
+    v = cp.multiply(1 / sre, -(J @ z - r))
+    obj = 0.5 * cp.quad_form(z, cp.psd_wrap(0.5 * (H + H.T))) + g @ z \
+        + phi * (cp.sum(cp.multiply(w, cp.square(v - t))) + cp.sum(cp.multiply(2 * w * delta, cp.abs(t)))
+                 + ridge * cp.sum(cp.multiply(w, cp.square(t))))
+    lo, up = hard.l, hard.u
+    fin_l, fin_u = lo > -1e29, up < 1e29
+    cons = [hard.A[fin_u] @ z <= up[fin_u], hard.A[fin_l] @ z >= lo[fin_l]]
+    cp.Problem(cp.Minimize(obj), cons).solve(solver="CLARABEL", tol_gap_abs=1e-12,
+                                              tol_gap_rel=1e-12, tol_feas=1e-12)
+    return z.value
+
+
 @pytest.mark.parametrize("role", ["simultaneous", "estimation"])
-def test_huber_qp_solution_matches_cvxpy_huber_in_both_forms(role):
+def test_huber_qp_solution_matches_cvxpy_in_both_forms(role):
+    """The pair form (OSQP) against cvxpy's huber atom, the DAQP form (with its ridge) against
+    the explicit split in cvxpy: the same estimated window, the outlier found at node 2."""
+    from rtmhempc.huber import HUBER_RIDGE
+
     p, _, _ = _case(Ne=4, Nc=5)
     p = p.replace(v_huber=[0.02, 0.01])
     rng = np.random.default_rng(3)
@@ -115,7 +139,6 @@ def test_huber_qp_solution_matches_cvxpy_huber_in_both_forms(role):
     Y[2] += [0.8, -0.6]                               # a gross outlier at node 2
     base = make_condenser(p, role)
     phi = base.phi
-    ref = None
     for cls, back, tol in ((DAQPHuberCondenser, DAQPBackend, 1e-5),   # DAQP: + reg t^2 / 2
                            (HuberCondenser, OSQPBackend, 1e-5)):     # OSQP: to its tolerance
         cond = cls(base)
@@ -124,14 +147,13 @@ def test_huber_qp_solution_matches_cvxpy_huber_in_both_forms(role):
         res = back(cond, opts).solve(qp, cond.warm_primal(qp))
         assert res.status == "solved"
         z = cond.primal(res.x, qp)
-        if ref is None:
-            ref = _cvxpy_huber(qp, p, phi)
-        f = _huber_objective(qp, p, phi)[0]
-        # the same minimum (the inputs are weakly determined: Rc 0.05 against Re 1e5), the
-        # estimated window to the solver's accuracy
-        assert f(z) <= f(ref) + 1e-7 * abs(f(ref))
-        ce = base.iu0
-        assert np.max(np.abs(z[:ce] - ref[:ce])) < tol
+        ref = _cvxpy_split(qp, p, phi, HUBER_RIDGE) if cls is DAQPHuberCondenser \
+            else _cvxpy_huber(qp, p, phi)
+        if cls is HuberCondenser:                     # the exact Huber objective: the minimum
+            f = _huber_objective(qp, p, phi)[0]
+            assert f(z) <= f(ref) + 1e-7 * abs(f(ref))
+        ce = base.iu0                                 # the estimated window (inputs: Rc 0.05
+        assert np.max(np.abs(z[:ce] - ref[:ce])) < tol   # against Re 1e5, weakly determined)
         t = qp.hub_t.reshape(5, 2)
         assert np.all(np.abs(t[2]) > 0.1) and np.all(np.abs(np.delete(t, 2, 0)) < 1e-6)
 
@@ -248,11 +270,11 @@ def test_study_two_seeds_least_squares_falls_huber_does_not():
             assert hub["max_iterations"] < 60
 
 
-def test_codegen_refuses_v_huber(tmp_path):
-    """No C runtime for the Huber cost yet: refused, never a least-squares tree."""
+def test_codegen_refuses_v_huber_with_osqp(tmp_path):
+    """The C runtime of the Huber QP is DAQP's (rtm_huber.c); OSQP is refused naming v_huber."""
     p, _, _ = _case(Ne=3, Nc=4)
     with pytest.raises(ValueError, match="v_huber"):
-        rm.codegen.generate(p.replace(v_huber=0.02), tmp_path / "c")
+        rm.codegen.generate(p.replace(v_huber=0.02), tmp_path / "c", qp_solver="osqp")
     assert not (tmp_path / "c").exists()
 
 

@@ -304,7 +304,7 @@ int RTM(daqp_solve)(RTM(qp_t) *qp, const real *hdiag, const real *y0, real *z, r
     }
 }
 
-#if SLACKED
+#if RTM_SOFTEN
 /* 1 when hard row r is a DAQP soft constraint of the softened QP (a state row, or a V row
  * without a slack variable) */
 static int native_soft(int r)
@@ -313,6 +313,9 @@ static int native_soft(int r)
     return kind == RTM_ROW_XE || kind == RTM_ROW_XC || kind == RTM_ROW_XT ||
            (kind == RTM_ROW_V && NT == 0);
 }
+#endif
+
+#if SLACKED
 
 /* Slack q of a slacked QP [z; t_huber (NTH); t_v (NT)]: column c of LRe at output node `node`
  * in Psi_E's residual; *row the hard row it enters with coefficient 1 (-1: none, an outlier
@@ -376,7 +379,7 @@ static int slacked_solve(RTM(qp_t) *qp, int ns, int native, const real *y0, cons
         if (on)
             for (int i = 0; i < NY; ++i) cc += RTM(d_LRe)[i * NY + c] * RTM(d_LRe)[i * NY + c];
         gt[q] = on ? -phi2 * RTM(v_slack_r)(qp, node, c) : 0;
-        W.d[DN + q] = phi2 * cc;
+        W.d[DN + q] = phi2 * cc * (q < NTH ? 1 + (real)RTM_HUBER_RIDGE : 1);
         dmax = W.d[DN + q] > dmax ? W.d[DN + q] : dmax;
     }
     reg = (real)RTM_DAQP_REG * (dmax > 1 ? dmax : 1);
@@ -412,6 +415,7 @@ static int slacked_solve(RTM(qp_t) *qp, int ns, int native, const real *y0, cons
             if (on && on2 && node2 == node)
                 for (int i = 0; i < NY; ++i) v += RTM(d_LRe)[i * NY + c] * RTM(d_LRe)[i * NY + c2];
             v *= phi2;
+            if (q2 == q && q < NTH) v *= 1 + (real)RTM_HUBER_RIDGE;   /* an outlier part's ridge */
             if (q2 == q && !(v > 0)) v = reg;
             R[r * N - r * (r - 1) / 2 + col - r] = v * W.d[r] * W.d[col];
         }

@@ -482,11 +482,19 @@ static int shortcut(int feasible)
 #endif
 
 #if RTM_QP_DAQP && RTM_NTH > 0
-/* The Huber QP through DAQP: factor_H left U in QP.H, so the QP is condensed again (same
- * nominal and window, so the same QP) to have H itself */
-static int huber_solve(int ne)
+/* The Huber QP through DAQP, which needs H itself: factor_H left U in QP.H's upper triangle,
+ * H = U'U is formed back in place (rows from the last, each row's entries from the last: an
+ * entry needs U's rows above it and its own row's diagonal, read before they are replaced;
+ * NZ^3 / 6 multiply-adds against a second condensing of the window) */
+static int huber_solve(void)
 {
-    RTM(condense)(&QP, ne, S.x0bar, S.wbar, S.ubar, S.Y, S.mask, S.U, S.Uo, S.prior, S.u_last);
+    real *H = QP.H;
+    for (int k = NZ - 1; k >= 0; --k)
+        for (int j = NZ - 1; j >= k; --j) {
+            real s = 0;
+            for (int i = 0; i <= k; ++i) s += H[i * NZ + k] * H[i * NZ + j];
+            H[k * NZ + j] = s;
+        }
     return RTM(huber_solve)(&QP, S.y0, S.z, S.y_prev, &S.iterations);
 }
 #endif
@@ -713,7 +721,7 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
         if (!ok) {
 #if RTM_QP_DAQP && RTM_NTH > 0
             if (factored < 0) factored = factor_H();
-            S.qp_status = factored ? huber_solve(ne) : RTM_QP_FAILED;
+            S.qp_status = factored ? huber_solve() : RTM_QP_FAILED;
             ok = S.qp_status == RTM_QP_SOLVED || S.qp_status == RTM_QP_SOLVED_INACCURATE;
 #elif RTM_QP_DAQP
             if (factored < 0) factored = factor_H();

@@ -36,6 +36,7 @@ from .size import MemoryBudgetWarning, check_budget, report_sizes
 from .vendor_osqp import prefix_osqp
 from ..condense import INF
 from ..controllers import REANCHOR_AFTER, check_output_disturbance
+from ..huber import HUBER_RIDGE, huber_rates
 from ..problem import Problem, psd_sqrt
 from .modes import (RUNTIME_FILES as MODE_FILES, check_modes, condenser, data_parts,
                             extra_rows, has_w_box, write_modes_header)
@@ -1284,6 +1285,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_NT {nt}", f"#define RTM_NSOFTC {nsoftc}",
         f"#define RTM_V0 {cond.blocks['v'].start if 'v' in cond.blocks else 0}",
         f"#define RTM_NTH {nth}   /* outlier parts of the Huber QP (rtm_huber.c) */",
+        f"#define RTM_HUBER_RIDGE {repr_float(HUBER_RIDGE, 17)}",
         f"#define RTM_HBUF {_hbuf(dims['nz'], nt + nth, nsoftc + nth, mg) if daqp else (1 if riccati else dims['nz'] ** 2)}",
         f"#define RTM_DAQP_REG {repr_float(DAQP_REGULARISATION, 17)}",
         f"#define RTM_DAQP_SOFT_SETTINGS "
@@ -1562,7 +1564,6 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
     if not riccati:
         arr("dual_map", np.concatenate(maps) if cond.m_rows else np.full(Ne + 1, -1), "x")
     if _huber_parts(problem, cond):
-        from ..huber import huber_rates
         arr("hub_rate", cond.phi * huber_rates(problem))   # the QP's L1 rate per output
         arr("hub_cost", huber_rates(problem))              # Psi_E's
     if sc is not None and qp_solver == "daqp":
