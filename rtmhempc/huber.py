@@ -258,7 +258,7 @@ class HuberCondenser(FixedPattern):
 #: absorbing the change in every part costs almost nothing quadratically (the L1 rate holds
 #: it), so the Hessian is near singular: van der Pol's MHE (P0 = 1e5) has cond(D H D) 1.2e9,
 #: which a float Cholesky fails on; with the ridge 1.6e5. Beyond delta the pull then grows by
-#: HUBER_RIDGE |t| / delta of the rate (0.5 % for an outlier of 50 delta).
+#: HUBER_RIDGE abs(t) / delta of the rate (0.5 % for an outlier of 50 delta).
 HUBER_RIDGE = 1e-4
 
 
