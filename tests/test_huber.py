@@ -88,36 +88,23 @@ def _huber_objective(qp, problem, phi):
     return f, H, g, J, r, sre, w, delta
 
 
-def _cvxpy_huber(qp, problem, phi):
-    """The Huber QP's z from cvxpy's huber atom (an independent formulation)."""
+def _cvxpy_reference(qp, problem, phi, ridge=None):
+    """The Huber QP's z from cvxpy, an independent formulation: ``ridge=None`` cvxpy's huber
+    atom (the exact Huber cost), else the DAQP form's explicit split v = s + t, phi sum Re_ii
+    (s^2 + 2 delta_i |t| + ridge t^2) (every part measured here)."""
     import cvxpy as cp
 
     hard = qp.hub_hard
     _, H, g, J, r, sre, w, delta = _huber_objective(qp, problem, phi)
     z = cp.Variable(len(g))
     v = cp.multiply(1 / sre, -(J @ z - r))
-    obj = 0.5 * cp.quad_form(z, cp.psd_wrap(0.5 * (H + H.T))) + g @ z \
-        + phi * cp.sum(cp.multiply(w * delta ** 2, cp.huber(cp.multiply(1 / delta, v), 1.0)))
-    lo, up = hard.l, hard.u
-    fin_l, fin_u = lo > -1e29, up < 1e29
-    cons = [hard.A[fin_u] @ z <= up[fin_u], hard.A[fin_l] @ z >= lo[fin_l]]
-    cp.Problem(cp.Minimize(obj), cons).solve(solver="CLARABEL", tol_gap_abs=1e-12,
-                                              tol_gap_rel=1e-12, tol_feas=1e-12)
-    return z.value
-
-
-def _cvxpy_split(qp, problem, phi, ridge):
-    """The DAQP form's z: the explicit split v = s + t, phi sum Re_ii (s^2 + 2 delta_i |t| +
-    ridge t^2), the ridge of DAQPHuberCondenser (every part measured here)."""
-    import cvxpy as cp
-
-    hard = qp.hub_hard
-    _, H, g, J, r, sre, w, delta = _huber_objective(qp, problem, phi)
-    z, t = cp.Variable(len(g)), cp.Variable(len(w))
-    v = cp.multiply(1 / sre, -(J @ z - r))
-    obj = 0.5 * cp.quad_form(z, cp.psd_wrap(0.5 * (H + H.T))) + g @ z \
-        + phi * (cp.sum(cp.multiply(w, cp.square(v - t))) + cp.sum(cp.multiply(2 * w * delta, cp.abs(t)))
-                 + ridge * cp.sum(cp.multiply(w, cp.square(t))))
+    if ridge is None:
+        out = cp.sum(cp.multiply(w * delta ** 2, cp.huber(cp.multiply(1 / delta, v), 1.0)))
+    else:
+        t = cp.Variable(len(w))
+        out = cp.sum(cp.multiply(w, cp.square(v - t))) + cp.sum(cp.multiply(2 * w * delta, cp.abs(t))) \
+            + ridge * cp.sum(cp.multiply(w, cp.square(t)))
+    obj = 0.5 * cp.quad_form(z, cp.psd_wrap(0.5 * (H + H.T))) + g @ z + phi * out
     lo, up = hard.l, hard.u
     fin_l, fin_u = lo > -1e29, up < 1e29
     cons = [hard.A[fin_u] @ z <= up[fin_u], hard.A[fin_l] @ z >= lo[fin_l]]
@@ -147,8 +134,7 @@ def test_huber_qp_solution_matches_cvxpy_in_both_forms(role):
         res = back(cond, opts).solve(qp, cond.warm_primal(qp))
         assert res.status == "solved"
         z = cond.primal(res.x, qp)
-        ref = _cvxpy_split(qp, p, phi, HUBER_RIDGE) if cls is DAQPHuberCondenser \
-            else _cvxpy_huber(qp, p, phi)
+        ref = _cvxpy_reference(qp, p, phi, HUBER_RIDGE if cls is DAQPHuberCondenser else None)
         if cls is HuberCondenser:                     # the exact Huber objective: the minimum
             f = _huber_objective(qp, p, phi)[0]
             assert f(z) <= f(ref) + 1e-7 * abs(f(ref))
