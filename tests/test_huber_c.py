@@ -129,3 +129,22 @@ def test_m4_float_cart_pole_huber(tmp_path):
     # 22 outlier parts grow DAQP's packed factor from 59 to 81 variables
     assert res.flash_bytes <= 80 * 1024 and res.ram_bytes <= 136 * 1024, rep
     print("M4F cart-pole Huber:", rep)
+
+
+def test_c_huber_estimator_equals_python(tmp_path):
+    """The estimator tree (Problem with Nc = 0, rm.Estimator) with v_huber: C = Python, double
+    (measured 3.1e-12 in x_hat over 30 samples with two gross outliers)."""
+    p = rm.examples.van_der_pol_problem(Ne=6, Nc=8).replace(v_huber=0.05, Nc=0)
+    est = rm.Estimator(p, [0.0, 0.0])
+    c = rm.codegen.generate(p, tmp_path / "gen", prefix="he_", verbose=False).build()
+    rng = np.random.default_rng(0)
+    x, d, its = np.array([1.0, -0.5]), [], []
+    for k in range(30):
+        y = np.asarray(p.model.h(x), float).reshape(-1) + rng.normal(0, 0.01, 1) \
+            + (3.0 if k in (10, 20) else 0.0)
+        d.append(np.max(np.abs(np.asarray(est.step(y)) - np.asarray(c.step(y)))))
+        its.append(est.last.iterations)
+        x = np.asarray(p.model.F(x, [0.0]), float).reshape(-1)
+    assert max(d) <= 1e-9, max(d)
+    assert max(its) > 0                  # the outliers took the DAQP path
+
