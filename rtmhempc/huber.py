@@ -159,7 +159,7 @@ class HuberCondenser(FixedPattern):
         on = np.isfinite(np.asarray(Y, float).reshape(ne + 1, ny))
         if Y_mask is not None:
             on &= np.asarray(Y_mask, bool).reshape(ne + 1, ny)
-        r0 = nx + ne * nx
+        r0 = nx + ne * getattr(self.base, "nw", nx)      # arrival and process-noise rows first
         LRe = self.base.LRe
         for j in range(ne + 1):
             for i in np.flatnonzero(on[j]):

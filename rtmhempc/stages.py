@@ -71,16 +71,19 @@ def default_solver(problem, generated=False):
 
 def structured_supports(problem):
     """Whether the structured path takes ``problem``'s stage form: not yet with noise channels
-    (``G``) or input blocking (``u_blocks``), which the dense path condenses."""
-    return problem.G is None and problem.u_blocks is None
+    (``G``), input blocking (``u_blocks``), which the dense path condenses, or the Huber
+    measurement cost (``v_huber``, rtmhempc.huber)."""
+    return problem.G is None and problem.u_blocks is None and \
+        getattr(problem, "v_huber", None) is None
 
 
 def check_structured(problem, name="solver"):
     """``ValueError`` naming ``name`` where the structured path does not take ``problem``."""
     if not structured_supports(problem):
-        raise ValueError(f"{name}='riccati' (the structured path) does not take G or u_blocks "
-                         f"yet (the stage form with noise channels and held inputs is not "
-                         f"wired); use {name}='daqp' (or 'osqp'), the default for them")
+        raise ValueError(f"{name}='riccati' (the structured path) does not take G, u_blocks or "
+                         f"v_huber yet (the stage form with noise channels, held inputs and "
+                         f"outlier parts is not wired); use {name}='daqp' (or 'osqp'), the "
+                         f"default for them")
 
 
 class _Block:

@@ -74,7 +74,7 @@ def _huber_objective(qp, problem, phi):
     least-squares objective without its output rows plus phi sum_i Re_ii huber(v_i, delta_i)."""
     hard = qp.hub_hard
     nx, ne = problem.model.nx, hard.ne
-    r0 = nx + ne * nx
+    r0 = nx + ne * problem.nw
     J, r = hard.JE[r0:], hard.rE[r0:]
     H = hard.H - 2 * phi * J.T @ J
     g = hard.g + 2 * phi * J.T @ r
