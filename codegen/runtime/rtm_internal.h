@@ -38,6 +38,8 @@ const real *RTM(box_upper)(int box);
 #define RTM_ROLE_CONTROL 2
 
 #define RTM_NNODE (RTM_NE + RTM_NC + 1)
+#define RTM_NSTAGE_BUF (RTM_NE + RTM_NC > 0 ? RTM_NE + RTM_NC : 1)
+#define RTM_NCSTAGE_BUF (RTM_NC > 0 ? RTM_NC : 1)
 
 #if RTM_USE_FLOAT
 #define RTM_SQRT sqrtf
@@ -95,6 +97,24 @@ static inline void rtm_axpy(real *restrict y, const real *restrict x, real alpha
         y[k + 3] += alpha * x[k + 3];
     }
     for (; k < n; ++k) y[k] += alpha * x[k];
+}
+
+/* y = (((y - a0 x0) - a1 x1) - a2 x2) - a3 x3: four rank-1 updates in one pass over y (the
+ * blocked Cholesky's trailing update: one load and store of y per four products; the same
+ * roundings as four rtm_axpy calls) */
+static inline void rtm_axpy4(real *restrict y, const real *restrict x0, const real *restrict x1,
+                             const real *restrict x2, const real *restrict x3, const real *a,
+                             int n)
+{
+    const real a0 = a[0], a1 = a[1], a2 = a[2], a3 = a[3];
+    int k = 0;
+    for (; k + 4 <= n; k += 4) {         /* unrolled as rtm_axpy */
+        y[k] = y[k] - a0 * x0[k] - a1 * x1[k] - a2 * x2[k] - a3 * x3[k];
+        y[k + 1] = y[k + 1] - a0 * x0[k + 1] - a1 * x1[k + 1] - a2 * x2[k + 1] - a3 * x3[k + 1];
+        y[k + 2] = y[k + 2] - a0 * x0[k + 2] - a1 * x1[k + 2] - a2 * x2[k + 2] - a3 * x3[k + 2];
+        y[k + 3] = y[k + 3] - a0 * x0[k + 3] - a1 * x1[k + 3] - a2 * x2[k + 3] - a3 * x3[k + 3];
+    }
+    for (; k < n; ++k) y[k] = y[k] - a0 * x0[k] - a1 * x1[k] - a2 * x2[k] - a3 * x3[k];
 }
 
 /* short names for the runtime's own .c files (not exported: the public header does not include this) */
@@ -217,9 +237,8 @@ typedef struct {
     real Ax[RTM_AXBUF];                      /* A's CSC values (OSQP only: DAQP builds read
                                                  them through rtm_a, no copy) */
     real l[RTM_MBUF], u[RTM_MBUF];
-#if RTM_WORST_CASE
-    real Ac[RTM_NC * RTM_NX * RTM_NX];       /* dF/dx of the control stages (column-major) */
-#endif
+    real SA[RTM_NSTAGE_BUF * RTM_NX * RTM_NX];   /* A_n = dF/dx of stage n (column-major) */
+    real SB[RTM_NCSTAGE_BUF * RTM_NX * RTM_NU];  /* B_i = dF/du of control stage i (column-major) */
 } RTM(qp_t);
 
 /* Entry col of row i of C_j M_j (output node j <= ne): 0 for a masked output and past node j's
