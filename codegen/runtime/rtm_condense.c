@@ -36,11 +36,16 @@ static void add_block(real *H, real *g, int off, const real *L, const real *r, i
 /* entry col of row i of C_j M_j (output node j <= ne; RTM(cm)) */
 static inline real cm_entry(const RTM(qp_t) *qp, int j, int i, int col)
 {
+#if RTM_M_LEAN                          /* no V box (it keeps whole maps): nothing reads C M */
+    (void)qp; (void)j; (void)i; (void)col;
+    return 0;
+#else
     const real *c = &qp->C[(j * NY + i) * NX], *m = &qp->M[j * NX * NZ + col];
     real s = 0;
     if (!qp->mask[j * NY + i] || col >= NX + j * NX) return 0;
     for (int k = 0; k < NX; ++k) s += c[k] * m[k * NZ];
     return s;
+#endif
 }
 
 real RTM(cm)(const RTM(qp_t) *qp, int j, int i, int col)
@@ -109,6 +114,33 @@ static real clampinf(real v)
     return v;
 }
 
+/* All nx rows of the state map M_n during the rollout: in place when every row is kept, else
+ * in one of the two rollout rows' buffers (n and n + 1 alternate) */
+static real *full_map(RTM(qp_t) *qp, int n)
+{
+#if RTM_M_LEAN
+    return &qp->Mr[(n & 1) * NX * NZ];
+#else
+    return &qp->M[n * NX * NZ];
+#endif
+}
+
+/* the kept rows of M_n (full_map) into the state map's storage */
+static void keep_rows(RTM(qp_t) *qp, int n)
+{
+#if RTM_M_LEAN
+    const real *Mn = full_map(qp, n);
+    for (int c = 0; c < NX; ++c)
+        if (RTM(d_mslot)[c] >= 0) {
+            real *row = rtm_mrow(qp, n, c);
+            for (int i = 0; i < NZ; ++i) row[i] = Mn[c * NZ + i];
+        }
+#else
+    (void)qp;
+    (void)n;
+#endif
+}
+
 static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, const real *ubar,
                     const real *U)
 {
@@ -123,11 +155,15 @@ static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, 
 
     /* nominal rollout held inside the state box: x_{n+1} = clip(F(x_n, u_n) + w_n);
      * x_{n+1} = F_n + A_n (x_n - X_n) [+ w_n | + B_n (u - ubar)]  =>  x_n = M_n z + m_n */
-    for (int i = 0; i < NX * NZ; ++i) qp->M[i] = 0;
-    for (int i = 0; i < NX; ++i) {
-        qp->X[i] = x0bar[i];
-        qp->M[i * NZ + i] = 1;
-        qp->m[i] = 0;
+    {
+        real *M0 = full_map(qp, 0);
+        for (int i = 0; i < NX * NZ; ++i) M0[i] = 0;
+        for (int i = 0; i < NX; ++i) {
+            qp->X[i] = x0bar[i];
+            M0[i * NZ + i] = 1;
+            qp->m[i] = 0;
+        }
+        keep_rows(qp, 0);
     }
     for (int n = 0; n < N; ++n) {
         const real *un = n < ne ? &U[n * NU] : &ubar[(n - ne) * NU];
@@ -141,8 +177,8 @@ static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, 
         for (int i = 0; i < NX * NX; ++i) qp->SA[n * NX * NX + i] = Aj[i];   /* the cost's */
         if (n >= ne)
             for (int i = 0; i < NX * NU; ++i) qp->SB[(n - ne) * NX * NU + i] = Bj[i];
-        const real *Mn = &qp->M[n * NX * NZ];
-        real *Mn1 = &qp->M[(n + 1) * NX * NZ];
+        const real *Mn = full_map(qp, n);
+        real *Mn1 = full_map(qp, n + 1);
         const int ce = col_end(n, ne);
         for (int i = 0; i < NX; ++i) d[i] = qp->m[n * NX + i] - qp->X[n * NX + i];
         for (int i = 0; i < NX; ++i) {
@@ -167,6 +203,7 @@ static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, 
             }
             qp->m[(n + 1) * NX + i] = mi;
         }
+        keep_rows(qp, n + 1);
     }
 }
 
@@ -463,15 +500,29 @@ void RTM(condense)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, c
 }
 
 void RTM(states)(const RTM(qp_t) *qp, const real *z, real *X)
-{
-    const int N = qp->ne + NC;
-    for (int n = 0; n <= N; ++n)
+{   /* M_n z through the stage Jacobians: e_0 = x_{k-ne}, e_{n+1} = A_n e_n + E_n v_n */
+    const int ne = qp->ne, N = RTM_NNODE > 1 ? ne + NC : 0;
+    real e[NX], t[NX];
+    for (int i = 0; i < NX; ++i) {
+        e[i] = z[i];
+        X[i] = qp->m[i] + e[i];
+    }
+    for (int n = 0; n < N; ++n) {
+        const real *A = &qp->SA[n * NX * NX], *B = stage_B(qp, n, ne), *v = &z[stage_col(n, ne)];
         for (int i = 0; i < NX; ++i) {
-            const real *row = &qp->M[(n * NX + i) * NZ];
-            real s = qp->m[n * NX + i];
-            for (int c = 0; c < NZ; ++c) s += row[c] * z[c];
-            X[n * NX + i] = s;
+            real s = 0;
+            for (int k = 0; k < NX; ++k) s += A[i + k * NX] * e[k];
+            if (B)
+                for (int k = 0; k < NU; ++k) s += B[i + k * NX] * v[k];
+            else
+                s += v[i];
+            t[i] = s;
         }
+        for (int i = 0; i < NX; ++i) {
+            e[i] = t[i];
+            X[(n + 1) * NX + i] = qp->m[(n + 1) * NX + i] + e[i];
+        }
+    }
 }
 
 static real sqnorm_L(const real *L, const real *e, int n)

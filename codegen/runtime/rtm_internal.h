@@ -38,6 +38,13 @@ const real *RTM(box_upper)(int box);
 #define RTM_ROLE_CONTROL 2
 
 #define RTM_NNODE (RTM_NE + RTM_NC + 1)
+/* RTM_NK (<prefix>config.h) components of x_n keep their row of the state map M_n: all of them
+ * when a V box (rows C_j M_j) or the worst case (its coupling) reads whole maps, else the boxed
+ * ones (the state rows of A); lean: fewer than nx */
+#define RTM_M_LEAN (RTM_NK < RTM_NX)
+#if RTM_M_LEAN && RTM_WORST_CASE
+#error "the worst case reads whole state maps (RTM_NK = RTM_NX)"
+#endif
 #define RTM_NSTAGE_BUF (RTM_NE + RTM_NC > 0 ? RTM_NE + RTM_NC : 1)
 #define RTM_NCSTAGE_BUF (RTM_NC > 0 ? RTM_NC : 1)
 
@@ -153,6 +160,7 @@ extern const rtm_idx RTM(d_A_i)[RTM_NNZA_BUF];
 extern const int32_t RTM(d_A_c0)[RTM_MBUF], RTM(d_A_c1)[RTM_MBUF], RTM(d_A_off)[RTM_MBUF];
 extern const int32_t RTM(d_A_pos)[RTM_NNZA_BUF];
 extern const rtm_idx RTM(d_dual_map)[(RTM_NE + 1) * RTM_MBUF];
+extern const int32_t RTM(d_mslot)[RTM_NX];   /* row of component c in a node's kept rows (-1: none) */
 
 /* ---- arrival cost (rtm_arrival.c): the weight P^-1 = LP' LP read by the condensing ---- */
 #if RTM_ARRIVAL
@@ -219,9 +227,13 @@ const real *RTM(p_stage)(int n, int ne);      /* p of stage n (past: the node's,
 typedef struct {
     int ne;
     real X[RTM_NNODE * RTM_NX];              /* nominal rollout */
-    real M[RTM_MSTORE];                      /* x_n = M_n z + m_n, M_n row-major nx x nz
-                                                (NNODE nx nz; RTM_DAQP_M_SHARED: also DAQP's
-                                                M = A R^-1 during a solve, rtm_daqp.c) */
+    real M[RTM_MSTORE];                      /* x_n = M_n z + m_n: the rows of M_n that are
+                                                read (components with a slot, d_mslot: NK of
+                                                nx), NNODE x NK rows of nz (RTM_DAQP_M_SHARED:
+                                                also DAQP's M = A R^-1 during a solve) */
+#if RTM_M_LEAN
+    real Mr[2 * RTM_NX * RTM_NZ];            /* M_n, M_{n+1} of the rollout, all nx rows */
+#endif
     real m[RTM_NNODE * RTM_NX];
     real C[(RTM_NE + 1) * RTM_NY * RTM_NX];  /* C_j of the output nodes, row-major ny x nx
                                                 (no copy of C_j M_j: RTM(cm), the cost) */
@@ -254,14 +266,21 @@ real RTM(v_slack_r)(const RTM(qp_t) *qp, int node, int c);
 /* Value of A's CSC entry p (column col) in the fixed pattern: a state row is a row of the state
  * map M (x_est at its node while it is in the window, x_ctl/x_term at node ne + node), a V row a
  * row of C M (while in the window), every other row a static +-1 (Condenser.build) */
+/* Kept row of component c of the state map M_n (c has a slot) */
+static inline real *rtm_mrow(RTM(qp_t) *qp, int n, int c)
+{
+    return &qp->M[(n * RTM_NK + RTM(d_mslot)[c]) * NZ];
+}
+
 static inline real rtm_a(const RTM(qp_t) *qp, int p, int col)
 {
     const int r = RTM(d_A_i)[p];
     const int node = RTM(d_row_node)[r], c = RTM(d_row_comp)[r], ne = qp->ne;
+    const real *M = qp->M;
     switch (RTM(d_row_kind)[r]) {
-    case RTM_ROW_XE: return node <= ne ? qp->M[(node * NX + c) * NZ + col] : 0;
+    case RTM_ROW_XE: return node <= ne ? M[(node * RTM_NK + RTM(d_mslot)[c]) * NZ + col] : 0;
     case RTM_ROW_XC:
-    case RTM_ROW_XT: return qp->M[((ne + node) * NX + c) * NZ + col];
+    case RTM_ROW_XT: return M[((ne + node) * RTM_NK + RTM(d_mslot)[c]) * NZ + col];
     case RTM_ROW_V: return node <= ne ? RTM(cm)(qp, node, c, col) : 0;
     default: return col == RTM(d_row_col)[r] ? 1 : -1;
     }
