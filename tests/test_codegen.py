@@ -363,3 +363,25 @@ def test_m4_float_cart_pole_daqp(tmp_path):
     assert res.ram_bytes <= 96 * 1024, (res.data_bytes, res.bss_bytes, res.stack_bytes)
     # float against the double Python path on a plant with cond(H) ~1e9 unscaled: measured 1.4e-2
     assert rep["max_abs_u_diff"] <= 5e-2, rep
+
+
+def test_size_estimate_states_the_dense_arrays(tmp_path):
+    """The estimate names the dense arrays with their formulas: the state map keeps the boxed
+    rows only ((Ne + Nc + 1) nk nz, nk = 2 of the three states; DAQP's M = A R^-1 shares that
+    storage), whole maps (nk = nx) with a V box; H nz^2; DAQP's A~ and L."""
+    p = three_state_problem()
+    g = rm.codegen.generate(p, tmp_path / "lean", precision="float", prefix="tl_",
+                            target="cortex-m4", verbose=False)
+    nz, nodes = g.dims["nz"], p.Ne + p.Nc + 1
+    d = g.sizes.dense
+    mg = int(d["DAQP A~"][1] // nz)
+    assert d["state map"][1] == max(nodes * 2 * nz, mg * nz)
+    assert "DAQP M" not in d                      # in the state map's storage
+    assert d["H"] == (f"nz^2 = {nz}^2", nz * nz)
+    w = nz + g.dims["ns"]                         # the softened QP's soft constraints
+    assert d["DAQP L"][1] == (w + 1) * (w + 2) // 2
+    assert "dense arrays" in g.sizes.table() and g.sizes.to_dict()["dense"]["H"]["entries"] == nz * nz
+    pv = p.replace(v_bounds=([-5.0, -5.0], [5.0, 5.0]))
+    gv = rm.codegen.generate(pv, tmp_path / "full", precision="float", prefix="tf_",
+                             target="cortex-m4", verbose=False, soften=False)
+    assert gv.sizes.dense["state map"][0].startswith(f"(Ne+Nc+1)*nk*nz = {nodes}*3*{nz}")
