@@ -45,8 +45,6 @@ const real *RTM(box_upper)(int box);
 #if RTM_M_LEAN && RTM_WORST_CASE
 #error "the worst case reads whole state maps (RTM_NK = RTM_NX)"
 #endif
-#define RTM_NSTAGE_BUF (RTM_NE + RTM_NC > 0 ? RTM_NE + RTM_NC : 1)
-#define RTM_NCSTAGE_BUF (RTM_NC > 0 ? RTM_NC : 1)
 
 #if RTM_USE_FLOAT
 #define RTM_SQRT sqrtf

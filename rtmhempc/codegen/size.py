@@ -40,10 +40,12 @@ class MemoryBudgetWarning(UserWarning):
 #: the replay firmware's .text + .isr_vector, including the startup code) and gcc -O2 (x86-64:
 #: the shared library); ``lib``: bytes the C library, string literals and alignment add to each
 #: section (the same two builds). A double build on the M4F carries the soft-float routines.
+#: The Cortex-M4F ``fixed`` parts include the dense kernels of the backward condensing (measured
+#: on the van der Pol replay firmware: +1 152 B float, +1 856 B double .text).
 CODE_MODEL = {
-    ("cortex-m4", "float"): dict(fixed=23400, per_model_stmt=21.0,
+    ("cortex-m4", "float"): dict(fixed=24550, per_model_stmt=21.0,
                                  lib={".rodata": 600, ".data": 2400, ".bss": 300}),
-    ("cortex-m4", "double"): dict(fixed=30100, per_model_stmt=36.0,
+    ("cortex-m4", "double"): dict(fixed=31950, per_model_stmt=36.0,
                                   lib={".rodata": 600, ".data": 2400, ".bss": 300}),
     ("host", "float"): dict(fixed=31100, per_model_stmt=26.0,
                             lib={".rodata": 1800, ".data": 2400, ".bss": 800}),
