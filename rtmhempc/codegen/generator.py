@@ -1200,7 +1200,6 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_DAQP_M_SHARED {1 if m_shared else 0}",
         f"#define RTM_NK {nk}   /* kept rows of a node's state map (of nx) */",
         f"#define RTM_NSTAGE_BUF {max(dims['Ne'] + dims['Nc'], 1)}   /* stages (Jacobians kept) */",
-        f"#define RTM_NCSTAGE_BUF {max(dims['Nc'], 1)}",
         f"#define RTM_MSTORE {_mstore(cond, dims, mg, m_shared, nk)}",
         f"#define RTM_DAQP_EF_MIN {min(_DAQP_STATUS)}", f"#define RTM_DAQP_EF_MAX {max(_DAQP_STATUS)}",
         f"#define RTM_DAQP_SETTINGS {_daqp_settings_init(opts) if daqp else '{0}'}",
