@@ -247,12 +247,14 @@ static void outputs(RTM(qp_t) *qp, int ne, const real *Y, const unsigned char *m
 #define NV (NX > NU ? NX : NU)   /* widest stage block */
 
 static int stage_col(int n, int ne) { return n < ne ? IW0 + n * NX : IU0 + (n - ne) * NU; }
-static int stage_nv(int n, int ne) { return n < ne ? NX : NU; }
 /* B_n of a control stage (NULL: a past stage, E_n = I) */
 static const real *stage_B(const RTM(qp_t) *qp, int n, int ne)
 {
     return n < ne ? 0 : &qp->SB[(n - ne) * NX * NU];
 }
+
+#if !RTM_M_WHOLE
+static int stage_nv(int n, int ne) { return n < ne ? NX : NU; }
 
 /* Q (nx x nx) += wt J'J, q += wt J'r for the rows J (nrows x nx, row-major) of residual J x - r */
 static void add_gram(real *Q, real *q, const real *J, const real *r, int nrows, real wt)
@@ -372,6 +374,69 @@ static void cost_states(RTM(qp_t) *qp, int ne)
         for (int b = a; b < NX; ++b) H[a * NZ + b] += W[a * NX + b];
     }
 }
+#endif
+
+#if RTM_M_WHOLE
+/* Builds that keep whole state maps (a V box, the worst case) form the cost's state terms from
+ * them, row by row (J = LRe C_j M_j, L M_n), as before the backward condensing: the float steps
+ * of their softened and dualised QPs were found to depend on H's rounding (docs/codegen.md) */
+/* H[a][b] += wt * sum_i J[i][a] J[i][b] (a <= b < ncol), g[a] -= wt * sum_i J[i][a] r[i]:
+ * one rank-1 update of H's upper triangle per residual row (contiguous, see rtm_axpy) */
+static void add_rows(real *H, real *g, const real *J, const real *r, int nrows, int ncol, real wt)
+{
+    for (int i = 0; i < nrows; ++i) {
+        const real *Ji = J + i * NZ;
+        rtm_axpy(g, Ji, -wt * r[i], ncol);
+        for (int a = 0; a < ncol; ++a)
+            if (Ji[a] != 0) rtm_axpy(H + a * NZ + a, Ji + a, wt * Ji[a], ncol - a);
+    }
+}
+
+/* out (n x NZ, row-major) = L (n x n) * Min (n x NZ), columns < ncol */
+static void mat_rows(real *out, const real *L, const real *Min, int n, int ncol)
+{
+    for (int i = 0; i < n; ++i)
+        for (int c = 0; c < NZ; ++c) {
+            real s = 0;
+            if (c < ncol)
+                for (int k = 0; k < n; ++k) s += L[i * n + k] * Min[k * NZ + c];
+            out[i * NZ + c] = s;
+        }
+}
+
+static void cost_state_rows(RTM(qp_t) *qp, int ne)
+{
+    real J[NX * NZ + NY * NZ];
+    real r[NX + NY], t[NX];
+    real *H = qp->H, *g = qp->g;
+    const real phi = (real)RTM_PHI;
+    if (RTM_PHI > 0) {
+        const real wt = 2 * phi;
+        for (int j = 0; j <= ne; ++j) {
+            for (int i = 0; i < NY; ++i)   /* J = LRe (C_j M_j), as mat_rows */
+                for (int c = 0; c < NZ; ++c) {
+                    real s = 0;
+                    for (int k = 0; k < NY; ++k)
+                        s += RTM(d_LRe)[i * NY + k] * cm_entry(qp, j, k, c);
+                    J[i * NZ + c] = s;
+                }
+            mat_vec(r, RTM(d_LRe), &qp->rho[j * NY], NY);
+            add_rows(H, g, J, r, NY, col_end(j, ne), wt);
+        }
+    }
+    if (RTM_PHI < 1) {
+        const real wt = 2 * (1 - phi);
+        for (int i = 0; i <= NC; ++i) {
+            const int n = ne + i;
+            const real *L = i < NC ? RTM(d_LQc) : RTM(d_LS);
+            for (int c = 0; c < NX; ++c) t[c] = RTM(ref_x)[i * NX + c] - qp->m[n * NX + c];
+            mat_rows(J, L, &qp->M[n * NX * NZ], NX, col_end(n, ne));
+            mat_vec(r, L, t, NX);
+            add_rows(H, g, J, r, NX, col_end(n, ne), wt);
+        }
+    }
+}
+#endif
 
 static void cost(RTM(qp_t) *qp, int ne, const real *prior)
 {
@@ -388,7 +453,11 @@ static void cost(RTM(qp_t) *qp, int ne, const real *prior)
         for (int i = 0; i < NX; ++i) r[i] = 0;
         for (int j = 0; j < ne; ++j) add_block(H, g, IW0 + j * NX, RTM(d_LQe), r, NX, wt);
     }
+#if RTM_M_WHOLE
+    cost_state_rows(qp, ne);               /* outputs (phi > 0) and states (phi < 1) */
+#else
     cost_states(qp, ne);                   /* outputs (phi > 0) and states (phi < 1) */
+#endif
     if (RTM_PHI < 1) {
         const real wt = 2 * (1 - phi);
         for (int i = 0; i < NC; ++i) {     /* u_ref read every step: it changes at run time */

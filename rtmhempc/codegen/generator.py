@@ -1068,12 +1068,17 @@ def _hbuf(nz, nt, nsoft, mg):
     return max(nz * nz, n * (n + 1) // 2 + 5 * (n + nsoft + 1) + 2 * n + max(mg, 1), 1)
 
 
+def _whole_maps(cond, problem):
+    """Whether a V box (its rows C_j M_j) or the worst case (its coupling) reads whole state maps."""
+    return problem.disturbance == "worst_case" or len(cond.vi) > 0
+
+
 def state_map_comps(cond, problem):
     """Components of x_n whose rows of the state map M_n the generated condensed QP keeps
     (``RTM_NK``, ``d_mslot``): every one when a V box (its rows C_j M_j) or the worst case (its
     coupling) reads whole maps, else the boxed ones (the state and terminal rows of A): the
     state map's storage is then (Ne + Nc + 1) nk nz, not (Ne + Nc + 1) nx nz."""
-    if problem.disturbance == "worst_case" or len(cond.vi):
+    if _whole_maps(cond, problem):
         return np.arange(cond.nx)
     return np.union1d(cond.xi, cond.ti).astype(int)
 
@@ -1199,6 +1204,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_DAQP_MG {mg}", f"#define RTM_DAQP_MGBUF {max(mg, 1)}",
         f"#define RTM_DAQP_M_SHARED {1 if m_shared else 0}",
         f"#define RTM_NK {nk}   /* kept rows of a node's state map (of nx) */",
+        f"#define RTM_M_WHOLE {1 if _whole_maps(cond, problem) else 0}   /* V box / worst case */",
         f"#define RTM_NSTAGE_BUF {max(dims['Ne'] + dims['Nc'], 1)}   /* stages (Jacobians kept) */",
         f"#define RTM_MSTORE {_mstore(cond, dims, mg, m_shared, nk)}",
         f"#define RTM_DAQP_EF_MIN {min(_DAQP_STATUS)}", f"#define RTM_DAQP_EF_MAX {max(_DAQP_STATUS)}",
