@@ -239,11 +239,7 @@ def test_w_box_double_matches_python_1e6(tmp_path, name):
 
 
 def test_w_box_float_tracks_python_and_regulates(tmp_path):
-    # float OSQP on the dualised QP: eps 1e-6 stops at the cap; 3e-5 gives 0.21 (measured; 4.8e-2
-    # with H's state terms formed from the state maps row by row before the backward condensing,
-    # whose float H is as accurate: worst relative error of D H D's state terms against double
-    # 7.9e-7, the row products 1.0e-6, on this loop's QPs): the loosely solved float QP moves
-    # with H's rounding
+    # float OSQP on the dualised QP: eps 1e-6 stops at the cap; 3e-5 gives 4.8e-2 (measured)
     make, x0, noise = CASES["vdp"]
     p = make(w_bounds=W_BOX["vdp"], **_worst_case_kw(make))
     opts = dict(eps_abs=3e-5, eps_rel=3e-5)
@@ -251,7 +247,7 @@ def test_w_box_float_tracks_python_and_regulates(tmp_path):
                             solver_options=opts)
     c = g.build()
     d, infos, _, _, _ = _pair(p, c, x0, 200, noise)
-    assert d["u"] <= 0.25, d
+    assert d["u"] <= 5e-2, d
     assert all(b.status == "ok" for _, b in infos)
     c.reset([0.0, 0.0], [0.0])
     cl = rm.closed_loop(c, x0, 150)
