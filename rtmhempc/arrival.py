@@ -75,10 +75,10 @@ def arrival_options(problem, mode, options):
             raise ValueError(f"arrival_options['lambda_min'] must be in (0, 1], got {out['lambda_min']}")
         if out["dead_zone"] < 0:
             raise ValueError(f"arrival_options['dead_zone'] must be >= 0, got {out['dead_zone']}")
+    from .sanity import check_definite_blocks as _check_definite
+
     for name, M in (("Qe", problem.Qe), ("Re", problem.Re)):
-        if np.linalg.eigvalsh(M).min() <= 1e-12 * max(1.0, np.abs(M).max()):
-            raise ValueError(f"arrival={mode!r} uses {name}^-1 as a covariance: {name} must be "
-                             f"positive definite")
+        _check_definite(name, M, f"arrival={mode!r} uses {name}^-1 as a covariance")
     return out
 
 
@@ -112,6 +112,8 @@ def update(problem, P_inv, x_first, prior, y, mask, u_first, u_held=None):
     P = 0.5 * (P + P.T)
     R = np.linalg.inv(problem.Re)
     Q = np.linalg.inv(problem.Qe)
+    if problem.G is not None:             # the noise enters through G: covariance G Qe^-1 G'
+        Q = problem.G @ Q @ problem.G.T
     u_held = np.zeros(mdl.nu) if u_held is None else np.asarray(u_held, float)
     p0 = mdl.p_zero()
     C = np.asarray(mdl.hpu_x(x_first, u_held, p0)).reshape(mdl.ny, nx)

@@ -45,6 +45,9 @@ const real *RTM(box_upper)(int box);
 #if RTM_M_LEAN && RTM_WORST_CASE
 #error "the worst case reads whole state maps (RTM_NK = RTM_NX)"
 #endif
+#if !RTM_M_WHOLE && (RTM_HAS_G || RTM_BLOCKED)
+#error "the backward condensing takes E_n = I, one input block per stage: RTM_M_WHOLE"
+#endif
 
 #if RTM_USE_FLOAT
 #define RTM_SQRT sqrtf
@@ -132,10 +135,24 @@ static inline void rtm_axpy4(real *restrict y, const real *restrict x0, const re
 #define NZ RTM_NZ
 #define IW0 RTM_IW0
 #define IU0 RTM_IU0
+#define NWS RTM_NWS     /* noise components per stage (Problem(G=...); NX without) */
+#define NB RTM_NB       /* input blocks (Problem(u_blocks=...); NC without) */
 
 /* ---- constant data (<prefix>data.c) ---- */
 extern const real RTM(d_LP)[RTM_NX * RTM_NX];     /* sqrt(P0^-1) */
-extern const real RTM(d_LQe)[RTM_NX * RTM_NX];
+extern const real RTM(d_LQe)[RTM_NWS * RTM_NWS];
+#if RTM_HAS_G
+extern const real RTM(d_G)[RTM_NX * RTM_NWS];    /* noise channels: x+ = F(x, u) + G w */
+#endif
+#if RTM_BLOCKED
+extern const int32_t RTM(d_u_block)[RTM_NC];     /* input block of each control stage */
+extern const int32_t RTM(d_u_start)[RTM_NB];     /* first control stage of each block */
+#define RTM_UBLK(i) ((int)RTM(d_u_block)[i])
+#define RTM_USTART(b) ((int)RTM(d_u_start)[b])
+#else
+#define RTM_UBLK(i) (i)
+#define RTM_USTART(b) (b)
+#endif
 extern const real RTM(d_LRe)[RTM_NY * RTM_NY];
 extern const real RTM(d_LQc)[RTM_NX * RTM_NX];
 extern const real RTM(d_LRc)[];
@@ -297,7 +314,7 @@ void RTM(costs)(const RTM(qp_t) *qp, const real *z, const real *X, const real *p
 void RTM(worst_case_init)(void);
 #if RTM_WORST_CASE
 /* ---- worst-case disturbances (rtm_worstcase.c) ---- */
-extern const real RTM(d_Qwc)[RTM_NX * RTM_NX];
+extern const real RTM(d_Qwc)[RTM_NWS * RTM_NWS];
 #if RTM_WC_BOX
 extern const real RTM(d_wc_lo)[RTM_NW], RTM(d_wc_up)[RTM_NW];   /* the maximiser's box */
 extern const int32_t RTM(d_wc_ip)[], RTM(d_wc_im)[];   /* w with an upper/lower side */

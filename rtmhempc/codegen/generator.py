@@ -35,6 +35,7 @@ import numpy as np
 from .size import MemoryBudgetWarning, check_budget, report_sizes
 from .vendor_osqp import prefix_osqp
 from ..condense import INF
+from ..controllers import REANCHOR_AFTER, check_output_disturbance
 from ..problem import Problem, psd_sqrt
 from .modes import (RUNTIME_FILES as MODE_FILES, check_modes, condenser, data_parts,
                             extra_rows, has_w_box, write_modes_header)
@@ -314,6 +315,9 @@ class GeneratedCode:
 
         The FMU holds the model description, the sources and a Linux x86_64 binary built now
         from them with the FMI headers of the installed FMPy (:mod:`rtmhempc.codegen.fmu`).
+        The variables follow the scheme: a controller (``y`` -> ``u``, ``x_hat``), an estimator
+        (``scheme="estimator"``: ``y``, ``u_applied`` -> ``x_hat``) or a state-feedback MPC
+        (``scheme="mpc"``: ``x`` -> ``u``).
 
         Parameters
         ----------
@@ -500,6 +504,8 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     GeneratedCode
         (an :class:`IndependentCode` for ``scheme="independent"``)
     """
+    if isinstance(problem, Problem) and scheme == "simultaneous":
+        check_output_disturbance(problem, qp_solver or "daqp")   # the Python controller's refusal
     if isinstance(problem, Problem):    # estimated parameters / offset-free: the augmented state
         problem = problem.core
     if prefix is None and isinstance(problem, Problem):    # a valid prefix from any model name
@@ -1069,8 +1075,11 @@ def _hbuf(nz, nt, nsoft, mg):
 
 
 def _whole_maps(cond, problem):
-    """Whether a V box (its rows C_j M_j) or the worst case (its coupling) reads whole state maps."""
-    return problem.disturbance == "worst_case" or len(cond.vi) > 0
+    """Whether whole state maps are kept and H's state terms formed from them (``RTM_M_WHOLE``): a
+    V box (its rows C_j M_j) or the worst case (its coupling) reads them; noise channels
+    (``Problem(G=...)``) and input blocks are not in the runtime's backward condensing."""
+    return (problem.disturbance == "worst_case" or len(cond.vi) > 0 or problem.G is not None
+            or problem.u_blocks is not None)
 
 
 def state_map_comps(cond, problem):
@@ -1121,6 +1130,11 @@ def _daqp_settings_init(opts):
     return "{" + ", ".join(items) + "}"
 
 
+def _plain(cond):
+    """The plain condenser of ``cond`` (z's layout; ``cond`` may wrap it for the worst case)."""
+    return getattr(cond, "base", cond)
+
+
 def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_solver="osqp",
                   soften=False, role="simultaneous", soft_opts=None):
     P = prefix.upper()
@@ -1145,12 +1159,14 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_NX {dims['nx']}", f"#define RTM_NU {dims['nu']}", f"#define RTM_NY {dims['ny']}",
         f"#define RTM_NE {dims['Ne']}", f"#define RTM_NC {dims['Nc']}", f"#define RTM_NZ {dims['nz']}",
         f"#define RTM_IW0 {cond.iw0}", f"#define RTM_IU0 {cond.iu0}",
+        f"#define RTM_NWS {_plain(cond).nw}", f"#define RTM_HAS_G {0 if cond.G is None else 1}",
+        f"#define RTM_NB {cond.nb}", f"#define RTM_BLOCKED {1 if cond.blocked else 0}",
         f"#define RTM_M {dims['m']}", f"#define RTM_MBUF {max(dims['m'], 1)}",
         f"#define RTM_NNZA {dims['nnz_A']}", f"#define RTM_NNZA_BUF {max(dims['nnz_A'], 1)}",
         f"#define RTM_AXBUF {1 if daqp else max(dims['nnz_A'], 1)}",   # A's values kept (OSQP)
         f"#define RTM_NNZP {dims['nnz_P']}",
         f"#define RTM_UBUF {max(dims['Ne'] * dims['nu'], 1)}",
-        f"#define RTM_WBUF {max(dims['Ne'] * dims['nx'], 1)}",
+        f"#define RTM_WBUF {max(dims['Ne'] * _plain(cond).nw, 1)}",
         f"#define RTM_PHI {repr_float(cond.phi, 17)}",
         f"#define RTM_ROLE {ROLES.index(role)}   /* {role} */",
         f"#define RTM_NCUBUF {max(dims['Nc'] * dims['nu'], 1)}",
@@ -1184,6 +1200,8 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_FAULT_QP_NONFINITE {P}FAULT_QP_NONFINITE",
         f"#define RTM_FAULT_SOFTENED {P}FAULT_SOFTENED",
         f"#define RTM_FAULT_NOMINAL_NONFINITE {P}FAULT_NOMINAL_NONFINITE",
+        f"#define RTM_FAULT_REANCHORED {P}FAULT_REANCHORED",
+        f"#define RTM_REANCHOR_AFTER {REANCHOR_AFTER}",
         f"#define RTM_SOFTEN {1 if dims['ns'] else 0}",
         f"#define RTM_NS {dims['ns']}", f"#define RTM_NSBUF {max(dims['ns'], 1)}",
         f"#define RTM_NSV {len(cond.vi) * (cond.Ne + 1) if dims['ns'] else 0}",
@@ -1297,6 +1315,7 @@ enum {{
 #define {P}FAULT_QP_INACCURATE 128         /* "qp_inaccurate": the QP solved inaccurately */
 #define {P}FAULT_WORST_CASE_NONCONCAVE 256 /* "worst_case_nonconcave": H_w not > 0, w = 0 */
 #define {P}FAULT_ARRIVAL_NONFINITE 512     /* "arrival_nonfinite": arrival weight kept */
+#define {P}FAULT_REANCHORED 1024           /* "reanchored": repeated fallbacks, arrival reset */
 
 /* Start at sample 0 with prior x_prior (nx) and u_{{-1}} = u_prev (nu); NULL = zeros. Every later
  * output equals a fresh instance's bit for bit. BAD_ARGUMENT (nothing done) for a non-finite
@@ -1349,7 +1368,8 @@ int {p}last_faults(void);
 /* arrival weight P^-1 of x_{{k-Ne}} used by the next step (nx x nx, row-major); constant
  * P0^-1 unless arrival="ekf"/"adaptive" */
 void {p}arrival_weight({p}real *P_inv);
-/* maximising future disturbances w_{{k..k+Nc-1|k}} of the last step (Nc x nx, row-major);
+/* maximising future disturbances w_{{k..k+Nc-1|k}} of the last step (Nc x nw, row-major;
+ * nw = nx unless Problem(G=...));
  * zeros unless disturbance="worst_case" (and after a step that lost concavity, softened or
  * fell back) */
 const {p}real *{p}worst_case_w(void);
@@ -1394,6 +1414,11 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
         arr(nm, np.asarray(M).ravel())
     Rd = np.zeros((nu, nu)) if problem.Rd is None else problem.Rd
     arr("Rd", Rd.ravel())
+    if cond.G is not None:
+        arr("G", cond.G.ravel())
+    if cond.blocked:
+        arr("u_block", cond.u_block, "i")
+        arr("u_start", cond.u_start, "i")
     arr("LRd", psd_sqrt(Rd).ravel())
     arr("x_ref", problem.x_ref_point)
     arr("u_ref", problem.u_ref)
@@ -1434,9 +1459,9 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
     rows("x_ctl", range(1, Nc + 1), cond.xi, cond.xlo, cond.xup)
     rows("x_term", [Nc], cond.ti, cond.tlo, cond.tup)
     rows("v", range(Ne + 1), cond.vi, cond.vlo, cond.vup)
-    rows("w", range(Ne), cond.wi, cond.wlo, cond.wup, lambda n, c: cond.iw0 + n * nx + c)
-    rows("u", range(Nc), cond.ui, cond.ulo, cond.uup, lambda n, c: cond.iu0 + n * nu + c)
-    rows("du", range(Nc), cond.di, cond.dlo, cond.dup, lambda n, c: cond.iu0 + n * nu + c)
+    rows("w", range(Ne), cond.wi, cond.wlo, cond.wup, lambda n, c: cond.iw0 + n * _plain(cond).nw + c)
+    rows("u", range(cond.nb), cond.ui, cond.ulo, cond.uup, lambda n, c: cond.iu0 + n * nu + c)
+    rows("du", range(cond.nb), cond.di, cond.dlo, cond.dup, lambda n, c: cond.iu0 + n * nu + c)
     pin = range(nx) if getattr(cond, "pin", False) else []     # the independent MPC's x_k
     rows("pin", [0], pin, np.zeros(nx), np.zeros(nx), lambda n, c: c)
     mb = len(kinds)                               # the base QP's rows; then the modes' rows

@@ -120,7 +120,7 @@ def write_modes_header(out, problem, prefix, fr, cond=None):
                       f"#define RTM_ARR_DEAD_ZONE {fr(opt['dead_zone'])}"]
     if wc:
         scale = max(1.0, float(np.abs(np.linalg.eigvalsh(problem.Qwc)).max()))
-        nw = problem.Nc * problem.model.nx
+        nw = problem.Nc * problem.nw                 # Problem(G=...): nw per stage
         lines += [f"#define RTM_NW {nw}", f"#define RTM_NWBUF {max(nw, 1)}",
                   f"#define RTM_WC_TAU {fr(CONCAVITY_TOL * scale)}   /* H_w > tau I: concave */",
                   f"#define RTM_WC_BOX {1 if has_w_box(problem) else 0}"]
@@ -151,7 +151,8 @@ def data_parts(problem, prefix, fr, carray):
     if problem.arrival != "fixed":
         sym = lambda M: 0.5 * (M + M.T)  # noqa: E731
         arr("P0", sym(np.linalg.inv(problem.P0_inv)))
-        arr("Qinv", np.linalg.inv(problem.Qe))      # as arrival.update: inv(Qe), inv(Re)
+        Qinv = np.linalg.inv(problem.Qe)            # as arrival.update: inv(Qe), inv(Re)
+        arr("Qinv", Qinv if problem.G is None else problem.G @ Qinv @ problem.G.T)
         arr("Rinv", np.linalg.inv(problem.Re))
     if problem.disturbance == "worst_case":
         arr("Qwc", problem.Qwc)
