@@ -31,7 +31,7 @@ import scipy.sparse as sp
 from .problem import psd_sqrt
 from .reference import Reference
 
-__all__ = ["Condenser", "CondensedQP", "INF"]
+__all__ = ["Condenser", "CondensedQP", "INF", "RoleLayout"]
 
 INF = 1e30  # OSQP_INFTY: what "no bound" becomes in the QP
 
@@ -134,7 +134,61 @@ class FixedPattern:
         return qp.H[self.P_rows, self.P_cols], qp.A[self.A_rows, self.A_cols]
 
 
-class Condenser(FixedPattern):
+class RoleLayout:
+    """What a role of a problem's window fixes for its QP: sizes, ``z``'s layout, the weights'
+    square roots and the box rows (shared by the dense and the structured condenser)."""
+
+    def _role_layout(self, problem, role):
+        if role not in ("simultaneous", "estimation", "control"):
+            raise ValueError(f"role must be simultaneous, estimation or control, got {role!r}")
+        self.problem, self.role = problem, role
+        mdl = problem.model
+        nx, nu, ny = mdl.nx, mdl.nu, mdl.ny
+        self.nx, self.nu, self.ny = nx, nu, ny
+        self.Ne = Ne = 0 if role == "control" else problem.Ne
+        self.Nc = Nc = 0 if role == "estimation" else problem.Nc
+        self.phi = {"simultaneous": problem.phi, "estimation": 1.0, "control": 0.0}[role]
+        self.pin = role == "control"
+        #: noise channels (None: the identity) and components per stage
+        self.G, self.nw = problem.G, problem.nw
+        #: input blocks: their number, the block of each control stage, the blocks' first stages
+        lengths = (problem.u_blocks or (1,) * Nc) if Nc else ()
+        self.nb = len(lengths)
+        self.u_block = np.repeat(np.arange(self.nb), lengths).astype(int)
+        self.u_start = np.cumsum((0,) + tuple(lengths))[:-1].astype(int)
+        self.blocked = problem.u_blocks is not None and Nc > 0
+        self.nz = nx + Ne * self.nw + self.nb * nu
+        self.iw0, self.iu0 = nx, nx + Ne * self.nw
+        self.LQe, self.LRe = psd_sqrt(problem.Qe), psd_sqrt(problem.Re)
+        self.LQc, self.LRc, self.LS = psd_sqrt(problem.Qc), psd_sqrt(problem.Rc), psd_sqrt(problem.S)
+        self.xi, self.xlo, self.xup = _box_rows(problem.x_bounds)
+        self.ti, self.tlo, self.tup = _box_rows(problem.terminal_bounds if Nc else None)
+        self.vi, self.vlo, self.vup = _box_rows(problem.v_bounds if role != "control" else None)
+        self.wi, self.wlo, self.wup = _box_rows(problem.w_bounds if Ne else None)
+        self.ui, self.ulo, self.uup = _box_rows(problem.u_bounds if Nc else None)
+        self.di, self.dlo, self.dup = _box_rows(problem.du_bounds if Nc else None)
+
+    def set_bounds(self, name, bounds):
+        """Run-time box ``name`` (``"x"``, ``"u"``, ``"du"``; :mod:`rtmhempc.online`):
+        new sides on the components that have rows (the pattern is kept; ``bounds`` None or
+        infinite there: the rows stay, unbounded)."""
+        attr = {"x": ("xi", "xlo", "xup"), "u": ("ui", "ulo", "uup"), "du": ("di", "dlo", "dup")}
+        idx_name, lo_name, up_name = attr[name]
+        idx = getattr(self, idx_name)
+        if not len(idx):
+            return
+        n = self.nx if name == "x" else self.nu
+        lo = np.full(n, -np.inf) if bounds is None else bounds.lower
+        up = np.full(n, np.inf) if bounds is None else bounds.upper
+        setattr(self, lo_name, np.where(np.isfinite(lo[idx]), lo[idx], -INF))
+        setattr(self, up_name, np.where(np.isfinite(up[idx]), up[idx], INF))
+        self._bounds_changed(name)
+
+    def _bounds_changed(self, name):
+        """What a layout derives from the boxes (the dense condenser: its static rows)."""
+
+
+class Condenser(FixedPattern, RoleLayout):
     """Builds the condensed QP of a problem in one of three roles.
 
     Parameters
@@ -149,43 +203,12 @@ class Condenser(FixedPattern):
     step_faults = ()
 
     def __init__(self, problem, role="simultaneous"):
-        if role not in ("simultaneous", "estimation", "control"):
-            raise ValueError(f"role must be simultaneous, estimation or control, got {role!r}")
-        self.problem, self.role = problem, role
-        mdl = problem.model
-        nx, nu, ny = mdl.nx, mdl.nu, mdl.ny
-        self.nx, self.nu, self.ny = nx, nu, ny
-        self.Ne = 0 if role == "control" else problem.Ne
-        self.Nc = 0 if role == "estimation" else problem.Nc
-        self.phi = {"simultaneous": problem.phi, "estimation": 1.0, "control": 0.0}[role]
-        self.pin = role == "control"
-        Ne, Nc = self.Ne, self.Nc
-        #: noise channels (None: the identity) and components per stage
-        self.G, self.nw = problem.G, problem.nw
-        #: input blocks: their number, the block of each control stage, the blocks' first stages
-        lengths = (problem.u_blocks or (1,) * Nc) if Nc else ()
-        self.nb = len(lengths)
-        self.u_block = np.repeat(np.arange(self.nb), lengths).astype(int)
-        self.u_start = np.cumsum((0,) + tuple(lengths))[:-1].astype(int)
-        self.blocked = problem.u_blocks is not None and Nc > 0
-        nw, nb = self.nw, self.nb
-        self.nz = nx + Ne * nw + nb * nu
-        self.iw0 = nx
-        self.iu0 = nx + Ne * nw
+        self._role_layout(problem, role)
+        nx, nu, Ne, Nc = self.nx, self.nu, self.Ne, self.Nc
         #: variable scales of z (Problem.x_scale/u_scale): the solver works in z / zscale
-        w_scale = problem.x_scale if self.G is None else np.ones(nw)
+        w_scale = problem.x_scale if self.G is None else np.ones(self.nw)
         self.zscale = np.concatenate([problem.x_scale, np.tile(w_scale, Ne),
-                                      np.tile(problem.u_scale, nb)])
-
-        self.LQe, self.LRe = psd_sqrt(problem.Qe), psd_sqrt(problem.Re)
-        self.LQc, self.LRc, self.LS = psd_sqrt(problem.Qc), psd_sqrt(problem.Rc), psd_sqrt(problem.S)
-
-        self.xi, self.xlo, self.xup = _box_rows(problem.x_bounds)
-        self.ti, self.tlo, self.tup = _box_rows(problem.terminal_bounds if Nc else None)
-        self.vi, self.vlo, self.vup = _box_rows(problem.v_bounds if role != "control" else None)
-        self.wi, self.wlo, self.wup = _box_rows(problem.w_bounds if Ne else None)
-        self.ui, self.ulo, self.uup = _box_rows(problem.u_bounds if Nc else None)
-        self.di, self.dlo, self.dup = _box_rows(problem.du_bounds if Nc else None)
+                                      np.tile(problem.u_scale, self.nb)])
         nb = lambda idx, n: len(idx) * n  # noqa: E731
         sizes = [("x_est", nb(self.xi, Ne + 1)), ("x_ctl", nb(self.xi, Nc)), ("x_term", len(self.ti)),
                  ("v", nb(self.vi, Ne + 1)), ("w", nb(self.wi, Ne)), ("u", nb(self.ui, self.nb)),
@@ -254,20 +277,7 @@ class Condenser(FixedPattern):
         """``G w`` per stage of a ``(n, nw)`` noise sequence (``w`` itself without G)."""
         return w if self.G is None else w @ self.G.T
 
-    def set_bounds(self, name, bounds):
-        """Run-time box ``name`` (``"x"``, ``"u"``, ``"du"``; :mod:`rtmhempc.online`):
-        new sides on the components that have rows (the pattern is kept; ``bounds`` None or
-        infinite there: the rows stay, unbounded)."""
-        attr = {"x": ("xi", "xlo", "xup"), "u": ("ui", "ulo", "uup"), "du": ("di", "dlo", "dup")}
-        idx_name, lo_name, up_name = attr[name]
-        idx = getattr(self, idx_name)
-        if not len(idx):
-            return
-        n = self.nx if name == "x" else self.nu
-        lo = np.full(n, -np.inf) if bounds is None else bounds.lower
-        up = np.full(n, np.inf) if bounds is None else bounds.upper
-        setattr(self, lo_name, np.where(np.isfinite(lo[idx]), lo[idx], -INF))
-        setattr(self, up_name, np.where(np.isfinite(up[idx]), up[idx], INF))
+    def _bounds_changed(self, name):
         if name != "x":
             self._static_rows()
 

@@ -63,7 +63,7 @@ static struct {
 
 static RTM(qp_t) QP;
 
-#if RTM_SOFTEN && !RTM_QP_DAQP
+#if RTM_SOFTEN && RTM_USES_OSQP
 #define NS RTM_NS
 #define NSOFT RTM_NSOFT
 #define MSOFT RTM_MSOFT
@@ -175,10 +175,10 @@ RTM(status) RTM(init)(const real *x_prior, const real *u_prev)
     /* back to the initial solver state so that a restarted run repeats the first one */
 #if RTM_QP_DAQP
     RTM(daqp_reset)();
-#else
+#elif RTM_USES_OSQP
     (void)osqp_update_rho(&RTM(qp_solver), (OSQPFloat)RTM_RHO0);
 #endif
-#if RTM_SOFTEN && !RTM_QP_DAQP
+#if RTM_SOFTEN && RTM_USES_OSQP
     (void)osqp_update_rho(&RTM(sqp_solver), (OSQPFloat)RTM_RHO0);
 #endif
     return RTM_OK;
@@ -267,6 +267,7 @@ static int map_qp_status(OSQPInt flag, OSQPInt val)
 }
 #endif
 
+#if !RTM_QP_RICCATI
 static int finite_qp(void)
 {   /* _finite_qp: H, g, A finite, bounds not NaN, l <= u (already clipped to +-INF) */
     for (int i = 0; i < NZ; ++i)
@@ -279,6 +280,7 @@ static int finite_qp(void)
         if (isnan(QP.l[r]) || isnan(QP.u[r]) || QP.l[r] > QP.u[r]) return 0;
     return 1;
 }
+#endif
 
 /* controllers.INACCURATE: the solver stopped at its cap or short of its tolerance */
 static int inaccurate(int qp_status)
@@ -317,7 +319,7 @@ static int solve_soft(int ne)
     S.qp_status = st;
     return 1;
 }
-#elif RTM_SOFTEN
+#elif RTM_SOFTEN && RTM_USES_OSQP
 /* SoftCondenser.soften: A_soft = [A, D, -D; 0, I], l = [l; 0], u = [u; INF],
  * q = [g; rate; rate], H_soft = H plus, for the V slacks (phi > 0), the slack in the
  * residual of Psi_E: |LRe (C M z - rho + s e_c)|^2 at the slack's node. */
@@ -400,7 +402,7 @@ static int solve_soft(int ne)
 }
 #endif
 
-#if RTM_UNCONSTRAINED_FIRST
+#if RTM_UNCONSTRAINED_FIRST && !RTM_QP_RICCATI
 static int has_equality_row(void)
 {
     for (int r = 0; r < RTM_M; ++r)
@@ -409,7 +411,7 @@ static int has_equality_row(void)
 }
 #endif
 
-#if RTM_UNCONSTRAINED_FIRST || RTM_QP_DAQP
+#if (RTM_UNCONSTRAINED_FIRST && !RTM_QP_RICCATI) || RTM_QP_DAQP
 /* H = U'U: the upper Cholesky factor in place of QP.H's upper triangle (nothing reads H after
  * this: OSQP gets QP.Px, DAQP the factor); 0 when H is not positive definite. diag(H) is kept
  * in S.hdiag (DAQP's scaling). Right-looking in panels of four rows (rows contiguous): a panel is
@@ -448,7 +450,7 @@ static int factor_H(void)
 }
 #endif
 
-#if RTM_UNCONSTRAINED_FIRST
+#if RTM_UNCONSTRAINED_FIRST && !RTM_QP_RICCATI
 /* qp.unconstrained_minimiser, given the factor U of H: z = -H^-1 g; 1 when l <= A z <= u,
  * i.e. z is the QP's solution with all multipliers zero. */
 static int unconstrained(real *z)
@@ -607,22 +609,12 @@ RTM(status) RTM(estimate)(const real *y, const real *u_applied, real *x_hat)
  * (IndependentController.step), NaN -> 0 and +-Inf -> the box's extremes, clipped into it. */
 void RTM(predict)(const real *x_hat, const real *u, const real *p)
 {
-    static const casadi_real *arg[RTM_STAGE_SZ_ARG];
-    static casadi_real *res[RTM_STAGE_SZ_RES];
-    static casadi_int iw[RTM_STAGE_SZ_IW > 0 ? RTM_STAGE_SZ_IW : 1];
-    static casadi_real w[RTM_STAGE_SZ_W > 0 ? RTM_STAGE_SZ_W : 1];
     real xn[NX], A[NX * NX], B[NX * NUB];
     real hmax = RTM(d_box_hi)[0], lmin = RTM(d_box_lo)[0];
 #if RTM_ARRIVAL
     S.faults |= RTM(arrival_update)(x_hat, u, S.Uo, S.prior, S.Y, S.mask);
 #endif
-    arg[0] = x_hat;
-    arg[1] = u;
-    arg[2] = p;
-    res[0] = xn;
-    res[1] = A;
-    res[2] = B;
-    RTM_STAGE(arg, res, iw, w, 0);
+    rtm_stage_eval(x_hat, u, p, xn, A, B);
     for (int i = 1; i < NX; ++i) {
         hmax = RTM(d_box_hi)[i] > hmax ? RTM(d_box_hi)[i] : hmax;
         lmin = RTM(d_box_lo)[i] < lmin ? RTM(d_box_lo)[i] : lmin;
@@ -646,6 +638,37 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
     RTM(parameter_push)();                 /* p_k joins the window (rtm_parameter.c) */
     ne = S.k < NE ? S.k : NE;
 
+#if RTM_QP_RICCATI
+#if RTM_ND
+    RTM(apply_target)(S.x_hat);            /* offset-free: d_hat of step k-1 (Python alike) */
+#endif
+    RTM(riccati_build)(&QP, ne, S.x0bar, S.wbar, S.ubar, S.Y, S.mask, S.U, S.Uo, S.prior, S.u_last);
+    S.iterations = 0;
+    ok = 0;
+    if (!RTM(riccati_finite)()) {
+        S.qp_status = RTM_QP_NONFINITE;
+    } else {
+        real viol;
+        S.qp_status = RTM(riccati_solve)(0, S.z, &S.iterations, &viol);
+        ok = S.qp_status == RTM_QP_SOLVED || S.qp_status == RTM_QP_SOLVED_INACCURATE;
+        if (inaccurate(S.qp_status)) S.faults |= RTM_FAULT_QP_INACCURATE;
+#if RTM_SOFTEN
+        if (!ok && (S.qp_status == RTM_QP_INFEASIBLE || S.qp_status == RTM_QP_FAILED)) {
+            const int hard = S.qp_status;
+            int it = 0;
+            const int st = RTM(riccati_solve)(1, S.z, &it, &viol);
+            S.iterations += it;
+            if (st == RTM_QP_SOLVED || st == RTM_QP_SOLVED_INACCURATE) {
+                if (inaccurate(st)) S.faults |= RTM_FAULT_QP_INACCURATE;
+                S.violation = viol;
+                S.qp_status = st;
+                ok = softened = 1;
+                S.faults |= qp_fault(hard) | RTM_FAULT_SOFTENED;
+            }
+        }
+#endif
+    }
+#else
     /* warm start of the dual: rows follow their (kind, time, component) key */
     if (S.have_dual) {
         const int t = S.ne_prev < ne ? S.ne_prev : NE;
@@ -718,6 +741,7 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
         }
 #endif
     }
+#endif /* RTM_QP_RICCATI */
 
     if (ok) {
         /* project onto U and dU: the QP meets them only to its tolerance */
@@ -735,10 +759,17 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
         S.have_dual = 0;
         S.status = RTM_FALLBACK;
     }
+#if RTM_QP_RICCATI
+    RTM(riccati_states)(S.z, S.Xs);
+    if (ok) {
+        RTM(riccati_costs)(S.z, S.Xs, S.costs);
+    } else {
+#else
     RTM(states)(&QP, S.z, S.Xs);
     if (ok) {
         RTM(costs)(&QP, S.z, S.Xs, S.prior, S.costs);
     } else {
+#endif
         S.costs[0] = S.costs[1] = (real)NAN;
     }
 #if RTM_WORST_CASE                         /* w*(z); reported as Python for status OK only */
