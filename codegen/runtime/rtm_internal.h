@@ -208,8 +208,8 @@ extern const int32_t RTM(d_A_c0)[RTM_MBUF], RTM(d_A_c1)[RTM_MBUF], RTM(d_A_off)[
 extern const int32_t RTM(d_A_pos)[RTM_NNZA_BUF];
 #if !RTM_QP_RICCATI
 extern const rtm_idx RTM(d_dual_map)[(RTM_NE + 1) * RTM_MBUF];
-extern const int32_t RTM(d_mslot)[RTM_NX];   /* row of component c in a node's kept rows (-1: none) */
 #endif
+extern const int32_t RTM(d_mslot)[RTM_NX];   /* row of component c in a node's kept rows (-1: none) */
 
 /* ---- arrival cost (rtm_arrival.c): the weight P^-1 = LP' LP read by the condensing ---- */
 #if RTM_ARRIVAL
