@@ -58,6 +58,10 @@ CODE_MODEL = {
 #: firmware, Cortex-M4F float (39 536 B .text + .isr_vector = fixed 33 950 B + the model's
 #: 266 statements x 21 B); the other builds use the same difference (not fitted separately).
 DAQP_TEXT_DELTA = 33950 - 23400
+#: ``.text`` the softened QP's DAQP solve path (soft constraints, the Huber and softened
+#: routine of runtime/rtm_daqp.c) adds to a DAQP build: van der Pol replay firmware, Cortex-M4F
+#: float, 43 632 B with the softened QP against 41 904 B without (commit 78c0856)
+DAQP_SOFT_TEXT_DELTA = 43632 - 41904
 #: ``.text`` of OSQP's library alone, added back when a DAQP build keeps it for the softened QP
 #: (estimated: OSQP's share of the fixed part above)
 OSQP_LIBRARY_TEXT = 14000
@@ -452,7 +456,7 @@ def estimate(gen, target=None, cc=None):
     fixed = cm["fixed"]
     qp_solver = getattr(gen, "qp_solver", "osqp")
     if qp_solver == "daqp":
-        fixed += DAQP_TEXT_DELTA
+        fixed += DAQP_TEXT_DELTA + (DAQP_SOFT_TEXT_DELTA if getattr(gen, "soften", False) else 0)
     elif qp_solver == "riccati":
         fixed += RICCATI_TEXT_DELTA
     sec[".text"] = int(fixed + cm["per_model_stmt"] * model_stmts)
