@@ -154,7 +154,9 @@ def test_fault_names_match_python(vbox):
         assert (c.last.status, c.last.qp_status, c.last.faults) == \
             (py.last.status, py.last.qp_status, py.last.faults), k
         np.testing.assert_allclose(uc, up, atol=1e-12, rtol=0)   # measured 9.9e-15
-    assert names == {"qp_nonfinite"}, names
+    # from the second fallback in a row the estimator re-anchors (REANCHOR_AFTER), in C as in
+    # Python
+    assert names == {"qp_nonfinite", "reanchored"}, names
     # the outliers stay in the window (Ne = 4) up to k = 7: fallbacks, then solved again
     assert status == ["fallback"] * 8 + ["ok"] * 2, status
 
