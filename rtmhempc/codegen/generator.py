@@ -1168,36 +1168,12 @@ def _hbuf(nz, nt, nsoft, mg):
     return max(nz * nz, n * (n + 1) // 2 + 5 * (n + nsoft + 1) + 2 * n + max(mg, 1), 1)
 
 
-def _whole_maps(cond, problem):
-    """Whether whole state maps are kept and H's state terms formed from them (``RTM_M_WHOLE``): a
-    V box (its rows C_j M_j) or the worst case (its coupling) reads them; noise channels
-    (``Problem(G=...)``) and input blocks are not in the runtime's backward condensing."""
-    return (problem.disturbance == "worst_case" or len(cond.vi) > 0 or problem.G is not None
-            or problem.u_blocks is not None)
-
-
-def state_map_comps(cond, problem):
-    """Components of x_n whose rows of the state map M_n the generated condensed QP keeps
-    (``RTM_NK``, ``d_mslot``): every one when a V box (its rows C_j M_j) or the worst case (its
-    coupling) reads whole maps, else the boxed ones (the state and terminal rows of A): the
-    state map's storage is then (Ne + Nc + 1) nk nz, not (Ne + Nc + 1) nx nz."""
-    if _whole_maps(cond, problem):
-        return np.arange(cond.nx)
-    return np.union1d(cond.xi, cond.ti).astype(int)
-
-
-def _daqp_m_shared(cond, nk):
-    """Whether DAQP's M = A R^-1 can live in the state map's storage during a solve
-    (``rtm_daqp.c`` then restores the kept rows from A_gen D): with only the boxed rows kept
-    (``nk < nx``) every kept row that is read is a general state row of A or x_{k-ne}'s identity
-    row; with whole maps, when every row of the state map but x_{k-ne}'s is a general row (all
-    states boxed)."""
+def _daqp_m_shared(cond):
+    """Whether DAQP's M = A R^-1 can live in the state map's storage during a solve: every row of
+    the state map but x_{k-ne}'s (an identity block) is a general row of A (all states boxed),
+    so ``rtm_daqp.c`` restores the map from its rows of A_gen D after the solve."""
     nxi, nodes = len(cond.xi), cond.Ne + cond.Nc
-    if nodes == 0:
-        return False
-    if nk < cond.nx:
-        return True
-    if nxi != cond.nx:
+    if nxi != cond.nx or nodes == 0:
         return False
     br = cond.bound_rows(cond.nz, cond.m_rows)[0]
     est, ctl = cond.blocks["x_est"], cond.blocks["x_ctl"]
@@ -1205,14 +1181,11 @@ def _daqp_m_shared(cond, nk):
     return len(state) == nodes * nxi and not np.isin(state, br).any()
 
 
-def _mstore(cond, dims, mg, shared, nk):
-    """Entries of the condensed QP's state map buffer (``RTM_MSTORE``): (Ne + Nc + 1) nk nz, or
-    DAQP's M (mg (nz + nt + nth), the largest QP's variables) when it shares the storage and is
-    larger."""
-    m = (cond.Ne + cond.Nc + 1) * nk * dims["nz"]
-    n = dims["nz"] + dims.get("nt", 0) + dims.get("nth", 0)
-    m = max(m, max(mg, 1) * n) if shared else m
-    return max(m, 1)
+def _mstore(cond, dims, mg, shared):
+    """Entries of the condensed QP's state map buffer (``RTM_MSTORE``)."""
+    m = (cond.Ne + cond.Nc + 1) * dims["nx"] * dims["nz"]
+    n = dims["nz"] + dims.get("nt", 0) + dims.get("nth", 0)    # the largest QP's variables
+    return max(m, max(mg, 1) * n) if shared else m
 
 
 def _daqp_settings_init(opts):
@@ -1239,8 +1212,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
     mg = len(_daqp_layout(cond)[1]) if daqp else 0
     nt, nth = dims.get("nt", 0), dims.get("nth", 0)
     nsoftc = dims["ns"] if daqp and soften else 0   # soft constraints: rows, slack bounds
-    nk = len(state_map_comps(cond, problem))
-    m_shared = daqp and _daqp_m_shared(cond, nk)
+    m_shared = daqp and _daqp_m_shared(cond)
     guard = f"{P}CONFIG_H"
     has = lambda b: 1 if b is not None else 0  # noqa: E731
     lines = [
@@ -1320,10 +1292,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"{_daqp_settings_init(soft_opts) if daqp and soft_opts else '{0}'}",
         f"#define RTM_DAQP_MG {mg}", f"#define RTM_DAQP_MGBUF {max(mg, 1)}",
         f"#define RTM_DAQP_M_SHARED {1 if m_shared else 0}",
-        f"#define RTM_NK {nk}   /* kept rows of a node's state map (of nx) */",
-        f"#define RTM_M_WHOLE {1 if _whole_maps(cond, problem) else 0}   /* V box / worst case */",
-        f"#define RTM_NSTAGE_BUF {max(dims['Ne'] + dims['Nc'], 1)}   /* stages (Jacobians kept) */",
-        f"#define RTM_MSTORE {1 if riccati else _mstore(cond, dims, mg, m_shared, nk)}",
+        f"#define RTM_MSTORE {1 if riccati else _mstore(cond, dims, mg, m_shared)}",
         f"#define RTM_DAQP_EF_MIN {min(_DAQP_STATUS)}", f"#define RTM_DAQP_EF_MAX {max(_DAQP_STATUS)}",
         f"#define RTM_DAQP_SETTINGS {_daqp_settings_init(opts) if daqp else '{0}'}",
         *_riccati_config(cond, opts, soft_opts, riccati),
@@ -1523,10 +1492,6 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
     arr("x_ref", problem.x_ref_point)
     arr("u_ref", problem.u_ref)
     arr("x_w", x_w.astype(int), "i")
-    slot = np.full(nx, -1, int)            # kept rows of the state map (state_map_comps)
-    comps = state_map_comps(cond, problem)
-    slot[comps] = np.arange(len(comps))
-    arr("mslot", slot, "i")
     xlo, xup = box(problem.x_bounds, nx)
     arr("x_lo", xlo); arr("x_up", xup)
     parts.append("/* references of the control window: RAM, set at run time (rtm_reference.c) */")
