@@ -330,10 +330,11 @@ def test_m4_float_fits_budget(m4_vdp_float):
     g, cl, res = m4_vdp_float
     # stated budget 128 KiB flash / 96 KiB RAM. DAQP with the softened QP (the default, issue
     # 14): measured 50 900 B / 38 616 B (arm-none-eabi-gcc 12.2, -O2; RAM with the stack),
-    # 64 KiB / 48 KiB asserted; without it (issue 11): 48 844 B / 28 536 B, 48 KiB / 40 KiB.
+    # 64 KiB / 48 KiB asserted; without it (issue 11): 48 844 B / 28 536 B, 49 308 B after the
+    # run-time bounds, late measurements and re-anchoring (commit 3c67e96), 52 KiB / 40 KiB.
     # OSQP with the dense reduced-KKT solver: 58 364 B / 48 280 B, 72 KiB / 64 KiB asserted
     # (QDLDL: 85 048 / 75 096)
-    flash, ram = ((64, 48) if g.soften else (48, 40)) if g.qp_solver == "daqp" else (72, 64)
+    flash, ram = ((64, 48) if g.soften else (52, 40)) if g.qp_solver == "daqp" else (72, 64)
     assert res.flash_bytes <= flash * 1024, res.sections
     assert res.ram_bytes <= ram * 1024, (res.data_bytes, res.bss_bytes, res.stack_bytes)
     assert 0 < res.stack_bytes < 8192
