@@ -468,7 +468,7 @@ static real clip_state(real v, int i)
     return v > RTM(d_box_hi)[i] ? RTM(d_box_hi)[i] : v;
 }
 
-#if RTM_UNCONSTRAINED_FIRST
+#if RTM_UNCONSTRAINED_FIRST && !RTM_QP_RICCATI
 /* The unconstrained minimiser is the solution: feasible and, with the Huber cost, every
  * outlier part's pull within its rate (HuberCondenser.unconstrained, rtm_huber.c) */
 static int shortcut(int feasible)
