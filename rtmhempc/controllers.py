@@ -179,6 +179,12 @@ class _Window:
         self.nx, self.nu, self.ny = m.nx, m.nu, m.ny
         self.reset(x_prior, u_prev)
 
+    def restart(self, x_prior=None, u_prev=None):
+        """``reset`` with the initial prior / held input where an argument is None (what every
+        controller's ``reset`` does)."""
+        self.reset(self.x_prior0 if x_prior is None else x_prior,
+                   self.u_prev0 if u_prev is None else u_prev)
+
     def reset(self, x_prior, u_prev):
         aug = getattr(self.problem, "augmentation", None)
         if aug is not None:        # a prior of the physical states: theta_prior, d = 0 appended
@@ -948,7 +954,7 @@ class SimultaneousController(_Base):
         after a reset equal a fresh controller's bit for bit; a refused argument changes nothing.
         """
         w = self.window
-        w.reset(w.x_prior0 if x_prior is None else x_prior, w.u_prev0 if u_prev is None else u_prev)
+        w.restart(x_prior, u_prev)
         self.solver.reset(w.prior, self._clip_input(w.u_last, w.u_last))
         self._x_hat = w.prior.copy()
         self._plan = self.solver.ubar.copy()
@@ -1063,7 +1069,7 @@ class IndependentController(_Base):
     def reset(self, x_prior=None, u_prev=None):
         """Start again from sample 0; see :meth:`SimultaneousController.reset`."""
         w = self.window
-        w.reset(w.x_prior0 if x_prior is None else x_prior, w.u_prev0 if u_prev is None else u_prev)
+        w.restart(x_prior, u_prev)
         u0 = self._clip_input(w.u_last, w.u_last)
         self.mhe.reset(w.prior, u0)
         self.mpc.reset(w.prior, u0)

@@ -84,7 +84,7 @@ class Estimator(_Base):
         fresh estimator's.
         """
         w = self.window
-        w.reset(w.x_prior0 if x_prior is None else x_prior, w.u_prev0 if u_prev is None else u_prev)
+        w.restart(x_prior, u_prev)
         self.mhe.reset(w.prior, w.u_last)
         self._x_hat = w.prior.copy()
         self._plan = np.zeros((0, self.model.nu))
@@ -178,7 +178,7 @@ class MPCController(_Base):
     def reset(self, x0=None, u_prev=None):
         """Start again from sample 0 (references and run-time bounds are kept)."""
         w = self.window
-        w.reset(w.x_prior0 if x0 is None else x0, w.u_prev0 if u_prev is None else u_prev)
+        w.restart(x0, u_prev)
         self.mpc.reset(w.prior, self._clip_input(w.u_last, w.u_last))
         self._x_hat = w.prior.copy()
         self._plan = self.mpc.ubar.copy()

@@ -246,7 +246,7 @@ class NLPController(_Base):
         The references (``x_ref``, ``u_ref``) are kept: they hold until changed.
         """
         w = self.window
-        w.reset(w.x_prior0 if x_prior is None else x_prior, w.u_prev0 if u_prev is None else u_prev)
+        w.restart(x_prior, u_prev)
         Nc = 0 if self._estimation else self.problem.Nc
         self._guess = None
         self._extra = None
@@ -369,7 +369,7 @@ class NLPMPCController(_Base):
     def reset(self, x0=None, u_prev=None):
         """Start again from sample 0 (references are kept)."""
         w = self.window
-        w.reset(w.x_prior0 if x0 is None else x0, w.u_prev0 if u_prev is None else u_prev)
+        w.restart(x0, u_prev)
         self._plan = np.tile(self._clip_input(w.u_last, w.u_last), (self.problem.Nc, 1))
         self._x_hat = w.prior.copy()
         self.last = None
