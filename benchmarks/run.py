@@ -67,6 +67,15 @@ CASES = {
 }
 
 
+#: acados settings of section 6 (its best differs per plant: full condensing for small QPs,
+#: partial condensing for long horizons / many states); MPC alone is run at the first only
+ACADOS_SETTINGS = {
+    "full condensing": {},
+    "full condensing, SPEED": {"hpipm_mode": "SPEED"},
+    "partial condensing": {"qp_solver": "PARTIAL_CONDENSING_HPIPM"},
+}
+
+
 def default_solver(fn, name):
     """Default of ``fn``'s argument ``name`` (``"osqp"`` when it has none): the rows follow it."""
     par = inspect.signature(fn).parameters.get(name)
@@ -269,12 +278,14 @@ def build_dir(tag):
     return tempfile.mkdtemp(prefix=f"rtm_{tag}_", dir=BUILD_ROOT)
 
 
-def build_c(p, args, x_prior, tag="bench"):
-    """Generate and compile one C variant of ``p`` (``args`` as in :func:`c_variants`)."""
+def build_c(p, args, x_prior, tag="bench", with_solver=False):
+    """Generate and compile one C variant of ``p`` (``args`` as in :func:`c_variants`);
+    ``with_solver``: also return the QP solver the generator chose (``gen.qp_solver``)."""
     from rtmhempc import codegen
     d = build_dir(f"{tag}_{args['precision']}")
     kw = supported_kwargs(codegen.generate, **args)
-    return codegen.generate(p, os.path.join(d, "gen"), x_prior=x_prior, **kw).build()
+    gen = codegen.generate(p, os.path.join(d, "gen"), x_prior=x_prior, **kw)
+    return (gen.build(), gen.qp_solver) if with_solver else gen.build()
 
 
 def c_controllers(p, steps, variants):
@@ -379,25 +390,31 @@ def case_rows(label, fn_name, vnoise, nsteps, solvers, py_default, c_solvers, c_
         tag = f"{s_} (default)" if s_ == c_default else s_
         name = f"generated C (double), {tag}"
         try:
-            c = build_c(p, dict(precision="double", qp_solver=None if s_ == c_default else s_), xp,
-                        tag=fn_name)
+            c, chosen = build_c(p, dict(precision="double", qp_solver=None if s_ == c_default
+                                        else s_), xp, tag=fn_name, with_solver=True)
         except Exception as exc:
             print(f"  {label}: {name} unavailable: {reason(exc, 400)}")
             out[name] = dict(unavailable=reason(exc))
             continue
+        if s_ == c_default:     # the generator's own pick for this problem (dense or structured)
+            name = f"generated C (double), defaults: {chosen}"
         r = closed_loop_times(lambda c=c: c, steps, **kw)
         r["step"] = r["solve"]          # the C call alone, as in section 1
         out[name] = r
     out["NLPController (IPOPT)"] = closed_loop_times(lambda: rm.NLPController(p, xp), steps, **kw)
     if args.no_acados:
         return dict(rows=out, steps=steps, problem=p, acados={})
-    try:
-        spec = acados_peer.problem_spec(p, x0, xp, steps, (None, vnoise), repeats=REPEATS)
-    except ValueError as exc:
-        peer = acados_peer.unavailable(str(exc))
-    else:
-        peer = acados_peer.run(spec, venv=args.acados_venv)
-    return dict(rows=out, steps=steps, problem=p, acados=peer)
+    peers = {}
+    for setting, opts in ACADOS_SETTINGS.items():
+        modes = ("mpc", "mhe_mpc") if not peers else ("mhe_mpc",)
+        try:
+            spec = acados_peer.problem_spec(p, x0, xp, steps, (None, vnoise), repeats=REPEATS,
+                                            modes=modes, acados_options=opts)
+        except ValueError as exc:
+            peers[setting] = acados_peer.unavailable(str(exc), modes)
+            break
+        peers[setting] = acados_peer.run(spec, venv=args.acados_venv)
+    return dict(rows=out, steps=steps, problem=p, acados=peers)
 
 
 def md_cases(md, cases):
@@ -427,16 +444,19 @@ def md_cases(md, cases):
             md(f"| {n} | {med * 1e3:.3f} | {mx * 1e3:.3f} | {np.median(r['iters']):.0f} | "
                f"{r['iters'].max()} | {r['fallbacks']} | {r['not_ok']} | {nlp / med:.1f}x | "
                f"{r['mse']:.4g} |")
-        for mode, res in c["acados"].items():
-            label_ = acados_peer.MODES.get(mode)
-            if label_ is None:
-                continue
-            if not res.get("available"):
-                md(f"| {label_} | unavailable: {res['reason']} | | | | | | | |")
-                continue
-            st = acados_peer.row_stats(res)
-            md(f"| {label_} | {st['med'] * 1e3:.3f} | {st['max'] * 1e3:.3f} | {st['it_med']:.0f} | "
-               f"{st['it_max']} | - | {st['bad']} | {nlp / st['med']:.1f}x | {st['mse']:.4g} |")
+        for setting, peer in c["acados"].items():
+            for mode, res in peer.items():
+                label_ = acados_peer.MODES.get(mode)
+                if label_ is None:
+                    continue
+                label_ = f"{label_}, {setting}"
+                if not res.get("available"):
+                    md(f"| {label_} | unavailable: {res['reason']} | | | | | | | |")
+                    continue
+                st = acados_peer.row_stats(res)
+                md(f"| {label_} | {st['med'] * 1e3:.3f} | {st['max'] * 1e3:.3f} | "
+                   f"{st['it_med']:.0f} | {st['it_max']} | - | {st['bad']} | "
+                   f"{nlp / st['med']:.1f}x | {st['mse']:.4g} |")
         md("")
 
 
