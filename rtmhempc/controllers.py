@@ -17,6 +17,8 @@ from .condense import INF
 from .huber import huber_condenser
 from .online import RuntimeBounds, check_late
 from .qp import make_backend
+from .contract import (MEASUREMENT_NONFINITE, NOMINAL_NONFINITE, QP_INACCURATE, REANCHORED,
+                       RELINEARISED, SOFTENED, STATUS_SOFTENED, qp_fault)
 from .reference import Reference
 from .sanity import check_start, describe_nonfinite
 from .worstcase import make_condenser
@@ -506,9 +508,6 @@ class _LTVSolver:
         return X
 
 
-def _tagged(tag, status):
-    """The fault of a QP status: ``qp_<status>``, or ``<tag>_<status>`` for a part of a step."""
-    return f"{tag}_{status}" if tag else f"qp_{status}"
 
 
 def _arguments(local_vars):
@@ -753,7 +752,7 @@ class _Base:
         y, mask = check_measurement(y, self.model.ny)
         faults = []
         if not mask.all():
-            faults.append("measurement_nonfinite")
+            faults.append(MEASUREMENT_NONFINITE.name)
         if u_applied is not None:
             u_applied = _vector_arg("u_applied", u_applied, self.model.nu)
             if not np.all(np.isfinite(u_applied)):
@@ -772,7 +771,7 @@ class _Base:
                                                   params=(P_past, P_out), U_out=w.held())
         est = (z, qp, res.status)
         if z is None:
-            faults.append(_tagged(tag, res.status))
+            faults.append(qp_fault(res.status, tag))
             z, res, est = qp.zbar, None, None
         window = self.problem.Ne > 0   # Ne = 0: the next prior is a prediction (_predict_prior)
         X = solver.advance(z, qp, res, ne, w.shift if window else 0, ne_next)
@@ -780,7 +779,7 @@ class _Base:
             self._arrival_step(X[0], U[0] if ne else w.u_last)
             w.prior = X[1].copy()
         if self._estimator_outcome(solver, est is not None):
-            faults.append(f"{tag}_reanchored" if tag else "reanchored")
+            faults.append(REANCHORED.tagged(tag))
         return X[ne].copy(), est, (iters, nqp, st)
 
     def _mpc_part(self, solver, x, ref, P_ctrl, faults, tag):
@@ -793,7 +792,7 @@ class _Base:
         ctl = (z, qp, res.status)
         iu0 = solver.cond.iu0
         if z is None:
-            faults.append(_tagged(tag, res.status))
+            faults.append(qp_fault(res.status, tag))
             z, res, ctl = qp.zbar, None, None
             u = self._clip_input(solver.ubar[0], w.u_last)
         else:
@@ -823,16 +822,16 @@ class _Base:
         added to ``faults``; ``(status, violation)``."""
         for tag, sv in parts:
             if sv.relinearised:
-                faults.append(f"{tag}_relinearised" if tag else "relinearised")
+                faults.append(RELINEARISED.tagged(tag))
         if any(sv.inaccurate for _, sv in parts):
-            faults.append("qp_inaccurate")
+            faults.append(QP_INACCURATE.name)
         violation = 0.0
         for tag, sv in parts:
             if sv.softened is not None:
-                faults += [_tagged(tag, sv.softened[0]), f"{tag}_softened" if tag else "softened"]
+                faults += [qp_fault(sv.softened[0], tag), SOFTENED.tagged(tag)]
                 violation += sv.softened[1]
                 if status == "ok":
-                    status = "softened"
+                    status = STATUS_SOFTENED.name
         return status, violation
 
     def _finish(self, t0, u, x_hat, status, qp_status, iters, nqp, solve_time, costs, faults,
@@ -1006,7 +1005,7 @@ class SimultaneousController(_Base):
         ne_next = min(w.k + 1, w.Ne)
         qp_status = res.status
         if z is None:   # QP failed: apply the shifted previous plan, keep the loop alive
-            faults.append(f"qp_{res.status}")
+            faults.append(qp_fault(res.status))
             z = qp.zbar
             u = self._clip_input(s.ubar[0], w.u_last)
             status, costs = "fallback", (np.nan, np.nan)
@@ -1017,24 +1016,24 @@ class SimultaneousController(_Base):
             status, costs = "ok", qp.costs(z)
         violation = 0.0
         if s.softened is not None and status == "ok":
-            faults += [f"qp_{s.softened[0]}", "softened"]
-            status, violation = "softened", s.softened[1]
+            faults += [qp_fault(s.softened[0]), SOFTENED.name]
+            status, violation = STATUS_SOFTENED.name, s.softened[1]
         if s.inaccurate:
-            faults.append("qp_inaccurate")
+            faults.append(QP_INACCURATE.name)
         self.solution = (ne, *s.split(z, ne))   # (ne, x_{k-ne}, w, plan) for validation
         faults.extend(s.cond.step_faults)
         if s.relinearised:
-            faults.append("relinearised")
+            faults.append(RELINEARISED.name)
         if self.problem.disturbance == "worst_case":
             self._worst_case_w = getattr(qp, "wc_w", None) if status == "ok" else None
         X = s.advance(z, qp, res, ne, w.shift, ne_next)
         if s.repaired:
-            faults.append("nominal_nonfinite")
+            faults.append(NOMINAL_NONFINITE.name)
         if w.shift:
             self._arrival_step(X[0], U[0] if ne else u)
             w.prior = X[1].copy()
         if self._estimator_outcome(s, status != "fallback"):
-            faults.append("reanchored")
+            faults.append(REANCHORED.name)
         self._plan = s.split(z, ne)[2].copy()
         return self._finish(t0, u, X[ne].copy(), status, qp_status, iters, nqp, st, costs, faults,
                             violation)

@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 
+from .contract import NOMINAL_NONFINITE
 from .controllers import _arguments, _Base, _LTVSolver, _vector_arg, transactional
 
 __all__ = ["Estimator", "MPCController", "held_input"]
@@ -124,7 +125,7 @@ class Estimator(_Base):
         P_out, P_past, _ = w.push_parameters(p, None, 0)
         x_hat, est, st = self._mhe_part(self.mhe, ne, P_past, P_out, faults, "")
         if self.mhe.repaired:
-            faults.append("nominal_nonfinite")
+            faults.append(NOMINAL_NONFINITE.name)
         status, qp_status = ("ok", est[2]) if est else ("fallback", "failed")
         costs = (est[1].costs(est[0])[0], 0.0) if est else (np.nan, np.nan)
         status, violation = self._solver_faults((("", self.mhe),), status, faults)

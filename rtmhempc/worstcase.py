@@ -39,6 +39,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .contract import WORST_CASE_NONCONCAVE
 from .condense import INF, Condenser, CondensedQP, FixedPattern
 # the concavity condition is part of validating a Problem, so it lives below this module
 from .problem import CONCAVITY_TOL, check_qwc, concavity, gamma_w, psd_sqrt
@@ -230,7 +231,7 @@ class WorstCaseCondenser(FixedPattern):
         active = bool(concave) and c > 0
         # a non-finite linearisation (concave None) is no concavity fault: the base QP's
         # H is non-finite too (its M holds the same Jacobians) and _finite_qp refuses it
-        self.step_faults = () if concave or concave is None else ("worst_case_nonconcave",)
+        self.step_faults = () if concave or concave is None else (WORST_CASE_NONCONCAVE.name,)
         JC, rC = qp.JC, qp.rC
         nws, Nc = self.nws, self.Nc
         if not self.box:

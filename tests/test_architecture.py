@@ -111,3 +111,8 @@ def test_library_modules_do_not_import_the_package_root():
     below_root = set(g["rtmhempc"])
     users = sorted(m for m in below_root if "rtmhempc" in g[m])
     assert not users, f"{users} import the package root; import the module that owns the name"
+
+
+def test_contract_tables_import_nothing_of_the_package():
+    """rtmhempc.contract is the lowest layer: every side of the Python-C contract reads it."""
+    assert import_graph()["rtmhempc.contract"] == set()

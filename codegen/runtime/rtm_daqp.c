@@ -56,8 +56,10 @@
 #define DW (DNS + NSC + NTH)              /* largest working set */
 #define DRPS (DNS * (DNS + 1) / 2)        /* packed factor of the largest QP */
 /* DAQP's vectors that live only within one solve sit in qp->H behind the packed factor
- * (RTM_HBUF leaves room): lam, lam_star, D, xldl, zldl (DW + 1 each), xold, v (DNS), Mu */
-#define TAIL (5 * (DW + 1) + 2 * DNS + DMGB)
+ * (RTM_HBUF leaves room): lam, lam_star, D, xldl, zldl (DW + 1 each), xold, v (DNS), Mu;
+ * RTM_DAQP_TAIL entries (generator._daqp_tail), checked against this layout */
+#define TAIL RTM_DAQP_TAIL
+typedef char rtm_daqp_tail_check[TAIL == 5 * (DW + 1) + 2 * DNS + DMGB ? 1 : -1];
 typedef char rtm_daqp_hbuf_check[RTM_HBUF >= DRPS + TAIL ? 1 : -1];
 
 static struct {

@@ -21,10 +21,8 @@
 #define RTM_CAT(a, b) RTM_CAT_(a, b)
 #define RTM(name) RTM_CAT(RTM_PREFIX, name)
 
-/* row kinds of the fixed constraint pattern (condense.py block order) */
-enum { RTM_ROW_XE = 0, RTM_ROW_XC, RTM_ROW_XT, RTM_ROW_V, RTM_ROW_W, RTM_ROW_U, RTM_ROW_DU };
-/* the pin x_k = x_pin of the independent scheme's MPC (RTM_ROLE 2; after the modes' 7..9) */
-#define RTM_ROW_PIN 10
+/* row kinds of the fixed constraint pattern (RTM_ROW_XE ... RTM_ROW_PIN): generated into
+ * <prefix>config.h from rtmhempc.contract.ROW_KINDS */
 
 /* run-time boxes (rtm_bounds.c): the current lower/upper sides of x, u, du (+-RTM_INF: none) */
 enum { RTM_BOX_X = 0, RTM_BOX_U = 1, RTM_BOX_DU = 2 };

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .modes import FAULT_BITS as MODE_FAULT_BITS
+from ..contract import QP_STATUSES, STATUS_SOFTENED, STEP_STATUSES, fault_names
 from ..controllers import StepInfo, check_measurement, check_parameters, _vector_arg
 from ..online import RUNTIME_BOUNDS, RuntimeBounds, check_late
 from ..reference import Reference
@@ -27,14 +27,10 @@ from ..reference import Reference
 __all__ = ["compile_objects", "build_shared", "CController", "CEstimator", "CMPCController",
            "binding_class", "BuildError", "FAULT_BITS"]
 
-_QP_STATUS = ("solved", "solved_inaccurate", "max_iter_reached", "infeasible", "failed", "none",
-              "nonfinite")
-_STATUS = ("ok", "fallback", "bad_argument", "softened")
+_QP_STATUS = tuple(s.name for s in QP_STATUSES)
+_STATUS = tuple(s.name for s in STEP_STATUSES)
 #: fault bits of <prefix>last_faults() -> StepInfo.faults names (Python's, in its order)
-FAULT_BITS = ((1, "measurement_nonfinite"), (2, "qp_infeasible"), (4, "qp_failed"),
-              (8, "qp_max_iter_reached"), (16, "qp_nonfinite"), (32, "softened"),
-              (64, "nominal_nonfinite"), (128, "qp_inaccurate")) + MODE_FAULT_BITS + \
-    ((1024, "reanchored"),)
+FAULT_BITS = fault_names()
 
 
 class BuildError(RuntimeError):
@@ -352,7 +348,7 @@ class CController:
         bits = self._f["last_faults"]()
         faults = tuple(name for b, name in FAULT_BITS if bits & b)
         status = _STATUS[st]
-        violation = float(self._f["last_violation"]()) if status == "softened" else 0.0
+        violation = float(self._f["last_violation"]()) if status == STATUS_SOFTENED.name else 0.0
         nqp = 2 if getattr(self.generated, "scheme", "simultaneous") == "independent" else 1
         self.last = StepInfo(k, u.copy(), self.x_hat, status, qp, self._f["last_iterations"](), nqp,
                              dt, time.perf_counter() - t0, float(self._psi[0]),

@@ -34,7 +34,10 @@ import numpy as np
 
 from .size import MemoryBudgetWarning, check_budget, report_sizes
 from .vendor_osqp import prefix_osqp
+from .contract_c import public_contract, runtime_contract
+from .. import contract
 from ..condense import INF
+from ..contract import by_name
 from ..controllers import REANCHOR_AFTER, check_output_disturbance
 from ..huber import HUBER_RIDGE, huber_rates
 from ..problem import Problem, psd_sqrt
@@ -84,7 +87,7 @@ M4_COMMON = ["-g", "-ffunction-sections", "-fdata-sections", "-DRT_ICOUNT_SHIFT=
 #: shares the hard QP's workspace: van der Pol Ne = Nc = 10, float, Cortex-M4F: docs/codegen.md)
 SOFTEN_DEFAULT = {"host": True, "cortex-m4": True}
 
-ROW_KINDS = {"x_est": 0, "x_ctl": 1, "x_term": 2, "v": 3, "w": 4, "u": 5, "du": 6, "pin": 10}
+ROW_KINDS = by_name(contract.ROW_KINDS)
 #: ``generate(scheme=...)``
 SCHEMES = ("simultaneous", "independent", "estimator", "mpc")
 #: RTM_ROLE of a generated tree (rtm_internal.h): condense.Condenser's roles
@@ -95,8 +98,7 @@ RUNTIME_FILES = ("rtm_internal.h", "rtm_condense.c", "rtm_step.c", "rtm_linsys.h
 #: QP solvers of the hard QP (``generate(qp_solver=...)``)
 QP_SOLVERS = ("daqp", "osqp", "riccati")
 #: RTM_QP_* codes of the public header's QP status enum (binding._QP_STATUS order)
-QP_STATUS_CODES = {"solved": 0, "solved_inaccurate": 1, "max_iter_reached": 2, "infeasible": 3,
-                   "failed": 4}
+QP_STATUS_CODES = by_name(contract.QP_STATUSES)
 #: DAQPSettings fields that are ints (the rest are c_float)
 _DAQP_INT_SETTINGS = ("cycle_tol", "iter_limit", "eq_reduction", "presolve")
 #: linear-system solvers of the hard QP's OSQP workspace (``generate(linsys=...)``)
@@ -1159,13 +1161,19 @@ def _idx_max(cond):
     return max(cond.m_rows, cond.nz + 1)
 
 
+def _daqp_tail(nz, nt, nsoft, mg):
+    """Entries of DAQP's per-solve vectors behind the packed factor in the H buffer
+    (``RTM_DAQP_TAIL``, read by rtm_daqp.c): five of the largest working set,
+    nz + nt + nsoft + 1, two of the largest QP's nz + nt variables and one per general row."""
+    n = nz + nt
+    return 5 * (n + nsoft + 1) + 2 * n + max(mg, 1)
+
+
 def _hbuf(nz, nt, nsoft, mg):
     """Entries of the condensed QP's H buffer with DAQP: H (nz x nz), or the packed factor of
-    the largest QP (nz + nt variables) followed by DAQP's per-solve vectors (rtm_daqp.c TAIL:
-    five of the largest working set, nz + nt + nsoft + 1, two of nz + nt and one per general
-    row), whichever is larger."""
+    the largest QP (nz + nt variables) followed by :func:`_daqp_tail`, whichever is larger."""
     n = nz + nt
-    return max(nz * nz, n * (n + 1) // 2 + 5 * (n + nsoft + 1) + 2 * n + max(mg, 1), 1)
+    return max(nz * nz, n * (n + 1) // 2 + _daqp_tail(nz, nt, nsoft, mg), 1)
 
 
 def _daqp_m_shared(cond):
@@ -1256,20 +1264,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_OUTPUT_SZ_ARG {prefix}output_SZ_ARG",
         f"#define RTM_OUTPUT_SZ_RES {prefix}output_SZ_RES",
         f"#define RTM_OUTPUT_SZ_IW {prefix}output_SZ_IW", f"#define RTM_OUTPUT_SZ_W {prefix}output_SZ_W",
-        f"#define RTM_OK {P}OK", f"#define RTM_FALLBACK {P}FALLBACK",
-        f"#define RTM_BAD_ARGUMENT {P}BAD_ARGUMENT",
-        f"#define RTM_QP_SOLVED {P}QP_SOLVED", f"#define RTM_QP_SOLVED_INACCURATE {P}QP_SOLVED_INACCURATE",
-        f"#define RTM_QP_MAX_ITER {P}QP_MAX_ITER", f"#define RTM_QP_INFEASIBLE {P}QP_INFEASIBLE",
-        f"#define RTM_QP_FAILED {P}QP_FAILED", f"#define RTM_QP_NONE {P}QP_NONE",
-        f"#define RTM_SOFTENED {P}SOFTENED", f"#define RTM_QP_NONFINITE {P}QP_NONFINITE",
-        f"#define RTM_FAULT_MEASUREMENT_NONFINITE {P}FAULT_MEASUREMENT_NONFINITE",
-        f"#define RTM_FAULT_QP_INFEASIBLE {P}FAULT_QP_INFEASIBLE",
-        f"#define RTM_FAULT_QP_FAILED {P}FAULT_QP_FAILED",
-        f"#define RTM_FAULT_QP_MAX_ITER {P}FAULT_QP_MAX_ITER_REACHED",
-        f"#define RTM_FAULT_QP_NONFINITE {P}FAULT_QP_NONFINITE",
-        f"#define RTM_FAULT_SOFTENED {P}FAULT_SOFTENED",
-        f"#define RTM_FAULT_NOMINAL_NONFINITE {P}FAULT_NOMINAL_NONFINITE",
-        f"#define RTM_FAULT_REANCHORED {P}FAULT_REANCHORED",
+        *runtime_contract(prefix),
         f"#define RTM_REANCHOR_AFTER {REANCHOR_AFTER}",
         f"#define RTM_SOFTEN {1 if dims['ns'] else 0}",
         f"#define RTM_NS {dims['ns']}", f"#define RTM_NSBUF {max(dims['ns'], 1)}",
@@ -1278,7 +1273,6 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_MSOFT {dims['m'] + 2 * dims['ns']}",
         f"#define RTM_NNZPS {max(dims['nnz_P_soft'], 1)}",
         f"#define RTM_NNZAS {max(dims['nnz_A_soft'], 1)}",
-        f"#define RTM_FAULT_QP_INACCURATE {P}FAULT_QP_INACCURATE",
         f"#define RTM_QP_DAQP {1 if daqp else 0}",
         f"#define RTM_USES_OSQP {1 if qp_solver == 'osqp' else 0}",
         f"#define RTM_NNZP_BUF {1 if daqp or riccati else dims['nz'] * (dims['nz'] + 1) // 2}",
@@ -1287,6 +1281,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         f"#define RTM_NTH {nth}   /* outlier parts of the Huber QP (rtm_huber.c) */",
         f"#define RTM_HUBER_RIDGE {repr_float(HUBER_RIDGE, 17)}",
         f"#define RTM_HBUF {_hbuf(dims['nz'], nt + nth, nsoftc + nth, mg) if daqp else (1 if riccati else dims['nz'] ** 2)}",
+        f"#define RTM_DAQP_TAIL {_daqp_tail(dims['nz'], nt + nth, nsoftc + nth, mg) if daqp else 1}",
         f"#define RTM_DAQP_REG {repr_float(DAQP_REGULARISATION, 17)}",
         f"#define RTM_DAQP_SOFT_SETTINGS "
         f"{_daqp_settings_init(soft_opts) if daqp and soft_opts else '{0}'}",
@@ -1329,6 +1324,7 @@ def _write_public_header(out, prefix, precision, dims, scheme="simultaneous", ro
     what = {"simultaneous": "simultaneous MHE-MPC controller",
             "independent": "independent MHE + MPC controller (MHE QP, then MPC QP)",
             "estimator": "moving-horizon estimator", "mpc": "state-feedback MPC controller"}[scheme]
+    contract_text = "\n".join(public_contract(prefix))
     text = f"""/*
  * {p}controller.h -- public API of the generated {what}.
  * Generated by rtmhempc.codegen; allocation-free, one static instance.
@@ -1358,33 +1354,7 @@ typedef {ctype} {p}real;
 #define {P}NE {dims['Ne']}
 #define {P}NC {dims['Nc']}
 
-/* step status (message table: {p}status_message) */
-typedef enum {{
-    {P}OK = 0,           /* QP solved (or solved inaccurate), u = first planned input */
-    {P}FALLBACK = 1,     /* QP failed: shifted previous plan clipped to U and dU applied */
-    {P}BAD_ARGUMENT = 2, /* NULL y or u, non-finite u_applied/x_prior/u_prev, u_prev outside U:
-                            nothing done, state unchanged */
-    {P}SOFTENED = 3      /* hard QP infeasible/failed, softened QP solved ({p}last_violation) */
-}} {p}status;
-
-/* QP status of the last step (message table: {p}qp_status_message) */
-enum {{
-    {P}QP_SOLVED = 0, {P}QP_SOLVED_INACCURATE, {P}QP_MAX_ITER, {P}QP_INFEASIBLE, {P}QP_FAILED,
-    {P}QP_NONE, {P}QP_NONFINITE   /* QP data non-finite: not handed to OSQP */
-}};
-
-/* fault bits of the last step ({p}last_faults) */
-#define {P}FAULT_MEASUREMENT_NONFINITE 1   /* "measurement_nonfinite" */
-#define {P}FAULT_QP_INFEASIBLE 2           /* "qp_infeasible" (hard QP) */
-#define {P}FAULT_QP_FAILED 4               /* "qp_failed" */
-#define {P}FAULT_QP_MAX_ITER_REACHED 8     /* "qp_max_iter_reached" */
-#define {P}FAULT_QP_NONFINITE 16           /* "qp_nonfinite" */
-#define {P}FAULT_SOFTENED 32               /* "softened" */
-#define {P}FAULT_NOMINAL_NONFINITE 64      /* "nominal_nonfinite": nominal repaired */
-#define {P}FAULT_QP_INACCURATE 128         /* "qp_inaccurate": the QP solved inaccurately */
-#define {P}FAULT_WORST_CASE_NONCONCAVE 256 /* "worst_case_nonconcave": H_w not > 0, w = 0 */
-#define {P}FAULT_ARRIVAL_NONFINITE 512     /* "arrival_nonfinite": arrival weight kept */
-#define {P}FAULT_REANCHORED 1024           /* "reanchored": repeated fallbacks, arrival reset */
+{contract_text}
 
 /* Start at sample 0 with prior x_prior (nx) and u_{{-1}} = u_prev (nu); NULL = zeros. Every later
  * output equals a fresh instance's bit for bit. BAD_ARGUMENT (nothing done) for a non-finite
