@@ -5,6 +5,7 @@ trust a ``Problem``.
 """
 from __future__ import annotations
 
+import inspect
 import numbers
 
 import numpy as np
@@ -12,7 +13,7 @@ import numpy as np
 from .model import Model, _positive_int
 from .sanity import check_definite_blocks as _check_definite
 
-__all__ = ["Problem", "Bounds"]
+__all__ = ["Problem", "Bounds", "PROBLEM_FIELDS"]
 
 DISTURBANCE_MODES = ("none", "worst_case")
 #: largest weight entry accepted (a residual of 1e5 squared times it stays below 1e308)
@@ -481,6 +482,7 @@ class Problem:
             self.arrival_options = _arrival_options(self, arrival, arrival_options)
         self.P0_inv = np.linalg.inv(self.P0)
         self._build_core()
+        self._freeze()
 
     def _control_weights(self, model, Qc, Rc, S):
         """``(Qc, Rc, S)``: required with a control window; zero by default without one
@@ -594,11 +596,11 @@ class Problem:
             x_scale=np.concatenate([self.x_scale, np.ones(na)]), u_scale=self.u_scale, Rd=self.Rd,
             G=None if self.G is None else block_diag(self.G, np.eye(na)), u_blocks=self.u_blocks,
             v_huber=self.v_huber)
-        core.augmentation_theta_prior = self.theta_prior
-        Tx, Tu = target_maps(core, nx, m.nu, J, self.offset_free)
+        object.__setattr__(core, "augmentation_theta_prior", self.theta_prior)  # core is frozen:
+        Tx, Tu = target_maps(core, nx, m.nu, J, self.offset_free)              # completed here
         aug = Augmentation(nx, J, nd, self.offset_free, self.theta_prior, Tx, Tu)
-        core.augmentation = self.augmentation = aug
-        core.core = core
+        object.__setattr__(core, "augmentation", aug)
+        self.augmentation = aug
         self.core = core
 
     @property
@@ -636,23 +638,27 @@ class Problem:
                              f"solution ({exc})") from exc
         return 0.5 * (np.asarray(S) + np.asarray(S).T)
 
+    def fields(self):
+        """``{argument: value}`` of every constructor argument, as validated (``Problem(**f)``
+        rebuilds an equal problem); the names are :data:`PROBLEM_FIELDS`."""
+        own = vars(self)
+        return {n: _FIELD_VALUE[n](self) if n in _FIELD_VALUE else own[n] for n in PROBLEM_FIELDS}
+
     def replace(self, **changes):
         """A copy of the problem with some arguments changed (validated again)."""
-        args = dict(model=self.model, Ne=self.Ne, Nc=self.Nc, phi=self.phi, P0=self.P0,
-                    Qe=self.Qe, Re=self.Re, Qc=self.Qc, Rc=self.Rc, S=self.S,
-                    x_bounds=self.x_bounds, u_bounds=self.u_bounds, du_bounds=self.du_bounds,
-                    w_bounds=self.w_bounds, v_bounds=self.v_bounds, x_ref=self.x_ref,
-                    u_ref=self.u_ref, disturbance=self.disturbance, Qwc=self.Qwc,
-                    arrival=self.arrival, terminal_bounds=self.terminal_bounds,
-                    arrival_options=self.arrival_options or None,
-                    nominal_bounds=self.nominal_bounds, x_scale=self.x_scale,
-                    u_scale=self.u_scale, Rd=self.Rd, offset_free=self.offset_free,
-                    theta_prior=self.theta_prior if self.model.n_theta else None,
-                    P0_theta=self.P0_theta, Q_theta=self.Q_theta, theta_bounds=self.theta_bounds,
-                    P0_d=self.P0_d, Q_d=self.Q_d, G=self.G, u_blocks=self.u_blocks,
-                    v_huber=self.v_huber)
-        args.update(changes)
-        return Problem(**args)
+        unknown = sorted(set(changes) - set(PROBLEM_FIELDS))
+        if unknown:
+            raise TypeError(f"replace() got unknown arguments {unknown}; a Problem takes "
+                            f"{list(PROBLEM_FIELDS)}")
+        return Problem(**{**self.fields(), **changes})
+
+    def __setattr__(self, name, value):
+        if self.__dict__.get("_frozen"):
+            raise AttributeError(f"Problem is immutable: use problem.replace({name}=...)")
+        object.__setattr__(self, name, value)
+
+    def _freeze(self):
+        object.__setattr__(self, "_frozen", True)
 
     def __repr__(self):
         m = self.model
@@ -660,3 +666,11 @@ class Problem:
             (f", offset_free={self.offset_free!r}" if self.offset_free else "")
         return (f"Problem({m.name}, Ne={self.Ne}, Nc={self.Nc}, phi={self.phi}, "
                 f"disturbance={self.disturbance!r}, arrival={self.arrival!r}{extra})")
+
+
+#: the constructor's arguments, in order (what :meth:`Problem.replace` and :meth:`Problem.fields`
+#: carry over)
+PROBLEM_FIELDS = tuple(inspect.signature(Problem.__init__).parameters)[1:]
+#: fields whose stored value differs from the argument that reproduces it
+_FIELD_VALUE = {"arrival_options": lambda p: p.arrival_options or None,
+                "theta_prior": lambda p: p.theta_prior if p.model.n_theta else None}

@@ -1,0 +1,34 @@
+"""Problem is immutable and replace() carries every constructor argument over."""
+import numpy as np
+import pytest
+
+import rtmhempc as rm
+from rtmhempc.problem import PROBLEM_FIELDS
+
+
+def _same(a, b):
+    if isinstance(a, rm.Bounds):
+        return isinstance(b, rm.Bounds) and _same(a.lower, b.lower) and _same(a.upper, b.upper)
+    if isinstance(a, np.ndarray):
+        return np.array_equal(a, b, equal_nan=True)
+    return a == b if not isinstance(a, dict) else a == b
+
+
+def test_fields_are_the_constructor_arguments_and_replace_keeps_them():
+    p = rm.examples.van_der_pol_problem(Ne=5, Nc=6).replace(
+        u_bounds=(-1.0, 1.0), du_bounds=(-0.5, 0.5), Rd=0.3, arrival="ekf")
+    assert PROBLEM_FIELDS[:4] == ("model", "Ne", "Nc", "phi") and "v_huber" in PROBLEM_FIELDS
+    q = p.replace()
+    for name, value in p.fields().items():
+        assert _same(value, q.fields()[name]), name
+    r = p.replace(Nc=3)
+    assert r.Nc == 3 and r.Ne == 5 and _same(r.Rd, p.Rd) and r.arrival == "ekf"
+
+
+def test_problem_is_immutable_and_replace_names_unknown_arguments():
+    p = rm.examples.van_der_pol_problem(Ne=4, Nc=4)
+    with pytest.raises(AttributeError, match="replace"):
+        p.Ne = 3
+    assert p.Ne == 4
+    with pytest.raises(TypeError, match="Nx"):
+        p.replace(Nx=3)
