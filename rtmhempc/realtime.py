@@ -430,11 +430,42 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
     -------
     RealtimeResult
     """
-    import warnings
-
     if overrun not in _POLICIES:
         raise ValueError(f"overrun must be one of {_POLICIES}, got {overrun!r}")
     check_references(references)
+    model = _plant_of(controller, plant_model)
+    if x0 is None:
+        raise ValueError("x0 (the true initial state) is required")
+    rate, period, latency, n = _timing(controller.model, rate, duration, latency)
+    loop = _Loop(controller, model, x0, period, latency, n, overrun, dt_max, seed, references)
+    if warmup and hasattr(controller, "reset"):
+        _warm_up(controller, model, x0)
+    fig = _live_figure() if live else None
+    with _gc_paused(pause_gc):
+        loop.start(clock)
+        for k in range(n):
+            ts = loop.begin_tick(k)
+            if skip_late and loop.now() > ts + period:
+                loop.skip(k)    # the whole slot of tick k passed while an earlier step overran
+                continue
+            loop.wait_until(ts, spin, sleep)
+            loop.tick(k, w, v)
+            if progress is not None:
+                progress(k, None)
+            if (fig is not None and loop.T["done"][k] - loop.last_draw >= live_every
+                    and (k + 1) * period - loop.now() > 0.5 * period):
+                _live_update(fig, loop.plant, loop.T, loop.XH, k, period, latency)
+                loop.last_draw = loop.now()
+    res = loop.result(rate, duration)
+    if fig is not None:
+        import matplotlib.pyplot as plt
+        res.plot(fig=fig)
+        plt.ioff()
+    return res
+
+
+def _plant_of(controller, plant_model):
+    """The plant model of a run (the controller's by default), its dimensions checked."""
     aug = getattr(controller, "augmentation", None)
     if plant_model is None and aug is not None:
         raise ValueError("plant_model: a controller that estimates parameters or a disturbance "
@@ -445,149 +476,180 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
     if (model.nx, model.nu, model.ny) != (cnx, cm.nu, cm.ny):
         raise ValueError(f"plant_model dimensions (nx, nu, ny) = {(model.nx, model.nu, model.ny)} "
                          f"differ from the controller's {(cnx, cm.nu, cm.ny)}")
-    if x0 is None:
-        raise ValueError("x0 (the true initial state) is required")
+    return model
+
+
+def _timing(cm, rate, duration, latency):
+    """``(rate, period, latency, ticks)`` of a run, validated against the controller's model ``cm``."""
+    import warnings
+
     rate = 1.0 / cm.Ts if rate is None else float(rate)
     if not np.isfinite(rate) or rate <= 0:
         raise ValueError(f"rate must be a positive number of Hz, got {rate!r}")
     period = 1.0 / rate
     if abs(period - cm.Ts) > 1e-9 * cm.Ts:
         warnings.warn(f"rate {rate:g} Hz differs from the controller's 1/Ts = {1 / cm.Ts:g} Hz",
-                      stacklevel=2)
+                      stacklevel=3)
     if not np.isfinite(duration) or duration <= 0:
         raise ValueError(f"duration must be > 0 seconds, got {duration!r}")
     latency = float(latency)
     if not 0.0 <= latency <= period:
         raise ValueError(f"latency must be in [0, period = {period:g}] s, got {latency!r}")
-    n = int(round(duration * rate))
-    rng = np.random.default_rng(seed)
-    nx, nu, ny = model.nx, model.nu, model.ny
-    u_prev0 = getattr(getattr(controller, "window", None), "u_last", None)
-    u_cur = np.zeros(nu) if u_prev0 is None else np.asarray(u_prev0, float).copy()
-    plant = _Plant(model, x0, u_cur, dt_max if dt_max is not None else period / 10)
-    informs = _accepts_u_applied(controller)
+    return rate, period, latency, int(round(duration * rate))
 
-    T = {k: np.zeros(n) for k in ("sched", "start", "call", "done", "apply", "deadline")}
-    miss = np.zeros(n, bool)
-    X, Y = np.zeros((n, nx)), np.zeros((n, ny))
-    XH, U = np.zeros((n, nx)), np.zeros((n, nu))
-    iters = np.full(n, -1)
-    XR = np.full((n, nx), np.nan)
-    x_ref_now = _reference_now(controller, nx)
-    ref_pending = {}                  # schedule entries not yet passed to step()
-    policy, info = [], []
-    plan, plan_age = None, 0          # last on-time plan and ticks since it was computed
-    pending_applied = None            # u_applied to tell the controller at its next step
-    uninformed = 0
 
-    if warmup and hasattr(controller, "reset"):
-        y0 = model.output(np.asarray(x0, float))
-        for _ in range(getattr(getattr(controller, "problem", None), "Ne", 0) + 2):
-            controller.step(y0)
-        controller.reset()
+def _warm_up(controller, model, x0):
+    """``Ne + 2`` untimed steps on the measurement of ``x0``, then ``reset()``."""
+    y0 = model.output(np.asarray(x0, float))
+    for _ in range(getattr(getattr(controller, "problem", None), "Ne", 0) + 2):
+        controller.step(y0)
+    controller.reset()
 
-    fig = None
-    if live:
-        if has_display():
-            import matplotlib.pyplot as plt
-            plt.ion()
-            fig = plt.figure(figsize=(10, 8))
-        else:
-            print("realtime: --live needs a display (no DISPLAY/WAYLAND_DISPLAY); "
-                  "running without the live plot, the PNG report is written at the end")
-    last_draw = -np.inf
 
-    with _gc_paused(pause_gc):
-        t0 = clock()
-        now = lambda: clock() - t0  # noqa: E731
-        skipped = np.zeros(n, bool)
-        for k in range(n):
-            ts = k * period
-            T["sched"][k] = ts
-            ref_pending.update(reference_at(references, k))
-            if "x_ref" in ref_pending and ref_pending["x_ref"] is not None:
-                x_ref_now = np.atleast_2d(np.asarray(ref_pending["x_ref"], float))[0]
-            XR[k] = x_ref_now
-            deadline = ts + (latency if latency > 0 else period)
-            if skip_late and now() > ts + period:
-                # the whole slot of tick k has passed while an earlier step overran: skip it
-                skipped[k] = miss[k] = True
-                plan_age += 1
-                u_applied = _policy_input(overrun, plan, plan_age, u_cur)
-                t_apply = plant.schedule(deadline, u_applied)
-                u_cur = u_applied
-                T["start"][k] = T["call"][k] = T["done"][k] = np.nan
-                T["apply"][k], T["deadline"][k] = t_apply, deadline
-                X[k], Y[k], XH[k], U[k] = np.nan, np.nan, np.nan, u_applied
-                info.append(None)
-                policy.append(overrun)
-                continue
-            # catch the plant up while waiting, then sleep until the tick
-            plant.advance_to(min(now(), ts))
-            rem = ts - now()
-            if rem > spin:
-                sleep(rem - spin)
-            while now() < ts:
-                pass
-            t_start = now()
-            x = plant.advance_to(t_start)
-            if w is not None:
-                plant.w = np.asarray(w(rng, nx), float).reshape(nx)
-            vk = np.asarray(v(rng, ny), float).reshape(ny) if v is not None else np.zeros(ny)
-            y = model.output(x, plant.u) + vk          # plant.u: the input held at t_start
-            t_call = now()
-            if pending_applied is not None and informs:
-                try:
-                    u = controller.step(y, u_applied=pending_applied, **ref_pending)
-                except ValueError:      # e.g. generated C: no u_applied; stop trying
-                    informs = False
-                    uninformed += 1
-                    u = controller.step(y, **ref_pending)
-            else:
-                u = controller.step(y, **ref_pending)
-            ref_pending = {}
-            t_done = now()
-            pending_applied = None
-            u = np.asarray(u, float).reshape(-1)
-            if t_done <= deadline:
-                t_apply = plant.schedule(ts + latency if latency > 0 else t_done, u)
-                u_applied, pol = u, "fresh"
-                plan, plan_age = np.atleast_2d(np.asarray(controller.plan, float)), 0
-            else:
-                miss[k] = True
-                plan_age += 1
-                u_applied = _policy_input(overrun, plan, plan_age, u_cur)
-                t_apply = plant.schedule(deadline, u_applied)
-                pol = overrun
-                if informs:
-                    pending_applied = u_applied
-                else:
-                    uninformed += 1
-            u_cur = u_applied
-            T["start"][k], T["call"][k], T["done"][k] = t_start, t_call, t_done
-            T["apply"][k], T["deadline"][k] = t_apply, deadline
-            X[k], Y[k], XH[k], U[k] = x, y, np.asarray(controller.x_hat, float).reshape(-1), u_applied
-            last = getattr(controller, "last", None)
-            info.append(last)
-            iters[k] = getattr(last, "iterations", -1) if last is not None else -1
-            policy.append(pol)
-            if progress is not None:
-                progress(k, None)
-            if fig is not None and t_done - last_draw >= live_every and (k + 1) * period - now() > 0.5 * period:
-                _live_update(fig, plant, T, XH, k, period, latency)
-                last_draw = now()
-    end = n * period
-    plant.advance_to(max(end, plant.t))
-    wall = now()
-    res = RealtimeResult(rate, period, latency, duration, overrun, T["sched"], T["start"], T["call"], T["done"],
-                         T["apply"], T["deadline"], miss, policy, X, Y, XH, U, iters,
-                         np.array(plant.log_t), np.array(plant.log_x), np.array(plant.log_u),
-                         uninformed, type(controller).__name__, wall, info, skipped, XR)
-    if fig is not None:
+def _live_figure():
+    """An interactive matplotlib figure, or None (with a message) without a display."""
+    if has_display():
         import matplotlib.pyplot as plt
-        res.plot(fig=fig)
-        plt.ioff()
-    return res
+        plt.ion()
+        return plt.figure(figsize=(10, 8))
+    print("realtime: --live needs a display (no DISPLAY/WAYLAND_DISPLAY); "
+          "running without the live plot, the PNG report is written at the end")
+    return None
+
+
+class _Loop:
+    """The state of one :func:`run`: the plant, the records per tick and the overrun policy."""
+
+    def __init__(self, controller, model, x0, period, latency, n, overrun, dt_max, seed,
+                 references):
+        self.controller, self.model, self.period, self.latency = controller, model, period, latency
+        self.n, self.overrun, self.references = n, overrun, references
+        self.rng = np.random.default_rng(seed)
+        nx, nu, ny = model.nx, model.nu, model.ny
+        u_prev0 = getattr(getattr(controller, "window", None), "u_last", None)
+        self.u_cur = np.zeros(nu) if u_prev0 is None else np.asarray(u_prev0, float).copy()
+        self.plant = _Plant(model, x0, self.u_cur, dt_max if dt_max is not None else period / 10)
+        self.informs = _accepts_u_applied(controller)
+        self.T = {k: np.zeros(n) for k in ("sched", "start", "call", "done", "apply", "deadline")}
+        self.miss, self.skipped = np.zeros(n, bool), np.zeros(n, bool)
+        self.X, self.Y = np.zeros((n, nx)), np.zeros((n, ny))
+        self.XH, self.U = np.zeros((n, nx)), np.zeros((n, nu))
+        self.iters = np.full(n, -1)
+        self.XR = np.full((n, nx), np.nan)
+        self.x_ref_now = _reference_now(controller, nx)
+        self.ref_pending = {}             # schedule entries not yet passed to step()
+        self.policy, self.info = [], []
+        self.plan, self.plan_age = None, 0   # last on-time plan and ticks since it was computed
+        self.pending_applied = None       # u_applied to tell the controller at its next step
+        self.uninformed = 0
+        self.last_draw = -np.inf
+        self.deadline = 0.0
+
+    def start(self, clock):
+        t0 = clock()
+        self.now = lambda: clock() - t0  # noqa: E731
+
+    def begin_tick(self, k):
+        """Tick ``k``'s schedule, its reference and deadline; its start time."""
+        ts = k * self.period
+        self.T["sched"][k] = ts
+        self.ref_pending.update(reference_at(self.references, k))
+        if "x_ref" in self.ref_pending and self.ref_pending["x_ref"] is not None:
+            self.x_ref_now = np.atleast_2d(np.asarray(self.ref_pending["x_ref"], float))[0]
+        self.XR[k] = self.x_ref_now
+        self.deadline = ts + (self.latency if self.latency > 0 else self.period)
+        return ts
+
+    def _overrun_input(self, k):
+        """A missed deadline: the policy's input is scheduled at the deadline."""
+        self.miss[k] = True
+        self.plan_age += 1
+        u_applied = _policy_input(self.overrun, self.plan, self.plan_age, self.u_cur)
+        return u_applied, self.plant.schedule(self.deadline, u_applied)
+
+    def skip(self, k):
+        """No measurement and no step at tick ``k``; the overrun policy supplies its input."""
+        self.skipped[k] = True
+        u_applied, t_apply = self._overrun_input(k)
+        self.u_cur = u_applied
+        self.T["start"][k] = self.T["call"][k] = self.T["done"][k] = np.nan
+        self.T["apply"][k], self.T["deadline"][k] = t_apply, self.deadline
+        self.X[k], self.Y[k], self.XH[k], self.U[k] = np.nan, np.nan, np.nan, u_applied
+        self.info.append(None)
+        self.policy.append(self.overrun)
+
+    def wait_until(self, ts, spin, sleep):
+        """Catch the plant up while waiting, sleep, then spin until ``ts``."""
+        self.plant.advance_to(min(self.now(), ts))
+        rem = ts - self.now()
+        if rem > spin:
+            sleep(rem - spin)
+        while self.now() < ts:
+            pass
+
+    def _step(self, y):
+        """The controller's step on ``y`` (telling it the input applied after an overrun)."""
+        c, refs = self.controller, self.ref_pending
+        if self.pending_applied is not None and self.informs:
+            try:
+                return c.step(y, u_applied=self.pending_applied, **refs)
+            except ValueError:      # e.g. generated C: no u_applied; stop trying
+                self.informs = False
+                self.uninformed += 1
+        return c.step(y, **refs)
+
+    def tick(self, k, w, v):
+        """Measure, step, apply (or apply the overrun policy) and record tick ``k``."""
+        model, now, ts = self.model, self.now, self.T["sched"][k]
+        t_start = now()
+        x = self.plant.advance_to(t_start)
+        if w is not None:
+            self.plant.w = np.asarray(w(self.rng, model.nx), float).reshape(model.nx)
+        vk = np.asarray(v(self.rng, model.ny), float).reshape(model.ny) if v is not None \
+            else np.zeros(model.ny)
+        y = model.output(x, self.plant.u) + vk          # plant.u: the input held at t_start
+        t_call = now()
+        u = self._step(y)
+        self.ref_pending = {}
+        t_done = now()
+        self.pending_applied = None
+        u = np.asarray(u, float).reshape(-1)
+        if t_done <= self.deadline:
+            t_apply = self.plant.schedule(ts + self.latency if self.latency > 0 else t_done, u)
+            u_applied, pol = u, "fresh"
+            self.plan, self.plan_age = np.atleast_2d(np.asarray(self.controller.plan, float)), 0
+        else:
+            u_applied, t_apply = self._overrun_input(k)
+            pol = self.overrun
+            if self.informs:
+                self.pending_applied = u_applied
+            else:
+                self.uninformed += 1
+        self.u_cur = u_applied
+        self._record(k, (t_start, t_call, t_done, t_apply), x, y, u_applied, pol)
+
+    def _record(self, k, times, x, y, u_applied, pol):
+        T = self.T
+        T["start"][k], T["call"][k], T["done"][k], T["apply"][k] = times
+        T["deadline"][k] = self.deadline
+        self.X[k], self.Y[k], self.U[k] = x, y, u_applied
+        self.XH[k] = np.asarray(self.controller.x_hat, float).reshape(-1)
+        last = getattr(self.controller, "last", None)
+        self.info.append(last)
+        self.iters[k] = getattr(last, "iterations", -1) if last is not None else -1
+        self.policy.append(pol)
+
+    def result(self, rate, duration):
+        """The :class:`RealtimeResult` (the plant advanced to the end of the last period)."""
+        plant, T = self.plant, self.T
+        plant.advance_to(max(self.n * self.period, plant.t))
+        wall = self.now()
+        return RealtimeResult(rate, self.period, self.latency, duration, self.overrun, T["sched"],
+                              T["start"], T["call"], T["done"], T["apply"], T["deadline"],
+                              self.miss, self.policy, self.X, self.Y, self.XH, self.U, self.iters,
+                              np.array(plant.log_t), np.array(plant.log_x), np.array(plant.log_u),
+                              self.uninformed, type(self.controller).__name__, wall, self.info,
+                              self.skipped, self.XR)
 
 
 def _live_update(fig, plant, T, XH, k, period, latency):
