@@ -45,7 +45,7 @@ class Mutant:
 
 
 MUTANTS = (
-    Mutant("double-data-7-digits", "rtmhempc/codegen/generator.py",
+    Mutant("double-data-7-digits", "rtmhempc/codegen/ctext.py",
            "        return lambda v: repr_float(v, 17)\n",
            "        return lambda v: repr_float(v, 7)\n",
            ("tests/test_codegen.py::test_double_three_state_matches_python_1e6[daqp]",),

@@ -27,129 +27,32 @@ from __future__ import annotations
 import json
 import re
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
+from .backend_daqp import _daqp_layout, _soft_daqp, daqp_codegen_settings
+from .backend_osqp import (_representative_qp, _use_dense_linsys, _write_osqp, _write_soft_osqp,
+                           codegen_defaults)
+from .backend_riccati import RICCATI_FLOAT, riccati_codegen_settings   # noqa: F401 (rm.codegen.*)
+from .buildfiles import _CORE_RUNTIME_SRC, _write_build_files, _write_independent_build_files
+from .cdata import _huber_parts, _write_config, _write_data, _write_model, _write_public_header
+from .contract_c import c_header, include
+from .ctext import _carray, _fmt, repr_float   # noqa: F401 (target.py, the data's literals)
+from .modes import RUNTIME_FILES as MODE_FILES, check_modes, condenser, has_w_box, write_modes_header
+from .options import (CASADI_CFLAGS, DAQP_CFLAGS, LINSYS, M4_ARCH, M4_COMMON,  # noqa: F401
+                      OSQP_CFLAGS, PROJECT_CFLAGS, QP_SOLVERS, RUNTIME_DIR, RUNTIME_FILES, SCHEMES,
+                      SOFTEN_DEFAULT, TreeOptions)
 from .size import MemoryBudgetWarning, check_budget, report_sizes
-from .templates import CODEGEN_DIR, render
-from .vendor_osqp import prefix_osqp
-from .contract_c import ZERO_INIT, c_header, c_lines, include, public_contract, runtime_contract
-from .. import contract
-from ..condense import INF
-from ..contract import by_name
-from ..controllers import REANCHOR_AFTER, check_output_disturbance
-from ..huber import HUBER_RIDGE, huber_rates
-from ..problem import Problem, psd_sqrt
-from .modes import (RUNTIME_FILES as MODE_FILES, check_modes, condenser, data_parts,
-                            extra_rows, has_w_box, write_modes_header)
-from ..qp import (DAQP_DEFAULTS, DAQP_REGULARISATION, OSQP_DEFAULTS, _DAQP_STATUS,
-                  _pop_unconstrained_first)
+from .templates import CODEGEN_DIR
+from ..controllers import check_output_disturbance
+from ..problem import Problem
+from ..qp import _pop_unconstrained_first
 
 __all__ = ["generate", "GeneratedCode", "IndependentCode", "SCHEMES", "MemoryBudgetWarning", "CODEGEN_DIR", "RUNTIME_DIR",
            "codegen_defaults", "daqp_codegen_settings", "PROJECT_CFLAGS", "OSQP_CFLAGS",
            "DAQP_CFLAGS", "CASADI_CFLAGS", "SOFTEN_DEFAULT", "QP_SOLVERS"]
-
-
-
-RUNTIME_DIR = CODEGEN_DIR / "runtime"
-
-#: Flags for the project's own C (runtime, data, main): warnings are errors.
-PROJECT_CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror"]
-#: Vendored OSQP sources: known harmless warnings off (codegen/NOTES-embedded.md).
-OSQP_CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wno-unused-function",
-               "-Wno-unused-parameter", "-Wno-empty-body", "-Wno-parentheses",
-               "-Wno-missing-field-initializers"]
-#: Vendored DAQP sources: clean under -Wall -Wextra (gcc, clang) in double and float.
-DAQP_CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror"]
-#: CasADi output: unused iw/w/mem arguments.
-CASADI_CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter"]
-#: Cortex-M4F (hard float, single-precision FPU): the generated Makefile's TARGET=cortex-m4, the
-#: CMake toolchain file and the replay firmware (rtmhempc.codegen.target)
-M4_ARCH = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
-#: with the replay firmware's QEMU instruction-counter define (not in the generated build files)
-M4_COMMON = ["-g", "-ffunction-sections", "-fdata-sections", "-DRT_ICOUNT_SHIFT=6", "-ffp-contract=fast"]
-
-#: default of ``generate(soften=...)`` per target: on everywhere (with DAQP the softened QP
-#: shares the hard QP's workspace: van der Pol Ne = Nc = 10, float, Cortex-M4F: docs/codegen.md)
-SOFTEN_DEFAULT = {"host": True, "cortex-m4": True}
-
-ROW_KINDS = by_name(contract.ROW_KINDS)
-#: ``generate(scheme=...)``
-SCHEMES = ("simultaneous", "independent", "estimator", "mpc")
-#: RTM_ROLE of a generated tree (rtm_internal.h): condense.Condenser's roles
-ROLES = ("simultaneous", "estimation", "control")
-RUNTIME_FILES = ("rtm_internal.h", "rtm_condense.c", "rtm_step.c", "rtm_linsys.h", "rtm_linsys.c",
-                 "rtm_reference.c", "rtm_parameter.c", "rtm_bounds.c", "rtm_daqp.c", "rtm_daqp_shim.c",
-                 "rtm_riccati.c", "rtm_huber.c", "float_math.h") + MODE_FILES
-#: QP solvers of the hard QP (``generate(qp_solver=...)``)
-QP_SOLVERS = ("daqp", "osqp", "riccati")
-#: RTM_QP_* codes of the public header's QP status enum (binding._QP_STATUS order)
-QP_STATUS_CODES = by_name(contract.QP_STATUSES)
-#: DAQPSettings fields that are ints (the rest are c_float)
-_DAQP_INT_SETTINGS = ("cycle_tol", "iter_limit", "eq_reduction", "presolve")
-#: linear-system solvers of the hard QP's OSQP workspace (``generate(linsys=...)``)
-LINSYS = ("dense", "qdldl")
-
-
-def codegen_defaults(precision):
-    """OSQP settings used by ``generate(qp_solver="osqp")`` unless ``solver_options`` overrides them.
-
-    ``qp.OSQP_DEFAULTS`` as they are, for both precisions: the Python
-    ``OSQPBackend`` and the generated C run the same settings, the same cap
-    (``max_iter`` 4000) included, so the two agree step by step (with 500 in C and
-    4000 in Python a capped step made them differ by 3e-3 in u). The cap is the
-    one that keeps Python's OSQP robust on the ill-conditioned long horizons; the
-    time it costs a generated step at the cap is what ``rtmhempc budget --qp-solver
-    osqp`` reports (with the largest cap that fits a budget, to pass as
-    ``solver_options={"max_iter": ...}``). (Loosening eps for float, e.g. 1e-4,
-    stops the badly scaled van der Pol QPs after ~10 iterations with inputs 0.4 off;
-    at 1e-6 the float solve still converges there and stays within 2e-2 of the
-    double path.)
-    """
-    if precision not in ("double", "float"):
-        raise ValueError(f"precision must be 'double' or 'float', got {precision!r}")
-    opts = dict(OSQP_DEFAULTS)
-    opts["unconstrained_first"] = True    # see qp.unconstrained_minimiser (not an OSQP setting)
-    return opts
-
-
-def daqp_codegen_settings(solver_options=None):
-    """DAQP settings of the generated workspace: DAQP's own defaults, then
-    ``qp.DAQP_DEFAULTS`` (what ``DAQPBackend`` uses in Python), then ``solver_options``.
-
-    Also returns ``unconstrained_first`` (the shortcut before DAQP). The equality
-    elimination and the mixed-integer presolve are not vendored: ``eq_reduction``
-    must be off (-1) and ``presolve`` 0 (no binary constraints: nothing to presolve).
-    """
-    import daqp
-
-    opts = dict(daqp.Model().settings)
-    opts.update(DAQP_DEFAULTS)
-    if solver_options:
-        if not isinstance(solver_options, dict):
-            raise TypeError("solver_options must be a dict of DAQP settings")
-        opts.update(solver_options)
-    uf = _pop_unconstrained_first(opts, True)
-    known = set(daqp.Model().settings)
-    bad = sorted(set(opts) - known)
-    if bad:
-        raise ValueError(f"solver_options: unknown DAQP setting(s) {bad}; DAQP has {sorted(known)}")
-    if opts.get("eq_reduction", -1) != -1:
-        raise ValueError("solver_options: eq_reduction must be -1 (off) in generated code "
-                         "(DAQP's equality elimination is not vendored)")
-    opts["eq_reduction"], opts["presolve"] = -1, 0
-    if opts.get("time_limit", 0):
-        raise ValueError("solver_options: time_limit needs DAQP's profiling timer; "
-                         "bound the work with iter_limit")
-    opts["unconstrained_first"] = uf
-    return opts
-
-
-#: stopping rule of the structured path in float (the double one, 1e-10 / 1e-16, is below the
-#: round-off of float: every constrained step would end at the cap)
-RICCATI_FLOAT = dict(tol=1e-5, mu_tol=1e-9)
 
 
 def default_qp_solver(problem):
@@ -158,75 +61,6 @@ def default_qp_solver(problem):
     from ..stages import default_solver
 
     return "osqp" if has_w_box(problem) else default_solver(problem, generated=True)
-
-
-def riccati_codegen_settings(solver_options=None, precision="double"):
-    """Settings of the generated structured path: ``riccati.RICCATI_DEFAULTS`` (what
-    ``RiccatiBackend`` uses in Python; in float :data:`RICCATI_FLOAT` over them), then
-    ``solver_options`` (validated as the back end)."""
-    from ..qp import RiccatiBackend
-
-    if solver_options is not None and not isinstance(solver_options, dict):
-        raise TypeError("solver_options must be a dict of riccati settings")
-    base = dict(RICCATI_FLOAT) if precision == "float" else {}
-    be = RiccatiBackend(None, dict(base, **(solver_options or {})))
-    return dict(be.options, unconstrained_first=be.unconstrained_first)
-
-
-def _riccati_config(cond, opts, soft_opts, riccati):
-    """``RTM_RC_*`` of the structured path (rtm_riccati.c): the stage sizes it is compiled
-    for, the sides' buffer, the soft rates, the iteration caps and tolerances."""
-    if not riccati:
-        return [("QP_RICCATI", "0")]
-    from ..riccati import SOFT_REGULARISATION
-    from ..soft import soft_rates
-
-    nx, nu, Ne, Nc = cond.nx, cond.nu, cond.Ne, cond.Nc
-    rate = bool(Nc) and (cond.problem.Rd is not None or len(cond.di) > 0)
-    nv = len(cond.vi)
-    nqm = max(nx if Ne else 0, nu if Nc else 0) + nv
-    x_rate, v_rate = soft_rates(cond.problem, cond.phi, cond.vlo, cond.vup)
-    fr = lambda v: repr_float(v, 17)  # noqa: E731
-    so = soft_opts or opts
-    return [("QP_RICCATI", "1"),
-            ("RC_RATE", 1 if rate else 0),
-            ("RC_NXM", nx + (nu if rate else 0)),
-            ("RC_NQM", max(nqm, 1)),
-            ("RC_NV", nv),
-            ("RC_SBUF", max(2 * cond.m_rows + 2 * nv * (Ne + 1), 1)),
-            ("RC_XRATE", fr(x_rate)), ("RC_VRATE", fr(v_rate)),
-            ("RC_REG", fr(SOFT_REGULARISATION)),
-            ("RC_ITER", int(opts['iter_limit'])),
-            ("RC_SOFT_ITER", int(so['iter_limit'])),
-            ("RC_TOL", fr(opts['tol'])), ("RC_MU_TOL", fr(opts['mu_tol']))]
-
-
-def _fmt(precision):
-    if precision == "double":
-        return lambda v: repr_float(v, 17)
-    return lambda v: repr_float(v, 9) + "f"
-
-
-def repr_float(v, digits):
-    """Deterministic C literal (``%.17g`` / ``%.9g``) with a decimal point or exponent."""
-    s = "%.*g" % (digits, float(v))
-    if "inf" in s or "nan" in s:
-        raise ValueError(f"non-finite constant {v!r} in generated data")
-    if not any(ch in s for ch in ".e"):
-        s += ".0"
-    return s
-
-
-def _carray(ctype, name, values, fmt, per_line=8, const=True):
-    vals = list(values)
-    n = len(vals)
-    if n == 0:                 # C99 has no empty arrays: one padding entry
-        vals = [0]
-    body = []
-    for i in range(0, len(vals), per_line):
-        body.append("    " + ", ".join(fmt(v) for v in vals[i:i + per_line]) + ",")
-    q = "const " if const else ""
-    return f"{q}{ctype} {name}[{max(n, 1)}] = {{\n" + "\n".join(body) + "\n};\n"
 
 
 class GeneratedCode:
@@ -484,25 +318,23 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     x_prior : array_like (nx,), optional
         Prior for the representative first QP (default zeros).
     sqp_iterations : int
-        Must be 1 (one QP per step); other values are refused.
+        Must be 1 (one QP per step).
     disturbance, arrival : str, optional
         Default: the problem's; when given they must equal it
         (:func:`rtmhempc.codegen.modes.check_modes`). ``"worst_case"`` with a W
         box generates the dualised QP with ``linsys="qdldl"`` and without the
         softened QP (``soften=True`` is refused).
     soften : bool, optional
-        Also generate the softened QP (:mod:`rtmhempc.soft`, its own OSQP
-        workspace ``<prefix>sqp_``): when the hard QP is infeasible or fails
-        the C solves it like ``SimultaneousController`` (status ``SOFTENED``).
+        Also generate the softened QP (:mod:`rtmhempc.soft`): when the hard QP is infeasible
+        or fails the C solves it like ``SimultaneousController`` (status ``SOFTENED``).
         ``False`` saves its flash/RAM; such steps then fall back. Default:
-        ``SOFTEN_DEFAULT[target]`` (on for ``"host"``, off for ``"cortex-m4"``).
+        ``SOFTEN_DEFAULT[target]`` (on for every target).
     target : {"host", "cortex-m4"}
         Only selects the defaults above.
     soft_solver_options : dict, optional
         Settings of the softened workspace over ``solver_options`` +
         ``soft.SOFT_OSQP`` (what ``SimultaneousController`` uses); e.g. a lower
         ``max_iter`` to bound a softened step's time (then it differs from Python).
-
     qp_solver : {"daqp", "osqp", "riccati"}, optional
         Solver of the hard QP (default None: the measured rule of
         :func:`rtmhempc.stages.default_solver` for generated code, the structured path for
@@ -518,20 +350,19 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         :class:`rtmhempc.qp.DAQPBackend` with ``solver_options`` over
         ``qp.DAQP_DEFAULTS``; Python's ``solver="daqp"`` gives the same answers.
         ``"osqp"``: OSQP's ADMM workspace (``solver_options`` over
-        :func:`codegen_defaults`; see ``linsys``). The softened QP
-        (``soften``) is solved by OSQP in both cases.
+        :func:`codegen_defaults`; see ``linsys``). The softened QP (``soften``) is solved
+        by the same back end: with DAQP in the hard QP's workspace (soft constraints,
+        :class:`rtmhempc.soft.DAQPSoftCondenser`), with OSQP in a second workspace
+        ``<prefix>sqp_``, on the structured path by the interior point's soft sides.
     daqp_source : str or Path, optional
         A local DAQP sdist or ``csrc`` folder (default ``$RTMHEMPC_DAQP_SOURCE``,
         else the pinned sdist downloaded once into ``~/.cache/rtmhempc``).
     linsys : {"dense", "qdldl"}
         Linear-system solver of the hard QP's OSQP workspace (``qp_solver="osqp"``). ``"dense"``
-        (default): OSQP's ADMM with its KKT system reduced to the nz x nz
-        matrix P + sigma I + A' diag(rho) A and a dense Cholesky
-        (``runtime/rtm_linsys.c``): the condensed QP's P and rows of A are
-        dense, and the sparse LDL' of the (nz + m) KKT matrix cost ~2.5 times
-        as many instructions (van der Pol Ne = Nc = 10). ``"qdldl"``: OSQP's
-        own sparse LDL', as generated by OSQP. Same iterates up to round-off.
-        The softened QP always keeps QDLDL (its slack columns are sparse).
+        (default): the KKT system reduced to the nz x nz matrix P + sigma I + A' diag(rho) A and
+        a dense Cholesky (``runtime/rtm_linsys.c``; the sparse LDL' of the (nz + m) KKT matrix
+        cost ~2.5 times as many instructions, van der Pol Ne = Nc = 10). ``"qdldl"``: OSQP's
+        own sparse LDL'. Same iterates up to round-off; the softened QP keeps QDLDL.
     flash, ram : int, optional
         Budgets in bytes: a :class:`MemoryBudgetWarning` when the estimate of
         the generated arrays (``.text + .rodata + .data`` / ``.data + .bss``,
@@ -554,7 +385,7 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     Returns
     -------
     GeneratedCode
-        (an :class:`IndependentCode` for ``scheme="independent"``)
+        An :class:`IndependentCode` for ``scheme="independent"``.
     """
     if isinstance(problem, Problem) and scheme == "simultaneous":
         check_output_disturbance(problem, qp_solver or "daqp")   # the Python controller's refusal
@@ -563,6 +394,30 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     if prefix is None and isinstance(problem, Problem):    # a valid prefix from any model name
         prefix = re.sub(r"_+", "_", problem.model.name.lower()).strip("_") + "_"
     _check(problem, precision, prefix, sqp_iterations, disturbance, arrival)
+    scheme = _check_scheme(problem, scheme)
+    check_budget("flash", flash), check_budget("ram", ram)
+    if linsys not in LINSYS:
+        raise ValueError(f"linsys must be one of {LINSYS}, got {linsys!r}")
+    qp_solver = _check_qp_solver(problem, qp_solver)
+    if target not in SOFTEN_DEFAULT:
+        raise ValueError(f"target must be one of {sorted(SOFTEN_DEFAULT)}, got {target!r}")
+    o = TreeOptions(precision, prefix, solver_options, x_prior, soften, target, soft_solver_options,
+                    linsys, qp_solver, daqp_source)
+    if scheme == "independent":
+        gen = _write_independent(problem, Path(out_dir), o)
+    elif scheme == "estimator":     # the independent scheme's MHE, public
+        gen = _write_tree(_estimation_part(problem), Path(out_dir), o, role="estimation")
+    elif scheme == "mpc":           # the independent scheme's MPC, public
+        gen = _write_tree(_control_part(problem), Path(out_dir), o, role="control")
+    else:
+        gen = _write_tree(problem, Path(out_dir), o)
+    gen.scheme, gen.target = scheme, target
+    gen.sizes = report_sizes(gen, target, flash, ram, verbose)
+    return gen
+
+
+def _check_scheme(problem, scheme):
+    """``generate``'s scheme, checked against the problem (``Nc = 0``: the estimator)."""
     if scheme not in SCHEMES:
         raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
     if problem.Nc == 0 and scheme == "simultaneous":    # an estimation problem: the estimator
@@ -574,10 +429,12 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         raise ValueError("scheme='independent' is generated without the worst case's W box: "
                          "disturbance='worst_case' with w_bounds needs scheme='simultaneous' "
                          "(or no w_bounds: the closed-form worst case in the MPC)")
-    check_budget("flash", flash)
-    check_budget("ram", ram)
-    if linsys not in LINSYS:
-        raise ValueError(f"linsys must be one of {LINSYS}, got {linsys!r}")
+    return scheme
+
+
+def _check_qp_solver(problem, qp_solver):
+    """``generate``'s QP solver of the hard QP (None: the default rule), checked against what
+    each back end generates."""
     if qp_solver is None:    # the Python default's rule; the W-box worst case's QP is OSQP's
         qp_solver = default_qp_solver(problem)
     if qp_solver not in QP_SOLVERS:
@@ -604,28 +461,16 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         # every column); OSQP's iterates depend on them and the C does not apply them
         raise ValueError("qp_solver='osqp' in generated code needs x_scale = u_scale = 1 "
                          "(use qp_solver='daqp', which is invariant to them)")
-    if target not in SOFTEN_DEFAULT:
-        raise ValueError(f"target must be one of {sorted(SOFTEN_DEFAULT)}, got {target!r}")
-    args = (precision, prefix, solver_options, x_prior, soften, target, soft_solver_options,
-            linsys, qp_solver, daqp_source)
-    if scheme == "independent":
-        gen = _write_independent(problem, Path(out_dir), *args)
-    elif scheme == "estimator":     # the independent scheme's MHE, public
-        gen = _write_tree(_estimation_part(problem), Path(out_dir), *args, role="estimation")
-    elif scheme == "mpc":           # the independent scheme's MPC, public
-        gen = _write_tree(_control_part(problem), Path(out_dir), *args, role="control")
-    else:
-        gen = _write_tree(problem, Path(out_dir), *args)
-    gen.scheme = scheme
-    gen.target = target
-    gen.sizes = report_sizes(gen, target, flash, ram, verbose)
-    return gen
+    return qp_solver
 
 
-def _write_tree(problem, out, precision, prefix, solver_options, x_prior, soften, target,
-                soft_solver_options, linsys, qp_solver, daqp_source, role="simultaneous"):
-    """One controller's tree in ``out`` (``generate``'s arguments, checked); ``role`` as
-    :class:`rtmhempc.condense.Condenser`: the independent scheme's sub-controllers."""
+def _write_tree(problem, out, o, role="simultaneous"):
+    """One controller's tree in ``out`` (``o``: ``generate``'s :class:`TreeOptions`, checked);
+    ``role`` as :class:`rtmhempc.condense.Condenser`: the independent scheme's sub-controllers."""
+    precision, prefix, solver_options, x_prior, soften, target = (
+        o.precision, o.prefix, o.solver_options, o.x_prior, o.soften, o.target)
+    soft_solver_options, linsys, qp_solver, daqp_source = (
+        o.soft_solver_options, o.linsys, o.qp_solver, o.daqp_source)
     daqp = qp_solver == "daqp"
     riccati = qp_solver == "riccati"
     cond = condenser(problem, role)
@@ -741,12 +586,12 @@ def _estimation_part(problem):
         problem.replace(disturbance="none", Qwc=None)
 
 
-def _write_independent(problem, out, precision, prefix, solver_options, x_prior, soften, target,
-                       soft_solver_options, linsys, qp_solver, daqp_source):
+def _write_independent(problem, out, o):
     """The tree of ``scheme="independent"``: the MHE and MPC sub-controllers (``mhe/``,
     ``mpc/``: each a whole tree of :func:`_write_tree`, role ``"estimation"`` / ``"control"``)
     and, at the top, the public header, ``rtm_config.h`` (for the wrapper and for programs
     around the controller), ``runtime/rtm_independent.c`` and the build files."""
+    precision, prefix, qp_solver, target = o.precision, o.prefix, o.qp_solver, o.target
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("osqp", "daqp", "runtime"):          # a simultaneous tree generated here before
         if (out / stale).is_dir():
@@ -756,11 +601,8 @@ def _write_independent(problem, out, precision, prefix, solver_options, x_prior,
         if (out / stale).exists():
             (out / stale).unlink()
     ctl, est = _control_part(problem), _estimation_part(problem)
-    rest = (solver_options, x_prior, soften, target, soft_solver_options, linsys, qp_solver,
-            daqp_source)
-    parts = (_write_tree(est, out / "mhe", precision, f"{prefix}mhe_", *rest,
-                         role="estimation"),
-             _write_tree(ctl, out / "mpc", precision, f"{prefix}mpc_", *rest, role="control"))
+    parts = (_write_tree(est, out / "mhe", replace(o, prefix=f"{prefix}mhe_"), role="estimation"),
+             _write_tree(ctl, out / "mpc", replace(o, prefix=f"{prefix}mpc_"), role="control"))
     mhe, mpc = parts
     mdl = problem.model
     dims = dict(nx=mdl.nx, nu=mdl.nu, ny=mdl.ny, Ne=problem.Ne, Nc=problem.Nc,
@@ -796,595 +638,3 @@ def _write_independent(problem, out, precision, prefix, solver_options, x_prior,
     return gen
 
 
-def _m4_flags():
-    """The firmware's M4F flags without the replay firmware's own define (QEMU counter)."""
-    return " ".join(M4_ARCH + [f for f in M4_COMMON if not f.startswith("-DRT_")])
-
-
-def _make_targets(prefix):
-    """The generated Makefile's TARGET switch (host | cortex-m4): CC, AR, ARCH, PIC, BUILD,
-    OUTPUTS."""
-    return render("make_targets.mk.in", m4=_m4_flags(), prefix=prefix)
-
-
-def _cmake_preamble(prefix):
-    """The generated CMakeLists.txt's first lines: project, Release by default, C99, PIC on
-    the host."""
-    return render("cmake_preamble.cmake.in", prefix=prefix)
-
-
-def _cmake_example(prefix):
-    """The generated CMakeLists.txt's host example (not when cross-compiling)."""
-    return render("cmake_example.cmake.in", prefix=prefix, cflags=";".join(PROJECT_CFLAGS))
-
-
-def _write_independent_build_files(out, prefix, precision):
-    """Makefile (the sub-trees' own Makefiles, then one archive), CMakeLists.txt (the
-    sub-trees as subdirectories), the toolchain file, README.md and main.c of the
-    independent tree."""
-    fall = "-fsingle-precision-constant" if precision == "float" else ""
-    m4 = _m4_flags()
-    subs = (f"{prefix}mhe_", f"{prefix}mpc_")
-    libs = " ".join(f"$(SUB)/{d}/lib{s}ctrl.a" for d, s in zip(("mhe", "mpc"), subs))
-    mk = render("independent/Makefile.in", prefix=prefix, targets=_make_targets(prefix),
-                strict=" ".join(PROJECT_CFLAGS), fall=fall, libs=libs, mhe=subs[0], mpc=subs[1])
-    (out / "Makefile").write_text(mk)
-    cm = render("independent/CMakeLists.txt.in", prefix=prefix, preamble=_cmake_preamble(prefix),
-                mhe=subs[0], mpc=subs[1], cflags=";".join(PROJECT_CFLAGS + ([fall] if fall else [])),
-                example=_cmake_example(prefix))
-    (out / "CMakeLists.txt").write_text(cm)
-    (out / "cmake").mkdir(exist_ok=True)
-    shutil.copyfile(out / "mhe" / "cmake" / "cortex-m4.cmake", out / "cmake" / "cortex-m4.cmake")
-    txt = render("independent/README.md.in", prefix=prefix, precision=precision, mhe=subs[0],
-                 mpc=subs[1], m4=m4)
-    (out / "README.md").write_text(txt)
-    _write_example(out, prefix, precision, model_prefix=subs[0])
-
-
-def _soft_daqp(cond, solver_options, extra=None):
-    """The softened QP through DAQP (:class:`rtmhempc.soft.DAQPSoftCondenser`) and its settings
-    (as ``_LTVSolver._soft_solver``: the controller's, then ``SOFT_SETTINGS["daqp"]``, then
-    ``extra``). Checks the layout the C runtime assumes: the slack variables belong to the V
-    rows, a contiguous block, in order."""
-    from ..soft import SOFT_SETTINGS, DAQPSoftCondenser
-
-    sc = DAQPSoftCondenser(cond)
-    vb = cond.blocks.get("v", slice(0, 0))
-    if sc.nt and not np.array_equal(sc.t_rows, np.arange(vb.start, vb.stop)):
-        raise RuntimeError("the slack variables of the softened QP are not the V rows")
-    sopts = daqp_codegen_settings(dict(solver_options or {}, **SOFT_SETTINGS["daqp"],
-                                       **(extra or {})))
-    return sc, sopts
-
-
-def _write_soft_osqp(cond, qp0, opts, out, prefix, precision, extra=None):
-    """Second workspace ``<prefix>sqp_``: the softened QP of the representative QP.
-
-    Settings as ``_LTVSolver._solve_soft``: the controller's, then ``SOFT_OSQP``.
-    Only the workspace files are kept; the OSQP library is the one of ``osqp/``.
-    Also checks that the slack structure is the one the C runtime assumes.
-    """
-    import tempfile
-
-    from ..soft import SOFT_OSQP, SoftCondenser
-
-    sc = SoftCondenser(cond)
-    sq0 = sc.soften(qp0)
-    n, m, ns = cond.nz, cond.m_rows, sc.ns
-    if not np.array_equal(sc.rows, np.arange(ns)):
-        raise RuntimeError("softened rows are not the leading block of the hard rows")
-    # C fills A_soft as [hard columns; per slack column (row k, row m+k)] and triu(H_soft) as
-    # the hard triu followed, per coupled slack column, by all z rows and the coupled slack rows
-    exp_r, cpl = [], np.flatnonzero(sc.coupled())
-    for j in range(2 * ns):
-        if j in set(cpl):
-            exp_r += list(range(n)) + [n + i for i in cpl if i <= j]
-    if not (np.array_equal(sc.A_rows[len(cond.A_rows):],
-                           np.ravel([[j % ns, m + j] for j in range(2 * ns)]).astype(int))
-            and np.array_equal(sc.A_rows[:len(cond.A_rows)], cond.A_rows)
-            and np.array_equal(sc.P_rows[:len(cond.P_rows)], cond.P_rows)
-            and np.array_equal(sc.P_rows[len(cond.P_rows):], np.array(exp_r, int))):
-        raise RuntimeError("softened QP pattern differs from the one the C runtime fills")
-    sopts = dict(opts, **SOFT_OSQP)
-    sopts.update(extra or {})
-    with tempfile.TemporaryDirectory() as tmp:
-        _write_osqp(sc, sq0, sopts, Path(tmp) / "osqp", f"{prefix}s", precision)
-        for e in ("c", "h"):
-            shutil.copyfile(Path(tmp) / "osqp" / f"{prefix}sqp_workspace.{e}",
-                            out / "osqp" / f"{prefix}sqp_workspace.{e}")
-    return sc, sopts
-
-
-def _representative_qp(cond, problem, x_prior):
-    """The QP of step 0 from ``x_prior`` (what SimultaneousController sets up first)."""
-    mdl = problem.model
-    y0 = mdl.output(x_prior).reshape(1, mdl.ny)
-    u_prev = np.zeros(mdl.nu)
-    ubar = np.zeros((cond.Nc, mdl.nu))
-    return cond.build(0, x_prior, np.zeros((0, mdl.nx)), ubar, y0, np.zeros((0, mdl.nu)),
-                      x_prior, problem.P0_inv, u_prev, x_prior if cond.pin else None,
-                      np.ones((1, mdl.ny), bool))
-
-
-def _write_osqp(cond, qp0, opts, dest, prefix, precision):
-    import osqp
-
-    P, A = cond.csc(qp0)
-    solver = osqp.OSQP()
-    settings = {k: v for k, v in opts.items() if k != "unconstrained_first"}
-    settings["verbose"] = False
-    try:
-        solver.setup(P, qp0.g, A, np.maximum(qp0.l, -INF), np.minimum(qp0.u, INF), **settings)
-    except TypeError as exc:
-        raise ValueError(f"solver_options: {exc}") from exc
-    if dest.exists():
-        shutil.rmtree(dest)
-    solver.codegen(str(dest), prefix=f"{prefix}qp_", parameters="matrices",
-                   use_float=(precision == "float"), force_rewrite=True)
-    for extra in ("emosqp.c", "setup.py", "bindings.cpp", "Makefile", "CMakeLists.txt"):
-        p = dest / extra
-        if p.exists():
-            p.unlink()
-    for f in [*dest.glob("*.c"), *dest.glob("*.h")]:   # no date stamp: regenerating is no diff
-        f.write_text(_OSQP_STAMP.sub("autogenerated by OSQP", f.read_text()))
-    prefix_osqp(dest, prefix)     # <prefix>osqp__<name>: no clash with user code or other controllers
-
-
-_OSQP_STAMP = re.compile(r"autogenerated by OSQP on [^\n]*")
-
-
-_LINSYS_DEF = re.compile(r"^(?:OSQPInt|OSQPFloat|OSQPCscMatrix|QDLDL_int|QDLDL_bool|QDLDL_float"
-                        r"|qdldl_solver)\s+(\w+)")
-
-
-def _use_dense_linsys(ws_file, ws):
-    """Point OSQP's workspace ``ws`` at ``<ws>dense`` (runtime/rtm_linsys.c) and drop QDLDL's data.
-
-    OSQP's codegen writes the factorised KKT system as ``<ws>linsys*`` definitions
-    (CSC of KKT and L, permutation, index maps: ~2 (nz+m)^2 numbers at most) and the
-    solver struct ``<ws>linsys``; the dense solver needs none of them.
-    """
-    lines = ws_file.read_text().splitlines()
-    out, skip, dropped = [], False, 0
-    for line in lines:
-        if skip:
-            skip = line.strip() != "};"
-            continue
-        m = _LINSYS_DEF.match(line)
-        if m and m.group(1).startswith(f"{ws}linsys"):
-            dropped += 1
-            skip = not line.rstrip().endswith(";")
-            continue
-        out.append(line)
-    text = "\n".join(out) + "\n"
-    ref = f"(LinSysSolver *)&{ws}linsys,"
-    if dropped == 0 or text.count(ref) != 1:
-        raise RuntimeError(f"unexpected OSQP workspace layout in {ws_file} (linsys='dense' needs "
-                           f"the '{ws}linsys' definitions of OSQP 1.x codegen)")
-    text = text.replace(ref, f"(LinSysSolver *)&{ws}dense,")
-    if f"{ws}linsys" in text:
-        raise RuntimeError(f"{ws_file}: '{ws}linsys' still referenced after removing its definitions")
-    inc = include("qdldl_interface.h") + "\n"
-    if inc not in text:
-        raise RuntimeError(f"unexpected OSQP workspace layout in {ws_file}: no {inc.strip()}")
-    text = text.replace(inc, inc + include("rtm_linsys.h") + "\n\n"
-                        f"extern rtm_dense_linsys {ws}dense;   /* runtime/rtm_linsys.c */\n", 1)
-    ws_file.write_text(text)
-
-
-def _write_model(mdl, out, prefix, precision):
-    # the known parameters p are the last input of both (empty when n_p = 0: the runtime
-    # passes NULL, which CasADi's code reads as zeros)
-    x, u, p = mdl.x_sym, mdl.u_sym, mdl.p_sym
-    F = mdl.F_expr
-    stage = ca.Function(f"{prefix}stage", [x, u, p],
-                        [ca.densify(F), ca.densify(ca.jacobian(F, x)), ca.densify(ca.jacobian(F, u))])
-    hx = mdl.h_expr
-    # the input held when y was sampled (u_{j-1}) is the output's second argument (it matters
-    # with feed-through only; data, so no dh/du is needed)
-    output = ca.Function(f"{prefix}output", [x, u, p],
-                         [ca.densify(hx), ca.densify(ca.jacobian(hx, x))])
-    cg = ca.CodeGenerator(f"{prefix}model.c", {
-        "with_header": True, "casadi_real": precision, "casadi_int": "int",
-        "with_mem": False, "verbose": False, "prefix": f"{prefix}cg_"})
-    cg.add(stage)
-    cg.add(output)
-    cg.generate(str(out) + "/")
-    return stage, output
-
-
-def _row_profile(cond):
-    """A by rows as contiguous column ranges (runtime/rtm_linsys.c): row r holds columns
-    ``[c0[r], c1[r])`` at ``off[r]``; CSC entry p goes to ``pos[p]``; ``total`` entries."""
-    rows, cols = np.asarray(cond.A_rows), np.asarray(cond.A_cols)
-    c0, c1 = np.zeros(cond.m_rows, int), np.zeros(cond.m_rows, int)
-    for r in np.unique(rows):
-        c0[r], c1[r] = cols[rows == r].min(), cols[rows == r].max() + 1
-    off = np.concatenate([[0], np.cumsum(c1 - c0)])
-    return c0, c1, off[:-1], off[rows] + cols - c0[rows], int(off[-1])
-
-
-def _daqp_layout(cond, qp=None):
-    """DAQP's constraint order of the condensed QP (as ``qp.DAQPBackend._layout``):
-    ``brow[i]`` = the bound row of z_i (-1: none), ``grow`` = the general rows, ``gidx[r]`` =
-    the general index of row r (-1: a bound row), ``bpos[i]`` = the CSC entry of z_i in its
-    bound row (-1: none)."""
-    n, m = cond.nz, cond.m_rows
-    br, bc = cond.bound_rows(n, m)
-    brow = np.full(n, -1, int)
-    brow[bc] = br
-    gen = np.ones(m, bool)
-    gen[br] = False
-    grow = np.flatnonzero(gen)
-    gidx = np.full(m, -1, int)
-    gidx[grow] = np.arange(len(grow))
-    rows, cols = np.asarray(cond.A_rows), np.asarray(cond.A_cols)
-    bpos = np.full(n, -1, int)
-    for r, c in zip(br, bc):
-        hit = np.flatnonzero((rows == r) & (cols == c))
-        if len(hit) != 1:
-            raise RuntimeError(f"bound row {r} has no pattern entry in column {c}")
-        bpos[c] = hit[0]
-    if qp is not None:   # a bound row is a z_c with a > 0 alone (its other pattern entries are 0)
-        E = np.zeros((len(br), n))
-        E[np.arange(len(br)), bc] = qp.A[br, bc]
-        if not (np.array_equal(qp.A[br], E) and np.all(qp.A[br, bc] > 0)):
-            raise RuntimeError("a bound row of the condensed QP is not a positive multiple of "
-                               "its variable")
-    return brow, grow, gidx, bpos
-
-
-def _huber_parts(problem, cond):
-    """Outlier parts of the Huber QP (``RTM_NTH``; rtmhempc.huber): (Ne + 1) ny when the
-    problem has ``v_huber`` and the role measures (phi > 0), else 0."""
-    if problem.v_huber is None or cond.role == "control" or cond.phi <= 0:
-        return 0
-    return (cond.Ne + 1) * cond.ny
-
-
-def _idx_max(cond):
-    """Largest value of the rtm_idx tables (A's row indices, dual maps, DAQP layout)."""
-    return max(cond.m_rows, cond.nz + 1)
-
-
-def _daqp_tail(nz, nt, nsoft, mg):
-    """Entries of DAQP's per-solve vectors behind the packed factor in the H buffer
-    (``RTM_DAQP_TAIL``, read by rtm_daqp.c): five of the largest working set,
-    nz + nt + nsoft + 1, two of the largest QP's nz + nt variables and one per general row."""
-    n = nz + nt
-    return 5 * (n + nsoft + 1) + 2 * n + max(mg, 1)
-
-
-def _hbuf(nz, nt, nsoft, mg):
-    """Entries of the condensed QP's H buffer with DAQP: H (nz x nz), or the packed factor of
-    the largest QP (nz + nt variables) followed by :func:`_daqp_tail`, whichever is larger."""
-    n = nz + nt
-    return max(nz * nz, n * (n + 1) // 2 + _daqp_tail(nz, nt, nsoft, mg), 1)
-
-
-def _daqp_m_shared(cond):
-    """Whether DAQP's M = A R^-1 can live in the state map's storage during a solve: every row of
-    the state map but x_{k-ne}'s (an identity block) is a general row of A (all states boxed),
-    so ``rtm_daqp.c`` restores the map from its rows of A_gen D after the solve."""
-    nxi, nodes = len(cond.xi), cond.Ne + cond.Nc
-    if nxi != cond.nx or nodes == 0:
-        return False
-    br = cond.bound_rows(cond.nz, cond.m_rows)[0]
-    est, ctl = cond.blocks["x_est"], cond.blocks["x_ctl"]
-    state = np.r_[est.start + nxi:est.stop, ctl.start:ctl.stop]   # nodes 1..Ne, then 1..Nc
-    return len(state) == nodes * nxi and not np.isin(state, br).any()
-
-
-def _mstore(cond, dims, mg, shared):
-    """Entries of the condensed QP's state map buffer (``RTM_MSTORE``)."""
-    m = (cond.Ne + cond.Nc + 1) * dims["nx"] * dims["nz"]
-    n = dims["nz"] + dims.get("nt", 0) + dims.get("nth", 0)    # the largest QP's variables
-    return max(m, max(mg, 1) * n) if shared else m
-
-
-def _daqp_settings_init(opts):
-    items = []
-    for k in sorted(opts):
-        if k == "unconstrained_first":
-            continue
-        v = opts[k]
-        items.append(f".{k} = {int(v)}" if k in _DAQP_INT_SETTINGS else
-                     f".{k} = (c_float){repr_float(v, 17)}")
-    return "{" + ", ".join(items) + "}"
-
-
-def _plain(cond):
-    """The plain condenser of ``cond`` (z's layout; ``cond`` may wrap it for the worst case)."""
-    return getattr(cond, "base", cond)
-
-
-def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_solver="osqp",
-                  soften=False, role="simultaneous", soft_opts=None):
-    P = prefix.upper()
-    daqp = qp_solver == "daqp"
-    riccati = qp_solver == "riccati"
-    mg = len(_daqp_layout(cond)[1]) if daqp else 0
-    nt, nth = dims.get("nt", 0), dims.get("nth", 0)
-    nsoftc = dims["ns"] if daqp and soften else 0   # soft constraints: rows, slack bounds
-    m_shared = daqp and _daqp_m_shared(cond)
-    guard = f"{P}CONFIG_H"
-    has = lambda b: 1 if b is not None else 0  # noqa: E731
-    items = [
-        include(f"{prefix}controller.h"), include(f"{prefix}model.h"), "",
-        ("PREFIX", prefix),
-        f"typedef {prefix}real real;",
-        include("stdint.h", system=True),
-        f"typedef {'int16_t' if _idx_max(cond) < 32767 else 'int32_t'} rtm_idx;   "
-        "/* index tables (flash): 16 bits when every index fits */",
-        ("USE_FLOAT", 1 if precision == 'float' else 0),
-        ("NX", dims['nx']), ("NU", dims['nu']), ("NY", dims['ny']),
-        ("NE", dims['Ne']), ("NC", dims['Nc']), ("NZ", dims['nz']),
-        ("IW0", cond.iw0), ("IU0", cond.iu0),
-        ("NWS", _plain(cond).nw), ("HAS_G", 0 if cond.G is None else 1),
-        ("NB", cond.nb), ("BLOCKED", 1 if cond.blocked else 0),
-        ("M", dims['m']), ("MBUF", max(dims['m'], 1)),
-        ("NNZA", dims['nnz_A']), ("NNZA_BUF", max(dims['nnz_A'], 1)),
-        ("AXBUF", 1 if daqp or riccati else max(dims['nnz_A'], 1)),   # A's values (OSQP)
-        ("NNZP", dims['nnz_P']),
-        ("UBUF", max(dims['Ne'] * dims['nu'], 1)),
-        ("WBUF", max(dims['Ne'] * _plain(cond).nw, 1)),
-        ("PHI", repr_float(cond.phi, 17)),
-        ("ROLE", f"{ROLES.index(role)}   /* {role} */"),
-        ("NCUBUF", max(dims['Nc'] * dims['nu'], 1)),
-        ("INF", repr_float(INF, 17)),
-        ("RHO0", repr_float(opts.get('rho', 0.1), 17)),
-        ("LINSYS_DENSE", 1 if linsys == 'dense' else 0),
-        ("PROF", 1 if riccati else max(_row_profile(cond)[4], 1)),
-        ("UNCONSTRAINED_FIRST", 1 if opts.get('unconstrained_first', True) else 0),
-        ("HAS_U", has(problem.u_bounds)), ("HAS_DU", has(problem.du_bounds)),
-        ("HAS_RD", 0 if problem.Rd is None or not cond.Nc else 1),
-        ("NP", problem.model.n_p),
-        ("NXP", dims['nxp']), ("NTHETA", dims['n_theta']),
-        ("ND", dims['n_d']),
-        ("STAGE", f"{prefix}stage"),
-        ("STAGE_SZ_ARG", f"{prefix}stage_SZ_ARG"), ("STAGE_SZ_RES", f"{prefix}stage_SZ_RES"),
-        ("STAGE_SZ_IW", f"{prefix}stage_SZ_IW"), ("STAGE_SZ_W", f"{prefix}stage_SZ_W"),
-        ("OUTPUT", f"{prefix}output"),
-        ("OUTPUT_SZ_ARG", f"{prefix}output_SZ_ARG"),
-        ("OUTPUT_SZ_RES", f"{prefix}output_SZ_RES"),
-        ("OUTPUT_SZ_IW", f"{prefix}output_SZ_IW"), ("OUTPUT_SZ_W", f"{prefix}output_SZ_W"),
-        *runtime_contract(prefix),
-        ("REANCHOR_AFTER", REANCHOR_AFTER),
-        ("SOFTEN", 1 if dims['ns'] else 0),
-        ("NS", dims['ns']), ("NSBUF", max(dims['ns'], 1)),
-        ("NSV", len(cond.vi) * (cond.Ne + 1) if dims['ns'] else 0),
-        ("NSOFT", dims['nz'] + 2 * dims['ns']),
-        ("MSOFT", dims['m'] + 2 * dims['ns']),
-        ("NNZPS", max(dims['nnz_P_soft'], 1)),
-        ("NNZAS", max(dims['nnz_A_soft'], 1)),
-        ("QP_DAQP", 1 if daqp else 0),
-        ("USES_OSQP", 1 if qp_solver == 'osqp' else 0),
-        ("NNZP_BUF", 1 if daqp or riccati else dims['nz'] * (dims['nz'] + 1) // 2),
-        ("NT", nt), ("NSOFTC", nsoftc),
-        ("V0", cond.blocks['v'].start if 'v' in cond.blocks else 0),
-        ("NTH", f"{nth}   /* outlier parts of the Huber QP (rtm_huber.c) */"),
-        ("HUBER_RIDGE", repr_float(HUBER_RIDGE, 17)),
-        ("HBUF", _hbuf(dims['nz'], nt + nth, nsoftc + nth, mg) if daqp
-         else (1 if riccati else dims['nz'] ** 2)),
-        ("DAQP_TAIL", _daqp_tail(dims['nz'], nt + nth, nsoftc + nth, mg) if daqp else 1),
-        ("DAQP_REG", repr_float(DAQP_REGULARISATION, 17)),
-        ("DAQP_SOFT_SETTINGS", _daqp_settings_init(soft_opts) if daqp and soft_opts else ZERO_INIT),
-        ("DAQP_MG", mg), ("DAQP_MGBUF", max(mg, 1)),
-        ("DAQP_M_SHARED", 1 if m_shared else 0),
-        ("MSTORE", 1 if riccati else _mstore(cond, dims, mg, m_shared)),
-        ("DAQP_EF_MIN", min(_DAQP_STATUS)), ("DAQP_EF_MAX", max(_DAQP_STATUS)),
-        ("DAQP_SETTINGS", _daqp_settings_init(opts) if daqp else ZERO_INIT),
-        *_riccati_config(cond, opts, soft_opts, riccati)]
-    (out / f"{prefix}config.h").write_text(
-        c_header(guard, "Generated by rtmhempc.codegen: dimensions and types of this controller.",
-                 items))
-    (out / "rtm_config.h").write_text("\n".join(
-        ["/* Generated: the runtime includes this; it selects this controller's config. */",
-         include(f"{prefix}config.h"), include(f"{prefix}modes.h"), ""]))
-
-
-def _role_prototypes(p, role):
-    """The entry points of an estimator tree (role "estimation") or an MPC tree ("control")."""
-    if role == "estimation":
-        return render("role_estimation.h.in", p=p)
-    if role == "control":
-        return render("role_control.h.in", p=p)
-    return ""
-
-
-def _write_public_header(out, prefix, precision, dims, scheme="simultaneous", role="simultaneous"):
-    p, P = prefix, prefix.upper()
-    ctype = "double" if precision == "double" else "float"
-    what = {"simultaneous": "simultaneous MHE-MPC controller",
-            "independent": "independent MHE + MPC controller (MHE QP, then MPC QP)",
-            "estimator": "moving-horizon estimator", "mpc": "state-feedback MPC controller"}[scheme]
-    contract_text = public_contract(prefix)
-    text = render("controller.h.in", p=p, P=P, what=what, ctype=ctype, contract_text=contract_text,
-                  role_prototypes=_role_prototypes(p, role),
-                  **{f"dims_{k}": dims[k] for k in ("nx", "nxp", "n_theta", "n_d", "nu", "ny", "Ne", "Nc")})
-    (out / f"{prefix}controller.h").write_text(text)
-
-
-def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", qp_solver="osqp"):
-    fr = _fmt(precision)
-    fi = lambda v: str(int(v))  # noqa: E731
-    nx, nu = cond.nx, cond.nu
-    real = "real"
-    parts = ["/* Generated by rtmhempc.codegen: constant data (flash) of this controller. */",
-             include("rtm_internal.h"), ""]
-
-    def arr(name, values, kind="r", const=True):
-        cname = f"{prefix}d_{name}" if const else f"{prefix}{name}"
-        ctype = {"r": real, "i": "int32_t", "x": "rtm_idx"}[kind]
-        parts.append(_carray(ctype, cname, values, fr if kind == "r" else fi, const=const))
-
-    def box(b, n):
-        if b is None:
-            return np.full(n, -INF), np.full(n, INF)
-        return (np.where(np.isfinite(b.lower), b.lower, -INF),
-                np.where(np.isfinite(b.upper), b.upper, INF))
-
-    arr("LP", psd_sqrt(problem.P0_inv).ravel())
-    # states whose x_ref is NaN are not weighted: their columns of LQc and LS are zero
-    x_w = np.isfinite(problem.x_ref)
-    for nm, M in (("LQe", cond.LQe), ("LRe", cond.LRe), ("LQc", cond.LQc * x_w[None, :]),
-                  ("LRc", cond.LRc), ("LS", cond.LS * x_w[None, :])):
-        arr(nm, np.asarray(M).ravel())
-    Rd = np.zeros((nu, nu)) if problem.Rd is None else problem.Rd
-    arr("Rd", Rd.ravel())
-    if cond.G is not None:
-        arr("G", cond.G.ravel())
-    if cond.blocked:
-        arr("u_block", cond.u_block, "i")
-        arr("u_start", cond.u_start, "i")
-    arr("LRd", psd_sqrt(Rd).ravel())
-    arr("x_ref", problem.x_ref_point)
-    arr("u_ref", problem.u_ref)
-    arr("x_w", x_w.astype(int), "i")
-    xlo, xup = box(problem.x_bounds, nx)
-    arr("x_lo", xlo); arr("x_up", xup)
-    parts.append("/* references of the control window: RAM, set at run time (rtm_reference.c) */")
-    arr("ref_x", np.tile(problem.x_ref_point, cond.Nc + 1), const=False)
-    arr("ref_u", np.tile(problem.u_ref, cond.Nc), const=False)
-    aug = problem.augmentation
-    if aug is not None and aug.n_d:
-        parts.append("/* offset-free: the user's references (RAM) and the target maps */")
-        arr("ref_xu", np.tile(problem.x_ref_point, cond.Nc + 1), const=False)
-        arr("ref_uu", np.tile(problem.u_ref, cond.Nc), const=False)
-        arr("Tx", aug.Tx.ravel())
-        arr("Tu", aug.Tu.ravel())
-    arr("box_lo", cond.box_lo)
-    arr("box_hi", cond.box_hi)
-    ulo, uup = box(problem.u_bounds, nu)
-    dlo, dup = box(problem.du_bounds, nu)
-    arr("u_lo", ulo); arr("u_up", uup); arr("du_lo", dlo); arr("du_up", dup)
-
-    kinds, nodes, comps, cols, lo, up = [], [], [], [], [], []
-
-    def rows(kind, node_range, idx, blo, bup, col_of=None):
-        for n in node_range:
-            for c, lv, uv in zip(idx, blo, bup):
-                kinds.append(ROW_KINDS[kind]); nodes.append(n); comps.append(int(c))
-                cols.append(col_of(n, c) if col_of else -1)
-                lo.append(lv); up.append(uv)
-
-    Ne, Nc = cond.Ne, cond.Nc
-    rows("x_est", range(Ne + 1), cond.xi, cond.xlo, cond.xup)
-    rows("x_ctl", range(1, Nc + 1), cond.xi, cond.xlo, cond.xup)
-    rows("x_term", [Nc], cond.ti, cond.tlo, cond.tup)
-    rows("v", range(Ne + 1), cond.vi, cond.vlo, cond.vup)
-    rows("w", range(Ne), cond.wi, cond.wlo, cond.wup, lambda n, c: cond.iw0 + n * _plain(cond).nw + c)
-    rows("u", range(cond.nb), cond.ui, cond.ulo, cond.uup, lambda n, c: cond.iu0 + n * nu + c)
-    rows("du", range(cond.nb), cond.di, cond.dlo, cond.dup, lambda n, c: cond.iu0 + n * nu + c)
-    pin = range(nx) if getattr(cond, "pin", False) else []     # the independent MPC's x_k
-    rows("pin", [0], pin, np.zeros(nx), np.zeros(nx), lambda n, c: c)
-    mb = len(kinds)                               # the base QP's rows; then the modes' rows
-    for k, n, c, col, lv, uv in extra_rows(cond):
-        kinds.append(k); nodes.append(n); comps.append(c); cols.append(col)
-        lo.append(lv); up.append(uv)
-    if len(kinds) != cond.m_rows:
-        raise RuntimeError(f"row descriptors ({len(kinds)}) disagree with the condenser "
-                           f"({cond.m_rows} rows)")
-    # static rows must match the condenser's A_static
-    s = cond.static_start
-    for r in range(s, mb):
-        ref = cond.A_static[r - s]
-        nzc = np.flatnonzero(ref)
-        if cols[r] not in nzc or not np.all(ref[nzc] == np.where(nzc == cols[r], 1.0, -1.0)):
-            raise RuntimeError(f"static row {r} does not match the condenser")
-    arr("row_kind", kinds, "i"); arr("row_node", nodes, "i"); arr("row_comp", comps, "i")
-    arr("row_col", cols, "i"); arr("row_lo", lo); arr("row_up", up)
-    riccati = qp_solver == "riccati"
-    # the structured path reads the rows, not the dense pattern (nor the dual map)
-    arr("A_p", np.zeros(cond.nz + 1) if riccati else cond.A_indptr, "i")
-    arr("A_i", [0] if riccati else cond.A_rows, "x")
-    if linsys == "dense":
-        c0, c1, off, pos, _ = _row_profile(cond)
-        arr("A_c0", c0, "i"); arr("A_c1", c1, "i"); arr("A_off", off, "i"); arr("A_pos", pos, "i")
-    if qp_solver == "daqp":
-        brow, grow, gidx, bpos = _daqp_layout(cond)
-        arr("daqp_brow", brow, "x"); arr("daqp_grow", grow, "x"); arr("daqp_gidx", gidx, "x")
-        arr("daqp_bpos", bpos, "i")
-        lo_ef, hi_ef = min(_DAQP_STATUS), max(_DAQP_STATUS)
-        arr("daqp_status", [QP_STATUS_CODES[_DAQP_STATUS.get(ef, "failed")]
-                            for ef in range(lo_ef, hi_ef + 1)], "i")
-    maps = [cond.dual_shift(t, t + 1) for t in range(Ne)] + [cond.dual_shift(Ne, Ne)]
-    # no rows (the MHE of a problem with input bounds only): RTM_MBUF = 1 padding row per map
-    if not riccati:
-        arr("dual_map", np.concatenate(maps) if cond.m_rows else np.full(Ne + 1, -1), "x")
-    if _huber_parts(problem, cond):
-        arr("hub_rate", cond.phi * huber_rates(problem))   # the QP's L1 rate per output
-        arr("hub_cost", huber_rates(problem))              # Psi_E's
-    if sc is not None and qp_solver == "daqp":
-        if sc.ns:
-            w = np.zeros(cond.m_rows)             # L1 rate of each softened row (0: hard)
-            w[sc.rows] = sc.rates[:sc.ns]
-            arr("soft_w", w)
-    elif sc is not None:
-        arr("s_rate", sc.rates[:sc.ns])          # L1 rate of slack pair k (row k)
-    parts += data_parts(problem, prefix, fr, _carray)
-    (out / f"{prefix}data.c").write_text("\n".join(parts))
-
-
-#: the runtime's C compiled in every build (then the modes' files, modes.RUNTIME_FILES)
-_CORE_RUNTIME_SRC = ("rtm_condense.c", "rtm_step.c", "rtm_linsys.c", "rtm_reference.c",
-                     "rtm_parameter.c", "rtm_bounds.c", "rtm_riccati.c", "rtm_huber.c")
-
-
-def _write_readme(out, prefix, precision, inc_dirs, fall, m4, runtime_src):
-    """``README.md`` of the tree: how to add the controller to a firmware project."""
-    incs = ", ".join(f"`{d}`" for d in inc_dirs.split())
-    fl = f"`{fall}` on every file and `-include runtime/float_math.h` on `{prefix}model.c` (float" \
-         " math functions instead of double ones: no soft-double call on the M4F)" \
-        if precision == "float" else "none"
-    osqp = (out / "osqp").is_dir()
-    daqp = (out / "daqp").is_dir()
-    rt = ", ".join(f"`{f}`" for f in runtime_src)
-    srcs = "".join([", `daqp/src/*.c`" if daqp else "", ", `osqp/*.c` and `osqp/src/*.c`" if osqp else ""])
-    daqp_note = (f" DAQP's sources and `runtime/rtm_daqp*.c` need `-include daqp/{prefix}daqp_names.h`"
-                 f" (it renames DAQP's symbols to `{prefix}daqp__*`).") if daqp else ""
-    osqp_note = (f" OSQP's library functions (`osqp/src/*.c`) are renamed `{prefix}osqp__*` by"
-                 f" `osqp/{prefix}osqp_names.h`, which `osqp/osqp_configure.h` includes.") if osqp else ""
-    txt = render("README.md.in", prefix=prefix, precision=precision, m4=m4, rt=rt, srcs=srcs,
-                 incs=incs, fl=fl, daqp_note=daqp_note, P=prefix.upper(), osqp_note=osqp_note)
-    (out / "README.md").write_text(txt)
-
-
-def _write_build_files(out, prefix, precision, qp_solver="osqp", soften=True):
-    mode_src = " ".join(f"runtime/{f}" for f in _CORE_RUNTIME_SRC + MODE_FILES)
-    fsrc = "-include runtime/float_math.h -fsingle-precision-constant" if precision == "float" else ""
-    fall = "-fsingle-precision-constant" if precision == "float" else ""
-    daqp = qp_solver == "daqp"
-    osqp = qp_solver == "osqp"
-    inc_dirs = ". runtime" + (" osqp osqp/inc/public osqp/inc/private" if osqp else "") + \
-        (" daqp/include" if daqp else "")
-    names = f"daqp/{prefix}daqp_names.h"
-    m4 = _m4_flags()
-    mk = render("Makefile.in", prefix=prefix, targets=_make_targets(prefix),
-                includes=" ".join("-I" + d for d in inc_dirs.split()),
-                strict=" ".join(PROJECT_CFLAGS), osqp_cflags=" ".join(OSQP_CFLAGS),
-                daqp_cflags=" ".join(DAQP_CFLAGS), names=names, casadi_cflags=" ".join(CASADI_CFLAGS),
-                fsrc=fsrc, fall=fall, mode_src=mode_src,
-                daqp_src="runtime/rtm_daqp.c runtime/rtm_daqp_shim.c $(wildcard daqp/src/*.c)" if daqp else "")
-    (out / "Makefile").write_text(mk)
-    float_inc = ["-include", "${CMAKE_CURRENT_SOURCE_DIR}/runtime/float_math.h"] if precision == "float" else []
-    cm = render("CMakeLists.txt.in", prefix=prefix, preamble=_cmake_preamble(prefix),
-                daqp_src="runtime/rtm_daqp.c runtime/rtm_daqp_shim.c ${DAQP_LIB}" if daqp else "",
-                mode_src=mode_src, inc_dirs=inc_dirs, fall=fall, strict=";".join(PROJECT_CFLAGS),
-                casadi_cflags=";".join(CASADI_CFLAGS + float_inc), osqp_cflags=";".join(OSQP_CFLAGS),
-                daqp_cflags=";".join(DAQP_CFLAGS), names=names, example=_cmake_example(prefix))
-    (out / "CMakeLists.txt").write_text(cm)
-    (out / "cmake").mkdir(exist_ok=True)
-    (out / "cmake" / "cortex-m4.cmake").write_text(render("cortex-m4.cmake.in", m4=m4))
-    _write_readme(out, prefix, precision, inc_dirs, fall, m4,
-                  mode_src.split() + (['runtime/rtm_daqp.c', 'runtime/rtm_daqp_shim.c'] if daqp else []))
-    _write_example(out, prefix, precision)
-
-
-def _write_example(out, prefix, precision, model_prefix=None):
-    """``main.c``: a host closed loop of the controller on its model (``<model_prefix>stage``,
-    default the controller's own)."""
-    mp = prefix if model_prefix is None else model_prefix
-    fmt = "%.17g" if precision == "double" else "%.9g"
-    main = render("main.c.in", prefix=prefix, mp=mp, P=prefix.upper(), fmt=fmt)
-    (out / "main.c").write_text(main)

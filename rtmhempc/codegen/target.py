@@ -31,7 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .generator import CODEGEN_DIR, M4_ARCH, M4_COMMON, PROJECT_CFLAGS, _carray, _fmt
+from .ctext import _carray, _fmt
+from .options import M4_ARCH, M4_COMMON, PROJECT_CFLAGS
+from .templates import CODEGEN_DIR
 from .binding import BuildError, compile_objects, run
 from .contract_c import include
 from .templates import render
