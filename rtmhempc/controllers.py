@@ -412,9 +412,10 @@ class _LTVSolver:
         self.inaccurate = False
         x0bar, wbar, ubar = self.x0bar, self.wbar, self.ubar
         self.relinearised = False
+        hold = {}        # v_huber: the parts' rates of the step's first QP hold in its SQP loop
         for it in range(self.sqp_iterations):
             qp = c.build(ne, x0bar, wbar, ubar, Y, U, prior, P_inv, u_prev, x_pin, mask, ref=ref,
-                         params=params, U_out=U_out)
+                         params=params, U_out=U_out, **hold)
             finite = _finite_qp(qp)
             if not finite and it == 0:
                 # the nominal may sit where the model is not differentiable (a repaired estimate
@@ -428,6 +429,8 @@ class _LTVSolver:
                     finite = self.relinearised = True
             if finite and it == 0:
                 self.good = (np.clip(x0bar, c.box_lo, c.box_hi), np.asarray(ubar).copy())
+                if getattr(qp, "hub_scale", None) is not None:
+                    hold = {"hub_scale": qp.hub_scale}
             if not finite:   # overflowed linearisation: never hand it to the solver
                 from .qp import QPResult
                 res = QPResult(np.zeros(len(qp.g)), np.zeros(len(qp.l)), "nonfinite", 0, 0.0)

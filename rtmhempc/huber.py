@@ -21,6 +21,15 @@ softened QP (:mod:`rtmhempc.soft`), with their L1 rate ``phi c_i``:
 * :class:`HuberCondenser` (OSQP, qpsolvers): the pair ``t = t+ - t-``,
   ``t+, t- >= 0``, with the rate as a linear cost; exact.
 
+Each part's rate carries its Schweppe factor ``sqrt(1 - h_q)`` (:func:`leverage_scale`;
+``h_q`` the part's leverage in the least-squares QP of the step, held over its SQP
+iterations): a residual that the fit absorbs (the newest sample of a window, every sample while
+a window with a weak prior fills) has the standard deviation ``sigma sqrt(1 - h_q)``, so its
+threshold is ``delta sqrt(1 - h_q)``, the same number of sigma (a bounded-influence, GM,
+estimator). Without it the convex optimum of a filling window keeps a gross outlier of its
+first sample (leverage 1 - 1e-5 on the cart-pole, P0 = 1 against Re = 1e5) and labels the
+good samples that follow as outliers.
+
 The row and column layout is fixed (``(Ne + 1) ny`` outlier parts, the
 nodes not yet in the window and the missing measurements with no coupling,
 so their part stays 0), the state box, V box (on the whole residual ``v``, as
@@ -36,12 +45,14 @@ hard QP (:func:`rtmhempc.soft.soft_condenser` of the Huber condenser).
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import cho_factor, cho_solve
 
 from .condense import INF, CondensedQP, FixedPattern
 from .soft import with_slacks
 
 __all__ = ["HuberCondenser", "DAQPHuberCondenser", "HuberQP", "huber_condenser", "huber",
-           "huber_rates", "huber_split", "HUBER_RIDGE"]
+           "huber_rates", "huber_split", "leverage_scale", "window_scales", "residual_map",
+           "HUBER_RIDGE", "LEVERAGE_FLOOR"]
 
 
 def huber(v, delta):
@@ -72,6 +83,55 @@ def huber_split(v, Re, c, iterations=500):
     return t
 
 
+def residual_map(base, JE, ne, Y, Y_mask):
+    """``E`` (rows of ``JE`` x (Ne + 1) ny): outlier part ``(j, i)`` enters the residual rows
+    of node j as column i of LRe; zero for nodes past ``ne`` and missing measurements.
+    ``base`` is the plain condenser (its arrival and process-noise rows come first)."""
+    nx, ny = base.nx, base.ny
+    E = np.zeros((JE.shape[0], (base.Ne + 1) * ny))
+    on = np.isfinite(np.asarray(Y, float).reshape(ne + 1, ny))
+    if Y_mask is not None:
+        on &= np.asarray(Y_mask, bool).reshape(ne + 1, ny)
+    r0 = nx + ne * getattr(base, "nw", nx)
+    for j in range(ne + 1):
+        for i in np.flatnonzero(on[j]):
+            E[r0 + j * ny:r0 + (j + 1) * ny, j * ny + i] = base.LRe[:, i]
+    return E
+
+
+def window_scales(base, phi, qp, ne, Y, Y_mask=None):
+    """``(scale, E, Jz)`` of a least-squares window QP ``qp`` (built by ``base``): the
+    Schweppe factors (:func:`leverage_scale`), the outlier parts' residual map
+    (:func:`residual_map`) and Psi_E's residual Jacobian padded to every variable of z."""
+    E = residual_map(base, qp.JE, ne, Y, Y_mask)
+    n = len(qp.g)
+    Jz = qp.JE if qp.JE.shape[1] == n else \
+        np.hstack([qp.JE, np.zeros((qp.JE.shape[0], n - qp.JE.shape[1]))])
+    return leverage_scale(qp.H, Jz.T @ E, np.einsum("iq,iq->q", E, E), phi), E, Jz
+
+
+def leverage_scale(H, V, norm2, phi):
+    """``sqrt(1 - h_q)`` per outlier part: the Schweppe factor of its L1 rate.
+
+    ``h_q = 2 phi V_q' H^-1 V_q / |E_q|^2`` is the leverage of part ``q`` (``E_q`` its column
+    in Psi_E's residual, ``V_q = JE' E_q``, ``norm2 = |E_q|^2``) in the least-squares QP of
+    Hessian ``H``: the share of that residual the fit absorbs. Clipped to ``[LEVERAGE_FLOOR,
+    1]``; 1 for every part when ``H`` has no Cholesky factor (the QP fails anyway). A fitted residual has the standard deviation ``sigma sqrt(1 -
+    h_q)``, so the threshold ``delta sqrt(1 - h_q)`` on it is the same number of sigma as
+    ``delta`` on the raw one (for a lone sample against the prior, an innovation test).
+    """
+    try:
+        c = cho_factor(H, lower=False, check_finite=True)
+    except (np.linalg.LinAlgError, ValueError):
+        return np.ones(V.shape[1])
+    h = 2 * phi * np.einsum("iq,iq->q", V, cho_solve(c, V)) / np.where(norm2 > 0, norm2, 1.0)
+    return np.sqrt(np.clip(1.0 - h, LEVERAGE_FLOOR, 1.0))
+
+
+#: the smallest ``1 - h`` of :func:`leverage_scale` (keeps every rate positive)
+LEVERAGE_FLOOR = 1e-12
+
+
 class HuberQP(CondensedQP):
     """A condensed QP in ``[z_hard; t]`` whose ``costs`` include the outlier parts.
 
@@ -96,6 +156,7 @@ class HuberQP(CondensedQP):
         s = _as_huber(super().scaled(d), self.hub_hard.scaled(d[:nh]), self.hub_B * d[None, :nh],
                       self.hub_gt, self.hub_JE * d[None, :self.hub_JE.shape[1]], self.hub_E,
                       self.hub_rate)
+        s.hub_scale, s.hub_qrate = self.hub_scale, self.hub_qrate
         return s
 
 
@@ -135,6 +196,7 @@ class HuberCondenser(FixedPattern):
         self.nz, self.m_rows = self.nzb + self.ncol, self.mb + self.ncol
         self.cost_rate = np.tile(huber_rates(self.problem), self.Ne + 1)   # Psi_E's units
         self.rate = self.phi * self.cost_rate                               # the QP's
+        self.scale = np.ones(self.nt)          # leverage_scale of the last QP built
         S = np.zeros((self.m_rows, self.nz), bool)
         S[cond.A_rows, cond.A_cols] = True
         S[self.mb + np.arange(self.ncol), self.nzb + np.arange(self.ncol)] = True
@@ -151,42 +213,29 @@ class HuberCondenser(FixedPattern):
             reset()
 
     # -- per step --------------------------------------------------------------
-    def _residual_map(self, qp, ne, Y, Y_mask):
-        """``E`` (JE rows x nt): outlier part ``(j, i)`` enters the residual rows of node j as
-        column i of LRe; zero for nodes past ``ne`` and missing measurements."""
-        nx, ny = self.nx, self.ny
-        E = np.zeros((qp.JE.shape[0], self.nt))
-        on = np.isfinite(np.asarray(Y, float).reshape(ne + 1, ny))
-        if Y_mask is not None:
-            on &= np.asarray(Y_mask, bool).reshape(ne + 1, ny)
-        r0 = nx + ne * getattr(self.base, "nw", nx)      # arrival and process-noise rows first
-        LRe = self.base.LRe
-        for j in range(ne + 1):
-            for i in np.flatnonzero(on[j]):
-                E[r0 + j * ny:r0 + (j + 1) * ny, j * ny + i] = LRe[:, i]
-        return E
-
     def _parts(self, E):
         """The slack columns of the outlier parts: ``(E_cols, lo, up, linear)``."""
         return (np.hstack([E, -E]), np.zeros(self.ncol), np.full(self.ncol, INF),
-                np.tile(self.rate, 2))
+                np.tile(self.rate * self.scale, 2))
 
     def build(self, ne, x0bar, wbar, ubar, Y, U_applied, prior, P_inv, u_prev, x_pin=None,
-              Y_mask=None, **kwargs):
+              Y_mask=None, hub_scale=None, **kwargs):
         """The wrapped condenser's QP with the outlier parts appended (a :class:`HuberQP`);
-        arguments as ``Condenser.build``."""
+        arguments as ``Condenser.build``. ``hub_scale``: the parts' Schweppe factors to use
+        (a later SQP iteration holds those of the step's first QP); None: this QP's own."""
         qp = self.cond.build(ne, x0bar, wbar, ubar, Y, U_applied, prior, P_inv, u_prev, x_pin,
                              Y_mask, **kwargs)
-        E = self._residual_map(qp, ne, Y, Y_mask)
+        scale, E, Jz = window_scales(self.base, self.phi, qp, ne, Y, Y_mask)
+        self.scale = scale if hub_scale is None else np.asarray(hub_scale, float)
         Ec, lo, up, lin = self._parts(E)
-        n = len(qp.g)
-        Jz = qp.JE if qp.JE.shape[1] == n else \
-            np.hstack([qp.JE, np.zeros((qp.JE.shape[0], n - qp.JE.shape[1]))])
         hq = with_slacks(qp, self.ncol, lo, up, self.phi, (Jz, Ec), linear=lin, residual=True)
         nh = self.nzb
         B = hq.H[nh:nh + self.nt, :nh]
         gt = hq.g[nh:nh + self.nt] - (0.0 if lin is None else lin[:self.nt])
-        return _as_huber(hq, qp, B, gt, qp.JE, E, self.cost_rate)
+        out = _as_huber(hq, qp, B, gt, qp.JE, E, self.cost_rate * self.scale)
+        out.hub_scale = self.scale.copy()
+        out.hub_qrate = self.rate * self.scale
+        return out
 
     def unconstrained(self, qp, minimiser):
         """The unconstrained shortcut of the Huber QP, or None.
@@ -200,7 +249,7 @@ class HuberCondenser(FixedPattern):
         if z is None:
             return None
         grad = qp.hub_B @ z + qp.hub_gt
-        if not (np.abs(grad) <= self.rate).all():
+        if not (np.abs(grad) <= qp.hub_qrate).all():
             return None                          # an outlier: the solver decides
         Az = hard.A @ z
         if not ((Az >= hard.l).all() and (Az <= hard.u).all()):
@@ -284,7 +333,7 @@ class DAQPHuberCondenser(HuberCondenser):
 
     def soft_rows(self, n, m):
         """``(rows, rates)``: the outlier rows are DAQP soft constraints with their L1 rates."""
-        return self.mb + np.arange(self.nt), self.rate.copy()
+        return self.mb + np.arange(self.nt), self.rate * self.scale
 
     def soft_fixed_start(self, n, m):
         """Rows that DAQP starts active with the slack fixed (``t = 0``: an inlier) unless the

@@ -24,9 +24,10 @@ IPOPT_DEFAULTS = {"print_level": 0, "sb": "yes", "tol": 1e-10, "acceptable_tol":
 
 class _HuberSplit:
     """The outlier parts ``t = t+ - t-`` (``t+, t- >= 0``, ``ny x (ne + 1)`` each) of
-    ``Problem(v_huber=...)``: Psi_E's output term is ``||v - t||^2_Re + c'(t+ + t-)`` with
-    ``c = 2 diag(Re) delta`` (:mod:`rtmhempc.huber`), the same split as the QP; none without
-    ``v_huber`` or without an estimation cost (``phi = 0``, the MPC's NLP)."""
+    ``Problem(v_huber=...)``: Psi_E's output term is ``||v - t||^2_Re + sum_j (c s_j)'(t+ +
+    t-)_j`` with ``c = 2 diag(Re) delta`` and ``s_j`` the parts' Schweppe factors, a parameter
+    ``scale`` (:mod:`rtmhempc.huber`), the same split as the QP; none without ``v_huber`` or
+    without an estimation cost (``phi = 0``, the MPC's NLP)."""
 
     def __init__(self, problem, ne, phi):
         ny = problem.model.ny
@@ -37,7 +38,19 @@ class _HuberSplit:
             self.tp = ca.SX.sym("tp", ny, ne + 1)
             self.tm = ca.SX.sym("tm", ny, ne + 1)
             self.vars = ca.vertcat(ca.vec(self.tp), ca.vec(self.tm))
+            self.scale = ca.SX.sym("hub_scale", ny, ne + 1)
         self.ny = ny
+
+    @property
+    def parameters(self):
+        """The symbols appended to the NLP's parameters (the Schweppe factors, node-major)."""
+        return ca.vec(self.scale) if self.n else ca.SX(0, 1)
+
+    def rates(self, par):
+        """``(ny, ne + 1)``: the L1 rate of every part given the NLP's parameter vector."""
+        m = self.scale.numel()
+        s = np.asarray(par, float)[len(par) - m:].reshape(-1, self.ny).T
+        return self.rate[:, None] * s
 
     def t(self, j):
         return self.tp[:, j] - self.tm[:, j] if self.n else ca.SX.zeros(self.ny)
@@ -47,7 +60,7 @@ class _HuberSplit:
         if not self.n:
             return 0
         t = ca.fabs(self.tp - self.tm) if absolute else self.tp + self.tm
-        return ca.sum2(ca.mtimes(ca.DM(self.rate).T, t))
+        return ca.sum2(ca.mtimes(ca.DM(self.rate).T, self.scale * t))
 
 
 class _WindowNLP:
@@ -141,7 +154,8 @@ class _WindowNLP:
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         dec = ca.vertcat(ca.vec(X), ca.vec(W), ca.vec(U), extra)
         par = ca.vertcat(prior, ca.vec(Pinv), ca.vec(Y), ca.vec(mask), ca.vec(Ua), up,
-                         ca.vec(Xr), ca.vec(Xw), ca.vec(Ur), ca.vec(Ps), ca.vec(Po), ca.vec(Uo))
+                         ca.vec(Xr), ca.vec(Xw), ca.vec(Ur), ca.vec(Ps), ca.vec(Po), ca.vec(Uo),
+                         T.parameters)
         f = self.phi * (psiE + T.cost()) + (1 - self.phi) * psiC
         opts = {"ipopt": dict(ipopt_options), "print_time": False, "error_on_fail": False}
         self.solver = ca.nlpsol(f"mhempc_nlp{ne}", "ipopt",
@@ -195,7 +209,8 @@ class _WindowNLP:
         dec = np.concatenate([np.asarray(X).ravel(), np.asarray(W).ravel(), np.asarray(U).ravel(),
                               np.zeros(self.n_extra)])
         V = np.asarray(self.residuals(dec, par))                        # (ny, ne + 1)
-        T = np.stack([huber_split(V[:, j], self.Re, self.huber.rate) for j in range(V.shape[1])],
+        rates = self.huber.rates(par)
+        T = np.stack([huber_split(V[:, j], self.Re, rates[:, j]) for j in range(V.shape[1])],
                      axis=1)
         return np.concatenate([np.maximum(T, 0).ravel(order="F"), np.maximum(-T, 0).ravel(order="F")])
 
@@ -296,6 +311,25 @@ class NLPController(_Base):
                             str(stats.get("return_status")), int(stats.get("iter_count", 0)), 1, st,
                             costs, faults)
 
+    def _huber_scales(self, nlp, ne, x0, ref, P_out, P_past, P_ctrl):
+        """The outlier parts' Schweppe factors of this step (``huber.window_scales``): those of
+        the least-squares LTV QP linearised at the initial guess ``x0``, as the first QP of the
+        SQP controllers' step (which holds them for its SQP iterations)."""
+        from .huber import window_scales
+        from .worstcase import make_condenser
+
+        if getattr(self, "_hub_cond", None) is None:
+            self._hub_cond = make_condenser(self.problem,
+                                            "estimation" if self._estimation else "simultaneous")
+        c, w = self._hub_cond, self.window
+        X, W, U = nlp.split(x0)
+        Y, mask, Ua = w.data()
+        kw = {} if self._estimation else {"ref": ref}
+        qp = c.build(ne, X[0], W, U.reshape(-1, self.model.nu), Y, Ua, w.prior, w.P_inv,
+                     w.u_last, None, mask, params=(np.vstack([P_past, P_ctrl]), P_out),
+                     U_out=w.held(), **kw)
+        return window_scales(c, c.phi, qp, ne, Y, mask)[0][:(ne + 1) * self.model.ny]
+
     def _solve(self, ne, ref, P_out, P_past, P_ctrl, faults):
         """One NLP on the current window: ``(X, U, u, ok, costs, stats, solve time)``; the
         next initial guess is kept (the solution, or the shifted guess after a failure)."""
@@ -311,12 +345,15 @@ class NLPController(_Base):
                               ref.weighted[:nc + 1].astype(float).ravel(), ref.u[:nc].ravel(),
                               np.vstack([P_past, P_ctrl[:nc]]).ravel(), P_out.ravel(),
                               w.held().ravel()])
+        x0 = self._initial_guess(nlp, ne)
+        if nlp.huber.n:
+            par = np.concatenate([par, self._huber_scales(nlp, ne, x0, ref, P_out, P_past,
+                                                          P_ctrl[:nc])])
         lbg, ubg = nlp.lbg.copy(), nlp.ubg.copy()
         if nlp.v_rows is not None and not mask.all():
             s = nlp.v_rows[0]
             off = ~mask.reshape(-1)
             lbg[s:s + off.size][off], ubg[s:s + off.size][off] = -np.inf, np.inf
-        x0 = self._initial_guess(nlp, ne)
         self._last_data = (nlp, par)
         ts = time.perf_counter()
         sol = nlp.solver(x0=x0, p=par, lbx=nlp.lbx, ubx=nlp.ubx, lbg=lbg, ubg=ubg)

@@ -352,19 +352,25 @@ class DAQPBackend:
         slack = getattr(self.condenser, "slack_columns", None)
         self.slacks = None if slack is None else slack(n)
         self.soft = self.rate = None
-        soft_rows = getattr(self.condenser, "soft_rows", None)
-        if soft_rows is not None:         # DAQP constraint -> soft flag and L1 rate
-            r, rates = soft_rows(n, m)
-            rate = np.full(m, np.nan)
-            rate[r] = rates
-            self.rate = np.where(self.cons >= 0, rate[np.maximum(self.cons, 0)], np.nan) \
-                if m else np.full(len(self.cons), np.nan)
-            self.soft = np.isfinite(self.rate)
+        self._soft_rates(n, m)
         # soft equalities that start active with their slack fixed (the Huber QP's outlier
         # parts: every measurement an inlier) unless the warm dual reached the L1 rate
         fixed = getattr(self.condenser, "soft_fixed_start", None)
         self.fixed_start = np.zeros(0, int) if fixed is None or self.soft is None else \
             np.flatnonzero(np.isin(self.cons, fixed(n, m)) & (self.cons >= 0))
+
+    def _soft_rates(self, n, m):
+        """``self.rate`` (DAQP constraint -> L1 rate, NaN: hard) and ``self.soft`` from the
+        condenser's ``soft_rows`` (those of the QP it built last)."""
+        soft_rows = getattr(self.condenser, "soft_rows", None)
+        if soft_rows is None:
+            return
+        r, rates = soft_rows(n, m)
+        rate = np.full(m, np.nan)
+        rate[r] = rates
+        self.rate = np.where(self.cons >= 0, rate[np.maximum(self.cons, 0)], np.nan) \
+            if m else np.full(len(self.cons), np.nan)
+        self.soft = np.isfinite(self.rate)
 
     def _data(self, qp):
         """DAQP's (H, f, A, bupper, blower) of the Jacobi-scaled QP, the scaling D and the
@@ -441,6 +447,7 @@ class DAQPBackend:
             sense[yc > 0] = DAQP_ACTIVE
             sense[yc < 0] = DAQP_ACTIVE | DAQP_LOWER
         if self.soft is not None:
+            self._soft_rates(self.n, self.m)   # a condenser's rates may vary per QP (Huber)
             sense[(lo == up) & ~self.soft] = DAQP_ACTIVE | DAQP_IMMUTABLE
             sense[self.soft] |= DAQP_SOFT
             self._fixed_start(sense, qp, x0, y0)

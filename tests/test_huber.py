@@ -79,7 +79,10 @@ def _huber_objective(qp, problem, phi):
     H = hard.H - 2 * phi * J.T @ J
     g = hard.g + 2 * phi * J.T @ r
     sre = np.tile(np.sqrt(np.diag(problem.Re)), ne + 1)
-    delta = np.tile(problem.v_huber, ne + 1)
+    # the Schweppe factor of each residual (a diagonal Re: one row of J per part): its
+    # leverage in the least-squares QP, the diagonal of 2 phi J H_ls^-1 J'
+    lev = 2 * phi * np.einsum("ij,ji->i", J, np.linalg.solve(hard.H, J.T))
+    delta = np.tile(problem.v_huber, ne + 1) * np.sqrt(1.0 - lev)
     w = sre ** 2
 
     def f(z):
@@ -142,6 +145,8 @@ def test_huber_qp_solution_matches_cvxpy_in_both_forms(role):
         assert np.max(np.abs(z[:ce] - ref[:ce])) < tol   # against Re 1e5, weakly determined)
         t = qp.hub_t.reshape(5, 2)
         assert np.all(np.abs(t[2]) > 0.1) and np.all(np.abs(np.delete(t, 2, 0)) < 1e-6)
+        delta = _huber_objective(qp, p, phi)[-1]
+        assert np.allclose(qp.hub_scale[:10] * np.tile(p.v_huber, 5), delta, rtol=1e-9)
 
 
 def test_without_outliers_the_shortcut_gives_the_least_squares_solution():
@@ -254,6 +259,38 @@ def test_study_two_seeds_least_squares_falls_huber_does_not():
             assert ls["fell"], (scheme, seed)
             assert not hub["fell"] and hub["cap_steps"] == 0 and hub["fallback"] == 0, hub
             assert hub["max_iterations"] < 60
+
+
+def test_a_lone_sample_gets_the_schweppe_factor_of_an_innovation_test():
+    """The first sample against the prior (ne = 0, both outputs measure a state directly):
+    leverage Re / (Re + P0^-1), so the factor is sqrt(P0^-1 / (P0^-1 + Re)); the window's
+    middle samples keep most of their rate, its ends less."""
+    p, _, _ = _case()
+    p = p.replace(v_huber=0.02)
+    cond = DAQPHuberCondenser(make_condenser(p, "estimation"))
+    qp = _window_qp(cond, p, 0.005 * np.ones((1, 2)))
+    assert np.allclose(qp.hub_scale[:2], np.sqrt(1.0 / (1.0 + 1e5)), rtol=1e-6)
+    assert np.array_equal(qp.hub_scale[2:], np.ones(len(qp.hub_scale) - 2))   # not in the window
+    assert np.allclose(qp.hub_qrate, cond.rate * qp.hub_scale)
+    full = _window_qp(cond, p, 0.005 * np.ones((p.Ne + 1, 2)))
+    s = full.hub_scale.reshape(-1, 2)
+    assert np.all((s > 0) & (s < 1))
+    assert s[p.Ne // 2].min() > max(s[0].max(), s[-1].max())
+
+
+def test_outliers_in_the_first_samples_do_not_push_the_independent_scheme_to_the_cap(monkeypatch):
+    """Seed 0 of the study: outliers at samples 0 and 3 while the MHE's window fills (P0 = 1
+    against Re = 1e5). With each part's rate scaled by sqrt(1 - leverage) the MHE flags sample 0
+    from step 2 on and no step reaches the iteration cap; with the plain rates (the factor
+    forced to 1) its convex optimum keeps sample 0 and flags the good samples, the cart leaves
+    the box and the MPC's QPs reach the cap."""
+    mod = _script()
+    hub = mod.run("independent", 0.02, 0)
+    assert not hub["fell"] and hub["cap_steps"] == 0 and hub["fallback"] == 0, hub
+    import rtmhempc.huber as hb
+    monkeypatch.setattr(hb, "leverage_scale", lambda H, V, n2, phi: np.ones(V.shape[1]))
+    plain = mod.run("independent", 0.02, 0)
+    assert plain["cap_steps"] > 0, plain
 
 
 def test_codegen_refuses_v_huber_with_osqp(tmp_path):

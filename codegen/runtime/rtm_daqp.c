@@ -330,7 +330,7 @@ static int slack_of(const RTM(qp_t) *qp, int q, int *node, int *c, int *row, rea
         *node = q / NY;
         *c = q % NY;
         *row = -1;
-        *rate = RTM(d_hub_rate)[*c];
+        *rate = RTM(huber_rate)(q);
         return *node <= qp->ne && qp->mask[q];
     }
 #endif

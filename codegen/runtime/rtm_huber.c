@@ -7,7 +7,8 @@
  * solve). Here: the unconstrained shortcut's test (every part's pull within its rate), the
  * warm start of the outlier rows (their shifted duals, the sense DAQP starts them with: an
  * inlier with its slack fixed unless the dual reached the rate), the parts of the last
- * solution and their share of Psi_E.
+ * solution and their share of Psi_E. Each part's rate carries its Schweppe factor sqrt(1 - h_q)
+ * (huber.leverage_scale; h_q its leverage in the least-squares QP, from the factor of H).
  */
 #include <math.h>
 #include "rtm_internal.h"
@@ -24,11 +25,15 @@ static struct {
     int have_guess;
     int start[NTH];                      /* DAQP sense bits the rows start with */
     real t[NTH];                         /* the outlier parts of the last solution */
+    real scale[NTH];                     /* sqrt(1 - h_q) of this step's QP */
 } H;
 
 void RTM(huber_reset)(void)
 {
-    for (int q = 0; q < NTH; ++q) H.y_prev[q] = H.y0[q] = H.t[q] = 0;
+    for (int q = 0; q < NTH; ++q) {
+        H.y_prev[q] = H.y0[q] = H.t[q] = 0;
+        H.scale[q] = 1;
+    }
     H.have_guess = 0;
 }
 
@@ -40,6 +45,7 @@ void RTM(huber_shift)(int have_dual, int ne_prev, int ne)
         const int from = have_dual && j <= ne && jp >= 0 && jp <= ne_prev;
         for (int i = 0; i < NY; ++i) H.y0[j * NY + i] = from ? H.y_prev[jp * NY + i] : 0;
     }
+    for (int q = 0; q < NTH; ++q) H.scale[q] = 1;   /* until huber_leverage of this QP */
     H.have_guess = 0;
 }
 
@@ -58,12 +64,43 @@ static real gradient(const RTM(qp_t) *qp, int q, const real *z)
     return (real)(2 * RTM_PHI) * (s - RTM(v_slack_r)(qp, node, c));
 }
 
+/* The QP's L1 rate of part q this step */
+real RTM(huber_rate)(int q)
+{
+    return RTM(d_hub_rate)[q % NY] * H.scale[q];
+}
+
+/* huber.leverage_scale from U (H = U'U, rows of NZ in qp->H's upper triangle): per part,
+ * h_q = 2 phi |U^-T V_q|^2 / |E_q|^2 with V_q = JE' E_q (rtm_v_slack_z), E_q = LRe[:, q % NY] */
+void RTM(huber_leverage)(const RTM(qp_t) *qp)
+{
+    real w[NZ];
+    for (int q = 0; q < NTH; ++q) {
+        const int node = q / NY, c = q % NY;
+        real n2 = 0, h = 0, r;
+        H.scale[q] = 1;
+        if (!part_on(qp, q)) continue;
+        for (int i = 0; i < NY; ++i) n2 += RTM(d_LRe)[i * NY + c] * RTM(d_LRe)[i * NY + c];
+        if (!(n2 > 0)) continue;
+        for (int col = 0; col < NZ; ++col) w[col] = RTM(v_slack_z)(qp, node, c, col);
+        for (int k = 0; k < NZ; ++k) {   /* U' w = V_q */
+            const real *Uk = qp->H + k * NZ;
+            w[k] /= Uk[k];
+            for (int j = k + 1; j < NZ; ++j) w[j] -= Uk[j] * w[k];
+            h += w[k] * w[k];
+        }
+        r = 1 - (real)(2 * RTM_PHI) * h / n2;
+        r = r < (real)RTM_LEVERAGE_FLOOR ? (real)RTM_LEVERAGE_FLOOR : (r > 1 ? 1 : r);
+        H.scale[q] = RTM_SQRT(r);        /* NaN h: the floor (a comparison false) */
+    }
+}
+
 int RTM(huber_inliers)(const RTM(qp_t) *qp, const real *z, int feasible)
 {
     real g[NTH];
     for (int q = 0; q < NTH; ++q) {
         g[q] = gradient(qp, q, z);
-        if (!(RTM_FABS(g[q]) <= RTM(d_hub_rate)[q % NY])) return 0;   /* also NaN */
+        if (!(RTM_FABS(g[q]) <= RTM(huber_rate)(q))) return 0;   /* also NaN */
     }
     if (feasible) {                      /* the Huber QP's solution with t = 0 */
         for (int q = 0; q < NTH; ++q) H.t[q] = H.y_prev[q] = 0;
@@ -82,7 +119,7 @@ static void start_bits(const RTM(qp_t) *qp)
         real yc = H.have_guess ? H.guess[q] : H.y0[q];
         int s = DAQP_ACTIVE;
         if (!H.have_guess && yc == 0) yc = -gradient(qp, q, qp->zbar);
-        if (RTM_FABS(yc) < RTM(d_hub_rate)[q % NY]) s |= DAQP_SLACK_FIXED;
+        if (RTM_FABS(yc) < RTM(huber_rate)(q)) s |= DAQP_SLACK_FIXED;
         if (yc < 0) s |= DAQP_LOWER;
         H.start[q] = s;
     }
@@ -113,7 +150,7 @@ void RTM(huber_costs)(const RTM(qp_t) *qp, const real *z, real *psi)
 {
     real add = 0;
     for (int q = 0; q < NTH; ++q) {
-        add += RTM(d_hub_cost)[q % NY] * RTM_FABS(H.t[q]);
+        add += RTM(d_hub_cost)[q % NY] * H.scale[q] * RTM_FABS(H.t[q]);
         if (!part_on(qp, q) || H.t[q] == 0) continue;
         add += H.t[q] * gradient(qp, q, z) / (real)RTM_PHI;          /* 2 e' LRe t */
         for (int q2 = q - q % NY; q2 < q - q % NY + NY; ++q2) {      /* t' Re t, same node */

@@ -400,6 +400,10 @@ extern const real RTM(d_hub_rate)[RTM_NY];   /* phi c_i, c_i = 2 Re_ii delta_i: 
 extern const real RTM(d_hub_cost)[RTM_NY];   /* c_i: Psi_E's */
 /* the outlier rows' warm duals for this step (before the solve) */
 void RTM(huber_shift)(int have_dual, int ne_prev, int ne);
+/* every part's Schweppe factor sqrt(1 - h_q) from H's factor U in qp->H (after factor_H) */
+void RTM(huber_leverage)(const RTM(qp_t) *qp);
+/* the QP's L1 rate of part q this step (d_hub_rate times its factor) */
+real RTM(huber_rate)(int q);
 /* 1 when every part's pull at z (the least-squares QP's unconstrained minimiser) is within
  * its rate; then, if feasible, the shortcut's solution has t = 0, else its duals start DAQP */
 int RTM(huber_inliers)(const RTM(qp_t) *qp, const real *z, int feasible);

@@ -711,6 +711,9 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
 #if RTM_UNCONSTRAINED_FIRST
         if (!has_equality_row()) {         /* an equality row: the solver's job (as Python) */
             factored = factor_H();
+#if RTM_NTH > 0
+            if (factored) RTM(huber_leverage)(&QP);   /* the parts' rates of this QP */
+#endif
             if (factored && shortcut(unconstrained(S.z))) {   /* no bound active: the solution */
                 S.qp_status = RTM_QP_SOLVED;
                 ok = 1;
@@ -720,7 +723,7 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
 #endif
         if (!ok) {
 #if RTM_QP_DAQP && RTM_NTH > 0
-            if (factored < 0) factored = factor_H();
+            if (factored < 0 && (factored = factor_H()) != 0) RTM(huber_leverage)(&QP);
             S.qp_status = factored ? huber_solve() : RTM_QP_FAILED;
             ok = S.qp_status == RTM_QP_SOLVED || S.qp_status == RTM_QP_SOLVED_INACCURATE;
 #elif RTM_QP_DAQP

@@ -16,7 +16,7 @@ from .options import QP_STATUS_CODES, ROLES, ROW_KINDS
 from .templates import render
 from ..condense import INF
 from ..controllers import REANCHOR_AFTER
-from ..huber import HUBER_RIDGE, huber_rates
+from ..huber import HUBER_RIDGE, LEVERAGE_FLOOR, huber_rates
 from ..problem import psd_sqrt
 from ..qp import DAQP_REGULARISATION, _DAQP_STATUS
 
@@ -130,6 +130,7 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         ("V0", cond.blocks['v'].start if 'v' in cond.blocks else 0),
         ("NTH", f"{nth}   /* outlier parts of the Huber QP (rtm_huber.c) */"),
         ("HUBER_RIDGE", repr_float(HUBER_RIDGE, 17)),
+        ("LEVERAGE_FLOOR", repr_float(LEVERAGE_FLOOR, 17)),
         ("HBUF", _hbuf(dims['nz'], nt + nth, nsoftc + nth, mg) if daqp
          else (1 if riccati else dims['nz'] ** 2)),
         ("DAQP_TAIL", _daqp_tail(dims['nz'], nt + nth, nsoftc + nth, mg) if daqp else 1),
