@@ -39,18 +39,18 @@ def side_by_side(problem, gen, scheme, x0, x_prior, steps, outliers, seed=2, sig
 CART_OUTLIERS = {12: [0.9, -0.7], 26: [-1.2, 0.8], 27: [0.6, 0.5], 40: [0.0, 1.1]}
 VDP_OUTLIERS = {10: 3.0, 11: 3.0, 25: -2.0, 40: 3.0}
 #: (case, scheme, precision) -> (max |du|, max |dx_hat|) allowed; measured in the comments
-TOL = {("cart", "simultaneous", "double"): (1e-8, 1e-9),     # measured 4.4e-10, 1.9e-11
-       ("cart", "independent", "double"): (1e-8, 1e-9),      # measured 4.5e-12, 5.5e-13
+TOL = {("cart", "simultaneous", "double"): (1e-8, 1e-9),     # measured 4.7e-10, 1.9e-11
+       ("cart", "independent", "double"): (1e-8, 1e-9),      # measured 6.7e-11, 6.9e-12
        # float: the Huber QP of the cart-pole (P0 = 1 against Re = 1e5) has cond(D H D) 2.6e7
        # (least squares 9e4); while the outlier of sample 40 is in the window the float
-       # step's input differs by up to 0.16 N (least squares on the same loop: 2.1e-2)
-       ("cart", "simultaneous", "float"): (0.3, 3e-2),       # measured 1.6e-1, 8.2e-3
-       ("cart", "independent", "float"): (1e-2, 1e-3),       # measured 1.5e-3, 1.0e-4
-       ("vdp", "simultaneous", "double"): (1e-9, 1e-9),      # measured 1.3e-13, 1.1e-14
-       ("vdp", "independent", "double"): (1e-8, 1e-9),       # measured 1.4e-11, 2.9e-12
-       ("vdp", "simultaneous", "float"): (1e-2, 1e-3),       # measured 1.1e-3, 9.0e-5
+       # step's input differs by up to 0.23 N (least squares on the same loop: 2.1e-2)
+       ("cart", "simultaneous", "float"): (0.3, 3e-2),       # measured 2.3e-1, 1.5e-2
+       ("cart", "independent", "float"): (1e-2, 1e-3),       # measured 4.5e-3, 4.2e-4
+       ("vdp", "simultaneous", "double"): (1e-9, 1e-9),      # measured 1.8e-13, 9.6e-15
+       ("vdp", "independent", "double"): (1e-8, 1e-9),       # measured 4.4e-13, 1.2e-11
+       ("vdp", "simultaneous", "float"): (1e-2, 1e-3),       # measured 1.1e-4, 4.7e-6
        # the MHE's first step: one sample against P0 = 1e5, x_hat's rate to 8.1e-2 in float
-       ("vdp", "independent", "float"): (5e-2, 0.15)}        # measured 1.4e-2, 8.1e-2
+       ("vdp", "independent", "float"): (5e-2, 0.15)}        # measured 2.8e-3, 8.1e-2
 
 
 def _case(case):
@@ -126,10 +126,10 @@ def test_m4_float_cart_pole_huber(tmp_path):
     ct.run_cortex_m4(res, 1, "float")
     rep = res.report(ref.u)
     assert rep["steps"] == 60 and rep["fallback_steps"] == 0, rep
-    # float against the double Python path: measured 0.200 (least squares float 1.4e-2, the
+    # float against the double Python path: measured 0.084 (least squares float 1.4e-2, the
     # Huber QP's cond(D H D) 2.6e7 against 9e4; see test_c_huber_equals_python)
     assert rep["max_abs_u_diff"] <= 0.3, rep
-    # measured 70 980 B flash, 132 204 B RAM (least squares, soften=False: 91 732 B RAM): the
+    # measured 72 036 B flash, 132 540 B RAM (least squares, soften=False: 91 732 B RAM): the
     # 22 outlier parts grow DAQP's packed factor from 59 to 81 variables
     assert res.flash_bytes <= 80 * 1024 and res.ram_bytes <= 136 * 1024, rep
     print("M4F cart-pole Huber:", rep)
