@@ -3,16 +3,20 @@
 Same linearisation, data and decision variables as :class:`rtmhempc.condense.Condenser`, but the
 states are kept as stage variables instead of being eliminated. Stages ``n = 0..N``,
 ``N = ne + Nc``; node ``n`` has the state ``x_n``; stage ``n`` has the input ``q_n``: the noise
-``w_n`` in the estimation window (``n < ne``), ``u_{n-ne}`` in the control window, none at the
-last node. The dynamics are the condenser's linearisation along the nominal::
+``w_n`` (``nw`` components, ``Problem(G=...)``) in the estimation window (``n < ne``), ``u_i``
+(``i = n - ne``) at the first stage of each input block in the control window, none inside a
+block (``Problem(u_blocks=...)``: ``u_i = u_{i-1}``) and at the last node. The dynamics are the
+condenser's linearisation along the nominal::
 
-    x_{n+1} = Fv_n + A_n (x_n - X_n) + w_n                  (n < ne)
+    x_{n+1} = Fv_n + A_n (x_n - X_n) + G w_n                (n < ne; G = I without channels)
     x_{n+1} = Fv_n + A_n (x_n - X_n) + B_n (u_i - ubar_i)   (n = ne + i)
 
-Input-rate terms (``Rd``, ``du_bounds``) couple consecutive inputs: the nodes after the first
-control stage carry ``u_{i-1}`` in their state (``nx + nu``), so ``u_i - u_{i-1}`` is a row of
-stage ``ne + i`` (``u_{-1}``, the last applied input, is data: the first rate row is an input
-row). Costs are the condenser's residual blocks, each on the stage it touches (arrival on
+A control node ``ne + i`` (``0 < i < Nc``) carries ``u_{i-1}`` in its state (``nx + nu``) where
+stage ``i`` needs it: inside a block (its input is the carried one, no free input) and, with
+input-rate terms (``Rd``, ``du_bounds``), at a block's first stage, so ``u_i - u_{i-1}`` is a row
+of that stage (``u_{-1}``, the last applied input, is data: the first rate row is an input row).
+As on the dense path, ``Rc`` weighs every stage, the input rows and the rate terms are once per
+block. Costs are the condenser's residual blocks, each on the stage it touches (arrival on
 ``x_0``, the output residuals on the estimation nodes, Qe on ``w``, Qc/S on the control nodes,
 Rc and Rd on the inputs), with the condenser's weights ``2 phi`` and ``2 (1 - phi)``; bounds are
 rows of their stage. The independent MPC's pin is ``x_0`` given, not a row. The solution maps
@@ -70,20 +74,18 @@ def default_solver(problem, generated=False):
 
 
 def structured_supports(problem):
-    """Whether the structured path takes ``problem``'s stage form: not yet with noise channels
-    (``G``), input blocking (``u_blocks``), which the dense path condenses, or the Huber
-    measurement cost (``v_huber``, rtmhempc.huber)."""
-    return problem.G is None and problem.u_blocks is None and \
-        getattr(problem, "v_huber", None) is None
+    """Whether the structured path takes ``problem``'s stage form: noise channels (``G``) and
+    input blocking (``u_blocks``) it does; not yet the Huber measurement cost (``v_huber``,
+    rtmhempc.huber)."""
+    return getattr(problem, "v_huber", None) is None
 
 
 def check_structured(problem, name="solver"):
     """``ValueError`` naming ``name`` where the structured path does not take ``problem``."""
     if not structured_supports(problem):
-        raise ValueError(f"{name}='riccati' (the structured path) does not take G, u_blocks or "
-                         f"v_huber yet (the stage form with noise channels, held inputs and "
-                         f"outlier parts is not wired); use {name}='daqp' (or 'osqp'), the "
-                         f"default for them")
+        raise ValueError(f"{name}='riccati' (the structured path) does not take v_huber yet "
+                         f"(the stage form with outlier parts is not wired); use "
+                         f"{name}='daqp' (or 'osqp'), the default for it")
 
 
 class _Block:
@@ -139,7 +141,7 @@ class StageQP:
         c, L = self.cond, self.lin
         ne, N = L["ne"], L["N"]
         nxs = [c.node_dim(n, ne) for n in range(N + 1)]
-        nq0 = [c.nx if n < ne else (c.nu if n < N else 0) for n in range(N + 1)]
+        nq0 = [c.input_dim(n, ne) for n in range(N + 1)]
         blocks, rows = c.blocks_of(L, nxs, nq0)
         self.nt = [0] * (N + 1)
         if self.soft:
@@ -242,27 +244,27 @@ class StageQP:
         return StageQP(self.cond, self.lin, soft=True)
 
     def to_z(self, xs, qs):
-        """The condenser's ``z`` of a stage solution."""
-        c, ne = self.cond, self.ne
+        """The condenser's ``z`` of a stage solution (a block's input from its first stage)."""
+        c, ne, nw, nu = self.cond, self.ne, self.cond.nw, self.cond.nu
         z = np.zeros(c.nz)
         z[:c.nx] = xs[0][:c.nx]
         for n in range(ne):
-            z[c.iw0 + n * c.nx:c.iw0 + (n + 1) * c.nx] = qs[n][:c.nx]
-        for i in range(c.Nc):
-            z[c.iu0 + i * c.nu:c.iu0 + (i + 1) * c.nu] = qs[ne + i][:c.nu]
+            z[c.iw0 + n * nw:c.iw0 + (n + 1) * nw] = qs[n][:nw]
+        for b, i in enumerate(c.u_start):
+            z[c.iu0 + b * nu:c.iu0 + (b + 1) * nu] = qs[ne + i][:nu]
         return z
 
     def from_z(self, z):
         """``(xs, qs)``: the stage variables of ``z`` (states by the stage dynamics, t = 0)."""
-        c, ne, sq = self.cond, self.ne, self.stage_qp
+        c, ne, sq, nw, nu = self.cond, self.ne, self.stage_qp, self.cond.nw, self.cond.nu
         qs = []
         for n in range(sq.N + 1):
             q = np.zeros(self.nqs[n])
             if n < ne:
-                q[:c.nx] = z[c.iw0 + n * c.nx:c.iw0 + (n + 1) * c.nx]
-            elif n < sq.N:
-                i = n - ne
-                q[:c.nu] = z[c.iu0 + i * c.nu:c.iu0 + (i + 1) * c.nu]
+                q[:nw] = z[c.iw0 + n * nw:c.iw0 + (n + 1) * nw]
+            elif self.nq0[n]:
+                b = c.u_block[n - ne]
+                q[:nu] = z[c.iu0 + b * nu:c.iu0 + (b + 1) * nu]
             qs.append(q)
         x = z[:c.nx].copy()
         xs = [x]
@@ -333,9 +335,25 @@ class StageCondenser(RoleLayout):
         for ne in range(Ne + 1):             # compile every window length's function now
             mdl.window(ne + Nc, 0 if role == "control" else ne + 1, None)
 
+    def block_start(self, i):
+        """True when control stage ``i`` starts an input block (it has a free input)."""
+        return not self.blocked or self.u_start[self.u_block[i]] == i
+
+    def carries(self, i):
+        """True when control node ``i`` (``0 < i < Nc``) carries ``u_{i-1}`` in its state: its
+        stage holds it (inside a block) or rates it (input-rate terms)."""
+        return 0 < i < self.Nc and (self.rate or not self.block_start(i))
+
     def node_dim(self, n, ne):
         """State size of node ``n`` in a window of ``ne`` estimation stages."""
-        return self.nx + (self.nu if self.rate and n > ne else 0)
+        return self.nx + (self.nu if n > ne and self.carries(n - ne) else 0)
+
+    def input_dim(self, n, ne):
+        """Input size of stage ``n`` (without the softened V slacks): ``nw`` in the estimation
+        window, ``nu`` at a block's first control stage, else 0."""
+        if n < ne:
+            return self.nw
+        return self.nu if n < ne + self.Nc and self.block_start(n - ne) else 0
 
     # -- per step ---------------------------------------------------------------------
     def build(self, ne, x0bar, wbar, ubar, Y, U_applied, prior, P_inv, u_prev, x_pin=None,
@@ -349,8 +367,10 @@ class StageCondenser(RoleLayout):
         mdl = self.problem.model
         N = ne + Nc
         x0bar = np.clip(x0bar, self.box_lo, self.box_hi)
-        Uall = np.vstack([np.asarray(U_applied).reshape(ne, nu), np.asarray(ubar).reshape(Nc, nu)])
-        Wall = np.vstack([np.asarray(wbar).reshape(ne, nx), np.zeros((Nc, nx))])
+        ub, Uc = self.u_nominal(ubar) if Nc else (np.zeros((0, nu)), np.zeros((0, nu)))
+        wbar = np.asarray(wbar, float).reshape(ne, self.nw)
+        Uall = np.vstack([np.asarray(U_applied).reshape(ne, nu), Uc])
+        Wall = np.vstack([self.noise_states(wbar), np.zeros((Nc, nx))])
         n_out = 0 if self.role == "control" else ne + 1
         Ps, Po = (None, None) if params is None else params
         X, Fv, Aj, Bj, hX, C = mdl.window(N, n_out, None)(
@@ -359,20 +379,20 @@ class StageCondenser(RoleLayout):
             None if U_out is None else np.asarray(U_out, float).reshape(-1, nu)[:n_out].T)
         zbar = np.zeros(self.nz)
         zbar[:nx] = x0bar
-        zbar[self.iw0:self.iw0 + ne * nx] = np.asarray(wbar).reshape(-1)
-        zbar[self.iu0:] = np.asarray(ubar).reshape(-1)
+        zbar[self.iw0:self.iw0 + ne * self.nw] = wbar.reshape(-1)
+        zbar[self.iu0:] = ub.reshape(-1)
         lin = dict(ne=ne, N=N, zbar=zbar, X=np.asarray(X).T, Fv=np.asarray(Fv).T,
                    A=np.asarray(Aj).reshape(nx, N, nx).transpose(1, 0, 2),
                    B=np.asarray(Bj).reshape(nx, N, nu).transpose(1, 0, 2),
                    hX=np.asarray(hX).T, C=np.asarray(C).reshape(ny, n_out, nx).transpose(1, 0, 2),
-                   Y=np.asarray(Y, float), mask=Y_mask, ubar=np.asarray(ubar).reshape(Nc, nu),
+                   Y=np.asarray(Y, float), mask=Y_mask, ubar=Uc,
                    prior=np.asarray(prior, float), P_inv=P_inv, u_prev=np.asarray(u_prev, float),
                    x_pin=None if x_pin is None else np.asarray(x_pin, float),
                    ref=(self.reference0 if ref is None else ref) if Nc else None)
         return StageQP(self, lin)
 
     def dynamics_of(self, L, nxs, nqs):
-        """``(A, B, b)`` of the stages (the condenser's linearisation, rate states carried)."""
+        """``(A, B, b)`` of the stages (the condenser's linearisation, held inputs carried)."""
         nx, nu, ne, N = self.nx, self.nu, L["ne"], L["N"]
         A, B, b = [], [], []
         for n in range(N):
@@ -382,12 +402,20 @@ class StageCondenser(RoleLayout):
             An[:nx, :nx] = L["A"][n]
             bn[:nx] = L["Fv"][n] - L["A"][n] @ L["X"][n]
             if n < ne:
-                Bn[:nx, :nx] = np.eye(nx)
+                Bn[:nx, :self.nw] = np.eye(nx) if self.G is None else self.G
             else:
-                Bn[:nx, :nu] = L["B"][n]
-                bn[:nx] -= L["B"][n] @ L["ubar"][n - ne]
-                if self.rate:
-                    Bn[nx:nx + nu, :nu] = np.eye(nu)
+                i = n - ne
+                bn[:nx] -= L["B"][n] @ L["ubar"][i]
+                free = self.block_start(i)    # u_i: the stage's input, or the carried u_{i-1}
+                if free:
+                    Bn[:nx, :nu] = L["B"][n]
+                else:
+                    An[:nx, nx:nx + nu] = L["B"][n]
+                if nxs[n + 1] > nx:           # node i + 1 carries u_i
+                    if free:
+                        Bn[nx:nx + nu, :nu] = np.eye(nu)
+                    else:
+                        An[nx:nx + nu, nx:nx + nu] = np.eye(nu)
             A.append(An)
             B.append(Bn)
             b.append(bn)
@@ -412,10 +440,11 @@ class StageCondenser(RoleLayout):
         nx, ne, phi = self.nx, L["ne"], self.phi
         LP = self._arrival_sqrt(L["P_inv"])
         blocks.append(_Block(0, LP, np.zeros((nx, nqs[0])), LP @ L["prior"], phi, "E"))
+        nw = self.nw
         for n in range(ne):
-            Jq = np.zeros((nx, nqs[n]))
-            Jq[:, :nx] = self.LQe
-            blocks.append(_Block(n, np.zeros((nx, nxs[n])), Jq, np.zeros(nx), phi, "E"))
+            Jq = np.zeros((nw, nqs[n]))
+            Jq[:, :nw] = self.LQe
+            blocks.append(_Block(n, np.zeros((nw, nxs[n])), Jq, np.zeros(nw), phi, "E"))
         Y, C, X, hX = L["Y"], L["C"], L["X"], L["hX"]
         mask = np.ones(Y.shape, bool) if L["mask"] is None else np.asarray(L["mask"], bool)
         for j in range(ne + 1):
@@ -451,8 +480,13 @@ class StageCondenser(RoleLayout):
         for i in range(Nc):
             n = ne + i
             Jq = np.zeros((nu, nqs[n]))
+            Jx = np.zeros((nu, nxs[n]))
+            if not self.block_start(i):       # the held input: Rc on the carried u_{i-1}
+                Jx[:, nx:nx + nu] = self.LRc
+                blocks.append(_Block(n, Jx, Jq, self.LRc @ ref.u[i], wt, "C"))
+                continue
             Jq[:, :nu] = self.LRc
-            blocks.append(_Block(n, np.zeros((nu, nxs[n])), Jq, self.LRc @ ref.u[i], wt, "C"))
+            blocks.append(_Block(n, Jx, Jq, self.LRc @ ref.u[i], wt, "C"))
             if self.LRd is not None:
                 Jq = np.zeros((nu, nqs[n]))
                 Jq[:, :nu] = self.LRd

@@ -14,12 +14,24 @@ from rtmhempc.stages import StageCondenser
 
 from conftest import vdp_noise
 
+#: noise on the velocity of van der Pol only (nw = 1)
+G_VDP = np.array([[0.3], [1.0]])
+
 
 def _cases():
     cp, cp_x0, cp_xp = rm.examples.cart_pole_case()
     rmp, rm_x0, rm_xp = rm.examples.rotating_masses_case()
     w, v = vdp_noise()
+    # noise channels and input blocks: held inputs carried in the stage state, rates between
+    # blocks (Rd, du_bounds), the noise entering through G, its box of size nw
+    vgb = rm.examples.van_der_pol_problem(eps=1.0, Ne=6, Nc=8).replace(
+        G=G_VDP, Qe=50.0, w_bounds=(-0.3, 0.3), u_blocks=[1, 1, 3, 3], Rd=2.0,
+        du_bounds=(-0.5, 0.5))
+    qd, qd_x0, qd_xp = rm.examples.quadrotor_case(noise="velocities", u_blocks=[1, 1, 2, 3, 4, 4])
     return {"vdp": (rm.examples.van_der_pol_problem(), [1.5, -1.0], [0.0, 0.0], w, v),
+            "vdp G+blocks": (vgb, [1.5, -1.0], [0.0, 0.0], None,
+                             rm.sim.uniform_noise(-0.01, 0.01)),
+            "quadrotor G+blocks": (qd, qd_x0, qd_xp, None, rm.sim.uniform_noise(-0.01, 0.01)),
             "cart-pole": (cp, cp_x0, cp_xp, None, rm.sim.uniform_noise(-0.005, 0.005)),
             "rotating masses": (rmp, rm_x0, rm_xp, None, rm.sim.uniform_noise(-0.01, 0.01))}
 
@@ -37,7 +49,8 @@ def _recorded_builds(cls, problem, x0, xp, w, v, steps):
     return rec
 
 
-@pytest.mark.parametrize("name", ["vdp", "cart-pole", "rotating masses"])
+@pytest.mark.parametrize("name", ["vdp", "cart-pole", "rotating masses", "vdp G+blocks",
+                                  "quadrotor G+blocks"])
 @pytest.mark.parametrize("cls", [rm.SimultaneousController, rm.IndependentController])
 def test_recorded_qps_equal_daqp_dense(name, cls):
     problem, x0, xp, w, v = _cases()[name]
