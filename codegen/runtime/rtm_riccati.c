@@ -2,10 +2,11 @@
  * rtm_riccati.c -- the structured path (qp_solver="riccati"): the window's LTV QP kept as a
  * multistage QP and solved by the Riccati recursion (rtmhempc/stages.py, rtmhempc/riccati.py).
  *
- * Stages n = 0..N (N = ne + Nc): state x_n (nx, plus u_{i-1} after the first control stage
- * when the problem has input-rate terms), input q_n (w_n in the estimation window, u_i in the
- * control window, none at the last node; a softened V row adds its slack t to its node's
- * input), dynamics x_{n+1} = A_n x_n + B_n q_n + b_n from the condenser's linearisation along
+ * Stages n = 0..N (N = ne + Nc): state x_n (nx, plus u_{i-1} at the control nodes whose stage
+ * holds it, inside an input block, or rates it, stages.StageCondenser.carries), input q_n (w_n,
+ * NWS components entering through G, in the estimation window; u_i at a block's first control
+ * stage; none inside a block and at the last node; a softened V row adds its slack t to its
+ * node's input), dynamics x_{n+1} = A_n x_n + B_n q_n + b_n from the condenser's linearisation along
  * the nominal (one CasADi call per stage, as rtm_condense.c), stage costs from the residual
  * blocks, and the QP's rows as sides G z - h >= 0 of their stage (the row tables of the dense
  * pattern, read per step). The solve: the unconstrained Riccati pass, which is the solution when
@@ -69,6 +70,23 @@ static struct {
     real rp1[SBUF], rp2[SBUF], rds[SBUF], rc1[SBUF], rc2[SBUF], gz[SBUF];
     real Dh[SBUF], fh[SBUF], T[SBUF], e1[SBUF], e2[SBUF];
 } W;
+
+/* control stage i starts an input block (has a free input) */
+static int block_start(int i)
+{
+#if RTM_BLOCKED
+    return RTM_USTART(RTM_UBLK(i)) == i;
+#else
+    (void)i;
+    return 1;
+#endif
+}
+
+/* control node i carries u_{i-1} in its state (stages.StageCondenser.carries) */
+static int carries(int i)
+{
+    return i > 0 && i < NC && (RTM_RC_RATE || !block_start(i));
+}
 
 /* ---- small dense kernels (row-major, leading dimension given) ---- */
 
@@ -139,8 +157,8 @@ static int lq_solve(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real 
         if (n < N) {                       /* + A'PA, B'PA, B'PB, A'c, B'c with c = P b + p */
             const int nx1 = W.nx[n + 1];
             const real *P1 = W.P[n + 1], *A = W.A[n], *B = W.B[n];
-            /* the noise stages' B is the identity (x+ = ... + w): B'PA = PA, B'PB = P */
-            const int eye = n < W.ne && nq >= nx1 && nx1 == NX;
+            /* the noise stages' B is the identity (x+ = ... + w, no G): B'PA = PA, B'PB = P */
+            const int eye = !RTM_HAS_G && n < W.ne && nq >= nx1 && nx1 == NX;
             for (int i = 0; i < nx1; ++i) {
                 for (int j = 0; j < nx; ++j) PA[i * NXM + j] = 0;
                 for (int t = 0; t < nx1; ++t) {
@@ -310,11 +328,20 @@ static void linearise(int ne, const real *x0c, const real *wbar, const real *uba
     const int N = ne + NC;
     for (int i = 0; i < NX; ++i) X[i] = x0c[i];
     for (int n = 0; n < N; ++n) {
-        const real *un = n < ne ? &U[n * NU] : &ubar[(n - ne) * NU];
+        /* a control stage's nominal input: its block's (the block's first stage of ubar) */
+        const real *un = n < ne ? &U[n * NU] : &ubar[RTM_USTART(RTM_UBLK(n - ne)) * NU];
         real *An = &W.Al[n * NX * NX], *Bn = &W.Bl[n * NX * NU];
         rtm_stage_eval(&X[n * NX], un, RTM(p_stage)(n, ne), xn, An, Bn);
         for (int i = 0; i < NX; ++i) {
-            real v = xn[i] + (n < ne ? wbar[n * NX + i] : 0), f = xn[i];
+            real gw = 0, v, f = xn[i];
+            if (n < ne) {                  /* the nominal noise on the states: G w (w without G) */
+#if RTM_HAS_G
+                for (int k = 0; k < NWS; ++k) gw += RTM(d_G)[i * NWS + k] * wbar[n * NWS + k];
+#else
+                gw = wbar[n * NX + i];
+#endif
+            }
+            v = xn[i] + gw;
             v = v < RTM(d_box_lo)[i] ? RTM(d_box_lo)[i] : v;
             X[(n + 1) * NX + i] = v > RTM(d_box_hi)[i] ? RTM(d_box_hi)[i] : v;
             for (int t = 0; t < NX; ++t) f -= An[i + t * NX] * X[n * NX + t];
@@ -351,18 +378,28 @@ static void dynamics(void)
     const int ne = W.ne;
     for (int n = 0; n < W.N; ++n) {
         const real *An = &W.Al[n * NX * NX], *Bn = &W.Bl[n * NX * NU];
+        const int free = n < ne || block_start(n - ne);   /* u_i the stage's input, else carried */
         for (int i = 0; i < NX; ++i) {
             for (int t = 0; t < NX; ++t) W.A[n][i * NXM + t] = An[i + t * NX];
             W.b[n][i] = W.fl[n * NX + i];
-            if (n < ne) {
+            if (n < ne) {                  /* G (the identity without channels) */
+#if RTM_HAS_G
+                for (int k = 0; k < NWS; ++k) W.B[n][i * NQM + k] = RTM(d_G)[i * NWS + k];
+#else
                 W.B[n][i * NQM + i] = 1;
-            } else {
+#endif
+            } else if (free) {
                 for (int t = 0; t < NU; ++t) W.B[n][i * NQM + t] = Bn[i + t * NX];
+            } else {
+                for (int t = 0; t < NU; ++t) W.A[n][i * NXM + NX + t] = Bn[i + t * NX];
             }
         }
-#if RTM_RC_RATE                            /* the next node carries u_i */
-        if (n >= ne)
-            for (int t = 0; t < NU; ++t) W.B[n][(NX + t) * NQM + t] = 1;
+#if NXM > NX
+        if (n >= ne && W.nx[n + 1] > NX)   /* the next node carries u_i */
+            for (int t = 0; t < NU; ++t) {
+                if (free) W.B[n][(NX + t) * NQM + t] = 1;
+                else W.A[n][(NX + t) * NXM + NX + t] = 1;
+            }
 #endif
     }
 }
@@ -372,7 +409,7 @@ static void estimation_costs(void)
 {
     const real phi = (real)RTM_PHI;
     add_block(0, 1, 0, RTM_LP, W.prior, NX, phi);
-    for (int n = 0; n < W.ne; ++n) add_block(n, 0, 0, RTM(d_LQe), 0, NX, phi);
+    for (int n = 0; n < W.ne; ++n) add_block(n, 0, 0, RTM(d_LQe), 0, NWS, phi);
     for (int j = 0; j <= W.ne; ++j) {      /* |LRe (C_j x_j - r_j)|^2, masked outputs off */
         real J[NY * NX], lr[NY];
         for (int i = 0; i < NY; ++i) {
@@ -403,6 +440,10 @@ static void control_costs(void)
         add_block(W.ne + i, 1, 0, i < NC ? RTM(d_LQc) : RTM(d_LS), &RTM(ref_x)[i * NX], NX, wt);
     for (int i = 0; i < NC; ++i) {
         const int n = W.ne + i;
+        if (!block_start(i)) {             /* the held input: Rc on the carried u_{i-1} */
+            add_block(n, 1, NX, RTM(d_LRc), &RTM(ref_u)[i * NU], NU, wt);
+            continue;
+        }
         add_block(n, 0, 0, RTM(d_LRc), &RTM(ref_u)[i * NU], NU, wt);
 #if RTM_HAS_RD                              /* |LRd (u_i - u_{i-1})|^2, u_{-1} = u_prev */
         add_block(n, 0, 0, RTM(d_LRd), i ? 0 : W.u_prev, NU, wt);
@@ -472,12 +513,12 @@ static void sides(void)
         case RTM_ROW_W:
             if (node < ne) add_row(node, W.nx[node] + c, 1, -1, 0, -1, 0, lo, up, -1);
             break;
-        case RTM_ROW_U:
-            n = ne + node;
+        case RTM_ROW_U:                    /* once per block: on its first stage's input */
+            n = ne + RTM_USTART(node);
             add_row(n, W.nx[n] + c, 1, -1, 0, -1, 0, lo, up, -1);
             break;
-        case RTM_ROW_DU:
-            n = ne + node;
+        case RTM_ROW_DU:                   /* between blocks: u_b - u_{b-1} */
+            n = ne + RTM_USTART(node);
             if (node == 0)
                 add_row(n, W.nx[n] + c, 1, -1, 0, -1, 0, lo + W.u_prev[c], up + W.u_prev[c], -1);
             else
@@ -547,8 +588,8 @@ static void assemble(int soft)
     real dmax = 1;
     W.soft = soft;
     for (int n = 0; n <= N; ++n) {
-        W.nx[n] = NX + (RTM_RC_RATE && n > ne ? NU : 0);
-        W.nq0[n] = W.nq[n] = n < ne ? NX : (n < N ? NU : 0);
+        W.nx[n] = NX + (n > ne && carries(n - ne) ? NU : 0);
+        W.nq0[n] = W.nq[n] = n < ne ? NWS : (n < N && block_start(n - ne) ? NU : 0);
         clear_stage(n);
     }
 #if RTM_ROLE != RTM_ROLE_CONTROL
@@ -880,10 +921,10 @@ static void to_z(real *z)
     for (int i = 0; i < NX; ++i) z[i] = W.x[0][i];
 #if RTM_NE > 0
     for (int n = 0; n < W.ne; ++n)
-        for (int i = 0; i < NX; ++i) z[IW0 + n * NX + i] = W.u[n][i];
+        for (int i = 0; i < NWS; ++i) z[IW0 + n * NWS + i] = W.u[n][i];
 #endif
-    for (int j = 0; j < NC; ++j)
-        for (int i = 0; i < NU; ++i) z[IU0 + j * NU + i] = W.u[W.ne + j][i];
+    for (int b = 0; b < NB; ++b)           /* a block's input: its first stage's */
+        for (int i = 0; i < NU; ++i) z[IU0 + b * NU + i] = W.u[W.ne + RTM_USTART(b)][i];
 }
 
 void RTM(riccati_build)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar,
@@ -938,7 +979,7 @@ void RTM(riccati_states)(const real *z, real *X)
         for (int i = 0; i < NX; ++i) X[n * NX + i] = x[i];
         if (n == W.N) break;
         for (int i = 0; i < W.nq[n]; ++i)
-            q[i] = n < W.ne ? z[IW0 + n * NX + i] : z[IU0 + (n - W.ne) * NU + i];
+            q[i] = n < W.ne ? z[IW0 + n * NWS + i] : z[IU0 + RTM_UBLK(n - W.ne) * NU + i];
         for (int i = 0; i < W.nx[n + 1]; ++i) {
             real v = W.b[n][i];
             for (int t = 0; t < W.nx[n]; ++t) v += W.A[n][i * NXM + t] * x[t];
@@ -960,8 +1001,8 @@ void RTM(riccati_costs)(const real *z, const real *X, real *psi)
         for (int i = 0; i < NX; ++i) e[i] = z[i] - W.prior[i];
         SQN(RTM_LP, NX, pe);
         for (int j = 0; j < ne; ++j) {
-            for (int i = 0; i < NX; ++i) e[i] = z[IW0 + j * NX + i];
-            SQN(RTM(d_LQe), NX, pe);
+            for (int i = 0; i < NWS; ++i) e[i] = z[IW0 + j * NWS + i];
+            SQN(RTM(d_LQe), NWS, pe);
         }
         for (int j = 0; j <= ne; ++j) {
             for (int i = 0; i < NY; ++i)
@@ -973,12 +1014,14 @@ void RTM(riccati_costs)(const real *z, const real *X, real *psi)
         for (int c = 0; c < NX; ++c) e[c] = X[(ne + i) * NX + c] - RTM(ref_x)[i * NX + c];
         SQN(i < NC ? RTM(d_LQc) : RTM(d_LS), NX, pc);
     }
-    for (int i = 0; i < NC; ++i) {
-        for (int c = 0; c < NU; ++c) e[c] = z[IU0 + i * NU + c] - RTM(ref_u)[i * NU + c];
+    for (int i = 0; i < NC; ++i) {         /* Rc on every stage (its block's input) */
+        const int b = RTM_UBLK(i);
+        for (int c = 0; c < NU; ++c) e[c] = z[IU0 + b * NU + c] - RTM(ref_u)[i * NU + c];
         SQN(RTM(d_LRc), NU, pc);
-#if RTM_HAS_RD
+#if RTM_HAS_RD                              /* Rd between blocks */
+        if (!block_start(i)) continue;
         for (int c = 0; c < NU; ++c)
-            e[c] = z[IU0 + i * NU + c] - (i ? z[IU0 + (i - 1) * NU + c] : W.u_prev[c]);
+            e[c] = z[IU0 + b * NU + c] - (b ? z[IU0 + (b - 1) * NU + c] : W.u_prev[c]);
         SQN(RTM(d_LRd), NU, pc);
 #endif
     }
