@@ -27,6 +27,13 @@
 #define NST (NE + NC + 1)
 #define SBUF RTM_RC_SBUF                   /* sides of the softened QP (the most) */
 #define NV RTM_RC_NV                       /* V rows per output node */
+#define GRM (NX > NU ? NX : NUB)           /* the Gram matrices' largest side */
+
+#if NXM < 256
+typedef unsigned char rc_idx;              /* row index / column pointer of [B A] */
+#else
+typedef int16_t rc_idx;
+#endif
 
 typedef struct {                          /* one side: G row (sparse part + C_j row) and h */
     int n;                                 /* stage */
@@ -48,7 +55,8 @@ static struct {
     unsigned char mask[(NE + 1) * NY];
     /* the multistage QP */
     real Q[NST][NXM * NXM], S[NST][NQM * NXM], R[NST][NQM * NQM], q[NST][NXM], r[NST][NQM];
-    real A[NST][NXM * NXM], B[NST][NXM * NQM], b[NST][NXM];
+    rc_idx cp[NST][NW + 1], ci[NST][NXM * NW];   /* [B_n A_n] by columns (ab_mul) */
+    real cv[NST][NXM * NW], b[NST][NXM];
     real x0[NX];
     real reg;
     int ns;
@@ -58,8 +66,13 @@ static struct {
                                               H_n + G_n' D G_n is formed in the recursion) */
     int soff[NST + 1], sord[SBUF];         /* the sides of stage n: sord[soff[n] .. soff[n+1]) */
     real bt[NST][NXM];
-    real P[NST][NXM * NXM], p[NST][NXM], K[NST][NQM * NXM], k[NST][NQM];
-    real Lr[NST][NQM * NQM], L0[NXM * NXM];   /* Cholesky factors of the pivots (kept for the
+    real P[NST][NXM * NXM], p[NST][NXM], k[NST][NQM];
+    real K[NST][NXM * NQM];                /* Y = S^' L^-T of the pivots, nx x nq */
+    real H[NW * NW], Ut[NW * NXM], U[NXM * NW];   /* one stage's factorisation (factor_stage) */
+    real gram[6][GRM * GRM];               /* L'L of the weights' square roots (grams()) */
+    int gram_ready;
+    real Lr[NST][NQM * NQM], Li[NST][NQM], L0[NXM * NXM];   /* the pivots' Cholesky factors
+                                                 and their inverse diagonals (kept for the
                                                  corrector's solve: one factorisation per step) */
     /* iterates and steps */
     real x[NST][NXM], u[NST][NQM], nu[NST][NXM];
@@ -90,9 +103,53 @@ static int carries(int i)
 
 /* ---- small dense kernels (row-major, leading dimension given) ---- */
 
-static real dotv(const real *a, const real *b, int n)
+/* rtm_dot and rtm_axpy (unrolled by four) with the remainder as at most three guarded steps:
+ * arm-none-eabi-gcc -O2 flags the remainder loop of the inlined kernels on the 12-state plants'
+ * workspace with a false -Waggressive-loop-optimizations (an error under -Werror) */
+static inline real dotv(const real *restrict a, const real *restrict b, int n)
 {
-    return rtm_dot(a, b, n);
+    real s0 = 0, s1 = 0, s2 = 0, s3 = 0;
+    int k = 0;
+    for (; k + 4 <= n; k += 4) {
+        s0 += a[k] * b[k];
+        s1 += a[k + 1] * b[k + 1];
+        s2 += a[k + 2] * b[k + 2];
+        s3 += a[k + 3] * b[k + 3];
+    }
+    if (k < n) {
+        s0 += a[k] * b[k];
+        if (k + 1 < n) {
+            s1 += a[k + 1] * b[k + 1];
+            if (k + 2 < n) s2 += a[k + 2] * b[k + 2];
+        }
+    }
+    return (s0 + s1) + (s2 + s3);
+}
+
+/* a plain dot for the inputs' short vectors (n <= NQM) */
+static inline real dots(const real *a, const real *b, int n)
+{
+    real s = 0;
+    for (int k = 0; k < n; ++k) s += a[k] * b[k];
+    return s;
+}
+
+static inline void axpy(real *restrict y, const real *restrict x, real alpha, int n)
+{
+    int k = 0;
+    for (; k + 4 <= n; k += 4) {
+        y[k] += alpha * x[k];
+        y[k + 1] += alpha * x[k + 1];
+        y[k + 2] += alpha * x[k + 2];
+        y[k + 3] += alpha * x[k + 3];
+    }
+    if (k < n) {
+        y[k] += alpha * x[k];
+        if (k + 1 < n) {
+            y[k + 1] += alpha * x[k + 1];
+            if (k + 2 < n) y[k + 2] += alpha * x[k + 2];
+        }
+    }
 }
 
 /* y (m) = M (m x n, ld) x */
@@ -104,19 +161,19 @@ static void matvec(const real *M, int ld, const real *x, real *y, int m, int n)
 /* y (n) += M' x, M m x n (ld) */
 static void matvec_t_add(const real *M, int ld, const real *x, real *y, int m, int n)
 {
-    for (int i = 0; i < m; ++i) rtm_axpy(y, M + i * ld, x[i], n);
+    for (int i = 0; i < m; ++i) axpy(y, M + i * ld, x[i], n);
 }
 
 /* Lower Cholesky factor of the n x n M (ld) into L (n x n contiguous); 0 if not definite */
 static int chol(const real *M, int ld, real *L, int n)
 {
-    real tmp[NXM > NQM ? NXM * NXM : NQM * NQM];
+    real tmp[NXM * NXM];
     for (int i = 0; i < n; ++i)
         for (int j = 0; j < n; ++j) tmp[i * n + j] = M[i * ld + j];
     return rtm_chol(tmp, 0, L, n);
 }
 
-/* x = M^-1 x with M = L L' */
+/* x = M^-1 x with M = L L' (L n x n contiguous) */
 static void chol_solve(const real *L, real *x, int n)
 {
     for (int i = 0; i < n; ++i) x[i] = (x[i] - dotv(L + i * n, x, i)) / L[i * n + i];
@@ -127,143 +184,160 @@ static void chol_solve(const real *L, real *x, int n)
     }
 }
 
-static void forward(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real *x0);
+/* ---- the stage dynamics [B_n A_n] by columns (q's first, then x's), exact zeros dropped: the
+ * noise channels, the carried inputs' identities and the plant's structural zeros cost nothing
+ * in the recursion ---- */
 
-static void side_outer(const side_t *s, real w, real *Qh, real *Sh, real *Rh);
-
-/* ---- the equality-constrained LQ problem (riccati.lq_solve) on the stage Hessians (plus
- * G' D G of the sides when with_sides), qt, rt, A, B, bt: x, u, nu; x0 given (pin) or free.
- * 0 when a pivot is not positive definite or not finite ---- */
-static int lq_solve(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real *x0,
-                    int with_sides)
+/* y += [B_n A_n] [q; x] */
+static void ab_mul(int n, const real *q, const real *x, real *y)
 {
-    static real PA[NXM * NXM], PB[NXM * NQM], Qh[NXM * NXM], Sh[NQM * NXM], Rh[NQM * NQM];
-    real c[NXM] = {0}, qh[NXM] = {0}, rh[NQM] = {0}, col[NQM] = {0};
-    const int N = W.N;
-    for (int n = N; n >= 0; --n) {
-        const int nx = W.nx[n], nq = W.nq[n];
-        for (int i = 0; i < nx; ++i) {
-            for (int j = 0; j < nx; ++j) Qh[i * NXM + j] = W.Q[n][i * NXM + j];
-            qh[i] = W.qt[n][i];
-        }
-        for (int i = 0; i < nq; ++i) {
-            for (int j = 0; j < nx; ++j) Sh[i * NXM + j] = W.S[n][i * NXM + j];
-            for (int j = 0; j < nq; ++j) Rh[i * NQM + j] = W.R[n][i * NQM + j];
-            rh[i] = W.rt[n][i];
-        }
-        if (with_sides)
-            for (int t = W.soff[n]; t < W.soff[n + 1]; ++t)
-                side_outer(&W.sd[W.sord[t]], W.Dh[W.sord[t]], Qh, Sh, Rh);
-        if (n < N) {                       /* + A'PA, B'PA, B'PB, A'c, B'c with c = P b + p */
-            const int nx1 = W.nx[n + 1];
-            const real *P1 = W.P[n + 1], *A = W.A[n], *B = W.B[n];
-            /* the noise stages' B is the identity (x+ = ... + w, no G): B'PA = PA, B'PB = P */
-            const int eye = !RTM_HAS_G && n < W.ne && nq >= nx1 && nx1 == NX;
-            for (int i = 0; i < nx1; ++i) {
-                for (int j = 0; j < nx; ++j) PA[i * NXM + j] = 0;
-                for (int t = 0; t < nx1; ++t) {
-                    const real pit = P1[i * NXM + t];
-                    if (pit != 0) rtm_axpy(PA + i * NXM, A + t * NXM, pit, nx);
-                }
-                if (!eye) {
-                    for (int j = 0; j < nq; ++j) PB[i * NQM + j] = 0;
-                    for (int t = 0; t < nx1; ++t) {
-                        const real pit = P1[i * NXM + t];
-                        if (pit != 0) rtm_axpy(PB + i * NQM, B + t * NQM, pit, nq);
-                    }
-                }
-                c[i] = dotv(P1 + i * NXM, W.bt[n], nx1) + W.p[n + 1][i];
-            }
-            for (int t = 0; t < nx1; ++t) {
-                const real *At = A + t * NXM, *PAt = PA + t * NXM;
-                for (int i = 0; i < nx; ++i)
-                    if (At[i] != 0) {
-                        rtm_axpy(Qh + i * NXM, PAt, At[i], nx);
-                        qh[i] += At[i] * c[t];
-                    }
-            }
-            if (eye) {
-                for (int i = 0; i < nx1; ++i) {
-                    rtm_axpy(Sh + i * NXM, PA + i * NXM, 1, nx);
-                    rtm_axpy(Rh + i * NQM, P1 + i * NXM, 1, nx1);
-                    rh[i] += c[i];
-                }
-            } else {
-                for (int t = 0; t < nx1; ++t) {
-                    const real *Bt = B + t * NQM, *PAt = PA + t * NXM, *PBt = PB + t * NQM;
-                    for (int i = 0; i < nq; ++i)
-                        if (Bt[i] != 0) {
-                            rtm_axpy(Sh + i * NXM, PAt, Bt[i], nx);
-                            rtm_axpy(Rh + i * NQM, PBt, Bt[i], nq);
-                            rh[i] += Bt[i] * c[t];
-                        }
-                }
-            }
-        }
-        for (int i = 0; i < nx; ++i) {
-            for (int j = 0; j < nx; ++j) W.P[n][i * NXM + j] = Qh[i * NXM + j];
-            W.p[n][i] = qh[i];
-        }
-        if (nq) {
-            real *L = W.Lr[n];
-            if (!chol(Rh, NQM, L, nq)) return 0;
-            for (int j = 0; j < nx; ++j) {     /* K = -Rh^-1 Sh, column by column */
-                for (int i = 0; i < nq; ++i) col[i] = Sh[i * NXM + j];
-                chol_solve(L, col, nq);
-                for (int i = 0; i < nq; ++i) W.K[n][i * NXM + j] = -col[i];
-            }
-            for (int i = 0; i < nq; ++i) col[i] = rh[i];
-            chol_solve(L, col, nq);
-            for (int i = 0; i < nq; ++i) W.k[n][i] = -col[i];
-            for (int i = 0; i < nq; ++i) {     /* P += Sh' K, p += Sh' k */
-                rtm_axpy(W.p[n], Sh + i * NXM, W.k[n][i], nx);
-                for (int a = 0; a < nx; ++a)
-                    rtm_axpy(W.P[n] + a * NXM, W.K[n] + i * NXM, Sh[i * NXM + a], nx);
-            }
-        }
-        for (int i = 0; i < nx; ++i) {
-            for (int j = 0; j < i; ++j) {
-                const real v = (W.P[n][i * NXM + j] + W.P[n][j * NXM + i]) / 2;
-                W.P[n][i * NXM + j] = W.P[n][j * NXM + i] = v;
-            }
-            if (!isfinite(W.p[n][i])) return 0;
-            for (int j = 0; j < nx; ++j) if (!isfinite(W.P[n][i * NXM + j])) return 0;
-        }
+    const int nq = W.nq[n], nw = nq + W.nx[n];
+    const rc_idx *cp = W.cp[n], *ci = W.ci[n];
+    const real *cv = W.cv[n];
+    for (int j = 0; j < nw; ++j) {
+        const real z = j < nq ? q[j] : x[j - nq];
+        for (int p = cp[j]; p < cp[j + 1]; ++p) y[ci[p]] += cv[p] * z;
     }
-    if (!x0 && !chol(W.P[0], NXM, W.L0, W.nx[0])) return 0;
-    forward(x, u, nu, x0);
-    return 1;
 }
 
-/* the same LQ problem with new linear terms qt, rt (the corrector's): the vector part of the
- * backward recursion on the kept factorisation, then the forward pass; 0 if not finite */
-static int lq_resolve(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real *x0)
+/* gq += B_n' c, gx += A_n' c */
+static void ab_tmul(int n, const real *c, real *gq, real *gx)
 {
-    real c[NXM] = {0}, qh[NXM] = {0}, rh[NQM] = {0};
-    const int N = W.N;
-    for (int n = N; n >= 0; --n) {
+    const int nq = W.nq[n], nw = nq + W.nx[n];
+    const rc_idx *cp = W.cp[n], *ci = W.ci[n];
+    const real *cv = W.cv[n];
+    for (int j = 0; j < nw; ++j) {
+        real s = 0;
+        for (int p = cp[j]; p < cp[j + 1]; ++p) s += cv[p] * c[ci[p]];
+        if (j < nq) gq[j] += s; else gx[j - nq] += s;
+    }
+}
+
+static void side_outer(const side_t *s, real w, real *H);
+
+/* ---- the Riccati factorisation of stage n: H = [R S; S' Q] (+ G' D G of its sides) +
+ * [B A]' P_{n+1} [B A], lower triangle in the order [q; x]; its first nq columns factored
+ * (L of the pivot R^, Y = S^' L^-T below it) and the Schur complement P_n = Q^ - Y Y'. Costs
+ * nnz([B A]) (nx_{n+1} + (nq + nx) / 2) for H and nq (nq + nx)^2 / 2 for the factor; 0 when the
+ * pivot is not positive definite or P_n not finite ---- */
+static int factor_stage(int n, int with_sides)
+{
+    real *H = W.H, *Ut = W.Ut, *U = W.U;
+    const int nx = W.nx[n], nq = W.nq[n], nw = nx + nq;
+    real *P = W.P[n];
+    for (int i = 0; i < nq; ++i)
+        for (int j = 0; j <= i; ++j) H[i * NW + j] = W.R[n][i * NQM + j];
+    for (int a = 0; a < nx; ++a) {
+        real *h = H + (nq + a) * NW;
+        for (int i = 0; i < nq; ++i) h[i] = W.S[n][i * NXM + a];
+        for (int b = 0; b <= a; ++b) h[nq + b] = W.Q[n][a * NXM + b];
+    }
+    if (with_sides)
+        for (int t = W.soff[n]; t < W.soff[n + 1]; ++t)
+            side_outer(&W.sd[W.sord[t]], W.Dh[W.sord[t]], H);
+    if (n < W.N) {                         /* + [B A]' P1 [B A]: Ut = (P1 [B A])' first */
+        const int nx1 = W.nx[n + 1];
+        const rc_idx *cp = W.cp[n], *ci = W.ci[n];
+        const real *cv = W.cv[n], *P1 = W.P[n + 1];
+        for (int j = 0; j < nw; ++j) {
+            real *u = Ut + j * NXM;
+            for (int i = 0; i < nx1; ++i) u[i] = 0;
+            for (int p = cp[j]; p < cp[j + 1]; ++p) axpy(u, P1 + ci[p] * NXM, cv[p], nx1);
+        }
+        for (int j = 0; j < nw; ++j)       /* U = P1 [B A] by rows: the products below run */
+            for (int i = 0; i < nx1; ++i) U[i * NW + j] = Ut[j * NXM + i];   /* contiguous */
+        for (int k = 0; k < nw; ++k)       /* H[k][0..k] += [B A]_k' U[:, 0..k] */
+            for (int p = cp[k]; p < cp[k + 1]; ++p) axpy(H + k * NW, U + ci[p] * NW, cv[p], k + 1);
+    }
+    for (int k = 0; k < nw; ++k) {         /* Cholesky of the first nq columns, by rows */
+        real *hk = H + k * NW;
+        const int lim = k < nq ? k : nq;
+        for (int l = 0; l < lim; ++l) hk[l] = (hk[l] - dotv(hk, H + l * NW, l)) * W.Li[n][l];
+        if (k < nq) {
+            const real d = hk[k] - dotv(hk, hk, k);
+            if (!(d > 0)) return 0;
+            hk[k] = RTM_SQRT(d);
+            W.Li[n][k] = 1 / hk[k];
+        }
+    }
+    for (int i = 0; i < nq; ++i)
+        for (int j = 0; j <= i; ++j) W.Lr[n][i * NQM + j] = H[i * NW + j];
+    {
+        real acc = 0;                      /* NaN or inf if an entry of P is */
+        for (int a = 0; a < nx; ++a) {     /* Y and P = Q^ - Y Y' (symmetric) */
+            const real *ha = H + (nq + a) * NW;
+            for (int i = 0; i < nq; ++i) W.K[n][a * NQM + i] = ha[i];
+            for (int b = 0; b <= a; ++b) {
+                const real v = ha[nq + b] - dots(ha, H + (nq + b) * NW, nq);
+                acc += 0 * v;
+                P[a * NXM + b] = P[b * NXM + a] = v;
+            }
+        }
+        return isfinite(acc);
+    }
+}
+
+/* v = L^-1 v, L the stage's pivot factor */
+static void lsolve(int n, real *v)
+{
+    const int nq = W.nq[n];
+    for (int i = 0; i < nq; ++i) v[i] = (v[i] - dots(W.Lr[n] + i * NQM, v, i)) * W.Li[n][i];
+}
+
+/* v = L^-T v */
+static void ltsolve(int n, real *v)
+{
+    const int nq = W.nq[n];
+    for (int i = nq - 1; i >= 0; --i) {
+        real s = v[i];
+        for (int j = i + 1; j < nq; ++j) s -= W.Lr[n][j * NQM + i] * v[j];
+        v[i] = s * W.Li[n][i];
+    }
+}
+
+static void forward(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real *x0);
+
+/* ---- the vector part of the recursion on the kept factorisation: linear terms qt, rt and
+ * offsets bt; k_n = L^-1 r^ and p_n = q^ - Y k_n with [r^; q^] = [rt; qt] + [B A]' (P1 bt +
+ * p1); then the forward pass; 0 if not finite ---- */
+static int lq_vector(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real *x0)
+{
+    real c[NXM], qh[NXM], rh[NQM];
+    for (int n = W.N; n >= 0; --n) {
         const int nx = W.nx[n], nq = W.nq[n];
         for (int i = 0; i < nx; ++i) qh[i] = W.qt[n][i];
         for (int i = 0; i < nq; ++i) rh[i] = W.rt[n][i];
-        if (n < N) {                       /* + A'c, B'c with c = P b + p */
+        if (n < W.N) {
             const int nx1 = W.nx[n + 1];
             for (int i = 0; i < nx1; ++i) c[i] = dotv(W.P[n + 1] + i * NXM, W.bt[n], nx1) + W.p[n + 1][i];
-            matvec_t_add(W.A[n], NXM, c, qh, nx1, nx);
-            matvec_t_add(W.B[n], NQM, c, rh, nx1, nq);
+            ab_tmul(n, c, rh, qh);
         }
-        for (int i = 0; i < nx; ++i) W.p[n][i] = qh[i];
-        if (nq) {                          /* k = -Rh^-1 rh, p += Sh' k = K' rh */
-            for (int i = 0; i < nq; ++i) W.k[n][i] = -rh[i];
-            chol_solve(W.Lr[n], W.k[n], nq);
-            matvec_t_add(W.K[n], NXM, rh, W.p[n], nq, nx);
+        lsolve(n, rh);
+        for (int i = 0; i < nq; ++i) W.k[n][i] = rh[i];
+        for (int a = 0; a < nx; ++a) {
+            const real v = qh[a] - dots(W.K[n] + a * NQM, rh, nq);
+            if (!isfinite(v)) return 0;
+            W.p[n][a] = v;
         }
-        for (int i = 0; i < nx; ++i) if (!isfinite(W.p[n][i])) return 0;
     }
     forward(x, u, nu, x0);
     return 1;
 }
 
-/* forward pass: x_0 (given, or -P_0^-1 p_0), q_n = K_n x_n + k_n, the dynamics, the multipliers */
+/* ---- the equality-constrained LQ problem (riccati.lq_solve) on the stage Hessians (plus
+ * G' D G of the sides when with_sides), qt, rt and the offsets bt: x, u, nu; x0 given (pin) or
+ * free. 0 when a pivot is not positive definite or not finite ---- */
+static int lq_solve(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real *x0,
+                    int with_sides)
+{
+    for (int n = W.N; n >= 0; --n)
+        if (!factor_stage(n, with_sides)) return 0;
+    if (!x0 && !chol(W.P[0], NXM, W.L0, W.nx[0])) return 0;
+    return lq_vector(x, u, nu, x0);
+}
+
+/* forward pass: x_0 (given, or -P_0^-1 p_0), q_n = -L^-T (Y' x_n + k_n), the dynamics, the
+ * multipliers nu_n = P_{n+1} x_{n+1} + p_{n+1} */
 static void forward(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real *x0)
 {
     const int N = W.N;
@@ -275,13 +349,14 @@ static void forward(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real 
     }
     for (int n = 0; n <= N; ++n) {
         const int nx = W.nx[n], nq = W.nq[n];
-        matvec(W.K[n], NXM, x[n], u[n], nq, nx);
-        for (int i = 0; i < nq; ++i) u[n][i] += W.k[n][i];
+        for (int i = 0; i < nq; ++i) u[n][i] = W.k[n][i];
+        for (int a = 0; a < nx; ++a) axpy(u[n], W.K[n] + a * NQM, x[n][a], nq);
+        ltsolve(n, u[n]);
+        for (int i = 0; i < nq; ++i) u[n][i] = -u[n][i];
         if (n < N) {
             const int nx1 = W.nx[n + 1];
-            for (int i = 0; i < nx1; ++i)
-                x[n + 1][i] = dotv(W.A[n] + i * NXM, x[n], nx) + dotv(W.B[n] + i * NQM, u[n], nq)
-                              + W.bt[n][i];
+            for (int i = 0; i < nx1; ++i) x[n + 1][i] = W.bt[n][i];
+            ab_mul(n, u[n], x[n], x[n + 1]);
             matvec(W.P[n + 1], NXM, x[n + 1], nu[n], nx1, nx1);
             for (int i = 0; i < nx1; ++i) nu[n][i] += W.p[n + 1][i];
         }
@@ -292,31 +367,49 @@ static void forward(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real 
 
 static void clear_stage(int n)
 {
-    for (int i = 0; i < NXM * NXM; ++i) W.Q[n][i] = W.A[n][i] = 0;
+    for (int i = 0; i < NXM * NXM; ++i) W.Q[n][i] = 0;
     for (int i = 0; i < NQM * NXM; ++i) W.S[n][i] = 0;
     for (int i = 0; i < NQM * NQM; ++i) W.R[n][i] = 0;
-    for (int i = 0; i < NXM * NQM; ++i) W.B[n][i] = 0;
     for (int i = 0; i < NXM; ++i) W.q[n][i] = W.b[n][i] = 0;
     for (int i = 0; i < NQM; ++i) W.r[n][i] = 0;
 }
 
-/* residual block wt |L (v - ref)|^2 on n entries at offset off of stage n's x (x = 1) or q:
- * 2 wt L'L into Q or R, -2 wt L'L ref into q or r (ref NULL: zero) */
-static void add_block(int n, int x, int off, const real *L, const real *ref, int m, real wt)
+/* Gram matrices L'L of the residual blocks' square roots: the constant weights' once, the
+ * arrival's (in RAM with an EKF arrival) at every build */
+enum { GR_LP, GR_LQE, GR_LQC, GR_LS, GR_LRC, GR_LRD };
+
+static void gram(int k, const real *L, int m)
 {
-    real lr[NXM > NY ? (NXM > NQM ? NXM : NQM) : (NY > NQM ? NY : NQM)];
-    real *H = x ? W.Q[n] : W.R[n], *g = x ? W.q[n] : W.r[n];
-    const int ld = x ? NXM : NQM;
-    for (int i = 0; i < m; ++i) lr[i] = ref ? dotv(L + i * m, ref, m) : 0;
-    for (int a = 0; a < m; ++a) {
-        real ga = 0;
-        for (int i = 0; i < m; ++i) ga += L[i * m + a] * lr[i];
-        g[off + a] -= 2 * wt * ga;
+    for (int a = 0; a < m; ++a)
         for (int c = 0; c < m; ++c) {
             real s = 0;
             for (int i = 0; i < m; ++i) s += L[i * m + a] * L[i * m + c];
-            H[(off + a) * ld + off + c] += 2 * wt * s;
+            W.gram[k][a * m + c] = s;
         }
+}
+
+static void grams(void)
+{
+    gram(GR_LP, RTM_LP, NX);
+    if (W.gram_ready) return;
+    gram(GR_LQE, RTM(d_LQe), NWS);
+    gram(GR_LQC, RTM(d_LQc), NX);
+    gram(GR_LS, RTM(d_LS), NX);
+    gram(GR_LRC, RTM(d_LRc), NU);
+    gram(GR_LRD, RTM(d_LRd), NU);
+    W.gram_ready = 1;
+}
+
+/* residual block wt |L (v - ref)|^2 on m entries at offset off of stage n's x (x = 1) or q:
+ * 2 wt L'L into Q or R, -2 wt L'L ref into q or r (ref NULL: zero); L'L = Gram k */
+static void add_block(int n, int x, int off, int k, const real *ref, int m, real wt)
+{
+    const real *Gm = W.gram[k];
+    real *H = x ? W.Q[n] : W.R[n], *g = x ? W.q[n] : W.r[n];
+    const int ld = x ? NXM : NQM;
+    for (int a = 0; a < m; ++a) {
+        if (ref) g[off + a] -= 2 * wt * dotv(Gm + a * m, ref, m);
+        axpy(H + (off + a) * ld + off, Gm + a * m, 2 * wt, m);
     }
 }
 
@@ -377,30 +470,45 @@ static void dynamics(void)
 {
     const int ne = W.ne;
     for (int n = 0; n < W.N; ++n) {
+        real D[NXM * NW];                  /* [B_n A_n] row-major, then by columns */
         const real *An = &W.Al[n * NX * NX], *Bn = &W.Bl[n * NX * NU];
         const int free = n < ne || block_start(n - ne);   /* u_i the stage's input, else carried */
+        const int nq = W.nq[n], nx1 = W.nx[n + 1], nw = nq + W.nx[n];
+        int c = 0;
+        for (int i = 0; i < NXM * NW; ++i) D[i] = 0;
         for (int i = 0; i < NX; ++i) {
-            for (int t = 0; t < NX; ++t) W.A[n][i * NXM + t] = An[i + t * NX];
+            real *d = D + i * NW, *a = d + nq;
+            for (int t = 0; t < NX; ++t) a[t] = An[i + t * NX];
             W.b[n][i] = W.fl[n * NX + i];
             if (n < ne) {                  /* G (the identity without channels) */
 #if RTM_HAS_G
-                for (int k = 0; k < NWS; ++k) W.B[n][i * NQM + k] = RTM(d_G)[i * NWS + k];
+                for (int k = 0; k < NWS; ++k) d[k] = RTM(d_G)[i * NWS + k];
 #else
-                W.B[n][i * NQM + i] = 1;
+                d[i] = 1;
 #endif
             } else if (free) {
-                for (int t = 0; t < NU; ++t) W.B[n][i * NQM + t] = Bn[i + t * NX];
+                for (int t = 0; t < NU; ++t) d[t] = Bn[i + t * NX];
             } else {
-                for (int t = 0; t < NU; ++t) W.A[n][i * NXM + NX + t] = Bn[i + t * NX];
+                for (int t = 0; t < NU; ++t) a[NX + t] = Bn[i + t * NX];
             }
         }
 #if NXM > NX
-        if (n >= ne && W.nx[n + 1] > NX)   /* the next node carries u_i */
+        if (n >= ne && nx1 > NX)           /* the next node carries u_i */
             for (int t = 0; t < NU; ++t) {
-                if (free) W.B[n][(NX + t) * NQM + t] = 1;
-                else W.A[n][(NX + t) * NXM + NX + t] = 1;
+                W.b[n][NX + t] = 0;
+                if (free) D[(NX + t) * NW + t] = 1;
+                else D[(NX + t) * NW + nq + NX + t] = 1;
             }
 #endif
+        for (int j = 0; j < nw; ++j) {
+            W.cp[n][j] = (rc_idx)c;
+            for (int i = 0; i < nx1; ++i)
+                if (D[i * NW + j] != 0) {
+                    W.ci[n][c] = (rc_idx)i;
+                    W.cv[n][c++] = D[i * NW + j];
+                }
+        }
+        W.cp[n][nw] = (rc_idx)c;
     }
 }
 
@@ -408,8 +516,8 @@ static void dynamics(void)
 static void estimation_costs(void)
 {
     const real phi = (real)RTM_PHI;
-    add_block(0, 1, 0, RTM_LP, W.prior, NX, phi);
-    for (int n = 0; n < W.ne; ++n) add_block(n, 0, 0, RTM(d_LQe), 0, NWS, phi);
+    add_block(0, 1, 0, GR_LP, W.prior, NX, phi);
+    for (int n = 0; n < W.ne; ++n) add_block(n, 0, 0, GR_LQE, 0, NWS, phi);
     for (int j = 0; j <= W.ne; ++j) {      /* |LRe (C_j x_j - r_j)|^2, masked outputs off */
         real J[NY * NX], lr[NY];
         for (int i = 0; i < NY; ++i) {
@@ -424,9 +532,9 @@ static void estimation_costs(void)
             lr[i] = s;
         }
         for (int i = 0; i < NY; ++i) {
-            rtm_axpy(W.q[j], J + i * NX, -2 * phi * lr[i], NX);
+            axpy(W.q[j], J + i * NX, -2 * phi * lr[i], NX);
             for (int a = 0; a < NX; ++a)
-                rtm_axpy(W.Q[j] + a * NXM, J + i * NX, 2 * phi * J[i * NX + a], NX);
+                axpy(W.Q[j] + a * NXM, J + i * NX, 2 * phi * J[i * NX + a], NX);
         }
     }
 }
@@ -437,18 +545,18 @@ static void control_costs(void)
 {
     const real wt = (real)(1 - RTM_PHI);
     for (int i = 0; i <= NC; ++i)
-        add_block(W.ne + i, 1, 0, i < NC ? RTM(d_LQc) : RTM(d_LS), &RTM(ref_x)[i * NX], NX, wt);
+        add_block(W.ne + i, 1, 0, i < NC ? GR_LQC : GR_LS, &RTM(ref_x)[i * NX], NX, wt);
     for (int i = 0; i < NC; ++i) {
         const int n = W.ne + i;
         if (!block_start(i)) {             /* the held input: Rc on the carried u_{i-1} */
-            add_block(n, 1, NX, RTM(d_LRc), &RTM(ref_u)[i * NU], NU, wt);
+            add_block(n, 1, NX, GR_LRC, &RTM(ref_u)[i * NU], NU, wt);
             continue;
         }
-        add_block(n, 0, 0, RTM(d_LRc), &RTM(ref_u)[i * NU], NU, wt);
+        add_block(n, 0, 0, GR_LRC, &RTM(ref_u)[i * NU], NU, wt);
 #if RTM_HAS_RD                              /* |LRd (u_i - u_{i-1})|^2, u_{-1} = u_prev */
-        add_block(n, 0, 0, RTM(d_LRd), i ? 0 : W.u_prev, NU, wt);
+        add_block(n, 0, 0, GR_LRD, i ? 0 : W.u_prev, NU, wt);
         if (i) {
-            add_block(n, 1, NX, RTM(d_LRd), 0, NU, wt);
+            add_block(n, 1, NX, GR_LRD, 0, NU, wt);
             for (int a = 0; a < NU; ++a)
                 for (int c = 0; c < NU; ++c) W.S[n][a * NXM + NX + c] -= 2 * wt * RTM(d_Rd)[a * NU + c];
         }
@@ -630,28 +738,23 @@ static void side_grad(const side_t *s, real w, real *gx, real *gu)
     const int nx = W.nx[s->n];
     if (s->c1 >= 0) { if (s->c1 < nx) gx[s->c1] += w * s->a1; else gu[s->c1 - nx] += w * s->a1; }
     if (s->c2 >= 0) { if (s->c2 < nx) gx[s->c2] += w * s->a2; else gu[s->c2 - nx] += w * s->a2; }
-    if (s->v >= 0) rtm_axpy(gx, &W.C[s->v * NX], w * s->av, NX);
+    if (s->v >= 0) axpy(gx, &W.C[s->v * NX], w * s->av, NX);
 }
 
-/* a stage's Hessian blocks (Qh, Sh: ld NXM, Rh: ld NQM) += w * G row' G row */
-static void side_outer(const side_t *s, real w, real *Qh, real *Sh, real *Rh)
+/* a stage's H (factor_stage: [q; x] order, lower triangle, ld NW) += w * G row' G row */
+static void side_outer(const side_t *s, real w, real *H)
 {
     int idx[NX + 2];
     real val[NX + 2];
     int m = 0;
-    const int n = s->n, nx = W.nx[n];
+    const int n = s->n, nx = W.nx[n], nq = W.nq[n];
     if (s->v >= 0)
-        for (int a = 0; a < NX; ++a) { idx[m] = a; val[m++] = s->av * W.C[s->v * NX + a]; }
-    if (s->c1 >= 0) { idx[m] = s->c1; val[m++] = s->a1; }
-    if (s->c2 >= 0) { idx[m] = s->c2; val[m++] = s->a2; }
+        for (int a = 0; a < NX; ++a) { idx[m] = nq + a; val[m++] = s->av * W.C[s->v * NX + a]; }
+    if (s->c1 >= 0) { idx[m] = s->c1 < nx ? nq + s->c1 : s->c1 - nx; val[m++] = s->a1; }
+    if (s->c2 >= 0) { idx[m] = s->c2 < nx ? nq + s->c2 : s->c2 - nx; val[m++] = s->a2; }
     for (int i = 0; i < m; ++i)
-        for (int j = 0; j < m; ++j) {
-            const int a = idx[i], c = idx[j];
-            const real v = w * val[i] * val[j];
-            if (a < nx && c < nx) Qh[a * NXM + c] += v;
-            else if (a >= nx && c < nx) Sh[(a - nx) * NXM + c] += v;
-            else if (a >= nx && c >= nx) Rh[(a - nx) * NQM + c - nx] += v;
-        }
+        for (int j = 0; j < m; ++j)
+            if (idx[j] <= idx[i]) H[idx[i] * NW + idx[j]] += w * val[i] * val[j];
 }
 
 static void copy_stage_data(void)
@@ -672,10 +775,7 @@ static void dual_residual(void)
         matvec(W.S[n], NXM, W.x[n], W.gu[n], nq, nx);
         for (int i = 0; i < nq; ++i) W.gu[n][i] += dotv(W.R[n] + i * NQM, W.u[n], nq) + W.r[n][i];
         for (int i = 0; i < nx; ++i) W.gx[n][i] += W.q[n][i];
-        if (n < W.N) {
-            matvec_t_add(W.A[n], NXM, W.nu[n], W.gx[n], W.nx[n + 1], nx);
-            matvec_t_add(W.B[n], NQM, W.nu[n], W.gu[n], W.nx[n + 1], nq);
-        }
+        if (n < W.N) ab_tmul(n, W.nu[n], W.gu[n], W.gx[n]);
         if (n > 0)
             for (int i = 0; i < nx; ++i) W.gx[n][i] -= W.nu[n - 1][i];
     }
@@ -695,14 +795,9 @@ static real absmax(real m, real v)
  * the same, only the linear terms change) */
 static int newton(int factor)
 {
-    if (factor) copy_stage_data();
-    for (int n = 0; n <= W.N; ++n) {
+    for (int n = 0; n <= W.N; ++n) {       /* bt: the dynamics residual (residuals()) */
         for (int i = 0; i < W.nx[n]; ++i) W.qt[n][i] = W.gx[n][i];
         for (int i = 0; i < W.nq[n]; ++i) W.rt[n][i] = W.gu[n][i];
-        if (n < W.N)
-            for (int i = 0; i < W.nx[n + 1]; ++i)
-                W.bt[n][i] = dotv(W.A[n] + i * NXM, W.x[n], W.nx[n])
-                             + dotv(W.B[n] + i * NQM, W.u[n], W.nq[n]) + W.b[n][i] - W.x[n + 1][i];
     }
     for (int k = 0; k < W.ns; ++k) {
         const side_t *s = &W.sd[k];
@@ -723,7 +818,7 @@ static int newton(int factor)
     {
         static const real zero[NX];
         const real *x0 = RTM_ROLE == RTM_ROLE_CONTROL ? zero : 0;
-        if (!(factor ? lq_solve(W.dx, W.du, W.dnu, x0, 1) : lq_resolve(W.dx, W.du, W.dnu, x0)))
+        if (!(factor ? lq_solve(W.dx, W.du, W.dnu, x0, 1) : lq_vector(W.dx, W.du, W.dnu, x0)))
             return 0;
     }
     for (int k = 0; k < W.ns; ++k) {
@@ -770,11 +865,12 @@ static real residuals(real gscale, real pscale, real *res_d, real *res_p)
     for (int n = 0; n <= W.N; ++n) {
         for (int i = 0; i < W.nx[n]; ++i) rd = absmax(rd, W.gx[n][i]);
         for (int i = 0; i < W.nq[n]; ++i) rd = absmax(rd, W.gu[n][i]);
-        if (n < W.N)
-            for (int i = 0; i < W.nx[n + 1]; ++i)
-                rp = absmax(rp, dotv(W.A[n] + i * NXM, W.x[n], W.nx[n])
-                                + dotv(W.B[n] + i * NQM, W.u[n], W.nq[n]) + W.b[n][i]
-                                - W.x[n + 1][i]);
+        if (n < W.N) {                     /* the dynamics residual, kept for newton() */
+            real *bt = W.bt[n];
+            for (int i = 0; i < W.nx[n + 1]; ++i) bt[i] = W.b[n][i] - W.x[n + 1][i];
+            ab_mul(n, W.u[n], W.x[n], bt);
+            for (int i = 0; i < W.nx[n + 1]; ++i) rp = absmax(rp, bt[i]);
+        }
     }
     for (int k = 0; k < W.ns; ++k) {
         const side_t *s = &W.sd[k];
@@ -878,9 +974,9 @@ static int solve(int iter_limit, int unconstrained_first, int *iterations)
         if (!newton(0)) { status = v == RTM_QP_MAX_ITER ? RTM_QP_FAILED : v; break; }
         a = (real)0.995 * max_step();
         for (int n = 0; n <= W.N; ++n) {
-            rtm_axpy(W.x[n], W.dx[n], a, W.nx[n]);
-            rtm_axpy(W.u[n], W.du[n], a, W.nq[n]);
-            if (n < W.N) rtm_axpy(W.nu[n], W.dnu[n], a, W.nx[n + 1]);
+            axpy(W.x[n], W.dx[n], a, W.nx[n]);
+            axpy(W.u[n], W.du[n], a, W.nq[n]);
+            if (n < W.N) axpy(W.nu[n], W.dnu[n], a, W.nx[n + 1]);
         }
         for (int k = 0; k < W.ns; ++k) {
             W.sig[k] += a * W.dsig[k];
@@ -901,13 +997,23 @@ static int solve(int iter_limit, int unconstrained_first, int *iterations)
 
 static int stage_data_finite(void)
 {
-    for (int n = 0; n <= W.N; ++n) {
-        for (int i = 0; i < NXM * NXM; ++i) if (!isfinite(W.Q[n][i]) || !isfinite(W.A[n][i])) return 0;
-        for (int i = 0; i < NQM * NXM; ++i) if (!isfinite(W.S[n][i])) return 0;
-        for (int i = 0; i < NXM * NQM; ++i) if (!isfinite(W.B[n][i])) return 0;
-        for (int i = 0; i < NQM * NQM; ++i) if (!isfinite(W.R[n][i])) return 0;
-        for (int i = 0; i < NXM; ++i) if (!isfinite(W.q[n][i]) || !isfinite(W.b[n][i])) return 0;
-        for (int i = 0; i < NQM; ++i) if (!isfinite(W.r[n][i])) return 0;
+    for (int n = 0; n <= W.N; ++n) {       /* the entries in use (the rest stay zero) */
+        const int nx = W.nx[n], nq = W.nq[n];
+        real acc = 0;                      /* a sum of the entries: NaN or inf if one is */
+        for (int i = 0; i < nx; ++i) {
+            for (int j = 0; j < nx; ++j) acc += 0 * W.Q[n][i * NXM + j];
+            acc += 0 * W.q[n][i];
+        }
+        for (int i = 0; i < nq; ++i) {
+            for (int j = 0; j < nx; ++j) acc += 0 * W.S[n][i * NXM + j];
+            for (int j = 0; j < nq; ++j) acc += 0 * W.R[n][i * NQM + j];
+            acc += 0 * W.r[n][i];
+        }
+        if (n < W.N) {
+            for (int p = 0; p < W.cp[n][nq + nx]; ++p) acc += 0 * W.cv[n][p];
+            for (int i = 0; i < W.nx[n + 1]; ++i) acc += 0 * W.b[n][i];
+        }
+        if (!isfinite(acc)) return 0;
     }
     for (int k = 0; k < W.ns; ++k) if (isnan(W.sd[k].h)) return 0;
     for (int i = 0; i < (NE + 1) * NY * NX; ++i) if (!isfinite(W.C[i])) return 0;
@@ -938,6 +1044,7 @@ void RTM(riccati_build)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wb
     for (int i = 0; i < NX; ++i) W.prior[i] = W.x0[i] = prior[i];   /* control: prior = x_pin */
     for (int i = 0; i < NU; ++i) W.u_prev[i] = u_prev[i];
     linearise(ne, x0c, wbar, ubar, U, qp->X);
+    grams();
 #if RTM_ROLE != RTM_ROLE_CONTROL
     outputs(ne, qp->X, Y, mask, Uo);
 #else
@@ -980,12 +1087,8 @@ void RTM(riccati_states)(const real *z, real *X)
         if (n == W.N) break;
         for (int i = 0; i < W.nq[n]; ++i)
             q[i] = n < W.ne ? z[IW0 + n * NWS + i] : z[IU0 + RTM_UBLK(n - W.ne) * NU + i];
-        for (int i = 0; i < W.nx[n + 1]; ++i) {
-            real v = W.b[n][i];
-            for (int t = 0; t < W.nx[n]; ++t) v += W.A[n][i * NXM + t] * x[t];
-            for (int t = 0; t < W.nq[n]; ++t) v += W.B[n][i * NQM + t] * q[t];
-            xn[i] = v;
-        }
+        for (int i = 0; i < W.nx[n + 1]; ++i) xn[i] = W.b[n][i];
+        ab_mul(n, q, x, xn);
         for (int i = 0; i < W.nx[n + 1]; ++i) x[i] = xn[i];
     }
 }
