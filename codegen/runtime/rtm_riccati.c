@@ -27,19 +27,23 @@
 #define NST (NE + NC + 1)
 #define SBUF RTM_RC_SBUF                   /* sides of the softened QP (the most) */
 #define NV RTM_RC_NV                       /* V rows per output node */
-#define GRM (NX > NU ? NX : NUB)           /* the Gram matrices' largest side */
+#define GRM RTM_RC_GRM                     /* the Gram matrices' largest side */
+/* nonzeros of a stage's [B A]: the plant's A and B (or G), the carried inputs' identity */
+#define NNZM RTM_RC_NNZ
+#define NQP (NXM * (NXM + 1) / 2)          /* a packed lower triangle of NXM */
+#define QL(a, b) ((a) * ((a) + 1) / 2 + (b))   /* its entry (a, b), b <= a */
 
 #if NXM < 256
-typedef unsigned char rc_idx;              /* row index / column pointer of [B A] */
+typedef unsigned char rc_idx;              /* row index of [B A] */
 #else
 typedef int16_t rc_idx;
 #endif
 
 typedef struct {                          /* one side: G row (sparse part + C_j row) and h */
-    int n;                                 /* stage */
-    int c1, c2;                            /* columns of [x_n; q_n] (-1: none) */
+    short n;                               /* stage */
+    short c1, c2;                          /* columns of [x_n; q_n] (-1: none) */
+    short v;                               /* C row (node * NY + comp) times av (-1: none) */
     real a1, a2;
-    int v;                                 /* C row (node * NY + comp) times av (-1: none) */
     real av;
     real h;
     real rate;                             /* L1 rate of a soft side, < 0: hard */
@@ -49,14 +53,14 @@ static struct {
     int ne, N, soft, infeasible;
     int nx[NST], nq[NST], nq0[NST], toff[NST];
     real prior[NX], u_prev[NU];
-    /* linearisation (rtm_condense.c's rollout / outputs) */
-    real Al[NST * NX * NX], Bl[NST * NX * NU], fl[NST * NX];   /* column-major A, B; f = b */
+    /* linearisation (rtm_condense.c's outputs) */
     real C[(NE + 1) * NY * NX], rv[(NE + 1) * NY];
     unsigned char mask[(NE + 1) * NY];
     /* the multistage QP */
-    real Q[NST][NXM * NXM], S[NST][NQM * NXM], R[NST][NQM * NQM], q[NST][NXM], r[NST][NQM];
-    rc_idx cp[NST][NW + 1], ci[NST][NXM * NW];   /* [B_n A_n] by columns (ab_mul) */
-    real cv[NST][NXM * NW], b[NST][NXM];
+    real Q[NST][NQP], S[NST][NQM * NXM], R[NST][NQM * NQM], q[NST][NXM], r[NST][NQM];
+    int16_t cp[NST][NW + 1];               /* [B A] by columns (ab_mul) */
+    rc_idx ci[NST][NNZM];
+    real cv[NST][NNZM], b[NST][NXM];
     real x0[NX];
     real reg;
     int ns;
@@ -80,8 +84,7 @@ static struct {
     real gx[NST][NXM], gu[NST][NQM];      /* dual residuals */
     real s1[SBUF], l1[SBUF], s2[SBUF], l2[SBUF], sig[SBUF];
     real ds1[SBUF], dl1[SBUF], ds2[SBUF], dl2[SBUF], dsig[SBUF];
-    real rp1[SBUF], rp2[SBUF], rds[SBUF], rc1[SBUF], rc2[SBUF], gz[SBUF];
-    real Dh[SBUF], fh[SBUF], T[SBUF], e1[SBUF], e2[SBUF];
+    real rp1[SBUF], rp2[SBUF], rds[SBUF], rc1[SBUF], rc2[SBUF], Dh[SBUF];
 } W;
 
 /* control stage i starts an input block (has a free input) */
@@ -184,15 +187,17 @@ static void chol_solve(const real *L, real *x, int n)
     }
 }
 
-/* ---- the stage dynamics [B_n A_n] by columns (q's first, then x's), exact zeros dropped: the
- * noise channels, the carried inputs' identities and the plant's structural zeros cost nothing
- * in the recursion ---- */
+/* ---- the stage dynamics [B_n A_n] by columns (the nq0 columns of q without the softened V
+ * slacks, which enter no dynamics, then x's), exact zeros dropped: the noise channels, the
+ * carried inputs' identities and the plant's structural zeros cost nothing in the recursion;
+ * built once per step by linearise() ---- */
 
 /* y += [B_n A_n] [q; x] */
 static void ab_mul(int n, const real *q, const real *x, real *y)
 {
-    const int nq = W.nq[n], nw = nq + W.nx[n];
-    const rc_idx *cp = W.cp[n], *ci = W.ci[n];
+    const int nq = W.nq0[n], nw = nq + W.nx[n];
+    const int16_t *cp = W.cp[n];
+    const rc_idx *ci = W.ci[n];
     const real *cv = W.cv[n];
     for (int j = 0; j < nw; ++j) {
         const real z = j < nq ? q[j] : x[j - nq];
@@ -203,8 +208,9 @@ static void ab_mul(int n, const real *q, const real *x, real *y)
 /* gq += B_n' c, gx += A_n' c */
 static void ab_tmul(int n, const real *c, real *gq, real *gx)
 {
-    const int nq = W.nq[n], nw = nq + W.nx[n];
-    const rc_idx *cp = W.cp[n], *ci = W.ci[n];
+    const int nq = W.nq0[n], nw = nq + W.nx[n];
+    const int16_t *cp = W.cp[n];
+    const rc_idx *ci = W.ci[n];
     const real *cv = W.cv[n];
     for (int j = 0; j < nw; ++j) {
         real s = 0;
@@ -230,24 +236,33 @@ static int factor_stage(int n, int with_sides)
     for (int a = 0; a < nx; ++a) {
         real *h = H + (nq + a) * NW;
         for (int i = 0; i < nq; ++i) h[i] = W.S[n][i * NXM + a];
-        for (int b = 0; b <= a; ++b) h[nq + b] = W.Q[n][a * NXM + b];
+        for (int b = 0; b <= a; ++b) h[nq + b] = W.Q[n][QL(a, b)];
     }
     if (with_sides)
         for (int t = W.soff[n]; t < W.soff[n + 1]; ++t)
             side_outer(&W.sd[W.sord[t]], W.Dh[W.sord[t]], H);
     if (n < W.N) {                         /* + [B A]' P1 [B A]: Ut = (P1 [B A])' first */
         const int nx1 = W.nx[n + 1];
-        const rc_idx *cp = W.cp[n], *ci = W.ci[n];
+        const int16_t *cp = W.cp[n];
+    const rc_idx *ci = W.ci[n];
         const real *cv = W.cv[n], *P1 = W.P[n + 1];
-        for (int j = 0; j < nw; ++j) {
+        const int nc = W.nq0[n] + nx, sh = nq - W.nq0[n];   /* column j is H's row j (+ sh
+                                                                 past the slacks' rows) */
+        for (int i = 0; i < nx1; ++i)
+            for (int j = 0; j < nw; ++j) U[i * NW + j] = 0;
+        for (int j = 0; j < nc; ++j) {
             real *u = Ut + j * NXM;
+            const int hj = j < W.nq0[n] ? j : j + sh;
             for (int i = 0; i < nx1; ++i) u[i] = 0;
             for (int p = cp[j]; p < cp[j + 1]; ++p) axpy(u, P1 + ci[p] * NXM, cv[p], nx1);
+            for (int i = 0; i < nx1; ++i) U[i * NW + hj] = u[i];   /* U = P1 [B A] by rows:
+                                                                     the products below run
+                                                                     contiguous */
         }
-        for (int j = 0; j < nw; ++j)       /* U = P1 [B A] by rows: the products below run */
-            for (int i = 0; i < nx1; ++i) U[i * NW + j] = Ut[j * NXM + i];   /* contiguous */
-        for (int k = 0; k < nw; ++k)       /* H[k][0..k] += [B A]_k' U[:, 0..k] */
-            for (int p = cp[k]; p < cp[k + 1]; ++p) axpy(H + k * NW, U + ci[p] * NW, cv[p], k + 1);
+        for (int k = 0; k < nc; ++k) {     /* H[k][0..k] += [B A]_k' U[:, 0..k] */
+            const int hk = k < W.nq0[n] ? k : k + sh;
+            for (int p = cp[k]; p < cp[k + 1]; ++p) axpy(H + hk * NW, U + ci[p] * NW, cv[p], hk + 1);
+        }
     }
     for (int k = 0; k < nw; ++k) {         /* Cholesky of the first nq columns, by rows */
         real *hk = H + k * NW;
@@ -367,10 +382,10 @@ static void forward(real (*x)[NXM], real (*u)[NQM], real (*nu)[NXM], const real 
 
 static void clear_stage(int n)
 {
-    for (int i = 0; i < NXM * NXM; ++i) W.Q[n][i] = 0;
+    for (int i = 0; i < NQP; ++i) W.Q[n][i] = 0;
     for (int i = 0; i < NQM * NXM; ++i) W.S[n][i] = 0;
     for (int i = 0; i < NQM * NQM; ++i) W.R[n][i] = 0;
-    for (int i = 0; i < NXM; ++i) W.q[n][i] = W.b[n][i] = 0;
+    for (int i = 0; i < NXM; ++i) W.q[n][i] = 0;
     for (int i = 0; i < NQM; ++i) W.r[n][i] = 0;
 }
 
@@ -405,25 +420,76 @@ static void grams(void)
 static void add_block(int n, int x, int off, int k, const real *ref, int m, real wt)
 {
     const real *Gm = W.gram[k];
-    real *H = x ? W.Q[n] : W.R[n], *g = x ? W.q[n] : W.r[n];
-    const int ld = x ? NXM : NQM;
+    real *g = x ? W.q[n] : W.r[n];
     for (int a = 0; a < m; ++a) {
         if (ref) g[off + a] -= 2 * wt * dotv(Gm + a * m, ref, m);
-        axpy(H + (off + a) * ld + off, Gm + a * m, 2 * wt, m);
+        if (x)                             /* Q packed (its lower triangle) */
+            axpy(W.Q[n] + QL(off + a, off), Gm + a * m, 2 * wt, a + 1);
+        else
+            axpy(W.R[n] + (off + a) * NQM + off, Gm + a * m, 2 * wt, m);
     }
 }
 
-/* roll out and linearise (rtm_condense.c rollout, without the state maps) */
+/* stage sizes of the hard stage QP (stages.StageCondenser.node_dim / input_dim) */
+static void stage_sizes(void)
+{
+    for (int n = 0; n <= W.N; ++n) {
+        W.nx[n] = NX + (n > W.ne && carries(n - W.ne) ? NU : 0);
+        W.nq0[n] = W.nq[n] = n < W.ne ? NWS : (n < W.N && block_start(n - W.ne) ? NU : 0);
+    }
+}
+
+static void push_entry(int n, int *c, int i, real v)
+{
+    if (v == 0) return;
+    W.ci[n][*c] = (rc_idx)i;
+    W.cv[n][(*c)++] = v;
+}
+
+/* [B_n A_n] of stage n by columns from the plant's A, B (column-major): x+ = A x + G w
+ * (estimation), A x + B u (a block's first stage) or A x + B u_carried (inside a block); the
+ * next node's carried u_i; b_n's carried rows zero */
+static void stage_columns(int n, const real *An, const real *Bn)
+{
+    const int ne = W.ne, nq0 = W.nq0[n], nx = W.nx[n], carry = W.nx[n + 1] > NX;
+    int c = 0;
+    for (int j = 0; j < nq0; ++j) {        /* q's columns */
+        W.cp[n][j] = (int16_t)c;
+        if (n < ne) {
+#if RTM_HAS_G
+            for (int i = 0; i < NX; ++i) push_entry(n, &c, i, RTM(d_G)[i * NWS + j]);
+#else
+            push_entry(n, &c, j, 1);
+#endif
+        } else {
+            for (int i = 0; i < NX; ++i) push_entry(n, &c, i, Bn[i + j * NX]);
+            if (carry) push_entry(n, &c, NX + j, 1);
+        }
+    }
+    for (int a = 0; a < nx; ++a) {         /* x's: A, then a carried input's B (held stage) */
+        W.cp[n][nq0 + a] = (int16_t)c;
+        if (a < NX) {
+            for (int i = 0; i < NX; ++i) push_entry(n, &c, i, An[i + a * NX]);
+        } else if (!nq0 && n >= ne) {
+            for (int i = 0; i < NX; ++i) push_entry(n, &c, i, Bn[i + (a - NX) * NX]);
+            if (carry) push_entry(n, &c, a, 1);
+        }
+    }
+    W.cp[n][nq0 + nx] = (int16_t)c;
+    for (int i = NX; i < W.nx[n + 1]; ++i) W.b[n][i] = 0;
+}
+
+/* roll out and linearise (rtm_condense.c rollout, without the state maps): the stage
+ * dynamics' columns and offsets */
 static void linearise(int ne, const real *x0c, const real *wbar, const real *ubar, const real *U,
                       real *X)
 {
-    real xn[NX];
+    real xn[NX], An[NX * NX], Bn[NX * NUB];
     const int N = ne + NC;
     for (int i = 0; i < NX; ++i) X[i] = x0c[i];
     for (int n = 0; n < N; ++n) {
         /* a control stage's nominal input: its block's (the block's first stage of ubar) */
         const real *un = n < ne ? &U[n * NU] : &ubar[RTM_USTART(RTM_UBLK(n - ne)) * NU];
-        real *An = &W.Al[n * NX * NX], *Bn = &W.Bl[n * NX * NU];
         rtm_stage_eval(&X[n * NX], un, RTM(p_stage)(n, ne), xn, An, Bn);
         for (int i = 0; i < NX; ++i) {
             real gw = 0, v, f = xn[i];
@@ -440,8 +506,9 @@ static void linearise(int ne, const real *x0c, const real *wbar, const real *uba
             for (int t = 0; t < NX; ++t) f -= An[i + t * NX] * X[n * NX + t];
             if (n >= ne)
                 for (int t = 0; t < NU; ++t) f -= Bn[i + t * NX] * un[t];
-            W.fl[n * NX + i] = f;
+            W.b[n][i] = f;
         }
+        stage_columns(n, An, Bn);
     }
 }
 
@@ -466,52 +533,6 @@ static void outputs(int ne, const real *X, const real *Y, const unsigned char *m
 }
 #endif
 
-static void dynamics(void)
-{
-    const int ne = W.ne;
-    for (int n = 0; n < W.N; ++n) {
-        real D[NXM * NW];                  /* [B_n A_n] row-major, then by columns */
-        const real *An = &W.Al[n * NX * NX], *Bn = &W.Bl[n * NX * NU];
-        const int free = n < ne || block_start(n - ne);   /* u_i the stage's input, else carried */
-        const int nq = W.nq[n], nx1 = W.nx[n + 1], nw = nq + W.nx[n];
-        int c = 0;
-        for (int i = 0; i < NXM * NW; ++i) D[i] = 0;
-        for (int i = 0; i < NX; ++i) {
-            real *d = D + i * NW, *a = d + nq;
-            for (int t = 0; t < NX; ++t) a[t] = An[i + t * NX];
-            W.b[n][i] = W.fl[n * NX + i];
-            if (n < ne) {                  /* G (the identity without channels) */
-#if RTM_HAS_G
-                for (int k = 0; k < NWS; ++k) d[k] = RTM(d_G)[i * NWS + k];
-#else
-                d[i] = 1;
-#endif
-            } else if (free) {
-                for (int t = 0; t < NU; ++t) d[t] = Bn[i + t * NX];
-            } else {
-                for (int t = 0; t < NU; ++t) a[NX + t] = Bn[i + t * NX];
-            }
-        }
-#if NXM > NX
-        if (n >= ne && nx1 > NX)           /* the next node carries u_i */
-            for (int t = 0; t < NU; ++t) {
-                W.b[n][NX + t] = 0;
-                if (free) D[(NX + t) * NW + t] = 1;
-                else D[(NX + t) * NW + nq + NX + t] = 1;
-            }
-#endif
-        for (int j = 0; j < nw; ++j) {
-            W.cp[n][j] = (rc_idx)c;
-            for (int i = 0; i < nx1; ++i)
-                if (D[i * NW + j] != 0) {
-                    W.ci[n][c] = (rc_idx)i;
-                    W.cv[n][c++] = D[i * NW + j];
-                }
-        }
-        W.cp[n][nw] = (rc_idx)c;
-    }
-}
-
 #if RTM_ROLE != RTM_ROLE_CONTROL
 static void estimation_costs(void)
 {
@@ -534,7 +555,7 @@ static void estimation_costs(void)
         for (int i = 0; i < NY; ++i) {
             axpy(W.q[j], J + i * NX, -2 * phi * lr[i], NX);
             for (int a = 0; a < NX; ++a)
-                axpy(W.Q[j] + a * NXM, J + i * NX, 2 * phi * J[i * NX + a], NX);
+                axpy(W.Q[j] + QL(a, 0), J + i * NX, 2 * phi * J[i * NX + a], a + 1);
         }
     }
 }
@@ -568,7 +589,8 @@ static void control_costs(void)
 static void add_side(int n, int c1, real a1, int c2, real a2, int v, real av, real h, real rate)
 {
     side_t *s = &W.sd[W.ns++];
-    s->n = n; s->c1 = c1; s->a1 = a1; s->c2 = c2; s->a2 = a2; s->v = v; s->av = av;
+    s->n = (short)n; s->c1 = (short)c1; s->a1 = a1; s->c2 = (short)c2; s->a2 = a2;
+    s->v = (short)v; s->av = av;
     s->h = h; s->rate = W.soft ? rate : -1;
 }
 
@@ -692,14 +714,11 @@ static void soft_slacks(void)
 /* stage sizes, costs, dynamics and sides of the stored linearisation (hard or softened) */
 static void assemble(int soft)
 {
-    const int ne = W.ne, N = W.N;
+    const int N = W.N;
     real dmax = 1;
     W.soft = soft;
-    for (int n = 0; n <= N; ++n) {
-        W.nx[n] = NX + (n > ne && carries(n - ne) ? NU : 0);
-        W.nq0[n] = W.nq[n] = n < ne ? NWS : (n < N && block_start(n - ne) ? NU : 0);
-        clear_stage(n);
-    }
+    stage_sizes();
+    for (int n = 0; n <= N; ++n) clear_stage(n);
 #if RTM_ROLE != RTM_ROLE_CONTROL
     estimation_costs();
 #endif
@@ -707,9 +726,8 @@ static void assemble(int soft)
     control_costs();
 #endif
     if (soft) soft_slacks();
-    dynamics();
     for (int n = 0; n <= N; ++n) {
-        for (int i = 0; i < W.nx[n]; ++i) dmax = W.Q[n][i * NXM + i] > dmax ? W.Q[n][i * NXM + i] : dmax;
+        for (int i = 0; i < W.nx[n]; ++i) dmax = W.Q[n][QL(i, i)] > dmax ? W.Q[n][QL(i, i)] : dmax;
         for (int i = 0; i < W.nq[n]; ++i) dmax = W.R[n][i * NQM + i] > dmax ? W.R[n][i * NQM + i] : dmax;
     }
     W.reg = (real)RTM_RC_REG * dmax;
@@ -770,7 +788,11 @@ static void dual_residual(void)
 {
     for (int n = 0; n <= W.N; ++n) {
         const int nx = W.nx[n], nq = W.nq[n];
-        matvec(W.Q[n], NXM, W.x[n], W.gx[n], nx, nx);
+        for (int a = 0; a < nx; ++a) {     /* gx = Q x, Q packed symmetric */
+            const real *qa = W.Q[n] + QL(a, 0);
+            W.gx[n][a] = dotv(qa, W.x[n], a + 1);
+            for (int b = 0; b < a; ++b) W.gx[n][b] += qa[b] * W.x[n][a];
+        }
         matvec_t_add(W.S[n], NXM, W.u[n], W.gx[n], nq, nx);
         matvec(W.S[n], NXM, W.x[n], W.gu[n], nq, nx);
         for (int i = 0; i < nq; ++i) W.gu[n][i] += dotv(W.R[n] + i * NQM, W.u[n], nq) + W.r[n][i];
@@ -799,21 +821,20 @@ static int newton(int factor)
         for (int i = 0; i < W.nx[n]; ++i) W.qt[n][i] = W.gx[n][i];
         for (int i = 0; i < W.nq[n]; ++i) W.rt[n][i] = W.gu[n][i];
     }
-    for (int k = 0; k < W.ns; ++k) {
+    for (int k = 0; k < W.ns; ++k) {       /* (e1, e2, T recomputed below: no arrays) */
         const side_t *s = &W.sd[k];
         const real D1 = W.l1[k] / W.s1[k];
-        W.e1[k] = (W.rc1[k] + W.l1[k] * W.rp1[k]) / W.s1[k];
+        const real e1 = (W.rc1[k] + W.l1[k] * W.rp1[k]) / W.s1[k];
+        real fh = e1;
+        W.Dh[k] = D1;
         if (s->rate >= 0) {
             const real D2 = W.l2[k] / W.s2[k];
-            W.e2[k] = (W.rc2[k] + W.l2[k] * W.rp2[k]) / W.s2[k];
-            W.T[k] = W.reg + D1 + D2;
-            W.Dh[k] = D1 * (W.reg + D2) / W.T[k];
-            W.fh[k] = W.e1[k] - D1 * (W.rds[k] + W.e1[k] + W.e2[k]) / W.T[k];
-        } else {
-            W.Dh[k] = D1;
-            W.fh[k] = W.e1[k];
+            const real e2 = (W.rc2[k] + W.l2[k] * W.rp2[k]) / W.s2[k];
+            const real T = W.reg + D1 + D2;
+            W.Dh[k] = D1 * (W.reg + D2) / T;
+            fh = e1 - D1 * (W.rds[k] + e1 + e2) / T;
         }
-        side_grad(s, W.fh[k], W.qt[s->n], W.rt[s->n]);
+        side_grad(s, fh, W.qt[s->n], W.rt[s->n]);
     }
     {
         static const real zero[NX];
@@ -824,9 +845,15 @@ static int newton(int factor)
     for (int k = 0; k < W.ns; ++k) {
         const side_t *s = &W.sd[k];
         const real D1 = W.l1[k] / W.s1[k];
-        W.gz[k] = side_val(s, W.dx[s->n], W.du[s->n]);
-        W.dsig[k] = s->rate >= 0 ? -(W.rds[k] + W.e1[k] + W.e2[k] + D1 * W.gz[k]) / W.T[k] : 0;
-        W.ds1[k] = W.gz[k] + W.dsig[k] + W.rp1[k];
+        const real gz = side_val(s, W.dx[s->n], W.du[s->n]);
+        W.dsig[k] = 0;
+        if (s->rate >= 0) {
+            const real e1 = (W.rc1[k] + W.l1[k] * W.rp1[k]) / W.s1[k];
+            const real D2 = W.l2[k] / W.s2[k];
+            const real e2 = (W.rc2[k] + W.l2[k] * W.rp2[k]) / W.s2[k];
+            W.dsig[k] = -(W.rds[k] + e1 + e2 + D1 * gz) / (W.reg + D1 + D2);
+        }
+        W.ds1[k] = gz + W.dsig[k] + W.rp1[k];
         W.dl1[k] = -(W.rc1[k] + W.l1[k] * W.ds1[k]) / W.s1[k];
         W.ds2[k] = s->rate >= 0 ? W.dsig[k] + W.rp2[k] : 0;
         W.dl2[k] = s->rate >= 0 ? -(W.rc2[k] + W.l2[k] * W.ds2[k]) / W.s2[k] : 0;
@@ -894,7 +921,7 @@ static void scales(real *gscale, real *pscale)
     for (int n = 0; n <= W.N; ++n) {
         for (int i = 0; i < W.nx[n]; ++i) {
             g = absmax(g, W.q[n][i]);
-            for (int j = 0; j < W.nx[n]; ++j) g = absmax(g, W.Q[n][i * NXM + j]);
+            for (int j = 0; j <= i; ++j) g = absmax(g, W.Q[n][QL(i, j)]);
         }
         for (int i = 0; i < W.nq[n]; ++i) {
             g = absmax(g, W.r[n][i]);
@@ -921,8 +948,8 @@ static int solve(int iter_limit, int unconstrained_first, int *iterations)
     if (!lq_solve(W.x, W.u, W.nu, RTM_ROLE == RTM_ROLE_CONTROL ? W.x0 : 0, 0)) return RTM_QP_FAILED;
     for (int k = 0; k < W.ns; ++k) {
         const side_t *s = &W.sd[k];
-        W.gz[k] = side_val(s, W.x[s->n], W.u[s->n]) - s->h;
-        feasible &= W.gz[k] >= 0;
+        W.ds1[k] = side_val(s, W.x[s->n], W.u[s->n]) - s->h;   /* the sides' values */
+        feasible &= W.ds1[k] >= 0;
     }
     if (W.ns == 0 || (unconstrained_first && feasible)) {
         for (int k = 0; k < W.ns; ++k) W.sig[k] = 0;
@@ -930,7 +957,7 @@ static int solve(int iter_limit, int unconstrained_first, int *iterations)
     }
     for (int k = 0; k < W.ns; ++k) {       /* the interior point's start */
         const int soft = W.sd[k].rate >= 0;
-        const real c = W.gz[k];
+        const real c = W.ds1[k];
         W.sig[k] = soft ? (c < 0 ? -c : 0) + 1 : 0;
         W.s1[k] = c + W.sig[k] > 1 ? c + W.sig[k] : 1;
         W.l1[k] = soft ? W.sd[k].rate / 2 : 1;
@@ -1001,7 +1028,7 @@ static int stage_data_finite(void)
         const int nx = W.nx[n], nq = W.nq[n];
         real acc = 0;                      /* a sum of the entries: NaN or inf if one is */
         for (int i = 0; i < nx; ++i) {
-            for (int j = 0; j < nx; ++j) acc += 0 * W.Q[n][i * NXM + j];
+            for (int j = 0; j <= i; ++j) acc += 0 * W.Q[n][QL(i, j)];
             acc += 0 * W.q[n][i];
         }
         for (int i = 0; i < nq; ++i) {
@@ -1010,7 +1037,7 @@ static int stage_data_finite(void)
             acc += 0 * W.r[n][i];
         }
         if (n < W.N) {
-            for (int p = 0; p < W.cp[n][nq + nx]; ++p) acc += 0 * W.cv[n][p];
+            for (int p = 0; p < W.cp[n][W.nq0[n] + nx]; ++p) acc += 0 * W.cv[n][p];
             for (int i = 0; i < W.nx[n + 1]; ++i) acc += 0 * W.b[n][i];
         }
         if (!isfinite(acc)) return 0;
@@ -1043,6 +1070,7 @@ void RTM(riccati_build)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wb
     rtm_nominal_start(qp, ne, x0bar, wbar, ubar, u_prev, x0c);
     for (int i = 0; i < NX; ++i) W.prior[i] = W.x0[i] = prior[i];   /* control: prior = x_pin */
     for (int i = 0; i < NU; ++i) W.u_prev[i] = u_prev[i];
+    stage_sizes();
     linearise(ne, x0c, wbar, ubar, U, qp->X);
     grams();
 #if RTM_ROLE != RTM_ROLE_CONTROL

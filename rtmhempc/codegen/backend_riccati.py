@@ -2,6 +2,8 @@
 """
 from __future__ import annotations
 
+import numpy as np
+
 from .ctext import repr_float
 
 
@@ -35,16 +37,23 @@ def _riccati_config(cond, opts, soft_opts, riccati):
 
     nx, nu, Ne, Nc = cond.nx, cond.nu, cond.Ne, cond.Nc
     rate = bool(Nc) and (cond.problem.Rd is not None or len(cond.di) > 0)
+    carry = rate or cond.blocked          # control nodes carrying u_{i-1} (stages.node_dim)
     nv = len(cond.vi)
-    nqm = max(nx if Ne else 0, nu if Nc else 0) + nv
+    nw = getattr(cond, "base", cond).nw   # noise components per stage (Problem(G=...))
+    nqm = max(nw if Ne else 0, nu if Nc else 0) + nv
+    nnz_G = nx if cond.G is None else int(np.count_nonzero(cond.G))
     x_rate, v_rate = soft_rates(cond.problem, cond.phi, cond.vlo, cond.vup)
     fr = lambda v: repr_float(v, 17)  # noqa: E731
     so = soft_opts or opts
     return [("QP_RICCATI", "1"),
             ("RC_RATE", 1 if rate else 0),
-            ("RC_NXM", nx + (nu if rate else 0)),
+            ("RC_NXM", nx + (nu if carry else 0)),
             ("RC_NQM", max(nqm, 1)),
             ("RC_NV", nv),
+            # nonzeros of a stage's [B A] (rtm_riccati.c): A and G (estimation), A and B
+            # plus the carried inputs' identity (control), and the Gram matrices' side
+            ("RC_NNZ", nx * nx + max(nnz_G if Ne else 0, nx * nu + nu if Nc else 0)),
+            ("RC_GRM", max(nx, nu, 1)),
             ("RC_SBUF", max(2 * cond.m_rows + 2 * nv * (Ne + 1), 1)),
             ("RC_XRATE", fr(x_rate)), ("RC_VRATE", fr(v_rate)),
             ("RC_REG", fr(SOFT_REGULARISATION)),

@@ -79,19 +79,19 @@ def riccati_workspace(gen, real_bytes):
     n1, nx, nu, ny, ne = d["NE"] + d["NC"] + 1, d["NX"], d["NU"], d["NY"], d["NE"]
     xm, qm, sb = d["RC_NXM"], d["RC_NQM"], d["RC_SBUF"]
     nw, grm = xm + qm, max(nx, nu, 1)
-    per_stage = (nx * nx + nx * nu + nx + 3 * xm * xm + 3 * xm * qm + 2 * qm * qm + 10 * xm
-                 + 7 * qm)
+    nnz = d["RC_NNZ"]                               # [B A]'s nonzeros per stage (bound)
+    per_stage = xm * xm + xm * (xm + 1) // 2 + 2 * xm * qm + 2 * qm * qm + 10 * xm + 7 * qm \
+        + nnz                                       # Q packed, P full
     # + the factorisation's scratch (one stage's H, (P [B A])' and P [B A]) and the Gram
     # matrices of the weights' square roots (6 of max(nx, nu)^2)
-    reals = n1 * per_stage + sb * (5 + 21) + (ne + 1) * ny * (nx + 1) + xm * xm + 2 * nx + nu \
+    reals = n1 * per_stage + sb * (5 + 16) + (ne + 1) * ny * (nx + 1) + xm * xm + 2 * nx + nu \
         + 1 + nw * nw + 2 * nw * xm + 6 * grm * grm
-    ints = 5 * n1 + 5 * sb + 7
-    idx = (1 if xm < 256 else 2) * n1 * (nw + 1 + xm * nw)    # [B A] by columns
-    nbytes = reals * real_bytes + 4 * ints + (ne + 1) * ny + idx
-    formula = (f"stage workspace {nbytes:,} B = {real_bytes} B x [(N+1) (nx^2 + nx nu + nx + "
-               f"3 nxm^2 + 3 nxm nqm + 2 nqm^2 + 10 nxm + 7 nqm) + 26 sides + ...] + (N+1) "
-               f"(nxm (nxm + nqm) + ...) B of [B A]'s indices with N+1 = {n1}, nxm = {xm}, "
-               f"nqm = {qm}, sides = {sb}")
+    ints = 5 * n1 + sb + 7
+    idx = n1 * (2 * (nw + 1) + (1 if xm < 256 else 2) * nnz)    # [B A] by columns
+    nbytes = reals * real_bytes + 4 * ints + 8 * sb + (ne + 1) * ny + idx
+    formula = (f"stage workspace {nbytes:,} B = {real_bytes} B x [(N+1) (3/2 nxm^2 + 2 nxm nqm + "
+               f"2 nqm^2 + 10 nxm + 7 nqm + nnz) + 21 sides + ...] + (N+1) (nnz + ...) B of "
+               f"[B A]'s indices with N+1 = {n1}, nxm = {xm}, nqm = {qm}, nnz = {nnz}, sides = {sb}")
     return nbytes, formula
 
 
