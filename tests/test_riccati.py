@@ -234,3 +234,5 @@ def test_refusals_name_the_argument():
         rm.SimultaneousController(p, [0.0, 0.0], solver="riccati", solver_options=dict(iter_limit=0))
     with pytest.raises(ValueError, match="'eps'"):
         rm.SimultaneousController(p, [0.0, 0.0], solver="riccati", solver_options=dict(eps=1))
+    with pytest.raises(ValueError, match="v_huber.*solver='riccati'"):
+        rm.SimultaneousController(p.replace(v_huber=0.02), [0.0, 0.0], solver="riccati")

@@ -1,7 +1,8 @@
 """The structured path in generated C (``generate(qp_solver="riccati")``, runtime/rtm_riccati.c)
 against Python's ``solver="riccati"``: closed loops equal to 1e-6 in double (measured 5e-14),
-float close; the independent scheme; softened steps; static memory linear in the horizon; the
-refusals; the default rule."""
+float close (1e-3 against double Python); noise channels and input blocks; the independent
+scheme; softened steps; static memory linear in the horizon; the refusals; the default rule;
+the Cortex-M4F trees under QEMU."""
 import sys
 from pathlib import Path
 
@@ -158,6 +159,10 @@ def test_default_rule_keeps_the_small_examples_dense(tmp_path):
     for p in (rm.examples.cart_pole_case(Nc=60)[0],                     # Ne + Nc = 70
               rm.examples.cubic_problem("S02", Ne=30, Nc=70)):
         assert default_solver(p) == default_solver(p, generated=True) == "riccati"
+    # noise channels and input blocks take the structured path too: the 12-state quadrotor's
+    # generated tree by the nx rule (its dense RAM, 535 460 B on the M4F, exceeds 192 KiB)
+    qgb = rm.examples.quadrotor_case(noise="velocities", u_blocks=[1, 1, 2, 3, 4, 4])[0]
+    assert default_solver(qgb) == "daqp" and default_solver(qgb, generated=True) == "riccati"
     wc = rm.examples.van_der_pol_problem(Ne=30, Nc=40, disturbance="worst_case", Qwc=1e9)
     assert default_solver(wc, generated=True) == "daqp"
     assert STRUCTURED_NX == 8 and STRUCTURED_N == 60
@@ -191,6 +196,33 @@ def test_m4_float_cart_pole_structured_fits_with_the_softened_qp(tmp_path):
     assert rep["steps"] == 80 and rep["fallback_steps"] == 0, rep
     assert rep["max_abs_u_diff"] <= 1e-3, rep
     assert res.flash_bytes <= 128 * 1024 and res.ram_bytes <= 96 * 1024, res.sections
+
+
+def test_m4_float_quadrotor_channels_and_blocks_structured(tmp_path):
+    """The must-show tree: the quadrotor with noise on its 6 velocity/rate states (G) and
+    u_blocks = [1, 1, 2, 3, 4, 4], float on the Cortex-M4F under QEMU with generate's default
+    (the structured path: nx >= STRUCTURED_NX), softened QP on: no fallback, the double Python
+    twin's inputs to 1e-3 (measured 7e-6), flash <= 512 KiB (measured 78 304 B), RAM (data +
+    bss + stack) <= 192 KiB (measured 194 768 B; the dense path needs 535 460 B)."""
+    import shutil
+
+    import rtmhempc.codegen.target as ct
+
+    if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
+        pytest.fail("arm-none-eabi-gcc and qemu-system-arm are required for the Cortex-M4 "
+                    "tests (apt: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
+    p, x0, xp = rm.examples.quadrotor_case(noise="velocities", u_blocks=[1, 1, 2, 3, 4, 4])
+    g = rm.codegen.generate(p, tmp_path / "gen", precision="float", prefix="qgm_", x_prior=xp,
+                            target="cortex-m4", verbose=False)
+    assert g.qp_solver == "riccati" and g.soften
+    cl = ct.record_closed_loop(p, x0, xp, 40, solver_options=g.solver_options, solver="riccati",
+                               noise=(None, rm.sim.uniform_noise(-0.01, 0.01)))
+    res = ct.build_cortex_m4(g, tmp_path / "m4", cl.y, xp)
+    ct.run_cortex_m4(res, p.model.nu, "float", timeout=1200)
+    rep = res.report(cl.u)
+    assert rep["steps"] == 40 and rep["fallback_steps"] == 0, rep
+    assert rep["max_abs_u_diff"] <= 1e-3, rep
+    assert res.flash_bytes <= 512 * 1024 and res.ram_bytes <= 192 * 1024, res.sections
 
 
 def test_runtime_bounds_on_the_structured_path(tmp_path):

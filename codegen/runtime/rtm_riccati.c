@@ -248,8 +248,8 @@ static int factor_stage(int n, int with_sides)
         const real *cv = W.cv[n], *P1 = W.P[n + 1];
         const int nc = W.nq0[n] + nx, sh = nq - W.nq0[n];   /* column j is H's row j (+ sh
                                                                  past the slacks' rows) */
-        for (int i = 0; i < nx1; ++i)
-            for (int j = 0; j < nw; ++j) U[i * NW + j] = 0;
+        for (int j = W.nq0[n]; j < nq; ++j)   /* the slacks' columns enter no dynamics */
+            for (int i = 0; i < nx1; ++i) U[i * NW + j] = 0;
         for (int j = 0; j < nc; ++j) {
             real *u = Ut + j * NXM;
             const int hj = j < W.nq0[n] ? j : j + sh;
