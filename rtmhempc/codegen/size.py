@@ -91,7 +91,8 @@ def riccati_workspace(gen, real_bytes):
     nbytes = reals * real_bytes + 4 * ints + 8 * sb + (ne + 1) * ny + idx
     formula = (f"stage workspace {nbytes:,} B = {real_bytes} B x [(N+1) (3/2 nxm^2 + 2 nxm nqm + "
                f"2 nqm^2 + 10 nxm + 7 nqm + nnz) + 21 sides + ...] + (N+1) (nnz + ...) B of "
-               f"[B A]'s indices with N+1 = {n1}, nxm = {xm}, nqm = {qm}, nnz = {nnz}, sides = {sb}")
+               f"[B A]'s indices with N+1 = {n1}, nxm = {xm}, nqm = {qm}, nnz = {nnz}, "
+               f"sides = {sb}")
     return nbytes, formula
 
 
