@@ -13,8 +13,10 @@
  * it meets every side; else a Mehrotra predictor-corrector interior point whose Newton step is
  * one Riccati recursion on H + G' D G (the sides' slacks and multipliers, and a soft side's
  * slack, eliminated per side), with the fixed cap RTM_RC_ITER (RTM_RC_SOFT_ITER softened).
- * Every array is static and sized by the stage count: memory O(N (nx + nq)^2).
- * No allocation, no recursion.
+ * The dynamics [B_n A_n] are kept by columns without their exact zeros (G's selection, the
+ * carried inputs' identities, the plant's structural zeros), so the recursion's products cost
+ * their nonzeros (factor_stage). Every array is static and sized by the stage count: memory
+ * O(N (nx + nq)^2). No allocation, no recursion.
  */
 #include <math.h>
 #include "rtm_internal.h"
