@@ -255,9 +255,10 @@ def test_validate_with_channels_and_blocks():
 
 def test_m4_float_quadrotor_channels_and_blocks_under_qemu(tmp_path):
     """The quadrotor with noise on its 6 velocity/rate states and u_blocks = [1, 1, 2, 3, 4, 4],
-    float on the Cortex-M4F under QEMU: no fallback, the inputs of the double Python twin to
-    5e-2; flash and RAM as measured (dense DAQP, softened QP on: RAM 527 608 B, flash 126 436 B
-    on 100 steps; the bounds here guard against growth)."""
+    float on the Cortex-M4F under QEMU, on the dense path (``qp_solver="daqp"``; the default,
+    the structured path, is tests/test_riccati_c.py's): no fallback, the inputs of the double
+    Python twin to 5e-2; flash and RAM as measured (softened QP on: RAM 527 608 B, flash
+    126 436 B on 100 steps; the bounds here guard against growth)."""
     import shutil
     from rtmhempc.codegen import target as ct
 
@@ -267,7 +268,7 @@ def test_m4_float_quadrotor_channels_and_blocks_under_qemu(tmp_path):
     p, x0, xp = rm.examples.quadrotor_case(noise="velocities", u_blocks=[1, 1, 2, 3, 4, 4])
     assert p.nw == 6 and len(p.u_blocks) == 6
     g = rm.codegen.generate(p, tmp_path / "gen", precision="float", prefix="quad_",
-                            target="cortex-m4", x_prior=xp, verbose=False)
+                            target="cortex-m4", x_prior=xp, verbose=False, qp_solver="daqp")
     assert g.dims["nz"] == 12 + 10 * 6 + 6 * 4
     cl = ct.record_closed_loop(p, x0, xp, 40, solver_options=g.solver_options, solver=g.qp_solver)
     res = ct.build_cortex_m4(g, tmp_path / "m4", cl.y, x_prior=xp)
