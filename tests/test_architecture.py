@@ -4,6 +4,7 @@ The graph is read from the source with ``ast`` (module-level and function-level 
 lazy import inside a function cannot hide a circle); see docs/architecture.md for the layers.
 """
 import ast
+import re
 import pathlib
 
 import rtmhempc
@@ -116,3 +117,31 @@ def test_library_modules_do_not_import_the_package_root():
 def test_contract_tables_import_nothing_of_the_package():
     """rtmhempc.contract is the lowest layer: every side of the Python-C contract reads it."""
     assert import_graph()["rtmhempc.contract"] == set()
+
+
+def _documented_defaults():
+    text = (PKG.parent / "docs" / "architecture.md").read_text()
+    table = text.split("## Defaults", 1)[1]
+    rows = re.findall(r"^\| `([^`]+)`( on `\"[\w-]+\"`)? \| `([^`]+)` \|$", table, re.M)
+    return [(name, on.strip()[4:-1] if on else None, ast.literal_eval(value)) for name, on, value in rows]
+
+
+def test_documented_defaults_equal_the_code():
+    import inspect
+
+    from rtmhempc import controllers
+    from rtmhempc.codegen import generator
+
+    rows = _documented_defaults()
+    assert len(rows) >= 9
+    for name, on, value in rows:
+        if name == "REANCHOR_AFTER":
+            assert controllers.REANCHOR_AFTER == value
+            continue
+        func, arg = re.fullmatch(r"(\w+)\((\w+)=\)", name).groups()
+        obj = {"generate": generator.generate,
+               "SimultaneousController": controllers.SimultaneousController}[func]
+        if on is not None:
+            assert generator.SOFTEN_DEFAULT[ast.literal_eval(on)] == value, name
+        else:
+            assert inspect.signature(obj).parameters[arg].default == value, name
