@@ -22,7 +22,7 @@ from .reference import Reference
 from .sanity import check_start, describe_nonfinite
 from .step import (INACCURATE, REANCHOR_AFTER, SOFTEN_ON, StepInfo, _Window, _hard_part,
                    _vector_arg, check_definite, check_measurement, check_parameters,
-                   limit_blas_threads)
+                   limit_blas_threads, with_unconstrained_first)
 from .worstcase import make_condenser
 
 __all__ = ["StepInfo", "SimultaneousController", "IndependentController", "check_measurement",
@@ -642,6 +642,11 @@ class SimultaneousController(_Base):
         ``qp.OSQP_DEFAULTS``).
     u_prev : array_like (nu,), optional
         ``u_{-1}`` for the rate limits (default zero).
+    unconstrained_first : bool, optional
+        Solve ``H z = -g`` first and skip the QP solver when no bound is active
+        (:func:`rtmhempc.qp.unconstrained_minimiser`). Default None: the back end's default
+        (on for OSQP, DAQP and the structured path), or ``solver_options["unconstrained_first"]``
+        where given (the older spelling; both given and different is an error).
 
     Examples
     --------
@@ -654,8 +659,9 @@ class SimultaneousController(_Base):
     """
 
     def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="auto",
-                 solver_options=None, u_prev=None, _self_test=True):
+                 solver_options=None, u_prev=None, unconstrained_first=None, _self_test=True):
         self._ctor = _arguments(locals())
+        solver_options = with_unconstrained_first(solver_options, unconstrained_first)
         self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
         solver = self._resolve_solver(solver)
         self.solver = _LTVSolver(self.problem, "simultaneous", solver, solver_options, sqp_iterations, sqp_tol)
@@ -769,13 +775,14 @@ class IndependentController(_Base):
     problem : Problem
         Its ``phi`` is ignored: the MHE uses 1, the MPC 0.
     x_prior : array_like (nx,)
-    sqp_iterations, sqp_tol, solver, solver_options, u_prev
+    sqp_iterations, sqp_tol, solver, solver_options, u_prev, unconstrained_first
         As for :class:`SimultaneousController`, applied to both QPs.
     """
 
     def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="auto",
-                 solver_options=None, u_prev=None):
+                 solver_options=None, u_prev=None, unconstrained_first=None):
         self._ctor = _arguments(locals())
+        solver_options = with_unconstrained_first(solver_options, unconstrained_first)
         self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
         solver = self._resolve_solver(solver)
         self.mhe = _LTVSolver(self.problem, "estimation", solver, solver_options, sqp_iterations, sqp_tol)

@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from .contract import NOMINAL_NONFINITE
+from .step import with_unconstrained_first
 from .controllers import _arguments, _Base, _LTVSolver, _vector_arg, transactional
 
 __all__ = ["Estimator", "MPCController", "held_input"]
@@ -43,7 +44,7 @@ class Estimator(_Base):
         is an extended Kalman filter step with ``arrival="ekf"``.
     x_prior : array_like (nx,)
         Prior of the initial state ``x_0`` (weighted by ``P0``).
-    sqp_iterations, sqp_tol, solver, solver_options
+    sqp_iterations, sqp_tol, solver, solver_options, unconstrained_first
         As for :class:`~rtmhempc.SimultaneousController`.
     u_prev : array_like (nu,), optional
         The input held before sample 0 (default zero); the inputs after it come
@@ -69,8 +70,9 @@ class Estimator(_Base):
     estimates_only = True
 
     def __init__(self, problem, x_prior, sqp_iterations=1, sqp_tol=0.0, solver="auto",
-                 solver_options=None, u_prev=None):
+                 solver_options=None, u_prev=None, unconstrained_first=None):
         self._ctor = _arguments(locals())
+        solver_options = with_unconstrained_first(solver_options, unconstrained_first)
         self._init_common(problem, x_prior, u_prev, sqp_iterations, sqp_tol)
         solver = self._resolve_solver(solver)
         self.mhe = _LTVSolver(self.problem, "estimation", solver, solver_options, sqp_iterations,
@@ -146,7 +148,7 @@ class MPCController(_Base):
         disturbances need an estimator: refused.
     x0 : array_like (nx,), optional
         State the first QP is set up at (default zero).
-    sqp_iterations, sqp_tol, solver, solver_options, u_prev
+    sqp_iterations, sqp_tol, solver, solver_options, u_prev, unconstrained_first
         As for :class:`~rtmhempc.SimultaneousController`.
 
     Examples
@@ -159,8 +161,9 @@ class MPCController(_Base):
     """
 
     def __init__(self, problem, x0=None, sqp_iterations=1, sqp_tol=0.0, solver="auto",
-                 solver_options=None, u_prev=None):
+                 solver_options=None, u_prev=None, unconstrained_first=None):
         self._ctor = _arguments(locals())
+        solver_options = with_unconstrained_first(solver_options, unconstrained_first)
         if getattr(problem, "augmentation", None) is not None:
             raise ValueError("problem: MPCController is state feedback; estimated parameters "
                              "(n_theta > 0) and offset_free need an estimate (use "

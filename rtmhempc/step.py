@@ -297,3 +297,23 @@ def check_definite(qp, role):
                          "input and state a positive weight within a few decades of the others); "
                          "a simultaneous problem with phi = 1 plans inputs at no cost: for "
                          "estimation alone use rtmhempc.Estimator (Problem(Nc=0))")
+
+
+def with_unconstrained_first(solver_options, unconstrained_first):
+    """``solver_options`` with the controller option ``unconstrained_first`` (None: as given).
+
+    The shortcut (:func:`rtmhempc.qp.unconstrained_minimiser`: solve ``H z = -g`` first and
+    skip the solver when no bound is active) is the controller's choice, not a solver setting;
+    the back ends also read it from ``solver_options`` (the older spelling).
+    """
+    if unconstrained_first is None:
+        return solver_options
+    if not isinstance(unconstrained_first, (bool, np.bool_)):
+        raise TypeError(f"unconstrained_first must be True or False, got {unconstrained_first!r}")
+    if solver_options is not None and not isinstance(solver_options, dict):
+        raise TypeError(f"solver_options must be a dict, got {type(solver_options).__name__}")
+    given = (solver_options or {}).get("unconstrained_first")
+    if given is not None and bool(given) != bool(unconstrained_first):
+        raise ValueError(f"unconstrained_first={unconstrained_first!r} contradicts "
+                         f"solver_options['unconstrained_first']={given!r}; give one of them")
+    return dict(solver_options or {}, unconstrained_first=bool(unconstrained_first))

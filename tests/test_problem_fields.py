@@ -32,3 +32,22 @@ def test_problem_is_immutable_and_replace_names_unknown_arguments():
     assert p.Ne == 4
     with pytest.raises(TypeError, match="Nx"):
         p.replace(Nx=3)
+
+
+def test_unconstrained_first_is_a_controller_option_with_the_old_spelling_kept():
+    p = rm.examples.van_der_pol_problem(Ne=4, Nc=4)
+    y = [0.01]
+    a = rm.SimultaneousController(p, [0.0, 0.0], solver="osqp", unconstrained_first=False)
+    b = rm.SimultaneousController(p, [0.0, 0.0], solver="osqp",
+                                  solver_options={"unconstrained_first": False})
+    c = rm.SimultaneousController(p, [0.0, 0.0], solver="osqp")
+    ua, ub, uc = a.step(y), b.step(y), c.step(y)
+    assert np.array_equal(ua, ub)
+    assert a.last.iterations == b.last.iterations > 0     # OSQP ran: the shortcut is off
+    assert c.last.iterations == 0                          # the default: the shortcut solved it
+    assert np.allclose(ua, uc, atol=1e-3)
+    with pytest.raises(ValueError, match="unconstrained_first"):
+        rm.SimultaneousController(p, [0.0, 0.0], unconstrained_first=True,
+                                  solver_options={"unconstrained_first": False})
+    with pytest.raises(TypeError, match="unconstrained_first"):
+        rm.IndependentController(p, [0.0, 0.0], unconstrained_first="yes")

@@ -48,6 +48,7 @@ from .size import MemoryBudgetWarning, check_budget, report_sizes
 from .templates import CODEGEN_DIR
 from ..controllers import check_output_disturbance
 from ..problem import Problem
+from ..step import with_unconstrained_first
 from ..qp import _pop_unconstrained_first
 
 __all__ = ["generate", "GeneratedCode", "IndependentCode", "SCHEMES", "MemoryBudgetWarning", "CODEGEN_DIR", "RUNTIME_DIR",
@@ -297,7 +298,8 @@ def _check(problem, precision, prefix, sqp_iterations, disturbance, arrival):
 def generate(problem, out_dir, precision="double", prefix=None, solver_options=None,
              x_prior=None, sqp_iterations=1, disturbance=None, arrival=None, soften=None,
              target="host", soft_solver_options=None, linsys="dense", flash=None, ram=None,
-             verbose=True, qp_solver=None, daqp_source=None, scheme="simultaneous"):
+             verbose=True, qp_solver=None, daqp_source=None, scheme="simultaneous",
+             unconstrained_first=None):
     """Write the C controller of ``problem`` into ``out_dir``.
 
     Parameters
@@ -311,14 +313,11 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         (default ``"<model.name>_"``, lower case, runs of ``_`` made one); enum constants use
         its upper case.
     solver_options : dict, optional
-        OSQP settings overriding :func:`codegen_defaults` (e.g. tighter eps), and
-        ``unconstrained_first`` (default True): as the Python controllers, solve
-        ``H z = -g`` by Cholesky first and skip OSQP when no bound is active
-        (:func:`rtmhempc.qp.unconstrained_minimiser`).
+        Settings of the QP back end (e.g. tighter eps), over its defaults.
     x_prior : array_like (nx,), optional
         Prior for the representative first QP (default zeros).
     sqp_iterations : int
-        Must be 1 (one QP per step).
+        1 (one QP per step).
     disturbance, arrival : str, optional
         Default: the problem's; when given they must equal it
         (:func:`rtmhempc.codegen.modes.check_modes`). ``"worst_case"`` with a W
@@ -330,7 +329,7 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         ``False`` saves its flash/RAM; such steps then fall back. Default:
         ``SOFTEN_DEFAULT[target]`` (on for every target).
     target : {"host", "cortex-m4"}
-        Only selects the defaults above.
+        Only selects the default above.
     soft_solver_options : dict, optional
         Settings of the softened workspace over ``solver_options`` +
         ``soft.SOFT_OSQP`` (what ``SimultaneousController`` uses); e.g. a lower
@@ -369,6 +368,8 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         :func:`rtmhempc.codegen.size.estimate`) exceeds them, before anything is compiled.
     verbose : bool
         Print the sizes (nz, m, estimated static bytes by section).
+    unconstrained_first : bool, optional
+        As :class:`~rtmhempc.SimultaneousController`'s (default None: on).
     scheme : {"simultaneous", "independent", "estimator", "mpc"}
         ``"simultaneous"`` (default): :class:`~rtmhempc.SimultaneousController`'s one QP per
         step; for a problem with ``Nc = 0`` the default is ``"estimator"``:
@@ -385,7 +386,7 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     Returns
     -------
     GeneratedCode
-        An :class:`IndependentCode` for ``scheme="independent"``.
+        (an :class:`IndependentCode` for ``scheme="independent"``)
     """
     if isinstance(problem, Problem) and scheme == "simultaneous":
         check_output_disturbance(problem, qp_solver or "daqp")   # the Python controller's refusal
@@ -401,16 +402,14 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     qp_solver = _check_qp_solver(problem, qp_solver)
     if target not in SOFTEN_DEFAULT:
         raise ValueError(f"target must be one of {sorted(SOFTEN_DEFAULT)}, got {target!r}")
+    solver_options = with_unconstrained_first(solver_options, unconstrained_first)
     o = TreeOptions(precision, prefix, solver_options, x_prior, soften, target, soft_solver_options,
                     linsys, qp_solver, daqp_source)
     if scheme == "independent":
         gen = _write_independent(problem, Path(out_dir), o)
-    elif scheme == "estimator":     # the independent scheme's MHE, public
-        gen = _write_tree(_estimation_part(problem), Path(out_dir), o, role="estimation")
-    elif scheme == "mpc":           # the independent scheme's MPC, public
-        gen = _write_tree(_control_part(problem), Path(out_dir), o, role="control")
-    else:
-        gen = _write_tree(problem, Path(out_dir), o)
+    else:       # "estimator" / "mpc": the independent scheme's MHE / MPC, public
+        part, role = _PARTS.get(scheme, (lambda p: p, "simultaneous"))
+        gen = _write_tree(part(problem), Path(out_dir), o, role=role)
     gen.scheme, gen.target = scheme, target
     gen.sizes = report_sizes(gen, target, flash, ram, verbose)
     return gen
@@ -584,6 +583,10 @@ def _estimation_part(problem):
     case is the MPC's)."""
     return problem if problem.disturbance == "none" else \
         problem.replace(disturbance="none", Qwc=None)
+
+
+#: the problem and role of the public estimator and MPC trees
+_PARTS = {"estimator": (_estimation_part, "estimation"), "mpc": (_control_part, "control")}
 
 
 def _write_independent(problem, out, o):
