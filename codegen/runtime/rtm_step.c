@@ -1,9 +1,10 @@
 /*
  * rtm_step.c -- the whole simultaneous MHE-MPC step (SimultaneousController.step
- * with sqp_iterations=1, disturbance="none", arrival="fixed"):
+ * with sqp_iterations=1; every arrival law, rtm_arrival.c, and disturbance mode,
+ * rtm_worstcase.c, selected by <prefix>modes.h):
  * push y_k, shift the windows, condense around the shifted previous solution,
- * solve the QP (the unconstrained shortcut first; then DAQP, rtm_daqp.c, or the
- * warm-started OSQP workspace), extract u_k and x_{k|k},
+ * solve the QP (the unconstrained shortcut first; then DAQP, rtm_daqp.c, the
+ * warm-started OSQP workspace, or the structured path, rtm_riccati.c), extract u_k and x_{k|k},
  * shift the solution into the next nominal, update the prior.
  * Faults as in Python: non-finite QP data is never handed to OSQP (fallback,
  * "qp_nonfinite"); an infeasible or failed hard QP is followed by the softened
