@@ -42,6 +42,19 @@ def _finite_qp(qp):
     return bool((np.maximum(qp.l, -INF) <= np.minimum(qp.u, INF)).all())
 
 
+def out_of_reach(X, lo, hi):
+    """True when a state of ``X`` (nodes x nx) is not finite or lies more than the state box's
+    width outside it (``[lo, hi]``, ``Problem.state_box``; a zero-width component: more than
+    ``max(1, |lo|)``).
+
+    A QP solution whose states are that far out is no estimate (the softened MHE on a diverging
+    window rollout returned ``solved_inaccurate`` with a state of -2.6e6 against a box of +-5):
+    it is treated as a failed QP, in Python and in the generated C alike.
+    """
+    w = np.where(hi > lo, hi - lo, np.maximum(1.0, np.abs(lo)))
+    return not bool(np.all((X >= lo - w) & (X <= hi + w)))
+
+
 class _LTVSolver:
     """One condenser + one QP workspace + the nominal (shifted) solution."""
 
@@ -153,6 +166,7 @@ class _LTVSolver:
             qs, d = self._scaled(qp)
             res = self.backend.solve(qs, c.warm_primal(qp) / d, y0)
             res.x = res.x * d
+            res = self._usable(res, qp)
             iters += res.iterations
             solve_time += res.solve_time
             self.inaccurate |= res.status in INACCURATE
@@ -160,10 +174,13 @@ class _LTVSolver:
                 sres = self._solve_soft(qs, res, c.warm_primal(qp) / d)
                 if sres is not None:
                     sres.x = sres.x * d
-                    self.inaccurate |= sres.status in INACCURATE
+                    sres = self._usable(sres, qp)
                     iters += sres.iterations
                     solve_time += sres.solve_time
+                if sres is not None and sres.ok:
+                    self.inaccurate |= sres.status in INACCURATE
                     return c.primal(sres.x, qp), qp, sres, it + 1, iters, solve_time
+                self.softened = None
             if not res.ok:
                 return None, qp, res, it + 1, iters, solve_time
             y0 = res.y
@@ -172,6 +189,15 @@ class _LTVSolver:
             if it + 1 < self.sqp_iterations and np.max(np.abs(z - qp.zbar)) <= self.sqp_tol:
                 break
         return z, qp, res, it + 1, iters, solve_time
+
+    def _usable(self, res, qp):
+        """``res``, its status set to ``"failed"`` when a solution the solver calls usable is
+        not: a non-finite entry, or states out of the state box's reach (:func:`out_of_reach`;
+        the generated C's ``in_reach``)."""
+        if res.ok and (not np.all(np.isfinite(res.x)) or out_of_reach(
+                qp.states(res.x[:len(qp.zbar)]), self.cond.box_lo, self.cond.box_hi)):
+            res.status = "failed"
+        return res
 
     def _soft_solver(self):
         """The softened QP's condenser and back end (created once)."""

@@ -334,7 +334,9 @@ class Problem:
         Box the nominal rollout (the linearisation point) is held in; it
         constrains nothing in the QP. Default: ``x_bounds``, else +-1e6. Give
         one for an unstable model without state bounds, whose rollout over a
-        long horizon would otherwise reach absurd linearisation points.
+        long horizon would otherwise reach absurd linearisation points. A
+        QP solution with a state more than this box's width outside it is
+        treated as a failed QP (docs/reliability.md).
     x_scale, u_scale : float or array_like (nx,) / (nu,), optional
         Typical magnitudes of the states and inputs: the QP is solved in the
         variables ``x / x_scale`` and ``u / u_scale`` (for ``x_{k-Ne}``, the

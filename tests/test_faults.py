@@ -346,32 +346,35 @@ def test_relinearised_fault_names(cls, name):
     assert abs(c.x_hat[0] - 1.0) < 0.05
 
 
-def test_nominal_nonfinite_fault_name():
-    """docs/reliability.md: a solution with infinite entries (a back end that claims success)
-    cannot seed the next nominal: it is repaired into the state box, fault nominal_nonfinite,
-    x_hat finite, and the next steps are clean."""
+@pytest.mark.parametrize("bad", [np.inf, np.nan])
+def test_nonfinite_solution_claimed_solved_is_a_failed_qp(bad):
+    """docs/reliability.md: a solution with non-finite entries from a back end that claims
+    success ("solved") is a failed QP (qp_failed: the softened QP, else the fallback), never an
+    "ok" step; x_hat stays finite and the next steps are clean."""
     from rtmhempc.qp import QPResult
 
     p = vdp(Ne=4, Nc=5)
     c = rm.SimultaneousController(p, [0.0, 0.0])
     solve, calls = c.solver.backend.solve, []
 
-    def inf_once(qp, *a, **k):
+    def bad_once(qp, *a, **k):
         res = solve(qp, *a, **k)
         calls.append(1)
-        return QPResult(np.full(len(qp.g), np.inf), res.y, "solved", 1, 0.0) \
+        return QPResult(np.full(len(qp.g), bad), res.y, "solved", 1, 0.0) \
             if len(calls) == 4 else res
 
-    c.solver.backend.solve = inf_once
-    faults, u_prev = [], np.zeros(1)
+    c.solver.backend.solve = bad_once
+    faults, status, u_prev = [], [], np.zeros(1)
     for k in range(10):
         u = c.step([0.1])
         faults.append(c.last.faults)
+        status.append(c.last.status)
         assert in_bounds(p, u, u_prev) and np.all(np.isfinite(c.x_hat)), (k, u, c.x_hat)
         u_prev = u
-    k4 = len(calls) >= 4 and [k for k, f in enumerate(faults) if "nominal_nonfinite" in f]
-    assert k4 and len(k4) == 1, faults
-    assert all(not f for f in faults[k4[0] + 1:]), faults
+    hit = [k for k, f in enumerate(faults) if "qp_failed" in f]
+    assert len(calls) >= 4 and len(hit) == 1 and status[hit[0]] != "ok", (faults, status)
+    assert not any("nominal_nonfinite" in f for f in faults), faults
+    assert all(not f for f in faults[hit[0] + 1:]), faults
 
 
 @pytest.mark.parametrize("solver", ["daqp", "osqp"])

@@ -301,6 +301,27 @@ static int qp_fault(int qp_status)
     }
 }
 
+/* controllers.out_of_reach: 1 when the states of S.z (into S.Xs) are finite and within the
+ * state box's width of it (a zero-width component: max(1, |lo|)). A solution a solver calls
+ * usable with a state further out is no estimate (a diverging window rollout's -2.6e6 against
+ * a box of +-5): it is treated as a failed QP. */
+static int in_reach(int ne)
+{
+#if RTM_QP_RICCATI
+    RTM(riccati_states)(S.z, S.Xs);
+#else
+    RTM(states)(&QP, S.z, S.Xs);
+#endif
+    for (int n = 0; n <= ne + NC; ++n)
+        for (int i = 0; i < NX; ++i) {
+            const real lo = RTM(d_box_lo)[i], hi = RTM(d_box_hi)[i], v = S.Xs[n * NX + i];
+            real w = hi - lo;
+            if (!(w > 0)) w = RTM_FABS(lo) > 1 ? RTM_FABS(lo) : 1;
+            if (!(v >= lo - w && v <= hi + w)) return 0;
+        }
+    return 1;
+}
+
 #if RTM_SOFTEN && RTM_QP_DAQP
 /* _LTVSolver._solve_soft with DAQP: 1 and S.z, S.y_prev, S.violation set when the softened QP
  * solved. The hard solve left DAQP's inverse factor in QP.H: the QP is condensed again (same
@@ -316,6 +337,7 @@ static int solve_soft(int ne)
     st = RTM(daqp_solve_soft)(&QP, S.z, S.y_prev, &it, &viol);
     S.iterations += it;
     if (st != RTM_QP_SOLVED && st != RTM_QP_SOLVED_INACCURATE) return 0;
+    if (!in_reach(ne)) return 0;
     if (inaccurate(st)) S.faults |= RTM_FAULT_QP_INACCURATE;
     S.violation = viol;
     S.qp_status = st;
@@ -391,14 +413,15 @@ static int solve_soft(int ne)
     if (!flag) flag = osqp_solve(sv);
     st = map_qp_status(flag, sv->info->status_val);
     if (st != RTM_QP_SOLVED && st != RTM_QP_SOLVED_INACCURATE) return 0;
-    if (inaccurate(st)) S.faults |= RTM_FAULT_QP_INACCURATE;
     for (int i = 0; i < NSOFT; ++i)
         if (!isfinite(sv->solution->x[i])) return 0;
+    S.iterations += (int)sv->info->iter;
+    for (int i = 0; i < NZ; ++i) S.z[i] = sv->solution->x[i];
+    if (!in_reach(ne)) return 0;
+    if (inaccurate(st)) S.faults |= RTM_FAULT_QP_INACCURATE;
     S.violation = 0;
     for (int i = NZ; i < NSOFT; ++i) S.violation += sv->solution->x[i] > 0 ? sv->solution->x[i] : 0;
-    for (int i = 0; i < NZ; ++i) S.z[i] = sv->solution->x[i];
     for (int r = 0; r < RTM_M; ++r) S.y_prev[r] = sv->solution->y[r];
-    S.iterations += (int)sv->info->iter;
     S.qp_status = st;
     return 1;
 }
@@ -468,6 +491,7 @@ static real clip_state(real v, int i)
     v = v < RTM(d_box_lo)[i] ? RTM(d_box_lo)[i] : v;
     return v > RTM(d_box_hi)[i] ? RTM(d_box_hi)[i] : v;
 }
+
 
 #if RTM_UNCONSTRAINED_FIRST && !RTM_QP_RICCATI
 /* The unconstrained minimiser is the solution: feasible and, with the Huber cost, every
@@ -666,6 +690,10 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
         real viol;
         S.qp_status = RTM(riccati_solve)(0, S.z, &S.iterations, &viol);
         ok = S.qp_status == RTM_QP_SOLVED || S.qp_status == RTM_QP_SOLVED_INACCURATE;
+        if (ok && !in_reach(ne)) {         /* garbage a solver calls usable: a failed QP */
+            ok = 0;
+            S.qp_status = RTM_QP_FAILED;
+        }
         if (inaccurate(S.qp_status)) S.faults |= RTM_FAULT_QP_INACCURATE;
 #if RTM_SOFTEN
         if (!ok && (S.qp_status == RTM_QP_INFEASIBLE || S.qp_status == RTM_QP_FAILED)) {
@@ -673,7 +701,7 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
             int it = 0;
             const int st = RTM(riccati_solve)(1, S.z, &it, &viol);
             S.iterations += it;
-            if (st == RTM_QP_SOLVED || st == RTM_QP_SOLVED_INACCURATE) {
+            if ((st == RTM_QP_SOLVED || st == RTM_QP_SOLVED_INACCURATE) && in_reach(ne)) {
                 if (inaccurate(st)) S.faults |= RTM_FAULT_QP_INACCURATE;
                 S.violation = viol;
                 S.qp_status = st;
@@ -760,6 +788,10 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
          * numerically, as a solver that returns an unusable solution */
         if (S.k == RTM_TEST_QP_FAIL_AT) { ok = 0; S.qp_status = RTM_QP_FAILED; }
 #endif
+        if (ok && !in_reach(ne)) {         /* garbage a solver calls usable: a failed QP */
+            ok = 0;
+            S.qp_status = RTM_QP_FAILED;
+        }
         if (inaccurate(S.qp_status)) S.faults |= RTM_FAULT_QP_INACCURATE;
 #if RTM_SOFTEN
         if (!ok && (S.qp_status == RTM_QP_INFEASIBLE || S.qp_status == RTM_QP_FAILED)) {
@@ -789,13 +821,14 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
         S.have_dual = 0;
         S.status = RTM_FALLBACK;
     }
+    /* the states of S.z: in_reach() computed them for an accepted solution */
 #if RTM_QP_RICCATI
-    RTM(riccati_states)(S.z, S.Xs);
+    if (!ok) RTM(riccati_states)(S.z, S.Xs);
     if (ok) {
         RTM(riccati_costs)(S.z, S.Xs, S.costs);
     } else {
 #else
-    RTM(states)(&QP, S.z, S.Xs);
+    if (!ok) RTM(states)(&QP, S.z, S.Xs);
     if (ok) {
         RTM(costs)(&QP, S.z, S.Xs, S.prior, S.costs);
 #if RTM_NTH > 0
