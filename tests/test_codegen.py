@@ -329,9 +329,10 @@ def m4_vdp_float(tmp_path_factory, request):
 def test_m4_float_fits_budget(m4_vdp_float):
     g, cl, res = m4_vdp_float
     # stated budget 128 KiB flash / 96 KiB RAM. DAQP with the softened QP (the default, issue
-    # 14): measured 50 900 B / 38 616 B (arm-none-eabi-gcc 12.2, -O2; RAM with the stack),
-    # 64 KiB / 48 KiB asserted; without it (issue 11): 48 844 B / 28 536 B, 49 308 B after the
-    # run-time bounds, late measurements and re-anchoring (commit 3c67e96), 52 KiB / 40 KiB.
+    # 14): measured 52 060 B / 38 616 B (arm-none-eabi-gcc 12.2, -O2; RAM with the stack),
+    # 64 KiB / 48 KiB asserted; without it (issue 11): 50 004 B / 28 528 B, 52 KiB / 40 KiB
+    # (48 844 B before the dense kernels of the backward condensing and the panel Cholesky:
+    # +1.2 KB of code for 30 % fewer instructions per step).
     # OSQP with the dense reduced-KKT solver: 58 364 B / 48 280 B, 72 KiB / 64 KiB asserted
     # (QDLDL: 85 048 / 75 096)
     flash, ram = ((64, 48) if g.soften else (52, 40)) if g.qp_solver == "daqp" else (72, 64)
@@ -370,9 +371,11 @@ def test_m4_runs_under_qemu_and_matches_python(m4_vdp_float):
 def test_m4_float_cart_pole_daqp(tmp_path):
     """The 4-state cart-pole (Ne 10, Nc 15, bounds on every state, |u|, |du|), float on the
     Cortex-M4F with DAQP: no fallback, worst step <= 5 M instructions, flash <= 128 KiB, RAM
-    (data + bss + stack) <= 96 KiB: measured 91 732 B with DAQP's M = A R^-1 in the state map's
-    storage and no copy of C M (96 556 B with C M, 121 084 B with DAQP's own M, 140 612 B with
-    A's CSC copy). soften=False: the softened QP's 104 soft constraints add 48 KB."""
+    (data + bss + stack) <= 96 KiB: measured 92 416 B (0.73 M / 1.97 M instructions median / max)
+    with DAQP's M = A R^-1 in the state map's storage, no copy of C M and the stage Jacobians
+    kept for the backward condensing (91 732 B and 1.45 M / 2.54 M before it, 96 556 B with C M,
+    121 084 B with DAQP's own M, 140 612 B with A's CSC copy). soften=False: the softened QP's
+    104 soft constraints add 48 KB (141 120 B: DAQP's working-set factor alone is 54 KB)."""
     if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
         pytest.fail("arm-none-eabi-gcc and qemu-system-arm are required for the Cortex-M4 "
                     "tests (apt: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
@@ -389,5 +392,28 @@ def test_m4_float_cart_pole_daqp(tmp_path):
     assert rep["instructions_per_step_max"] <= 5_000_000, rep
     assert res.flash_bytes <= 128 * 1024, res.sections
     assert res.ram_bytes <= 96 * 1024, (res.data_bytes, res.bss_bytes, res.stack_bytes)
-    # float against the double Python path on a plant with cond(H) ~1e9 unscaled: measured 1.4e-2
+    # float against the double Python path on a plant with cond(H) ~1e9 unscaled: measured 4.0e-2
+    # (1.4e-2 before the backward condensing: round-off that moves with the summation order)
     assert rep["max_abs_u_diff"] <= 5e-2, rep
+
+
+def test_size_estimate_states_the_dense_arrays(tmp_path):
+    """The estimate names the dense arrays with their formulas: the state map keeps the boxed
+    rows only ((Ne + Nc + 1) nk nz, nk = 2 of the three states; DAQP's M = A R^-1 shares that
+    storage), whole maps (nk = nx) with a V box; H nz^2; DAQP's A~ and L."""
+    p = three_state_problem()
+    g = rm.codegen.generate(p, tmp_path / "lean", precision="float", prefix="tl_",
+                            target="cortex-m4", verbose=False)
+    nz, nodes = g.dims["nz"], p.Ne + p.Nc + 1
+    d = g.sizes.dense
+    mg = int(d["DAQP A~"][1] // nz)
+    assert d["state map"][1] == max(nodes * 2 * nz, mg * nz)
+    assert "DAQP M" not in d                      # in the state map's storage
+    assert d["H"] == (f"nz^2 = {nz}^2", nz * nz)
+    w = nz + g.dims["ns"]                         # the softened QP's soft constraints
+    assert d["DAQP L"][1] == (w + 1) * (w + 2) // 2
+    assert "dense arrays" in g.sizes.table() and g.sizes.to_dict()["dense"]["H"]["entries"] == nz * nz
+    pv = p.replace(v_bounds=([-5.0, -5.0], [5.0, 5.0]))
+    gv = rm.codegen.generate(pv, tmp_path / "full", precision="float", prefix="tf_",
+                             target="cortex-m4", verbose=False, soften=False)
+    assert gv.sizes.dense["state map"][0].startswith(f"(Ne+Nc+1)*nk*nz = {nodes}*3*{nz}")

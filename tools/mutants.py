@@ -56,10 +56,12 @@ MUTANTS = (
            ("tests/test_condense.py::test_condensed_equals_sparse",),
            "condense.py: the output residuals' gradient with the wrong sign"),
     Mutant("c-gradient-sign", "codegen/runtime/rtm_condense.c",
-           "        rtm_axpy(g, Ji, -wt * r[i], ncol);\n",
-           "        rtm_axpy(g, Ji, wt * r[i], ncol);\n",
+           "        for (int c = 0; c < nv; ++c) g[cn + c] -= "
+           "B ? rtm_dot(B + c * NX, s, NX) : s[c];\n",
+           "        for (int c = 0; c < nv; ++c) g[cn + c] += "
+           "B ? rtm_dot(B + c * NX, s, NX) : s[c];\n",
            ("tests/test_codegen.py::test_double_three_state_matches_python_1e6[daqp]",),
-           "rtm_condense.c: the row residuals' gradient with the wrong sign"),
+           "rtm_condense.c: the stage blocks' gradient (backward condensing) with the wrong sign"),
     Mutant("c-gradient-sign-block", "codegen/runtime/rtm_condense.c",
            "        g[off + a] -= wt * ga;\n",
            "        g[off + a] += wt * ga;\n",
@@ -107,8 +109,9 @@ MUTANTS = (
            ("tests/test_faults_c.py::test_c_iteration_cap_fallback_equals_python[daqp-cap0]",),
            "rtm_step.c: a capped solve reports no qp_max_iter_reached"),
     Mutant("c-measurement-mask-ignored", "codegen/runtime/rtm_condense.c",
-           "    if (!qp->mask[j * NY + i] || col >= NX + j * NWS) return 0;\n",
-           "    if (col >= NX + j * NWS) return 0;\n",
+           "                    if (qp->mask[n * NY + c]) "
+           "v += RTM(d_LRe)[i * NY + c] * qp->C[(n * NY + c) * NX + k];\n",
+           "                    v += RTM(d_LRe)[i * NY + c] * qp->C[(n * NY + c) * NX + k];\n",
            ("tests/test_codegen.py::test_double_vdp_matches_python_1e6[daqp]",),
            "rtm_condense.c: a missing measurement's output row kept (as if y = h(x))"),
     Mutant("c-no-input-projection", "codegen/runtime/rtm_step.c",

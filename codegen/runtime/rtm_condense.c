@@ -21,18 +21,6 @@ static int col_end(int n, int ne)
     return n <= ne ? NX + n * NWS : IU0 + (RTM_UBLK(n - ne - 1) + 1) * NU;
 }
 
-/* H[a][b] += wt * sum_i J[i][a] J[i][b] (a <= b < ncol), g[a] -= wt * sum_i J[i][a] r[i]:
- * one rank-1 update of H's upper triangle per residual row (contiguous, see rtm_axpy) */
-static void add_rows(real *H, real *g, const real *J, const real *r, int nrows, int ncol, real wt)
-{
-    for (int i = 0; i < nrows; ++i) {
-        const real *Ji = J + i * NZ;
-        rtm_axpy(g, Ji, -wt * r[i], ncol);
-        for (int a = 0; a < ncol; ++a)
-            if (Ji[a] != 0) rtm_axpy(H + a * NZ + a, Ji + a, wt * Ji[a], ncol - a);
-    }
-}
-
 /* block residual L z[off..off+n) - r: H[off+a][off+b] += wt (L'L)_ab, g[off+a] -= wt (L'r)_a */
 static void add_block(real *H, real *g, int off, const real *L, const real *r, int n, real wt)
 {
@@ -48,26 +36,19 @@ static void add_block(real *H, real *g, int off, const real *L, const real *r, i
     }
 }
 
-/* out (n x NZ, row-major) = L (n x n) * Min (n x NZ), columns < ncol */
-static void mat_rows(real *out, const real *L, const real *Min, int n, int ncol)
-{
-    for (int i = 0; i < n; ++i)
-        for (int c = 0; c < NZ; ++c) {
-            real s = 0;
-            if (c < ncol)
-                for (int k = 0; k < n; ++k) s += L[i * n + k] * Min[k * NZ + c];
-            out[i * NZ + c] = s;
-        }
-}
-
 /* entry col of row i of C_j M_j (output node j <= ne; RTM(cm)) */
 static inline real cm_entry(const RTM(qp_t) *qp, int j, int i, int col)
 {
+#if RTM_M_LEAN                          /* no V box (it keeps whole maps): nothing reads C M */
+    (void)qp; (void)j; (void)i; (void)col;
+    return 0;
+#else
     const real *c = &qp->C[(j * NY + i) * NX], *m = &qp->M[j * NX * NZ + col];
     real s = 0;
     if (!qp->mask[j * NY + i] || col >= NX + j * NWS) return 0;
     for (int k = 0; k < NX; ++k) s += c[k] * m[k * NZ];
     return s;
+#endif
 }
 
 real RTM(cm)(const RTM(qp_t) *qp, int j, int i, int col)
@@ -137,6 +118,33 @@ static real clampinf(real v)
     return v;
 }
 
+/* All nx rows of the state map M_n during the rollout: in place when every row is kept, else
+ * in one of the two rollout rows' buffers (n and n + 1 alternate) */
+static real *full_map(RTM(qp_t) *qp, int n)
+{
+#if RTM_M_LEAN
+    return &qp->Mr[(n & 1) * NX * NZ];
+#else
+    return &qp->M[n * NX * NZ];
+#endif
+}
+
+/* the kept rows of M_n (full_map) into the state map's storage */
+static void keep_rows(RTM(qp_t) *qp, int n)
+{
+#if RTM_M_LEAN
+    const real *Mn = full_map(qp, n);
+    for (int c = 0; c < NX; ++c)
+        if (RTM(d_mslot)[c] >= 0) {
+            real *row = rtm_mrow(qp, n, c);
+            for (int i = 0; i < NZ; ++i) row[i] = Mn[c * NZ + i];
+        }
+#else
+    (void)qp;
+    (void)n;
+#endif
+}
+
 static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, const real *ubar,
                     const real *U)
 {
@@ -147,22 +155,25 @@ static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, 
 
     /* nominal rollout held inside the state box: x_{n+1} = clip(F(x_n, u_n) + w_n);
      * x_{n+1} = F_n + A_n (x_n - X_n) [+ w_n | + B_n (u - ubar)]  =>  x_n = M_n z + m_n */
-    for (int i = 0; i < NX * NZ; ++i) qp->M[i] = 0;
-    for (int i = 0; i < NX; ++i) {
-        qp->X[i] = x0bar[i];
-        qp->M[i * NZ + i] = 1;
-        qp->m[i] = 0;
+    {
+        real *M0 = full_map(qp, 0);
+        for (int i = 0; i < NX * NZ; ++i) M0[i] = 0;
+        for (int i = 0; i < NX; ++i) {
+            qp->X[i] = x0bar[i];
+            M0[i * NZ + i] = 1;
+            qp->m[i] = 0;
+        }
+        keep_rows(qp, 0);
     }
     for (int n = 0; n < N; ++n) {
         /* a control stage's nominal input: its block's (the block's first stage of ubar) */
         const real *un = n < ne ? &U[n * NU] : &ubar[RTM_USTART(RTM_UBLK(n - ne)) * NU];
         rtm_stage_eval(&qp->X[n * NX], un, RTM(p_stage)(n, ne), xn, Aj, Bj);
-#if RTM_WORST_CASE                           /* the maximiser needs the control stages' A */
+        for (int i = 0; i < NX * NX; ++i) qp->SA[n * NX * NX + i] = Aj[i];   /* the cost's */
         if (n >= ne)
-            for (int i = 0; i < NX * NX; ++i) qp->Ac[(n - ne) * NX * NX + i] = Aj[i];
-#endif
-        const real *Mn = &qp->M[n * NX * NZ];
-        real *Mn1 = &qp->M[(n + 1) * NX * NZ];
+            for (int i = 0; i < NX * NU; ++i) qp->SB[(n - ne) * NX * NU + i] = Bj[i];
+        const real *Mn = full_map(qp, n);
+        real *Mn1 = full_map(qp, n + 1);
         const int ce = col_end(n, ne);
         for (int i = 0; i < NX; ++i) d[i] = qp->m[n * NX + i] - qp->X[n * NX + i];
         for (int i = 0; i < NX; ++i) {     /* the nominal noise on the states: G w (w without G) */
@@ -182,11 +193,10 @@ static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, 
             qp->X[(n + 1) * NX + i] = v;
             real mi = xn[i];
             for (int k = 0; k < NX; ++k) mi += Aj[i + k * NX] * d[k];
-            for (int c = 0; c < NZ; ++c) {
-                real s = 0;
-                if (c < ce)
-                    for (int k = 0; k < NX; ++k) s += Aj[i + k * NX] * Mn[k * NZ + c];
-                Mn1[i * NZ + c] = s;
+            {                                /* row i of A_n M_n: rows of M_n, contiguous */
+                real *row = &Mn1[i * NZ];
+                for (int c = 0; c < NZ; ++c) row[c] = 0;
+                for (int k = 0; k < NX; ++k) rtm_axpy(row, &Mn[k * NZ], Aj[i + k * NX], ce);
             }
             if (n < ne) {                  /* E_n = G at w_n's columns (the identity without) */
 #if RTM_HAS_G
@@ -202,6 +212,7 @@ static void rollout(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, 
             }
             qp->m[(n + 1) * NX + i] = mi;
         }
+        keep_rows(qp, n + 1);
     }
 }
 
@@ -225,7 +236,175 @@ static void outputs(RTM(qp_t) *qp, int ne, const real *Y, const unsigned char *m
 }
 #endif
 
-static void cost(RTM(qp_t) *qp, int ne, const real *prior)
+/* The cost's state terms through the stage Jacobians, without the state maps (backward
+ * condensing, Frison and Jorgensen 2013): with Q_n, q_n node n's weight (node_weight),
+ * W_N = Q_N, W_n = Q_n + A_n' W_{n+1} A_n and s_N = q_N, s_n = q_n + A_n' s_{n+1},
+ *   H[v_i][v_n] += E_i' (A_{i+1}' ... A_n') W_{n+1} E_n   (i <= n; x_{k-ne}: A_0' ... as i = -1)
+ *   g[v_n] -= E_n' s_{n+1},   H[x][x] += W_0,   g[x] -= s_0
+ * (E_n = I for w_n, B_n for u_{n-ne}): the sums of sum_n M_n' Q_n M_n and sum_n M_n' q_n that
+ * the state maps give, in O(N^2 nx^2 nv) instead of O(N nx nz^2). */
+
+#define NV (NX > NU ? NX : NU)   /* widest stage block */
+
+#if !RTM_M_WHOLE
+static int stage_col(int n, int ne) { return n < ne ? IW0 + n * NX : IU0 + (n - ne) * NU; }
+/* B_n of a control stage (NULL: a past stage, E_n = I) */
+static const real *stage_B(const RTM(qp_t) *qp, int n, int ne)
+{
+    return n < ne ? 0 : &qp->SB[(n - ne) * NX * NU];
+}
+
+static int stage_nv(int n, int ne) { return n < ne ? NX : NU; }
+
+/* Q (nx x nx) += wt J'J, q += wt J'r for the rows J (nrows x nx, row-major) of residual J x - r */
+static void add_gram(real *Q, real *q, const real *J, const real *r, int nrows, real wt)
+{
+    for (int i = 0; i < nrows; ++i) {
+        const real *Ji = J + i * NX;
+        rtm_axpy(q, Ji, wt * r[i], NX);
+        for (int a = 0; a < NX; ++a)
+            if (Ji[a] != 0) rtm_axpy(Q + a * NX, Ji, wt * Ji[a], NX);
+    }
+}
+
+/* Q_n, q_n: Psi's terms x' Q_n x - 2 q_n' x in the offset state x = M_n z of node n: the output
+ * residual LRe (C_j x - rho_j) at a window node n = j <= ne (masked rows off), the state weight
+ * L (x - (x_ref - m_n)) at a control node n >= ne */
+static void node_weight(const RTM(qp_t) *qp, int n, int ne, real *Q, real *q)
+{
+    real J[(NX > NY ? NX : NY) * NX], r[NX > NY ? NX : NY], t[NX];
+    for (int i = 0; i < NX * NX; ++i) Q[i] = 0;
+    for (int i = 0; i < NX; ++i) q[i] = 0;
+    if (RTM_PHI > 0 && n <= ne) {
+        for (int i = 0; i < NY; ++i)       /* J = LRe C_j (masked rows of C_j zero) */
+            for (int k = 0; k < NX; ++k) {
+                real v = 0;
+                for (int c = 0; c < NY; ++c)
+                    if (qp->mask[n * NY + c]) v += RTM(d_LRe)[i * NY + c] * qp->C[(n * NY + c) * NX + k];
+                J[i * NX + k] = v;
+            }
+        mat_vec(r, RTM(d_LRe), &qp->rho[n * NY], NY);
+        add_gram(Q, q, J, r, NY, 2 * (real)RTM_PHI);
+    }
+    if (RTM_PHI < 1 && n >= ne) {
+        const int i = n - ne;
+        const real *L = i < NC ? RTM(d_LQc) : RTM(d_LS);
+        for (int c = 0; c < NX; ++c) t[c] = RTM(ref_x)[i * NX + c] - qp->m[n * NX + c];
+        mat_vec(r, L, t, NX);
+        add_gram(Q, q, L, r, NX, 2 * (1 - (real)RTM_PHI));
+    }
+}
+
+/* Y = W E (nx x nv) as nv columns of nx, contiguous (E = I when B is NULL, else B
+ * column-major; W symmetric, so column c of W is its row c) */
+static void times_E(real *Y, const real *W, const real *B, int nv)
+{
+    for (int c = 0; c < nv; ++c)
+        for (int a = 0; a < NX; ++a)
+            Y[c * NX + a] = B ? rtm_dot(W + a * NX, B + c * NX, NX) : W[c * NX + a];
+}
+
+/* Y <- A' Y (Y nv columns of nx; A column-major: row a of A' is A's column a) */
+static void times_At(real *Y, const real *A, int nv)
+{
+    real T[NX];
+    for (int c = 0; c < nv; ++c) {
+        real *y = Y + c * NX;
+        for (int a = 0; a < NX; ++a) T[a] = rtm_dot(A + a * NX, y, NX);
+        for (int a = 0; a < NX; ++a) y[a] = T[a];
+    }
+}
+
+/* H's block at (row0, col0) += E' Y (E = I or B of nvr columns; Y nv columns of nx); upper:
+ * only the entries on or above the diagonal (a diagonal block) */
+static void add_block_EtY(real *H, int row0, int col0, const real *B, int nvr, const real *Y,
+                          int nv, int upper)
+{
+    for (int r = 0; r < nvr; ++r) {
+        real *h = H + (row0 + r) * NZ + col0;
+        for (int c = upper ? r : 0; c < nv; ++c)
+            h[c] += B ? rtm_dot(B + r * NX, Y + c * NX, NX) : Y[c * NX + r];
+    }
+}
+
+/* W <- Q + A' W A (symmetric: the upper triangle formed, mirrored), s <- q + A' s */
+static void backward_step(real *W, real *s, const real *A, const real *Q, const real *q)
+{
+    real T[NX * NX], s2[NX];
+    for (int a = 0; a < NX; ++a)           /* T = W A */
+        for (int b = 0; b < NX; ++b) T[a * NX + b] = rtm_dot(W + a * NX, A + b * NX, NX);
+    for (int a = 0; a < NX; ++a) {
+        for (int b = a; b < NX; ++b) {
+            real v = Q[a * NX + b];
+            for (int k = 0; k < NX; ++k) v += A[a * NX + k] * T[k * NX + b];
+            W[a * NX + b] = v;
+        }
+        s2[a] = q[a] + rtm_dot(A + a * NX, s, NX);
+    }
+    for (int a = 0; a < NX; ++a) {
+        s[a] = s2[a];
+        for (int b = 0; b < a; ++b) W[a * NX + b] = W[b * NX + a];
+    }
+}
+
+static void cost_states(RTM(qp_t) *qp, int ne)
+{
+    const int N = RTM_NNODE > 1 ? ne + NC : 0;   /* as rollout */
+    real W[NX * NX], s[NX], Q[NX * NX], q[NX], Y[NX * NV];
+    real *H = qp->H, *g = qp->g;
+    node_weight(qp, N, ne, W, s);
+    for (int n = N - 1; n >= 0; --n) {
+        const int cn = stage_col(n, ne), nv = stage_nv(n, ne);
+        const real *B = stage_B(qp, n, ne);
+        times_E(Y, W, B, nv);              /* W_{n+1} E_n */
+        add_block_EtY(H, cn, cn, B, nv, Y, nv, 1);
+        for (int c = 0; c < nv; ++c) g[cn + c] -= B ? rtm_dot(B + c * NX, s, NX) : s[c];
+        for (int i = n - 1; i >= -1; --i) {   /* earlier stages, then x_{k-ne} (i = -1) */
+            times_At(Y, &qp->SA[(i + 1) * NX * NX], nv);
+            if (i >= 0)
+                add_block_EtY(H, stage_col(i, ne), cn, stage_B(qp, i, ne), stage_nv(i, ne), Y, nv, 0);
+            else
+                add_block_EtY(H, 0, cn, 0, NX, Y, nv, 0);
+        }
+        node_weight(qp, n, ne, Q, q);
+        backward_step(W, s, &qp->SA[n * NX * NX], Q, q);
+    }
+    for (int a = 0; a < NX; ++a) {
+        g[a] -= s[a];
+        for (int b = a; b < NX; ++b) H[a * NZ + b] += W[a * NX + b];
+    }
+}
+#endif
+
+#if RTM_M_WHOLE
+/* Builds that keep whole state maps (a V box, the worst case, noise channels G, input blocks) form the cost's state terms from
+ * them, row by row (J = LRe C_j M_j, L M_n), as before the backward condensing: the float steps
+ * of their softened and dualised QPs were found to depend on H's rounding (docs/codegen.md) */
+/* H[a][b] += wt * sum_i J[i][a] J[i][b] (a <= b < ncol), g[a] -= wt * sum_i J[i][a] r[i]:
+ * one rank-1 update of H's upper triangle per residual row (contiguous, see rtm_axpy) */
+static void add_rows(real *H, real *g, const real *J, const real *r, int nrows, int ncol, real wt)
+{
+    for (int i = 0; i < nrows; ++i) {
+        const real *Ji = J + i * NZ;
+        rtm_axpy(g, Ji, -wt * r[i], ncol);
+        for (int a = 0; a < ncol; ++a)
+            if (Ji[a] != 0) rtm_axpy(H + a * NZ + a, Ji + a, wt * Ji[a], ncol - a);
+    }
+}
+
+/* out (n x NZ, row-major) = L (n x n) * Min (n x NZ), columns < ncol */
+static void mat_rows(real *out, const real *L, const real *Min, int n, int ncol)
+{
+    for (int i = 0; i < n; ++i)
+        for (int c = 0; c < NZ; ++c) {
+            real s = 0;
+            if (c < ncol)
+                for (int k = 0; k < n; ++k) s += L[i * n + k] * Min[k * NZ + c];
+            out[i * NZ + c] = s;
+        }
+}
+
+static void cost_state_rows(RTM(qp_t) *qp, int ne)
 {
 #if RTM_ROLE == RTM_ROLE_SIMULTANEOUS
     real J[NX * NZ + NY * NZ];
@@ -235,21 +414,14 @@ static void cost(RTM(qp_t) *qp, int ne, const real *prior)
     real r[NX + NY], t[NX];
     real *H = qp->H, *g = qp->g;
     const real phi = (real)RTM_PHI;
-
-    for (int i = 0; i < NZ * NZ; ++i) H[i] = 0;
-    for (int i = 0; i < NZ; ++i) g[i] = 0;
     if (RTM_PHI > 0) {
         const real wt = 2 * phi;
-        mat_vec(r, RTM_LP, prior, NX);
-        add_block(H, g, 0, RTM_LP, r, NX, wt);
-        for (int i = 0; i < NX; ++i) r[i] = 0;
-        for (int j = 0; j < ne; ++j) add_block(H, g, IW0 + j * NWS, RTM(d_LQe), r, NWS, wt);
         for (int j = 0; j <= ne; ++j) {
             for (int i = 0; i < NY; ++i)   /* J = LRe (C_j M_j), as mat_rows */
                 for (int c = 0; c < NZ; ++c) {
                     real s = 0;
-                    for (int t = 0; t < NY; ++t)
-                        s += RTM(d_LRe)[i * NY + t] * cm_entry(qp, j, t, c);
+                    for (int k = 0; k < NY; ++k)
+                        s += RTM(d_LRe)[i * NY + k] * cm_entry(qp, j, k, c);
                     J[i * NZ + c] = s;
                 }
             mat_vec(r, RTM(d_LRe), &qp->rho[j * NY], NY);
@@ -266,6 +438,32 @@ static void cost(RTM(qp_t) *qp, int ne, const real *prior)
             mat_vec(r, L, t, NX);
             add_rows(H, g, J, r, NX, col_end(n, ne), wt);
         }
+    }
+}
+#endif
+
+static void cost(RTM(qp_t) *qp, int ne, const real *prior)
+{
+    real r[NX > NU ? NX : NU];
+    real *H = qp->H, *g = qp->g;
+    const real phi = (real)RTM_PHI;
+
+    for (int i = 0; i < NZ * NZ; ++i) H[i] = 0;
+    for (int i = 0; i < NZ; ++i) g[i] = 0;
+    if (RTM_PHI > 0) {
+        const real wt = 2 * phi;
+        mat_vec(r, RTM_LP, prior, NX);
+        add_block(H, g, 0, RTM_LP, r, NX, wt);
+        for (int i = 0; i < NX; ++i) r[i] = 0;
+        for (int j = 0; j < ne; ++j) add_block(H, g, IW0 + j * NWS, RTM(d_LQe), r, NWS, wt);
+    }
+#if RTM_M_WHOLE
+    cost_state_rows(qp, ne);               /* outputs (phi > 0) and states (phi < 1) */
+#else
+    cost_states(qp, ne);                   /* outputs (phi > 0) and states (phi < 1) */
+#endif
+    if (RTM_PHI < 1) {
+        const real wt = 2 * (1 - phi);
         for (int i = 0; i < NC; ++i) {     /* u_ref read every step: it changes at run time */
             mat_vec(r, RTM(d_LRc), &RTM(ref_u)[i * NU], NU);
             add_block(H, g, IU0 + RTM_UBLK(i) * NU, RTM(d_LRc), r, NU, wt);   /* stage i's block */
@@ -359,8 +557,9 @@ void RTM(condense)(RTM(qp_t) *qp, int ne, const real *x0bar, const real *wbar, c
     constraints(qp, ne, u_prev, prior);   /* role control: prior = x_pin */
 }
 
+#if RTM_M_WHOLE
 void RTM(states)(const RTM(qp_t) *qp, const real *z, real *X)
-{
+{   /* x_n = M_n z + m_n from the whole maps */
     const int N = qp->ne + NC;
     for (int n = 0; n <= N; ++n)
         for (int i = 0; i < NX; ++i) {
@@ -370,6 +569,33 @@ void RTM(states)(const RTM(qp_t) *qp, const real *z, real *X)
             X[n * NX + i] = s;
         }
 }
+#else
+void RTM(states)(const RTM(qp_t) *qp, const real *z, real *X)
+{   /* M_n z through the stage Jacobians: e_0 = x_{k-ne}, e_{n+1} = A_n e_n + E_n v_n */
+    const int ne = qp->ne, N = RTM_NNODE > 1 ? ne + NC : 0;
+    real e[NX], t[NX];
+    for (int i = 0; i < NX; ++i) {
+        e[i] = z[i];
+        X[i] = qp->m[i] + e[i];
+    }
+    for (int n = 0; n < N; ++n) {
+        const real *A = &qp->SA[n * NX * NX], *B = stage_B(qp, n, ne), *v = &z[stage_col(n, ne)];
+        for (int i = 0; i < NX; ++i) {
+            real s = 0;
+            for (int k = 0; k < NX; ++k) s += A[i + k * NX] * e[k];
+            if (B)
+                for (int k = 0; k < NU; ++k) s += B[i + k * NX] * v[k];
+            else
+                s += v[i];
+            t[i] = s;
+        }
+        for (int i = 0; i < NX; ++i) {
+            e[i] = t[i];
+            X[(n + 1) * NX + i] = qp->m[(n + 1) * NX + i] + e[i];
+        }
+    }
+}
+#endif
 
 static real sqnorm_L(const real *L, const real *e, int n)
 {

@@ -137,30 +137,36 @@ void RTM(daqp_reset)(void)
 }
 
 #if RTM_DAQP_M_SHARED
-/* The state map qp->M back from its rows in A~ = A_gen D (n columns) after DAQP used its storage
- * for M = A R^-1: every state row but x_{k-ne}'s ([I 0]) is a general row (generator.py
- * _daqp_m_shared); a row of node n <= ne is x_est's, a later one x_ctl's (x_term's repeats it) */
+/* The kept rows of the state map qp->M back from their rows in A~ = A_gen D (n columns) after
+ * DAQP used its storage for M = A R^-1 (generator.py _daqp_m_shared): the rows rtm_a reads are
+ * x_{k-ne}'s ([I 0]; general rows only with the pin) and the general state rows, x_est's of
+ * nodes n <= ne, x_ctl's and x_term's of nodes ne + node */
 static void restore_state_map(RTM(qp_t) *qp, int n)
 {
     const int ne = qp->ne;
-    for (int i = 0; i < NX * NZ; ++i) qp->M[i] = 0;
-    for (int i = 0; i < NX; ++i) qp->M[i * NZ + i] = 1;
+    for (int c = 0; c < NX; ++c)
+        if (RTM(d_mslot)[c] >= 0) {
+            real *row = rtm_mrow(qp, 0, c);
+            for (int i = 0; i < NZ; ++i) row[i] = 0;
+            row[c] = 1;
+        }
     for (int gi = 0; gi < DMG; ++gi) {
-        const int r = RTM(d_daqp_grow)[gi], node = RTM(d_row_node)[r];
+        const int r = RTM(d_daqp_grow)[gi], node = RTM(d_row_node)[r], c = RTM(d_row_comp)[r];
         const c_float *a = &W.A[gi * n];
         real *row;
         switch (RTM(d_row_kind)[r]) {
         case RTM_ROW_XE:
             if (node > ne) continue;     /* a window node not yet filled (its row is 0) */
-            row = &qp->M[(node * NX + RTM(d_row_comp)[r]) * NZ];
+            row = rtm_mrow(qp, node, c);
             break;
         case RTM_ROW_XC:
-            row = &qp->M[((ne + node) * NX + RTM(d_row_comp)[r]) * NZ];
+        case RTM_ROW_XT:
+            row = rtm_mrow(qp, ne + node, c);
             break;
         default:
             continue;
         }
-        for (int c = 0; c < DN; ++c) row[c] = a[c] / W.d[c];
+        for (int k = 0; k < DN; ++k) row[k] = a[k] / W.d[k];
     }
 }
 #endif

@@ -36,6 +36,16 @@ const real *RTM(box_upper)(int box);
 #define RTM_ROLE_CONTROL 2
 
 #define RTM_NNODE (RTM_NE + RTM_NC + 1)
+/* RTM_NK (<prefix>config.h) components of x_n keep their row of the state map M_n: all of them
+ * when a V box (rows C_j M_j) or the worst case (its coupling) reads whole maps, else the boxed
+ * ones (the state rows of A); lean: fewer than nx */
+#define RTM_M_LEAN (RTM_NK < RTM_NX)
+#if RTM_M_LEAN && RTM_WORST_CASE
+#error "the worst case reads whole state maps (RTM_NK = RTM_NX)"
+#endif
+#if !RTM_M_WHOLE && (RTM_HAS_G || RTM_BLOCKED)
+#error "the backward condensing takes E_n = I, one input block per stage: RTM_M_WHOLE"
+#endif
 
 #if RTM_USE_FLOAT
 #define RTM_SQRT sqrtf
@@ -127,6 +137,24 @@ static inline void rtm_axpy(real *restrict y, const real *restrict x, real alpha
     for (; k < n; ++k) y[k] += alpha * x[k];
 }
 
+/* y = (((y - a0 x0) - a1 x1) - a2 x2) - a3 x3: four rank-1 updates in one pass over y (the
+ * blocked Cholesky's trailing update: one load and store of y per four products; the same
+ * roundings as four rtm_axpy calls) */
+static inline void rtm_axpy4(real *restrict y, const real *restrict x0, const real *restrict x1,
+                             const real *restrict x2, const real *restrict x3, const real *a,
+                             int n)
+{
+    const real a0 = a[0], a1 = a[1], a2 = a[2], a3 = a[3];
+    int k = 0;
+    for (; k + 4 <= n; k += 4) {         /* unrolled as rtm_axpy */
+        y[k] = y[k] - a0 * x0[k] - a1 * x1[k] - a2 * x2[k] - a3 * x3[k];
+        y[k + 1] = y[k + 1] - a0 * x0[k + 1] - a1 * x1[k + 1] - a2 * x2[k + 1] - a3 * x3[k + 1];
+        y[k + 2] = y[k + 2] - a0 * x0[k + 2] - a1 * x1[k + 2] - a2 * x2[k + 2] - a3 * x3[k + 2];
+        y[k + 3] = y[k + 3] - a0 * x0[k + 3] - a1 * x1[k + 3] - a2 * x2[k + 3] - a3 * x3[k + 3];
+    }
+    for (; k < n; ++k) y[k] = y[k] - a0 * x0[k] - a1 * x1[k] - a2 * x2[k] - a3 * x3[k];
+}
+
 /* short names for the runtime's own .c files (not exported: the public header does not include this) */
 #define NX RTM_NX
 #define NU RTM_NU
@@ -179,6 +207,7 @@ extern const int32_t RTM(d_A_pos)[RTM_NNZA_BUF];
 #if !RTM_QP_RICCATI
 extern const rtm_idx RTM(d_dual_map)[(RTM_NE + 1) * RTM_MBUF];
 #endif
+extern const int32_t RTM(d_mslot)[RTM_NX];   /* row of component c in a node's kept rows (-1: none) */
 
 /* ---- arrival cost (rtm_arrival.c): the weight P^-1 = LP' LP read by the condensing ---- */
 #if RTM_ARRIVAL
@@ -245,9 +274,13 @@ const real *RTM(p_stage)(int n, int ne);      /* p of stage n (past: the node's,
 typedef struct {
     int ne;
     real X[RTM_NNODE * RTM_NX];              /* nominal rollout */
-    real M[RTM_MSTORE];                      /* x_n = M_n z + m_n, M_n row-major nx x nz
-                                                (NNODE nx nz; RTM_DAQP_M_SHARED: also DAQP's
-                                                M = A R^-1 during a solve, rtm_daqp.c) */
+    real M[RTM_MSTORE];                      /* x_n = M_n z + m_n: the rows of M_n that are
+                                                read (components with a slot, d_mslot: NK of
+                                                nx), NNODE x NK rows of nz (RTM_DAQP_M_SHARED:
+                                                also DAQP's M = A R^-1 during a solve) */
+#if RTM_M_LEAN
+    real Mr[2 * RTM_NX * RTM_NZ];            /* M_n, M_{n+1} of the rollout, all nx rows */
+#endif
     real m[RTM_NNODE * RTM_NX];
     real C[(RTM_NE + 1) * RTM_NY * RTM_NX];  /* C_j of the output nodes, row-major ny x nx
                                                 (no copy of C_j M_j: RTM(cm), the cost) */
@@ -263,9 +296,8 @@ typedef struct {
     real Ax[RTM_AXBUF];                      /* A's CSC values (OSQP only: DAQP builds read
                                                  them through rtm_a, no copy) */
     real l[RTM_MBUF], u[RTM_MBUF];
-#if RTM_WORST_CASE
-    real Ac[RTM_NC * RTM_NX * RTM_NX];       /* dF/dx of the control stages (column-major) */
-#endif
+    real SA[RTM_NSTAGE_BUF * RTM_NX * RTM_NX];   /* A_n = dF/dx of stage n (column-major) */
+    real SB[RTM_NCUBUF * RTM_NX];            /* B_i = dF/du of control stage i (column-major) */
 } RTM(qp_t);
 
 /* Entry col of row i of C_j M_j (output node j <= ne): 0 for a masked output and past node j's
@@ -281,14 +313,21 @@ real RTM(v_slack_r)(const RTM(qp_t) *qp, int node, int c);
 /* Value of A's CSC entry p (column col) in the fixed pattern: a state row is a row of the state
  * map M (x_est at its node while it is in the window, x_ctl/x_term at node ne + node), a V row a
  * row of C M (while in the window), every other row a static +-1 (Condenser.build) */
+/* Kept row of component c of the state map M_n (c has a slot) */
+static inline real *rtm_mrow(RTM(qp_t) *qp, int n, int c)
+{
+    return &qp->M[(n * RTM_NK + RTM(d_mslot)[c]) * NZ];
+}
+
 static inline real rtm_a(const RTM(qp_t) *qp, int p, int col)
 {
     const int r = RTM(d_A_i)[p];
     const int node = RTM(d_row_node)[r], c = RTM(d_row_comp)[r], ne = qp->ne;
+    const real *M = qp->M;
     switch (RTM(d_row_kind)[r]) {
-    case RTM_ROW_XE: return node <= ne ? qp->M[(node * NX + c) * NZ + col] : 0;
+    case RTM_ROW_XE: return node <= ne ? M[(node * RTM_NK + RTM(d_mslot)[c]) * NZ + col] : 0;
     case RTM_ROW_XC:
-    case RTM_ROW_XT: return qp->M[((ne + node) * NX + c) * NZ + col];
+    case RTM_ROW_XT: return M[((ne + node) * RTM_NK + RTM(d_mslot)[c]) * NZ + col];
     case RTM_ROW_V: return node <= ne ? RTM(cm)(qp, node, c, col) : 0;
     default: return col == RTM(d_row_col)[r] ? 1 : -1;
     }

@@ -439,19 +439,37 @@ static int has_equality_row(void)
 #if (RTM_UNCONSTRAINED_FIRST && !RTM_QP_RICCATI) || RTM_QP_DAQP
 /* H = U'U: the upper Cholesky factor in place of QP.H's upper triangle (nothing reads H after
  * this: OSQP gets QP.Px, DAQP the factor); 0 when H is not positive definite. diag(H) is kept
- * in S.hdiag (DAQP's scaling). */
+ * in S.hdiag (DAQP's scaling). Right-looking in panels of four rows (rows contiguous): a panel is
+ * factored with the updates of its own earlier rows, then the rows below take its four rank-1
+ * updates in one pass (rtm_axpy4). */
+#define PANEL 4
 static int factor_H(void)
 {
     real *H = QP.H;
     for (int k = 0; k < NZ; ++k) S.hdiag[k] = H[k * NZ + k];
-    for (int k = 0; k < NZ; ++k) {         /* right-looking, rows contiguous */
-        real *Hk = H + k * NZ;
-        real d = Hk[k];
-        if (!(d > 0)) return 0;
-        d = RTM_SQRT(d);
-        Hk[k] = d;
-        for (int j = k + 1; j < NZ; ++j) Hk[j] /= d;
-        for (int i = k + 1; i < NZ; ++i) rtm_axpy(H + i * NZ + i, Hk + i, -Hk[i], NZ - i);
+    for (int k0 = 0; k0 < NZ; k0 += PANEL) {
+        const int kb = NZ - k0 < PANEL ? NZ - k0 : PANEL;
+        for (int p = k0; p < k0 + kb; ++p) {
+            real *Hp = H + p * NZ;
+            real d;
+            for (int q = k0; q < p; ++q) rtm_axpy(Hp + p, H + q * NZ + p, -H[q * NZ + p], NZ - p);
+            d = Hp[p];
+            if (!(d > 0)) return 0;
+            d = RTM_SQRT(d);
+            Hp[p] = d;
+            for (int j = p + 1; j < NZ; ++j) Hp[j] /= d;
+        }
+        for (int i = k0 + kb; i < NZ; ++i) {
+            real *y = H + i * NZ + i;
+            if (kb == PANEL) {
+                const real a[PANEL] = {H[k0 * NZ + i], H[(k0 + 1) * NZ + i], H[(k0 + 2) * NZ + i],
+                                       H[(k0 + 3) * NZ + i]};
+                rtm_axpy4(y, H + k0 * NZ + i, H + (k0 + 1) * NZ + i, H + (k0 + 2) * NZ + i,
+                          H + (k0 + 3) * NZ + i, a, NZ - i);
+            } else {
+                for (int q = k0; q < k0 + kb; ++q) rtm_axpy(y, H + q * NZ + i, -H[q * NZ + i], NZ - i);
+            }
+        }
     }
     return 1;
 }

@@ -5,7 +5,7 @@
  *
  * On the control window the states are affine in w_0..w_{Nc-1}: x_i = M_i z + m_i + Gam_i w
  * (x_{i+1} = A_i x_i + B_i u_i + w_i, A_i the control stages' Jacobians kept by the
- * condensing in qp->Ac). With G the w-columns of the weighted control rows (LQc Gam_i, LS Gam_Nc)
+ * condensing in qp->SA). With G the w-columns of the weighted control rows (LQc Gam_i, LS Gam_Nc)
  *
  *     H_w = Qwc_blk - G'G,   E = G' JC,   e0 = G' rC        (only the state rows of JC count)
  *
@@ -49,11 +49,11 @@ static const real *weight_sqrt(int i) { return i < NC ? RTM(d_LQc) : RTM(d_LS); 
 static int linearised(const RTM(qp_t) *qp, real *Hw)
 {
     real *Gam = W.Gam;
-    /* Gam_0 = 0, Gam_{i+1} = A_i Gam_i + [G at w_i] (qp->Ac column-major; G = I without
-     * Problem(G=...), NWS = NX noise components per stage) */
+    /* Gam_0 = 0, Gam_{i+1} = A_i Gam_i + [G at w_i] (qp->SA from stage ne, column-major; G = I
+     * without Problem(G=...), NWS = NX noise components per stage) */
     for (int i = 0; i < NX * NW; ++i) Gam[i] = 0;
     for (int i = 0; i < NC; ++i) {
-        const real *A = &qp->Ac[i * NX * NX];
+        const real *A = &qp->SA[(qp->ne + i) * NX * NX];
         const real *Gi = &Gam[i * NX * NW];
         real *Gn = &Gam[(i + 1) * NX * NW];
         for (int a = 0; a < NX; ++a)

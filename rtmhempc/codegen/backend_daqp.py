@@ -113,12 +113,36 @@ def _hbuf(nz, nt, nsoft, mg):
 
 
 
-def _daqp_m_shared(cond):
-    """Whether DAQP's M = A R^-1 can live in the state map's storage during a solve: every row of
-    the state map but x_{k-ne}'s (an identity block) is a general row of A (all states boxed),
-    so ``rtm_daqp.c`` restores the map from its rows of A_gen D after the solve."""
+def _whole_maps(cond, problem):
+    """Whether whole state maps are kept and H's state terms formed from them (``RTM_M_WHOLE``): a
+    V box (its rows C_j M_j) or the worst case (its coupling) reads them; noise channels
+    (``Problem(G=...)``) and input blocks are not in the runtime's backward condensing."""
+    return (problem.disturbance == "worst_case" or len(cond.vi) > 0 or problem.G is not None
+            or problem.u_blocks is not None)
+
+
+def state_map_comps(cond, problem):
+    """Components of x_n whose rows of the state map M_n the generated condensed QP keeps
+    (``RTM_NK``, ``d_mslot``): every one when a V box (its rows C_j M_j) or the worst case (its
+    coupling) reads whole maps, else the boxed ones (the state and terminal rows of A): the
+    state map's storage is then (Ne + Nc + 1) nk nz, not (Ne + Nc + 1) nx nz."""
+    if _whole_maps(cond, problem):
+        return np.arange(cond.nx)
+    return np.union1d(cond.xi, cond.ti).astype(int)
+
+
+def _daqp_m_shared(cond, nk):
+    """Whether DAQP's M = A R^-1 can live in the state map's storage during a solve
+    (``rtm_daqp.c`` then restores the kept rows from A_gen D): with only the boxed rows kept
+    (``nk < nx``) every kept row that is read is a general state row of A or x_{k-ne}'s identity
+    row; with whole maps, when every row of the state map but x_{k-ne}'s is a general row (all
+    states boxed)."""
     nxi, nodes = len(cond.xi), cond.Ne + cond.Nc
-    if nxi != cond.nx or nodes == 0:
+    if nodes == 0:
+        return False
+    if nk < cond.nx:
+        return True
+    if nxi != cond.nx:
         return False
     br = cond.bound_rows(cond.nz, cond.m_rows)[0]
     est, ctl = cond.blocks["x_est"], cond.blocks["x_ctl"]
@@ -126,13 +150,14 @@ def _daqp_m_shared(cond):
     return len(state) == nodes * nxi and not np.isin(state, br).any()
 
 
-
-def _mstore(cond, dims, mg, shared):
-    """Entries of the condensed QP's state map buffer (``RTM_MSTORE``)."""
-    m = (cond.Ne + cond.Nc + 1) * dims["nx"] * dims["nz"]
-    n = dims["nz"] + dims.get("nt", 0) + dims.get("nth", 0)    # the largest QP's variables
-    return max(m, max(mg, 1) * n) if shared else m
-
+def _mstore(cond, dims, mg, shared, nk):
+    """Entries of the condensed QP's state map buffer (``RTM_MSTORE``): (Ne + Nc + 1) nk nz, or
+    DAQP's M (mg (nz + nt + nth), the largest QP's variables) when it shares the storage and is
+    larger."""
+    m = (cond.Ne + cond.Nc + 1) * nk * dims["nz"]
+    n = dims["nz"] + dims.get("nt", 0) + dims.get("nth", 0)
+    m = max(m, max(mg, 1) * n) if shared else m
+    return max(m, 1)
 
 
 def _daqp_settings_init(opts):

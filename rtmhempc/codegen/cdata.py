@@ -6,7 +6,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .backend_daqp import _daqp_layout, _daqp_m_shared, _daqp_settings_init, _daqp_tail, _hbuf, _mstore
+from .backend_daqp import (_daqp_layout, _daqp_m_shared, _daqp_settings_init, _daqp_tail, _hbuf,
+                           _mstore, _whole_maps, state_map_comps)
 from .backend_osqp import _row_profile
 from .backend_riccati import _riccati_config
 from .contract_c import ZERO_INIT, c_header, include, public_contract, runtime_contract
@@ -72,7 +73,8 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
     mg = len(_daqp_layout(cond)[1]) if daqp else 0
     nt, nth = dims.get("nt", 0), dims.get("nth", 0)
     nsoftc = dims["ns"] if daqp and soften else 0   # soft constraints: rows, slack bounds
-    m_shared = daqp and _daqp_m_shared(cond)
+    nk = len(state_map_comps(cond, problem))
+    m_shared = daqp and _daqp_m_shared(cond, nk)
     guard = f"{P}CONFIG_H"
     has = lambda b: 1 if b is not None else 0  # noqa: E731
     items = [
@@ -138,7 +140,10 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         ("DAQP_SOFT_SETTINGS", _daqp_settings_init(soft_opts) if daqp and soft_opts else ZERO_INIT),
         ("DAQP_MG", mg), ("DAQP_MGBUF", max(mg, 1)),
         ("DAQP_M_SHARED", 1 if m_shared else 0),
-        ("MSTORE", 1 if riccati else _mstore(cond, dims, mg, m_shared)),
+        ("NK", f"{nk}   /* kept rows of a node's state map (of nx) */"),
+        ("M_WHOLE", f"{1 if _whole_maps(cond, problem) else 0}   /* V box / worst case */"),
+        ("NSTAGE_BUF", f"{max(dims['Ne'] + dims['Nc'], 1)}   /* stages (Jacobians kept) */"),
+        ("MSTORE", 1 if riccati else _mstore(cond, dims, mg, m_shared, nk)),
         ("DAQP_EF_MIN", min(_DAQP_STATUS)), ("DAQP_EF_MAX", max(_DAQP_STATUS)),
         ("DAQP_SETTINGS", _daqp_settings_init(opts) if daqp else ZERO_INIT),
         *_riccati_config(cond, opts, soft_opts, riccati)]
@@ -211,6 +216,10 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
     arr("x_ref", problem.x_ref_point)
     arr("u_ref", problem.u_ref)
     arr("x_w", x_w.astype(int), "i")
+    slot = np.full(nx, -1, int)            # kept rows of the state map (state_map_comps)
+    comps = state_map_comps(cond, problem)
+    slot[comps] = np.arange(len(comps))
+    arr("mslot", slot, "i")
     xlo, xup = box(problem.x_bounds, nx)
     arr("x_lo", xlo); arr("x_up", xup)
     parts.append("/* references of the control window: RAM, set at run time (rtm_reference.c) */")

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 __all__ = ["SizeEstimate", "estimate", "report_sizes", "check_budget", "CODE_MODEL",
-           "MemoryBudgetWarning", "riccati_workspace"]
+           "MemoryBudgetWarning", "dense_arrays", "riccati_workspace"]
 
 
 class MemoryBudgetWarning(UserWarning):
@@ -40,10 +40,12 @@ class MemoryBudgetWarning(UserWarning):
 #: the replay firmware's .text + .isr_vector, including the startup code) and gcc -O2 (x86-64:
 #: the shared library); ``lib``: bytes the C library, string literals and alignment add to each
 #: section (the same two builds). A double build on the M4F carries the soft-float routines.
+#: The Cortex-M4F ``fixed`` parts include the dense kernels of the backward condensing (measured
+#: on the van der Pol replay firmware: +1 152 B float, +1 856 B double .text).
 CODE_MODEL = {
-    ("cortex-m4", "float"): dict(fixed=23400, per_model_stmt=21.0,
+    ("cortex-m4", "float"): dict(fixed=24550, per_model_stmt=21.0,
                                  lib={".rodata": 600, ".data": 2400, ".bss": 300}),
-    ("cortex-m4", "double"): dict(fixed=30100, per_model_stmt=36.0,
+    ("cortex-m4", "double"): dict(fixed=31950, per_model_stmt=36.0,
                                   lib={".rodata": 600, ".data": 2400, ".bss": 300}),
     ("host", "float"): dict(fixed=31100, per_model_stmt=26.0,
                             lib={".rodata": 1800, ".data": 2400, ".bss": 800}),
@@ -115,6 +117,9 @@ class SizeEstimate:
         ``{file: {section: bytes}}`` of the data sections (relative paths).
     note : str
         How ``.text`` was estimated.
+    dense : dict
+        The dense arrays that dominate the RAM of a large controller, ``{name: (formula,
+        entries)}`` (:func:`dense_arrays`; empty for a tree of sub-controllers).
     """
 
     target: str
@@ -124,6 +129,7 @@ class SizeEstimate:
     sections: dict
     by_file: dict = field(default_factory=dict)
     note: str = ""
+    dense: dict = field(default_factory=dict)
 
     @property
     def flash_bytes(self):
@@ -161,12 +167,16 @@ class SizeEstimate:
         big = sorted(((sum(v.values()), f) for f, v in self.by_file.items()), reverse=True)[:3]
         if big:
             lines.append("  largest: " + ", ".join(f"{f} {n:,} B" for n, f in big))
+        if self.dense:
+            lines.append("  dense arrays (entries of real): " + "; ".join(
+                f"{k} {f} = {n:,}" for k, (f, n) in self.dense.items()))
         return "\n".join(lines)
 
     def to_dict(self):
         return dict(target=self.target, precision=self.precision, nz=self.nz, m=self.m,
                     sections=dict(self.sections), flash_bytes=self.flash_bytes,
-                    ram_bytes=self.ram_bytes, note=self.note)
+                    ram_bytes=self.ram_bytes, note=self.note,
+                    dense={k: dict(formula=f, entries=n) for k, (f, n) in self.dense.items()})
 
 
 # --- a small reader of preprocessed C declarations ------------------------------------------
@@ -359,6 +369,39 @@ def _zero(body):
     return all(not t or _ZERO.fullmatch(t) for t in re.split(r"[\s,{}]+", body))
 
 
+_DEFINE = re.compile(r"^#define (RTM_\w+) (-?\d+)\b", re.M)
+
+
+def dense_arrays(gen):
+    """The dense arrays of a generated tree with their sizing formulas, from its config header.
+
+    Returns ``{name: (formula, entries)}``: the state map's kept rows ``(Ne + Nc + 1) nk nz``
+    (``nk`` of the ``nx`` components of a node: the boxed ones, all with a V box or the worst
+    case), which also hold DAQP's ``M = A R^-1`` (``mg (nz + nt)``) during a solve when the
+    generator shares them; the Hessian's buffer; DAQP's general rows ``A~`` and its working-set
+    factor ``L``, ``(w + 1)(w + 2) / 2`` with ``w = nz + nt + ns`` (``ns`` soft constraints of
+    the softened QP). Empty when the header is not there (a tree of sub-controllers).
+    """
+    cfg = Path(gen.out_dir) / f"{gen.prefix}config.h"
+    if not cfg.is_file():
+        return {}
+    d = {k[4:]: int(v) for k, v in _DEFINE.findall(cfg.read_text())}
+    ne, nc, nz, nk = d["NE"], d["NC"], d["NZ"], d.get("NK", d["NX"])
+    out = {"state map": (f"(Ne+Nc+1)*nk*nz = {ne + nc + 1}*{nk}*{nz}", d["MSTORE"])}
+    if d["MSTORE"] > (ne + nc + 1) * nk * nz:
+        out["state map"] = (out["state map"][0] + " (DAQP's M mg*(nz+nt) is larger)", d["MSTORE"])
+    out["H"] = (f"nz^2 = {nz}^2" if d["HBUF"] == nz * nz else
+                "packed factor + DAQP's vectors", d["HBUF"])
+    if d.get("QP_DAQP"):
+        mg, nt, ns = d["DAQP_MG"], d["NT"], d["NSOFTC"]
+        n, w = nz + nt, nz + nt + ns
+        out["DAQP A~"] = (f"mg*(nz+nt) = {mg}*{n}", mg * n)
+        if not d.get("DAQP_M_SHARED"):
+            out["DAQP M"] = (f"mg*(nz+nt) = {mg}*{n}", mg * n)
+        out["DAQP L"] = (f"(w+1)(w+2)/2, w = nz+nt+ns = {w}", (w + 1) * (w + 2) // 2)
+    return out
+
+
 def estimate(gen, target=None, cc=None):
     """Estimate the static memory of generated code ``gen`` before compiling it.
 
@@ -431,7 +474,7 @@ def estimate(gen, target=None, cc=None):
         note += "; " + riccati_workspace(gen, types.size["double" if gen.precision == "double"
                                                          else "float"])[1]
     return SizeEstimate(target, gen.precision, int(gen.dims["nz"]), int(gen.dims["m"]), sec,
-                        files, note)
+                        files, note, dense_arrays(gen))
 
 
 def _combined(gen, parts):
