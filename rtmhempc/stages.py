@@ -48,7 +48,7 @@ STRUCTURED_NX = 8
 STRUCTURED_N = 60
 
 
-def default_solver(problem, generated=False):
+def default_solver(problem, generated=False, dense_ram=None, ram=None):
     """``"riccati"`` or ``"daqp"``: the QP solver the default picks for ``problem``.
 
     The rule, measured in docs/structured.md: the structured path for ``Ne + Nc >= STRUCTURED_N``
@@ -57,18 +57,25 @@ def default_solver(problem, generated=False):
     its step takes fewer instructions than condensing, the unconstrained shortcut included; the
     Python reference loops over the stages in NumPy and stays slower than the dense Python
     path); dense DAQP otherwise, and always for ``disturbance="worst_case"`` (its
-    maximisation is a dense problem).
+    maximisation is a dense problem). In generated C, also the structured path when the dense
+    tree's static RAM estimate ``dense_ram`` exceeds the target's RAM ``ram`` (bytes; the
+    structured path's memory is linear in the horizon: the cart-pole with the softened QP,
+    float on the Cortex-M4F, 141 KB dense against 72 KB, docs/structured.md).
 
     Parameters
     ----------
     problem : Problem
     generated : bool
         The rule of ``generate(qp_solver=None)`` (else of ``solver="auto"``).
+    dense_ram, ram : int, optional
+        The dense tree's RAM estimate (``codegen.size.estimate``) and the target's RAM.
     """
     core = problem.core
     if core.disturbance == "worst_case" or not structured_supports(problem):
         return "daqp"
     if core.Ne + core.Nc >= STRUCTURED_N or (generated and core.model.nx >= STRUCTURED_NX):
+        return "riccati"
+    if generated and dense_ram is not None and ram is not None and dense_ram > ram:
         return "riccati"
     return "daqp"
 

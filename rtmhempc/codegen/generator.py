@@ -337,8 +337,10 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     qp_solver : {"daqp", "osqp", "riccati"}, optional
         Solver of the hard QP (default None: the measured rule of
         :func:`rtmhempc.stages.default_solver` for generated code, the structured path for
-        ``nx >= 8`` or ``Ne + Nc >= 60``, else ``"daqp"``; ``"osqp"`` for the worst case with
-        a W box, whose dualised QP is generated for OSQP only). ``"riccati"``: the
+        ``nx >= 8`` or ``Ne + Nc >= 60``, or (``solver_options`` not given) when the dense
+        tree's static RAM estimate exceeds ``ram`` (default: ``size.TARGET_RAM[target]``,
+        96 KiB for ``"cortex-m4"``, no limit on the host), else ``"daqp"``; ``"osqp"`` for the
+        worst case with a W box, whose dualised QP is generated for OSQP only). ``"riccati"``: the
         structured path (``runtime/rtm_riccati.c``: the window as a multistage QP, the
         Riccati recursion and a Riccati-factored interior point with the cap ``iter_limit``,
         static memory linear in the horizon; ``solver_options`` over
@@ -399,20 +401,45 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     check_budget("flash", flash), check_budget("ram", ram)
     if linsys not in LINSYS:
         raise ValueError(f"linsys must be one of {LINSYS}, got {linsys!r}")
+    auto = qp_solver is None and solver_options is None
     qp_solver = _check_qp_solver(problem, qp_solver)
     if target not in SOFTEN_DEFAULT:
         raise ValueError(f"target must be one of {sorted(SOFTEN_DEFAULT)}, got {target!r}")
     solver_options = with_unconstrained_first(solver_options, unconstrained_first)
     o = TreeOptions(precision, prefix, solver_options, x_prior, soften, target, soft_solver_options,
                     linsys, qp_solver, daqp_source)
-    if scheme == "independent":
-        gen = _write_independent(problem, Path(out_dir), o)
-    else:       # "estimator" / "mpc": the independent scheme's MHE / MPC, public
-        part, role = _PARTS.get(scheme, (lambda p: p, "simultaneous"))
-        gen = _write_tree(part(problem), Path(out_dir), o, role=role)
+    gen = _write_scheme(problem, Path(out_dir), o, scheme)
+    if auto and qp_solver == "daqp" and _structured_fits_better(problem, gen, target, ram):
+        gen = _write_scheme(problem, Path(out_dir), replace(o, qp_solver="riccati"), scheme)
     gen.scheme, gen.target = scheme, target
     gen.sizes = report_sizes(gen, target, flash, ram, verbose)
     return gen
+
+
+def _write_scheme(problem, out, o, scheme):
+    """The tree of ``scheme`` with the options ``o`` (:class:`TreeOptions`)."""
+    if scheme == "independent":
+        return _write_independent(problem, out, o)
+    # "estimator" / "mpc": the independent scheme's MHE / MPC, public
+    part, role = _PARTS.get(scheme, (lambda p: p, "simultaneous"))
+    return _write_tree(part(problem), out, o, role=role)
+
+
+def _structured_fits_better(problem, gen, target, ram):
+    """The default's RAM rule (:func:`rtmhempc.stages.default_solver`): the dense tree ``gen``'s
+    static RAM estimate exceeds ``ram`` (default ``size.TARGET_RAM[target]``, the part the
+    target's defaults are sized for) and the structured path takes ``problem``."""
+    from ..stages import default_solver
+    from .size import TARGET_RAM, estimate
+
+    limit = TARGET_RAM.get(target) if ram is None else ram
+    if limit is None:
+        return False
+    try:
+        dense = estimate(gen, target).ram_bytes
+    except RuntimeError:            # no preprocessor: nothing to measure, the rule is moot
+        return False
+    return default_solver(problem, generated=True, dense_ram=dense, ram=limit) == "riccati"
 
 
 def _check_scheme(problem, scheme):

@@ -27,7 +27,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 __all__ = ["SizeEstimate", "estimate", "report_sizes", "check_budget", "CODE_MODEL",
-           "MemoryBudgetWarning", "dense_arrays", "riccati_workspace"]
+           "MemoryBudgetWarning", "dense_arrays", "riccati_workspace", "TARGET_RAM"]
+
+
+#: RAM of the part a target's defaults are sized for (bytes): the Cortex-M4F with 128 KiB flash
+#: and 96 KiB RAM that the examples fit; ``generate(qp_solver=None)`` takes the structured path
+#: when the dense tree's estimate (:func:`estimate`, ``.data + .bss``) exceeds it (host: none)
+TARGET_RAM = {"cortex-m4": 96 * 1024, "host": None}
 
 
 class MemoryBudgetWarning(UserWarning):
@@ -170,6 +176,8 @@ class SizeEstimate:
         if self.dense:
             lines.append("  dense arrays (entries of real): " + "; ".join(
                 f"{k} {f} = {n:,}" for k, (f, n) in self.dense.items()))
+        if self.note:
+            lines.append(f"  estimated: {self.note}")
         return "\n".join(lines)
 
     def to_dict(self):
@@ -386,6 +394,8 @@ def dense_arrays(gen):
     if not cfg.is_file():
         return {}
     d = {k[4:]: int(v) for k, v in _DEFINE.findall(cfg.read_text())}
+    if d.get("QP_RICCATI"):             # no condensed QP: the stage workspace (riccati_workspace)
+        return {}
     ne, nc, nz, nk = d["NE"], d["NC"], d["NZ"], d.get("NK", d["NX"])
     out = {"state map": (f"(Ne+Nc+1)*nk*nz = {ne + nc + 1}*{nk}*{nz}", d["MSTORE"])}
     if d["MSTORE"] > (ne + nc + 1) * nk * nz:
@@ -469,7 +479,9 @@ def estimate(gen, target=None, cc=None):
     sec[".text"] = int(fixed + cm["per_model_stmt"] * model_stmts)
     sec = {k: sec[k] for k in (".text", ".rodata", ".data", ".bss")}
     note = (f".text = {fixed} B (runtime + {qp_solver.upper()}) + {cm['per_model_stmt']:g} B x "
-            f"{model_stmts} model statements; C library allowance {cm['lib']} (CODE_MODEL)")
+            f"{model_stmts} model statements; C library allowance {cm['lib']} (CODE_MODEL); "
+            f"RAM = .data + .bss: the bytes of every static object the preprocessed sources "
+            f"declare, plus the allowance")
     if qp_solver == "riccati":
         note += "; " + riccati_workspace(gen, types.size["double" if gen.precision == "double"
                                                          else "float"])[1]
