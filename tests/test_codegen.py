@@ -329,11 +329,11 @@ def m4_vdp_float(tmp_path_factory, request):
 def test_m4_float_fits_budget(m4_vdp_float):
     g, cl, res = m4_vdp_float
     # stated budget 128 KiB flash / 96 KiB RAM. DAQP with the softened QP (the default, issue
-    # 14): measured 52 060 B / 38 616 B (arm-none-eabi-gcc 12.2, -O2; RAM with the stack),
-    # 64 KiB / 48 KiB asserted; without it (issue 11): 50 004 B / 28 528 B, 52 KiB / 40 KiB
-    # (48 844 B before the dense kernels of the backward condensing and the panel Cholesky:
-    # +1.2 KB of code for 30 % fewer instructions per step).
-    # OSQP with the dense reduced-KKT solver: 58 364 B / 48 280 B, 72 KiB / 64 KiB asserted
+    # 14): measured 52 780 B / 38 724 B (arm-none-eabi-gcc 12.2, -O2; RAM with the stack),
+    # 64 KiB / 48 KiB asserted; without it (issue 11): 50 724 B / 28 640 B, 52 KiB / 40 KiB
+    # (49 308 B without the dense kernels of the backward condensing and the panel Cholesky,
+    # commit 3c67e96: +1.4 KB of code for 30 % fewer instructions per step).
+    # OSQP with the dense reduced-KKT solver: 58 384 B / 47 528 B, 72 KiB / 64 KiB asserted
     # (QDLDL: 85 048 / 75 096)
     flash, ram = ((64, 48) if g.soften else (52, 40)) if g.qp_solver == "daqp" else (72, 64)
     assert res.flash_bytes <= flash * 1024, res.sections
@@ -356,11 +356,12 @@ def test_m4_runs_under_qemu_and_matches_python(m4_vdp_float):
     g, cl, res = m4_vdp_float
     rep = res.report(cl.u)
     assert rep["steps"] >= 100
-    # measured 5.0e-5 (DAQP, with or without the softened QP), 4.7e-4 (OSQP)
+    # measured 1.1e-4 (DAQP, with or without the softened QP), 2.4e-3 (OSQP)
     assert rep["max_abs_u_diff"] <= (5e-4 if g.qp_solver == "daqp" else 5e-3), rep
     assert rep["fallback_steps"] == 0
-    if g.qp_solver == "daqp":   # bounded worst step (OSQP: 13.9 M at its cap); measured 0.41 M
-        assert rep["instructions_per_step_max"] <= 1_500_000, rep
+    if g.qp_solver == "daqp":   # bounded worst step (OSQP: 3.5 M, 13.9 M at its cap)
+        # issue 18: <= 0.45 M; measured 156 746 median, 391 904 max (softened QP on)
+        assert rep["instructions_per_step_max"] <= 450_000, rep
     assert rep["instructions_per_step_max"] > rep["instructions_per_step_median"] > 0
     # deterministic: a second run gives the same bits and instruction counts
     u1, i1 = res.u.copy(), res.instructions.copy()
@@ -371,11 +372,12 @@ def test_m4_runs_under_qemu_and_matches_python(m4_vdp_float):
 def test_m4_float_cart_pole_daqp(tmp_path):
     """The 4-state cart-pole (Ne 10, Nc 15, bounds on every state, |u|, |du|), float on the
     Cortex-M4F with DAQP: no fallback, worst step <= 5 M instructions, flash <= 128 KiB, RAM
-    (data + bss + stack) <= 96 KiB: measured 92 416 B (0.73 M / 1.97 M instructions median / max)
-    with DAQP's M = A R^-1 in the state map's storage, no copy of C M and the stage Jacobians
-    kept for the backward condensing (91 732 B and 1.45 M / 2.54 M before it, 96 556 B with C M,
-    121 084 B with DAQP's own M, 140 612 B with A's CSC copy). soften=False: the softened QP's
-    104 soft constraints add 48 KB (141 120 B: DAQP's working-set factor alone is 54 KB)."""
+    (data + bss + stack) <= 96 KiB: measured 70 404 B / 92 656 B (0.74 M / 1.99 M instructions
+    median / max) with DAQP's M = A R^-1 in the state map's storage, no copy of C M and the stage
+    Jacobians kept for the backward condensing (91 732 B and 1.45 M / 2.54 M before it, 96 556 B
+    with C M, 121 084 B with DAQP's own M, 140 612 B with A's CSC copy). soften=False: the
+    softened QP's 104 soft constraints add 48 KB (141 360 B: DAQP's working-set factor alone is
+    54 KB), so the default takes the structured path there (the next test)."""
     if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
         pytest.fail("arm-none-eabi-gcc and qemu-system-arm are required for the Cortex-M4 "
                     "tests (apt: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
@@ -395,6 +397,55 @@ def test_m4_float_cart_pole_daqp(tmp_path):
     # float against the double Python path on a plant with cond(H) ~1e9 unscaled: measured 4.0e-2
     # (1.4e-2 before the backward condensing: round-off that moves with the summation order)
     assert rep["max_abs_u_diff"] <= 5e-2, rep
+
+
+def test_m4_float_cart_pole_defaults_fit(tmp_path):
+    """Issue 18: the cart-pole with the softened QP on (the default), float on the Cortex-M4F,
+    fits 128 KiB flash / 96 KiB RAM with the defaults: the dense tree's estimate (140 348 B
+    static) exceeds size.TARGET_RAM, so generate() takes the structured path. Measured
+    45 896 B flash, 73 684 B RAM (.data 2 136 + .bss 70 552 + stack 996), 0.31 M / 1.74 M
+    instructions median / max, no fallback, max |u_M4 - u_Python| 1.3e-5."""
+    if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
+        pytest.fail("arm-none-eabi-gcc and qemu-system-arm are required for the Cortex-M4 "
+                    "tests (apt: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
+    p, x0, xp = rm.examples.cart_pole_case()
+    g = rm.codegen.generate(p, tmp_path / "gen", precision="float", prefix="cp_", x_prior=xp,
+                            target="cortex-m4", verbose=False)
+    assert g.qp_solver == "riccati" and g.soften
+    from rtmhempc.codegen.size import TARGET_RAM
+
+    assert g.sizes.ram_bytes <= TARGET_RAM["cortex-m4"]
+    assert "stage workspace" in g.sizes.table()   # the estimate states its formula
+    cl = ct.record_closed_loop(p, x0, xp, 80, solver_options=g.solver_options, solver="riccati",
+                               noise=(None, rm.sim.uniform_noise(-0.005, 0.005)))
+    res = ct.build_cortex_m4(g, tmp_path / "m4", cl.y, xp)
+    ct.run_cortex_m4(res, 1, "float")
+    rep = res.report(cl.u)
+    assert rep["steps"] == 80 and rep["fallback_steps"] == 0, rep
+    assert res.flash_bytes <= 128 * 1024, res.sections
+    assert res.ram_bytes <= 96 * 1024, (res.data_bytes, res.bss_bytes, res.stack_bytes)
+    assert rep["max_abs_u_diff"] <= 1e-3, rep
+
+
+def test_default_solver_ram_rule(tmp_path):
+    """generate(qp_solver=None) keeps dense DAQP where the dense tree fits the target's RAM
+    (host: no limit; a larger ram=; solver_options given: the rule is off) and takes the
+    structured path where it does not (the cart-pole with the softened QP on the Cortex-M4F:
+    140 348 B estimated against 96 KiB)."""
+    from rtmhempc.stages import default_solver
+
+    p, _, xp = rm.examples.cart_pole_case()
+    assert default_solver(p, True, dense_ram=140_348, ram=96 * 1024) == "riccati"
+    assert default_solver(p, True, dense_ram=90_000, ram=96 * 1024) == "daqp"
+    assert default_solver(p, False, dense_ram=140_348, ram=96 * 1024) == "daqp"   # Python's
+    pg = p.replace(u_blocks=[5, 5, 5])             # input blocking: dense only
+    assert default_solver(pg, True, dense_ram=140_348, ram=96 * 1024) == "daqp"
+    kw = dict(precision="float", prefix="cp_", x_prior=xp, verbose=False)
+    assert rm.codegen.generate(p, tmp_path / "h", **kw).qp_solver == "daqp"          # host
+    assert rm.codegen.generate(p, tmp_path / "r", target="cortex-m4", ram=160_000,
+                               **kw).qp_solver == "daqp"
+    assert rm.codegen.generate(p, tmp_path / "o", target="cortex-m4", solver_options={},
+                               **kw).qp_solver == "daqp"
 
 
 def test_size_estimate_states_the_dense_arrays(tmp_path):
