@@ -152,7 +152,8 @@ def page_header(cmd):
             "{2, 4, 8, 12}). The dense path forms the condensed Hessian (nz = nx (1 + Ne) + nu Nc "
             "variables) and factors it: its time grows as N nx nz^2 + nz^3 and its static RAM as "
             "nz^2 + (N + 1) nk nz + m nz (nk of the nx state rows kept: the boxed ones), so the "
-            "exponent in N approaches 3 for time and 2 for RAM as the horizon grows. [benchmarks.md](benchmarks.md) has the closed-loop times.", ""]
+            "exponent in N approaches 3 for time and 2 for RAM as the horizon grows. "
+            "[benchmarks.md](benchmarks.md) has the closed-loop times.", ""]
 
 
 def main(argv=None):
