@@ -399,32 +399,24 @@ def test_m4_float_cart_pole_daqp(tmp_path):
     assert rep["max_abs_u_diff"] <= 5e-2, rep
 
 
-def test_m4_float_cart_pole_defaults_fit(tmp_path):
+def test_cart_pole_defaults_take_the_structured_path_on_the_m4(tmp_path):
     """Issue 18: the cart-pole with the softened QP on (the default), float on the Cortex-M4F,
     fits 128 KiB flash / 96 KiB RAM with the defaults: the dense tree's estimate (140 348 B
-    static) exceeds size.TARGET_RAM, so generate() takes the structured path. Measured
-    45 896 B flash, 73 684 B RAM (.data 2 136 + .bss 70 552 + stack 996), 0.31 M / 1.74 M
-    instructions median / max, no fallback, max |u_M4 - u_Python| 1.3e-5."""
-    if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
-        pytest.fail("arm-none-eabi-gcc and qemu-system-arm are required for the Cortex-M4 "
-                    "tests (apt: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
-    p, x0, xp = rm.examples.cart_pole_case()
-    g = rm.codegen.generate(p, tmp_path / "gen", precision="float", prefix="cp_", x_prior=xp,
-                            target="cortex-m4", verbose=False)
-    assert g.qp_solver == "riccati" and g.soften
+    static; 141 360 B measured with the stack) exceeds size.TARGET_RAM, so generate() writes the
+    structured tree, the one tests/test_riccati_c.py replays under QEMU
+    (test_m4_float_cart_pole_structured_fits_with_the_softened_qp; measured 45 896 B flash,
+    73 684 B RAM, 1.74 M instructions worst, no fallback)."""
     from rtmhempc.codegen.size import TARGET_RAM
 
+    p, _, xp = rm.examples.cart_pole_case()
+    kw = dict(precision="float", prefix="cps_", x_prior=xp, target="cortex-m4", verbose=False)
+    g = rm.codegen.generate(p, tmp_path / "auto", **kw)
+    assert g.qp_solver == "riccati" and g.soften
     assert g.sizes.ram_bytes <= TARGET_RAM["cortex-m4"]
     assert "stage workspace" in g.sizes.table()   # the estimate states its formula
-    cl = ct.record_closed_loop(p, x0, xp, 80, solver_options=g.solver_options, solver="riccati",
-                               noise=(None, rm.sim.uniform_noise(-0.005, 0.005)))
-    res = ct.build_cortex_m4(g, tmp_path / "m4", cl.y, xp)
-    ct.run_cortex_m4(res, 1, "float")
-    rep = res.report(cl.u)
-    assert rep["steps"] == 80 and rep["fallback_steps"] == 0, rep
-    assert res.flash_bytes <= 128 * 1024, res.sections
-    assert res.ram_bytes <= 96 * 1024, (res.data_bytes, res.bss_bytes, res.stack_bytes)
-    assert rep["max_abs_u_diff"] <= 1e-3, rep
+    gr = rm.codegen.generate(p, tmp_path / "riccati", qp_solver="riccati", **kw)
+    for f in ("cps_config.h", "cps_data.c"):
+        assert (g.out_dir / f).read_text() == (gr.out_dir / f).read_text(), f
 
 
 def test_default_solver_ram_rule(tmp_path):
