@@ -187,10 +187,10 @@ def test_m4_float_worst_case_adaptive_under_qemu(tmp_path):
     rep = res.report(cl.u)
     assert rep["steps"] == 100 and rep["fallback_steps"] == 0, rep
     assert rep["max_abs_u_diff"] <= 2e-3, rep              # measured 1.4e-4
-    # docs/codegen.md's "adaptive + worst_case" row: flash 56 008 B, RAM 47 900 B (measured with
+    # docs/codegen.md's "adaptive + worst_case" row: flash 56 912 B, RAM 48 148 B (measured with
     # arm-none-eabi-gcc 12.2 -O2; RAM = .data + .bss + stack), asserted within 2 %
-    assert abs(res.flash_bytes - 56_008) <= 0.02 * 56_008, (res.flash_bytes, res.sections)
-    assert abs(res.ram_bytes - 47_900) <= 0.02 * 47_900, (res.data_bytes, res.bss_bytes,
+    assert abs(res.flash_bytes - 56_912) <= 0.02 * 56_912, (res.flash_bytes, res.sections)
+    assert abs(res.ram_bytes - 48_148) <= 0.02 * 48_148, (res.data_bytes, res.bss_bytes,
                                                           res.stack_bytes)
     objs = sorted((tmp_path / "m4" / "obj").glob("*.o"))
     assert len(objs) >= len(g.project_sources + g.model_sources + g.workspace_sources), objs
