@@ -45,7 +45,9 @@ TOL = {("cart", "simultaneous", "double"): (1e-8, 1e-9),     # measured 4.7e-10,
        # (least squares 9e4); while the outlier of sample 40 is in the window the float
        # step's input differs by up to 0.23 N (least squares on the same loop: 2.1e-2)
        ("cart", "simultaneous", "float"): (0.3, 3e-2),       # measured 2.3e-1, 1.5e-2
-       ("cart", "independent", "float"): (1e-2, 1e-3),       # measured 4.5e-3, 4.2e-4
+       # independent: 1.7e-2, 1.8e-3 with the dense kernels (backward condensing, panel
+       # Cholesky: another summation order; 4.5e-3, 4.2e-4 without them, commit bcf9cb1)
+       ("cart", "independent", "float"): (3e-2, 3e-3),
        ("vdp", "simultaneous", "double"): (1e-9, 1e-9),      # measured 1.8e-13, 9.6e-15
        ("vdp", "independent", "double"): (1e-8, 1e-9),       # measured 4.4e-13, 1.2e-11
        ("vdp", "simultaneous", "float"): (1e-2, 1e-3),       # measured 1.1e-4, 4.7e-6
