@@ -430,7 +430,7 @@ def test_default_solver_ram_rule(tmp_path):
     assert default_solver(p, True, dense_ram=140_348, ram=96 * 1024) == "riccati"
     assert default_solver(p, True, dense_ram=90_000, ram=96 * 1024) == "daqp"
     assert default_solver(p, False, dense_ram=140_348, ram=96 * 1024) == "daqp"   # Python's
-    pg = p.replace(u_blocks=[5, 5, 5])             # input blocking: dense only
+    pg = p.replace(v_huber=0.02)                   # the Huber cost: dense only
     assert default_solver(pg, True, dense_ram=140_348, ram=96 * 1024) == "daqp"
     kw = dict(precision="float", prefix="cp_", x_prior=xp, verbose=False)
     assert rm.codegen.generate(p, tmp_path / "h", **kw).qp_solver == "daqp"          # host
