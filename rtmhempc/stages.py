@@ -60,7 +60,7 @@ def default_solver(problem, generated=False, dense_ram=None, ram=None):
     maximisation is a dense problem). In generated C, also the structured path when the dense
     tree's static RAM estimate ``dense_ram`` exceeds the target's RAM ``ram`` (bytes; the
     structured path's memory is linear in the horizon: the cart-pole with the softened QP,
-    float on the Cortex-M4F, 141 KB dense against 72 KB, docs/structured.md).
+    float on the Cortex-M4F, 141 KB dense against 62 KB, docs/structured.md).
 
     Parameters
     ----------

@@ -404,8 +404,8 @@ def test_cart_pole_defaults_take_the_structured_path_on_the_m4(tmp_path):
     fits 128 KiB flash / 96 KiB RAM with the defaults: the dense tree's estimate (140 348 B
     static; 141 360 B measured with the stack) exceeds size.TARGET_RAM, so generate() writes the
     structured tree, the one tests/test_riccati_c.py replays under QEMU
-    (test_m4_float_cart_pole_structured_fits_with_the_softened_qp; measured 45 896 B flash,
-    73 684 B RAM, 1.74 M instructions worst, no fallback)."""
+    (test_m4_float_cart_pole_structured_fits_with_the_softened_qp; measured 44 620 B flash,
+    61 964 B RAM, 1.44 M instructions worst, no fallback)."""
     from rtmhempc.codegen.size import TARGET_RAM
 
     p, _, xp = rm.examples.cart_pole_case()
