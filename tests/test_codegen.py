@@ -405,7 +405,7 @@ def test_cart_pole_defaults_take_the_structured_path_on_the_m4(tmp_path):
     static; 141 360 B measured with the stack) exceeds size.TARGET_RAM, so generate() writes the
     structured tree, the one tests/test_riccati_c.py replays under QEMU
     (test_m4_float_cart_pole_structured_fits_with_the_softened_qp; measured 44 620 B flash,
-    61 964 B RAM, 1.44 M instructions worst, no fallback)."""
+    60 204 B RAM, 1.44 M instructions worst, no fallback)."""
     from rtmhempc.codegen.size import TARGET_RAM
 
     p, _, xp = rm.examples.cart_pole_case()

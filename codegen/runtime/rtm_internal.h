@@ -297,7 +297,8 @@ typedef struct {
                                                  them through rtm_a, no copy) */
     real l[RTM_MBUF], u[RTM_MBUF];
     real SA[RTM_NSTAGE_BUF * RTM_NX * RTM_NX];   /* A_n = dF/dx of stage n (column-major) */
-    real SB[RTM_NCUBUF * RTM_NX];            /* B_i = dF/du of control stage i (column-major) */
+    real SB[(RTM_QP_RICCATI ? 1 : RTM_NCUBUF) * RTM_NX];   /* B_i = dF/du of control stage i
+                                                (column-major; not in a structured tree) */
 } RTM(qp_t);
 
 /* Entry col of row i of C_j M_j (output node j <= ne): 0 for a masked output and past node j's

@@ -73,7 +73,8 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
     mg = len(_daqp_layout(cond)[1]) if daqp else 0
     nt, nth = dims.get("nt", 0), dims.get("nth", 0)
     nsoftc = dims["ns"] if daqp and soften else 0   # soft constraints: rows, slack bounds
-    nk = len(state_map_comps(cond, problem))
+    # the structured path keeps no condensed QP: no rolling maps, one stage of Jacobians
+    nk = cond.nx if riccati else len(state_map_comps(cond, problem))
     m_shared = daqp and _daqp_m_shared(cond, nk)
     guard = f"{P}CONFIG_H"
     has = lambda b: 1 if b is not None else 0  # noqa: E731
@@ -142,7 +143,8 @@ def _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_
         ("DAQP_M_SHARED", 1 if m_shared else 0),
         ("NK", f"{nk}   /* kept rows of a node's state map (of nx) */"),
         ("M_WHOLE", f"{1 if _whole_maps(cond, problem) else 0}   /* V box / worst case */"),
-        ("NSTAGE_BUF", f"{max(dims['Ne'] + dims['Nc'], 1)}   /* stages (Jacobians kept) */"),
+        ("NSTAGE_BUF", f"{1 if riccati else max(dims['Ne'] + dims['Nc'], 1)}   /* stages "
+                       "(Jacobians kept) */"),
         ("MSTORE", 1 if riccati else _mstore(cond, dims, mg, m_shared, nk)),
         ("DAQP_EF_MIN", min(_DAQP_STATUS)), ("DAQP_EF_MAX", max(_DAQP_STATUS)),
         ("DAQP_SETTINGS", _daqp_settings_init(opts) if daqp else ZERO_INIT),
