@@ -287,7 +287,8 @@ static int factor_stage(int n, int with_sides)
             for (int b = 0; b <= a; ++b) {
                 const real v = ha[nq + b] - dots(ha, H + (nq + b) * NW, nq);
                 acc += 0 * v;
-                P[a * NXM + b] = P[b * NXM + a] = v;
+                P[a * NXM + b] = v;    /* two statements: one element when NXM = 1 */
+                P[b * NXM + a] = v;
             }
         }
         return isfinite(acc);
