@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -258,13 +259,32 @@ def regulated(r, steps):
     return bool(not r["diverged"] and np.all(np.isfinite(tail)) and np.sqrt(np.mean(tail ** 2)) <= ex1.REG_RMS)
 
 
+#: the SQP variant of the structured path: at most 3 QPs per step, each re-linearised at the
+#: previous one's solution, until a solution moves the nominal by at most 1e-3
+SQP = (3, 1e-3)
+
+
 def VARIANTS(problem):  # noqa: N802 (a table, computed per problem)
-    """(label, K, solver) of the closed-loop comparison: K None is the plain condensing."""
-    return (("default (DAQP)", None, "daqp"),
-            ("solver='osqp'", None, "osqp"),
-            ("pre-stabilised, K = LQR at the origin (DAQP)", lqr_gain(problem), "daqp"),
-            ("pre-stabilised, K_i = TV-LQR along the nominal (DAQP)", "riccati", "daqp"),
-            ("structured path (solver='riccati', docs/structured.md)", None, "riccati"))
+    """(label, K, solver, sqp) of the closed-loop comparison: K None is the plain condensing,
+    solver "riccati" the structured path in generated C (host, double; equal to the Python
+    ``solver="riccati"`` to 1e-6: tests/test_sqp_c.py), ``sqp`` its
+    ``(sqp_iterations, sqp_tol)``."""
+    return (("dense DAQP (solver='daqp')", None, "daqp", (1, 0.0)),
+            ("solver='osqp'", None, "osqp", (1, 0.0)),
+            ("pre-stabilised, K = LQR at the origin (DAQP)", lqr_gain(problem), "daqp", (1, 0.0)),
+            ("pre-stabilised, K_i = TV-LQR along the nominal (DAQP)", "riccati", "daqp", (1, 0.0)),
+            ("structured path, one QP per step (solver='riccati', the default for Ne + Nc >= 60)",
+             None, "riccati", (1, 0.0)),
+            (f"structured path, sqp_iterations={SQP[0]}, sqp_tol={SQP[1]:g}", None, "riccati", SQP))
+
+
+def generated_controller(problem, x_prior, sqp, out):
+    """The structured path's generated C (host, double) with ``sqp = (sqp_iterations,
+    sqp_tol)``, built in ``out``: the same step as ``SimultaneousController(solver="riccati")``
+    at a fraction of the Python reference's time."""
+    g = rm.codegen.generate(problem, out, prefix="cnd_", x_prior=x_prior, qp_solver="riccati",
+                            sqp_iterations=sqp[0], sqp_tol=sqp[1], verbose=False)
+    return g.build()
 
 
 def closed_loop_effect(seeds, steps_s02, steps_vdp):
@@ -272,11 +292,19 @@ def closed_loop_effect(seeds, steps_s02, steps_vdp):
     for name in LONG:
         p, x0, xp, w, v = cases()[name]
         steps = steps_s02 if name.startswith("cubic") else steps_vdp
-        for variant, K, solver in VARIANTS(p):
+        for variant, K, solver, sqp in VARIANTS(p):
             res = []
             t0 = time.perf_counter()
+            gen = None
+            if solver == "riccati":
+                tmp = tempfile.TemporaryDirectory()
+                gen = generated_controller(p, xp, sqp, Path(tmp.name) / "g")
             for seed in range(seeds):
-                ctrl = rm.SimultaneousController(p, xp, solver=solver)
+                if gen is not None:
+                    gen.reset(xp, None)
+                    ctrl = gen
+                else:
+                    ctrl = rm.SimultaneousController(p, xp, solver=solver)
                 if K is not None:   # after construction: reset() would build a new back end
                     ctrl.solver.backend = PrestabilisedBackend(ctrl.solver.cond, K)
                 r = run_loop(ctrl, x0, steps, w, v, np.random.default_rng(seed),
@@ -288,13 +316,15 @@ def closed_loop_effect(seeds, steps_s02, steps_vdp):
                 X = X[np.all(np.isfinite(X), axis=1)]
                 res.append(dict(reg=regulated(r, steps) if name.startswith("cubic") else None,
                                 mse=float(np.mean(X ** 2)), fb=r["fallback"],
-                                div=r["diverged"], it=r["iterations"] / r["steps_run"]))
+                                div=r["diverged"], it=r["iterations"] / r["steps_run"],
+                                qps=r["qps"] / r["steps_run"]))
             rows.append(dict(case=name, variant=variant, runs=seeds, steps=steps,
                              regulated=None if res[0]["reg"] is None else sum(x["reg"] for x in res),
                              diverged=sum(x["div"] for x in res),
                              mse=float(np.median([x["mse"] for x in res])),
                              fallback=sum(x["fb"] for x in res),
                              iters=float(np.mean([x["it"] for x in res])),
+                             qps=float(np.mean([x["qps"] for x in res])),
                              wall=time.perf_counter() - t0))
     return rows
 
@@ -326,11 +356,13 @@ def format_cond(rows):
 
 def format_effect(rows):
     lines = ["| case | variant | runs x steps | regulated (S02 criterion) | diverged | median MSE | "
-             "non-ok steps | QP iterations / step |", "|---|---|---|---|---|---|---|---|"]
+             "non-ok steps | QPs / step | QP iterations / step |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         reg = "" if r["regulated"] is None else f"{r['regulated']}/{r['runs']}"
         lines.append(f"| {r['case']} | {r['variant']} | {r['runs']} x {r['steps']} | {reg} | "
-                     f"{r['diverged']} | {r['mse']:.4f} | {r['fallback']} | {r['iters']:.2f} |")
+                     f"{r['diverged']} | {r['mse']:.4f} | {r['fallback']} | {r['qps']:.2f} | "
+                     f"{r['iters']:.2f} |")
     return "\n".join(lines)
 
 

@@ -46,7 +46,7 @@ def run_loop(ctrl, x0, steps, w, v, rng, diverge_at=np.inf, plan_states=False):
     Y = np.full((steps, ny), np.nan); U = np.full((steps, nu), np.nan)
     XH = np.full((steps, nx), np.nan); T = np.full(steps, np.nan)
     XN = np.full((steps, nx), np.nan) if plan_states else None
-    fallback, dead_at, diverged, iters, error = 0, None, False, 0, None
+    fallback, dead_at, diverged, iters, qps, error = 0, None, False, 0, 0, None
     for k in range(steps):
         vk = v(rng, ny)
         Y[k] = model.output(X[k], U[k - 1] if k else None) + vk   # held input (feed-through)
@@ -68,6 +68,7 @@ def run_loop(ctrl, x0, steps, w, v, rng, diverge_at=np.inf, plan_states=False):
             XH[k] = ctrl.x_hat
             info = ctrl.last
             iters += int(info.iterations)
+            qps += int(info.sqp_iterations)
             if info.status != "ok":
                 fallback += 1
             if not np.all(np.isfinite(XH[k])) or not np.all(np.isfinite(U[k])):
@@ -85,7 +86,7 @@ def run_loop(ctrl, x0, steps, w, v, rng, diverge_at=np.inf, plan_states=False):
                 X[k + 1] = np.nan
             break
     return dict(x=X, y=Y, u=U, x_hat=XH, step_time=T, x_terminal=XN, fallback=fallback,
-                dead_at=dead_at, diverged=diverged, iterations=iters, steps_run=k + 1,
+                dead_at=dead_at, diverged=diverged, iterations=iters, qps=qps, steps_run=k + 1,
                 error=error)
 
 

@@ -145,6 +145,7 @@ const real *TOP(plan)(void) { return MPC(plan)(); }
 const real *TOP(prior)(void) { return MHE(prior)(); }
 const real *TOP(u_last)(void) { return MPC(u_last)(); }
 int TOP(last_iterations)(void) { return S.iterations; }
+int TOP(last_sqp_iterations)(void) { return MHE(last_sqp_iterations)() + MPC(last_sqp_iterations)(); }
 TOP(status) TOP(last_status)(void) { return (TOP(status))S.status; }
 int TOP(last_qp_status)(void) { return S.qp_status; }
 int TOP(last_faults)(void) { return S.faults; }

@@ -53,6 +53,7 @@ static struct {
     real violation;
     real hdiag[NZ];                        /* diag(H) before factor_H */
     int iterations;
+    int n_qp;                              /* QPs solved in the last step (SQP) */
     int status;
     int qp_status;
     int faults;
@@ -685,6 +686,71 @@ void RTM(predict)(const real *x_hat, const real *u, const real *p)
 }
 #endif
 
+#if RTM_QP_RICCATI
+/* One structured QP at the nominal (x0b, wb, ub) (_LTVSolver.solve's body); the softened QP
+ * when the hard one is infeasible or fails. Returns 1 when z holds a solution (S.qp_status
+ * says which), 0 otherwise. */
+static int riccati_qp(int ne, const real *x0b, const real *wb, const real *ub)
+{
+    real viol;
+    int it = 0, ok;
+    RTM(riccati_build)(&QP, ne, x0b, wb, ub, S.Y, S.mask, S.U, S.Uo, S.prior, S.u_last);
+    if (!RTM(riccati_finite)()) { S.qp_status = RTM_QP_NONFINITE; return 0; }
+    S.qp_status = RTM(riccati_solve)(0, S.z, &it, &viol);
+    S.iterations += it;
+    ok = S.qp_status == RTM_QP_SOLVED || S.qp_status == RTM_QP_SOLVED_INACCURATE;
+    if (ok && !in_reach(ne)) {             /* garbage a solver calls usable: a failed QP */
+        ok = 0;
+        S.qp_status = RTM_QP_FAILED;
+    }
+    if (inaccurate(S.qp_status)) S.faults |= RTM_FAULT_QP_INACCURATE;
+#if RTM_SOFTEN
+    if (!ok && (S.qp_status == RTM_QP_INFEASIBLE || S.qp_status == RTM_QP_FAILED)) {
+        const int hard = S.qp_status;
+        int st;
+        it = 0;
+        st = RTM(riccati_solve)(1, S.z, &it, &viol);
+        S.iterations += it;
+        if ((st == RTM_QP_SOLVED || st == RTM_QP_SOLVED_INACCURATE) && in_reach(ne)) {
+            if (inaccurate(st)) S.faults |= RTM_FAULT_QP_INACCURATE;
+            S.violation = viol;
+            S.qp_status = st;
+            S.faults |= qp_fault(hard) | RTM_FAULT_SOFTENED;
+            return 1;
+        }
+    }
+#endif
+    return ok;
+}
+
+/* The SQP loop (_LTVSolver.solve, generate(sqp_iterations=...)): up to RTM_SQP_ITERATIONS
+ * QPs, each linearised at the previous one's solution, stopping when the solution moves the
+ * nominal by at most RTM_SQP_TOL; a softened or failed QP ends the loop (the step then
+ * softens or falls back, as in Python). S.n_qp: the QPs solved. */
+static void riccati_sqp(int ne)
+{
+    static real xb[NX], wb[RTM_WBUF], ub[RTM_NCUBUF];
+    const real *x0b = S.x0bar, *w = S.wbar, *u = S.ubar;
+    for (int it = 0; it < RTM_SQP_ITERATIONS; ++it) {
+        real step = 0;
+        S.n_qp = it + 1;
+        if (!riccati_qp(ne, x0b, w, u) || (S.faults & RTM_FAULT_SOFTENED)) return;
+        if (it + 1 == RTM_SQP_ITERATIONS) return;
+        for (int i = 0; i < NZ; ++i) {
+            const real d = fabs(S.z[i] - QP.zbar[i]);
+            step = d > step ? d : step;
+        }
+        for (int i = 0; i < NX; ++i) xb[i] = S.z[i];
+        for (int i = 0; i < ne * NWS; ++i) wb[i] = S.z[IW0 + i];
+        for (int i = 0; i < NC * NU; ++i) ub[i] = S.z[IU0 + i];
+        if (step <= RTM_SQP_TOL) return;
+        x0b = xb;
+        w = wb;
+        u = ub;
+    }
+}
+#endif
+
 static RTM(status) step_core(const real *y, const real *u_applied, real *u)
 {
     int ok, softened = 0, ne, ne_next, shift;
@@ -694,41 +760,16 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
     (void)u;                               /* role estimation: no input */
     RTM(parameter_push)();                 /* p_k joins the window (rtm_parameter.c) */
     ne = S.k < NE ? S.k : NE;
+    S.n_qp = 1;
 
 #if RTM_QP_RICCATI
 #if RTM_ND
     RTM(apply_target)(S.x_hat);            /* offset-free: d_hat of step k-1 (Python alike) */
 #endif
-    RTM(riccati_build)(&QP, ne, S.x0bar, S.wbar, S.ubar, S.Y, S.mask, S.U, S.Uo, S.prior, S.u_last);
     S.iterations = 0;
-    ok = 0;
-    if (!RTM(riccati_finite)()) {
-        S.qp_status = RTM_QP_NONFINITE;
-    } else {
-        real viol;
-        S.qp_status = RTM(riccati_solve)(0, S.z, &S.iterations, &viol);
-        ok = S.qp_status == RTM_QP_SOLVED || S.qp_status == RTM_QP_SOLVED_INACCURATE;
-        if (ok && !in_reach(ne)) {         /* garbage a solver calls usable: a failed QP */
-            ok = 0;
-            S.qp_status = RTM_QP_FAILED;
-        }
-        if (inaccurate(S.qp_status)) S.faults |= RTM_FAULT_QP_INACCURATE;
-#if RTM_SOFTEN
-        if (!ok && (S.qp_status == RTM_QP_INFEASIBLE || S.qp_status == RTM_QP_FAILED)) {
-            const int hard = S.qp_status;
-            int it = 0;
-            const int st = RTM(riccati_solve)(1, S.z, &it, &viol);
-            S.iterations += it;
-            if ((st == RTM_QP_SOLVED || st == RTM_QP_SOLVED_INACCURATE) && in_reach(ne)) {
-                if (inaccurate(st)) S.faults |= RTM_FAULT_QP_INACCURATE;
-                S.violation = viol;
-                S.qp_status = st;
-                ok = softened = 1;
-                S.faults |= qp_fault(hard) | RTM_FAULT_SOFTENED;
-            }
-        }
-#endif
-    }
+    riccati_sqp(ne);
+    ok = S.qp_status == RTM_QP_SOLVED || S.qp_status == RTM_QP_SOLVED_INACCURATE;
+    softened = ok && (S.faults & RTM_FAULT_SOFTENED) != 0;
 #else
     /* warm start of the dual: rows follow their (kind, time, component) key */
     if (S.have_dual) {
@@ -913,6 +954,7 @@ const real *RTM(plan)(void) { return S.plan; }
 const real *RTM(prior)(void) { return S.prior; }
 const real *RTM(u_last)(void) { return S.u_last; }
 int RTM(last_iterations)(void) { return S.iterations; }
+int RTM(last_sqp_iterations)(void) { return S.n_qp; }
 RTM(status) RTM(last_status)(void) { return (RTM(status))S.status; }
 int RTM(last_qp_status)(void) { return S.qp_status; }
 int RTM(last_faults)(void) { return S.faults; }

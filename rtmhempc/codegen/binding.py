@@ -146,6 +146,8 @@ class CController:
                 "set_bounds": (ctypes.c_int, [R] * 6),
                 "add_late_measurement": (ctypes.c_int, [ctypes.c_int, R])}
         sigs.update(self._role_sigs(R))
+        if hasattr(L, p + "last_sqp_iterations"):      # one tree's step (not the independent top)
+            sigs["last_sqp_iterations"] = (ctypes.c_int, [])
         for name, (res, args) in sigs.items():
             fn = getattr(L, p + name)
             fn.restype, fn.argtypes = res, args
@@ -349,7 +351,8 @@ class CController:
         faults = tuple(name for b, name in FAULT_BITS if bits & b)
         status = _STATUS[st]
         violation = float(self._f["last_violation"]()) if status == STATUS_SOFTENED.name else 0.0
-        nqp = 2 if getattr(self.generated, "scheme", "simultaneous") == "independent" else 1
+        nqp = 2 if getattr(self.generated, "scheme", "simultaneous") == "independent" else \
+            self._f["last_sqp_iterations"]() if "last_sqp_iterations" in self._f else 1
         self.last = StepInfo(k, u.copy(), self.x_hat, status, qp, self._f["last_iterations"](), nqp,
                              dt, time.perf_counter() - t0, float(self._psi[0]),
                              float(self._psi[1]), faults, violation)

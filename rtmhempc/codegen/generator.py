@@ -281,9 +281,9 @@ def _check(problem, precision, prefix, sqp_iterations, disturbance, arrival):
         raise TypeError(f"problem must be an rtmhempc.Problem, got {type(problem).__name__}")
     if precision not in ("double", "float"):
         raise ValueError(f"precision must be 'double' or 'float', got {precision!r}")
-    if sqp_iterations != 1:
-        raise ValueError(f"sqp_iterations={sqp_iterations!r}: generated code does one QP per "
-                         "step (sqp_iterations=1)")
+    if isinstance(sqp_iterations, bool) or not isinstance(sqp_iterations, (int, np.integer)) \
+            or sqp_iterations < 1:
+        raise ValueError(f"sqp_iterations must be an integer >= 1, got {sqp_iterations!r}")
     check_modes(problem, disturbance, arrival)
     if not isinstance(prefix, str) or not prefix.isidentifier() or not prefix.endswith("_"):
         raise ValueError(f"prefix must be a C identifier ending in '_', got {prefix!r}")
@@ -299,7 +299,7 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
              x_prior=None, sqp_iterations=1, disturbance=None, arrival=None, soften=None,
              target="host", soft_solver_options=None, linsys="dense", flash=None, ram=None,
              verbose=True, qp_solver=None, daqp_source=None, scheme="simultaneous",
-             unconstrained_first=None):
+             unconstrained_first=None, sqp_tol=0.0):
     """Write the C controller of ``problem`` into ``out_dir``.
 
     Parameters
@@ -317,7 +317,12 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     x_prior : array_like (nx,), optional
         Prior for the representative first QP (default zeros).
     sqp_iterations : int
-        1 (one QP per step).
+        QPs per step at most (``SimultaneousController(sqp_iterations=...)``): 1, one QP at the
+        shifted nominal (the default); more re-linearise at each QP's solution (the same SQP
+        loop as Python), for ``qp_solver="riccati"`` and ``scheme="simultaneous"`` only.
+    sqp_tol : float
+        The SQP loop stops when a QP's solution moves the nominal by at most this (max norm),
+        as ``SimultaneousController(sqp_tol=...)``.
     disturbance, arrival : str, optional
         Default: the problem's; when given they must equal it
         (:func:`rtmhempc.codegen.modes.check_modes`). ``"worst_case"`` with a W
@@ -406,12 +411,13 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
     if target not in SOFTEN_DEFAULT:
         raise ValueError(f"target must be one of {sorted(SOFTEN_DEFAULT)}, got {target!r}")
     solver_options = with_unconstrained_first(solver_options, unconstrained_first)
+    _check_sqp(sqp_iterations, sqp_tol, qp_solver, scheme)
     o = TreeOptions(precision, prefix, solver_options, x_prior, soften, target, soft_solver_options,
-                    linsys, qp_solver, daqp_source)
+                    linsys, qp_solver, daqp_source, (int(sqp_iterations), float(sqp_tol)))
     gen = _write_scheme(problem, Path(out_dir), o, scheme)
     if auto and qp_solver == "daqp" and _structured_fits_better(problem, gen, target, ram):
         gen = _write_scheme(problem, Path(out_dir), replace(o, qp_solver="riccati"), scheme)
-    gen.scheme, gen.target = scheme, target
+    gen.scheme, gen.target, gen.sqp = scheme, target, o.sqp
     gen.sizes = report_sizes(gen, target, flash, ram, verbose)
     return gen
 
@@ -440,6 +446,21 @@ def _structured_fits_better(problem, gen, target, ram):
     except RuntimeError:            # no preprocessor: nothing to measure, the rule is moot
         return False
     return default_solver(problem, generated=True, dense_ram=dense, ram=limit) == "riccati"
+
+
+def _check_sqp(sqp_iterations, sqp_tol, qp_solver, scheme):
+    """``ValueError`` naming the argument: the SQP loop is generated for the structured
+    simultaneous step only (the dense step's shortcut, dual warm starts and worst case are
+    one QP's)."""
+    if isinstance(sqp_tol, (bool, np.bool_)) or not isinstance(sqp_tol, (int, float, np.integer,
+                                                                        np.floating)) \
+            or not np.isfinite(sqp_tol) or sqp_tol < 0:
+        raise ValueError(f"sqp_tol must be a finite number >= 0, got {sqp_tol!r}")
+    if sqp_iterations > 1 and (qp_solver != "riccati" or scheme != "simultaneous"):
+        raise ValueError(f"sqp_iterations={sqp_iterations!r}: generated code re-linearises "
+                         "(sqp_iterations > 1) with qp_solver='riccati' and "
+                         f"scheme='simultaneous' only, got qp_solver={qp_solver!r}, "
+                         f"scheme={scheme!r}")
 
 
 def _check_scheme(problem, scheme):
@@ -581,7 +602,7 @@ def _write_tree(problem, out, o, role="simultaneous"):
                 nxp=aug.nx if aug else nx, n_theta=aug.n_theta if aug else 0,
                 n_d=aug.n_d if aug else 0)
     _write_config(out, problem, cond, prefix, precision, dims, opts, linsys, qp_solver, soften,
-                  role, sopts)
+                  role, sopts, o.sqp)
     _write_public_header(out, prefix, precision, dims,
                          scheme={"estimation": "estimator", "control": "mpc"}.get(role, role),
                          role=role)

@@ -90,3 +90,4 @@ class TreeOptions:
     linsys: str = "dense"
     qp_solver: str = "daqp"
     daqp_source: Any = None
+    sqp: tuple = (1, 0.0)           # (sqp_iterations, sqp_tol) of the structured step
