@@ -1,8 +1,8 @@
 """Generate a self-contained C99 controller for a Problem (docs/codegen.md).
 
 ``generate(problem, out_dir)`` writes a C tree that performs the whole
-:class:`~rtmhempc.SimultaneousController` step (``sqp_iterations=1``; every
-arrival and disturbance mode, see :mod:`rtmhempc.codegen.modes`):
+:class:`~rtmhempc.SimultaneousController` step (``sqp_iterations=1``, and more on the
+structured path; every arrival and disturbance mode, see :mod:`rtmhempc.codegen.modes`):
 
 * the model's stage function (RK4 rollout + Jacobians) and output map with
   Jacobian, from CasADi's C code generator (``<prefix>model.c``);
