@@ -742,7 +742,8 @@ static void riccati_sqp(int ne)
         }
         for (int i = 0; i < NX; ++i) xb[i] = S.z[i];
         for (int i = 0; i < ne * NWS; ++i) wb[i] = S.z[IW0 + i];
-        for (int i = 0; i < NC * NU; ++i) ub[i] = S.z[IU0 + i];
+        for (int j = 0; j < NC; ++j)       /* per stage, each block's input held (u_plan) */
+            for (int i = 0; i < NU; ++i) ub[j * NU + i] = S.z[IU0 + RTM_UBLK(j) * NU + i];
         if (step <= RTM_SQP_TOL) return;
         x0b = xb;
         w = wb;
