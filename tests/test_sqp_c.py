@@ -82,9 +82,8 @@ def test_relinearising_holds_the_cubic_the_real_time_iteration_loses(tmp_path):
 
 
 def test_float_sqp_is_close_to_double_python(tmp_path):
-    """Float C within 5e-3 of double Python on the input, every step ok, at Nc = 20 (on main
-    6c61ca5 the float structured tree of Nc = 70 falls back on most steps with one QP per step
-    as well: a float issue of that horizon, not of the SQP loop)."""
+    """Float C within 5e-3 of double Python on the input, every step ok, at Nc = 20 (Nc = 70
+    in float, one QP per step: the next test)."""
     p, x0, xp, wmax, vsd = _s02()
     p = p.replace(Nc=20)
     g = rm.codegen.generate(p, tmp_path / "g", precision="float", prefix="sqf_", x_prior=xp,
@@ -98,6 +97,27 @@ def test_float_sqp_is_close_to_double_python(tmp_path):
         y = x + rng.normal(0.0, vsd, 1)
         up, uc = py.step(y), c.step(y)
         assert np.abs(up - uc).max() < 5e-3 and c.last.status == "ok"
+        x = np.asarray(p.model.F(x, up), float).reshape(-1)
+
+
+def test_float_long_unstable_horizon_passes_the_reach_check(tmp_path):
+    """The float structured tree of cubic S02 at Nc = 70, one QP per step: every step ok and
+    within 5e-3 of double Python. The reach check reads the multistage QP's own node states: a
+    rollout of z through 100 linearised stages of the unstable cubic amplified float round-off
+    past the box, and 14 of 15 steps fell back (6c61ca5)."""
+    p, x0, xp, wmax, vsd = _s02()
+    g = rm.codegen.generate(p, tmp_path / "g", precision="float", prefix="sql_", x_prior=xp,
+                            qp_solver="riccati", verbose=False)
+    c = g.build()
+    c.reset(xp, None)
+    py = rm.SimultaneousController(p, xp, solver="riccati")
+    rng = np.random.default_rng(1)
+    x = x0.astype(float)
+    for _ in range(15):
+        y = x + rng.normal(0.0, vsd, 1)
+        up, uc = py.step(y), c.step(y)
+        assert c.last.status == "ok" and py.last.status == "ok", (c.last, py.last)
+        assert np.abs(up - uc).max() < 5e-3
         x = np.asarray(p.model.F(x, up), float).reshape(-1)
 
 

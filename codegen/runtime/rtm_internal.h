@@ -57,6 +57,15 @@ const real *RTM(box_upper)(int box);
 
 /* Dense kernels of the runtime's inner loops, unrolled by four: the loop overhead of the
  * plain loops (compare, branch, index) was half of their instructions at -O2. */
+/* controllers.out_of_reach for one state: finite and within the box [lo, hi] widened by its
+ * width on each side (a zero width by max(1, |lo|)) */
+static inline int rtm_reachable(real v, real lo, real hi)
+{
+    real w = hi - lo;
+    if (!(w > 0)) w = RTM_FABS(lo) > 1 ? RTM_FABS(lo) : 1;
+    return v >= lo - w && v <= hi + w;
+}
+
 static inline real rtm_dot(const real *restrict a, const real *restrict b, int n)
 {
     real s0 = 0, s1 = 0, s2 = 0, s3 = 0;
@@ -407,6 +416,7 @@ int RTM(riccati_finite)(void);
 int RTM(riccati_solve)(int soft, real *z, int *iterations, real *violation);
 /* States of all nodes at z and (Psi_E, Psi_C) of the LTV model there. */
 void RTM(riccati_states)(const real *z, real *X);
+int RTM(riccati_iterate_in_reach)(void);
 void RTM(riccati_costs)(const real *z, const real *X, real *psi);
 #endif
 

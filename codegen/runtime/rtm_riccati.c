@@ -1108,6 +1108,15 @@ int RTM(riccati_solve)(int soft, real *z, int *iterations, real *violation)
     return st;
 }
 
+/* in_reach() of rtm_step.c on the last solve's iterate: its plant states at every node */
+int RTM(riccati_iterate_in_reach)(void)
+{
+    for (int n = 0; n <= W.N; ++n)
+        for (int i = 0; i < NX; ++i)
+            if (!rtm_reachable(W.x[n][i], RTM(d_box_lo)[i], RTM(d_box_hi)[i])) return 0;
+    return 1;
+}
+
 /* states of all nodes at z by the hard stage dynamics (StageQP.states) */
 void RTM(riccati_states)(const real *z, real *X)
 {

@@ -309,18 +309,18 @@ static int qp_fault(int qp_status)
 static int in_reach(int ne)
 {
 #if RTM_QP_RICCATI
+    /* the multistage QP's own node states: a rollout of z over a long unstable horizon
+     * amplifies float round-off past any box (cubic S02, Nc = 70) */
     RTM(riccati_states)(S.z, S.Xs);
+    (void)ne;
+    return RTM(riccati_iterate_in_reach)();
 #else
     RTM(states)(&QP, S.z, S.Xs);
-#endif
     for (int n = 0; n <= ne + NC; ++n)
-        for (int i = 0; i < NX; ++i) {
-            const real lo = RTM(d_box_lo)[i], hi = RTM(d_box_hi)[i], v = S.Xs[n * NX + i];
-            real w = hi - lo;
-            if (!(w > 0)) w = RTM_FABS(lo) > 1 ? RTM_FABS(lo) : 1;
-            if (!(v >= lo - w && v <= hi + w)) return 0;
-        }
+        for (int i = 0; i < NX; ++i)
+            if (!rtm_reachable(S.Xs[n * NX + i], RTM(d_box_lo)[i], RTM(d_box_hi)[i])) return 0;
     return 1;
+#endif
 }
 
 #if RTM_SOFTEN && RTM_QP_DAQP
