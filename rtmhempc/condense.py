@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from .condenser_protocol import CondenserBase
 from .problem import psd_sqrt
 from .reference import Reference
 
@@ -39,6 +40,8 @@ INF = 1e30  # OSQP_INFTY: what "no bound" becomes in the QP
 @dataclass
 class CondensedQP:
     """One step's QP plus what is needed to read the solution back."""
+
+    structured = False   # a dense QP in z (the structured path's is rtmhempc.stages.StageQP)
 
     H: np.ndarray
     g: np.ndarray
@@ -207,7 +210,7 @@ class RoleLayout:
         """What a layout derives from the boxes (the dense condenser: its static rows)."""
 
 
-class Condenser(FixedPattern, RoleLayout):
+class Condenser(CondenserBase, FixedPattern, RoleLayout):
     """Builds the condensed QP of a problem in one of three roles.
 
     Parameters

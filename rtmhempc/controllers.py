@@ -13,9 +13,9 @@ import time
 import numpy as np
 
 from .condense import INF
-from .huber import huber_condenser
+from .huber import HuberQP, huber_condenser
 from .online import RuntimeBounds, check_late
-from .qp import make_backend
+from .qp import DAQPBackend, OSQPBackend, make_backend
 from .contract import (MEASUREMENT_NONFINITE, NOMINAL_NONFINITE, QP_INACCURATE, REANCHORED,
                        RELINEARISED, SOFTENED, STATUS_SOFTENED, qp_fault)
 from .reference import Reference
@@ -23,17 +23,30 @@ from .sanity import check_start, describe_nonfinite
 from .step import (INACCURATE, REANCHOR_AFTER, SOFTEN_ON, StepInfo, _Window, _hard_part,
                    _vector_arg, check_definite, check_measurement, check_parameters,
                    limit_blas_threads, with_unconstrained_first)
-from .worstcase import make_condenser
+from .worstcase import WorstCaseQP, make_condenser
 
 __all__ = ["StepInfo", "SimultaneousController", "IndependentController", "check_measurement",
            "check_parameters", "SOFTEN_ON", "INACCURATE", "limit_blas_threads"]
+
+
+def require_problem(problem):
+    """``TypeError`` naming the argument unless ``problem`` is a :class:`rtmhempc.Problem`."""
+    from .problem import Problem
+
+    if not isinstance(problem, Problem):
+        raise TypeError(f"problem must be an rtmhempc.Problem, got {type(problem).__name__}")
+
+
+def _maximiser(qp):
+    """The maximiser of a worst-case QP's solve (None for another QP)."""
+    return qp.wc_w if isinstance(qp, WorstCaseQP) else None
 
 
 def _finite_qp(qp):
     """True when the condensed QP data is usable: H, g, A finite, bounds not NaN and
     ``l <= u`` once clipped to +-INF (what the solver sees; huge but finite entries are
     left to OSQP's equilibration, which copes with them better than a fallback)."""
-    if getattr(qp, "structured", False):
+    if qp.structured:
         return qp.finite()
     if not (np.isfinite(qp.H).all() and np.isfinite(qp.g).all() and np.isfinite(qp.A).all()):
         return False
@@ -71,13 +84,13 @@ class _LTVSolver:
         self.sqp_iterations, self.sqp_tol = sqp_iterations, sqp_tol
         c = self.cond
         self.nx, self.nu = c.nx, c.nu
-        self.plain = getattr(c, "base", c)    # the plain Condenser (z's layout)
+        self.plain = c.base                   # the plain Condenser (z's layout)
         self.nw = self.plain.nw
         self._solver_args = (solver, options)
         self.soft = None          # softened QP + its own workspace, set up in reset()
         self.softened = None      # (hard status, violation) of the last solve, None if hard
         self.repaired = False     # the last advance() had to repair a non-finite nominal
-        zs = getattr(self.cond, "base", self.cond).zscale
+        zs = self.plain.zscale
         self.zscale = None if np.all(zs == 1.0) else zs
         self.relinearised = False  # the last solve re-linearised at the last good nominal
         self._used = False
@@ -91,9 +104,7 @@ class _LTVSolver:
             self.backend = make_backend(c, *self._solver_args)
             self.soft = None
         self._used = True
-        reset_state = getattr(c, "reset_state", None)
-        if reset_state is not None:
-            reset_state()
+        c.reset_state()
         self.x0bar = x0bar.copy()
         self.wbar = np.zeros((0, self.nw))
         self.ubar = np.tile(ubar, (c.Nc, 1))
@@ -110,7 +121,7 @@ class _LTVSolver:
                              f"{describe_nonfinite(qp)}; start from a prior where the model is "
                              "differentiable and its rollout over the horizon stays finite")
         check_definite(_hard_part(qp, c), c.role)
-        if getattr(self.backend, "solver", True) is None:
+        if isinstance(self.backend, (OSQPBackend, DAQPBackend)) and self.backend.solver is None:
             self.backend.prepare(qp)
             sc, backend = self._soft_solver()   # the softened QP's workspace too: no set-up mid-run
             backend.prepare(sc.soften(qp))
@@ -157,7 +168,7 @@ class _LTVSolver:
                     finite = self.relinearised = True
             if finite and it == 0:
                 self.good = (np.clip(x0bar, c.box_lo, c.box_hi), np.asarray(ubar).copy())
-                if getattr(qp, "hub_scale", None) is not None:
+                if isinstance(qp, HuberQP):
                     hold = {"hub_scale": qp.hub_scale}
             if not finite:   # overflowed linearisation: never hand it to the solver
                 from .qp import QPResult
@@ -295,11 +306,10 @@ class _Base:
     before its first step; a running one refuses with a ``TypeError``.
     """
 
-    def _init_common(self, problem, x_prior, u_prev, sqp_iterations, sqp_tol):
-        from .problem import Problem
+    _worst_case_w = None     # the maximiser of the last step (disturbance="worst_case")
 
-        if not isinstance(problem, Problem):
-            raise TypeError(f"problem must be an rtmhempc.Problem, got {type(problem).__name__}")
+    def _init_common(self, problem, x_prior, u_prev, sqp_iterations, sqp_tol):
+        require_problem(problem)
         if isinstance(sqp_iterations, bool) or not isinstance(sqp_iterations, (int, np.integer)) \
                 or sqp_iterations < 1:
             raise ValueError(f"sqp_iterations must be an integer >= 1, got {sqp_iterations!r}")
@@ -329,7 +339,7 @@ class _Base:
         objs = [self, self.window, self.bounds]
         for v in list(vars(self).values()):
             if isinstance(v, _LTVSolver):
-                objs += [v, v.cond] + ([v.cond.base] if hasattr(v.cond, "base") else [])
+                objs += [v, v.cond] + ([v.cond.base] if v.cond.wraps else [])
         return objs
 
     def _save(self):
@@ -406,7 +416,7 @@ class _Base:
         Zero unless ``disturbance="worst_case"`` (and zero for a step that
         lost concavity, see ``last.faults``).
         """
-        wc = getattr(self, "_worst_case_w", None)
+        wc = self._worst_case_w
         return np.zeros((self.problem.Nc, self.model.nx)) if wc is None else wc.copy()
 
     @property
@@ -461,7 +471,7 @@ class _Base:
         self.bounds.current = {**self.bounds.current, **changed}
         for sv in vars(self).values():
             if isinstance(sv, _LTVSolver):
-                cond = getattr(sv.cond, "base", sv.cond)
+                cond = sv.cond.base
                 for name, b in changed.items():
                     cond.set_bounds(name, b)
 
@@ -543,7 +553,7 @@ class _Base:
             u = self._clip_input(z[iu0:iu0 + solver.nu], w.u_last)
         faults.extend(solver.cond.step_faults)
         if self.problem.disturbance == "worst_case":
-            self._worst_case_w = getattr(qp, "wc_w", None) if res is not None else None
+            self._worst_case_w = _maximiser(qp) if res is not None else None
         self._plan = solver.split(z, 0)[2].copy()
         solver.advance(z, qp, res, 0, 1, 0)
         return u, ctl, (iters, nqp, st)
@@ -775,7 +785,7 @@ class SimultaneousController(_Base):
         if s.relinearised:
             faults.append(RELINEARISED.name)
         if self.problem.disturbance == "worst_case":
-            self._worst_case_w = getattr(qp, "wc_w", None) if status == "ok" else None
+            self._worst_case_w = _maximiser(qp) if status == "ok" else None
         X = s.advance(z, qp, res, ne, w.shift, ne_next)
         if s.repaired:
             faults.append(NOMINAL_NONFINITE.name)

@@ -16,7 +16,8 @@ import numpy as np
 
 from .contract import NOMINAL_NONFINITE
 from .step import with_unconstrained_first
-from .controllers import _arguments, _Base, _LTVSolver, _vector_arg, transactional
+from .controllers import (_arguments, _Base, _LTVSolver, _vector_arg, require_problem,
+                          transactional)
 
 __all__ = ["Estimator", "MPCController", "held_input"]
 
@@ -164,13 +165,14 @@ class MPCController(_Base):
                  solver_options=None, u_prev=None, unconstrained_first=None):
         self._ctor = _arguments(locals())
         solver_options = with_unconstrained_first(solver_options, unconstrained_first)
-        if getattr(problem, "augmentation", None) is not None:
+        require_problem(problem)
+        if problem.augmentation is not None:
             raise ValueError("problem: MPCController is state feedback; estimated parameters "
                              "(n_theta > 0) and offset_free need an estimate (use "
                              "IndependentController, or an Estimator in front)")
-        if getattr(problem, "Nc", 1) == 0:
+        if problem.Nc == 0:
             raise ValueError("problem has Nc = 0: no control window to plan over")
-        nx = getattr(getattr(problem, "model", None), "nx", 0)
+        nx = problem.model.nx
         self._init_common(problem, np.zeros(nx) if x0 is None else x0, u_prev, sqp_iterations,
                           sqp_tol)
         solver = self._resolve_solver(solver)

@@ -48,6 +48,7 @@ import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
 from .condense import INF, CondensedQP, FixedPattern
+from .condenser_protocol import CondenserBase, from_base
 from .soft import with_slacks
 
 __all__ = ["HuberCondenser", "DAQPHuberCondenser", "HuberQP", "huber_condenser", "huber",
@@ -92,7 +93,7 @@ def residual_map(base, JE, ne, Y, Y_mask):
     on = np.isfinite(np.asarray(Y, float).reshape(ne + 1, ny))
     if Y_mask is not None:
         on &= np.asarray(Y_mask, bool).reshape(ne + 1, ny)
-    r0 = nx + ne * getattr(base, "nw", nx)
+    r0 = nx + ne * base.nw
     for j in range(ne + 1):
         for i in np.flatnonzero(on[j]):
             E[r0 + j * ny:r0 + (j + 1) * ny, j * ny + i] = base.LRe[:, i]
@@ -141,9 +142,12 @@ class HuberQP(CondensedQP):
     L1 rates) and, after :meth:`HuberCondenser.primal`, ``hub_t``.
     """
 
+    hub_t = None             # the outlier parts of the last solve (HuberCondenser.primal)
+    hub_dual_guess = None    # the outlier rows' dual guess (HuberCondenser.unconstrained)
+
     def costs(self, z):
         """``(Psi_E, Psi_C)`` at ``z`` (the hard QP's variables) and the solve's ``t``."""
-        t = getattr(self, "hub_t", np.zeros(self.hub_E.shape[1]))
+        t = np.zeros(self.hub_E.shape[1]) if self.hub_t is None else self.hub_t
         eE = self.hub_JE @ z + self.hub_E @ t - self.rE
         eC = self.JC @ z - self.rC
         return float(eE @ eE + self.hub_rate @ np.abs(t)), float(eC @ eC)
@@ -161,14 +165,15 @@ class HuberQP(CondensedQP):
 
 
 def _as_huber(qp, hard, B, gt, JE, E, rate):
-    out = HuberQP(**{f: getattr(qp, f) for f in qp.__dataclass_fields__})
+    out = HuberQP(**{f: vars(qp)[f] for f in qp.__dataclass_fields__})
     out.zbar = hard.zbar                     # the nominal of the hard QP's variables
     out.hub_hard, out.hub_B, out.hub_gt = hard, B, gt
     out.hub_JE, out.hub_E, out.hub_rate = JE, E, rate
     return out
 
 
-class HuberCondenser(FixedPattern):
+@from_base("nx", "nu", "ny", "Ne", "Nc", "phi", "pin", "iw0", "iu0", "box_lo", "box_hi")
+class HuberCondenser(CondenserBase, FixedPattern):
     """The Huber QP of a condenser with the outlier parts as pairs ``t+, t- >= 0``.
 
     Parameters
@@ -186,10 +191,8 @@ class HuberCondenser(FixedPattern):
 
     def __init__(self, cond):
         self.cond = cond
-        self.base = base = getattr(cond, "base", cond)
+        self.base = cond.base
         self.problem, self.role = cond.problem, cond.role
-        for a in ("nx", "nu", "ny", "Ne", "Nc", "phi", "pin", "iw0", "iu0", "box_lo", "box_hi"):
-            setattr(self, a, getattr(base, a))
         self.nzb, self.mb = cond.nz, cond.m_rows
         self.nt = (self.Ne + 1) * self.ny
         self.ncol = self.columns_per_part * self.nt
@@ -206,11 +209,13 @@ class HuberCondenser(FixedPattern):
     def step_faults(self):
         return self.cond.step_faults
 
+    def hard_size(self, qp):
+        """``(nzb, mb)``: the base QP's variables and rows come first."""
+        return self.nzb, self.mb
+
     def reset_state(self):
         """Forget the wrapped condenser's state (a restarted run is a fresh one)."""
-        reset = getattr(self.cond, "reset_state", None)
-        if reset is not None:
-            reset()
+        self.cond.reset_state()
 
     # -- per step --------------------------------------------------------------
     def _parts(self, E):
@@ -262,7 +267,7 @@ class HuberCondenser(FixedPattern):
     def dual_guess(self, qp):
         """The outlier rows' duals at the least-squares QP's unconstrained minimiser when every
         part is an inlier there but a hard row is violated (:meth:`unconstrained`), else None."""
-        return getattr(qp, "hub_dual_guess", None)
+        return qp.hub_dual_guess
 
     def outlier_parts(self, x):
         """``t`` (nt,) of a Huber QP's solution ``x``."""
@@ -345,6 +350,6 @@ def huber_condenser(cond, solver):
     """``cond`` with the Huber cost when its problem has ``v_huber`` and the role measures
     (phi > 0): :class:`DAQPHuberCondenser` for ``"daqp"``, else :class:`HuberCondenser`."""
     if cond.problem.v_huber is None or cond.role == "control" or \
-            getattr(cond, "phi", 1.0) <= 0:
+            cond.phi <= 0:
         return cond
     return DAQPHuberCondenser(cond) if solver == "daqp" else HuberCondenser(cond)

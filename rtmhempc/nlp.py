@@ -240,6 +240,7 @@ class NLPController(_Base):
     """
 
     _estimation = False
+    _hub_cond = None     # the least-squares condenser of the Huber scales (made on first use)
 
     def __init__(self, problem, x_prior, ipopt_options=None, u_prev=None):
         self._ctor = _arguments(locals())
@@ -318,7 +319,7 @@ class NLPController(_Base):
         from .huber import window_scales
         from .worstcase import make_condenser
 
-        if getattr(self, "_hub_cond", None) is None:
+        if self._hub_cond is None:
             self._hub_cond = make_condenser(self.problem,
                                             "estimation" if self._estimation else "simultaneous")
         c, w = self._hub_cond, self.window

@@ -15,6 +15,7 @@ import numpy as np
 from scipy.linalg.lapack import dpotrf, dpotrs   # LAPACK directly: scipy's wrappers cost more
 
 from .condense import INF
+from .condenser_protocol import CondenserBase
 
 __all__ = ["QPResult", "OSQPBackend", "QpsolversBackend", "make_backend", "OSQP_DEFAULTS",
            "unconstrained_minimiser", "DAQPBackend", "DAQP_DEFAULTS", "RiccatiBackend"]
@@ -53,9 +54,18 @@ def unconstrained_minimiser(qp, feasible=True):
     return z if (Az >= qp.l).all() and (Az <= qp.u).all() else None
 
 
+#: the hooks of a back end built without a condenser (``condenser=None``): the defaults
+_NO_CONDENSER = CondenserBase()
+
+
+def hooks(condenser):
+    """``condenser``, or the interface's defaults for None (a back end used on bare QPs)."""
+    return _NO_CONDENSER if condenser is None else condenser
+
+
 def _unconstrained_result(qp, t0, condenser=None):
     # a QP family with its own shortcut (the Huber QP, rtmhempc.huber) finds it from this one
-    own = getattr(condenser, "unconstrained", None)
+    own = hooks(condenser).unconstrained
     z = unconstrained_minimiser(qp) if own is None else own(qp, unconstrained_minimiser)
     if z is None:
         return None
@@ -147,7 +157,7 @@ class OSQPBackend:
         self._osqp = osqp
         self.condenser = condenser
         self.options = dict(OSQP_DEFAULTS)
-        self.options.update(getattr(condenser, "osqp_defaults", {}))   # a QP family's own needs
+        self.options.update(hooks(condenser).osqp_defaults)   # a QP family's own needs
         self.options.update(options or {})
         self.unconstrained_first = _pop_unconstrained_first(self.options, True)
         self.solver = None
@@ -257,7 +267,8 @@ class QpsolversBackend:
             y[lo_rows] -= sol.z[nh:]
         if sol.y is not None and eq.any():
             y[eq] = sol.y
-        iters = int(getattr(sol, "extras", {}).get("iter", 0) or 0) if isinstance(getattr(sol, "extras", None), dict) else 0
+        extras = sol.extras                  # qpsolvers' solver-specific output (a dict)
+        iters = int(extras.get("iter", 0) or 0) if isinstance(extras, dict) else 0
         return QPResult(np.asarray(sol.x, float), y, "solved", iters, dt)
 
 
@@ -349,20 +360,20 @@ class DAQPBackend:
         self.grow = np.flatnonzero(general)
         self.cons = np.concatenate([self.brow, self.grow])   # DAQP constraint -> QP row (-1: none)
         self.n, self.m = n, m
-        slack = getattr(self.condenser, "slack_columns", None)
+        slack = hooks(self.condenser).slack_columns
         self.slacks = None if slack is None else slack(n)
         self.soft = self.rate = None
         self._soft_rates(n, m)
         # soft equalities that start active with their slack fixed (the Huber QP's outlier
         # parts: every measurement an inlier) unless the warm dual reached the L1 rate
-        fixed = getattr(self.condenser, "soft_fixed_start", None)
+        fixed = hooks(self.condenser).soft_fixed_start
         self.fixed_start = np.zeros(0, int) if fixed is None or self.soft is None else \
             np.flatnonzero(np.isin(self.cons, fixed(n, m)) & (self.cons >= 0))
 
     def _soft_rates(self, n, m):
         """``self.rate`` (DAQP constraint -> L1 rate, NaN: hard) and ``self.soft`` from the
         condenser's ``soft_rows`` (those of the QP it built last)."""
-        soft_rows = getattr(self.condenser, "soft_rows", None)
+        soft_rows = hooks(self.condenser).soft_rows
         if soft_rows is None:
             return
         r, rates = soft_rows(n, m)
@@ -422,7 +433,7 @@ class DAQPBackend:
             return
         yc = np.zeros(len(c)) if y0 is None or not len(y0) else y0[self.cons[c]]
         cold = yc == 0
-        guess = getattr(self.condenser, "dual_guess", lambda qp: None)(qp)
+        guess = hooks(self.condenser).dual_guess(qp)
         if guess is not None:
             yc = guess[c - c[0]]
         elif x0 is not None:
@@ -539,7 +550,7 @@ class RiccatiBackend:
 def make_backend(condenser, solver="osqp", options=None):
     if not isinstance(solver, str):
         raise TypeError(f"solver must be a string, got {type(solver).__name__}")
-    if getattr(condenser, "structured", False) != (solver == "riccati"):
+    if hooks(condenser).structured != (solver == "riccati"):
         raise ValueError(f"solver {solver!r} does not take a "
                          f"{type(condenser).__name__}'s QP")
     if solver == "riccati":

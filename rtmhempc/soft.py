@@ -51,6 +51,7 @@ from __future__ import annotations
 import numpy as np
 
 from .condense import INF, CondensedQP, FixedPattern
+from .condenser_protocol import CondenserBase
 
 __all__ = ["SoftCondenser", "DAQPSoftCondenser", "soft_condenser", "with_slacks",
            "SOFT_PENALTY", "SOFT_BLOCKS", "SOFT_SETTINGS", "soft_rates",
@@ -96,7 +97,7 @@ def _v_residual_map(qp, base, v_rows, slack_rows, n):
     slacks of ``slack_rows`` (the outlier part of a softened V row leaves the residual too), or
     None when the residual has no measurement part."""
     JE, ne, ny = qp.JE, qp.ne, base.ny
-    nw = getattr(base, "base", base).nw                   # noise components per stage
+    nw = base.base.nw                                     # noise components per stage
     if JE.shape[0] != base.nx + ne * nw + (ne + 1) * ny:
         return None
     E = np.zeros((JE.shape[0], len(slack_rows)))          # d(JE z_soft)/d slack
@@ -163,7 +164,7 @@ def with_slacks(qp, nt, lo_t, up_t, phi=0.0, vmap=None, rows=None, linear=None,
                        qp.M, qp.m, JE, qp.rE, qp.JC, qp.rC, qp.ne, zbar, qp.Aj)
 
 
-class SoftCondenser(FixedPattern):
+class SoftCondenser(CondenserBase, FixedPattern):
     """The softened QP of a condenser (``z_soft = [z; s+; s-]``).
 
     Parameters
@@ -175,10 +176,9 @@ class SoftCondenser(FixedPattern):
 
     def __init__(self, cond):
         self.cond = cond
-        base = getattr(cond, "base", cond)
-        self.base = base
+        self.base = base = cond.base
         self.problem = cond.problem
-        self.phi = getattr(cond, "phi", base.phi)
+        self.phi = cond.phi
         rows = [np.arange(base.blocks[b].start, base.blocks[b].stop) for b in SOFT_BLOCKS
                 if b in base.blocks]
         self.rows = np.concatenate(rows).astype(int) if rows else np.zeros(0, int)
@@ -325,7 +325,7 @@ class DAQPSoftCondenser(SoftCondenser):
         rows of its own, the Huber QP of :mod:`rtmhempc.huber`)."""
         rows = [self.native_rows, m - self.nt + np.arange(self.nt)]
         rates = [self.native_rates, self.t_rates]
-        inner = getattr(self.cond, "soft_rows", None)
+        inner = self.cond.soft_rows
         if inner is not None:
             r, w = inner(n - self.nt, m - self.nt)
             rows.append(r)
@@ -335,7 +335,7 @@ class DAQPSoftCondenser(SoftCondenser):
     def slack_columns(self, n):
         """Columns of the slack variables ``t`` in a softened QP of ``n`` variables (and the
         hard QP's own slack columns, if it has any)."""
-        inner = getattr(self.cond, "slack_columns", None)
+        inner = self.cond.slack_columns
         own = np.arange(n - self.nt, n)
         return own if inner is None else np.concatenate([inner(n - self.nt), own])
 
@@ -363,12 +363,12 @@ class DAQPSoftCondenser(SoftCondenser):
 def soft_condenser(cond, solver):
     """The softened QP of ``cond`` for a back end: :class:`DAQPSoftCondenser` for ``"daqp"``,
     else :class:`SoftCondenser` (slack pairs)."""
-    if getattr(cond, "structured", False):
+    if cond.structured:
         return StructuredSoftening()
     return DAQPSoftCondenser(cond) if solver == "daqp" else SoftCondenser(cond)
 
 
-class StructuredSoftening:
+class StructuredSoftening(CondenserBase):
     """The softened QP of the structured path: the stage QP's own softened form
     (:meth:`rtmhempc.stages.StageQP.softened`); its solution is ``[z; sig]``, ``sig`` the soft
     sides' violations."""

@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from .condense import INF, RoleLayout
+from .condenser_protocol import CondenserBase
 from .problem import psd_sqrt
 from .reference import Reference
 from .riccati import SOFT_REGULARISATION, MultistageQP
@@ -84,7 +85,7 @@ def structured_supports(problem):
     """Whether the structured path takes ``problem``'s stage form: noise channels (``G``) and
     input blocking (``u_blocks``) it does; not yet the Huber measurement cost (``v_huber``,
     rtmhempc.huber)."""
-    return getattr(problem, "v_huber", None) is None
+    return problem.v_huber is None
 
 
 def check_structured(problem, name="solver"):
@@ -304,7 +305,7 @@ class StageQP:
         return not any(np.isnan(v).any() for v in sq.h)
 
 
-class StageCondenser(RoleLayout):
+class StageCondenser(CondenserBase, RoleLayout):
     """Builds the multistage QP of a problem in one of the condenser's three roles.
 
     Parameters

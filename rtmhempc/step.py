@@ -173,7 +173,7 @@ class _Window:
                    self.u_prev0 if u_prev is None else u_prev)
 
     def reset(self, x_prior, u_prev):
-        aug = getattr(self.problem, "augmentation", None)
+        aug = self.problem.augmentation
         if aug is not None:        # a prior of the physical states: theta_prior, d = 0 appended
             x_prior = aug.prior(x_prior)
         x_prior = _vector_arg("x_prior", x_prior, self.nx)
@@ -258,18 +258,19 @@ DEFINITE_TOL = 1e-13
 
 def _hard_part(qp, cond):
     """The plain condensed QP inside a worst-case one (its dual variables have no Hessian)."""
-    n, m = getattr(cond, "nzb", len(qp.g)), getattr(cond, "mb", len(qp.l))
+    n, m = cond.hard_size(qp)
     if n == len(qp.g):
         return qp
     from types import SimpleNamespace
-    return SimpleNamespace(H=qp.H[:n, :n], g=qp.g[:n], A=qp.A[:m, :n], l=qp.l[:m], u=qp.u[:m])
+    return SimpleNamespace(H=qp.H[:n, :n], g=qp.g[:n], A=qp.A[:m, :n], l=qp.l[:m], u=qp.u[:m],
+                           structured=False)
 
 
 def check_definite(qp, role):
     """Refuse a condensed Hessian that is singular (to double precision) on the variables the
     equality rows leave free: some direction has no cost (e.g. ``Rc = 0`` with nothing else on
     the inputs, or weights 1e300 next to 1e-2), so the QP's solution is not unique."""
-    if getattr(qp, "structured", False):
+    if qp.structured:
         from .riccati import definite
 
         if not definite(qp.stage_qp):

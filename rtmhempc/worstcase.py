@@ -41,6 +41,7 @@ import numpy as np
 
 from .contract import WORST_CASE_NONCONCAVE
 from .condense import INF, Condenser, CondensedQP, FixedPattern
+from .condenser_protocol import CondenserBase, from_base
 # the concavity condition is part of validating a Problem, so it lives below this module
 from .problem import CONCAVITY_TOL, check_qwc, concavity, gamma_w, psd_sqrt
 
@@ -114,7 +115,7 @@ class WorstCaseQP(CondensedQP):
 
 
 def _as_wcqp(qp, **extra):
-    d = {f: getattr(qp, f) for f in qp.__dataclass_fields__}
+    d = {f: vars(qp)[f] for f in qp.__dataclass_fields__}
     d.update(extra)
     out = WorstCaseQP(**{k: v for k, v in d.items() if k in qp.__dataclass_fields__})
     for k, v in extra.items():
@@ -123,7 +124,8 @@ def _as_wcqp(qp, **extra):
     return out
 
 
-class WorstCaseCondenser(FixedPattern):
+@from_base("nx", "nu", "ny", "Ne", "Nc", "phi", "pin", "iw0", "iu0", "LQc", "LS", "box_lo", "box_hi")
+class WorstCaseCondenser(CondenserBase, FixedPattern):
     """Condenser for ``disturbance="worst_case"`` (roles "simultaneous" and "control").
 
     Wraps the default :class:`~rtmhempc.condense.Condenser` (same ``z``, same
@@ -139,9 +141,6 @@ class WorstCaseCondenser(FixedPattern):
             raise ValueError("the estimation role has no control window to maximise over")
         self.base = base = Condenser(problem, role)
         self.problem, self.role = problem, role
-        for a in ("nx", "nu", "ny", "Ne", "Nc", "phi", "pin", "iw0", "iu0", "LQc", "LS",
-                  "box_lo", "box_hi"):
-            setattr(self, a, getattr(base, a))
         Nc = self.Nc
         self.nws = nws = problem.nw           # noise components per stage (Problem(G=...))
         self.nw = Nc * nws
@@ -154,8 +153,8 @@ class WorstCaseCondenser(FixedPattern):
         self._x_last = None
         if not self.box:
             self.nz, self.m_rows = base.nz, base.m_rows
-            for a in ("A_rows", "A_cols", "A_indptr", "P_rows", "P_cols", "P_indptr"):
-                setattr(self, a, getattr(base, a))
+            self.A_rows, self.A_cols, self.A_indptr = base.A_rows, base.A_cols, base.A_indptr
+            self.P_rows, self.P_cols, self.P_indptr = base.P_rows, base.P_cols, base.P_indptr
             return
         # the dual QP in (z, w, lam+, lam-) mixes very different scales: it needs OSQP's
         # equilibration, which the plain condensed QP does without (qp.OSQP_DEFAULTS)
@@ -191,6 +190,10 @@ class WorstCaseCondenser(FixedPattern):
         self.bup = np.where(np.isfinite(up[self.ib]), up[self.ib], INF)
 
     # -- the pattern interface used by the back ends (csc, values) come from FixedPattern
+
+    def hard_size(self, qp):
+        """``(nzb, mb)``: the base QP's variables and rows come first."""
+        return self.nzb, self.mb
 
     def reset_state(self):
         """Forget the previous solve (warm start of the maximiser): a restarted run is fresh."""

@@ -39,7 +39,7 @@ def _riccati_config(cond, opts, soft_opts, riccati):
     rate = bool(Nc) and (cond.problem.Rd is not None or len(cond.di) > 0)
     carry = rate or cond.blocked          # control nodes carrying u_{i-1} (stages.node_dim)
     nv = len(cond.vi)
-    nw = getattr(cond, "base", cond).nw   # noise components per stage (Problem(G=...))
+    nw = cond.base.nw                     # noise components per stage (Problem(G=...))
     nqm = max(nw if Ne else 0, nu if Nc else 0) + nv
     nnz_G = nx if cond.G is None else int(np.count_nonzero(cond.G))
     x_rate, v_rate = soft_rates(cond.problem, cond.phi, cond.vlo, cond.vup)

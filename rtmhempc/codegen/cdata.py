@@ -61,7 +61,7 @@ def _idx_max(cond):
 
 def _plain(cond):
     """The plain condenser of ``cond`` (z's layout; ``cond`` may wrap it for the worst case)."""
-    return getattr(cond, "base", cond)
+    return cond.base
 
 
 
@@ -257,7 +257,7 @@ def _write_data(out, problem, cond, prefix, precision, sc=None, linsys="dense", 
     rows("w", range(Ne), cond.wi, cond.wlo, cond.wup, lambda n, c: cond.iw0 + n * _plain(cond).nw + c)
     rows("u", range(cond.nb), cond.ui, cond.ulo, cond.uup, lambda n, c: cond.iu0 + n * nu + c)
     rows("du", range(cond.nb), cond.di, cond.dlo, cond.dup, lambda n, c: cond.iu0 + n * nu + c)
-    pin = range(nx) if getattr(cond, "pin", False) else []     # the independent MPC's x_k
+    pin = range(nx) if cond.pin else []     # the independent MPC's x_k
     rows("pin", [0], pin, np.zeros(nx), np.zeros(nx), lambda n, c: c)
     mb = len(kinds)                               # the base QP's rows; then the modes' rows
     for k, n, c, col, lv, uv in extra_rows(cond):

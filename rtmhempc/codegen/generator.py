@@ -95,6 +95,8 @@ class GeneratedCode:
 
     target = "host"
     sizes = None
+    #: the sub-controllers' trees (:class:`IndependentCode`; none for one controller)
+    parts = ()
     #: ``generate(scheme=...)``
     scheme = "simultaneous"
 
@@ -508,7 +510,7 @@ def _write_tree(problem, out, o, role="simultaneous"):
         osqp_opts = None
     else:
         opts = codegen_defaults(precision)
-        opts.update(getattr(cond, "osqp_defaults", {}))     # as qp.OSQPBackend: a QP family's needs
+        opts.update(cond.osqp_defaults)     # as qp.OSQPBackend: a QP family's needs
         if has_w_box(problem):
             # the dualised QP's rows are not contiguous column ranges (rtm_linsys.c) and it has no
             # softened form: QDLDL, no softening

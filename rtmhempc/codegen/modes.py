@@ -18,6 +18,7 @@ import numpy as np
 
 from .contract_c import c_header
 from ..condense import INF
+from ..condenser_protocol import forward
 from ..contract import ARRIVAL_NONFINITE, ROW_KINDS, WORST_CASE_NONCONCAVE, by_name
 from ..problem import CONCAVITY_TOL
 
@@ -60,19 +61,43 @@ def check_modes(problem, disturbance, arrival):
                              f"set it on the Problem (generate follows the problem)")
 
 
+@forward("wc", "problem", "role", "nx", "nu", "ny", "Ne", "Nc", "phi", "pin", "iw0", "iu0", "nw",
+         "LQc", "LS", "box_lo", "box_hi", "nz", "m_rows", "A_rows", "A_cols", "A_indptr", "P_rows",
+         "nzb", "iw", "ilp", "ilm", "ip", "im", "ib", "blo", "bup", "r_eq", "r_lam")
+@forward("wc.base", "G", "LQe", "LRc", "LRe", "A_static", "static_start", "blocks", "blocked",
+         "nb", "u_block", "u_start", "xi", "xlo", "xup", "ti", "tlo", "tup", "vi", "vlo", "vup",
+         "wi", "wlo", "wup", "ui", "ulo", "uup", "di", "dlo", "dup")
 class CondenserView:
     """The dualised worst-case condenser as ``generate`` reads a condenser.
 
-    Pattern, sizes and dual maps are the extended QP's (``WorstCaseCondenser``);
-    everything else (weights, bound rows, boxes) the base condenser's.
+    Pattern, sizes, dual maps and the maximiser's layout are the extended QP's
+    (``wc``, a ``WorstCaseCondenser``); the weights and the row blocks of the base QP
+    the base condenser's (``wc.base``).
     """
 
     def __init__(self, wcc):
-        self._wc = wcc
+        self.wc = wcc
 
-    def __getattr__(self, name):
-        wc = self.__dict__["_wc"]
-        return getattr(wc, name) if hasattr(wc, name) else getattr(wc.base, name)
+    def build(self, *args, **kwargs):
+        return self.wc.build(*args, **kwargs)
+
+    def csc(self, qp):
+        return self.wc.csc(qp)
+
+    def bound_rows(self, n, m):
+        return self.wc.bound_rows(n, m)
+
+    def dual_shift(self, ne_prev, ne):
+        return self.wc.dual_shift(ne_prev, ne)
+
+    @property
+    def osqp_defaults(self):
+        return self.wc.osqp_defaults
+
+    @property
+    def base(self):
+        """The plain condenser (``z``'s layout)."""
+        return self.wc.base
 
 
 def condenser(problem, role="simultaneous"):
