@@ -492,6 +492,7 @@ class Model:
 
     def __repr__(self):
         kind = "continuous, RK4" if self.continuous else "discrete"
-        extra = "".join(f", {k}={getattr(self, k)}" for k in ("n_p", "n_theta") if getattr(self, k))
+        extra = (f", n_p={self.n_p}" if self.n_p else "") + \
+            (f", n_theta={self.n_theta}" if self.n_theta else "")
         return (f"Model({self.name!r}, nx={self.nx}, nu={self.nu}, ny={self.ny}, Ts={self.Ts}, "
                 f"{kind}{extra})")

@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .sim import check_references, reference_at
+from .sim import check_references, optional, reference_at
 
 __all__ = ["RealtimeResult", "run", "has_display"]
 
@@ -355,9 +355,9 @@ def _policy_input(overrun, plan, plan_age, u_cur):
 
 def _reference_now(controller, nx):
     """Node 0 of the controller's state reference (NaN when it has none)."""
-    ref = getattr(controller, "x_ref", None)
+    ref = optional(controller, "x_ref")
     if ref is None:
-        ref = getattr(getattr(controller, "problem", None), "x_ref", None)
+        ref = optional(controller, "problem.x_ref")
     if ref is None:
         return np.full(nx, np.nan)
     return np.atleast_2d(np.asarray(ref, float))[0].copy()
@@ -438,7 +438,7 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
         raise ValueError("x0 (the true initial state) is required")
     rate, period, latency, n = _timing(controller.model, rate, duration, latency)
     loop = _Loop(controller, model, x0, period, latency, n, overrun, dt_max, seed, references)
-    if warmup and hasattr(controller, "reset"):
+    if warmup and optional(controller, "reset") is not None:
         _warm_up(controller, model, x0)
     fig = _live_figure() if live else None
     with _gc_paused(pause_gc):
@@ -466,7 +466,7 @@ def run(controller, plant_model=None, x0=None, rate=None, duration=1.0, latency=
 
 def _plant_of(controller, plant_model):
     """The plant model of a run (the controller's by default), its dimensions checked."""
-    aug = getattr(controller, "augmentation", None)
+    aug = optional(controller, "augmentation")
     if plant_model is None and aug is not None:
         raise ValueError("plant_model: a controller that estimates parameters or a disturbance "
                          "(n_theta > 0 or offset_free) has no default plant; pass plant_model=")
@@ -501,7 +501,7 @@ def _timing(cm, rate, duration, latency):
 def _warm_up(controller, model, x0):
     """``Ne + 2`` untimed steps on the measurement of ``x0``, then ``reset()``."""
     y0 = model.output(np.asarray(x0, float))
-    for _ in range(getattr(getattr(controller, "problem", None), "Ne", 0) + 2):
+    for _ in range(optional(controller, "problem.Ne", 0) + 2):
         controller.step(y0)
     controller.reset()
 
@@ -526,7 +526,7 @@ class _Loop:
         self.n, self.overrun, self.references = n, overrun, references
         self.rng = np.random.default_rng(seed)
         nx, nu, ny = model.nx, model.nu, model.ny
-        u_prev0 = getattr(getattr(controller, "window", None), "u_last", None)
+        u_prev0 = optional(controller, "window.u_last")
         self.u_cur = np.zeros(nu) if u_prev0 is None else np.asarray(u_prev0, float).copy()
         self.plant = _Plant(model, x0, self.u_cur, dt_max if dt_max is not None else period / 10)
         self.informs = _accepts_u_applied(controller)
@@ -634,9 +634,9 @@ class _Loop:
         T["deadline"][k] = self.deadline
         self.X[k], self.Y[k], self.U[k] = x, y, u_applied
         self.XH[k] = np.asarray(self.controller.x_hat, float).reshape(-1)
-        last = getattr(self.controller, "last", None)
+        last = optional(self.controller, "last")
         self.info.append(last)
-        self.iters[k] = getattr(last, "iterations", -1) if last is not None else -1
+        self.iters[k] = optional(last, "iterations", -1) if last is not None else -1
         self.policy.append(pol)
 
     def result(self, rate, duration):

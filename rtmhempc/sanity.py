@@ -41,7 +41,7 @@ def stable_substeps(eigs, Ts):
 def describe_nonfinite(qp):
     """Which parts of a condensed QP are not finite, as a short phrase."""
     parts = []
-    for name, v in (("the nominal rollout", getattr(qp, "m", None)), ("the Jacobians dF/dx", qp.Aj),
+    for name, v in (("the nominal rollout", qp.m), ("the Jacobians dF/dx", qp.Aj),
                     ("the Hessian H", qp.H), ("the gradient g", qp.g), ("the constraint matrix A", qp.A)):
         if v is not None and not np.all(np.isfinite(np.asarray(v, float))):
             parts.append(name)

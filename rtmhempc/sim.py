@@ -14,6 +14,27 @@ import numpy as np
 
 __all__ = ["ClosedLoop", "closed_loop", "uniform_noise", "reference_at"]
 
+_MISSING = object()
+
+
+def optional(controller, path, default=None):
+    """The optional attribute ``path`` (dotted: ``"problem.Ne"``) of a loop's controller, or
+    ``default`` where a name on the path is missing.
+
+    The loops (:func:`closed_loop`, :func:`rtmhempc.realtime.run`) take any object with
+    ``step``, ``x_hat``, ``model`` and ``last``: this package's controllers, a generated one
+    (:class:`rtmhempc.codegen.binding.GeneratedController`) or a user's wrapper of either. What
+    they read only when it is there: ``window.u_last`` or ``u_prev0`` (the input before the
+    first step), ``x_ref``, ``problem`` (``x_ref``, ``Ne``, ``Nc``), ``augmentation``,
+    ``estimates_only``, ``reset`` and ``last.iterations``.
+    """
+    obj = controller
+    for name in path.split("."):
+        obj = getattr(obj, name, _MISSING)
+        if obj is _MISSING:
+            return default
+    return obj
+
 
 @dataclass
 class ClosedLoop:
@@ -100,8 +121,8 @@ def reference_at(references, k):
 
 def _u_prev(controller, nu):
     """The input a controller assumes applied before its first step (zeros if it does not say)."""
-    w = getattr(controller, "window", None)
-    u = getattr(w, "u_last", None) if w is not None else getattr(controller, "u_prev0", None)
+    w = optional(controller, "window")
+    u = optional(w, "u_last") if w is not None else optional(controller, "u_prev0")
     return np.zeros(nu) if u is None else np.asarray(u, float).reshape(nu)
 
 
@@ -138,7 +159,7 @@ def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progr
     inputs : array_like (steps, nu), optional
         The plant's inputs when ``controller`` is an estimator (default zero).
     """
-    if plant is None and getattr(controller, "augmentation", None) is not None:
+    if plant is None and optional(controller, "augmentation") is not None:
         raise ValueError("plant: a controller that estimates parameters or a disturbance "
                          "(n_theta > 0 or offset_free) has no default plant; pass plant=Model(...), "
                          "the system it controls")
@@ -151,7 +172,7 @@ def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progr
     Y = np.zeros((steps, ny)); U = np.zeros((steps, nu)); XH = np.zeros((steps, nx))
     info = []
     XR = np.zeros((steps, nx))
-    n_p = getattr(model, "n_p", 0)
+    n_p = model.n_p
     if parameters is None:
         p_at = lambda k: np.zeros(n_p)  # noqa: E731
     elif callable(parameters):
@@ -178,13 +199,14 @@ def closed_loop(controller, x0, steps, w=None, v=None, seed=0, plant=None, progr
             if preview:
                 Nc = controller.problem.Nc
                 kw["p_preview"] = Pa[np.minimum(np.arange(k, k + Nc), len(Pa) - 1)]
-        if getattr(controller, "estimates_only", False):
+        if optional(controller, "estimates_only", False):
             controller.step(Y[k], None if k == 0 else U[k - 1], **kw)
             U[k] = 0.0 if inputs is None else np.asarray(inputs, float).reshape(steps, nu)[k]
         else:
             U[k] = controller.step(Y[k], **kw)
         XH[k] = controller.x_hat
-        XR[k] = controller.x_ref[0] if hasattr(controller, "x_ref") else 0.0
+        ref = optional(controller, "x_ref")
+        XR[k] = ref[0] if ref is not None else 0.0
         info.append(controller.last)
         wk = w(rng, nx) if w is not None else np.zeros(nx)
         X[k + 1] = np.asarray(model.Fp(X[k], U[k], pk)).reshape(-1) + scale * wk

@@ -349,7 +349,7 @@ class CController:
         faults = tuple(name for b, name in FAULT_BITS if bits & b)
         status = _STATUS[st]
         violation = float(self._f["last_violation"]()) if status == STATUS_SOFTENED.name else 0.0
-        nqp = 2 if getattr(self.generated, "scheme", "simultaneous") == "independent" else 1
+        nqp = 2 if self.generated.scheme == "independent" else 1
         self.last = StepInfo(k, u.copy(), self.x_hat, status, qp, self._f["last_iterations"](), nqp,
                              dt, time.perf_counter() - t0, float(self._psi[0]),
                              float(self._psi[1]), faults, violation)

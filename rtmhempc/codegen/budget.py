@@ -383,10 +383,10 @@ def _host_counts(gen, build, Y, x_prior, prefix):
             counts.append(int(m.group(1)))
             # DAQP's iterations: the controller's solver, or both of the independent scheme's
             ldp.append(sum(_inclusive_calls(text, f"{part.prefix}daqp__daqp_ldp")
-                           for part in getattr(gen, "parts", (gen,))))
+                           for part in gen.parts or (gen,)))
     if len(counts) != len(iters):
         raise RuntimeError(f"{len(counts)} callgrind dumps for {len(iters)} steps")
-    solver = np.array(ldp) if getattr(gen, "qp_solver", "osqp") == "daqp" else None
+    solver = np.array(ldp) if gen.qp_solver == "daqp" else None
     return np.array(counts), iters, status, " ".join(cmd), solver
 
 

@@ -433,10 +433,10 @@ def estimate(gen, target=None, cc=None):
     RuntimeError
         No C preprocessor on PATH.
     """
-    target = target or getattr(gen, "target", "host")
+    target = target or gen.target
     if (target, gen.precision) not in CODE_MODEL:
         raise ValueError(f"target must be 'host' or 'cortex-m4', got {target!r}")
-    if getattr(gen, "parts", None):      # the independent scheme: its two sub-controllers
+    if gen.parts:                        # the independent scheme: its two sub-controllers
         return _combined(gen, [estimate(part, target, cc) for part in gen.parts])
     if cc is None:
         cands = (["arm-none-eabi-gcc"] if target == "cortex-m4" else []) + ["gcc", "cc"]
@@ -471,9 +471,9 @@ def estimate(gen, target=None, cc=None):
     for k, v in cm["lib"].items():
         sec[k] += v
     fixed = cm["fixed"]
-    qp_solver = getattr(gen, "qp_solver", "osqp")
+    qp_solver = gen.qp_solver
     if qp_solver == "daqp":
-        fixed += DAQP_TEXT_DELTA + (DAQP_SOFT_TEXT_DELTA if getattr(gen, "soften", False) else 0)
+        fixed += DAQP_TEXT_DELTA + (DAQP_SOFT_TEXT_DELTA if gen.soften else 0)
     elif qp_solver == "riccati":
         fixed += RICCATI_TEXT_DELTA
     sec[".text"] = int(fixed + cm["per_model_stmt"] * model_stmts)

@@ -163,7 +163,7 @@ def _measurements(gen, Y, x_prior, what="Y"):
     U = None
     if isinstance(Y, Replay):
         x_prior = Y.x_prior if x_prior is None else x_prior
-        if getattr(gen.problem.model, "feedthrough", False):
+        if gen.problem.model.feedthrough:
             U = Y.u
         Y = Y.y
     Y = np.asarray(Y, float)
@@ -315,7 +315,7 @@ def build_cortex_m4_firmware(gens, build_dir, replays, x_priors=None, user_sourc
         data += [include(f"{P}controller.h"),
                  *_replay_arrays(g, Y, xp, ctype=r, name=n, U=Ua)]
         # an estimator tree prints x_hat (nx) where a controller prints u (nu)
-        est = getattr(g, "scheme", "") == "estimator"
+        est = g.scheme == "estimator"
         nout, fn = (g.dims["nx"], "estimate") if est else (g.dims["nu"], "step_applied")
         calls.append(render("firmware_call.c.in", n=n, r=r, nout=nout, nu=g.dims["nu"], P=P, fn=fn,
                             ny=g.dims["ny"], j=j))
@@ -333,7 +333,7 @@ def build_cortex_m4_firmware(gens, build_dir, replays, x_priors=None, user_sourc
     res = _link_firmware(build_dir, name, objs, [main, *user_sources], inc, opt,
                          {u: list(user_flags) for u in user_sources})
     res.controllers = [M4Result(res.elf, 0, 0, 0, precision=g.precision, prefix=g.prefix,
-                                nu=g.dims["nx" if getattr(g, "scheme", "") == "estimator"
+                                nu=g.dims["nx" if g.scheme == "estimator"
                                           else "nu"]) for g in gens]
     return res
 
