@@ -203,10 +203,17 @@ class _LTVSolver:
 
     def _usable(self, res, qp):
         """``res``, its status set to ``"failed"`` when a solution the solver calls usable is
-        not: a non-finite entry, or states out of the state box's reach (:func:`out_of_reach`;
-        the generated C's ``in_reach``)."""
-        if res.ok and (not np.all(np.isfinite(res.x)) or out_of_reach(
-                qp.states(res.x[:len(qp.zbar)]), self.cond.box_lo, self.cond.box_hi)):
+        not: a non-finite entry, or estimated states (the window's nodes 0..ne) out of the state
+        box's reach (:func:`out_of_reach`; the generated C's ``in_reach``). The control
+        horizon's predictions are not checked: from an estimate at the box's edge a softened
+        plan may rightly predict states far outside it."""
+        if not res.ok:
+            return res
+        bad = not np.all(np.isfinite(res.x))
+        if not bad and self.cond.role != "control":
+            X = qp.states(res.x[:len(qp.zbar)])[:qp.ne + 1]
+            bad = out_of_reach(X, self.cond.box_lo, self.cond.box_hi)
+        if bad:
             res.status = "failed"
         return res
 

@@ -416,7 +416,7 @@ int RTM(riccati_finite)(void);
 int RTM(riccati_solve)(int soft, real *z, int *iterations, real *violation);
 /* States of all nodes at z and (Psi_E, Psi_C) of the LTV model there. */
 void RTM(riccati_states)(const real *z, real *X);
-int RTM(riccati_iterate_in_reach)(void);
+int RTM(riccati_iterate_in_reach)(int nest);
 void RTM(riccati_costs)(const real *z, const real *X, real *psi);
 #endif
 

@@ -1108,12 +1108,16 @@ int RTM(riccati_solve)(int soft, real *z, int *iterations, real *violation)
     return st;
 }
 
-/* in_reach() of rtm_step.c on the last solve's iterate: its plant states at every node */
-int RTM(riccati_iterate_in_reach)(void)
+/* in_reach() of rtm_step.c on the last solve's iterate: its plant states finite at every
+ * node, within reach of the box at the estimated nodes 0..nest */
+int RTM(riccati_iterate_in_reach)(int nest)
 {
     for (int n = 0; n <= W.N; ++n)
-        for (int i = 0; i < NX; ++i)
-            if (!rtm_reachable(W.x[n][i], RTM(d_box_lo)[i], RTM(d_box_hi)[i])) return 0;
+        for (int i = 0; i < NX; ++i) {
+            if (!isfinite(W.x[n][i])) return 0;
+            if (n <= nest && !rtm_reachable(W.x[n][i], RTM(d_box_lo)[i], RTM(d_box_hi)[i]))
+                return 0;
+        }
     return 1;
 }
 

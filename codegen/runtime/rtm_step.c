@@ -302,23 +302,27 @@ static int qp_fault(int qp_status)
     }
 }
 
-/* controllers.out_of_reach: 1 when the states of S.z (into S.Xs) are finite and within the
- * state box's width of it (a zero-width component: max(1, |lo|)). A solution a solver calls
+/* controllers._usable: 1 when the states of S.z (into S.Xs) are finite and the estimated ones
+ * (nodes 0..ne; none in the control role) within the state box's width of it (a zero-width
+ * component: max(1, |lo|)). A solution a solver calls
  * usable with a state further out is no estimate (a diverging window rollout's -2.6e6 against
  * a box of +-5): it is treated as a failed QP. */
 static int in_reach(int ne)
 {
+    const int nest = RTM_ROLE == RTM_ROLE_CONTROL ? -1 : ne;   /* estimated nodes 0..nest */
 #if RTM_QP_RICCATI
     /* the multistage QP's own node states: a rollout of z over a long unstable horizon
      * amplifies float round-off past any box (cubic S02, Nc = 70) */
     RTM(riccati_states)(S.z, S.Xs);
-    (void)ne;
-    return RTM(riccati_iterate_in_reach)();
+    return RTM(riccati_iterate_in_reach)(nest);
 #else
     RTM(states)(&QP, S.z, S.Xs);
     for (int n = 0; n <= ne + NC; ++n)
-        for (int i = 0; i < NX; ++i)
-            if (!rtm_reachable(S.Xs[n * NX + i], RTM(d_box_lo)[i], RTM(d_box_hi)[i])) return 0;
+        for (int i = 0; i < NX; ++i) {
+            const real v = S.Xs[n * NX + i];
+            if (!isfinite(v)) return 0;
+            if (n <= nest && !rtm_reachable(v, RTM(d_box_lo)[i], RTM(d_box_hi)[i])) return 0;
+        }
     return 1;
 #endif
 }
