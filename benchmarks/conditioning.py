@@ -40,6 +40,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import rtmhempc as rm  # noqa: E402
+from rtmhempc.condenser_protocol import CondenserBase  # noqa: E402
 from rtmhempc.qp import DAQPBackend, QPResult  # noqa: E402
 from rtmhempc.sim import uniform_noise  # noqa: E402
 from rtmhempc.sims import example1 as ex1  # noqa: E402
@@ -196,8 +197,9 @@ def prestabilise(qp, cond, K):
     return SimpleNamespace(H=H, g=g, A=A, l=lo, u=up), T, t
 
 
-class _GeneralU:
-    """A condenser's ``bound_rows`` without the U rows: after ``u = K x + v`` they are general."""
+class _GeneralU(CondenserBase):
+    """A condenser's ``bound_rows`` without the U rows: after ``u = K x + v`` they are general
+    (the rest of the condenser interface: its defaults)."""
 
     def __init__(self, cond):
         self.cond = cond

@@ -304,9 +304,8 @@ static int qp_fault(int qp_status)
 
 /* controllers._usable: 1 when the states of S.z (into S.Xs) are finite and the estimated ones
  * (nodes 0..ne; none in the control role) within the state box's width of it (a zero-width
- * component: max(1, |lo|)). A solution a solver calls
- * usable with a state further out is no estimate (a diverging window rollout's -2.6e6 against
- * a box of +-5): it is treated as a failed QP. */
+ * component: max(1, |lo|)). A solution a solver calls usable with an estimate further out is
+ * none (a diverging window rollout's -2.6e6 against a box of +-5): a failed QP. */
 static int in_reach(int ne)
 {
     const int nest = RTM_ROLE == RTM_ROLE_CONTROL ? -1 : ne;   /* estimated nodes 0..nest */
@@ -325,6 +324,18 @@ static int in_reach(int ne)
         }
     return 1;
 #endif
+}
+
+/* A hard solve's verdict: a solution the solver calls usable (ok) that is out of reach is a
+ * failed QP; an inaccurate status is a fault either way. */
+static int accept_hard(int ok, int ne)
+{
+    if (ok && !in_reach(ne)) {
+        ok = 0;
+        S.qp_status = RTM_QP_FAILED;
+    }
+    if (inaccurate(S.qp_status)) S.faults |= RTM_FAULT_QP_INACCURATE;
+    return ok;
 }
 
 #if RTM_SOFTEN && RTM_QP_DAQP
@@ -703,11 +714,7 @@ static int riccati_qp(int ne, const real *x0b, const real *wb, const real *ub)
     S.qp_status = RTM(riccati_solve)(0, S.z, &it, &viol);
     S.iterations += it;
     ok = S.qp_status == RTM_QP_SOLVED || S.qp_status == RTM_QP_SOLVED_INACCURATE;
-    if (ok && !in_reach(ne)) {             /* garbage a solver calls usable: a failed QP */
-        ok = 0;
-        S.qp_status = RTM_QP_FAILED;
-    }
-    if (inaccurate(S.qp_status)) S.faults |= RTM_FAULT_QP_INACCURATE;
+    ok = accept_hard(ok, ne);
 #if RTM_SOFTEN
     if (!ok && (S.qp_status == RTM_QP_INFEASIBLE || S.qp_status == RTM_QP_FAILED)) {
         const int hard = S.qp_status;
@@ -852,11 +859,7 @@ static RTM(status) step_core(const real *y, const real *u_applied, real *u)
          * numerically, as a solver that returns an unusable solution */
         if (S.k == RTM_TEST_QP_FAIL_AT) { ok = 0; S.qp_status = RTM_QP_FAILED; }
 #endif
-        if (ok && !in_reach(ne)) {         /* garbage a solver calls usable: a failed QP */
-            ok = 0;
-            S.qp_status = RTM_QP_FAILED;
-        }
-        if (inaccurate(S.qp_status)) S.faults |= RTM_FAULT_QP_INACCURATE;
+        ok = accept_hard(ok, ne);
 #if RTM_SOFTEN
         if (!ok && (S.qp_status == RTM_QP_INFEASIBLE || S.qp_status == RTM_QP_FAILED)) {
             const int hard = S.qp_status;
