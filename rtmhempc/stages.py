@@ -59,7 +59,8 @@ def default_solver(problem, generated=False, dense_ram=None, ram=None):
     Python reference loops over the stages in NumPy and stays slower than the dense Python
     path); dense DAQP otherwise, and always for ``disturbance="worst_case"`` (its
     maximisation is a dense problem). In generated C, also the structured path when the dense
-    tree's static RAM estimate ``dense_ram`` exceeds the target's RAM ``ram`` (bytes; the
+    tree's static RAM estimate ``dense_ram`` exceeds the target's RAM ``ram`` (``generate``
+    then keeps the structured tree where its own estimate fits ``ram``; bytes; the
     structured path's memory is linear in the horizon: the cart-pole with the softened QP,
     float on the Cortex-M4F, 141 KB dense against 62 KB, docs/structured.md).
 

@@ -184,8 +184,10 @@ def test_generate_warns_over_budget_before_compiling(plant, tmp_path, capsys, mo
                                   ram=1000)
     assert "nz=43, m=16" in capsys.readouterr().out
     # the generated arrays are counted (DAQP's static workspace and the condensed data: .bss;
-    # with qp_solver="osqp" its workspace alone holds > 10 kB of .data)
-    assert gen.qp_solver == "daqp" and gen.sizes.sections[".bss"] > 20_000
+    # with qp_solver="osqp" its workspace alone holds > 10 kB of .data; 18 452 B of .bss with
+    # the lean dense kernels of 7785908, more before them). With ram=1000 the structured
+    # tree does not fit either, so the default stays dense and warns.
+    assert gen.qp_solver == "daqp" and gen.sizes.sections[".bss"] > 15_000
     assert gen.sizes.over_budget(flash=10 ** 7) == []
     with warnings.catch_warnings():
         warnings.simplefilter("error")

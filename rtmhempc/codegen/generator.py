@@ -27,6 +27,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
+import tempfile
 from dataclasses import replace
 from pathlib import Path
 
@@ -346,7 +347,8 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
         :func:`rtmhempc.stages.default_solver` for generated code, the structured path for
         ``nx >= 8`` or ``Ne + Nc >= 60``, or (``solver_options`` not given) when the dense
         tree's static RAM estimate exceeds ``ram`` (default: ``size.TARGET_RAM[target]``,
-        96 KiB for ``"cortex-m4"``, no limit on the host), else ``"daqp"``; ``"osqp"`` for the
+        96 KiB for ``"cortex-m4"``, no limit on the host) and the structured tree's does not,
+        else ``"daqp"``; ``"osqp"`` for the
         worst case with a W box, whose dualised QP is generated for OSQP only). ``"riccati"``: the
         structured path (``runtime/rtm_riccati.c``: the window as a multistage QP, the
         Riccati recursion and a Riccati-factored interior point with the cap ``iter_limit``,
@@ -418,7 +420,13 @@ def generate(problem, out_dir, precision="double", prefix=None, solver_options=N
                     linsys, qp_solver, daqp_source, (int(sqp_iterations), float(sqp_tol)))
     gen = _write_scheme(problem, Path(out_dir), o, scheme)
     if auto and qp_solver == "daqp" and _structured_fits_better(problem, gen, target, ram):
-        gen = _write_scheme(problem, Path(out_dir), replace(o, qp_solver="riccati"), scheme)
+        # the structured tree where it fits the RAM the dense one exceeds; where neither fits,
+        # the dense default and its budget warning
+        structured = replace(o, qp_solver="riccati")
+        with tempfile.TemporaryDirectory(prefix="rtm_ram_rule_") as trial:
+            fits = _ram_fits(_write_scheme(problem, Path(trial), structured, scheme), target, ram)
+        if fits:
+            gen = _write_scheme(problem, Path(out_dir), structured, scheme)
     gen.scheme, gen.target, gen.sqp = scheme, target, o.sqp
     gen.sizes = report_sizes(gen, target, flash, ram, verbose)
     return gen
@@ -431,6 +439,15 @@ def _write_scheme(problem, out, o, scheme):
     # "estimator" / "mpc": the independent scheme's MHE / MPC, public
     part, role = _PARTS.get(scheme, (lambda p: p, "simultaneous"))
     return _write_tree(part(problem), out, o, role=role)
+
+
+def _ram_fits(gen, target, ram):
+    """Whether ``gen``'s static RAM estimate is within ``ram`` (default
+    ``size.TARGET_RAM[target]``)."""
+    from .size import TARGET_RAM, estimate
+
+    limit = TARGET_RAM.get(target) if ram is None else ram
+    return limit is None or estimate(gen, target).ram_bytes <= limit
 
 
 def _structured_fits_better(problem, gen, target, ram):
