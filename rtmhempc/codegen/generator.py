@@ -441,12 +441,18 @@ def _write_scheme(problem, out, o, scheme):
     return _write_tree(part(problem), out, o, role=role)
 
 
-def _ram_fits(gen, target, ram):
-    """Whether ``gen``'s static RAM estimate is within ``ram`` (default
-    ``size.TARGET_RAM[target]``)."""
-    from .size import TARGET_RAM, estimate
+def _ram_limit(target, ram):
+    """The RAM the default's rule sizes for: ``ram``, else ``size.TARGET_RAM[target]``."""
+    from .size import TARGET_RAM
 
-    limit = TARGET_RAM.get(target) if ram is None else ram
+    return TARGET_RAM.get(target) if ram is None else ram
+
+
+def _ram_fits(gen, target, ram):
+    """Whether ``gen``'s static RAM estimate is within :func:`_ram_limit`."""
+    from .size import estimate
+
+    limit = _ram_limit(target, ram)
     return limit is None or estimate(gen, target).ram_bytes <= limit
 
 
@@ -455,9 +461,9 @@ def _structured_fits_better(problem, gen, target, ram):
     static RAM estimate exceeds ``ram`` (default ``size.TARGET_RAM[target]``, the part the
     target's defaults are sized for) and the structured path takes ``problem``."""
     from ..stages import default_solver
-    from .size import TARGET_RAM, estimate
+    from .size import estimate
 
-    limit = TARGET_RAM.get(target) if ram is None else ram
+    limit = _ram_limit(target, ram)
     if limit is None:
         return False
     try:
