@@ -5,6 +5,8 @@
 shortcut test and warm start). Double equals Python to rounding (measured below, same DAQP
 iterations and statuses); float per case, the measured figure in a comment.
 """
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -154,3 +156,27 @@ def test_c_huber_estimator_equals_python(tmp_path):
     assert max(d) <= 1e-9, max(d)
     assert max(its) > 0                  # the outliers took the DAQP path
 
+
+
+def test_huber_c_equals_python_with_only_some_states_boxed(tmp_path):
+    """A plant none of the examples (tests/data/stiff_chain.py: 5 states, a box on x4 only):
+    the Huber outlier rows read whole state maps, so the tree keeps them although the boxes
+    alone would keep one row (the lean maps gave u 0.5 apart at the first step, 7785908)."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(
+        "stiff_chain", Path(__file__).resolve().parent / "data" / "stiff_chain.py")
+    chain = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(chain)
+    p, x0, xp = chain.make()
+    q = p.replace(v_huber=0.04)
+    g = rm.codegen.generate(q, tmp_path / "g", x_prior=xp, verbose=False)
+    c = g.build()
+    py = rm.SimultaneousController(q, xp, solver=g.qp_solver, solver_options=g.solver_options)
+    rng = np.random.default_rng(5)
+    x = x0.copy()
+    for k in range(6):
+        y = np.asarray(p.model.h(x)).ravel() + rng.normal(0, 0.01, 2) + (0.8 if k == 2 else 0.0)
+        uc, up = c.step(y), py.step(y)
+        assert np.abs(uc - up).max() < 1e-8 and np.abs(c.x_hat - py.x_hat).max() < 1e-8
+        assert c.last.iterations == py.last.iterations
+        x = np.asarray(p.model.F(x, up)).ravel()

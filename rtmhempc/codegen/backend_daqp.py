@@ -115,10 +115,11 @@ def _hbuf(nz, nt, nsoft, mg):
 
 def _whole_maps(cond, problem):
     """Whether whole state maps are kept and H's state terms formed from them (``RTM_M_WHOLE``): a
-    V box (its rows C_j M_j) or the worst case (its coupling) reads them; noise channels
-    (``Problem(G=...)``) and input blocks are not in the runtime's backward condensing."""
+    V box or the Huber cost's outlier rows (their rows C_j M_j) or the worst case (its
+    coupling) reads them; noise channels (``Problem(G=...)``) and input blocks are not in the
+    runtime's backward condensing."""
     return (problem.disturbance == "worst_case" or len(cond.vi) > 0 or problem.G is not None
-            or problem.u_blocks is not None)
+            or problem.u_blocks is not None or problem.v_huber is not None)
 
 
 def state_map_comps(cond, problem):
